@@ -1,0 +1,302 @@
+"""The ``mastaim`` command line (SPEC §10).
+
+Exit codes: 0 success, 2 bad input (one line naming the file and field),
+3 a target refused by a check, 1 anything else.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from .errors import BadInput, MastaimError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="mastaim: Mars rover mast pointing for the multispectral camera.")
+out = Console(width=None if sys.stdout.isatty() else 160)
+err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
+REPO = Path(__file__).resolve().parent.parent
+
+
+def cli_errors(fn):
+    """Map mastaim errors to their exit code with a one-line reason on stderr."""
+
+    @functools.wraps(fn)
+    def wrapper(*a, **kw):
+        try:
+            return fn(*a, **kw)
+        except typer.Exit:
+            raise
+        except MastaimError as exc:
+            err.print(f"[bold red]error[/]: {escape(str(exc))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            err.print("interrupted")
+            raise typer.Exit(1) from None
+        except Exception as exc:  # noqa: BLE001 - last resort, exit 1
+            err.print(f"[bold red]internal error[/]: {type(exc).__name__}: {escape(str(exc))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(1) from None
+
+    return wrapper
+
+
+def _parse_block(block: str) -> tuple[int, int]:
+    try:
+        r, c = block.lower().split("x")
+        return int(r), int(c)
+    except ValueError:
+        raise BadInput(f"{block!r} is not ROWSxCOLS (e.g. 2x3)", field="--block") from None
+
+
+def _commands_table(sheet: dict) -> Table:
+    t = Table(title=f"commands ({sheet['rover']['name']})", show_lines=False)
+    for col in ("target", "flow", "yaw_deg", "pitch_deg", "range_m", "windows", "pred px", "3σ deg", "margin px", "iter"):
+        t.add_column(col, justify="right" if col not in ("target", "flow", "windows") else "left")
+    for c in sheet["commands"]:
+        e = c["aiming_error"]
+        t.add_row(c["target_id"], c["flow"], f"{c['mast']['yaw_deg']:.4f}", f"{c['mast']['pitch_deg']:.4f}",
+                  f"{c['range_m']:.2f}", ",".join(map(str, c["mscam"]["roi_windows"])),
+                  "{:.1f}, {:.1f}".format(*c["mscam"]["predicted_target_px"]), f"{e['three_sigma_deg']:.3f}",
+                  f"{min(e['margin_px']):.0f}" + (" [red]FLAG[/]" if e["flagged"] else ""), str(c["solver"]["iterations"]))
+    return t
+
+
+def _print_refusals(sheet: dict) -> None:
+    for r in sheet["refused"]:
+        err.print(f"[yellow]refused[/] {escape(r['target_id'])}: {escape('[' + r['check'] + ']')} {escape(r['reason'])}",
+                  highlight=False, soft_wrap=True)
+
+
+def run_aim(rover: str, targets_file: Optional[Path], target_rover, target_site, pose_ned, hpr, target_id: str,
+            range_m, block: Optional[str], window: Optional[int], current, settings_file: Optional[Path],
+            joint_sigma_deg: Optional[float], target_sigma_m: Optional[float]):
+    """Shared body of ``aim`` and the interim ``demo``: returns (sheet, exit code)."""
+    from pipeline.command_sheet import build_sheet
+    from pipeline.rover_model import RoverModel
+    from pipeline.settings import Settings
+    from pipeline.targets import RoverPose, Target, load_targets
+    from stages.aim.plan import plan_targets
+
+    settings = Settings.load(settings_file)
+    if joint_sigma_deg is not None:
+        settings.errors.joint_sigma_deg = joint_sigma_deg
+    if target_sigma_m is not None:
+        settings.errors.target_sigma_m = target_sigma_m
+    model = RoverModel.load(rover)
+    inputs = [{"role": "rover", "path": str(model.path), "sha256": model.sha256}]
+    pose = None
+    targets: list[Target] = []
+    given = sum(x is not None for x in (targets_file, target_rover, target_site))
+    if given != 1:
+        raise BadInput("give exactly one of --targets FILE, --target-rover X Y Z, --target-site N E D", field="target")
+    if targets_file is not None:
+        tf, digest = load_targets(targets_file)
+        inputs.append({"role": "targets", "path": str(targets_file), "sha256": digest})
+        targets = list(tf.targets)
+        pose = tf.rover_pose
+    else:
+        kw = {"rover_m": target_rover} if target_rover is not None else {"site_ned_m": target_site}
+        lo, hi = range_m if range_m is not None else (model.mscam.min_range_m, 1e6)
+        try:
+            targets = [Target(id=target_id, range_m=(lo, hi), **kw)]
+        except Exception as exc:  # pydantic
+            raise BadInput(f"invalid target: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}", field="--target") from None
+    if pose_ned is not None or hpr is not None:
+        if pose_ned is None or hpr is None:
+            raise BadInput("--pose-ned and --hpr go together", field="--pose-ned/--hpr")
+        if not np.all(np.isfinite([*pose_ned, *hpr])):
+            raise BadInput(f"rover pose {list(pose_ned)} / {list(hpr)} is not finite", field="--pose-ned/--hpr")
+        pose = RoverPose(position_ned_m=tuple(pose_ned), heading_deg=hpr[0], pitch_deg=hpr[1], roll_deg=hpr[2])
+    T_site_rover = pose.T_site_rover() if pose is not None else None
+    block_override = None
+    if block is not None or window is not None:
+        rows, cols = _parse_block(block) if block else model.mscam.default_block
+        block_override = model.mscam.grid.block(rows, cols, window)
+    current = tuple(current) if current is not None else (0.0, 0.0)
+    commands, refused = plan_targets(model, targets, T_site_rover, settings, current, block_override)
+    pose_d = None
+    if pose is not None:
+        pose_d = {"position_ned_m": list(pose.position_ned_m), "heading_deg": pose.heading_deg,
+                  "pitch_deg": pose.pitch_deg, "roll_deg": pose.roll_deg}
+    if not commands:
+        return None, refused
+    sheet = build_sheet(station=None, rover=model, inputs=inputs, settings=settings, rover_pose=pose_d,
+                        current_mast_deg=current, commands=commands, refused=refused)
+    return sheet, refused
+
+
+@app.command()
+@cli_errors
+def aim(
+    rover: str = typer.Option("zhurong-nominal", help="rover config name under configs/rovers/ or a YAML path"),
+    targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML file (SPEC §8)"),
+    target_rover: Optional[tuple[float, float, float]] = typer.Option(None, help="target X Y Z in the rover frame (m)"),
+    target_site: Optional[tuple[float, float, float]] = typer.Option(None, help="target N E D in the site frame (m)"),
+    pose_ned: Optional[tuple[float, float, float]] = typer.Option(None, help="rover origin N E D in site (m)"),
+    hpr: Optional[tuple[float, float, float]] = typer.Option(None, help="rover heading pitch roll (deg)"),
+    target_id: str = typer.Option("target", "--id", help="id of a single target"),
+    range_m: Optional[tuple[float, float]] = typer.Option(None, help="allowed MSCam-target distance MIN MAX (m)"),
+    block: Optional[str] = typer.Option(None, help="ROI block ROWSxCOLS windows (default from the rover, 2x3)"),
+    window: Optional[int] = typer.Option(None, help="top-left window (1-64) of the block; default centred"),
+    current: Optional[tuple[float, float]] = typer.Option(None, help="current mast YAW PITCH (deg); default 0 0"),
+    settings: Optional[Path] = typer.Option(None, help="settings YAML overriding the defaults"),
+    joint_sigma_deg: Optional[float] = typer.Option(None, help="1σ joint error for the 3σ prediction (deg)"),
+    target_sigma_m: Optional[float] = typer.Option(None, help="1σ target location error (m)"),
+    json_out: bool = typer.Option(False, "--json", help="print the sheet JSON on stdout"),
+    out_file: Optional[Path] = typer.Option(None, "--out", help="write the sheet here (JSON, plus .txt)"),
+):
+    """Solve mast yaw/pitch for targets given in rover or site coordinates -> command sheet."""
+    from pipeline.command_sheet import to_json, validate_sheet, write_sheet
+
+    sheet, refused = run_aim(rover, targets, target_rover, target_site, pose_ned, hpr, target_id, range_m, block,
+                             window, current, settings, joint_sigma_deg, target_sigma_m)
+    if sheet is None:
+        if len(refused) == 1:
+            r = refused[0]
+            raise_refused(r)
+        _print_refusals({"refused": refused})
+        err.print("[bold red]error[/]: every target was refused; no sheet written")
+        raise typer.Exit(3)
+    validate_sheet(sheet)
+    if out_file is not None:
+        write_sheet(sheet, out_file)
+    if json_out:
+        sys.stdout.write(to_json(sheet))
+    else:
+        out.print(_commands_table(sheet))
+        if out_file is not None:
+            out.print(f"sheet: {out_file}  (+ {out_file.with_suffix('.txt').name})")
+    _print_refusals(sheet)
+    if sheet["refused"]:
+        raise typer.Exit(3)
+
+
+def raise_refused(r: dict):
+    from pipeline.errors import TargetRefused
+
+    raise TargetRefused(r["target_id"], r["check"], r["reason"])
+
+
+@app.command("error-map")
+@cli_errors
+def error_map(
+    rover: str = typer.Option("zhurong-nominal", help="rover config name or YAML path"),
+    joint_sigma_deg: float = typer.Option(0.2, help="1σ error of each mast axis (deg)"),
+    target_sigma_m: float = typer.Option(0.1, help="1σ target location error per axis (m)"),
+    samples: int = typer.Option(1024, help="Monte Carlo samples per grid cell"),
+    step_m: float = typer.Option(0.25, help="grid step (m)"),
+    forward_m: tuple[float, float] = typer.Option((1.5, 7.5), help="grid extent along rover Z (m)"),
+    lateral_m: tuple[float, float] = typer.Option((-2.0, 2.0), help="grid extent along rover Y (m)"),
+    plane_x_m: float = typer.Option(-0.3, help="ground plane height, rover X (m)"),
+    seed: int = typer.Option(0, help="random seed"),
+    out_dir: Path = typer.Option(Path("out/error_map"), "--out", help="output folder"),
+):
+    """Monte Carlo aiming-error maps (PNG, like the paper's Figs. 7-8) and 3σ figures (JSON)."""
+    from rich.progress import Progress
+
+    from pipeline.atomic import atomic_write_text
+    from pipeline.rover_model import RoverModel
+    from pipeline.settings import ErrorMapSettings
+    from stages.error_analysis import error_maps
+    from stages.error_analysis.plots import write_map_png
+
+    if joint_sigma_deg < 0 or target_sigma_m < 0 or samples < 16 or step_m <= 0:
+        raise BadInput("sigmas must be >= 0, samples >= 16 and step > 0", field="error-map options")
+    model = RoverModel.load(rover)
+    g = ErrorMapSettings(plane_x_m=plane_x_m, forward_m=forward_m, lateral_m=lateral_m, step_m=step_m,
+                         samples=samples, seed=seed)
+    aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
+    t0 = time.perf_counter()
+    with Progress(console=err, transient=True) as prog:
+        task = prog.add_task("Monte Carlo", total=1.0)
+        maps = error_maps(model, aim_px, joint_sigma_deg, target_sigma_m, g,
+                          progress=lambda f: prog.update(task, completed=f))
+    summary = maps.summary()
+    summary["rover"] = {"name": model.name, "sha256": model.sha256}
+    summary["aim_px"] = list(aim_px)
+    summary["seconds"] = round(time.perf_counter() - t0, 2)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pngs = []
+    for which, title in (("joint", f"mast control error {joint_sigma_deg}° 1σ per axis"),
+                         ("target", f"target location error {target_sigma_m} m 1σ per axis"),
+                         ("combined", "combined")):
+        pngs.append(str(write_map_png(maps, which, out_dir / f"{which}_error.png", f"Aiming error (3σ): {title}")))
+    summary["png"] = pngs
+    atomic_write_text(out_dir / "error_map.json", json.dumps(summary, indent=2) + "\n")
+    t = Table(title="aiming error, 3σ over the grid (deg)")
+    for c in ("source", "max", "mean", "min", "paper"):
+        t.add_column(c, justify="right")
+    for k, paper in (("joint", "0.85"), ("target", "0.4"), ("combined", "1.25")):
+        s = summary["three_sigma_deg"][k]
+        if s:
+            t.add_row(k, f"{s['max']:.3f}", f"{s['mean']:.3f}", f"{s['min']:.3f}", paper)
+    out.print(t)
+    out.print(f"written: {out_dir}/error_map.json, " + ", ".join(Path(p).name for p in pngs))
+
+
+@app.command("rover")
+@cli_errors
+def rover_cmd(
+    rover: str = typer.Argument("zhurong-nominal", help="rover config name or YAML path"),
+    urdf: Optional[Path] = typer.Option(None, help="write the tree as URDF here"),
+    spice: Optional[Path] = typer.Option(None, help="write a SPICE frames kernel here"),
+):
+    """Validate a rover config, show its frames and export URDF / SPICE FK."""
+    from pipeline.atomic import atomic_write_text
+    from pipeline.rover_model import RoverModel
+
+    model = RoverModel.load(rover)
+    t = Table(title=f"{model.name}  ({model.path})")
+    for c in ("frame", "parent", "joint", "origin in rover at 0,0 (m)"):
+        t.add_column(c)
+    for f in model.frame_names[1:]:
+        spec = model.config.frames[f]
+        j = spec.joint
+        js = "" if j is None else (f"{j.name} {list(j.limits_deg)}" if j.name else f"fixed {j.fixed_deg}°")
+        o = model.T_rover(f)[:3, 3]
+        t.add_row(f, spec.parent, js, f"{o[0]:+.3f} {o[1]:+.3f} {o[2]:+.3f}")
+    out.print(t)
+    if urdf:
+        atomic_write_text(urdf, model.to_urdf())
+        out.print(f"URDF: {urdf}")
+    if spice:
+        atomic_write_text(spice, model.to_spice_fk())
+        out.print(f"SPICE FK: {spice}")
+
+
+@app.command()
+@cli_errors
+def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="output folder")):
+    """Aim the example targets (configs/examples/targets.yaml) and print their commands."""
+    from pipeline.command_sheet import write_sheet
+
+    t0 = time.perf_counter()
+    targets = REPO / "configs" / "examples" / "targets.yaml"
+    sheet, refused = run_aim("zhurong-nominal", targets, None, None, None, None, "target", None, None, None, None,
+                             None, None, None)
+    if sheet is None:
+        raise MastaimError("demo: every example target was refused")
+    path, txt = write_sheet(sheet, out_dir / "sheet.json")
+    out.print(_commands_table(sheet))
+    for r in sheet["refused"]:
+        out.print(f"[yellow]refused[/] {escape(r['target_id'])}: {escape('[' + r['check'] + ']')} {escape(r['reason'])}",
+                  highlight=False, soft_wrap=True)
+    out.print(f"sheet: {path}  rendering: {txt}  ({time.perf_counter() - t0:.2f} s)")
+
+
+def main():  # pragma: no cover - console entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,1 @@
+"""mastaim stages: one package per pipeline stage."""

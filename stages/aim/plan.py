@@ -1,0 +1,99 @@
+"""Plan commands for targets: resolve coordinates, choose the block, solve, check, predict error.
+
+Each target ends either as a command dict (SPEC §9) or a refusal ``{target_id,
+check, reason}``; nothing in between.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.errors import BadInput, TargetRefused
+from pipeline.frames import invert_T, transform_points
+from pipeline.rover_model import RoverModel
+from pipeline.settings import Settings
+from pipeline.targets import Target
+
+from .solve import aim_target
+from .uncertainty import predict_aiming_error
+
+
+def resolve_target(t: Target, T_site_rover: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(p_rover, p_site or None) in metres for a target picked by coordinates."""
+    if t.rover_m is not None:
+        p_rover = np.array(t.rover_m, dtype=float)
+        p_site = transform_points(T_site_rover, p_rover) if T_site_rover is not None else None
+        return p_rover, p_site
+    if t.site_ned_m is not None:
+        if T_site_rover is None:
+            raise BadInput(f"target {t.id!r} is given in site coordinates but no rover pose was given "
+                           "(use --pose-ned/--hpr or rover_pose in the targets file)", field="rover_pose")
+        p_site = np.array(t.site_ned_m, dtype=float)
+        return transform_points(invert_T(T_site_rover), p_site), p_site
+    raise TargetRefused(t.id, "pick", f"picked by {t.picked_by}, which needs the rebuilt terrain of a station (mastaim run)")
+
+
+def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, settings: Settings,
+                 current_deg=(0.0, 0.0), flow: str = "same_station", block_override=None) -> dict:
+    """One target to one command dict; raises TargetRefused on any failed check."""
+    p_rover, p_site = resolve_target(t, T_site_rover)
+    cam = model.mscam
+    grid = cam.grid
+    if block_override is not None:
+        block = block_override
+    elif t.block is not None:
+        block = grid.block(t.block.rows, t.block.cols, t.block.top_left_window)
+    else:
+        block = grid.block(*cam.default_block)
+    sol = aim_target(model, p_rover, block.centre_px, current_deg, settings.solver, target_id=t.id)
+    lo, hi = t.range_m
+    if not lo <= sol.range_m <= hi:
+        raise TargetRefused(t.id, "science_range",
+                            f"the MSCam is {sol.range_m:.2f} m from the target, outside its allowed range [{lo}, {hi}] m: "
+                            "cross-station flow (image it from another station)")
+    sigma = t.sigma_m if t.sigma_m is not None else settings.errors.target_sigma_m
+    err = predict_aiming_error(sol, block, cam.fx_px, cam.fy_px, settings.errors.joint_sigma_deg,
+                               np.eye(3) * sigma**2)
+    err_d = err.as_dict()
+    err_d.update(joint_sigma_deg=settings.errors.joint_sigma_deg, target_sigma_m=float(sigma))
+    return {
+        "target_id": t.id,
+        "flow": flow,
+        "target": {
+            "picked_by": t.picked_by,
+            "rover_m": [float(x) for x in p_rover],
+            "site_ned_m": None if p_site is None else [float(x) for x in p_site],
+            "sigma_m": float(sigma),
+            "note": t.note,
+        },
+        "range_m": sol.range_m,
+        "allowed_range_m": [float(lo), float(hi)],
+        "mast": {"yaw_deg": sol.yaw_deg, "pitch_deg": sol.pitch_deg},
+        "mscam": {
+            "aim_px": list(sol.aim_px),
+            "predicted_target_px": list(sol.predicted_px),
+            "roi_windows": block.windows,
+            "block": {"rows": block.rows, "cols": block.cols, "top_left_window": block.top_left,
+                      "edges_px": list(block.edges_px)},
+            "bands_nm": list(t.bands_nm) if t.bands_nm else (list(model.config.cameras["mscam"].bands_nm or []) or None),
+        },
+        "solver": {"method": sol.method, "iterations": sol.iterations, "residual_px": sol.residual_px,
+                   "alternatives_deg": [list(a) for a in sol.alternatives]},
+        "aiming_error": err_d,
+        "checks": {"in_front": "passed", "joint_limits": "passed", "min_range": "passed",
+                   "science_range": "passed", "converged": "passed", "visibility": "not_checked",
+                   "visibility_note": "no terrain given: visibility over the DEM is checked by mastaim run"},
+        "advice": None,
+    }
+
+
+def plan_targets(model: RoverModel, targets: list[Target], T_site_rover, settings: Settings,
+                 current_deg=(0.0, 0.0), block_override=None) -> tuple[list[dict], list[dict]]:
+    """Commands and refusals for every target, in input order."""
+    commands, refused = [], []
+    for t in targets:
+        try:
+            commands.append(plan_command(model, t, T_site_rover, settings, current_deg, block_override=block_override))
+        except TargetRefused as exc:
+            refused.append({"target_id": t.id, "check": exc.check, "reason": exc.reason, "advice": None})
+    return commands, refused

@@ -1,0 +1,96 @@
+"""The CLI: exit codes 0/2/3, one-line reasons, no sheet on failure."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+
+runner = CliRunner()
+
+
+def _run(*args):
+    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+def test_aim_json_is_a_valid_sheet(tmp_path):
+    out = tmp_path / "s.json"
+    r = _run("aim", "--target-rover", -0.3, 0.8, 4.0, "--json", "--out", out)
+    assert r.exit_code == 0, r.output
+    sheet = json.loads(r.stdout)
+    from pipeline.command_sheet import validate_sheet
+
+    validate_sheet(sheet)
+    assert json.loads(out.read_text())["commands"][0]["mast"] == sheet["commands"][0]["mast"]
+    assert out.with_suffix(".txt").exists()
+
+
+def test_aim_site_target_with_pose():
+    r = _run("aim", "--target-site", 14.0, 1.0, 0.3, "--pose-ned", 10, 0, 0, "--hpr", 20, 1, -1, "--json")
+    assert r.exit_code == 0, r.output
+    c = json.loads(r.stdout)["commands"][0]
+    assert c["target"]["site_ned_m"] == [14.0, 1.0, 0.3]
+
+
+def test_aim_block_and_window():
+    r = _run("aim", "--target-rover", -0.3, 0.8, 4.0, "--block", "1x1", "--window", 1, "--json")
+    assert r.exit_code == 0, r.output
+    c = json.loads(r.stdout)["commands"][0]
+    assert c["mscam"]["roi_windows"] == [1] and c["mscam"]["aim_px"] == [127.5, 127.5]
+
+
+@pytest.mark.parametrize("args,code,needle", [
+    (["--target-rover", -0.3, 0.0, -5.0], 3, "joint_limits"),
+    (["--target-rover", 1.52, -0.28, 1.07], 3, "behind_camera"),
+    (["--target-rover", 0.8, -0.28, 1.9], 3, "min_range"),
+    (["--target-site", 1, 2, 3], 2, "rover pose"),
+    (["--target-rover", -0.3, 0.8, 4.0, "--window", 99], 2, "window"),
+    (["--target-rover", -0.3, 0.8, 4.0, "--rover", "no-such-rover"], 2, "no-such-rover.yaml"),
+    (["--target-rover", -0.3, 0.8, 4.0, "--pose-ned", "nan", 0, 0, "--hpr", 0, 0, 0], 2, "not finite"),
+])
+def test_refusals_and_bad_input_write_no_sheet(tmp_path, args, code, needle):
+    out = tmp_path / "s.json"
+    r = _run("aim", *args, "--out", out)
+    assert r.exit_code == code, r.output
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0]
+    assert not out.exists()
+
+
+def test_bad_rover_file_exit_2_names_file_and_key(tmp_path, write_rover):
+    p = write_rover(edit=lambda c: c["frames"]["mast_yaw"]["joint"].update(axis=[0, 2, 0]))
+    r = _run("aim", "--rover", p, "--target-rover", -0.3, 0.8, 4.0)
+    assert r.exit_code == 2 and str(p) in r.stderr and "frames.mast_yaw.joint.axis" in r.stderr
+
+
+def test_targets_file_partial_refusal_exit_3_with_sheet(tmp_path):
+    from tests.conftest import REPO
+
+    out = tmp_path / "s.json"
+    r = _run("aim", "--targets", REPO / "configs" / "examples" / "targets.yaml", "--out", out)
+    assert r.exit_code == 3
+    sheet = json.loads(out.read_text())
+    assert len(sheet["commands"]) == 3 and sheet["refused"][0]["target_id"] == "far_outcrop"
+
+
+def test_bad_targets_file_names_field(tmp_path):
+    p = tmp_path / "t.yaml"
+    p.write_text("targets:\n  - id: x\n    rover_m: [0, 1]\n")
+    r = _run("aim", "--targets", p)
+    assert r.exit_code == 2 and str(p) in r.stderr and "targets.0.rover_m" in r.stderr
+
+
+def test_error_map_writes_pngs_and_json(tmp_path):
+    r = _run("error-map", "--samples", 64, "--step-m", 1.0, "--out", tmp_path)
+    assert r.exit_code == 0, r.output
+    summary = json.loads((tmp_path / "error_map.json").read_text())
+    assert 0.7 < summary["three_sigma_deg"]["joint"]["max"] < 1.0
+    for name in ("joint", "target", "combined"):
+        assert (tmp_path / f"{name}_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_rover_export(tmp_path):
+    r = _run("rover", "zhurong-nominal", "--urdf", tmp_path / "r.urdf", "--spice", tmp_path / "r.tf")
+    assert r.exit_code == 0, r.output
+    assert "<robot" in (tmp_path / "r.urdf").read_text() and "KPL/FK" in (tmp_path / "r.tf").read_text()
