@@ -20,6 +20,7 @@ demo: setup
 	$(BIN)/mastaim demo
 
 test: setup
+	$(BIN)/mastaim sample
 	$(BIN)/python -m pytest -q -n 2 $(PYTEST_ARGS)
 
 test-fast: setup

@@ -77,13 +77,16 @@ def _print_refusals(sheet: dict) -> None:
                   highlight=False, soft_wrap=True)
 
 
-def run_aim(rover: str, targets_file: Optional[Path], target_rover, target_site, pose_ned, hpr, target_id: str,
+def run_aim(rover: Optional[str], targets_file: Optional[Path], target_rover, target_site, pose_ned, hpr, target_id: str,
             range_m, block: Optional[str], window: Optional[int], current, settings_file: Optional[Path],
-            joint_sigma_deg: Optional[float], target_sigma_m: Optional[float]):
-    """Shared body of ``aim`` and the interim ``demo``: returns (sheet, exit code)."""
+            joint_sigma_deg: Optional[float], target_sigma_m: Optional[float], station_dir: Optional[Path] = None):
+    """Shared body of ``aim`` and the interim ``demo``: returns (sheet or None, refusals)."""
+    import hashlib
+
     from pipeline.command_sheet import build_sheet
     from pipeline.rover_model import RoverModel
     from pipeline.settings import Settings
+    from pipeline.station import Station
     from pipeline.targets import RoverPose, Target, load_targets
     from stages.aim.plan import plan_targets
 
@@ -92,10 +95,22 @@ def run_aim(rover: str, targets_file: Optional[Path], target_rover, target_site,
         settings.errors.joint_sigma_deg = joint_sigma_deg
     if target_sigma_m is not None:
         settings.errors.target_sigma_m = target_sigma_m
-    model = RoverModel.load(rover)
+    station = Station.open(station_dir) if station_dir is not None else None
+    model = RoverModel.load(rover or (station.info.rover_config if station else "zhurong-nominal"))
     inputs = [{"role": "rover", "path": str(model.path), "sha256": model.sha256}]
     pose = None
     targets: list[Target] = []
+    if station is not None:
+        pose = station.info.rover_pose
+        f = station.root / "station.yaml"
+        inputs.append({"role": "station", "path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest()})
+        if current is None:
+            last = station.navcam.pairs[-1]
+            current = (last.yaw_deg, last.pitch_deg)
+        if targets_file is None and target_rover is None and target_site is None:
+            targets_file = station.root / "targets.yaml"
+            if not targets_file.exists():
+                raise BadInput("the station has no targets.yaml; give --targets or a target", file=str(targets_file))
     given = sum(x is not None for x in (targets_file, target_rover, target_site))
     if given != 1:
         raise BadInput("give exactly one of --targets FILE, --target-rover X Y Z, --target-site N E D", field="target")
@@ -103,7 +118,7 @@ def run_aim(rover: str, targets_file: Optional[Path], target_rover, target_site,
         tf, digest = load_targets(targets_file)
         inputs.append({"role": "targets", "path": str(targets_file), "sha256": digest})
         targets = list(tf.targets)
-        pose = tf.rover_pose
+        pose = tf.rover_pose or pose
     else:
         kw = {"rover_m": target_rover} if target_rover is not None else {"site_ned_m": target_site}
         lo, hi = range_m if range_m is not None else (model.mscam.min_range_m, 1e6)
@@ -130,7 +145,7 @@ def run_aim(rover: str, targets_file: Optional[Path], target_rover, target_site,
                   "pitch_deg": pose.pitch_deg, "roll_deg": pose.roll_deg}
     if not commands:
         return None, refused
-    sheet = build_sheet(station=None, rover=model, inputs=inputs, settings=settings, rover_pose=pose_d,
+    sheet = build_sheet(station=station.id if station else None, rover=model, inputs=inputs, settings=settings, rover_pose=pose_d,
                         current_mast_deg=current, commands=commands, refused=refused)
     return sheet, refused
 
@@ -138,7 +153,9 @@ def run_aim(rover: str, targets_file: Optional[Path], target_rover, target_site,
 @app.command()
 @cli_errors
 def aim(
-    rover: str = typer.Option("zhurong-nominal", help="rover config name under configs/rovers/ or a YAML path"),
+    rover: Optional[str] = typer.Option(None, help="rover config name under configs/rovers/ or a YAML path "
+                                        "(default: the station's, else zhurong-nominal)"),
+    station: Optional[Path] = typer.Option(None, help="station archive: rover pose, config, targets and mast state"),
     targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML file (SPEC §8)"),
     target_rover: Optional[tuple[float, float, float]] = typer.Option(None, help="target X Y Z in the rover frame (m)"),
     target_site: Optional[tuple[float, float, float]] = typer.Option(None, help="target N E D in the site frame (m)"),
@@ -159,7 +176,7 @@ def aim(
     from pipeline.command_sheet import to_json, validate_sheet, write_sheet
 
     sheet, refused = run_aim(rover, targets, target_rover, target_site, pose_ned, hpr, target_id, range_m, block,
-                             window, current, settings, joint_sigma_deg, target_sigma_m)
+                             window, current, settings, joint_sigma_deg, target_sigma_m, station)
     if sheet is None:
         if len(refused) == 1:
             r = refused[0]
@@ -276,22 +293,82 @@ def rover_cmd(
 
 @app.command()
 @cli_errors
+def sample(force: bool = typer.Option(False, help="rebuild even if the cache is fresh")):
+    """Build (or check) the embedded sample stations A and B from sample_data/scenario.yaml."""
+    from stages.simulator.sample import BUILD, ensure_sample, sample_status
+
+    ok, why = sample_status()
+    if ok and not force:
+        out.print(f"sample stations are fresh: {BUILD}/A, {BUILD}/B")
+        return
+    ensure_sample(force=force, log=lambda m: err.print(m, highlight=False))
+    out.print(f"sample stations: {BUILD}/A, {BUILD}/B")
+
+
+@app.command()
+@cli_errors
+def simulate(
+    sheet_file: Path = typer.Argument(..., help="command sheet JSON"),
+    station: Path = typer.Option(..., help="synthetic station archive (with truth/)"),
+    out_dir: Path = typer.Option(Path("out/simulate"), "--out", help="folder for the rendered MSCam frames"),
+    render: bool = typer.Option(True, help="render the MSCam frames (else only project the true targets)"),
+    json_out: bool = typer.Option(False, "--json", help="print the results as JSON"),
+):
+    """Render what the MSCam sees for each command on the station's truth; report miss and block."""
+    from rich.progress import Progress
+
+    from pipeline.command_sheet import load_sheet
+    from stages.simulator.closed_loop import simulate_sheet
+
+    sheet = load_sheet(sheet_file)
+    with Progress(console=err, transient=True) as prog:
+        task = prog.add_task("rendering MSCam frames" if render else "projecting", total=len(sheet["commands"]))
+        res = simulate_sheet(sheet, station, out_dir if render else None, render=render,
+                             progress=lambda k, n: prog.update(task, completed=k))
+    if json_out:
+        sys.stdout.write(json.dumps([r.as_dict() for r in res], indent=2) + "\n")
+    else:
+        t = Table(title=f"closed loop on the truth of {station}")
+        for c in ("target", "true px", "miss px", "in block", "visible", "truth", "frame"):
+            t.add_column(c)
+        for r in res:
+            t.add_row(r.target_id, "{:.1f}, {:.1f}".format(*r.true_px), f"{r.miss_px:.2f}",
+                      "yes" if r.inside_block else "[red]NO[/]", "yes" if r.visible else "[red]NO[/]", r.truth_source,
+                      Path(r.png).name if r.png else "-")
+        out.print(t)
+    if not all(r.inside_block and r.visible for r in res):
+        raise typer.Exit(3)
+
+
+@app.command()
+@cli_errors
 def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="output folder")):
-    """Aim the example targets (configs/examples/targets.yaml) and print their commands."""
+    """Sample station A: build the sample if needed, aim its targets, check the commands on its truth."""
     from pipeline.command_sheet import write_sheet
+    from stages.simulator.closed_loop import simulate_sheet
+    from stages.simulator.sample import ensure_sample
 
     t0 = time.perf_counter()
-    targets = REPO / "configs" / "examples" / "targets.yaml"
-    sheet, refused = run_aim("zhurong-nominal", targets, None, None, None, None, "target", None, None, None, None,
-                             None, None, None)
+    build = ensure_sample(log=lambda m: err.print(m, highlight=False))
+    station = build / "A"
+    sheet, refused = run_aim(None, None, None, None, None, None, "target", None, None, None, None, None, None, None,
+                             station)
     if sheet is None:
-        raise MastaimError("demo: every example target was refused")
-    path, txt = write_sheet(sheet, out_dir / "sheet.json")
+        raise MastaimError("demo: every target of station A was refused")
+    path, txt = write_sheet(sheet, out_dir / "sheet_A.json")
     out.print(_commands_table(sheet))
     for r in sheet["refused"]:
         out.print(f"[yellow]refused[/] {escape(r['target_id'])}: {escape('[' + r['check'] + ']')} {escape(r['reason'])}",
                   highlight=False, soft_wrap=True)
-    out.print(f"sheet: {path}  rendering: {txt}  ({time.perf_counter() - t0:.2f} s)")
+    res = simulate_sheet(sheet, station, out_dir, render=True)
+    t = Table(title="closed loop on the truth of station A (true rover, true terrain)")
+    for c in ("target", "miss px", "in block", "visible", "MSCam frame"):
+        t.add_column(c)
+    for r in res:
+        t.add_row(r.target_id, f"{r.miss_px:.2f}", "yes" if r.inside_block else "[red]NO[/]",
+                  "yes" if r.visible else "[red]NO (occluded)[/]", r.png or "-")
+    out.print(t)
+    out.print(f"sheet: {path}  rendering: {txt}  ({time.perf_counter() - t0:.1f} s)")
 
 
 def main():  # pragma: no cover - console entry point

@@ -56,3 +56,11 @@ def write_rover(tmp_path):
 
 def nominal_dict() -> dict:
     return yaml.safe_load(NOMINAL.read_text())
+
+
+@pytest.fixture(scope="session")
+def sample_build() -> Path:
+    """The embedded sample stations (built once, cached under sample_data/build)."""
+    from stages.simulator.sample import ensure_sample
+
+    return ensure_sample(log=lambda m: None)

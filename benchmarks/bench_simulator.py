@@ -1,0 +1,68 @@
+"""Simulator: render time per 2048x2048 image, sample generation time, A-B SIFT matches.
+
+Builds the sample stations from ``sample_data/scenario.yaml`` into a temporary
+folder (a cold build, timed), then extracts SIFT (pipeline.features, the
+pycolmap adapter) on every left navcam image of A and B, matches every A-B
+pair (ratio 0.8, mutual) and verifies with a RANSAC fundamental matrix
+(1.5 px).  Prints verified matches per overlapping pair and in total.
+
+    .venv/bin/python benchmarks/bench_simulator.py
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pipeline.features import extract, match, verify_fundamental  # noqa: E402
+from pipeline.station import Station  # noqa: E402
+from stages.simulator.scenario import Builder, Scenario  # noqa: E402
+from stages.simulator.sample import SCENARIO  # noqa: E402
+
+MIN_OVERLAP_INLIERS = 30  # a pair with fewer verified matches is taken as not overlapping
+
+
+def main() -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        stats = Builder(Scenario.load(SCENARIO), log=lambda m: None).build(Path(tmp))
+        total = time.perf_counter() - t0
+        render = np.array(stats["render_s"])
+        print(f"sample generation (2 stations, {render.size} navcam images 2048x2048): {total:.1f} s (target < 180 s)")
+        print(f"render per 2048x2048 image: median {np.median(render):.2f} s, max {render.max():.2f} s")
+        feats = {}
+        t1 = time.perf_counter()
+        for sid in ("A", "B"):
+            st = Station.open(Path(tmp) / sid)
+            for p in st.navcam.pairs:
+                feats[(sid, p.id)] = extract(st.read_image(p.id, "left"))
+        t_ex = (time.perf_counter() - t1) / len(feats)
+        rows = []
+        for (sa, pa), fa in feats.items():
+            if sa != "A":
+                continue
+            for (sb, pb), fb in feats.items():
+                if sb != "B":
+                    continue
+                m = match(fa, fb)
+                _, inl = verify_fundamental(fa.xy[m[:, 0]], fb.xy[m[:, 1]]) if len(m) >= 8 else (None, np.zeros(0, bool))
+                rows.append((pa, pb, len(m), int(inl.sum())))
+        over = [r for r in rows if r[3] >= MIN_OVERLAP_INLIERS]
+        print(f"SIFT: {np.mean([len(f) for f in feats.values()]):.0f} features per image, {t_ex:.2f} s per image")
+        for pa, pb, nm, ni in sorted(over, key=lambda r: -r[3]):
+            print(f"  A/{pa} x B/{pb}: {nm} putative, {ni} verified")
+        tot = sum(r[3] for r in over)
+        best = max(r[3] for r in rows)
+        print(f"verified A-B SIFT matches over overlapping pairs: {tot} (best pair {best}; target >= 500)")
+        return {"generation_s": total, "render_s_median": float(np.median(render)), "verified_total": tot,
+                "verified_best_pair": best}
+
+
+if __name__ == "__main__":
+    main()

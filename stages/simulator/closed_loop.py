@@ -1,0 +1,105 @@
+"""Closed-loop check of a command sheet: what the MSCam truly sees when the commands run.
+
+For each command: the true rover (truth/rover_true.yaml) at the true pose,
+mast at the commanded angles, renders the MSCam frame of the true terrain;
+the true target is projected to find where it really lands, its miss from
+the aim pixel (px), whether it is inside the downlinked block, and whether
+the terrain hides it.  Annotated PNGs show the windows, the block, the aim
+point and the true target.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.atomic import atomic_write_bytes
+from pipeline.frames import invert_T, transform_points
+from pipeline.roi import RoiBlock
+
+from .render import render_image
+from .scene import Scene
+from .truth import StationTruth
+
+
+@dataclass
+class LoopResult:
+    target_id: str
+    truth_source: str
+    true_px: tuple[float, float]
+    aim_px: tuple[float, float]
+    miss_px: float
+    inside_block: bool
+    visible: bool
+    png: str | None
+
+    def as_dict(self) -> dict:
+        return self.__dict__.copy()
+
+
+def _annotate(img: np.ndarray, bit_depth: int, block: RoiBlock, aim, true_px, label: str) -> np.ndarray:
+    g = (img.astype(np.float32) / (2**bit_depth - 1) * 255.0).clip(0, 255).astype(np.uint8)
+    rgb = cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
+    w = block.grid.window_px
+    for k in range(1, block.grid.n_cols):
+        cv2.line(rgb, (k * w, 0), (k * w, rgb.shape[0]), (90, 90, 90), 1)
+    for k in range(1, block.grid.n_rows):
+        cv2.line(rgb, (0, k * w), (rgb.shape[1], k * w), (90, 90, 90), 1)
+    u0, u1, v0, v1 = block.edges_px
+    cv2.rectangle(rgb, (int(u0 + 0.5), int(v0 + 0.5)), (int(u1 - 0.5), int(v1 - 0.5)), (0, 220, 0), 3)
+    a = (int(round(aim[0])), int(round(aim[1])))
+    cv2.drawMarker(rgb, a, (255, 255, 0), cv2.MARKER_CROSS, 40, 2)
+    if np.all(np.isfinite(true_px)):
+        cv2.circle(rgb, (int(round(true_px[0])), int(round(true_px[1]))), 24, (0, 0, 255), 3)
+    cv2.putText(rgb, label, (20, 50), cv2.FONT_HERSHEY_SIMPLEX, 1.4, (0, 255, 255), 3)
+    return rgb
+
+
+def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | None = None, render: bool = True,
+                   progress=None) -> list[LoopResult]:
+    """Run every command of ``sheet`` on the truth of ``station_dir``; PNGs into ``out_dir``."""
+    truth = StationTruth.of(station_dir)
+    model = truth.rover
+    cam = model.mscam
+    scene = Scene(truth.terrain)  # also for the line-of-sight check
+    T_site_rover = truth.T_site_rover
+    results = []
+    for k, c in enumerate(sheet["commands"]):
+        tid = c["target_id"]
+        if tid in truth.targets:
+            p_site = np.array(truth.targets[tid]["site_ned_m"], float)
+            src = "truth"
+        elif c["target"]["site_ned_m"] is not None:
+            p_site = np.array(c["target"]["site_ned_m"], float)
+            src = "as commanded (site)"
+        else:
+            p_site = transform_points(T_site_rover, np.array(c["target"]["rover_m"], float))
+            src = "as commanded (rover)"
+        yaw, pitch = c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]
+        T_site_cam = T_site_rover @ model.T_rover(cam.frame, yaw, pitch)
+        pc = transform_points(invert_T(T_site_cam), p_site)
+        uv = cam.project(pc[None])[0] if pc[2] > 0 else np.array([np.nan, np.nan])
+        b = c["mscam"]["block"]
+        block = cam.grid.block(b["rows"], b["cols"], b["top_left_window"])
+        aim = tuple(c["mscam"]["aim_px"])
+        miss = float(np.hypot(uv[0] - aim[0], uv[1] - aim[1]))
+        inside = bool(np.all(np.isfinite(uv)) and block.contains(*uv))
+        o = T_site_cam[:3, 3]
+        dvec = p_site - o
+        dist = float(np.linalg.norm(dvec))
+        t_hit, _, _ = scene.cast(o[None], (dvec / dist)[None].astype(np.float32))
+        visible = bool(t_hit[0] >= dist - 0.03)
+        png = None
+        if render and out_dir is not None:
+            img = render_image(scene, cam, T_site_cam, truth.lighting, seed=1000 + k)
+            label = f"{tid}: miss {miss:.1f} px, {'inside' if inside else 'OUTSIDE'} block" + ("" if visible else ", HIDDEN")
+            ok, buf = cv2.imencode(".png", _annotate(img, cam.bit_depth, block, aim, uv, label))
+            png = str(Path(out_dir) / f"{tid}_mscam.png")
+            atomic_write_bytes(png, buf.tobytes())
+        results.append(LoopResult(tid, src, (float(uv[0]), float(uv[1])), aim, miss, inside, visible, png))
+        if progress:
+            progress(k + 1, len(sheet["commands"]))
+    return results

@@ -1,0 +1,129 @@
+"""Simulator: determinism, rendering geometry against the camera model, stereo against truth depth."""
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.camera import PinholeCamera
+from pipeline.frames import invert_T, make_T, transform_points
+from pipeline.rover_model import RoverModel
+from stages.simulator.placement import place_rover
+from stages.simulator.render import Lighting, radiance, render_image
+from stages.simulator.scene import Scene
+from stages.simulator.terrain import PatchSpec, SyntheticTerrain, TerrainParams
+
+SMALL = TerrainParams(seed=3, north_range_m=(-2.0, 14.0), east_range_m=(-8.0, 8.0), n_craters=2)
+CAM = PinholeCamera("test", "test_optical", 320, 240, 300.0, 300.0, 159.5, 119.5, (-0.05, 0.01, 0.0005, -0.0005, 0.0))
+LIGHT = Lighting.from_az_el(120.0, 40.0)
+
+
+def _look(origin_ned, target_ned):
+    """T_site_cam for a camera at origin looking at target, image x to the right."""
+    z = np.asarray(target_ned, float) - origin_ned
+    z /= np.linalg.norm(z)
+    x = np.cross([0, 0, 1.0], z)  # right = down x forward
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return make_T(np.column_stack([x, y, z]), origin_ned)
+
+
+@pytest.fixture(scope="module")
+def small_scene():
+    return Scene(SyntheticTerrain(SMALL))
+
+
+def test_terrain_is_deterministic_and_site_origin_on_surface():
+    a, b = SyntheticTerrain(SMALL), SyntheticTerrain(SMALL)
+    assert np.array_equal(a.h, b.h) and np.array_equal(a.albedo_ground, b.albedo_ground)
+    assert len(a.rocks) == len(b.rocks) > 20
+    assert abs(a.height_at(np.array([0.0]), np.array([0.0]))[0]) < 1e-6
+    c = SyntheticTerrain(SMALL.model_copy(update={"seed": 4}))
+    assert not np.array_equal(a.h, c.h)
+
+
+def test_same_seed_byte_identical_images(small_scene):
+    T = _look(np.array([0.0, 0.0, -1.6]), [4.0, 0.5, 0.0])
+    png = [cv2.imencode(".png", render_image(small_scene, CAM, T, LIGHT, seed=5))[1].tobytes() for _ in range(2)]
+    assert png[0] == png[1]
+    other = cv2.imencode(".png", render_image(small_scene, CAM, T, LIGHT, seed=6))[1].tobytes()
+    assert other != png[0]
+
+
+def test_pixel_rays_project_back_to_their_pixels(small_scene):
+    T = _look(np.array([0.0, 0.0, -1.6]), [4.0, 0.5, 0.0])
+    _, t = radiance(small_scene, CAM, T, LIGHT)
+    from stages.simulator.render import _pixel_rays
+
+    rays = _pixel_rays(CAM)
+    hit = np.isfinite(t.ravel())
+    P_cam = rays[hit] * t.ravel()[hit, None]
+    uv = CAM.project(P_cam.astype(float))
+    u, v = np.meshgrid(np.arange(CAM.width_px), np.arange(CAM.height_px))
+    ref = np.column_stack([u.ravel(), v.ravel()])[hit]
+    assert np.abs(uv - ref).max() < 1e-3
+
+
+def test_rendered_point_lands_where_the_camera_model_projects_it():
+    # a small bright disc on flat, untextured ground, seen obliquely through a distorting lens
+    centre = (2.1, 0.7)
+    params = TerrainParams(seed=1, north_range_m=(-1.0, 5.0), east_range_m=(-3.0, 3.0), slope_deg=0.0, relief_m=0.0,
+                           n_craters=0, rock_density_per_m2=0.0, detail_contrast=0.0,
+                           patches=[PatchSpec(north_m=centre[0], east_m=centre[1], radius_m=0.02, albedo_factor=6.0)])
+    tr = SyntheticTerrain(params)
+    tr.albedo_ground[:] = tr.albedo_ground.mean() * np.where(tr.albedo_ground > tr.albedo_ground.mean() * 2, 6.0, 1.0)
+    scene = Scene(tr)
+    cam = PinholeCamera("m", "m_optical", 800, 600, 800.0, 800.0, 399.5, 299.5, (-0.045, 0.018, 1e-4, -2e-4, 0.0))
+    P = np.array([centre[0], centre[1], 0.0])
+    for origin in ([0.0, 0.0, -1.5], [0.3, 1.2, -1.2]):
+        T = _look(np.array(origin), P + [0.15, -0.1, 0.0])  # target off the image centre
+        L, _ = radiance(scene, cam, T, Lighting.from_az_el(0.0, 89.0, ambient=0.0))
+        uv = cam.project(transform_points(invert_T(T), P)[None])[0]
+        u0, v0 = np.rint(uv).astype(int)
+        win = L[v0 - 25:v0 + 26, u0 - 25:u0 + 26].astype(float)
+        w = np.clip(win - np.median(win), 0, None)
+        w[w < 0.3 * w.max()] = 0
+        vv, uu = np.mgrid[v0 - 25:v0 + 26, u0 - 25:u0 + 26]
+        c = np.array([(w * uu).sum() / w.sum(), (w * vv).sum() / w.sum()])
+        assert np.hypot(*(c - uv)) < 0.5
+
+
+def test_stereo_disparity_agrees_with_truth_depth(small_scene):
+    model = RoverModel.load("zhurong-nominal")
+    half = {}
+    for side in ("left", "right"):
+        c = model.camera(f"navcam_{side}")
+        half[side] = PinholeCamera(side, c.frame, 1024, 1024, c.fx_px / 2, c.fy_px / 2, (c.cx_px + 0.5) / 2 - 0.5,
+                                   (c.cy_px + 0.5) / 2 - 0.5, c.distortion)
+    T_site_rover, _, _ = place_rover(small_scene.terrain, 0.0, 0.0, 0.0)
+    imgs, T = {}, {}
+    for side in ("left", "right"):
+        T[side] = T_site_rover @ model.T_rover(half[side].frame, 0.0, -28.0)
+        imgs[side] = render_image(small_scene, half[side], T[side], LIGHT, seed=1).astype(np.float32)
+    _, t = radiance(small_scene, half["left"], T["left"], LIGHT)
+    from stages.simulator.render import _pixel_rays
+
+    rng = np.random.default_rng(0)
+    errs = []
+    rays = _pixel_rays(half["left"]).reshape(1024, 1024, 3)
+    while len(errs) < 150:
+        u, v = rng.integers(60, 964, 2)
+        if not np.isfinite(t[v, u]) or t[v, u] > 8.0:
+            continue
+        P_site = transform_points(T["left"], rays[v, u] * t[v, u])
+        pr = transform_points(invert_T(T["right"]), P_site)
+        ur, vr = half["right"].project(pr[None])[0]
+        tpl = imgs["left"][v - 7:v + 8, u - 7:u + 8]
+        u0, v0 = int(round(ur)), int(round(vr))
+        if not (20 < u0 < 1004 and 20 < v0 < 1004):
+            continue
+        srch = imgs["right"][v0 - 12:v0 + 13, u0 - 12:u0 + 13]
+        r = cv2.matchTemplate(srch, tpl, cv2.TM_CCOEFF_NORMED)
+        iy, ix = np.unravel_index(np.argmax(r), r.shape)
+        if r[iy, ix] < 0.8 or not (0 < ix < r.shape[1] - 1 and 0 < iy < r.shape[0] - 1):
+            continue
+        dx = 0.5 * (r[iy, ix - 1] - r[iy, ix + 1]) / (r[iy, ix - 1] - 2 * r[iy, ix] + r[iy, ix + 1])
+        dy = 0.5 * (r[iy - 1, ix] - r[iy + 1, ix]) / (r[iy - 1, ix] - 2 * r[iy, ix] + r[iy + 1, ix])
+        found = np.array([u0 - 12 + 7 + ix + dx, v0 - 12 + 7 + iy + dy])
+        errs.append(np.hypot(*(found - [ur, vr])))
+    errs = np.array(errs)
+    assert np.median(errs) < 0.25 and np.percentile(errs, 90) < 0.5
