@@ -291,6 +291,63 @@ def rover_cmd(
         out.print(f"SPICE FK: {spice}")
 
 
+def _progress_factory(prog):
+    def factory(stage: str):
+        task = prog.add_task(stage, total=1.0)
+
+        def update(frac: float, msg: str = ""):
+            prog.update(task, completed=frac, description=f"{stage} {msg}".strip())
+
+        return update
+
+    return factory
+
+
+@app.command()
+@cli_errors
+def terrain(
+    station: Path = typer.Argument(..., help="station archive"),
+    ws: Path = typer.Option(..., "--out", help="workspace folder"),
+    settings: Optional[Path] = typer.Option(None, help="settings YAML overriding the defaults"),
+    rerun_from: Optional[str] = typer.Option(None, help="recompute this stage and every later one"),
+):
+    """DEM and DOM from the station's navcam stereo (stages: stereo, cloud, dem)."""
+    from rich.progress import Progress
+
+    from pipeline.wiring import open_terrain_run
+
+    t0 = time.perf_counter()
+    with Progress(console=err, transient=True) as prog:
+        runner = open_terrain_run(station, ws, settings, progress_factory=_progress_factory(prog), record=False)
+        runner.ctx.check_inputs()
+        runner.ws.write_json("request.json", {"station": str(Path(station).resolve()),
+                                              "settings": runner.ctx.settings.model_dump(mode="json")})
+        log = runner.run(rerun_from=rerun_from)
+    t = Table(title=f"terrain of station {runner.ctx.station.id} -> {ws}")
+    for c in ("stage", "status", "seconds"):
+        t.add_column(c)
+    for s in log["stages"]:
+        t.add_row(s["stage"], s["status"], f"{s['seconds']:.1f}")
+    out.print(t)
+    out.print(f"DEM: {ws}/stages/dem/dem.tif  DOM: {ws}/stages/dem/dom.tif  ({time.perf_counter() - t0:.1f} s)")
+
+
+@app.command()
+@cli_errors
+def status(ws: Path = typer.Argument(..., help="workspace folder")):
+    """Fresh, stale or missing for every stage of a workspace, and why."""
+    from pipeline.wiring import open_terrain_run
+
+    runner = open_terrain_run(None, ws, record=False)
+    t = Table(title=f"workspace {ws} (station {runner.ctx.station.id})")
+    for c in ("stage", "status", "why"):
+        t.add_column(c)
+    colour = {"fresh": "green", "stale": "yellow", "missing": "red"}
+    for s in runner.states():
+        t.add_row(s.name, f"[{colour[s.status]}]{s.status}[/]", escape(s.reason))
+    out.print(t)
+
+
 @app.command()
 @cli_errors
 def sample(force: bool = typer.Option(False, help="rebuild even if the cache is fresh")):

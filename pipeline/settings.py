@@ -51,8 +51,54 @@ class ErrorMapSettings(_S):
     seed: int = 0
 
 
+class StereoSettings(_S):
+    """Rectification and OpenCV SGBM (disparities in px of the matched images)."""
+
+    downscale: int = Field(1, ge=1, le=4)  # match at full resolution / 2 / 4
+    min_disparity_px: int = 8  # ~80 m at full resolution: the sky and the far field are left out
+    num_disparities_px: int = Field(320, ge=16, multiple_of=16)  # up to ~2 m at full resolution
+    block_size_px: int = Field(5, ge=1)
+    p1_per_px2: int = 8  # P1 = p1 * block^2
+    p2_per_px2: int = 48  # P2 = p2 * block^2
+    uniqueness_ratio: int = 8
+    speckle_window_px: int = 120
+    speckle_range_px: int = 2
+    lr_max_diff_px: int = 1  # left-right consistency: |d_LR - d_RL| <= this, else invalid
+    mode: str = Field("sgbm", pattern="^(sgbm|3way|hh)$")  # OpenCV SGBM path mode: 5 paths, 3-way, full 8
+
+
+class CloudSettings(_S):
+    """Merging and cleaning of the stereo points (open3d)."""
+
+    sigma_disparity_px: float = Field(0.25, gt=0)  # matching error for the expected sigma_z
+    max_range_m: float = Field(20.0, gt=0)  # stereo points farther from the camera are dropped
+    thin_near_m: tuple[float, float] = (3.0, 6.0)  # keep 1/16 of pixels nearer than [0], 1/4 nearer than [1]
+    voxel_m: float = Field(0.02, gt=0)  # voxel averaging before the outlier removal
+    sor_neighbors: int = Field(8, ge=2)
+    sor_std_ratio: float = Field(2.5, gt=0)
+    sor_range_bands_m: tuple[float, ...] = (4.0, 7.0, 10.0, 14.0)  # SOR per range band (density falls with range)
+
+
+class GridSettings(_S):
+    """The DEM/DOM grid: nodes on multiples of cell_m in the site frame."""
+
+    cell_m: float = Field(0.02, gt=0)
+    half_extent_m: float = Field(16.0, gt=0)  # square around the rover, unless north/east ranges are given
+    north_range_m: tuple[float, float] | None = None
+    east_range_m: tuple[float, float] | None = None
+    max_range_m: float = Field(15.0, gt=0)  # cells farther from the rover stay nodata
+    fill_holes_cells: int = Field(3, ge=0)  # holes up to this radius are filled (and flagged)
+
+
+class TerrainSettings(_S):
+    stereo: StereoSettings = StereoSettings()
+    cloud: CloudSettings = CloudSettings()
+    grid: GridSettings = GridSettings()
+
+
 class Settings(_S):
     solver: SolverSettings = SolverSettings()
+    terrain: TerrainSettings = TerrainSettings()
     errors: ErrorModel = ErrorModel()
     error_map: ErrorMapSettings = ErrorMapSettings()
 

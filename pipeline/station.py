@@ -70,6 +70,23 @@ for _m in (StationInfo, NavcamPair, NavcamIndex, RoverPose):
     _FIELDS |= set(_m.model_fields)
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_header(path: Path) -> tuple[int, int, int, int] | None:
+    """(width, height, bit_depth, colour_type) from a PNG's IHDR chunk, or None if it is not a PNG."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(33)
+    except OSError:
+        return None
+    if len(head) < 33 or head[:8] != PNG_SIGNATURE or head[12:16] != b"IHDR":
+        return None
+    w = int.from_bytes(head[16:20], "big")
+    h = int.from_bytes(head[20:24], "big")
+    return w, h, head[24], head[25]
+
+
 def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -127,8 +144,24 @@ class Station:
         raise BadInput(f"no pair {pair_id!r} (has {[p.id for p in self.navcam.pairs]})", file=str(self.root / "navcam.yaml"),
                        field="pairs")
 
-    def read_image(self, pair_id: str, side: str, expect_shape: tuple[int, int] | None = None) -> np.ndarray:
-        """Grey image as float32 in [0, 1]; checks readability, channels and size."""
+    def check_image(self, pair_id: str, side: str, expect_shape: tuple[int, int]) -> None:
+        """Check a navcam PNG from its header: a grey 8/16-bit PNG of the camera's size (H, W)."""
+        f = self.image_path(pair_id, side)
+        field = f"pairs[{pair_id}].{side}"
+        hdr = png_header(f)
+        if hdr is None:
+            raise BadInput("not a readable PNG image", file=str(f), field=field)
+        w, h, depth, ctype = hdr
+        if ctype != 0 or depth not in (8, 16):
+            raise BadInput(f"expected an 8- or 16-bit grey PNG, got colour type {ctype}, bit depth {depth}",
+                           file=str(f), field=field)
+        if (h, w) != tuple(expect_shape):
+            raise BadInput(f"image is {w}x{h} px, the camera is {expect_shape[1]}x{expect_shape[0]} px", file=str(f),
+                           field=field)
+
+    def read_image(self, pair_id: str, side: str, expect_shape: tuple[int, int] | None = None,
+                   raw: bool = False) -> np.ndarray:
+        """Grey image as float32 in [0, 1] (``raw``: as stored, uint8/uint16); checks readability, channels, size."""
         f = self.image_path(pair_id, side)
         img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
         if img is None:
@@ -141,6 +174,8 @@ class Station:
         if expect_shape is not None and img.shape != tuple(expect_shape):
             raise BadInput(f"image is {img.shape[1]}x{img.shape[0]} px, the camera is {expect_shape[1]}x{expect_shape[0]} px",
                            file=str(f), field=f"pairs[{pair_id}].{side}")
+        if raw:
+            return img
         scale = 255.0 if img.dtype == np.uint8 else 65535.0
         return img.astype(np.float32) / scale
 

@@ -199,9 +199,10 @@ class Builder:
             pos_t, hpr_t = st["position"], st["hpr"]
             att_err = rng.normal(0, sc.imu_attitude_error_deg, 2)
             if prev_T is None:
+                # the first station defines the site frame: its navigation solution is exact by definition
                 pos_k = pos_t.copy()
-                hpr_k = np.array([hpr_t[0], hpr_t[1] + att_err[0], hpr_t[2] + att_err[1]])
-                sig = {"position_sigma_m": 0.0, "heading_sigma_deg": 0.0, "attitude_sigma_deg": 0.1}
+                hpr_k = np.array(hpr_t, dtype=float)
+                sig = {"position_sigma_m": 0.0, "heading_sigma_deg": 0.0, "attitude_sigma_deg": 0.0}
             else:
                 trav = float(np.linalg.norm(pos_t[:2] - prev_T[:2, 3][:2]))
                 ang = rng.uniform(0, 2 * np.pi)

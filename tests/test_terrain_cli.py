@@ -1,0 +1,144 @@
+"""`mastaim terrain` on a small copy of sample station A: resume, kill safety, bad input (exit 2)."""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.geotiff import read_geotiff
+
+pytestmark = pytest.mark.slow
+runner = CliRunner()
+FAST = {"terrain": {"stereo": {"downscale": 2}, "grid": {"half_extent_m": 8.0, "max_range_m": 8.0}}}
+
+
+@pytest.fixture(scope="module")
+def small_station(sample_build, tmp_path_factory):
+    """Station A with two pairs only."""
+    root = tmp_path_factory.mktemp("st") / "A2"
+    src = sample_build / "A"
+    (root / "navcam").mkdir(parents=True)
+    shutil.copy(src / "station.yaml", root)
+    nav = yaml.safe_load((src / "navcam.yaml").read_text())
+    nav["pairs"] = [p for p in nav["pairs"] if p["id"] in ("002", "003")]
+    (root / "navcam.yaml").write_text(yaml.safe_dump(nav))
+    for p in nav["pairs"]:
+        for side in ("left", "right"):
+            shutil.copy(src / "navcam" / f"{p['id']}_{side}.png", root / "navcam")
+    return root
+
+
+@pytest.fixture
+def settings_file(tmp_path):
+    def make(extra=None):
+        s = yaml.safe_load(yaml.safe_dump(FAST))
+        for k, v in (extra or {}).items():
+            s["terrain"].setdefault(k, {}).update(v)
+        p = tmp_path / f"settings_{len(list(tmp_path.glob('settings_*')))}.yaml"
+        p.write_text(yaml.safe_dump(s))
+        return p
+
+    return make
+
+
+def _terrain(station, ws, settings, *extra):
+    return runner.invoke(app, ["terrain", str(station), "--out", str(ws), "--settings", str(settings), *extra])
+
+
+def test_terrain_outputs_and_resume_after_a_grid_change(small_station, tmp_path, settings_file):
+    ws = tmp_path / "ws"
+    r = _terrain(small_station, ws, settings_file())
+    assert r.exit_code == 0, r.output
+    for f in ("dem.tif", "dom.tif", "count.tif", "filled.tif", "sigma_z.tif", "hillshade.png", "dom.png"):
+        assert (ws / "stages" / "dem" / f).exists()
+    assert (ws / "stages" / "cloud" / "cloud.ply").read_bytes()[:3] == b"ply"
+    dem, grid, tags = read_geotiff(ws / "stages" / "dem" / "dem.tif")
+    assert grid.cell_m == pytest.approx(0.02) and np.isfinite(dem).mean() > 0.08 and tags["frame"] == "site"
+    stereo_manifest = (ws / "stages" / "stereo" / "manifest.json").read_bytes()
+    # change the DOM/DEM cell size: only the dem stage reruns
+    r = _terrain(small_station, ws, settings_file({"grid": {"cell_m": 0.04}}))
+    assert r.exit_code == 0, r.output
+    log = yaml.safe_load((ws / "run_log.json").read_text())
+    assert [(s["stage"], s["status"]) for s in log["stages"]] == [("stereo", "fresh"), ("cloud", "fresh"), ("dem", "ran")]
+    assert (ws / "stages" / "stereo" / "manifest.json").read_bytes() == stereo_manifest
+    assert read_geotiff(ws / "stages" / "dem" / "dem.tif")[1].cell_m == pytest.approx(0.04)
+    r = runner.invoke(app, ["status", str(ws)])
+    assert r.exit_code == 0 and r.output.count("fresh") == 3
+    r = _terrain(small_station, ws, settings_file({"grid": {"cell_m": 0.04}}), "--rerun-from", "cloud")
+    log = yaml.safe_load((ws / "run_log.json").read_text())
+    assert [s["status"] for s in log["stages"]] == ["fresh", "ran", "ran"]
+
+
+def test_kill_mid_stage_then_rerun_equals_clean_run(small_station, tmp_path, settings_file):
+    s = settings_file()
+    ws = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "pipeline.cli", "terrain", str(small_station), "--out", str(ws), "--settings", str(s)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    t0 = time.time()
+    while time.time() - t0 < 120 and not list((ws / "stages").glob(".stereo.tmp-*")):
+        time.sleep(0.01)
+    time.sleep(0.3)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (ws / "stages" / "stereo" / "manifest.json").exists()
+    r = runner.invoke(app, ["status", str(ws)])
+    assert "missing" in r.output
+    r = _terrain(small_station, ws, s)
+    assert r.exit_code == 0, r.output
+    clean = tmp_path / "clean"
+    assert _terrain(small_station, clean, s).exit_code == 0
+    a = read_geotiff(ws / "stages" / "dem" / "dem.tif")[0]
+    b = read_geotiff(clean / "stages" / "dem" / "dem.tif")[0]
+    assert np.array_equal(a, b, equal_nan=True)
+    assert not list((ws / "stages").glob(".*tmp*"))
+
+
+def _bad_copy(small_station, tmp_path, how):
+    bad = tmp_path / f"bad_{how}"
+    shutil.copytree(small_station, bad)
+    if how == "missing_image":
+        (bad / "navcam" / "003_right.png").unlink()
+    elif how == "wrong_size":
+        img = cv2.imread(str(bad / "navcam" / "002_left.png"), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(bad / "navcam" / "002_left.png"), img[:1024, :1024])
+    elif how == "unreadable":
+        (bad / "navcam" / "003_left.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    elif how == "pair_absent":
+        nav = yaml.safe_load((bad / "navcam.yaml").read_text())
+        nav["pairs"].append({"id": "007", "yaw_deg": 10.0, "pitch_deg": -28.0, "exposure_ms": 12.0})
+        (bad / "navcam.yaml").write_text(yaml.safe_dump(nav))
+    elif how == "nan_telemetry":
+        st = (bad / "station.yaml").read_text().replace("heading_deg:", "heading_deg: .nan #", 1)
+        (bad / "station.yaml").write_text(st)
+    return bad
+
+
+@pytest.mark.parametrize("how,file,field", [
+    ("missing_image", "003_right.png", "pairs[003].right"),
+    ("wrong_size", "002_left.png", "pairs[002].left"),
+    ("unreadable", "003_left.png", "pairs[003].left"),
+    ("pair_absent", "007_left.png", "pairs[007].left"),
+    ("nan_telemetry", "station.yaml", "rover_pose.heading_deg"),
+])
+def test_bad_input_exit_2_and_earlier_artifacts_intact(small_station, tmp_path, settings_file, how, file, field):
+    s = settings_file()
+    ws = tmp_path / "ws"
+    assert _terrain(small_station, ws, s).exit_code == 0
+    before = {p: p.read_bytes() for p in (ws / "stages").rglob("manifest.json")}
+    dem_before = (ws / "stages" / "dem" / "dem.tif").read_bytes()
+    bad = _bad_copy(small_station, tmp_path, how)
+    r = _terrain(bad, ws, s)
+    assert r.exit_code == 2, r.output
+    line = r.stderr.strip().splitlines()[-1]
+    assert file in line and field in line
+    assert {p: p.read_bytes() for p in (ws / "stages").rglob("manifest.json")} == before
+    assert (ws / "stages" / "dem" / "dem.tif").read_bytes() == dem_before
