@@ -348,6 +348,174 @@ def status(ws: Path = typer.Argument(..., help="workspace folder")):
     out.print(t)
 
 
+def _ws_station(ws: Path):
+    from pipeline.station import Station
+    from pipeline.workspace import Workspace
+
+    w = Workspace(ws)
+    req = w.read_json("request.json")
+    if req is None or w.manifest("dem") is None:
+        raise BadInput("not a terrain workspace (run mastaim terrain STATION --out WS first)", file=str(ws))
+    return w, Station.open(req["station"])
+
+
+@app.command()
+@cli_errors
+def pick(
+    ws: Path = typer.Argument(..., help="terrain workspace of the station"),
+    targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML (default: the station's targets.yaml)"),
+    site: Optional[tuple[float, float]] = typer.Option(None, help="site N E (m): height from the DEM"),
+    dom_px: Optional[tuple[float, float]] = typer.Option(None, help="DOM pixel ROW COL"),
+    navcam: Optional[tuple[str, float, float]] = typer.Option(None, help="navcam PAIR U V (left image)"),
+    target_id: str = typer.Option("target", "--id"),
+    range_m: tuple[float, float] = typer.Option((1.5, 15.0), help="allowed MSCam distance MIN MAX (m)"),
+    force: bool = typer.Option(False, help="accept hole-filled DEM cells"),
+):
+    """Pick targets on the rebuilt terrain into the workspace catalogue (3-D point and sigma)."""
+    from pipeline.catalogue import Catalogue
+    from pipeline.rover_model import RoverModel
+    from pipeline.targets import NavcamPick, Target, load_targets
+    from pipeline.terrain_products import TerrainProducts
+    from stages.pick.picking import pick as do_pick
+    from stages.pick.picking import to_catalogue
+
+    w, st = _ws_station(ws)
+    model = RoverModel.load(st.info.rover_config)
+    given = [x for x in (site, dom_px, navcam) if x is not None]
+    if len(given) > 1 or (given and targets):
+        raise BadInput("give one of --targets, --site, --dom-px, --navcam", field="pick")
+    if site is not None:
+        tl = [Target(id=target_id, site_ned_m=(site[0], site[1], 0.0), range_m=range_m)]
+    elif dom_px is not None:
+        tl = [Target(id=target_id, dom_px=dom_px, range_m=range_m)]
+    elif navcam is not None:
+        tl = [Target(id=target_id, navcam=NavcamPick(pair=navcam[0], u=navcam[1], v=navcam[2]), range_m=range_m)]
+    else:
+        tl = list(load_targets(targets or st.root / "targets.yaml")[0].targets)
+    terrain = TerrainProducts.load(ws)
+    cat = Catalogue.of_workspace(ws)
+    t = Table(title=f"picked at station {st.id} -> {cat.path}")
+    for c in ("target", "by", "N m", "E m", "D m", "σ m", "note"):
+        t.add_column(c)
+    refused = 0
+    for tg in tl:
+        try:
+            pt = do_pick(tg, st, w, model, terrain, force=force)
+        except MastaimError as exc:
+            refused += 1
+            err.print(f"[yellow]refused[/] {escape(tg.id)}: {escape(str(getattr(exc, 'reason', exc)))}", highlight=False)
+            continue
+        to_catalogue(cat, st.id, pt)
+        t.add_row(pt.id, pt.picked_by, *(f"{v:.3f}" for v in pt.site_ned_m), f"{pt.sigma_m:.3f}", pt.note or "")
+    out.print(t)
+    if refused:
+        raise typer.Exit(3)
+
+
+@app.command()
+@cli_errors
+def handoff(
+    from_ws: Path = typer.Option(..., "--from", help="terrain workspace of the earlier station (with its catalogue)"),
+    to_ws: Path = typer.Option(..., "--to", help="terrain workspace of the new station"),
+    target: list[str] = typer.Option(..., help="catalogue target id (repeatable)"),
+    out_file: Optional[Path] = typer.Option(None, "--out", help="write the sheet here"),
+    json_out: bool = typer.Option(False, "--json"),
+):
+    """Cross-station: displacement from shared features, then the targets re-aimed from the new station."""
+    from pipeline.command_sheet import build_sheet, to_json, write_sheet
+    from pipeline.rover_model import RoverModel
+    from pipeline.settings import Settings
+    from stages.displacement.run import displacement
+    from stages.flows.plan import handoff_command
+
+    wa, sa = _ws_station(from_ws)
+    wb, sb = _ws_station(to_ws)
+    model = RoverModel.load(sb.info.rover_config)
+    settings = Settings.model_validate(wb.read_json("request.json")["settings"])
+    with err.status("cross-station displacement (SIFT, matching under the odometry prior, bundle adjustment) ..."):
+        d, reused = displacement(wa, sa, wb, sb, model)
+    dd = d.as_dict()
+    err.print(f"displacement {sa.id} -> {sb.id}{' (reused)' if reused else ''}: {dd['inliers']} inliers of {dd['matches']}, "
+              f"correction {np.linalg.norm(dd['correction_m']):.3f} m and {dd['heading_correction_deg']:+.3f} deg to the "
+              f"odometry; sigma {np.linalg.norm(dd['sigma_position_m']):.3f} m, {dd['sigma_rotation_deg'][2]:.3f} deg",
+              highlight=False)
+    last = sb.navcam.pairs[-1]
+    commands, refused = [], []
+    from pipeline.errors import TargetRefused
+
+    for tid in target:
+        try:
+            commands.append(handoff_command(tid, wa, wb, sb, model, settings, d, (last.yaw_deg, last.pitch_deg)))
+        except TargetRefused as exc:
+            refused.append({"target_id": tid, "check": exc.check, "reason": exc.reason, "advice": None})
+    if not commands:
+        if len(refused) == 1:
+            raise_refused(refused[0])
+        _print_refusals({"refused": refused})
+        raise typer.Exit(3)
+    import hashlib
+
+    inputs = [{"role": "rover", "path": str(model.path), "sha256": model.sha256}]
+    for w in (wa, wb):
+        f = w.stage_dir("stereo") / "manifest.json"
+        inputs.append({"role": f"stereo:{w.root}", "path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest()})
+    f = wb.path("displacement", "displacement.json")
+    inputs.append({"role": "displacement", "path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest()})
+    pose = {"position_ned_m": dd["position_ned_m"], "heading_deg": dd["heading_deg"], "pitch_deg": dd["pitch_deg"],
+            "roll_deg": dd["roll_deg"]}
+    sheet = build_sheet(station=sb.id, rover=model, inputs=inputs, settings=settings, rover_pose=pose,
+                        current_mast_deg=(last.yaw_deg, last.pitch_deg), commands=commands, refused=refused)
+    if out_file:
+        write_sheet(sheet, out_file)
+    if json_out:
+        sys.stdout.write(to_json(sheet))
+    else:
+        out.print(_commands_table(sheet))
+    _print_refusals(sheet)
+    if refused:
+        raise typer.Exit(3)
+
+
+@app.command()
+@cli_errors
+def run(
+    station: Path = typer.Argument(..., help="station archive"),
+    ws: Path = typer.Option(..., "--out", help="workspace folder of this station"),
+    targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML (default: the station's targets.yaml)"),
+    previous: Optional[Path] = typer.Option(None, help="workspace of the previous station (cross-station hand-off)"),
+    settings: Optional[Path] = typer.Option(None, help="settings YAML overriding the defaults"),
+    force: bool = typer.Option(False, help="accept targets on hole-filled DEM cells"),
+    json_out: bool = typer.Option(False, "--json", help="print the sheet JSON on stdout"),
+):
+    """Daily planning: terrain -> pick -> flow -> (displacement, hand-off) -> visibility -> solve -> sheet."""
+    from rich.progress import Progress
+
+    from pipeline.command_sheet import to_json, write_sheet
+    from stages.flows.daily import daily_run
+
+    t0 = time.perf_counter()
+    with Progress(console=err, transient=True) as prog:
+        res = daily_run(station, ws, targets, previous, settings, progress_factory=_progress_factory(prog),
+                        log=lambda m: err.print(m, highlight=False), force=force)
+    sheet = res["sheet"]
+    if sheet is None:
+        _print_refusals({"refused": res["refused"]})
+        err.print("[bold red]error[/]: every target was refused; no sheet written")
+        raise typer.Exit(3)
+    write_sheet(sheet, Path(ws) / "sheet.json")
+    if json_out:
+        sys.stdout.write(to_json(sheet))
+    else:
+        out.print(_commands_table(sheet))
+    _print_refusals(sheet)
+    for r in sheet["refused"]:
+        if r.get("advice"):
+            err.print(f"  advice for {escape(r['target_id'])}: {escape(r['advice'])}", highlight=False, soft_wrap=True)
+    err.print(f"sheet: {ws}/sheet.json ({time.perf_counter() - t0:.1f} s)")
+    if sheet["refused"]:
+        raise typer.Exit(3)
+
+
 @app.command()
 @cli_errors
 def sample(force: bool = typer.Option(False, help="rebuild even if the cache is fresh")):
@@ -400,32 +568,43 @@ def simulate(
 @app.command()
 @cli_errors
 def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="output folder")):
-    """Sample station A: build the sample if needed, aim its targets, check the commands on its truth."""
+    """The daily run on the sample data: station A, then B with hand-off; closed loop on the truth."""
+    from rich.progress import Progress
+
     from pipeline.command_sheet import write_sheet
+    from stages.flows.daily import daily_run
     from stages.simulator.closed_loop import simulate_sheet
     from stages.simulator.sample import ensure_sample
 
     t0 = time.perf_counter()
     build = ensure_sample(log=lambda m: err.print(m, highlight=False))
-    station = build / "A"
-    sheet, refused = run_aim(None, None, None, None, None, None, "target", None, None, None, None, None, None, None,
-                             station)
-    if sheet is None:
-        raise MastaimError("demo: every target of station A was refused")
-    path, txt = write_sheet(sheet, out_dir / "sheet_A.json")
-    out.print(_commands_table(sheet))
-    for r in sheet["refused"]:
-        out.print(f"[yellow]refused[/] {escape(r['target_id'])}: {escape('[' + r['check'] + ']')} {escape(r['reason'])}",
-                  highlight=False, soft_wrap=True)
-    res = simulate_sheet(sheet, station, out_dir, render=True)
-    t = Table(title="closed loop on the truth of station A (true rover, true terrain)")
-    for c in ("target", "miss px", "in block", "visible", "MSCam frame"):
+    t = Table(title="mastaim demo: sample stations A then B (closed loop on the true rover and terrain)")
+    for c in ("station", "target", "flow", "yaw_deg", "pitch_deg", "windows", "3σ deg", "simulated miss px", "in block"):
         t.add_column(c)
-    for r in res:
-        t.add_row(r.target_id, f"{r.miss_px:.2f}", "yes" if r.inside_block else "[red]NO[/]",
-                  "yes" if r.visible else "[red]NO (occluded)[/]", r.png or "-")
+    prev = None
+    for sid in ("A", "B"):
+        ws = out_dir / f"ws_{sid}"
+        with Progress(console=err, transient=True) as prog:
+            res = daily_run(build / sid, ws, previous_ws=prev, progress_factory=_progress_factory(prog),
+                            log=lambda m: err.print(m, highlight=False))
+        sheet = res["sheet"]
+        if sheet is None:
+            raise MastaimError(f"demo: every target of station {sid} was refused")
+        write_sheet(sheet, ws / "sheet.json")
+        with err.status(f"rendering the MSCam frames of station {sid} on its truth ..."):
+            sim = {r.target_id: r for r in simulate_sheet(sheet, build / sid, ws / "mscam", render=True)}
+        for c in sheet["commands"]:
+            r = sim[c["target_id"]]
+            t.add_row(sid, c["target_id"], c["flow"], f"{c['mast']['yaw_deg']:.3f}", f"{c['mast']['pitch_deg']:.3f}",
+                      ",".join(map(str, c["mscam"]["roi_windows"])), f"{c['aiming_error']['three_sigma_deg']:.2f}",
+                      f"{r.miss_px:.1f}", "yes" if r.inside_block and r.visible else "[red]NO[/]")
+        for r in sheet["refused"]:
+            t.add_row(sid, r["target_id"], f"refused: {r['check']}", "", "", "", "", "", "")
+        prev = ws
     out.print(t)
-    out.print(f"sheet: {path}  rendering: {txt}  ({time.perf_counter() - t0:.1f} s)")
+    for sid in ("A", "B"):
+        out.print(f"station {sid}: sheet {out_dir}/ws_{sid}/sheet.json, MSCam frames {out_dir}/ws_{sid}/mscam/")
+    out.print(f"demo finished in {time.perf_counter() - t0:.1f} s")
 
 
 def main():  # pragma: no cover - console entry point

@@ -10,12 +10,15 @@ float32, L2-normalised RootSIFT.
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass
 
-import cv2
-import numpy as np
-import pycolmap
+os.environ.setdefault("GLOG_minloglevel", "2")  # pycolmap's glog: warnings and errors only
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import pycolmap  # noqa: E402
 
 
 @dataclass

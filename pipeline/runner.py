@@ -150,17 +150,10 @@ class Runner:
         self.ws.clean_partials()
         log = {"started_utc": _now(), "stages": []}
         keys: dict[str, str] = {}
-        forced = False
-        dirty: set[str] = set()
-        for s in self.stages:
+        for s, st in zip(self.stages, self.states(rerun_from)):
             desc = self.describe(s, keys)
-            key = self.key_of(desc)
-            keys[s.name] = key
-            forced = forced or s.name == rerun_from
-            m = self.ws.manifest(s.name)
-            fresh = (m is not None and m.get("key") == key and not forced and not (set(s.depends) & dirty)
-                     and self.ws.outputs_intact(s.name)[0])
-            if fresh:
+            keys[s.name] = st.key
+            if st.status == "fresh":
                 log["stages"].append({"stage": s.name, "status": "fresh", "seconds": 0.0})
                 continue
             t0 = time.perf_counter()
@@ -168,10 +161,10 @@ class Runner:
             with self.ws.staging(s.name) as tmp:
                 figures = s.run(self.ctx, tmp, prog) or {}
                 dt = time.perf_counter() - t0
-                self.ws.commit(s.name, tmp, {"stage": s.name, "key": key, "description": desc, "figures": figures,
+                self.ws.commit(s.name, tmp, {"stage": s.name, "key": st.key, "description": desc, "figures": figures,
                                              "seconds": round(dt, 3), "finished_utc": _now()})
-            dirty.add(s.name)
-            log["stages"].append({"stage": s.name, "status": "ran", "seconds": round(dt, 3), "figures": figures})
+            log["stages"].append({"stage": s.name, "status": "ran", "reason": st.reason, "seconds": round(dt, 3),
+                                  "figures": figures})
         log["finished_utc"] = _now()
         self.ws.write_json("run_log.json", log)
         return log

@@ -64,3 +64,24 @@ def sample_build() -> Path:
     from stages.simulator.sample import ensure_sample
 
     return ensure_sample(log=lambda m: None)
+
+
+@pytest.fixture(scope="session")
+def sample_runs(sample_build, tmp_path_factory):
+    """Daily runs of sample stations A then B (with hand-off), shared by all test workers."""
+    import fcntl
+
+    from pipeline.command_sheet import write_sheet
+    from stages.flows.daily import daily_run
+
+    root = tmp_path_factory.getbasetemp().parent / "sample_runs"
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        ra = daily_run(sample_build / "A", root / "A")
+        if ra["sheet"] is not None:
+            write_sheet(ra["sheet"], root / "A" / "sheet.json")
+        rb = daily_run(sample_build / "B", root / "B", previous_ws=root / "A")
+        if rb["sheet"] is not None:
+            write_sheet(rb["sheet"], root / "B" / "sheet.json")
+    return {"A": ra, "B": rb, "root": root, "build": sample_build}

@@ -34,8 +34,14 @@ def resolve_target(t: Target, T_site_rover: np.ndarray | None) -> tuple[np.ndarr
 
 
 def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, settings: Settings,
-                 current_deg=(0.0, 0.0), flow: str = "same_station", block_override=None) -> dict:
-    """One target to one command dict; raises TargetRefused on any failed check."""
+                 current_deg=(0.0, 0.0), flow: str = "same_station", block_override=None, visibility=None,
+                 target_cov_m2: np.ndarray | None = None, picked_by: str | None = None) -> dict:
+    """One target to one command dict; raises TargetRefused on any failed check.
+
+    ``visibility(p_rover, yaw_deg, pitch_deg) -> (ok, reason)`` checks the line of
+    sight over the terrain; ``target_cov_m2`` (rover frame) overrides the isotropic
+    target sigma in the error prediction (e.g. with a displacement covariance).
+    """
     p_rover, p_site = resolve_target(t, T_site_rover)
     cam = model.mscam
     grid = cam.grid
@@ -51,16 +57,23 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
         raise TargetRefused(t.id, "science_range",
                             f"the MSCam is {sol.range_m:.2f} m from the target, outside its allowed range [{lo}, {hi}] m: "
                             "cross-station flow (image it from another station)")
+    vis_state, vis_note = "not_checked", "no terrain given: visibility over the DEM is checked by mastaim run"
+    if visibility is not None:
+        ok, why = visibility(p_rover, sol.yaw_deg, sol.pitch_deg)
+        if not ok:
+            raise TargetRefused(t.id, "visibility", f"occluded from the MSCam: {why}")
+        vis_state, vis_note = "passed", "line of sight over the station DEM is free"
     sigma = t.sigma_m if t.sigma_m is not None else settings.errors.target_sigma_m
-    err = predict_aiming_error(sol, block, cam.fx_px, cam.fy_px, settings.errors.joint_sigma_deg,
-                               np.eye(3) * sigma**2)
+    cov = target_cov_m2 if target_cov_m2 is not None else np.eye(3) * sigma**2
+    sigma = float(np.sqrt(np.trace(cov) / 3.0))
+    err = predict_aiming_error(sol, block, cam.fx_px, cam.fy_px, settings.errors.joint_sigma_deg, cov)
     err_d = err.as_dict()
     err_d.update(joint_sigma_deg=settings.errors.joint_sigma_deg, target_sigma_m=float(sigma))
     return {
         "target_id": t.id,
         "flow": flow,
         "target": {
-            "picked_by": t.picked_by,
+            "picked_by": picked_by or t.picked_by,
             "rover_m": [float(x) for x in p_rover],
             "site_ned_m": None if p_site is None else [float(x) for x in p_site],
             "sigma_m": float(sigma),
@@ -81,8 +94,8 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
                    "alternatives_deg": [list(a) for a in sol.alternatives]},
         "aiming_error": err_d,
         "checks": {"in_front": "passed", "joint_limits": "passed", "min_range": "passed",
-                   "science_range": "passed", "converged": "passed", "visibility": "not_checked",
-                   "visibility_note": "no terrain given: visibility over the DEM is checked by mastaim run"},
+                   "science_range": "passed", "converged": "passed", "visibility": vis_state,
+                   "visibility_note": vis_note},
         "advice": None,
     }
 

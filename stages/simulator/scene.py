@@ -66,31 +66,27 @@ class Scene:
             self._shadow_cache[key] = (~np.isfinite(t)).astype(np.float32).reshape(tr.h.shape)
         return self._shadow_cache[key]
 
+    def _vertical_cast(self):
+        """Rays straight down through every ground grid node: (t_hit, triangle id, top height)."""
+        V, _ = self.terrain.ground_mesh
+        top = float(-V[:, 2].min()) + 5.0
+        o = V.copy()
+        o[:, 2] = -top
+        d = np.zeros_like(o)
+        d[:, 2] = 1.0
+        t, pid, _ = self.cast(o, d)
+        return t, pid, top
+
     def truth_dem(self) -> np.ndarray:
         """Top-surface height up (m) at every grid node (ground and rocks), by vertical rays."""
-        tr = self.terrain
-        V, _ = tr.ground_mesh
-        top = float(-V[:, 2].min()) + 5.0
-        o = V.copy()
-        o[:, 2] = -top
-        d = np.zeros_like(o)
-        d[:, 2] = 1.0
-        t, _, _ = self.cast(o, d)
+        t, _, top = self._vertical_cast()
         h = top - t
-        return np.where(np.isfinite(h), h, np.nan).astype(np.float32).reshape(tr.h.shape)
+        return np.where(np.isfinite(h), h, np.nan).astype(np.float32).reshape(self.terrain.h.shape)
 
-    def truth_albedo(self, dem: np.ndarray) -> np.ndarray:
+    def truth_albedo(self, dem: np.ndarray | None = None) -> np.ndarray:
         """Albedo of the top surface at every grid node (rock albedo where a rock is on top)."""
-        tr = self.terrain
-        alb = tr.albedo_ground.copy()
-        V, _ = tr.ground_mesh
-        top = float(-V[:, 2].min()) + 5.0
-        o = V.copy()
-        o[:, 2] = -top
-        d = np.zeros_like(o)
-        d[:, 2] = 1.0
-        _, pid, _ = self.cast(o, d)
-        rock = self.rock_of_tri[np.maximum(pid, 0)]
-        rock = np.where(pid >= 0, rock, -1).reshape(alb.shape)
+        alb = self.terrain.albedo_ground.copy()
+        _, pid, _ = self._vertical_cast()
+        rock = np.where(pid >= 0, self.rock_of_tri[np.maximum(pid, 0)], -1).reshape(alb.shape)
         alb[rock >= 0] = self.rock_albedo[rock[rock >= 0]]
         return alb

@@ -43,8 +43,11 @@ class TerrainContext:
 
 
 def _station_inputs(ctx: TerrainContext, images: bool) -> dict[str, Path]:
+    """Input files of a terrain stage; stereo (images=True) does not depend on the rover pose."""
     st = ctx.station
-    d = {"station.yaml": st.root / "station.yaml", "navcam.yaml": st.root / "navcam.yaml", "rover": ctx.model.path}
+    d = {"navcam.yaml": st.root / "navcam.yaml", "rover": ctx.model.path}
+    if not images:
+        d["station.yaml"] = st.root / "station.yaml"
     if images:
         for p in st.navcam.pairs:
             for side in ("left", "right"):

@@ -1,0 +1,1 @@
+"""Targets and flows: same- or cross-station decision, visibility, next-station advice, hand-off."""

@@ -1,0 +1,113 @@
+"""Flows on the sample stations: displacement accuracy and gates, visibility, hand-off, closed loop."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pipeline.errors import TargetRefused
+from pipeline.frames import hpr_deg_from_T_site_rover
+from pipeline.rover_model import RoverModel
+from pipeline.station import Station
+from pipeline.workspace import Workspace
+from stages.displacement.estimate import DisplacementSettings, estimate
+from stages.displacement.features3d import StationFeatures
+from stages.simulator.closed_loop import simulate_sheet
+from stages.simulator.truth import StationTruth
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def feats(sample_runs):
+    model = RoverModel.load("zhurong-nominal")
+    A = StationFeatures(Station.open(sample_runs["build"] / "A"), Workspace(sample_runs["root"] / "A"), model)
+    B = StationFeatures(Station.open(sample_runs["build"] / "B"), Workspace(sample_runs["root"] / "B"), model)
+    return A, B
+
+
+def _with_prior(B, dn=0.0, de=0.0, sigma=None):
+    st = B.station
+    p = st.info.rover_pose
+    upd = {"position_ned_m": (p.position_ned_m[0] + dn, p.position_ned_m[1] + de, p.position_ned_m[2])}
+    if sigma is not None:
+        upd["position_sigma_m"] = sigma
+    st2 = dataclasses.replace(st, info=st.info.model_copy(update={"rover_pose": p.model_copy(update=upd)}))
+    B2 = StationFeatures(st2, B.ws, B.model)
+    B2._cache = B._cache  # same images and stereo; only the prior differs
+    return B2
+
+
+def test_displacement_beats_telemetry_and_meets_targets(sample_runs, feats):
+    A, B = feats
+    d = estimate(A, B)
+    tb, ta = StationTruth.of(sample_runs["build"] / "B"), StationTruth.of(sample_runs["build"] / "A")
+    pt, ht = hpr_deg_from_T_site_rover(tb.T_site_rover)
+    trav = np.linalg.norm(pt[:2] - ta.T_site_rover[:2, 3])
+    err = np.linalg.norm(d.position_ned_m - pt)
+    prior_err = np.linalg.norm(np.array(B.station.info.rover_pose.position_ned_m) - pt)
+    assert err / trav <= 0.005 and abs(d.hpr_deg[0] - ht[0]) <= 0.1
+    assert err < prior_err / 10
+    assert d.inliers >= 100 and all(g["passed"] for g in d.gates.values())
+
+
+def test_gate_no_overlap(feats):
+    A, B = feats
+    with pytest.raises(TargetRefused) as e:
+        estimate(A, _with_prior(B, dn=80.0, sigma=1.0))
+    assert e.value.check == "overlap"
+
+
+def test_gate_too_few_matches(feats):
+    A, B = feats
+    # the prior is 5 m off but claims 5 cm: its matching windows hold none of the true matches
+    with pytest.raises(TargetRefused) as e:
+        estimate(A, _with_prior(B, de=5.0, sigma=0.05), DisplacementSettings(min_overlap=0.0, max_pairs=2))
+    assert e.value.check in ("matches", "inliers", "overlap")
+
+
+def test_gate_prior_disagrees_with_the_images(feats):
+    A, B = feats
+    # the prior is 0.6 m off and claims 0.1 m: the images find the true pose, which the prior rules out
+    with pytest.raises(TargetRefused) as e:
+        estimate(A, _with_prior(B, dn=0.6, sigma=0.1))
+    assert e.value.check == "prior_position_m"
+
+
+def test_hidden_target_refused_by_visibility(sample_runs):
+    from pipeline.settings import Settings
+    from pipeline.targets import Target
+    from stages.flows.plan import plan_station
+
+    st = Station.open(sample_runs["build"] / "A")
+    hidden = next(t for t in st.targets.targets if t.id == "soil_hidden")
+    t = Target(id="soil_hidden", site_ned_m=hidden.site_ned_m, range_m=hidden.range_m)
+    cmds, refused = plan_station(st, Workspace(sample_runs["root"] / "A"), RoverModel.load("zhurong-nominal"), Settings(),
+                                 [t], (0.0, 0.0), force=True)
+    assert not cmds and refused[0]["check"] == "visibility" and "hits the terrain" in refused[0]["reason"]
+    # without force the pick itself refuses it: the navcams never saw that ground
+    cmds, refused = plan_station(st, Workspace(sample_runs["root"] / "A"), RoverModel.load("zhurong-nominal"), Settings(),
+                                 [t], (0.0, 0.0))
+    assert refused[0]["check"] == "pick"
+
+
+def test_every_command_lands_inside_its_block_on_the_truth(sample_runs):
+    a, b = sample_runs["A"]["sheet"], sample_runs["B"]["sheet"]
+    flows = {c["target_id"]: c["flow"] for c in a["commands"] + b["commands"]}
+    assert flows.get("soil_altair") == "cross_station" and sum(f == "same_station" for f in flows.values()) >= 4
+    out_a = simulate_sheet(a, sample_runs["build"] / "A", None, render=False)
+    out_b = simulate_sheet(b, sample_runs["build"] / "B", None, render=False)
+    for r in out_a + out_b:
+        assert r.inside_block and r.visible, r
+    refused_a = {r["target_id"]: r for r in a["refused"]}
+    assert refused_a["soil_altair"]["check"] == "science_range" and "drive to" in refused_a["soil_altair"]["advice"]
+    assert "soil_hidden" in refused_a
+
+
+def test_catalogue_keeps_the_target_history(sample_runs):
+    from pipeline.catalogue import Catalogue
+
+    cat = Catalogue.of_workspace(sample_runs["root"] / "B")
+    rec = cat.target("soil_altair")
+    assert rec["first_station"] == "A" and [h["station"] for h in rec["history"]][-1] == "B"
+    assert rec["history"][-1]["picked_by"] == "handoff"
