@@ -348,6 +348,31 @@ def status(ws: Path = typer.Argument(..., help="workspace folder")):
     out.print(t)
 
 
+def _closed_loop_cached(sheet: dict, station_dir: Path, out_dir: Path, simulate_sheet) -> dict:
+    """Closed-loop results of a sheet on the truth, reused while the sheet's commands are unchanged."""
+    import hashlib
+
+    from pipeline.atomic import atomic_write_text
+    from stages.simulator.closed_loop import LoopResult
+
+    key = hashlib.sha256(json.dumps([sheet["commands"], str(station_dir)], sort_keys=True).encode()).hexdigest()
+    cache = out_dir / "closed_loop.json"
+    if cache.exists():
+        data = json.loads(cache.read_text())
+        if data.get("key") == key and all(Path(r["png"]).exists() for r in data["results"] if r["png"]):
+            return {r["target_id"]: LoopResult(**r) for r in data["results"]}
+    with err.status(f"rendering the true MSCam frames on the truth of {station_dir} ..."):
+        res = simulate_sheet(sheet, station_dir, out_dir, render=True)
+    atomic_write_text(cache, json.dumps({"key": key, "results": [r.as_dict() for r in res]}, indent=2))
+    return {r.target_id: r for r in res}
+
+
+def runner_model(res: dict):
+    from pipeline.rover_model import RoverModel
+
+    return res.get("model") or RoverModel.load(res["station"].info.rover_config)
+
+
 def _ws_station(ws: Path):
     from pipeline.station import Station
     from pipeline.workspace import Workspace
@@ -503,17 +528,54 @@ def run(
         err.print("[bold red]error[/]: every target was refused; no sheet written")
         raise typer.Exit(3)
     write_sheet(sheet, Path(ws) / "sheet.json")
+    from stages.flows.report import write_report
+
+    with err.status("writing the run report ..."):
+        md = write_report(ws, sheet, res["station"] and runner_model(res), res["station"].T_site_rover())
     if json_out:
         sys.stdout.write(to_json(sheet))
     else:
         out.print(_commands_table(sheet))
     _print_refusals(sheet)
+    err.print(f"report: {md}")
     for r in sheet["refused"]:
         if r.get("advice"):
             err.print(f"  advice for {escape(r['target_id'])}: {escape(r['advice'])}", highlight=False, soft_wrap=True)
     err.print(f"sheet: {ws}/sheet.json ({time.perf_counter() - t0:.1f} s)")
     if sheet["refused"]:
         raise typer.Exit(3)
+
+
+@app.command()
+@cli_errors
+def replay(
+    archives: list[Path] = typer.Argument(..., help="workspaces of earlier runs (request.json + sheet.json)"),
+    rover: Optional[str] = typer.Option(None, help="replay with this rover config instead of the recorded one"),
+    out_dir: Path = typer.Option(Path("out/replay"), "--out", help="where the replays run"),
+    jobs: int = typer.Option(2, help="parallel stations on the local process pool"),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address (tcp://host:port) instead of the pool"),
+    json_out: bool = typer.Option(False, "--json"),
+):
+    """Re-run archived stations from their stored inputs and diff the new sheets against the recorded ones."""
+    from stages.flows.replay import replay as do_replay
+
+    with err.status(f"replaying {len(archives)} station(s) ..."):
+        results = do_replay(archives, out_dir, rover, jobs, scheduler)
+    if json_out:
+        sys.stdout.write(json.dumps(results, indent=2) + "\n")
+        return
+    for r in results:
+        t = Table(title=f"replay of {r['archive']} (station {r['station']}) with {r['rover']}")
+        for c in ("target", "status", "Δyaw deg", "Δpitch deg", "windows", "Δpred px"):
+            t.add_column(c)
+        for row in r["rows"]:
+            if row["status"] == "commanded":
+                t.add_row(row["target_id"], row["status"], f"{row['d_yaw_deg']:+.6f}", f"{row['d_pitch_deg']:+.6f}",
+                          "CHANGED" if row["windows_changed"] else "same",
+                          "{:+.2f}, {:+.2f}".format(*row["d_predicted_px"]))
+            else:
+                t.add_row(row["target_id"], row["status"], "", "", "", "")
+        out.print(t)
 
 
 @app.command()
@@ -582,6 +644,7 @@ def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="output fo
     for c in ("station", "target", "flow", "yaw_deg", "pitch_deg", "windows", "3σ deg", "simulated miss px", "in block"):
         t.add_column(c)
     prev = None
+    reports = []
     for sid in ("A", "B"):
         ws = out_dir / f"ws_{sid}"
         with Progress(console=err, transient=True) as prog:
@@ -591,8 +654,11 @@ def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="output fo
         if sheet is None:
             raise MastaimError(f"demo: every target of station {sid} was refused")
         write_sheet(sheet, ws / "sheet.json")
-        with err.status(f"rendering the MSCam frames of station {sid} on its truth ..."):
-            sim = {r.target_id: r for r in simulate_sheet(sheet, build / sid, ws / "mscam", render=True)}
+        from stages.flows.report import write_report
+
+        with err.status(f"writing the run report of station {sid} ..."):
+            reports.append(write_report(ws, sheet, res["model"], res["station"].T_site_rover()))
+        sim = _closed_loop_cached(sheet, build / sid, ws / "mscam", simulate_sheet)
         for c in sheet["commands"]:
             r = sim[c["target_id"]]
             t.add_row(sid, c["target_id"], c["flow"], f"{c['mast']['yaw_deg']:.3f}", f"{c['mast']['pitch_deg']:.3f}",
@@ -602,8 +668,9 @@ def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="output fo
             t.add_row(sid, r["target_id"], f"refused: {r['check']}", "", "", "", "", "", "")
         prev = ws
     out.print(t)
-    for sid in ("A", "B"):
-        out.print(f"station {sid}: sheet {out_dir}/ws_{sid}/sheet.json, MSCam frames {out_dir}/ws_{sid}/mscam/")
+    for sid, md in zip(("A", "B"), reports):
+        out.print(f"station {sid}: sheet {out_dir}/ws_{sid}/sheet.json, report {md}, "
+                  f"true MSCam frames {out_dir}/ws_{sid}/mscam/")
     out.print(f"demo finished in {time.perf_counter() - t0:.1f} s")
 
 

@@ -94,6 +94,13 @@ class TerrainProducts:
         sc.add_triangles(mesh)
         return sc
 
+    def cast(self, origin_site: np.ndarray, dirs_site: np.ndarray) -> np.ndarray:
+        """Distances (N,) along unit rays from one origin to the DEM surface (inf where they miss)."""
+        import open3d as o3d
+
+        rays = np.concatenate([np.broadcast_to(origin_site, dirs_site.shape), dirs_site], axis=1).astype(np.float32)
+        return self.scene.cast_rays(o3d.core.Tensor(np.ascontiguousarray(rays)))["t_hit"].numpy()
+
     def first_hit(self, origin_site: np.ndarray, target_site: np.ndarray) -> tuple[float, np.ndarray | None]:
         """Distance along the ray origin -> target to the first DEM hit (inf if none) and the hit point."""
         import open3d as o3d

@@ -24,7 +24,8 @@ def terrain_stages():
 
 
 def open_terrain_run(station_dir: str | Path | None, ws_dir: str | Path, settings_file: str | Path | None = None,
-                     progress_factory=None, record: bool = True) -> Runner:
+                     progress_factory=None, record: bool = True, rover: str | Path | None = None,
+                     settings: Settings | None = None) -> Runner:
     """Runner over the terrain stages.  With ``station_dir`` None, the workspace's recorded request is used."""
     from stages.terrain.stages import TerrainContext
 
@@ -35,10 +36,11 @@ def open_terrain_run(station_dir: str | Path | None, ws_dir: str | Path, setting
             raise BadInput("not a mastaim workspace (no request.json)", file=str(ws.root))
         station_dir = req["station"]
         settings = Settings.model_validate(req["settings"])
-    else:
+        rover = rover or req.get("rover")
+    elif settings is None:
         settings = Settings.load(settings_file)
     station = Station.open(station_dir)
-    model = RoverModel.load(station.info.rover_config)
+    model = RoverModel.load(rover or station.info.rover_config)
     ctx = TerrainContext(station, model, settings, ws)
     if record:
         ws.write_json("request.json", {"station": str(Path(station_dir).resolve()),

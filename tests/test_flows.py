@@ -92,7 +92,11 @@ def test_hidden_target_refused_by_visibility(sample_runs):
 
 
 def test_every_command_lands_inside_its_block_on_the_truth(sample_runs):
-    a, b = sample_runs["A"]["sheet"], sample_runs["B"]["sheet"]
+    from pipeline.command_sheet import load_sheet
+
+    # the end-to-end daily run: sheets on disk valid against the schema, then simulated on the truth
+    a = load_sheet(sample_runs["root"] / "A" / "sheet.json")
+    b = load_sheet(sample_runs["root"] / "B" / "sheet.json")
     flows = {c["target_id"]: c["flow"] for c in a["commands"] + b["commands"]}
     assert flows.get("soil_altair") == "cross_station" and sum(f == "same_station" for f in flows.values()) >= 4
     out_a = simulate_sheet(a, sample_runs["build"] / "A", None, render=False)
@@ -111,3 +115,15 @@ def test_catalogue_keeps_the_target_history(sample_runs):
     rec = cat.target("soil_altair")
     assert rec["first_station"] == "A" and [h["station"] for h in rec["history"]][-1] == "B"
     assert rec["history"][-1]["picked_by"] == "handoff"
+
+
+def test_run_report_has_its_pictures(sample_runs, tmp_path):
+    from stages.flows.report import write_report
+
+    r = sample_runs["B"]
+    md = write_report(sample_runs["root"] / "B", r["sheet"], r["model"], r["station"].T_site_rover())
+    text = md.read_text()
+    for c in r["sheet"]["commands"]:
+        assert f"mscam_{c['target_id']}.png" in text and (md.parent / f"mscam_{c['target_id']}.png").exists()
+    assert (md.parent / "dom_targets.png").exists() and (md.parent / "hillshade.png").exists()
+    assert "cross_station" in text

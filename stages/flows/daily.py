@@ -22,13 +22,22 @@ def _sha(p: Path) -> str:
 
 
 def daily_run(station_dir: Path, ws_dir: Path, targets_file: Path | None = None, previous_ws: Path | None = None,
-              settings_file: Path | None = None, progress_factory=None, log=lambda m: None, force: bool = False) -> dict:
-    """Run everything for one station and return the (validated, not yet written) sheet."""
-    runner = open_terrain_run(station_dir, ws_dir, settings_file, progress_factory=progress_factory, record=False)
+              settings_file: Path | None = None, progress_factory=None, log=lambda m: None, force: bool = False,
+              rover: str | Path | None = None, settings=None) -> dict:
+    """Run everything for one station and return the (validated, not yet written) sheet.
+
+    ``rover`` overrides the config the station names (replay after a calibration update);
+    ``settings`` (a Settings object) overrides ``settings_file``.
+    """
+    runner = open_terrain_run(station_dir, ws_dir, settings_file, progress_factory=progress_factory, record=False,
+                              rover=rover, settings=settings)
     ctx = runner.ctx
     ctx.check_inputs()
-    runner.ws.write_json("request.json", {"station": str(Path(station_dir).resolve()),
-                                          "settings": ctx.settings.model_dump(mode="json")})
+    runner.ws.write_json("request.json", {
+        "station": str(Path(station_dir).resolve()), "settings": ctx.settings.model_dump(mode="json"),
+        "targets": str(Path(targets_file).resolve()) if targets_file else None,
+        "previous": str(Path(previous_ws).resolve()) if previous_ws else None,
+        "rover": str(ctx.model.path), "force": force})
     runner.run()
     st: Station = ctx.station
     model: RoverModel = ctx.model
@@ -60,7 +69,10 @@ def daily_run(station_dir: Path, ws_dir: Path, targets_file: Path | None = None,
             try:
                 d, _ = displacement(wa, sa, ws, st, model)
                 f = ws.path("displacement", "displacement.json")
-                inputs.append({"role": "displacement", "path": str(f), "sha256": _sha(f)})
+                inputs.append({"role": "displacement", "path": "WS/stages/displacement/displacement.json", "sha256": _sha(f)})
+                for w, sid in ((wa, sa.id),):
+                    m = w.stage_dir("stereo") / "manifest.json"
+                    inputs.append({"role": f"previous_stereo:{sid}", "path": str(m.resolve()), "sha256": _sha(m)})
                 pose_d = {"position_ned_m": d.position_ned_m.tolist(), "heading_deg": float(d.hpr_deg[0]),
                           "pitch_deg": float(d.hpr_deg[1]), "roll_deg": float(d.hpr_deg[2]),
                           "source": f"displacement from station {sa.id}"}
@@ -75,4 +87,5 @@ def daily_run(station_dir: Path, ws_dir: Path, targets_file: Path | None = None,
                                     "advice": "no command: the cross-station displacement failed its gate"})
     return {"sheet": build_sheet(station=st.id, rover=model, inputs=inputs, settings=ctx.settings, rover_pose=pose_d,
                                  current_mast_deg=current, commands=commands, refused=refused) if commands else None,
-            "commands": commands, "refused": refused, "ws": ws, "station": st, "log": runner.ws.read_json("run_log.json")}
+            "commands": commands, "refused": refused, "ws": ws, "station": st, "model": model,
+            "log": runner.ws.read_json("run_log.json")}
