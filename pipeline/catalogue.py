@@ -9,7 +9,6 @@ travels with the target.
 from __future__ import annotations
 
 import json
-import shutil
 import sqlite3
 from datetime import datetime, timezone
 from pathlib import Path
@@ -79,19 +78,9 @@ class Catalogue:
         return [{"station": r[0], "site_ned_m": [r[1], r[2], r[3]], "sigma_m": r[4], "picked_by": r[5],
                  "detail": json.loads(r[6]) if r[6] else None, "created_utc": r[7]} for r in rows]
 
-    def latest(self, target_id: str, station: str | None = None) -> dict | None:
-        h = [o for o in self.history(target_id) if station is None or o["station"] == station]
-        return h[-1] if h else None
-
     def ids(self) -> list[str]:
         return [r[0] for r in self.db.execute("SELECT id FROM targets ORDER BY id")]
 
     def close(self) -> None:
         self.db.close()
 
-
-def copy_catalogue(src_ws: str | Path, dst_ws: str | Path) -> None:
-    src = Path(src_ws) / "catalogue.sqlite"
-    if src.exists() and not (Path(dst_ws) / "catalogue.sqlite").exists():
-        Path(dst_ws).mkdir(parents=True, exist_ok=True)
-        shutil.copy(src, Path(dst_ws) / "catalogue.sqlite")

@@ -367,12 +367,6 @@ def _closed_loop_cached(sheet: dict, station_dir: Path, out_dir: Path, simulate_
     return {r.target_id: r for r in res}
 
 
-def runner_model(res: dict):
-    from pipeline.rover_model import RoverModel
-
-    return res.get("model") or RoverModel.load(res["station"].info.rover_config)
-
-
 def _ws_station(ws: Path):
     from pipeline.station import Station
     from pipeline.workspace import Workspace
@@ -531,7 +525,7 @@ def run(
     from stages.flows.report import write_report
 
     with err.status("writing the run report ..."):
-        md = write_report(ws, sheet, res["station"] and runner_model(res), res["station"].T_site_rover())
+        md = write_report(ws, sheet, res["model"], res["station"].T_site_rover())
     if json_out:
         sys.stdout.write(to_json(sheet))
     else:

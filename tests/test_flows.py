@@ -127,3 +127,22 @@ def test_run_report_has_its_pictures(sample_runs, tmp_path):
         assert f"mscam_{c['target_id']}.png" in text and (md.parent / f"mscam_{c['target_id']}.png").exists()
     assert (md.parent / "dom_targets.png").exists() and (md.parent / "hillshade.png").exists()
     assert "cross_station" in text
+
+
+def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(sample_runs, tmp_path):
+    import json
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    ws = tmp_path / "A"
+    shutil.copytree(sample_runs["root"] / "A", ws)
+    r = CliRunner().invoke(app, ["run", str(sample_runs["build"] / "A"), "--out", str(ws)])
+    assert r.exit_code == 3, r.output  # soil_hidden and soil_altair are refused, with reasons
+    log = json.loads((ws / "run_log.json").read_text())
+    assert [s["status"] for s in log["stages"]] == ["fresh", "fresh", "fresh"]
+    sheet = json.loads((ws / "sheet.json").read_text())
+    assert {c["target_id"] for c in sheet["commands"]} >= {"rock_vega", "soil_lyra", "rock_deneb", "rock_rigel"}
+    assert (ws / "report" / "report.md").exists() and "advice for soil_altair" in r.stderr
