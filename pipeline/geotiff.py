@@ -55,7 +55,7 @@ def write_geotiff(path: str | Path, data: np.ndarray, grid: GridSpec, *, nodata:
         arr = arr[None]
     arr = arr[:, ::-1, :]  # north-up on disk
     profile = dict(driver="GTiff", width=grid.n_east, height=grid.n_north, count=arr.shape[0], dtype=arr.dtype.name,
-                   transform=grid.transform(), compress="deflate", tiled=True, blockxsize=256, blockysize=256)
+                   transform=grid.transform(), compress="deflate", zlevel=1, tiled=True, blockxsize=256, blockysize=256)
     if arr.dtype.kind == "f":
         profile["predictor"] = 3
     if nodata is not None:

@@ -82,19 +82,15 @@ def _project(cam, p_cam):
 
 def overlaps(A: StationFeatures, B: StationFeatures, T_site_A, T_site_B_prior, n_sample: int = 3000):
     """(A pair, B pair, fraction of A's points that fall in B's image) with the prior, best first."""
-    from stages.terrain.stages import _load_rect
-    from stages.terrain.stereo import pixel_rays, triangulate
+    from stages.terrain.stereo import disparity_px, load_disparity16, pixel_rays, triangulate
 
     rect = A.rect
     rays = pixel_rays(rect)
-    import cv2
-
     out = []
     T_B_site = invert_T(T_site_B_prior)
     rng = np.random.default_rng(0)
     for pa in A.station.navcam.pairs:
-        d16 = cv2.imread(str(A.ws.stage_dir("stereo") / f"disp_{pa.id}.png"), cv2.IMREAD_UNCHANGED)
-        disp = np.where(d16 > 0, (d16.astype(np.float32) - 1) / 16.0, np.nan).astype(np.float32)
+        disp = disparity_px(load_disparity16(A.ws.stage_dir("stereo"), pa.id))
         pts, *_ = triangulate(rect, disp, rays, 0.25, 15.0)
         if len(pts) == 0:
             continue

@@ -17,6 +17,7 @@ from pipeline.features import Features, extract
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
 from pipeline.workspace import Workspace
+from stages.terrain.stereo import load_disparity16
 
 
 @dataclass
@@ -55,7 +56,7 @@ class StationFeatures:
         if r.scale > 1:
             img = cv2.resize(img, r.size, interpolation=cv2.INTER_AREA)
         f = extract(img, max_features=self.max_features)
-        d16 = cv2.imread(str(self.ws.stage_dir("stereo") / f"disp_{pair_id}.png"), cv2.IMREAD_UNCHANGED)
+        d16 = load_disparity16(self.ws.stage_dir("stereo"), pair_id)
         P1 = np.array([[r.f_px, 0, r.cx_px], [0, r.f_px, r.cy_px], [0, 0, 1.0]])
         ru = cv2.undistortPoints(f.xy.reshape(-1, 1, 2).astype(np.float64), self.cam.K, self.cam.dist, R=r.R1, P=P1).reshape(-1, 2)
         iu, iv = np.rint(ru[:, 0]).astype(int), np.rint(ru[:, 1]).astype(int)

@@ -87,7 +87,9 @@ def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, 
 
     sd = ws.stage_dir("stereo")
     rect = _load_rect(sd)
-    d16 = cv2.imread(str(sd / f"disp_{pair}.png"), cv2.IMREAD_UNCHANGED)
+    from stages.terrain.stereo import load_disparity16
+
+    d16 = load_disparity16(sd, pair)
     if d16 is None:
         return None, None
     cam = scaled(model.camera(station.navcam.camera_left), rect.scale)

@@ -21,7 +21,6 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from pipeline import __version__
 from pipeline.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.errors import BadInput
 from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points

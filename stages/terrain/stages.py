@@ -11,8 +11,6 @@ import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_write_bytes
-from pipeline.errors import BadInput
-from pipeline.frames import transform_points
 from pipeline.geotiff import write_geotiff
 from pipeline.rover_model import RoverModel
 from pipeline.runner import Stage
@@ -21,7 +19,8 @@ from pipeline.station import Station
 
 from .cloud import clean_cloud, read_ply, write_ply
 from .grid import dom_png, hillshade, make_grids
-from .stereo import Rectification, disparity, pixel_rays, rectification, rectify_pair, sgbm, triangulate
+from .stereo import (Rectification, disparity, disparity_px, load_disparity16, pixel_rays, rectification, rectify_pair,
+                     save_disparity16, sgbm, triangulate)
 
 
 @dataclass
@@ -86,9 +85,8 @@ class StereoStage(Stage):
             t0 = time.perf_counter()
             d = disparity(matcher, lr, rr)
             t_match += time.perf_counter() - t0
-            # disparity stored as uint16 sixteenths, 0 = invalid
-            d16 = np.where(np.isfinite(d), np.rint(d * 16.0) + 1, 0).astype(np.uint16)
-            _png(out / f"disp_{p.id}.png", d16)
+            save_disparity16(out, p.id, d)
+            np.save(out / f"rect_{p.id}_left.npy", lr)
             valid.append(float(np.isfinite(d).mean()))
             progress((k + 1) / len(nav.pairs), f"pair {p.id}")
         meta = {"f_px": rect.f_px, "cx_px": rect.cx_px, "cy_px": rect.cy_px, "baseline_m": rect.baseline_m,
@@ -114,26 +112,20 @@ class CloudStage(Stage):
         return ctx.settings.terrain.cloud.model_dump(mode="json")
 
     def inputs(self, ctx):
-        d = _station_inputs(ctx, images=False)
-        for p in ctx.station.navcam.pairs:  # intensities come from the left images
-            d[f"navcam/{p.id}_left.png"] = ctx.station.image_path(p.id, "left")
-        return d
+        return _station_inputs(ctx, images=False)
 
     def run(self, ctx, out: Path, progress):
         c = ctx.settings.terrain.cloud
         sd = ctx.ws.stage_dir("stereo")
         rect = _load_rect(sd)
-        nav = ctx.station.navcam
-        full = rectification(ctx.model, nav.camera_left, nav.camera_right, rect.scale)
         rays = pixel_rays(rect)
         T_site_rover = ctx.station.T_site_rover()
         cam_frame = ctx.model.camera(ctx.station.navcam.camera_left).frame
         xyz, inten, sig = [], [], []
         pairs = ctx.station.navcam.pairs
         for k, p in enumerate(pairs):
-            d16 = cv2.imread(str(sd / f"disp_{p.id}.png"), cv2.IMREAD_UNCHANGED)
-            lr, _ = rectify_pair(full, ctx.station.read_image(p.id, "left", raw=True), None)
-            disp = np.where(d16 > 0, (d16.astype(np.float32) - 1) / 16.0, np.nan).astype(np.float32)
+            disp = disparity_px(load_disparity16(sd, p.id))
+            lr = np.load(sd / f"rect_{p.id}_left.npy")
             pts, v, u, s = triangulate(rect, disp, rays, c.sigma_disparity_px, c.max_range_m, c.thin_near_m)
             T = T_site_rover @ ctx.model.T_rover(cam_frame, p.yaw_deg, p.pitch_deg)
             xyz.append((pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)))

@@ -128,3 +128,26 @@ def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray, sigma_d
     p = rays[v, u] * z[:, None]
     sigma = z * z * np.float32(sigma_d_px) / fb
     return p, v, u, sigma
+
+
+def disparity_path(stage_dir, pair_id: str):
+    from pathlib import Path
+
+    return Path(stage_dir) / f"disp_{pair_id}.npy"
+
+
+def save_disparity16(stage_dir, pair_id: str, disp: np.ndarray) -> None:
+    """Disparity stored as uint16 sixteenths of a pixel plus one (0 = invalid), raw .npy (fast to write and read)."""
+    d16 = np.where(np.isfinite(disp), np.rint(disp * 16.0) + 1, 0).astype(np.uint16)
+    np.save(disparity_path(stage_dir, pair_id), d16)
+
+
+def load_disparity16(stage_dir, pair_id: str) -> np.ndarray | None:
+    """The stored uint16 disparity of a pair (see save_disparity16), or None if there is none."""
+    p = disparity_path(stage_dir, pair_id)
+    return np.load(p) if p.exists() else None
+
+
+def disparity_px(d16: np.ndarray) -> np.ndarray:
+    """float32 disparity (px) from the stored uint16 form, NaN where invalid."""
+    return np.where(d16 > 0, (d16.astype(np.float32) - 1) / 16.0, np.nan).astype(np.float32)
