@@ -88,17 +88,13 @@ def extract(image: np.ndarray, max_features: int = 8000, first_octave: int = 0,
     return Features(kp, d)
 
 
-def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True,
-          allowed: np.ndarray | None = None) -> np.ndarray:
+def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True) -> np.ndarray:
     """Descriptor matches (M, 2) of indices into f1, f2: ratio test, optional mutual check.
 
-    ``allowed`` (optional, (N1, N2) bool or a callable-free sparse form) restricts
-    candidates, e.g. to those consistent with an odometry prior.
+    (Matching restricted by a pose prior lives with the displacement: it needs 3-D points.)
     """
     if len(f1) < 2 or len(f2) < 2:
         return np.zeros((0, 2), int)
-    if allowed is not None:
-        return _match_restricted(f1, f2, ratio, mutual, allowed)
     bf = cv2.BFMatcher(cv2.NORM_L2)
     knn = bf.knnMatch(f1.descriptors, f2.descriptors, k=2)
     pairs = [(m[0].queryIdx, m[0].trainIdx) for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
@@ -109,21 +105,6 @@ def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True,
         for m in back:
             best_back[m.queryIdx] = m.trainIdx
         out = out[best_back[out[:, 1]] == out[:, 0]]
-    return out
-
-
-def _match_restricted(f1: Features, f2: Features, ratio: float, mutual: bool, allowed: np.ndarray) -> np.ndarray:
-    d = 2.0 - 2.0 * (f1.descriptors @ f2.descriptors.T)  # squared L2 of unit vectors
-    d = np.where(allowed, d, np.inf)
-    o = np.argsort(d, axis=1)[:, :2]
-    r = np.arange(len(f1))
-    d1 = d[r, o[:, 0]]
-    d2 = d[r, o[:, 1]]
-    ok = np.isfinite(d1) & (np.sqrt(np.maximum(d1, 0)) < ratio * np.sqrt(np.maximum(d2, 0)))
-    out = np.column_stack([r[ok], o[ok, 0]])
-    if mutual and out.size:
-        back = np.argmin(d, axis=0)
-        out = out[back[out[:, 1]] == out[:, 0]]
     return out
 
 

@@ -36,10 +36,6 @@ class Segment:
     axis: np.ndarray | None
     joint: str | None
 
-    @property
-    def T_inv(self) -> np.ndarray:
-        return invert_T(self.T_fixed)
-
 
 class KinematicChain:
     """Batched map of ``rover`` points into ``end_frame`` for joint angles (radians)."""

@@ -58,6 +58,7 @@ class StageState:
     status: str  # fresh | stale | missing
     reason: str
     key: str
+    description: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -138,6 +139,7 @@ class Runner:
             else:
                 ok, why = self.ws.outputs_intact(s.name)
                 st = StageState(s.name, "fresh" if ok else "stale", "up to date" if ok else why, key)
+            st.description = desc
             if st.status != "fresh":
                 stale_names.add(s.name)
             out.append(st)
@@ -149,10 +151,8 @@ class Runner:
             self.stage(rerun_from)
         self.ws.clean_partials()
         log = {"started_utc": _now(), "stages": []}
-        keys: dict[str, str] = {}
         for s, st in zip(self.stages, self.states(rerun_from)):
-            desc = self.describe(s, keys)
-            keys[s.name] = st.key
+            desc = st.description
             if st.status == "fresh":
                 log["stages"].append({"stage": s.name, "status": "fresh", "seconds": 0.0})
                 continue

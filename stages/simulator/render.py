@@ -47,10 +47,6 @@ def _pixel_rays(cam: PinholeCamera, step: int = 1) -> np.ndarray:
     return cam.unproject(np.column_stack([u.ravel(), v.ravel()])).astype(np.float32)
 
 
-def _bilinear_grid(grid: np.ndarray, terrain, n: np.ndarray, e: np.ndarray) -> np.ndarray:
-    return terrain.height_at(n, e, grid)
-
-
 def radiance(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light: Lighting, step: int = 1):
     """Scene radiance (arbitrary linear units) per pixel, plus t_hit; shape (H, W)."""
     tr = scene.terrain
@@ -83,7 +79,7 @@ def radiance(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light: Li
         gn, ge = P[g, 0], P[g, 1]
         det = 0.75 * t1.sample(gn, ge, footprint[g]) + 0.6 * t2.sample(gn, ge, footprint[g])
         alb[g] = tr.albedo_at(gn, ge) * (1.0 + c * det)
-        lit[g] = _bilinear_grid(scene.ground_shadow(s), tr, gn, ge)
+        lit[g] = tr.height_at(gn, ge, scene.ground_shadow(s))  # bilinear lookup on the grid
     rk = np.flatnonzero(is_rock)
     if rk.size:
         # rock texture: sample the tiles in a plane mixing height, so steep faces are not smeared
