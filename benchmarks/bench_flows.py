@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.frames import hpr_deg_from_T_site_rover, invert_T, transform_points  # noqa: E402
 from pipeline.rover_model import RoverModel  # noqa: E402
-from stages.aim.naive import naive_angles_rad  # noqa: E402
+from pipeline.pointing.naive import naive_angles_rad  # noqa: E402
 from stages.flows.daily import daily_run  # noqa: E402
 from stages.simulator.closed_loop import simulate_sheet  # noqa: E402
 from stages.simulator.sample import ensure_sample  # noqa: E402

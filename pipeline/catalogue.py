@@ -58,6 +58,11 @@ class Catalogue:
                         (target_id, station, float(range_m[0]), float(range_m[1]), json.dumps(block) if block else None,
                          json.dumps(list(bands)) if bands else None, note))
         n, e, d = (float(x) for x in site_ned_m)
+        same = self.db.execute("SELECT 1 FROM observations WHERE target_id = ? AND station = ? AND picked_by = ? AND "
+                               "north_m = ? AND east_m = ? AND down_m = ? AND sigma_m = ?",
+                               (target_id, station, picked_by, n, e, d, float(sigma_m))).fetchone()
+        if same is not None:  # the same observation again (a re-run of the same day): recorded once
+            return
         self.db.execute("INSERT INTO observations (target_id, station, north_m, east_m, down_m, sigma_m, picked_by, detail_json,"
                         " created_utc) VALUES (?,?,?,?,?,?,?,?,?)",
                         (target_id, station, n, e, d, float(sigma_m), picked_by, json.dumps(detail) if detail else None,

@@ -1,17 +1,18 @@
-"""The staged runner: freshness by manifest keys, reruns from a stage, run log, status.
+"""The staged runner: freshness by keys, reruns from a stage, atomic commits, run log, status.
 
-A stage declares its upstream stages, its parameters, its external input files
-and the source modules that make up its code.  Its key is the hash of all of
-these plus its upstream stages' keys; a committed stage whose manifest carries
-the same key (and whose outputs are intact) is fresh and skipped.  Changing a
-parameter changes that stage's key and so every key downstream of it.
+A stage declares its upstream stages, its parameters and its inputs (files, or
+digests of in-memory inputs such as one part of the rover config).  Its code
+is computed, never listed: the module that defines the stage class and every
+project module it imports, transitively (:mod:`pipeline.codehash`).  The key
+is the hash of code, parameters, inputs and the upstream stages' keys; a
+committed stage whose manifest carries the same key (and whose outputs are
+intact) is fresh and reused, anything else is recomputed.  Runs need the
+workspace lock (:mod:`pipeline.lock`).
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib
-import inspect
 import json
 import time
 from dataclasses import dataclass, field
@@ -19,37 +20,37 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
-from . import __version__
-from .errors import BadInput
-from .workspace import Workspace, sha256_file
+from . import faults
+from .codehash import module_closure
+from .errors import BadInput, MastaimError
+from .hashing import file_sha256
+from .workspace import Workspace
+
+
+class Digest(str):
+    """An input given by its digest (sha256 hex) instead of a file, e.g. one part of the rover config."""
 
 
 class Stage:
-    """Base class: subclasses set ``name``, ``depends``, ``code`` and implement ``params``/``run``."""
+    """Base class: subclasses set ``name`` and ``depends`` and implement ``params``/``inputs``/``run``."""
 
     name: str = ""
     depends: tuple[str, ...] = ()
-    code: tuple[str, ...] = ()  # module names whose source is the stage's code version
 
     def params(self, ctx) -> dict:
         return {}
 
-    def inputs(self, ctx) -> dict[str, Path]:
-        """External input files (not upstream stages), hashed into the key."""
+    def inputs(self, ctx) -> dict[str, Path | Digest]:
+        """Inputs other than upstream stages: files (hashed) or :class:`Digest` values."""
         return {}
 
     def run(self, ctx, out: Path, progress: Callable[[float, str], None]) -> dict:
         """Write outputs into ``out``; return a small dict of figures for the manifest."""
         raise NotImplementedError
 
-
-def code_hash(modules: tuple[str, ...]) -> str:
-    h = hashlib.sha256(__version__.encode())
-    for m in modules:
-        mod = importlib.import_module(m)
-        h.update(m.encode())
-        h.update(inspect.getsource(mod).encode())
-    return h.hexdigest()
+    def code(self) -> dict[str, str]:
+        """{module: digest} of the stage's own module and everything it imports."""
+        return module_closure(type(self).__module__)
 
 
 @dataclass
@@ -61,13 +62,47 @@ class StageState:
     description: dict = field(default_factory=dict)
 
 
+def key_of(desc: dict) -> str:
+    return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()
+
+
+def _digest(v) -> str:
+    if isinstance(v, Digest):
+        return str(v)
+    p = Path(v)
+    if not p.is_file():
+        return "missing"
+    return file_sha256(p)
+
+
+def _why(old: dict, desc: dict, stale_upstream: list[str]) -> str:
+    if old.get("params") != desc["params"]:
+        op = old.get("params") or {}
+        diff = {k: [op.get(k), v] for k, v in desc["params"].items() if op.get(k) != v}
+        gone = [k for k in op if k not in desc["params"]]
+        return "parameters changed: " + json.dumps(diff | {k: [op[k], None] for k in gone}, default=str)[:300]
+    if old.get("code") != desc["code"]:
+        oc = old.get("code") or {}
+        changed = sorted(m for m in set(oc) | set(desc["code"]) if oc.get(m) != desc["code"].get(m))
+        return f"code changed: {', '.join(changed[:6])}" + (" ..." if len(changed) > 6 else "")
+    if old.get("inputs") != desc["inputs"]:
+        oi = old.get("inputs") or {}
+        changed = sorted(k for k in set(oi) | set(desc["inputs"]) if oi.get(k) != desc["inputs"].get(k))
+        return f"inputs changed: {', '.join(changed[:6])}" + (" ..." if len(changed) > 6 else "")
+    if stale_upstream:
+        return f"upstream changed: {', '.join(stale_upstream)}"
+    return "key changed"
+
+
 @dataclass
 class Runner:
+    """Runs ``stages`` (in order) of one workspace over a run context ``ctx``."""
+
     ws: Workspace
     stages: list[Stage]
     ctx: Any
     progress_factory: Callable[[str], Callable[[float, str], None]] | None = None
-    _input_hash_cache: dict = field(default_factory=dict)
+    log: Callable[[str], None] = lambda msg: None
 
     def __post_init__(self):
         names = [s.name for s in self.stages]
@@ -82,87 +117,68 @@ class Runner:
                 return s
         raise BadInput(f"no stage {name!r}; stages are {', '.join(s.name for s in self.stages)}", field="--rerun-from")
 
-    def _hash_input(self, p: Path) -> str:
-        key = (str(p), p.stat().st_mtime_ns, p.stat().st_size)
-        if key not in self._input_hash_cache:
-            self._input_hash_cache[key] = sha256_file(p)
-        return self._input_hash_cache[key]
-
     def describe(self, s: Stage, keys: dict[str, str]) -> dict:
         return {
             "stage": s.name,
-            "code": code_hash(s.code),
+            "code": s.code(),
             "params": s.params(self.ctx),
-            "inputs": {k: self._hash_input(Path(p)) for k, p in sorted(s.inputs(self.ctx).items())},
+            "inputs": {k: _digest(v) for k, v in sorted(s.inputs(self.ctx).items())},
             "upstream": {d: keys[d] for d in s.depends},
         }
-
-    @staticmethod
-    def key_of(desc: dict) -> str:
-        return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()
 
     def states(self, rerun_from: str | None = None) -> list[StageState]:
         """Fresh / stale / missing for every stage, with the reason."""
         keys: dict[str, str] = {}
         out: list[StageState] = []
         forced = False
-        stale_names: set[str] = set()
+        not_fresh: set[str] = set()
         for s in self.stages:
             desc = self.describe(s, keys)
-            key = self.key_of(desc)
+            key = key_of(desc)
             keys[s.name] = key
-            if rerun_from is not None and s.name == rerun_from:
-                forced = True
+            forced = forced or (rerun_from is not None and s.name == rerun_from)
             m = self.ws.manifest(s.name)
             if m is None:
                 st = StageState(s.name, "missing", "never run (or its run did not finish)", key)
             elif forced:
                 st = StageState(s.name, "stale", f"rerun requested from {rerun_from}", key)
             elif m.get("key") != key:
-                old = m.get("description", {})
-                why = [k for k in ("code", "params", "inputs") if old.get(k) != desc[k]]
-                up = [d for d in s.depends if old.get("upstream", {}).get(d) != desc["upstream"][d] or d in stale_names]
-                if "params" in why:
-                    diff = {k: (old.get("params", {}).get(k), v) for k, v in desc["params"].items()
-                            if old.get("params", {}).get(k) != v}
-                    reason = f"parameters changed: {diff}"
-                elif "code" in why:
-                    reason = "code changed"
-                elif "inputs" in why:
-                    changed = [k for k, v in desc["inputs"].items() if old.get("inputs", {}).get(k) != v]
-                    reason = f"inputs changed: {changed[:5]}"
-                elif up:
-                    reason = f"upstream changed: {up}"
-                else:
-                    reason = "key changed"
-                st = StageState(s.name, "stale", reason, key)
+                up = [d for d in s.depends if d in not_fresh or (m.get("description") or {}).get("upstream", {}).get(d) != keys[d]]
+                st = StageState(s.name, "stale", _why(m.get("description") or {}, desc, up), key)
             else:
                 ok, why = self.ws.outputs_intact(s.name)
                 st = StageState(s.name, "fresh" if ok else "stale", "up to date" if ok else why, key)
             st.description = desc
             if st.status != "fresh":
-                stale_names.add(s.name)
+                not_fresh.add(s.name)
             out.append(st)
         return out
 
-    def run(self, rerun_from: str | None = None) -> dict:
-        """Run every stage that is not fresh, in order; returns (and writes) the run log."""
+    def run(self, lock, rerun_from: str | None = None) -> dict:
+        """Run every stage that is not fresh, in order, holding ``lock``; returns (and writes) the run log."""
+        if lock is None or not lock.held:
+            raise MastaimError("internal: a run needs the workspace lock")
         if rerun_from is not None:
             self.stage(rerun_from)
         self.ws.clean_partials()
         log = {"started_utc": _now(), "stages": []}
         for s, st in zip(self.stages, self.states(rerun_from)):
-            desc = st.description
             if st.status == "fresh":
                 log["stages"].append({"stage": s.name, "status": "fresh", "seconds": 0.0})
+                self.log(f"{s.name}: fresh, reused")
                 continue
+            self.log(f"{s.name}: running ({st.reason})")
             t0 = time.perf_counter()
             prog = self.progress_factory(s.name) if self.progress_factory else (lambda f, msg="": None)
+            prog = faults.counting(s.name, prog)
             with self.ws.staging(s.name) as tmp:
                 figures = s.run(self.ctx, tmp, prog) or {}
+                prog(1.0, "outputs written")
                 dt = time.perf_counter() - t0
-                self.ws.commit(s.name, tmp, {"stage": s.name, "key": st.key, "description": desc, "figures": figures,
-                                             "seconds": round(dt, 3), "finished_utc": _now()})
+                self.ws.commit(s.name, tmp, {"stage": s.name, "key": st.key, "description": st.description,
+                                             "figures": figures, "seconds": round(dt, 3), "finished_utc": _now()},
+                               before_rename=lambda: faults.point(s.name, "commit"))
+            self.log(f"{s.name}: done in {dt:.1f} s")
             log["stages"].append({"stage": s.name, "status": "ran", "reason": st.reason, "seconds": round(dt, 3),
                                   "figures": figures})
         log["finished_utc"] = _now()

@@ -56,6 +56,10 @@ class TerrainProducts:
     def sigma_at(self, n, e) -> np.ndarray:
         return self._bilinear(self.sigma_z, n, e)
 
+    def dom_at(self, n, e) -> np.ndarray:
+        """DOM reflectance (0-1) at site (N, E), bilinear; NaN where any of the 4 nodes is nodata."""
+        return self._bilinear(self.dom, n, e)
+
     def filled_at(self, n, e) -> np.ndarray:
         i, j = self.grid.ij_of(np.atleast_1d(n), np.atleast_1d(e))
         i, j = np.rint(i).astype(int), np.rint(j).astype(int)

@@ -16,7 +16,6 @@ the previous complete folder or no folder, never a partial one that counts.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import shutil
@@ -24,14 +23,7 @@ import tempfile
 from pathlib import Path
 
 from .atomic import atomic_write_text
-
-
-def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while b := fh.read(chunk):
-            h.update(b)
-    return h.hexdigest()
+from .hashing import file_sha256 as sha256_file
 
 
 class Workspace:
@@ -75,7 +67,7 @@ class Workspace:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
 
-    def commit(self, name: str, tmp: Path, manifest: dict) -> None:
+    def commit(self, name: str, tmp: Path, manifest: dict, before_rename=lambda: None) -> None:
         """Write the manifest (with output hashes) into ``tmp`` and rename it into place."""
         outputs = {}
         for f in sorted(tmp.rglob("*")):
@@ -83,6 +75,7 @@ class Workspace:
                 outputs[str(f.relative_to(tmp))] = {"sha256": sha256_file(f), "bytes": f.stat().st_size}
         manifest = {**manifest, "outputs": outputs}
         atomic_write_text(tmp / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        before_rename()
         final = self.stage_dir(name)
         trash = None
         if final.exists():

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from pipeline.settings import ErrorMapSettings
-from stages.aim.solve import aim_target
-from stages.aim.uncertainty import predict_aiming_error
+from pipeline.pointing.solve import aim_target
+from pipeline.pointing.uncertainty import predict_aiming_error
 from stages.error_analysis import error_maps
 
 
@@ -37,7 +37,7 @@ def test_linear_prediction_matches_monte_carlo(model, aim_px, p):
     pred = predict_aiming_error(sol, block, model.mscam.fx_px, model.mscam.fy_px, 0.2, np.eye(3) * 0.05**2)
     rng = np.random.default_rng(0)
     n = 4000
-    from stages.aim.solve import solve_batch
+    from pipeline.pointing.solve import solve_batch
 
     P = np.asarray(p, float)
     Pb = P + rng.normal(0, 0.05, (n, 3))

@@ -6,9 +6,9 @@ from hypothesis import given, settings, strategies as st
 
 from pipeline.errors import TargetRefused
 from pipeline.rover_model import RoverModel
-from stages.aim.naive import naive_angles_rad
-from stages.aim.paper import paper_solve
-from stages.aim.solve import aim_target, solve_batch
+from pipeline.pointing.naive import naive_angles_rad
+from pipeline.pointing.paper import paper_solve
+from pipeline.pointing.solve import aim_target, solve_batch
 from tests.targets_gen import ground_targets
 
 

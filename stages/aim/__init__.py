@@ -1,5 +1,1 @@
-"""Mast solving (SPEC §4): naive baseline, the paper's iterative reference, Newton production solver."""
-
-from .solve import AimSolution, aim_target, solve_batch
-
-__all__ = ["AimSolution", "aim_target", "solve_batch"]
+"""The aim stage (SPEC §4, §11): visibility over the DEM, the mast solution and its predicted error per target."""

@@ -1,21 +1,23 @@
 """Plan commands for targets: resolve coordinates, choose the block, solve, check, predict error.
 
-Each target ends either as a command dict (SPEC §9) or a refusal ``{target_id,
-check, reason}``; nothing in between.
+Each target ends either as a :class:`~pipeline.results.Command` (SPEC §9) or a
+:class:`~pipeline.results.Refusal`; nothing in between.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pipeline.errors import BadInput, TargetRefused
+from pipeline.errors import BadInput, MastaimError, TargetRefused
 from pipeline.frames import invert_T, transform_points
+from pipeline.results import (AimingErrorInfo, BlockInfo, Checks, Command, MastAngles, MscamInfo, Refusal, SolverInfo,
+                              TargetInfo)
 from pipeline.rover_model import RoverModel
 from pipeline.settings import Settings
 from pipeline.targets import Target
 
-from .solve import aim_target
-from .uncertainty import predict_aiming_error
+from pipeline.pointing.solve import aim_target
+from pipeline.pointing.uncertainty import predict_aiming_error
 
 
 def resolve_target(t: Target, T_site_rover: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -35,8 +37,8 @@ def resolve_target(t: Target, T_site_rover: np.ndarray | None) -> tuple[np.ndarr
 
 def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, settings: Settings,
                  current_deg=(0.0, 0.0), flow: str = "same_station", block_override=None, visibility=None,
-                 target_cov_m2: np.ndarray | None = None, picked_by: str | None = None) -> dict:
-    """One target to one command dict; raises TargetRefused on any failed check.
+                 target_cov_m2: np.ndarray | None = None, picked_by: str | None = None) -> Command:
+    """One target to one command; raises TargetRefused on any failed check.
 
     ``visibility(p_rover, yaw_deg, pitch_deg) -> (ok, reason)`` checks the line of
     sight over the terrain; ``target_cov_m2`` (rover frame) overrides the isotropic
@@ -69,44 +71,51 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
     err = predict_aiming_error(sol, block, cam.fx_px, cam.fy_px, settings.errors.joint_sigma_deg, cov)
     err_d = err.as_dict()
     err_d.update(joint_sigma_deg=settings.errors.joint_sigma_deg, target_sigma_m=float(sigma))
-    return {
-        "target_id": t.id,
-        "flow": flow,
-        "target": {
-            "picked_by": picked_by or t.picked_by,
-            "rover_m": [float(x) for x in p_rover],
-            "site_ned_m": None if p_site is None else [float(x) for x in p_site],
-            "sigma_m": float(sigma),
-            "note": t.note,
-        },
-        "range_m": sol.range_m,
-        "allowed_range_m": [float(lo), float(hi)],
-        "mast": {"yaw_deg": sol.yaw_deg, "pitch_deg": sol.pitch_deg},
-        "mscam": {
-            "aim_px": list(sol.aim_px),
-            "predicted_target_px": list(sol.predicted_px),
-            "roi_windows": block.windows,
-            "block": {"rows": block.rows, "cols": block.cols, "top_left_window": block.top_left,
-                      "edges_px": list(block.edges_px)},
-            "bands_nm": list(t.bands_nm) if t.bands_nm else (list(model.config.cameras["mscam"].bands_nm or []) or None),
-        },
-        "solver": {"method": sol.method, "iterations": sol.iterations, "residual_px": sol.residual_px,
-                   "alternatives_deg": [list(a) for a in sol.alternatives]},
-        "aiming_error": err_d,
-        "checks": {"in_front": "passed", "joint_limits": "passed", "min_range": "passed",
-                   "science_range": "passed", "converged": "passed", "visibility": vis_state,
-                   "visibility_note": vis_note},
-        "advice": None,
-    }
+    return Command(
+        target_id=t.id, flow=flow,
+        target=TargetInfo(picked_by=picked_by or t.picked_by, rover_m=tuple(float(x) for x in p_rover),
+                          site_ned_m=None if p_site is None else tuple(float(x) for x in p_site),
+                          sigma_m=float(sigma), note=t.note),
+        range_m=sol.range_m, allowed_range_m=(float(lo), float(hi)),
+        mast=MastAngles(yaw_deg=sol.yaw_deg, pitch_deg=sol.pitch_deg),
+        mscam=MscamInfo(aim_px=sol.aim_px, predicted_target_px=sol.predicted_px, roi_windows=block.windows,
+                        block=BlockInfo(rows=block.rows, cols=block.cols, top_left_window=block.top_left,
+                                        edges_px=block.edges_px),
+                        bands_nm=list(t.bands_nm) if t.bands_nm else (list(model.config.cameras["mscam"].bands_nm or []) or None)),
+        solver=SolverInfo(method=sol.method, iterations=sol.iterations, residual_px=sol.residual_px,
+                          alternatives_deg=[tuple(a) for a in sol.alternatives]),
+        aiming_error=AimingErrorInfo(**err_d),
+        checks=verified_checks(model, sol, (lo, hi), settings, vis_state, vis_note),
+    )
+
+
+def _verified(name: str, ok: bool, detail: str) -> str:
+    if not ok:  # the solver refuses such targets; reaching here is a bug, never a command
+        raise MastaimError(f"internal: check {name} failed after solving ({detail})")
+    return "passed"
+
+
+def verified_checks(model: RoverModel, sol, allowed_range_m, settings: Settings, vis_state: str, vis_note: str) -> Checks:
+    """The checks of SPEC §4 re-evaluated on the final solution: each says what it measured."""
+    (ylo, yhi), (plo, phi) = model.limits_deg("yaw"), model.limits_deg("pitch")
+    lo, hi = allowed_range_m
+    return Checks(
+        in_front=_verified("in_front", float(sol.p_cam_m[2]) > 0, f"z = {float(sol.p_cam_m[2]):.3f} m"),
+        joint_limits=_verified("joint_limits", ylo <= sol.yaw_deg <= yhi and plo <= sol.pitch_deg <= phi,
+                               f"yaw {sol.yaw_deg:.3f}, pitch {sol.pitch_deg:.3f} deg"),
+        min_range=_verified("min_range", sol.range_m >= model.mscam.min_range_m, f"{sol.range_m:.3f} m"),
+        science_range=_verified("science_range", lo <= sol.range_m <= hi, f"{sol.range_m:.3f} m"),
+        converged=_verified("converged", sol.residual_px <= settings.solver.tol_px, f"{sol.residual_px:.3g} px"),
+        visibility=vis_state, visibility_note=vis_note)
 
 
 def plan_targets(model: RoverModel, targets: list[Target], T_site_rover, settings: Settings,
-                 current_deg=(0.0, 0.0), block_override=None) -> tuple[list[dict], list[dict]]:
+                 current_deg=(0.0, 0.0), block_override=None) -> tuple[list[Command], list[Refusal]]:
     """Commands and refusals for every target, in input order."""
     commands, refused = [], []
     for t in targets:
         try:
             commands.append(plan_command(model, t, T_site_rover, settings, current_deg, block_override=block_override))
         except TargetRefused as exc:
-            refused.append({"target_id": t.id, "check": exc.check, "reason": exc.reason, "advice": None})
+            refused.append(Refusal.of(exc))
     return commands, refused

@@ -33,7 +33,7 @@ class PairFeatures:
 
 class StationFeatures:
     def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000):
-        from stages.terrain.stages import _load_rect
+        from stages.terrain.stereo import load_rectification as _load_rect
 
         self.station, self.ws, self.model = station, ws, model
         self.rect = _load_rect(ws.stage_dir("stereo"))

@@ -23,7 +23,7 @@ from scipy.stats import norm, qmc
 
 from pipeline.rover_model import RoverModel
 from pipeline.settings import ErrorMapSettings, SolverSettings
-from stages.aim.solve import solve_batch
+from pipeline.pointing.solve import solve_batch
 
 
 @dataclass

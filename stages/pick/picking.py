@@ -8,39 +8,17 @@ location sigma combines the DEM's expected sigma_z with half a cell.
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
-
 import cv2
 import numpy as np
 
 from pipeline.errors import TargetRefused
 from pipeline.frames import transform_points
+from pipeline.results import PickedTarget
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
 from pipeline.targets import Target
 from pipeline.terrain_products import TerrainProducts
 from pipeline.workspace import Workspace
-
-
-@dataclass
-class PickedTarget:
-    id: str
-    site_ned_m: np.ndarray
-    sigma_m: float
-    picked_by: str
-    range_m: tuple[float, float]
-    block: dict | None = None
-    bands_nm: list | None = None
-    note: str | None = None
-    detail: dict = field(default_factory=dict)
-
-    def as_target(self) -> Target:
-        from pipeline.targets import BlockSpec
-
-        return Target(id=self.id, site_ned_m=tuple(float(x) for x in self.site_ned_m), range_m=self.range_m,
-                      block=BlockSpec(**self.block) if self.block else None,
-                      bands_nm=tuple(self.bands_nm) if self.bands_nm else None, sigma_m=self.sigma_m, note=self.note)
 
 
 def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: bool,
@@ -82,7 +60,7 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
 
 def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, u: float, v: float):
     """3-D point (site, m) and its depth sigma (m) of left-image pixel (u, v) of a pair, via its disparity."""
-    from stages.terrain.stages import _load_rect
+    from stages.terrain.stereo import load_rectification as _load_rect
     from stages.terrain.stereo import scaled
 
     sd = ws.stage_dir("stereo")
@@ -118,26 +96,24 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
                   bands_nm=list(t.bands_nm) if t.bands_nm else None, note=t.note)
     if t.rover_m is not None:
         p = transform_points(station.T_site_rover(), np.array(t.rover_m, float))
-        return PickedTarget(t.id, p, t.sigma_m if t.sigma_m is not None else 0.02, "rover_m", **common)
+        return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=t.sigma_m if t.sigma_m is not None else 0.02,
+                            picked_by="rover_m", **common)
     if t.site_ned_m is not None:
         n, e, dn = t.site_ned_m
         p, s, det = _from_dem(t.id, terrain, n, e, force, given_down_m=dn)
         det["given_down_m"] = dn
-        return PickedTarget(t.id, p, t.sigma_m if t.sigma_m is not None else s, "site_ned_m", detail=det, **common)
+        return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=t.sigma_m if t.sigma_m is not None else s,
+                            picked_by="site_ned_m", detail=det, **common)
     if t.dom_px is not None:
         n, e = terrain.dom_px_to_ne(*t.dom_px)
         p, s, det = _from_dem(t.id, terrain, n, e, force)
         det["dom_px"] = list(t.dom_px)
-        return PickedTarget(t.id, p, s, "dom_px", detail=det, **common)
+        return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=s, picked_by="dom_px", detail=det, **common)
     nv = t.navcam
     station.pair(nv.pair)
     p, s = navcam_point(ws, station, model, nv.pair, nv.u, nv.v)
     if p is None:
         raise TargetRefused(t.id, "pick", f"no valid disparity at navcam pair {nv.pair} pixel ({nv.u}, {nv.v})")
     sigma = float(np.hypot(s, 0.005))
-    return PickedTarget(t.id, p, sigma, "navcam", detail={"pair": nv.pair, "u": nv.u, "v": nv.v}, **common)
-
-
-def to_catalogue(cat, station_id: str, pt: PickedTarget) -> None:
-    cat.add(pt.id, station_id, pt.site_ned_m, pt.sigma_m, pt.picked_by, pt.range_m, pt.block, pt.bands_nm, pt.note,
-            json.loads(json.dumps(pt.detail, default=float)))
+    return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=sigma, picked_by="navcam",
+                        detail={"pair": nv.pair, "u": nv.u, "v": nv.v}, **common)

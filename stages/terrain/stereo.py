@@ -151,3 +151,13 @@ def load_disparity16(stage_dir, pair_id: str) -> np.ndarray | None:
 def disparity_px(d16: np.ndarray) -> np.ndarray:
     """float32 disparity (px) from the stored uint16 form, NaN where invalid."""
     return np.where(d16 > 0, (d16.astype(np.float32) - 1) / 16.0, np.nan).astype(np.float32)
+
+
+def load_rectification(stage_dir) -> Rectification:
+    """The rectification a stereo stage recorded (``rectification.json``; no remap tables)."""
+    import json
+    from pathlib import Path
+
+    m = json.loads((Path(stage_dir) / "rectification.json").read_text())
+    return Rectification(np.array(m["R1"]), m["f_px"], m["cx_px"], m["cy_px"], m["baseline_m"], None, None,
+                         tuple(m["size"]), m["scale"])

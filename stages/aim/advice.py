@@ -16,7 +16,7 @@ from pipeline.errors import TargetRefused
 from pipeline.frames import hpr_deg_from_T_site_rover, make_T, transform_points
 from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
-from stages.aim.solve import aim_target
+from pipeline.pointing.solve import aim_target
 
 FOOT_Y = np.linspace(-1.5, 1.5, 7)
 FOOT_Z = np.linspace(-1.3, 1.3, 7)

@@ -56,7 +56,7 @@ def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.
     img = np.full(t.shape, 40.0)
     ok = np.isfinite(t)
     P = T[:3, 3] + d[ok] * t[ok, None]
-    g = terrain._bilinear(terrain.dom, P[:, 0], P[:, 1])
+    g = terrain.dom_at(P[:, 0], P[:, 1])
     img[ok] = np.where(np.isfinite(g), g * 255.0, 90.0)
     rgb = cv2.cvtColor(img.reshape(u.shape).clip(0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
     w = cam.grid.window_px // step
@@ -72,21 +72,20 @@ def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.
     return rgb
 
 
-def write_report(ws: Path, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray, extra: dict | None = None) -> Path:
-    """``WS/report/report.md`` with its PNGs; returns the Markdown path."""
-    out = Path(ws) / "report"
+def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
+                 extra: dict | None = None) -> Path:
+    """``out/report.md`` with its PNGs; returns the Markdown path.
+
+    Targets are drawn from their rover coordinates through ``T_site_rover_dem``, the pose
+    the DEM was built with, whatever site frame the sheet states.
+    """
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    terrain = TerrainProducts.load(ws)
     dom = cv2.imread(str(terrain.source / "dom.png"), cv2.IMREAD_GRAYSCALE)
     rgb = cv2.cvtColor(dom, cv2.COLOR_GRAY2BGR)
     for c in sheet["commands"]:
         fp = footprint(model, terrain, T_site_rover_dem, c)
-        site = c["target"]["site_ned_m"]
-        if c["flow"] == "cross_station":
-            # a handed-off target is in the first station's site frame; this DEM is in this station's telemetry frame
-            from pipeline.frames import transform_points
-
-            site = transform_points(T_site_rover_dem, np.array(c["target"]["rover_m"]))
+        site = T_site_rover_dem[:3, :3] @ np.array(c["target"]["rover_m"]) + T_site_rover_dem[:3, 3]
         if fp is not None:
             cv2.polylines(rgb, [np.rint(_to_dom_px(terrain, fp)).astype(np.int32)], True, (0, 200, 0), 2)
         x, y = np.rint(_to_dom_px(terrain, np.array([site[:2]]))[0]).astype(int)

@@ -1,0 +1,430 @@
+"""The ``mastaim`` command line (SPEC §10): each command parses, makes one call, renders.
+
+Exit codes: 0 success, 2 bad input (one line naming the file and field, or the
+option), 3 a target refused by a check, 1 anything else (a bug).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from pipeline import __version__
+from pipeline.errors import BadInput, MastaimError
+
+from .render import (commands_table, err, log_line, out, print_refusals, progress, replay_tables, stages_table,
+                     status_table)
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="mastaim: Mars rover mast pointing for the multispectral camera.")
+
+
+def _version(value: bool):
+    if value:
+        print(f"mastaim {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="print the version and exit")):
+    """mastaim: Mars rover mast pointing for the multispectral camera."""
+
+
+def cli_errors(fn):
+    """Map mastaim errors to their exit code with a one-line reason on stderr."""
+
+    @functools.wraps(fn)
+    def wrapper(*a, **kw):
+        try:
+            return fn(*a, **kw)
+        except typer.Exit:
+            raise
+        except MastaimError as exc:
+            err.print(f"[bold red]error[/]: {escape(str(exc))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            err.print("interrupted")
+            raise typer.Exit(1) from None
+        except Exception as exc:  # noqa: BLE001 - last resort, exit 1
+            err.print(f"[bold red]internal error[/]: {type(exc).__name__}: {escape(str(exc))}", highlight=False,
+                      soft_wrap=True)
+            raise typer.Exit(1) from None
+
+    return wrapper
+
+
+def _parse_block(block: str | None) -> tuple[int, int] | None:
+    if block is None:
+        return None
+    try:
+        r, c = block.lower().split("x")
+        return int(r), int(c)
+    except ValueError:
+        raise BadInput(f"{block!r} is not ROWSxCOLS (e.g. 2x3)", field="--block") from None
+
+
+def _sheet_outcome(sheet: dict, json_out: bool, written: Path | None) -> None:
+    """Print a sheet (table or JSON), its refusals; exit 3 when any target was refused."""
+    if json_out:
+        sys.stdout.write(json.dumps(sheet, indent=2) + "\n")
+    else:
+        out.print(commands_table(sheet))
+    print_refusals(sheet["refused"])
+    if written is not None:
+        err.print(f"sheet: {written}  (+ {written.with_suffix('.txt').name})", highlight=False)
+    if sheet["refused"]:
+        if not sheet["commands"]:
+            err.print("[bold red]every target was refused[/]: the sheet holds no command, only the refusals")
+        raise typer.Exit(3)
+
+
+# ------------------------------------------------------------------------------------------ aim
+@app.command()
+@cli_errors
+def aim(
+    rover: Optional[str] = typer.Option(None, help="rover config name under configs/rovers/ or a YAML path "
+                                        "(default: the station's, else zhurong-nominal)"),
+    station: Optional[Path] = typer.Option(None, help="station archive: rover pose, config, targets and mast state"),
+    targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML file (SPEC §8)"),
+    target_rover: Optional[tuple[float, float, float]] = typer.Option(None, help="target X Y Z in the rover frame (m)"),
+    target_site: Optional[tuple[float, float, float]] = typer.Option(None, help="target N E D in the site frame (m)"),
+    pose_ned: Optional[tuple[float, float, float]] = typer.Option(None, help="rover origin N E D in site (m)"),
+    hpr: Optional[tuple[float, float, float]] = typer.Option(None, help="rover heading pitch roll (deg)"),
+    target_id: str = typer.Option("target", "--id", help="id of the single target given on the command line"),
+    range_m: Optional[tuple[float, float]] = typer.Option(None, help="allowed MSCam-target distance MIN MAX (m)"),
+    block: Optional[str] = typer.Option(None, help="ROI block ROWSxCOLS windows (default from the rover, 2x3)"),
+    window: Optional[int] = typer.Option(None, help="top-left window (1-64) of the block; default centred"),
+    current: Optional[tuple[float, float]] = typer.Option(None, help="current mast YAW PITCH (deg); default 0 0"),
+    settings: Optional[Path] = typer.Option(None, help="settings YAML overriding the defaults"),
+    joint_sigma_deg: Optional[float] = typer.Option(None, help="1σ joint error for the 3σ prediction (deg)"),
+    target_sigma_m: Optional[float] = typer.Option(None, help="1σ target location error (m)"),
+    json_out: bool = typer.Option(False, "--json", help="print the sheet JSON on stdout"),
+    out_file: Optional[Path] = typer.Option(None, "--out", help="write the sheet here (JSON, plus .txt beside it)"),
+):
+    """Solve mast yaw/pitch for targets given in rover or site coordinates -> command sheet."""
+    from pipeline.command_sheet import validate_sheet, write_sheet
+
+    from .adhoc import AimRequest, aim_sheet
+
+    sheet = aim_sheet(AimRequest(rover, station, targets, target_rover, target_site, pose_ned, hpr, target_id, range_m,
+                                 _parse_block(block), window, current, settings, joint_sigma_deg, target_sigma_m))
+    validate_sheet(sheet)
+    if out_file is not None:
+        write_sheet(sheet, out_file)
+    _sheet_outcome(sheet, json_out, out_file)
+
+
+# ------------------------------------------------------------------------------------------ the day
+@app.command()
+@cli_errors
+def run(
+    station: Path = typer.Argument(..., help="station archive"),
+    ws: Path = typer.Option(..., "--out", help="workspace folder of this station"),
+    targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML (default: the station's targets.yaml)"),
+    previous: Optional[Path] = typer.Option(None, help="workspace of the previous station (cross-station hand-off)"),
+    settings: Optional[Path] = typer.Option(None, help="settings YAML overriding the defaults"),
+    rover: Optional[str] = typer.Option(None, help="rover config instead of the one the station names"),
+    force: bool = typer.Option(False, help="accept targets on thinly supported DEM cells"),
+    rerun_from: Optional[str] = typer.Option(None, help="recompute this stage and every later one"),
+    json_out: bool = typer.Option(False, "--json", help="print the sheet JSON on stdout"),
+):
+    """Daily planning: stereo -> cloud -> dem -> pick -> [displacement] -> aim -> sheet -> report."""
+    from .day import make_request, run_day
+
+    t0 = time.perf_counter()
+    req = make_request(station, settings_file=settings, rover=rover, targets=targets, previous=previous, force=force)
+    with progress() as pf:
+        res = run_day(req, ws, rerun_from=rerun_from, progress_factory=pf, log=log_line)
+    err.print(f"report: {ws}/stages/report/report.md  ({time.perf_counter() - t0:.1f} s)", highlight=False)
+    _sheet_outcome(res.sheet, json_out, res.sheet_path)
+
+
+@app.command()
+@cli_errors
+def terrain(
+    station: Path = typer.Argument(..., help="station archive"),
+    ws: Path = typer.Option(..., "--out", help="workspace folder of this station"),
+    settings: Optional[Path] = typer.Option(None, help="settings YAML overriding the defaults"),
+    rover: Optional[str] = typer.Option(None, help="rover config instead of the one the station names"),
+    rerun_from: Optional[str] = typer.Option(None, help="recompute this stage and every later one"),
+):
+    """DEM and DOM from the station's navcam stereo (the stages stereo, cloud, dem of the day)."""
+    from .day import make_request, run_stages
+
+    t0 = time.perf_counter()
+    req = make_request(station, settings_file=settings, rover=rover, until="dem")
+    with progress() as pf:
+        ctx, log = run_stages(req, ws, rerun_from=rerun_from, progress_factory=pf, log=log_line)
+    out.print(stages_table(f"terrain of station {ctx.station.id} -> {ws}", log))
+    out.print(f"DEM: {ws}/stages/dem/dem.tif  DOM: {ws}/stages/dem/dom.tif  ({time.perf_counter() - t0:.1f} s)")
+
+
+@app.command()
+@cli_errors
+def status(ws: Path = typer.Argument(..., help="workspace folder")):
+    """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
+    from .day import day_status
+
+    ctx, states = day_status(ws)
+    out.print(status_table(f"workspace {ws} (station {ctx.station.id})", states))
+
+
+@app.command()
+@cli_errors
+def handoff(
+    from_ws: Path = typer.Option(..., "--from", help="workspace of the earlier station (with its sheet)"),
+    to_ws: Path = typer.Option(..., "--to", help="workspace of the new station"),
+    target: Optional[list[str]] = typer.Option(None, help="target id to hand over (repeatable; default: the earlier "
+                                               "sheet's out-of-range targets)"),
+    json_out: bool = typer.Option(False, "--json", help="print the sheet JSON on stdout"),
+):
+    """Cross-station: the new station's day with the earlier station's targets handed over (same stages as run)."""
+    from .day import make_request, recorded_request, run_day
+
+    rec = recorded_request(to_ws)
+    req = make_request(rec.station, settings=rec.settings, rover=rec.rover, targets=rec.targets, previous=from_ws,
+                       handoff=list(target) if target else None, force=rec.force)
+    with progress() as pf:
+        res = run_day(req, to_ws, progress_factory=pf, log=log_line)
+    _sheet_outcome(res.sheet, json_out, res.sheet_path)
+
+
+@app.command()
+@cli_errors
+def pick(
+    ws: Path = typer.Argument(..., help="workspace of the station (with its terrain)"),
+    targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML (default: the station's targets.yaml)"),
+    site: Optional[tuple[float, float]] = typer.Option(None, help="site N E (m): height from the DEM"),
+    dom_px: Optional[tuple[float, float]] = typer.Option(None, help="DOM pixel ROW COL"),
+    navcam: Optional[tuple[str, float, float]] = typer.Option(None, help="navcam PAIR U V (left image)"),
+    target_id: str = typer.Option("target", "--id", help="id of the single target given on the command line"),
+    range_m: tuple[float, float] = typer.Option((1.5, 15.0), help="allowed MSCam distance MIN MAX (m)"),
+    force: bool = typer.Option(False, help="accept targets on thinly supported DEM cells"),
+):
+    """Pick targets on the rebuilt terrain into the workspace catalogue (3-D point and sigma)."""
+    from pipeline.targets import NavcamPick, Target, load_targets
+
+    from .adhoc import pick_into_catalogue
+
+    given = [x for x in (site, dom_px, navcam) if x is not None]
+    if len(given) > 1 or (given and targets):
+        raise BadInput("give one of --targets, --site, --dom-px, --navcam", field="pick")
+    tl = None
+    if site is not None:
+        tl = [Target(id=target_id, site_ned_m=(site[0], site[1], 0.0), range_m=range_m)]
+    elif dom_px is not None:
+        tl = [Target(id=target_id, dom_px=dom_px, range_m=range_m)]
+    elif navcam is not None:
+        tl = [Target(id=target_id, navcam=NavcamPick(pair=navcam[0], u=navcam[1], v=navcam[2]), range_m=range_m)]
+    elif targets is not None:
+        tl = list(load_targets(targets)[0].targets)
+    picked, refused, cat = pick_into_catalogue(ws, tl, force=force, log=log_line)
+    t = Table(title=f"picked -> {cat}")
+    for c in ("target", "by", "N m", "E m", "D m", "σ m", "note"):
+        t.add_column(c)
+    for pt in picked:
+        t.add_row(escape(pt.id), pt.picked_by, *(f"{v:.3f}" for v in pt.site_ned_m), f"{pt.sigma_m:.3f}", escape(pt.note or ""))
+    out.print(t)
+    print_refusals([r.model_dump() for r in refused], advice=False)
+    if refused:
+        raise typer.Exit(3)
+
+
+@app.command()
+@cli_errors
+def replay(
+    archives: list[Path] = typer.Argument(..., help="workspaces of earlier runs (request.json + sheet.json)"),
+    rover: Optional[str] = typer.Option(None, help="replay with this rover config instead of the recorded one"),
+    out_dir: Path = typer.Option(Path("out/replay"), "--out", help="folder the replayed workspaces go into"),
+    jobs: int = typer.Option(2, help="parallel sequences on the local process pool"),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address (tcp://host:port) instead of the pool"),
+    json_out: bool = typer.Option(False, "--json", help="print the results as JSON"),
+):
+    """Re-run archived stations by keys (only what the change touches) and diff the new sheets against the old."""
+    from .replay import replay as do_replay
+
+    with err.status(f"replaying {len(archives)} station(s) ..."):
+        results = do_replay(archives, out_dir, rover, jobs, scheduler)
+    if json_out:
+        sys.stdout.write(json.dumps(results, indent=2) + "\n")
+        return
+    for t in replay_tables(results):
+        out.print(t)
+
+
+@app.command()
+@cli_errors
+def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="folder for the demo's workspaces")):
+    """The daily run on the sample data: station A, then B with hand-off; closed loop on the truth."""
+    from .demo import demo as run_demo
+
+    with progress() as pf:
+        res = run_demo(out_dir, progress_factory=pf, log=log_line)
+    t = Table(title="mastaim demo: sample stations A then B (closed loop on the true rover and terrain)")
+    for c in ("station", "target", "flow", "yaw_deg", "pitch_deg", "windows", "3σ deg", "simulated miss px", "in block"):
+        t.add_column(c)
+    for sid, (day, sim) in res["stations"].items():
+        for c in day.sheet["commands"]:
+            r = sim[c["target_id"]]
+            t.add_row(sid, c["target_id"], c["flow"], f"{c['mast']['yaw_deg']:.3f}", f"{c['mast']['pitch_deg']:.3f}",
+                      ",".join(map(str, c["mscam"]["roi_windows"])), f"{c['aiming_error']['three_sigma_deg']:.2f}",
+                      f"{r.miss_px:.1f}", "yes" if r.inside_block and r.visible else "[red]NO[/]")
+        for r in day.sheet["refused"]:
+            t.add_row(sid, r["target_id"], f"refused: {r['check']}", "", "", "", "", "", "")
+    out.print(t)
+    for sid, (day, _) in res["stations"].items():
+        out.print(f"station {sid}: sheet {day.sheet_path}, report {day.workspace}/stages/report/report.md, "
+                  f"true MSCam frames {day.workspace}/mscam/")
+    out.print(f"demo finished in {res['seconds']:.1f} s")
+
+
+# ------------------------------------------------------------------------------------------ tools
+@app.command()
+@cli_errors
+def sample(force: bool = typer.Option(False, help="rebuild even if the cache is fresh")):
+    """Build (or check) the embedded sample stations A and B from sample_data/scenario.yaml."""
+    from stages.simulator.sample import BUILD, ensure_sample, sample_status
+
+    ok, why = sample_status()
+    if ok and not force:
+        out.print(f"sample stations are fresh: {BUILD}/A, {BUILD}/B")
+        return
+    ensure_sample(force=force, log=log_line)
+    out.print(f"sample stations: {BUILD}/A, {BUILD}/B")
+
+
+@app.command()
+@cli_errors
+def simulate(
+    sheet_file: Path = typer.Argument(..., help="command sheet JSON"),
+    station: Path = typer.Option(..., help="synthetic station archive (with truth/)"),
+    out_dir: Path = typer.Option(Path("out/simulate"), "--out", help="folder for the rendered MSCam frames"),
+    render: bool = typer.Option(True, help="render the MSCam frames (else only project the true targets)"),
+    json_out: bool = typer.Option(False, "--json", help="print the results as JSON"),
+):
+    """Render what the MSCam sees for each command on the station's truth; report miss and block."""
+    from pipeline.command_sheet import load_sheet
+    from stages.simulator.closed_loop import simulate_sheet
+
+    sheet = load_sheet(sheet_file)
+    with progress() as pf:
+        upd = pf("simulate")
+        res = simulate_sheet(sheet, station, out_dir if render else None, render=render,
+                             progress=lambda k, n: upd(k / max(n, 1), f"command {k}/{n}"))
+    if json_out:
+        sys.stdout.write(json.dumps([r.as_dict() for r in res], indent=2) + "\n")
+    else:
+        t = Table(title=f"closed loop on the truth of {station}")
+        for c in ("target", "true px", "miss px", "in block", "visible", "truth", "frame"):
+            t.add_column(c)
+        for r in res:
+            t.add_row(escape(r.target_id), "{:.1f}, {:.1f}".format(*r.true_px), f"{r.miss_px:.2f}",
+                      "yes" if r.inside_block else "[red]NO[/]", "yes" if r.visible else "[red]NO[/]", r.truth_source,
+                      Path(r.png).name if r.png else "-")
+        out.print(t)
+    if not all(r.inside_block and r.visible for r in res):
+        raise typer.Exit(3)
+
+
+@app.command("error-map")
+@cli_errors
+def error_map(
+    rover: str = typer.Option("zhurong-nominal", help="rover config name or YAML path"),
+    joint_sigma_deg: float = typer.Option(0.2, help="1σ error of each mast axis (deg)"),
+    target_sigma_m: float = typer.Option(0.1, help="1σ target location error per axis (m)"),
+    samples: int = typer.Option(1024, help="Monte Carlo samples per grid cell"),
+    step_m: float = typer.Option(0.25, help="grid step (m)"),
+    forward_m: tuple[float, float] = typer.Option((1.5, 7.5), help="grid extent along rover Z (m)"),
+    lateral_m: tuple[float, float] = typer.Option((-2.0, 2.0), help="grid extent along rover Y (m)"),
+    plane_x_m: float = typer.Option(-0.3, help="ground plane height, rover X (m)"),
+    seed: int = typer.Option(0, help="random seed"),
+    out_dir: Path = typer.Option(Path("out/error_map"), "--out", help="output folder"),
+):
+    """Monte Carlo aiming-error maps (PNG, like the paper's Figs. 7-8) and 3σ figures (JSON)."""
+    from rich.progress import Progress
+
+    from pipeline.atomic import atomic_write_text
+    from pipeline.rover_model import RoverModel
+    from pipeline.settings import ErrorMapSettings
+    from stages.error_analysis import error_maps
+    from stages.error_analysis.plots import write_map_png
+
+    if joint_sigma_deg < 0 or target_sigma_m < 0 or samples < 16 or step_m <= 0:
+        raise BadInput("sigmas must be >= 0, samples >= 16 and step > 0", field="error-map options")
+    model = RoverModel.load(rover)
+    g = ErrorMapSettings(plane_x_m=plane_x_m, forward_m=forward_m, lateral_m=lateral_m, step_m=step_m,
+                         samples=samples, seed=seed)
+    aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
+    t0 = time.perf_counter()
+    with Progress(console=err, transient=True) as prog:
+        task = prog.add_task("Monte Carlo", total=1.0)
+        maps = error_maps(model, aim_px, joint_sigma_deg, target_sigma_m, g,
+                          progress=lambda f: prog.update(task, completed=f))
+    summary = maps.summary()
+    summary["rover"] = {"name": model.name, "sha256": model.sha256}
+    summary["aim_px"] = list(aim_px)
+    summary["seconds"] = round(time.perf_counter() - t0, 2)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pngs = []
+    for which, title in (("joint", f"mast control error {joint_sigma_deg}° 1σ per axis"),
+                         ("target", f"target location error {target_sigma_m} m 1σ per axis"),
+                         ("combined", "combined")):
+        pngs.append(str(write_map_png(maps, which, out_dir / f"{which}_error.png", f"Aiming error (3σ): {title}")))
+    summary["png"] = pngs
+    atomic_write_text(out_dir / "error_map.json", json.dumps(summary, indent=2) + "\n")
+    t = Table(title="aiming error, 3σ over the grid (deg)")
+    for c in ("source", "max", "mean", "min", "paper"):
+        t.add_column(c, justify="right")
+    for k, paper in (("joint", "0.85"), ("target", "0.4"), ("combined", "1.25")):
+        s = summary["three_sigma_deg"][k]
+        if s:
+            t.add_row(k, f"{s['max']:.3f}", f"{s['mean']:.3f}", f"{s['min']:.3f}", paper)
+    out.print(t)
+    out.print(f"written: {out_dir}/error_map.json, " + ", ".join(Path(p).name for p in pngs))
+
+
+@app.command("rover")
+@cli_errors
+def rover_cmd(
+    rover: str = typer.Argument("zhurong-nominal", help="rover config name or YAML path"),
+    urdf: Optional[Path] = typer.Option(None, help="write the tree as URDF here"),
+    spice: Optional[Path] = typer.Option(None, help="write a SPICE frames kernel here"),
+):
+    """Validate a rover config, show its frames and export URDF / SPICE FK."""
+    from pipeline.atomic import atomic_write_text
+    from pipeline.rover_model import RoverModel
+
+    model = RoverModel.load(rover)
+    t = Table(title=f"{model.name}  ({model.path})")
+    for c in ("frame", "parent", "joint", "origin in rover at 0,0 (m)"):
+        t.add_column(c)
+    for f in model.frame_names[1:]:
+        spec = model.config.frames[f]
+        j = spec.joint
+        js = "" if j is None else (f"{j.name} {list(j.limits_deg)}" if j.name else f"fixed {j.fixed_deg}°")
+        o = model.T_rover(f)[:3, 3]
+        t.add_row(f, spec.parent, js, f"{o[0]:+.3f} {o[1]:+.3f} {o[2]:+.3f}")
+    out.print(t)
+    if urdf:
+        atomic_write_text(urdf, model.to_urdf())
+        out.print(f"URDF: {urdf}")
+    if spice:
+        atomic_write_text(spice, model.to_spice_fk())
+        out.print(f"SPICE FK: {spice}")
+
+
+def main():  # pragma: no cover - console entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,217 @@
+"""The planning day, wired in one place (SPEC §11).
+
+    stereo -> cloud -> dem -> pick -> [displacement] -> aim -> sheet -> report
+
+The cross-station branch (``displacement``, and the hand-off in ``aim``) is
+chosen here, when the pipeline is wired: a day with a previous station whose
+sheet left targets out of range.  Everything a run reads is validated by
+:func:`open_day` before anything is written; only then is the workspace locked,
+its request recorded and the stages run.  A run that fails validation leaves
+the workspace byte-identical.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from pipeline.atomic import atomic_write_bytes
+from pipeline.catalogue import Catalogue
+from pipeline.context import DayRequest, PreviousStation, RunContext
+from pipeline.errors import BadInput
+from pipeline.lock import WorkspaceLock
+from pipeline.products import load_aim, load_picks, load_sheet, picks_exist, sheet_exists, sheet_path
+from pipeline.results import DailyResult
+from pipeline.rover_model import RoverModel
+from pipeline.runner import Runner, Stage, StageState
+from pipeline.settings import Settings
+from pipeline.station import Station
+from pipeline.targets import load_targets
+from pipeline.workspace import Workspace
+from stages.aim.stage import AimStage
+from stages.displacement.stage import DisplacementStage
+from stages.pick.stage import PickStage
+from stages.sheet.report_stage import ReportStage
+from stages.sheet.stage import SheetStage
+from stages.terrain.cloud_stage import CloudStage
+from stages.terrain.dem_stage import DemStage
+from stages.terrain.stereo_stage import StereoStage
+
+DAY_STAGES = ("stereo", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report")
+
+
+def stages_for(ctx: RunContext, until: str | None = None) -> list[Stage]:
+    """The day's stages for this context, in order; the cross-station branch is chosen here."""
+    cross = ctx.previous is not None and bool(ctx.previous.handoff)
+    stages: list[Stage] = [StereoStage(), CloudStage(), DemStage(), PickStage()]
+    if cross:
+        stages.append(DisplacementStage())
+    stages += [AimStage(cross), SheetStage(cross), ReportStage(cross)]
+    until = until or ctx.request.until
+    names = [s.name for s in stages]
+    if until not in names:
+        raise BadInput(f"no stage {until!r}; the day's stages are {', '.join(names)}", field="until")
+    return stages[: names.index(until) + 1]
+
+
+# ------------------------------------------------------------------------------------------ validation
+def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | None) -> PreviousStation:
+    p = Path(path)
+    field = "--previous"
+    if not p.is_dir():
+        raise BadInput("no such workspace folder", file=str(p), field=field)
+    if p.resolve() == Path(ws_root).resolve():
+        raise BadInput("is this run's own workspace; give the workspace of the previous station", file=str(p), field=field)
+    w = Workspace(p)
+    try:
+        raw = w.read_json("request.json")
+    except (OSError, json.JSONDecodeError) as exc:
+        raise BadInput(f"unreadable request.json: {exc}", file=str(p / "request.json"), field=field) from None
+    if raw is None:
+        raise BadInput("not a mastaim workspace (no request.json)", file=str(p), field=field)
+    try:
+        req = DayRequest.model_validate(raw)
+    except ValidationError as exc:
+        raise BadInput(f"not a request this version reads: {exc.errors()[0]['msg']}", file=str(p / "request.json"),
+                       field=field) from None
+    prev_station = Station.open(req.station)
+    if prev_station.id == station.id:
+        raise BadInput(f"is a workspace of the same station {station.id!r}; --previous needs an earlier station's",
+                       file=str(p), field=field)
+    if not sheet_exists(w) or not picks_exist(w):
+        raise BadInput("has no command sheet (run mastaim run on it first)", file=str(p), field=field)
+    sheet = load_sheet(w)
+    todo = list(handoff) if handoff is not None else \
+        [r["target_id"] for r in sheet["refused"] if r["check"] == "science_range"]
+    keys = {n: (w.manifest(n) or {}).get("key", "missing") for n in DAY_STAGES}
+    return PreviousStation(w, prev_station, sheet, load_picks(w), todo, keys)
+
+
+def open_day(request: DayRequest, ws_root: str | Path) -> RunContext:
+    """Validate every input of the request and build the run context; writes nothing."""
+    station = Station.open(request.station)
+    model = RoverModel.load(request.rover or _station_rover(station))
+    for side, cam_name in (("camera_left", station.navcam.camera_left), ("camera_right", station.navcam.camera_right)):
+        if cam_name not in model.config.cameras:
+            raise BadInput(f"camera {cam_name!r} is not a camera of rover {model.name!r} "
+                           f"(it has {', '.join(model.config.cameras)})", file=str(station.root / "navcam.yaml"),
+                           field=side)
+    cam_l, cam_r = model.camera(station.navcam.camera_left), model.camera(station.navcam.camera_right)
+    for p in station.navcam.pairs:
+        for side, cam in (("left", cam_l), ("right", cam_r)):
+            station.check_image(p.id, side, (cam.height_px, cam.width_px))
+    targets_path = request.targets
+    if targets_path is None and (station.root / "targets.yaml").is_file():
+        targets_path = station.root / "targets.yaml"
+    targets = list(load_targets(targets_path)[0].targets) if targets_path is not None else []
+    ws = Workspace(ws_root)
+    previous = _previous(request.previous, ws.root, station, request.handoff) if request.previous else None
+    return RunContext(request, ws, station, model, targets, Path(targets_path) if targets_path else None, previous)
+
+
+def _station_rover(station: Station) -> str | Path:
+    """The rover config a station names: a name under configs/rovers/, or a path relative to the station."""
+    name = station.info.rover_config
+    local = (station.root / name).resolve()
+    if local.suffix in (".yaml", ".yml"):
+        if not local.is_relative_to(station.root.resolve()):
+            raise BadInput(f"rover_config {name!r} points outside the station archive; give a config name under "
+                           "configs/rovers/ or a file inside the archive", file=str(station.root / "station.yaml"),
+                           field="rover_config")
+        return local
+    return name
+
+
+def make_request(station: Path, *, settings_file: Path | None = None, settings: Settings | None = None,
+                 rover: str | None = None, targets: Path | None = None, previous: Path | None = None,
+                 handoff: list[str] | None = None, force: bool = False, until: str = "report") -> DayRequest:
+    """A request with absolute paths; the settings file is read and validated here."""
+    s = settings if settings is not None else Settings.load(settings_file)
+    r = str(Path(rover).resolve()) if rover and (Path(rover).suffix in (".yaml", ".yml") or Path(rover).exists()) else rover
+    return DayRequest(station=Path(station).resolve(), settings=s, rover=r,
+                      targets=Path(targets).resolve() if targets else None,
+                      previous=Path(previous).resolve() if previous else None, handoff=handoff, force=force, until=until)
+
+
+def recorded_request(ws_root: str | Path) -> DayRequest:
+    w = Workspace(ws_root)
+    f = w.root / "request.json"
+    if not w.root.is_dir():
+        raise BadInput("no such workspace folder", file=str(w.root))
+    try:
+        raw = w.read_json("request.json")
+    except (OSError, json.JSONDecodeError) as exc:
+        raise BadInput(f"unreadable: {exc}", file=str(f)) from None
+    if raw is None:
+        raise BadInput("not a mastaim workspace (no request.json)", file=str(w.root))
+    try:
+        return DayRequest.model_validate(raw)
+    except ValidationError as exc:
+        raise BadInput(f"not a request this version reads: {exc.errors()[0]['msg']}", file=str(f)) from None
+
+
+# ------------------------------------------------------------------------------------------ running
+def run_stages(request: DayRequest, ws_root: str | Path, *, rerun_from: str | None = None, progress_factory=None,
+               log=lambda msg: None) -> tuple[RunContext, dict]:
+    """Validate, lock, record the request and run the requested stages; returns (context, run log)."""
+    ctx = open_day(request, ws_root)
+    stages = stages_for(ctx)
+    if rerun_from is not None and rerun_from not in [s.name for s in stages]:
+        raise BadInput(f"no stage {rerun_from!r} in this run; its stages are {', '.join(s.name for s in stages)}",
+                       field="--rerun-from")
+    with WorkspaceLock(ctx.ws.root, warn=log) as lock:
+        ctx.ws.write_json("request.json", json.loads(request.model_dump_json()))
+        run_log = Runner(ctx.ws, stages, ctx, progress_factory, log).run(lock, rerun_from=rerun_from)
+        if "sheet" in [s.name for s in stages]:
+            _publish(ctx.ws)
+            _record_catalogue(ctx)
+    return ctx, run_log
+
+
+def run_day(request: DayRequest, ws_root: str | Path, *, rerun_from: str | None = None, progress_factory=None,
+            log=lambda msg: None) -> DailyResult:
+    """The whole day (``request.until`` = report): the sheet is written and published, whatever was refused."""
+    ctx, run_log = run_stages(request, ws_root, rerun_from=rerun_from, progress_factory=progress_factory, log=log)
+    return DailyResult(station=ctx.station.id, workspace=ctx.ws.root, sheet_path=ctx.ws.root / "sheet.json",
+                       sheet=load_sheet(ctx.ws), run_log=run_log)
+
+
+def _publish(ws: Workspace) -> None:
+    """The committed sheet also at ``WS/sheet.json`` (+ ``.txt``), where planners look for it."""
+    src = sheet_path(ws)
+    for suffix in (".txt", ".json"):
+        atomic_write_bytes(ws.root / f"sheet{suffix}", src.with_suffix(suffix).read_bytes())
+
+
+def _record_catalogue(ctx: RunContext) -> None:
+    """The day's picks and hand-offs into the workspace catalogue (the target histories)."""
+    cat = Catalogue.of_workspace(ctx.ws.root)
+    try:
+        if ctx.previous is not None:
+            cat.carry_from(ctx.previous.ws.root)
+        for pt in load_picks(ctx.ws).picked:
+            cat.add(pt.id, ctx.station.id, pt.site_ned_m, pt.sigma_m, pt.picked_by, pt.range_m, pt.block, pt.bands_nm,
+                    pt.note, pt.detail)
+        aim = load_aim(ctx.ws)
+        for c in aim.commands:
+            if c.target_id in aim.handed_over:
+                cat.add(c.target_id, ctx.station.id, c.target.site_ned_m, c.target.sigma_m, "handoff", c.allowed_range_m,
+                        detail={"from_station": ctx.previous.station.id, "rover_m": list(c.target.rover_m)})
+    finally:
+        cat.close()
+
+
+# ------------------------------------------------------------------------------------------ status
+def day_status(ws_root: str | Path) -> tuple[RunContext, list[StageState]]:
+    """Every stage of the workspace's day: fresh / stale / missing with the reason; the branch not taken is listed."""
+    request = recorded_request(ws_root)
+    ctx = open_day(request, ws_root)
+    stages = stages_for(ctx, until="report")
+    states = Runner(ctx.ws, stages, ctx).states()
+    if "displacement" not in [s.name for s in stages]:
+        why = "not part of this day: same-station flow (no previous station" + \
+              (" with out-of-range targets)" if ctx.previous is not None else ")")
+        states.insert(4, StageState("displacement", "skipped", why, ""))
+    return ctx, states

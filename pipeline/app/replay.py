@@ -1,0 +1,173 @@
+"""Replay archived workspaces by keys: only what the change touches is recomputed.
+
+An archive (a workspace of an earlier run, read-only) is copied into
+``OUT/<name>``: its committed stage folders by hard links (they are never
+modified in place), its mutable files (catalogue, request, lock) by copy.
+The day is then run again from the recorded request, with the new rover
+config if one is given: every stage whose key is unchanged is reused, the
+others re-run, and the new sheet is compared command by command with the
+archived one.
+
+A replayed sequence (A, then B whose previous station is A) keeps its order:
+B's hand-off uses the *replayed* A, so a calibration change reaches B's
+cross-station commands too.  Independent sequences run in parallel on a local
+process pool, or on a Dask cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+from pydantic import BaseModel
+
+from pipeline.errors import BadInput
+
+from .day import make_request, recorded_request, run_day
+
+
+class ReplayResult(BaseModel):
+    archive: str
+    station: str
+    workspace: str
+    rover: str | None
+    reran: list[str]
+    reused: list[str]
+    seconds: float
+    rows: list[dict]
+
+
+def diff_sheets(old: dict, new: dict) -> list[dict]:
+    """Per target: angle changes (deg), window and predicted-pixel changes, refusals that appeared or went."""
+    rows = []
+    oc = {c["target_id"]: c for c in old["commands"]}
+    nc = {c["target_id"]: c for c in new.get("commands", [])}
+    orf = {r["target_id"]: r for r in old.get("refused", [])}
+    nrf = {r["target_id"]: r for r in new.get("refused", [])}
+    for tid in sorted(set(oc) | set(nc) | set(orf) | set(nrf)):
+        a, b = oc.get(tid), nc.get(tid)
+        row = {"target_id": tid}
+        if a and b:
+            row.update(status="commanded", d_yaw_deg=b["mast"]["yaw_deg"] - a["mast"]["yaw_deg"],
+                       d_pitch_deg=b["mast"]["pitch_deg"] - a["mast"]["pitch_deg"],
+                       windows_changed=a["mscam"]["roi_windows"] != b["mscam"]["roi_windows"],
+                       d_predicted_px=[b["mscam"]["predicted_target_px"][k] - a["mscam"]["predicted_target_px"][k]
+                                       for k in range(2)],
+                       old=[a["mast"]["yaw_deg"], a["mast"]["pitch_deg"]], new=[b["mast"]["yaw_deg"], b["mast"]["pitch_deg"]])
+        elif a and not b:
+            row.update(status="now refused", reason=nrf.get(tid, {}).get("reason", "missing"))
+        elif b and not a:
+            row.update(status="now commanded", new=[b["mast"]["yaw_deg"], b["mast"]["pitch_deg"]])
+        else:
+            row.update(status="refused in both", reason=nrf[tid]["check"] if tid in nrf else "")
+        rows.append(row)
+    return rows
+
+
+def copy_archive(archive: Path, dest: Path) -> None:
+    """Committed stage folders by hard link (copy if linking fails), everything else by copy; no partials."""
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    for item in archive.iterdir():
+        if item.name == "stages":
+            for st in item.iterdir():
+                if st.name.startswith(".") or not (st / "manifest.json").is_file():
+                    continue  # a stage folder being written when the archive was made: never reused
+                shutil.copytree(st, dest / "stages" / st.name, copy_function=_link_or_copy)
+        elif item.name == ".lock":
+            continue
+        elif item.is_dir():
+            shutil.copytree(item, dest / item.name)
+        else:
+            shutil.copy2(item, dest / item.name)
+
+
+def _link_or_copy(src, dst):
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def replay_one(archive: str, out_root: str, rover: str | None = None, previous_map: dict[str, str] | None = None) -> dict:
+    """Replay one archive into ``out_root/<name>``; returns the ReplayResult as a dict (picklable for pools)."""
+    import time
+
+    arch = Path(archive).resolve()
+    if not (arch / "sheet.json").is_file():
+        raise BadInput("not an archived run: request.json and sheet.json are needed", file=str(arch))
+    req = recorded_request(arch)
+    old = json.loads((arch / "sheet.json").read_text())
+    ws = Path(out_root).resolve() / arch.name
+    if ws == arch or arch in ws.parents:
+        raise BadInput("the replay folder is inside the archive; archives are read-only", field="--out")
+    previous = req.previous
+    if previous is not None and previous_map and str(previous) in previous_map:
+        previous = Path(previous_map[str(previous)])
+    new_req = make_request(req.station, settings=req.settings, rover=rover or req.rover, targets=req.targets,
+                           previous=previous, handoff=req.handoff, force=req.force, until=req.until)
+    copy_archive(arch, ws)
+    t0 = time.perf_counter()
+    res = run_day(new_req, ws)
+    stages = res.run_log["stages"]
+    return ReplayResult(archive=str(arch), station=res.station, workspace=str(ws), rover=new_req.rover,
+                        reran=[s["stage"] for s in stages if s["status"] == "ran"],
+                        reused=[s["stage"] for s in stages if s["status"] == "fresh"],
+                        seconds=round(time.perf_counter() - t0, 3), rows=diff_sheets(old, res.sheet)).model_dump()
+
+
+def _chains(archives: list[Path]) -> list[list[Path]]:
+    """Archives ordered so that a station comes after the previous station it hands over from."""
+    by_path = {str(Path(a).resolve()): Path(a).resolve() for a in archives}
+    prev = {}
+    for key, a in by_path.items():
+        p = recorded_request(a).previous
+        prev[key] = str(p) if p is not None and str(p) in by_path else None
+    chains, placed = [], set()
+    for key in by_path:
+        if prev[key] is not None:
+            continue
+        chain, cur = [], key
+        while cur is not None:
+            chain.append(by_path[cur])
+            placed.add(cur)
+            cur = next((k for k, v in prev.items() if v == cur and k not in placed), None)
+        chains.append(chain)
+    for key in by_path:  # cycles cannot arise from real runs; keep anything left in its own chain
+        if key not in placed:
+            chains.append([by_path[key]])
+    return chains
+
+
+def _replay_chain(chain: list[str], out_root: str, rover: str | None) -> list[dict]:
+    mapping: dict[str, str] = {}
+    out = []
+    for a in chain:
+        r = replay_one(a, out_root, rover, mapping)
+        mapping[str(Path(a).resolve())] = r["workspace"]
+        out.append(r)
+    return out
+
+
+def replay(archives: list[Path], out_root: Path, rover: str | None = None, jobs: int = 2,
+           scheduler: str | None = None) -> list[dict]:
+    """Replay every archive (sequences in order, independent ones in parallel); results in input order."""
+    chains = [[str(a) for a in c] for c in _chains(archives)]
+    args = [(c, str(out_root), rover) for c in chains]
+    if scheduler:
+        from dask.distributed import Client
+
+        with Client(scheduler) as client:
+            results = client.gather([client.submit(_replay_chain, *a, pure=False) for a in args])
+    elif jobs <= 1 or len(args) == 1:
+        results = [_replay_chain(*a) for a in args]
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            results = list(pool.map(_replay_chain, *zip(*args)))
+    flat = {r["archive"]: r for chain in results for r in chain}
+    return [flat[str(Path(a).resolve())] for a in archives]

@@ -1,0 +1,180 @@
+"""Typed results that pass between stages: picked targets, commands, refusals, the day's outcome.
+
+Field names and units are those of the command sheet (SPEC §9): angles in
+degrees, lengths in metres, pixels (u, v) on the MSCam image.  A ``Command`` or
+``Refusal`` serialises (``model_dump(mode="json")``) to exactly its entry in the
+sheet; the sheet's JSON Schema stays the authority on bounds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from .errors import TargetRefused
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+class _M(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# ----------------------------------------------------------------------------- picks
+class PickedTarget(_M):
+    """A target resolved on a station's terrain: a point in that station's ``site`` frame (m) and its 1-sigma (m)."""
+
+    id: str
+    site_ned_m: Vec3
+    sigma_m: float = Field(ge=0)
+    picked_by: str
+    range_m: Vec2
+    block: dict | None = None
+    bands_nm: list[float] | None = None
+    note: str | None = None
+    detail: dict = Field(default_factory=dict)
+
+    def as_target(self):
+        from .targets import BlockSpec, Target
+
+        return Target(id=self.id, site_ned_m=self.site_ned_m, range_m=self.range_m,
+                      block=BlockSpec(**self.block) if self.block else None,
+                      bands_nm=tuple(self.bands_nm) if self.bands_nm else None, sigma_m=self.sigma_m, note=self.note)
+
+    @property
+    def p_site(self) -> np.ndarray:
+        return np.array(self.site_ned_m, float)
+
+
+class Refusal(_M):
+    """A target that gets no command: the check that refused it, why, and advice where there is some."""
+
+    target_id: str
+    check: str
+    reason: str
+    advice: str | None = None
+
+    @classmethod
+    def of(cls, exc: TargetRefused, advice: str | None = None, prefix: str = "") -> "Refusal":
+        return cls(target_id=exc.target_id, check=f"{prefix}{exc.check}", reason=exc.reason, advice=advice)
+
+
+class PickResult(_M):
+    """Output of the pick stage: every target of the day, picked or refused."""
+
+    station: str
+    picked: list[PickedTarget] = []
+    refused: list[Refusal] = []
+
+    def get(self, target_id: str) -> PickedTarget | None:
+        return next((p for p in self.picked if p.id == target_id), None)
+
+
+# ----------------------------------------------------------------------------- commands
+class TargetInfo(_M):
+    picked_by: str
+    rover_m: Vec3
+    site_ned_m: Vec3 | None
+    sigma_m: float
+    note: str | None = None
+
+
+class MastAngles(_M):
+    yaw_deg: float
+    pitch_deg: float
+
+
+class BlockInfo(_M):
+    rows: int
+    cols: int
+    top_left_window: int
+    edges_px: tuple[float, float, float, float]
+
+
+class MscamInfo(_M):
+    aim_px: Vec2
+    predicted_target_px: Vec2
+    roi_windows: list[int]
+    block: BlockInfo
+    bands_nm: list[float] | None = None
+
+
+class SolverInfo(_M):
+    method: str
+    iterations: int
+    residual_px: float
+    alternatives_deg: list[Vec2] = []
+
+
+class AimingErrorInfo(_M):
+    three_sigma_deg: float
+    three_sigma_px: Vec2
+    margin_px: Vec2
+    margin_deg: float
+    flagged: bool
+    joint_sigma_deg: float
+    target_sigma_m: float
+
+
+class Checks(_M):
+    in_front: Literal["passed"] = "passed"
+    joint_limits: Literal["passed"] = "passed"
+    min_range: Literal["passed"] = "passed"
+    science_range: Literal["passed"] = "passed"
+    converged: Literal["passed"] = "passed"
+    visibility: Literal["passed", "not_checked"]
+    visibility_note: str | None = None
+
+
+class Command(_M):
+    """One mast command (SPEC §9)."""
+
+    target_id: str
+    flow: Literal["same_station", "cross_station"]
+    target: TargetInfo
+    range_m: float
+    allowed_range_m: Vec2
+    mast: MastAngles
+    mscam: MscamInfo
+    solver: SolverInfo
+    aiming_error: AimingErrorInfo
+    checks: Checks
+    advice: str | None = None
+
+    def in_frame(self, T_site_rover: np.ndarray) -> "Command":
+        """The same command with ``target.site_ned_m`` re-expressed through ``T_site_rover`` (from ``rover_m``)."""
+        p = T_site_rover[:3, :3] @ np.array(self.target.rover_m) + T_site_rover[:3, 3]
+        return self.model_copy(update={"target": self.target.model_copy(
+            update={"site_ned_m": tuple(float(x) for x in p)})})
+
+
+class AimResult(_M):
+    """Output of the aim stage: commands and refusals of the day, in input order."""
+
+    station: str
+    commands: list[Command] = []
+    refused: list[Refusal] = []
+    handed_over: list[str] = []
+
+
+class DailyResult(_M):
+    """What a daily run returns to the app: the written sheet and where things are."""
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+    station: str
+    workspace: Path
+    sheet_path: Path
+    sheet: dict
+    run_log: dict
+
+    @property
+    def commands(self) -> list[dict]:
+        return self.sheet["commands"]
+
+    @property
+    def refused(self) -> list[dict]:
+        return self.sheet["refused"]

@@ -1,0 +1,97 @@
+"""The aim stage: for every picked target the flow, the visibility over the DEM, the mast solution and its error.
+
+Same-station flow when the MSCam-to-target distance is inside the target's
+allowed range; outside it the target is refused with advice on where to drive
+(the cross-station flow), and the next station hands it over.  On a
+cross-station day the previous station's out-of-range targets are re-aimed
+through the pose the displacement stage measured; if it failed its gates, they
+are refused with the failed gate as the reason.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import TargetRefused
+from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
+from pipeline.products import load_displacement, load_picks, save_aim, sheet_path
+from pipeline.results import AimResult, Refusal
+from pipeline.rover_parts import chain_part
+from pipeline.runner import Digest, Stage
+
+from .advice import advice_text, suggest_station
+from .handoff import handoff_command
+from .plan import plan_command
+from .visibility import dem_visibility
+
+
+class AimStage(Stage):
+    name = "aim"
+
+    def __init__(self, cross_station: bool = False):
+        self.cross_station = cross_station
+        self.depends = ("dem", "pick", "displacement") if cross_station else ("dem", "pick")
+
+    def params(self, ctx):
+        s = ctx.settings
+        return {"solver": s.solver.model_dump(mode="json"), "errors": s.errors.model_dump(mode="json"),
+                "handoff": list(ctx.previous.handoff) if self.cross_station else []}
+
+    def inputs(self, ctx):
+        st = ctx.station
+        d = {"rover:mscam": chain_part(ctx.model, "mscam"), "station.yaml": st.root / "station.yaml",
+             "navcam.yaml": st.root / "navcam.yaml"}
+        if self.cross_station:
+            d["previous:sheet"] = sheet_path(ctx.previous.ws)
+            d["previous:pick"] = Digest(ctx.previous.stage_keys.get("pick", "missing"))
+        return d
+
+    def run(self, ctx, out: Path, progress):
+        model, st, settings = ctx.model, ctx.station, ctx.settings
+        terrain = ctx.terrain()
+        T = st.T_site_rover()
+        vis = dem_visibility(model, terrain, T)
+        aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
+        picks = load_picks(ctx.ws)
+        res = AimResult(station=st.id, refused=list(picks.refused))
+        n = len(picks.picked) + (len(ctx.previous.handoff) if self.cross_station else 0)
+        for k, pt in enumerate(picks.picked):
+            try:
+                res.commands.append(plan_command(model, pt.as_target(), T, settings, ctx.current_mast_deg, visibility=vis,
+                                                 picked_by=pt.picked_by))
+            except TargetRefused as exc:
+                advice = None
+                if exc.check == "science_range":
+                    advice = advice_text(suggest_station(model, terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px))
+                res.refused.append(Refusal.of(exc, advice))
+            progress((k + 1) / max(n, 1), pt.id)
+        if self.cross_station:
+            self._handoff(ctx, res, terrain, T)
+        save_aim(out, res)
+        return {"commands": len(res.commands), "refused": len(res.refused), "handed_over": len(res.handed_over)}
+
+    def _handoff(self, ctx, res: AimResult, terrain, T_dem) -> None:
+        prev = ctx.previous
+        rec = load_displacement(ctx.ws)
+        # the previous station's picks are in its telemetry site frame; the displacement is in the
+        # frame its sheet states (its telemetry pose for a first station, else its own corrected pose)
+        T_prev = prev.T_site_rover @ invert_T(prev.station.T_site_rover())
+        for tid in prev.handoff:
+            pt = prev.picks.get(tid)
+            if pt is None:
+                res.refused.append(Refusal(target_id=tid, check="handoff", reason=f"station {prev.station.id} has no pick "
+                                           f"of {tid!r} to hand over (picked: {[p.id for p in prev.picks.picked]})"))
+                continue
+            if not rec["passed"]:
+                res.refused.append(Refusal(target_id=tid, check=f"displacement:{rec['failed_gate']}", reason=rec["reason"],
+                                           advice="no command: the cross-station displacement failed its gate"))
+                continue
+            T_corr = T_site_rover_from_pose(rec["position_ned_m"], rec["heading_deg"], rec["pitch_deg"], rec["roll_deg"])
+            try:
+                res.commands.append(handoff_command(pt, transform_points(T_prev, pt.p_site), T_corr, np.array(rec["cov6"]),
+                                                    ctx.model, ctx.settings, terrain, T_dem, ctx.current_mast_deg))
+                res.handed_over.append(tid)
+            except TargetRefused as exc:
+                res.refused.append(Refusal.of(exc))

@@ -1,0 +1,19 @@
+"""The visibility check of the aim stage: the MSCam's line of sight over the station's DEM."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.frames import transform_points
+from pipeline.rover_model import RoverModel
+from pipeline.terrain_products import TerrainProducts
+
+
+def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray):
+    """Check over a DEM built with ``T_site_rover_dem``: ``check(p_rover, yaw_deg, pitch_deg) -> (ok, reason)``."""
+
+    def check(p_rover, yaw_deg, pitch_deg):
+        T_cam = T_site_rover_dem @ model.T_rover(model.mscam.frame, yaw_deg, pitch_deg)
+        return terrain.visibility(T_cam[:3, 3], transform_points(T_site_rover_dem, p_rover))
+
+    return check

@@ -1,1 +1,0 @@
-"""Targets and flows: same- or cross-station decision, visibility, next-station advice, hand-off."""

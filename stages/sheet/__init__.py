@@ -1,0 +1,1 @@
+"""The sheet and report stages (SPEC §9): the validated command sheet of the day, and its run report."""
