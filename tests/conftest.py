@@ -71,17 +71,87 @@ def sample_runs(sample_build, tmp_path_factory):
     """Daily runs of sample stations A then B (with hand-off), shared by all test workers."""
     import fcntl
 
-    from pipeline.command_sheet import write_sheet
-    from stages.flows.daily import daily_run
+    from pipeline.app.day import make_request, run_day
 
     root = tmp_path_factory.getbasetemp().parent / "sample_runs"
     root.mkdir(parents=True, exist_ok=True)
     with open(root / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        ra = daily_run(sample_build / "A", root / "A")
-        if ra["sheet"] is not None:
-            write_sheet(ra["sheet"], root / "A" / "sheet.json")
-        rb = daily_run(sample_build / "B", root / "B", previous_ws=root / "A")
-        if rb["sheet"] is not None:
-            write_sheet(rb["sheet"], root / "B" / "sheet.json")
+        ra = run_day(make_request(sample_build / "A"), root / "A")
+        rb = run_day(make_request(sample_build / "B", previous=root / "A"), root / "B")
     return {"A": ra, "B": rb, "root": root, "build": sample_build}
+
+
+# ---------------------------------------------------------------------------------------- the mini scenario
+DATA = REPO / "tests" / "data"
+MINI_SETTINGS = DATA / "mini_settings.yaml"
+
+
+def _mini_fingerprint() -> str:
+    import hashlib
+
+    from stages.simulator.sample import fingerprint
+
+    h = hashlib.sha256(fingerprint(DATA / "mini_scenario.yaml").encode())
+    h.update((DATA / "mini_rover.yaml").read_bytes())
+    return h.hexdigest()
+
+
+def build_mini(dest: Path) -> Path:
+    """Build the mini scenario (two small stations) into ``dest``; each station carries its rover config."""
+    import shutil
+
+    from stages.simulator.scenario import Builder, Scenario
+
+    raw = yaml.safe_load((DATA / "mini_scenario.yaml").read_text())
+    raw["rover_config"] = str(DATA / "mini_rover.yaml")
+    Builder(Scenario.model_validate(raw), log=lambda m: None).build(dest)
+    for sid in ("A", "B"):
+        shutil.copy(DATA / "mini_rover.yaml", dest / sid / "rover.yaml")
+        st = yaml.safe_load((dest / sid / "station.yaml").read_text())
+        st["rover_config"] = "rover.yaml"
+        (dest / sid / "station.yaml").write_text(yaml.safe_dump(st, sort_keys=False))
+    return dest
+
+
+@pytest.fixture(scope="session")
+def mini_build() -> Path:
+    """The mini stations A and B (built once, cached under sample_data/build_mini)."""
+    import fcntl
+    import json
+    import os
+    import tempfile
+
+    cache = REPO / "sample_data" / "build_mini"
+    fp = _mini_fingerprint()
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    with open(cache.parent / ".build_mini.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        m = cache / "manifest.json"
+        if m.exists() and json.loads(m.read_text()).get("fingerprint") == fp:
+            return cache
+        tmp = Path(tempfile.mkdtemp(prefix=".build_mini-", dir=cache.parent))
+        build_mini(tmp)
+        (tmp / "manifest.json").write_text(json.dumps({"fingerprint": fp}))
+        if cache.exists():
+            import shutil
+
+            shutil.rmtree(cache)
+        os.replace(tmp, cache)
+    return cache
+
+
+@pytest.fixture(scope="session")
+def mini_runs(mini_build, tmp_path_factory):
+    """Reference daily runs of the mini stations A then B, shared by all test workers (do not modify them)."""
+    import fcntl
+
+    from pipeline.app.day import make_request, run_day
+
+    root = tmp_path_factory.getbasetemp().parent / "mini_runs"
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        ra = run_day(make_request(mini_build / "A", settings_file=MINI_SETTINGS), root / "A")
+        rb = run_day(make_request(mini_build / "B", settings_file=MINI_SETTINGS, previous=root / "A"), root / "B")
+    return {"A": ra, "B": rb, "root": root, "build": mini_build}

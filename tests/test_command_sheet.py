@@ -17,7 +17,8 @@ def sheet(model):
           Target(id="far", rover_m=(-0.3, 0.5, 14.0), range_m=(1.5, 6.0))]
     cmds, refused = plan_targets(model, ts, None, Settings())
     return build_sheet(station=None, rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
-                       settings=Settings(), rover_pose=None, current_mast_deg=(0, 0), commands=cmds, refused=refused)
+                       settings=Settings(), rover_pose=None, current_mast_deg=(0, 0),
+                       commands=[c.model_dump(mode="json") for c in cmds], refused=[r.model_dump(mode="json") for r in refused])
 
 
 def test_sheet_validates_and_has_the_contract_fields(sheet):
@@ -42,7 +43,7 @@ def test_write_is_atomic_and_validates_first(sheet, tmp_path):
     before = path.read_bytes()
     assert load_sheet(path)["commands"][0]["target_id"] == "a"
     broken = json.loads(before)
-    broken["commands"] = []
+    broken["commands"][0]["mscam"]["roi_windows"] = []
     with pytest.raises(MastaimError):
         write_sheet(broken, path)
     assert path.read_bytes() == before  # the earlier sheet is intact

@@ -77,18 +77,28 @@ def test_gate_prior_disagrees_with_the_images(feats):
 def test_hidden_target_refused_by_visibility(sample_runs):
     from pipeline.settings import Settings
     from pipeline.targets import Target
-    from stages.flows.plan import plan_station
+    from stages.aim.plan import plan_command
+    from stages.aim.visibility import dem_visibility
+    from stages.pick.picking import pick
 
     st = Station.open(sample_runs["build"] / "A")
+    ws = Workspace(sample_runs["root"] / "A")
+    model = RoverModel.load("zhurong-nominal")
+    from pipeline.terrain_products import TerrainProducts
+
+    terrain = TerrainProducts.load(ws.root)
     hidden = next(t for t in st.targets.targets if t.id == "soil_hidden")
     t = Target(id="soil_hidden", site_ned_m=hidden.site_ned_m, range_m=hidden.range_m)
-    cmds, refused = plan_station(st, Workspace(sample_runs["root"] / "A"), RoverModel.load("zhurong-nominal"), Settings(),
-                                 [t], (0.0, 0.0), force=True)
-    assert not cmds and refused[0]["check"] == "visibility" and "hits the terrain" in refused[0]["reason"]
+    # forced past the pick, the line of sight over the DEM refuses it
+    pt = pick(t, st, ws, model, terrain, force=True)
+    with pytest.raises(TargetRefused) as e:
+        plan_command(model, pt.as_target(), st.T_site_rover(), Settings(), (0.0, 0.0),
+                     visibility=dem_visibility(model, terrain, st.T_site_rover()))
+    assert e.value.check == "visibility" and "hits the terrain" in e.value.reason
     # without force the pick itself refuses it: the navcams never saw that ground
-    cmds, refused = plan_station(st, Workspace(sample_runs["root"] / "A"), RoverModel.load("zhurong-nominal"), Settings(),
-                                 [t], (0.0, 0.0))
-    assert refused[0]["check"] == "pick"
+    with pytest.raises(TargetRefused) as e:
+        pick(t, st, ws, model, terrain)
+    assert e.value.check == "pick"
 
 
 def test_every_command_lands_inside_its_block_on_the_truth(sample_runs):
@@ -117,16 +127,15 @@ def test_catalogue_keeps_the_target_history(sample_runs):
     assert rec["history"][-1]["picked_by"] == "handoff"
 
 
-def test_run_report_has_its_pictures(sample_runs, tmp_path):
-    from stages.flows.report import write_report
+def test_run_report_has_its_pictures(sample_runs):
+    from pipeline.products import report_path
 
-    r = sample_runs["B"]
-    md = write_report(sample_runs["root"] / "B", r["sheet"], r["model"], r["station"].T_site_rover())
+    md = report_path(sample_runs["root"] / "B")
     text = md.read_text()
-    for c in r["sheet"]["commands"]:
+    for c in sample_runs["B"].sheet["commands"]:
         assert f"mscam_{c['target_id']}.png" in text and (md.parent / f"mscam_{c['target_id']}.png").exists()
     assert (md.parent / "dom_targets.png").exists() and (md.parent / "hillshade.png").exists()
-    assert "cross_station" in text
+    assert "cross_station" in text and "Cross-station displacement" in text and "gate inliers" in text
 
 
 def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(sample_runs, tmp_path):
@@ -135,14 +144,28 @@ def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(sample_runs, tm
 
     from typer.testing import CliRunner
 
-    from pipeline.cli import app
+    from pipeline.app.cli import app
 
     ws = tmp_path / "A"
     shutil.copytree(sample_runs["root"] / "A", ws)
     r = CliRunner().invoke(app, ["run", str(sample_runs["build"] / "A"), "--out", str(ws)])
     assert r.exit_code == 3, r.output  # soil_hidden and soil_altair are refused, with reasons
     log = json.loads((ws / "run_log.json").read_text())
-    assert [s["status"] for s in log["stages"]] == ["fresh", "fresh", "fresh"]
+    assert [s["status"] for s in log["stages"]] == ["fresh"] * 7
     sheet = json.loads((ws / "sheet.json").read_text())
     assert {c["target_id"] for c in sheet["commands"]} >= {"rock_vega", "soil_lyra", "rock_deneb", "rock_rigel"}
-    assert (ws / "report" / "report.md").exists() and "advice for soil_altair" in r.stderr
+    assert (ws / "stages" / "report" / "report.md").exists() and "advice for soil_altair" in r.stderr
+
+
+def test_every_coordinate_of_a_sheet_is_in_its_one_stated_frame(sample_runs):
+    from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
+
+    for sid in ("A", "B"):
+        sheet = sample_runs[sid].sheet
+        p = sheet["rover_pose"]
+        T = T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
+        for c in sheet["commands"]:
+            back = transform_points(invert_T(T), np.array(c["target"]["site_ned_m"]))
+            assert np.abs(back - np.array(c["target"]["rover_m"])).max() < 1e-6, (sid, c["target_id"])
+    assert sample_runs["B"].sheet["rover_pose"]["source"] == "displacement from station A"
+    assert sample_runs["A"].sheet["rover_pose"]["source"] == "telemetry"

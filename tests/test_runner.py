@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.lock import WorkspaceLock
 from pipeline.runner import Runner, Stage
 from pipeline.workspace import Workspace
 
@@ -36,7 +37,6 @@ def make(name, deps):
 
     S.name = name
     S.depends = deps
-    S.code = ("pipeline.runner",)
     return S()
 
 
@@ -45,15 +45,17 @@ def setup(tmp_path):
     ctx = Ctx(tmp_path)
     ws = Workspace(tmp_path / "ws")
     runner = Runner(ws, [make("a", ()), make("b", ("a",)), make("c", ("b",))], ctx)
-    return ctx, ws, runner
+    with WorkspaceLock(ws.root) as lock:
+        runner.lock = lock
+        yield ctx, ws, runner
 
 
 def test_first_run_then_all_fresh(setup):
     ctx, ws, runner = setup
-    runner.run()
+    runner.run(runner.lock)
     assert ctx.calls == ["a", "b", "c"]
     assert [s.status for s in runner.states()] == ["fresh"] * 3
-    runner.run()
+    runner.run(runner.lock)
     assert ctx.calls == ["a", "b", "c"]  # nothing reran
     log = json.loads((ws.root / "run_log.json").read_text())
     assert [s["status"] for s in log["stages"]] == ["fresh"] * 3
@@ -61,56 +63,56 @@ def test_first_run_then_all_fresh(setup):
 
 def test_param_change_reruns_that_stage_and_later_only(setup):
     ctx, ws, runner = setup
-    runner.run()
+    runner.run(runner.lock)
     ctx.params["b"] = 2
     st = {s.name: s for s in runner.states()}
     assert st["a"].status == "fresh" and st["b"].status == "stale" and "parameters changed" in st["b"].reason
     assert st["c"].status == "stale" and "upstream" in st["c"].reason
     ctx.calls.clear()
-    runner.run()
+    runner.run(runner.lock)
     assert ctx.calls == ["b", "c"]
     assert (ws.path("b", "b.txt")).read_text() == "b2"
 
 
 def test_input_change_and_rerun_from(setup):
     ctx, ws, runner = setup
-    runner.run()
+    runner.run(runner.lock)
     ctx.input.write_text("v2")
     assert runner.states()[0].reason.startswith("inputs changed")
     ctx.calls.clear()
-    runner.run()
+    runner.run(runner.lock)
     assert ctx.calls == ["a", "b", "c"]
     ctx.calls.clear()
-    runner.run(rerun_from="b")
+    runner.run(runner.lock, rerun_from="b")
     assert ctx.calls == ["b", "c"]
 
 
 def test_crash_mid_stage_leaves_nothing_done_and_keeps_earlier_artifacts(setup):
     ctx, ws, runner = setup
-    runner.run()
+    runner.run(runner.lock)
     before = ws.path("b", "b.txt").read_text()
     ctx.params["b"] = 3
     ctx.fail_in = "b"
     with pytest.raises(RuntimeError):
-        runner.run()
+        runner.run(runner.lock)
     # the previous complete b is still there, untouched; nothing partial counts
     assert ws.path("b", "b.txt").read_text() == before
     assert not list(ws.stages_dir.glob(".b.tmp-*"))
     assert {s.name: s.status for s in runner.states()}["b"] == "stale"
     ctx.fail_in = None
     ctx.calls.clear()
-    runner.run()
+    runner.run(runner.lock)
     assert ctx.calls == ["b", "c"] and ws.path("b", "b.txt").read_text() == "b3"
 
 
 def test_tampered_output_is_not_reused(setup):
     ctx, ws, runner = setup
-    runner.run()
+    runner.run(runner.lock)
     ws.path("c", "more.txt").write_text("changed size")
     st = runner.states()[2]
     assert st.status == "stale" and "more.txt" in st.reason
     ctx.calls.clear()
-    runner.run()
+    runner.run(runner.lock)
     assert ctx.calls == ["c"]
 
 
@@ -119,4 +121,35 @@ def test_unknown_rerun_stage_is_bad_input(setup):
 
     _, _, runner = setup
     with pytest.raises(BadInput, match="no stage 'zz'"):
-        runner.run(rerun_from="zz")
+        runner.run(runner.lock, rerun_from="zz")
+
+
+def test_a_run_needs_the_workspace_lock(tmp_path):
+    from pipeline.errors import MastaimError
+
+    ctx = Ctx(tmp_path)
+    runner = Runner(Workspace(tmp_path / "ws"), [make("a", ())], ctx)
+    with pytest.raises(MastaimError, match="lock"):
+        runner.run(None)
+    assert ctx.calls == []
+
+
+def test_the_code_key_is_computed_from_the_stage_module_and_what_it_imports():
+    from stages.terrain.cloud_stage import CloudStage
+    from stages.terrain.stereo_stage import StereoStage
+
+    stereo, cloud = StereoStage().code(), CloudStage().code()
+    assert {"stages.terrain.stereo_stage", "stages.terrain.stereo", "pipeline.runner", "pipeline.rover_model"} <= set(stereo)
+    assert "stages.terrain.cloud_stage" not in stereo and "stages.terrain.cloud" in cloud
+    assert all(len(d) == 64 for d in cloud.values())
+
+
+def test_a_docstring_or_comment_changes_no_code_key(tmp_path):
+    from pipeline.codehash import _parse
+
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text('"""Doc."""\nimport os\n\n\ndef f(x):\n    """What f does."""\n    return x + 1  # one\n')
+    b.write_text('import os\n\ndef f(x):\n    return x + 1\n')
+    assert _parse(a, 0)[0] == _parse(b, 0)[0]
+    b.write_text('import os\n\ndef f(x):\n    return x + 2\n')
+    assert _parse(a, 0)[0] != _parse(b, 1)[0]

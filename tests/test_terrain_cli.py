@@ -5,7 +5,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import cv2
 import numpy as np
@@ -13,7 +12,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from pipeline.cli import app
+from pipeline.app.cli import app
 from pipeline.geotiff import read_geotiff
 
 pytestmark = pytest.mark.slow
@@ -81,15 +80,11 @@ def test_terrain_outputs_and_resume_after_a_grid_change(small_station, tmp_path,
 def test_kill_mid_stage_then_rerun_equals_clean_run(small_station, tmp_path, settings_file):
     s = settings_file()
     ws = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "pipeline.cli", "terrain", str(small_station), "--out", str(ws), "--settings", str(s)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    t0 = time.time()
-    while time.time() - t0 < 120 and not list((ws / "stages").glob(".stereo.tmp-*")):
-        time.sleep(0.01)
-    time.sleep(0.3)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert not (ws / "stages" / "stereo" / "manifest.json").exists()
+    cmd = [sys.executable, "-m", "pipeline.app.cli", "terrain", str(small_station), "--out", str(ws), "--settings", str(s)]
+    # deterministic: the stereo stage kills its own process after its first pair
+    proc = subprocess.run(cmd, env={**os.environ, "MASTAIM_FAULT": "stereo:1"}, capture_output=True)
+    assert proc.returncode == -signal.SIGKILL
+    assert list((ws / "stages").glob(".stereo.tmp-*")) and not (ws / "stages" / "stereo" / "manifest.json").exists()
     r = runner.invoke(app, ["status", str(ws)])
     assert "missing" in r.output
     r = _terrain(small_station, ws, s)
