@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -82,21 +82,85 @@ class RoiSpec(_Strict):
     block_windows: tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]] = (2, 3)
 
 
-class CameraSpec(_Strict):
-    """Pinhole camera with OpenCV distortion (k1, k2, p1, p2, k3) in its optical frame."""
+Vec3F = tuple[Finite, Finite, Finite]
 
+
+class ThermalSpec(_Strict):
+    """Linear temperature compensation of a JPL camera model (SPEC §3, MSL Navcam string B).
+
+    At CCD temperature T (degC, from the image label) the model's vectors are
+    ``X(T) = X + (T - reference_degc) * dX_per_degc`` for X in c_m, h_px, v_px
+    (the same frame as the model).
+    """
+
+    reference_degc: Finite
+    dc_m_per_degc: Vec3F = (0.0, 0.0, 0.0)
+    dh_px_per_degc: Vec3F = (0.0, 0.0, 0.0)
+    dv_px_per_degc: Vec3F = (0.0, 0.0, 0.0)
+    range_degc: tuple[Finite, Finite] | None = None
+    note: str | None = None
+
+
+PINHOLE_KEYS = ("fx_px", "fy_px", "cx_px", "cy_px")
+JPL_KEYS = ("c_m", "a", "h_px", "v_px", "o", "r")
+
+
+class CameraSpec(_Strict):
+    """A camera in its frame of the tree: ``model: pinhole`` (OpenCV k1, k2, p1, p2, k3; the default),
+    ``cahvor`` (``c_m, a, h_px, v_px, o, r`` as in the PDS labels) or ``cahvore`` (plus ``e``, ``linearity``)."""
+
+    model: Literal["pinhole", "cahvor", "cahvore"] = "pinhole"
     frame: str
     width_px: Annotated[int, Field(gt=0)]
     height_px: Annotated[int, Field(gt=0)]
-    fx_px: Annotated[float, Field(gt=0, allow_inf_nan=False)]
-    fy_px: Annotated[float, Field(gt=0, allow_inf_nan=False)]
-    cx_px: Finite
-    cy_px: Finite
+    fx_px: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    fy_px: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    cx_px: Finite | None = None
+    cy_px: Finite | None = None
     distortion: tuple[Finite, Finite, Finite, Finite, Finite] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    c_m: Vec3F | None = None
+    a: Vec3F | None = None
+    h_px: Vec3F | None = None
+    v_px: Vec3F | None = None
+    o: Vec3F | None = None
+    r: Vec3F | None = None
+    e: Vec3F | None = None
+    linearity: Finite | None = None
+    thermal: ThermalSpec | None = None
     bit_depth: Annotated[int, Field(ge=1, le=16)] = 8
     roi: RoiSpec | None = None
     min_range_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
     bands_nm: tuple[Annotated[float, Field(gt=0)], ...] | None = None
+    note: str | None = None
+
+    @model_validator(mode="after")
+    def _model_keys(self):
+        given = {k for k in self.model_fields_set}
+        if self.model == "pinhole":
+            missing = [k for k in PINHOLE_KEYS if getattr(self, k) is None]
+            wrong = sorted(given & {*JPL_KEYS, "e", "linearity", "thermal"})
+            if missing:
+                raise ValueError(f"a pinhole camera needs {missing}")
+            if wrong:
+                raise ValueError(f"{wrong} are not keys of a pinhole camera (set model: cahvor / cahvore)")
+        else:
+            need = list(JPL_KEYS) + (["e", "linearity"] if self.model == "cahvore" else [])
+            missing = [k for k in need if getattr(self, k) is None]
+            wrong = sorted(given & {*PINHOLE_KEYS, "distortion"})
+            if self.model == "cahvor":
+                wrong += sorted(given & {"e", "linearity"})
+            if missing:
+                raise ValueError(f"a {self.model} camera needs {missing}")
+            if wrong:
+                raise ValueError(f"{wrong} are not keys of a {self.model} camera")
+            for k in ("a", "o"):
+                n = float(np.linalg.norm(getattr(self, k)))
+                if abs(n - 1.0) > 1e-3:
+                    raise ValueError(f"{k} has norm {n:.6g}; expected a unit vector")
+            a, h, v = (np.array(getattr(self, k)) for k in ("a", "h_px", "v_px"))
+            if np.linalg.norm(np.cross(a, h)) <= 0 or np.linalg.norm(np.cross(a, v)) <= 0:
+                raise ValueError("h_px and v_px must not be parallel to a (hs, vs > 0)")
+        return self
 
     @model_validator(mode="after")
     def _roi_fits(self):
@@ -112,6 +176,15 @@ class CameraSpec(_Strict):
         return self
 
 
+class MastSpec(_Strict):
+    """Which revolute joints are the mast's pan (``yaw_deg``) and tilt (``pitch_deg``), and the aiming camera."""
+
+    pan_joint: str = "yaw"
+    tilt_joint: str = "pitch"
+    aim_camera: str | None = None
+    note: str | None = None
+
+
 class RoverConfig(_Strict):
     """A whole rover: its kinematic tree and its cameras."""
 
@@ -119,12 +192,19 @@ class RoverConfig(_Strict):
     description: str | None = None
     frames: dict[str, FrameSpec]
     cameras: dict[str, CameraSpec]
+    mast: MastSpec = MastSpec()
+    provenance: dict | None = None
+
+    @property
+    def aim_camera(self) -> str | None:
+        """The camera the mast is aimed with: ``mast.aim_camera``, else ``mscam`` when there is one."""
+        if self.mast.aim_camera is not None:
+            return self.mast.aim_camera
+        return "mscam" if "mscam" in self.cameras else None
 
 
-REQUIRED_FRAMES = ("mast_yaw", "mast_pitch", "mscam_optical")
-REQUIRED_CAMERAS = ("mscam",)
 ALL_FIELDS = set()
-for _m in (JointSpec, FrameSpec, RoiSpec, CameraSpec, RoverConfig):
+for _m in (JointSpec, FrameSpec, RoiSpec, CameraSpec, RoverConfig, ThermalSpec, MastSpec):
     ALL_FIELDS |= set(_m.model_fields)
 
 
@@ -159,36 +239,46 @@ def check_tree(cfg: RoverConfig, file: str) -> None:
                     field=f"frames.{fname}.joint.name",
                 )
             names[spec.joint.name] = fname
-    for req in REQUIRED_FRAMES:
-        if req not in frames:
-            raise BadInput(f"required frame {req!r} is missing", file=file, field="frames")
-    for jn, fname in (("yaw", "mast_yaw"), ("pitch", "mast_pitch")):
-        j = frames[fname].joint
-        if j is None or j.name != jn:
-            raise BadInput(f"frame {fname!r} must carry the revolute joint named {jn!r}", file=file, field=f"frames.{fname}.joint")
-    extra = set(names) - {"yaw", "pitch"}
+    pan, tilt = cfg.mast.pan_joint, cfg.mast.tilt_joint
+    if pan == tilt:
+        raise BadInput(f"pan and tilt are the same joint {pan!r}", file=file, field="mast.tilt_joint")
+    for role, jn in (("pan_joint", pan), ("tilt_joint", tilt)):
+        if jn not in names:
+            raise BadInput(f"no frame carries the revolute joint {jn!r} (the mast's {role.split('_')[0]}; joints: {sorted(names)})",
+                           file=file, field=f"mast.{role}")
+    extra = set(names) - {pan, tilt}
     if extra:
         raise BadInput(
-            f"only the joints 'yaw' and 'pitch' are commandable; also found {sorted(extra)}",
+            f"only the joints {pan!r} and {tilt!r} are commandable; also found {sorted(extra)}",
             file=file,
             field="frames",
         )
-    # mscam_optical must hang below mast_pitch, which hangs below mast_yaw
-    chain = []
-    cur = "mscam_optical"
-    while cur != ROOT_FRAME:
-        chain.append(cur)
-        cur = frames[cur].parent
-    if "mast_pitch" not in chain or "mast_yaw" not in chain or chain.index("mast_pitch") > chain.index("mast_yaw"):
-        raise BadInput("mscam_optical must descend from mast_pitch, which must descend from mast_yaw", file=file, field="frames.mscam_optical.parent")
-    for req in REQUIRED_CAMERAS:
-        if req not in cfg.cameras:
-            raise BadInput(f"required camera {req!r} is missing", file=file, field="cameras")
+
+    def ancestors(f: str) -> list[str]:
+        out = []
+        while f != ROOT_FRAME:
+            out.append(f)
+            f = frames[f].parent
+        return out
+
+    pan_frame, tilt_frame = names[pan], names[tilt]
+    if pan_frame not in ancestors(tilt_frame):
+        raise BadInput(f"the tilt joint's frame {tilt_frame!r} must descend from the pan joint's frame {pan_frame!r}",
+                       file=file, field=f"frames.{tilt_frame}.parent")
     for cname, cam in cfg.cameras.items():
         if cam.frame not in frames:
             raise BadInput(f"frame {cam.frame!r} is not a frame of this rover", file=file, field=f"cameras.{cname}.frame")
-    if cfg.cameras["mscam"].roi is None:
-        raise BadInput("the MSCam needs an roi: {window_px, block_windows}", file=file, field="cameras.mscam.roi")
+    aim = cfg.aim_camera
+    if aim is not None:
+        if aim not in cfg.cameras:
+            raise BadInput(f"aim camera {aim!r} is not a camera of this rover (has {sorted(cfg.cameras)})", file=file,
+                           field="mast.aim_camera")
+        cf = cfg.cameras[aim].frame
+        if tilt_frame not in ancestors(cf):
+            raise BadInput(f"{cf} must descend from {tilt_frame}, which must descend from {pan_frame}", file=file,
+                           field=f"frames.{cf}.parent")
+        if cfg.cameras[aim].roi is None:
+            raise BadInput("the aim camera needs an roi: {window_px, block_windows}", file=file, field=f"cameras.{aim}.roi")
 
 
 def resolve_rover_path(name_or_path: str | Path) -> Path:

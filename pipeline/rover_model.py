@@ -1,7 +1,9 @@
 """The rover model: kinematic tree, forward kinematics, URDF and SPICE export (SPEC §3).
 
-Joint angles at this API are the *commanded* mast angles in degrees
-(``yaw_deg``, ``pitch_deg``); the joint rotation applied is
+Joint angles at this API are the mast angles in degrees: ``yaw_deg`` drives the
+mast's pan joint and ``pitch_deg`` its tilt joint (``mast.pan_joint`` /
+``mast.tilt_joint`` of the config: ``yaw``/``pitch`` on zhurong-nominal,
+``azimuth``/``elevation`` on msl-curiosity); the joint rotation applied is
 ``q + zero_offset_deg``.  Frames are those of the config plus the root ``rover``.
 """
 
@@ -12,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import PinholeCamera
+from .camera import CameraModel, camera_from_spec
 from .errors import FrameError
 from .frames import invert_T, make_T, rot_axis_angle, rot_rpy_deg, rpy_deg_from_matrix
 from .kinematics import KinematicChain, Segment
 from .rover_config import ROOT_FRAME, RoverConfig, load_rover_config
 
-JOINTS = ("yaw", "pitch")
+JOINTS = ("yaw", "pitch")  #: the roles of the two commandable joints (pan, tilt), as this API names them
 
 
 class RoverModel:
@@ -60,13 +62,45 @@ class RoverModel:
             cur = self._frames[cur].parent
         return out[::-1]
 
+    # ----------------------------------------------------------- joints
+    @cached_property
+    def joint_names(self) -> tuple[str, str]:
+        """The config's names of the (pan, tilt) joints, e.g. ``("azimuth", "elevation")``."""
+        return (self.config.mast.pan_joint, self.config.mast.tilt_joint)
+
+    def _joint_name(self, joint: str) -> str:
+        """A joint's config name from its role (``yaw`` = pan, ``pitch`` = tilt) or its own name."""
+        if joint in self.joint_names:
+            return joint
+        if joint in JOINTS:
+            return self.joint_names[JOINTS.index(joint)]
+        raise FrameError(f"unknown joint {joint!r}; rover {self.name!r} has {', '.join(self.joint_names)} (or yaw, pitch)")
+
+    def joint_frame(self, joint: str) -> str:
+        """The frame that carries ``joint`` (a role ``yaw``/``pitch`` or a joint name)."""
+        jn = self._joint_name(joint)
+        for f, spec in self._frames.items():
+            if spec.joint is not None and spec.joint.name == jn:
+                return f
+        raise FrameError(f"no frame carries joint {jn!r}")  # check_tree makes this unreachable
+
+    @property
+    def pan_frame(self) -> str:
+        return self.joint_frame("yaw")
+
+    @property
+    def tilt_frame(self) -> str:
+        return self.joint_frame("pitch")
+
     def joint_spec(self, joint: str):
-        frame = {"yaw": "mast_yaw", "pitch": "mast_pitch"}[joint]
-        return self._frames[frame].joint
+        return self._frames[self.joint_frame(joint)].joint
 
     def limits_deg(self, joint: str) -> tuple[float, float]:
-        """Commanded-angle limits of ``yaw`` or ``pitch`` in degrees."""
+        """Joint-angle limits of the pan (``yaw``) or tilt (``pitch``) joint, or a joint by name, in degrees."""
         return tuple(self.joint_spec(joint).limits_deg)
+
+    def _q_deg(self, joint_name: str, yaw_deg: float, pitch_deg: float) -> float:
+        return yaw_deg if joint_name == self.joint_names[0] else pitch_deg
 
     # ------------------------------------------------------- transforms
     def T_fixed(self, frame: str) -> np.ndarray:
@@ -85,7 +119,7 @@ class RoverModel:
         T = self.T_fixed(frame)
         j = self._frames[frame].joint
         if j is not None and j.name is not None:
-            q = {"yaw": yaw_deg, "pitch": pitch_deg}[j.name]
+            q = self._q_deg(j.name, yaw_deg, pitch_deg)
             T = T @ make_T(rot_axis_angle(np.array(j.axis), np.deg2rad(q)))
         return T
 
@@ -101,31 +135,43 @@ class RoverModel:
         return invert_T(self.T_rover(a, yaw_deg, pitch_deg)) @ self.T_rover(b, yaw_deg, pitch_deg)
 
     def kinematic_chain(self, frame: str) -> KinematicChain:
-        """Batched ``rover`` -> ``frame`` point map with joint derivatives (joints: yaw, pitch)."""
+        """Batched ``rover`` -> ``frame`` point map with joint derivatives (joints: pan, tilt, in that order)."""
         segs = []
         for f in self.chain(frame):
             j = self._frames[f].joint
             movable = j is not None and j.name is not None
             segs.append(Segment(f, self.T_fixed(f), np.array(j.axis, dtype=float) if movable else None, j.name if movable else None))
-        return KinematicChain(frame, segs, JOINTS)
+        return KinematicChain(frame, segs, self.joint_names)
 
     @cached_property
     def mscam_chain(self) -> KinematicChain:
-        return self.kinematic_chain(self.config.cameras["mscam"].frame)
+        """The chain to the aim camera's frame (the MSCam on zhurong-nominal)."""
+        return self.kinematic_chain(self.mscam.frame)
 
     # ----------------------------------------------------------- cameras
-    def camera(self, name: str) -> PinholeCamera:
+    def camera(self, name: str, temperature_degc: float | None = None) -> CameraModel:
+        """A camera of the config (any model kind); a JPL model with ``thermal`` terms at ``temperature_degc``."""
         if name not in self.config.cameras:
             raise FrameError(f"unknown camera {name!r}; rover {self.name!r} has {', '.join(self.config.cameras)}")
-        return PinholeCamera.from_spec(name, self.config.cameras[name])
+        cam = camera_from_spec(name, self.config.cameras[name])
+        spec = self.config.cameras[name]
+        if temperature_degc is not None and getattr(spec, "thermal", None) is not None:
+            from .cahvor import at_temperature
+
+            cam = at_temperature(cam, spec.thermal, temperature_degc)
+        return cam
 
     @cached_property
-    def mscam(self) -> PinholeCamera:
-        return self.camera("mscam")
+    def mscam(self) -> CameraModel:
+        """The aim camera (``mast.aim_camera``; ``mscam`` by default)."""
+        name = self.config.aim_camera
+        if name is None:
+            raise FrameError(f"rover {self.name!r} has no aim camera (set mast.aim_camera)")
+        return self.camera(name)
 
     # ------------------------------------------------------------ export
     def to_urdf(self) -> str:
-        """URDF of the tree: a link per frame; yaw/pitch revolute (zero offset folded into origin)."""
+        """URDF of the tree: a link per frame; pan/tilt revolute (zero offset folded into origin)."""
         lines = ['<?xml version="1.0"?>', f'<robot name="{self.name}">', f'  <link name="{ROOT_FRAME}"/>']
         for f, spec in self._frames.items():
             lines.append(f'  <link name="{f}"/>')
@@ -171,7 +217,7 @@ class RoverModel:
             "",
             f"Frames kernel for rover {self.name!r}, written by mastaim from {self.path.name if self.path else 'memory'}.",
             "The rover body frame is ROVER (X up, Y right, Z forward).",
-            "Frames below a commandable joint (yaw, pitch) are CK-based: their",
+            f"Frames below a commandable joint ({', '.join(self.joint_names)}) are CK-based: their",
             "orientation at the commanded angles comes from a C-kernel.",
             "",
         ]
