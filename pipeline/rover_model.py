@@ -16,7 +16,7 @@ import numpy as np
 
 from .camera import CameraModel, camera_from_spec
 from .errors import FrameError
-from .frames import invert_T, make_T, rot_axis_angle, rot_rpy_deg, rpy_deg_from_matrix
+from .frames import invert_T, make_T, rot_axis_angle, rot_rpy_deg, rpy_deg_from_matrix, skew
 from .kinematics import KinematicChain, Segment
 from .rover_config import ROOT_FRAME, RoverConfig, load_rover_config
 
@@ -128,6 +128,22 @@ class RoverModel:
         T = np.eye(4)
         for f in self.chain(frame):
             T = T @ self.T_parent_child(f, yaw_deg, pitch_deg)
+        return T
+
+    def T_rover_batch(self, frame: str, yaw_deg, pitch_deg) -> np.ndarray:
+        """``T_rover_frame`` for N pan/tilt angle pairs (degrees): (N, 4, 4)."""
+        yaw = np.atleast_1d(np.asarray(yaw_deg, dtype=float))
+        pitch = np.broadcast_to(np.asarray(pitch_deg, dtype=float), yaw.shape)
+        T = np.repeat(np.eye(4)[None], yaw.shape[0], 0)
+        for f in self.chain(frame):
+            T = T @ self.T_fixed(f)
+            j = self._frames[f].joint
+            if j is not None and j.name is not None:
+                q = np.deg2rad(yaw if j.name == self.joint_names[0] else pitch)
+                K = skew(np.array(j.axis, dtype=float))
+                s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
+                Rq = np.eye(3)[None] + s * K[None] + (1.0 - c) * (K @ K)[None]
+                T[:, :3, :3] = T[:, :3, :3] @ Rq
         return T
 
     def T(self, a: str, b: str, yaw_deg: float = 0.0, pitch_deg: float = 0.0) -> np.ndarray:
