@@ -291,6 +291,22 @@ def rover_cmd(
         out.print(f"SPICE FK: {spice}")
 
 
+@app.command("import-labels")
+@cli_errors
+def import_labels_cmd(
+    labels: Path = typer.Argument(..., help="folder of PDS3 labels (*.LBL, searched recursively)"),
+    out_dir: Path = typer.Option(..., "--out", help="output folder: frames.yaml and stations/<id>/ for stereo pairs"),
+    rover: str = typer.Option("msl-curiosity", help="rover config the station archives start from"),
+    camera_model: str = typer.Option("pinhole", help="cameras of the archives: pinhole (fitted) or cahvor (the labels')"),
+):
+    """Index real frames from their PDS3 labels; stereo pairs become station archives."""
+    from pipeline.label_import import import_labels
+
+    r = import_labels(labels, out_dir, rover, camera_model)
+    out.print(f"{r.n_frames} frames at {r.n_stations} stations -> {r.index}; "
+              f"stereo station archives: {', '.join(r.stereo_stations) or 'none (no LEFT/RIGHT pair with images)'}")
+
+
 def _progress_factory(prog):
     def factory(stage: str):
         task = prog.add_task(stage, total=1.0)

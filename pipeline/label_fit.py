@@ -249,3 +249,56 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+# ------------------------------------------------------------- evaluation
+@dataclass(frozen=True)
+class PoseAgreement:
+    """Config camera vs label camera over a set of labels: centre (m), pointing of A (deg), reprojection (px)."""
+
+    n: int
+    centre_rms_m: float
+    centre_max_m: float
+    pointing_rms_deg: float
+    pointing_max_deg: float
+    reprojection_rms_px: float
+    reprojection_max_px: float
+
+
+def _rms(a) -> float:
+    a = np.asarray(a, float)
+    return float(np.sqrt(np.mean(a * a))) if a.size else float("nan")
+
+
+def agreement(model: RoverModel, recs: Sequence[LabelRecord], angles: str = "MEASURED", thermal: bool = True,
+              ranges_m: Sequence[float] = (2.0, 5.0, 10.0, 20.0), grid: int = 7) -> PoseAgreement:
+    """How well ``model`` reproduces each label's camera (256-px frames for the reprojection).
+
+    Reprojection: points on the label camera's rays through a ``grid``² grid of pixels at ``ranges_m``,
+    projected by the config camera at the label's angles (and CCD temperature when ``thermal``).
+    """
+    dc, da, dr = [], [], []
+    ref = "rover_nav"
+    u = np.linspace(0.0, SIZE_PX - 1.0, grid)
+    uv = np.array([(a, b) for a in u for b in u])
+    for r in recs:
+        cname, frame = STRINGS[r.instrument_id]
+        az, el = r.angle_deg(f"AZIMUTH-{angles}"), r.angle_deg(f"ELEVATION-{angles}")
+        T_ref_cam = model.T(ref, frame, az, el)
+        lab = label_camera(r)
+        cam = model.camera(cname, r.ccd_temperature_degc if thermal else None)
+        C_cfg = T_ref_cam[:3, :3] @ cam.centre_m + T_ref_cam[:3, 3]
+        A_cfg = T_ref_cam[:3, :3] @ cam.axis
+        dc.append(np.linalg.norm(C_cfg - lab.C))
+        da.append(np.degrees(np.arccos(np.clip(A_cfg @ lab.A, -1.0, 1.0))))
+        if r.lines != SIZE_PX:
+            continue
+        rays = lab.unproject(uv)
+        P = np.concatenate([lab.C + rays * d for d in ranges_m])
+        T_cam_ref = np.linalg.inv(T_ref_cam)
+        pc = P @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
+        e = np.linalg.norm(cam.project(pc) - np.tile(uv, (len(ranges_m), 1)), axis=1)
+        dr.append(e)
+    dr = np.concatenate(dr) if dr else np.zeros(0)
+    return PoseAgreement(len(recs), _rms(dc), float(np.max(dc)), _rms(da), float(np.max(da)), _rms(dr),
+                         float(dr.max()) if dr.size else float("nan"))
