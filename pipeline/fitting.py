@@ -329,9 +329,12 @@ def fit(model: RoverModel, params: Sequence[Param], observations: Sequence[Obser
     m_after = RoverModel(fitted)
     n_res = sol.fun.size
     dof = max(n_res - len(keep), 1)
-    # variance factor from the data residuals (robust loss aside)
+    # variance factor of unit weight: robust (MAD) for a robust loss, so one outlier does not inflate every σ
     r_data = sol.fun[: n_res - len(keep)]
-    vf = float(np.sum(r_data ** 2) / dof)
+    if loss == "linear":
+        vf = float(np.sum(r_data ** 2) / dof)
+    else:
+        vf = float((1.4826 * np.median(np.abs(r_data - np.median(r_data)))) ** 2)
     Js = sol.jac
     try:
         cov = np.linalg.inv(Js.T @ Js) * max(vf, 1e-300)

@@ -181,6 +181,21 @@ def fit_msl(recs: Sequence[LabelRecord]) -> tuple[dict, FitResult, list[LabelRec
             spec["joint"]["zero_offset_deg"] = float(v)
         else:
             spec[p.key][p.index] = float(v)
+    # string B: its camera centre also moves with the CCD temperature (~5 um/degC along x); regress the fitted
+    # chain's centre residual in the camera frame on the temperature
+    fitted = RoverModel(RoverConfig.model_validate(d))
+    for inst, (cname, frame) in STRINGS.items():
+        th = d["cameras"][cname].get("thermal")
+        if not th:
+            continue
+        rs = [r for r in fit_r if r.instrument_id == inst]
+        res_c = np.array([fitted.T(frame, "rover_nav", r.angle_deg("AZIMUTH-MEASURED"), r.angle_deg("ELEVATION-MEASURED"))
+                          @ np.r_[label_camera(r).C, 1.0] for r in rs])[:, :3]
+        T = np.array([r.ccd_temperature_degc for r in rs]) - th["reference_degc"]
+        X = np.column_stack([np.ones_like(T), T])
+        coef, *_ = np.linalg.lstsq(X, res_c, rcond=None)
+        th["dc_m_per_degc"] = [float(x) for x in coef[1]]
+        d["cameras"][cname]["c_m"] = [float(x) for x in coef[0]]  # the centre at reference_degc (micrometres)
     d["provenance"] = {
         "fitted_by": "pipeline.label_fit.fit_msl (pipeline.fitting.fit, soft-L1 robust least squares)",
         "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -195,7 +210,8 @@ def fit_msl(recs: Sequence[LabelRecord]) -> tuple[dict, FitResult, list[LabelRec
         "held_unobservable": [p.name for p in res.held],
         "singular_values": [float(s) for s in res.singular_values],
         "thermal": "string B: H, V linear in the label's CCD temperature (INSTRUMENT_TEMPERATURE B_LEFT_NAV_CCD), "
-                   "least squares over the fit labels",
+                   "least squares over the fit labels; the centre's drift (dc_m_per_degc) regressed on the fitted "
+                   "chain's centre residuals of the fit labels",
     }
     return d, res, fit_r, val_r
 

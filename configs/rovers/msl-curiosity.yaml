@@ -73,7 +73,7 @@ cameras:
     frame: navcam_left_b
     width_px: 256
     height_px: 256
-    c_m: [0.0, 0.0, 0.0]
+    c_m: [2.07978036942748e-05, -9.710048534224541e-09, -2.9196758561228874e-06]
     a: [0.0, 0.0, 1.0]
     h_px: [306.182739703158, -2.6894016347615752e-17, 126.30962001923804]
     v_px: [-0.015162134976565877, 306.2113668952143, 125.26630240476123]
@@ -84,10 +84,11 @@ cameras:
       dh_px_per_degc: [-0.00021294490684311483, 1.5144527903386787e-17, 0.0078763410818734]
       dv_px_per_degc: [0.00023418689146833608, -0.0001750562370437222, -0.0073300297321102085]
       range_degc: [-29.4955, 4.36337]
+      dc_m_per_degc: [-5.138383525606266e-06, 1.1464086011522913e-09, 6.917409424402683e-07]
 mast: {pan_joint: azimuth, tilt_joint: elevation}
 provenance:
   fitted_by: pipeline.label_fit.fit_msl (pipeline.fitting.fit, soft-L1 robust least squares)
-  date_utc: '2026-12-13T18:30:49Z'
+  date_utc: '2026-12-13T18:41:19Z'
   data_set: MSL-M-NAVCAM-2-EDR-V1.0 (Maki 2013), labels of ../shared/real/msl_navcam
   observations: camera pose per label (C, A, H' of the label CAHVOR in ROVER_NAV_FRAME) at AZIMUTH-MEASURED/ELEVATION-MEASURED
   fit_sols: [26, 41, 42, 50, 55, 60, 100, 123, 130, 163, 164, 340, 377, 388, 515, 527, 547, 548, 559, 568, 574, 588, 669,
@@ -101,36 +102,35 @@ provenance:
     validation_after: {position_rms_m: 4.395496247950675e-05, position_max_m: 8.342090605379601e-05, rotation_rms_deg: 0.0004790172024925629,
       rotation_max_deg: 0.0009112714720107462, n_pose: 551}
   parameters:
-  - {name: 'frames.rsm_azimuth.xyz_m[0]', group: lever_arms, value: 0.8039959446624974, sigma: 1.1201867790929097e-06, held: false}
-  - {name: 'frames.rsm_azimuth.xyz_m[1]', group: lever_arms, value: 0.5594195940558284, sigma: 1.1327468908272687e-06, held: false}
-  - {name: 'frames.rsm_azimuth.xyz_m[2]', group: lever_arms, value: -1.4060755936277802, sigma: 9.944415237923225e-06, held: false}
-  - {name: 'frames.rsm_elevation.xyz_m[0]', group: lever_arms, value: -0.000447921409308151, sigma: 9.82742952637672e-06,
+  - {name: 'frames.rsm_azimuth.xyz_m[0]', group: lever_arms, value: 0.8039959446624974, sigma: 4.810842596688328e-07, held: false}
+  - {name: 'frames.rsm_azimuth.xyz_m[1]', group: lever_arms, value: 0.5594195940558284, sigma: 4.86478424434797e-07, held: false}
+  - {name: 'frames.rsm_azimuth.xyz_m[2]', group: lever_arms, value: -1.4060755936277802, sigma: 4.270807093839978e-06, held: false}
+  - {name: 'frames.rsm_elevation.xyz_m[0]', group: lever_arms, value: -0.000447921409308151, sigma: 4.2205654863852325e-06,
     held: false}
-  - {name: 'frames.rsm_elevation.xyz_m[1]', group: lever_arms, value: -0.014052967311086231, sigma: 1.1588204218543916e-06,
+  - {name: 'frames.rsm_elevation.xyz_m[1]', group: lever_arms, value: -0.014052967311086231, sigma: 4.976761689585213e-07,
     held: false}
-  - {name: 'frames.navcam_left_a.xyz_m[0]', group: lever_arms, value: 0.11565554837318871, sigma: 0.0010409473279830975, held: false}
-  - {name: 'frames.navcam_left_a.xyz_m[1]', group: lever_arms, value: -0.2002990755680201, sigma: 2.062403796721157e-06, held: false}
-  - {name: 'frames.navcam_left_a.xyz_m[2]', group: lever_arms, value: -0.08000708860128562, sigma: 0.0015048315390894132,
+  - {name: 'frames.navcam_left_a.xyz_m[0]', group: lever_arms, value: 0.11565554837318871, sigma: 0.0004470534592833849, held: false}
+  - {name: 'frames.navcam_left_a.xyz_m[1]', group: lever_arms, value: -0.2002990755680201, sigma: 8.8573622024644e-07, held: false}
+  - {name: 'frames.navcam_left_a.xyz_m[2]', group: lever_arms, value: -0.08000708860128562, sigma: 0.0006462768356321543,
     held: false}
-  - {name: 'frames.navcam_left_b.xyz_m[0]', group: lever_arms, value: 0.1149672979611269, sigma: 0.0004156257575996703, held: false}
-  - {name: 'frames.navcam_left_b.xyz_m[2]', group: lever_arms, value: -0.03194173473165352, sigma: 0.0014958623774966862,
+  - {name: 'frames.navcam_left_b.xyz_m[0]', group: lever_arms, value: 0.1149672979611269, sigma: 0.00017849791983444845, held: false}
+  - {name: 'frames.navcam_left_b.xyz_m[2]', group: lever_arms, value: -0.03194173473165352, sigma: 0.0006424248686698399,
     held: false}
-  - {name: 'frames.rsm_azimuth.rpy_deg[0]', group: pan_axis, value: -2.54786547300183e-05, sigma: 2.1281422854042253e-05,
+  - {name: 'frames.rsm_azimuth.rpy_deg[0]', group: pan_axis, value: -2.54786547300183e-05, sigma: 9.139687906981744e-06, held: false}
+  - {name: 'frames.rsm_azimuth.rpy_deg[1]', group: pan_axis, value: 0.057290698041214616, sigma: 9.172079231144743e-06, held: false}
+  - {name: frames.rsm_elevation.joint.zero_offset_deg, group: zero_offsets, value: 0.0007382174926891565, sigma: 0.32016467246559205,
     held: false}
-  - {name: 'frames.rsm_azimuth.rpy_deg[1]', group: pan_axis, value: 0.057290698041214616, sigma: 2.135684484583571e-05, held: false}
-  - {name: frames.rsm_elevation.joint.zero_offset_deg, group: zero_offsets, value: 0.0007382174926891565, sigma: 0.7454915142629073,
+  - {name: 'frames.navcam_left_a.rpy_deg[0]', group: camera_rotation, value: 88.80664473202927, sigma: 0.32015915704976167,
     held: false}
-  - {name: 'frames.navcam_left_a.rpy_deg[0]', group: camera_rotation, value: 88.80664473202927, sigma: 0.7454786718225859,
+  - {name: 'frames.navcam_left_a.rpy_deg[1]', group: camera_rotation, value: 0.4047222419366508, sigma: 0.00293008199563109,
     held: false}
-  - {name: 'frames.navcam_left_a.rpy_deg[1]', group: camera_rotation, value: 0.4047222419366508, sigma: 0.006822586786405217,
+  - {name: 'frames.navcam_left_a.rpy_deg[2]', group: camera_rotation, value: 90.52434970936596, sigma: 0.0022612116293940525,
     held: false}
-  - {name: 'frames.navcam_left_a.rpy_deg[2]', group: camera_rotation, value: 90.52434970936596, sigma: 0.005265147052871772,
+  - {name: 'frames.navcam_left_b.rpy_deg[0]', group: camera_rotation, value: 89.33991048712417, sigma: 0.3201645542087775,
     held: false}
-  - {name: 'frames.navcam_left_b.rpy_deg[0]', group: camera_rotation, value: 89.33991048712417, sigma: 0.7454912389063194,
+  - {name: 'frames.navcam_left_b.rpy_deg[1]', group: camera_rotation, value: 0.02589196525192755, sigma: 0.00018084604271348845,
     held: false}
-  - {name: 'frames.navcam_left_b.rpy_deg[1]', group: camera_rotation, value: 0.02589196525192755, sigma: 0.0004210932742600509,
-    held: false}
-  - {name: 'frames.navcam_left_b.rpy_deg[2]', group: camera_rotation, value: 89.96765139425476, sigma: 0.0003370602829593619,
+  - {name: 'frames.navcam_left_b.rpy_deg[2]', group: camera_rotation, value: 89.96765139425476, sigma: 0.00014475657070562754,
     held: false}
   - {name: 'frames.rsm_elevation.xyz_m[2]', group: lever_arms, value: null, sigma: 0.5, held: true}
   - {name: 'frames.navcam_left_b.xyz_m[1]', group: lever_arms, value: null, sigma: 0.5, held: true}
@@ -144,4 +144,4 @@ provenance:
     44883.35352893262, 40202.03818881539, 30710.484030859672, 14257.945120687435, 13184.281211778056, 4431.269179229156, 0.019970276864648504,
     0.01138259892523031, 0.0062688558113265964, 0.0025134703271832226, 5.079691519382527e-05]
   thermal: 'string B: H, V linear in the label''s CCD temperature (INSTRUMENT_TEMPERATURE B_LEFT_NAV_CCD), least squares over
-    the fit labels'
+    the fit labels; the centre''s drift (dc_m_per_degc) regressed on the fitted chain''s centre residuals of the fit labels'

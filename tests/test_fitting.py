@@ -1,0 +1,82 @@
+"""The fitting module on synthetic data with known perturbations: pixel and pose observations, observability."""
+
+import numpy as np
+import pytest
+
+from pipeline.fitting import (Param, PixelObservation, PoseObservation, fit, param_values, survey_params, with_values)
+from pipeline.rover_model import RoverModel
+
+PARAMS = [Param("mast_yaw", "rpy_deg", 1, 0.5), Param("mast_yaw", "rpy_deg", 2, 0.5), Param("mast_pitch", "rpy_deg", 0, 0.5),
+          Param("mast_pitch", "rpy_deg", 2, 0.5), Param("mast_yaw", "zero_offset_deg", 0, 1.0),
+          Param("mast_pitch", "zero_offset_deg", 0, 1.0),
+          # roll about the yaw axis itself: exactly the same rotation as the yaw zero offset
+          Param("mast_yaw", "rpy_deg", 0, 0.5)]
+DELTA = np.array([0.2, -0.15, 0.25, 0.1, 0.3, -0.2, 0.0])
+
+
+def _truth(model):
+    return RoverModel(with_values(model.config, PARAMS, param_values(model.config, PARAMS) + DELTA))
+
+
+def _pixel_obs(mt, n, seed, noise_px=0.3):
+    rng = np.random.default_rng(seed)
+    cam = mt.mscam
+    out = []
+    for _ in range(n):
+        y, p = rng.uniform(-150, 150), rng.uniform(-60, 20)
+        uv = rng.uniform(100, 1900, 2)
+        T = mt.T_rover(cam.frame, y, p)
+        P = T[:3, :3] @ (cam.unproject(uv[None])[0] * rng.uniform(3, 15)) + T[:3, 3]
+        out.append(PixelObservation("mscam", y, p, tuple(P), tuple(uv + rng.normal(0, noise_px, 2)), noise_px))
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 7])
+def test_pixel_observations_recover_known_perturbations(model, seed):
+    mt = _truth(model)
+    obs = _pixel_obs(mt, 40, seed)
+    obs[3] = PixelObservation(obs[3].camera, obs[3].yaw_deg, obs[3].pitch_deg, obs[3].point_rover_m,
+                              (obs[3].uv_px[0] + 40.0, obs[3].uv_px[1]), 0.3)  # one outlier: the robust loss copes
+    r = fit(model, PARAMS, obs, _pixel_obs(mt, 20, seed + 100))
+    truth = dict(zip([p.name for p in PARAMS], param_values(mt.config, PARAMS)))
+    # the exactly degenerate roll is found, reported and held at its prior
+    assert [p.name for p in r.held] == ["frames.mast_yaw.rpy_deg[0]"]
+    assert r.weak_directions and r.weak_directions[0]["singular_value"] < 1e-3
+    assert "frames.mast_yaw.joint.zero_offset_deg" in r.weak_directions[0]
+    assert param_values(r.config, r.held)[0] == param_values(model.config, r.held)[0]
+    for p, v, s in zip(r.params, r.values, r.sigma):
+        assert 0 < s < p.prior_sigma and abs(v - truth[p.name]) < 3 * s, p.name
+    assert r.before.pixel_rms_px > 10 and 0.1 < np.median(r.after.pixel_px) < 0.8
+    assert 35 < r.after.pixel_px[3] < 45  # the outlier stays an outlier, it did not pull the fit
+    assert r.validation_before.pixel_rms_px > 10 and 0.1 < r.validation_after.pixel_rms_px < 0.8
+
+
+def test_pose_observations_and_survey_params(model):
+    ps = survey_params(model)
+    groups = {p.group for p in ps}
+    assert groups == {"mount", "pan_axis", "tilt_axis", "zero_offsets", "camera_rotation"}
+    assert not any(p.key == "xyz_m" for p in ps)  # lever arms held by default
+    assert any(p.key == "xyz_m" for p in survey_params(model, lever_arms=True))
+    rng = np.random.default_rng(5)
+    delta = rng.normal(0, 0.2, len(ps))
+    mt = RoverModel(with_values(model.config, ps, param_values(model.config, ps) + delta))
+    obs = []
+    for y, p in rng.uniform([-150, -60], [150, 30], (30, 2)):
+        T = mt.T("rover", "mscam_optical", y, p)
+        obs.append(PoseObservation("mscam_optical", "rover", y, p, T, 1e-4, 1e-3))
+    r = fit(model, ps, obs)
+    assert r.held, "rotations of the mount, the pan axis and the camera trade against each other"
+    # what the fit cannot separate it must still reproduce: the poses
+    assert r.before.rotation_rms_deg > 0.05 and 0 <= r.after.rotation_rms_deg < 1e-4
+    assert r.after.position_rms_m < 1e-5
+    assert r.covariance.shape == (len(r.params), len(r.params)) and np.all(np.isfinite(r.sigma))
+
+
+def test_fit_works_for_a_rover_with_other_joint_names():
+    m = RoverModel.load("msl-curiosity")
+    ps = [Param("rsm_azimuth", "rpy_deg", 0, 0.5), Param("rsm_elevation", "zero_offset_deg", 0, 0.5)]
+    mt = RoverModel(with_values(m.config, ps, param_values(m.config, ps) + [0.1, -0.2]))
+    obs = [PoseObservation("navcam_left_a", "rover_nav", a, e, mt.T("rover_nav", "navcam_left_a", a, e))
+           for a, e in [(10, 60), (100, 80), (200, 70), (300, 90), (150, 65)]]
+    r = fit(m, ps, obs)
+    assert np.allclose(r.values - param_values(m.config, ps), [0.1, -0.2], atol=1e-6)

@@ -1,0 +1,99 @@
+"""import-labels: the frame index of real labels, and a station archive where a stereo pair exists."""
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pvl
+import pytest
+import yaml
+
+from pipeline.cahvor import cahvor_from_components
+from pipeline.label_import import import_labels
+from pipeline.pds3 import read_label
+from pipeline.rover_model import RoverModel
+from pipeline.station import Station
+
+SOL = Path("/work/shared/real/msl_navcam/sol0026")
+STEM = "NLA_399801979EDR_D0030382TRAV00006M"
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("MASTAIM_CACHE", str(tmp_path / "cache"))
+
+
+def _left(d: Path) -> Path:
+    d.mkdir(parents=True, exist_ok=True)
+    shutil.copy(SOL / f"{STEM}1.LBL", d)
+    shutil.copy(SOL / f"{STEM}_.jpg", d)
+    return d / f"{STEM}1.LBL"
+
+
+def _right_from_left(d: Path, baseline_m: float = 0.424) -> None:
+    """A RIGHT-eye label of the same exposure: the left CAHVOR moved along H' by the Navcam baseline (synthetic)."""
+    text = (SOL / f"{STEM}1.LBL").read_text(encoding="latin-1")
+    rec = read_label(SOL / f"{STEM}1.LBL")
+    cam = cahvor_from_components("l", "nav", (256, 256), rec.model.components)
+    c = cam.C + baseline_m * cam.Hp
+    rs = STEM.replace("NLA_", "NRA_")
+    text = (text.replace('FRAME_ID                          = "LEFT"', 'FRAME_ID                          = "RIGHT"')
+                .replace('"NAV_LEFT_A"', '"NAV_RIGHT_A"').replace(STEM, rs)
+                .replace("(0.941373,0.343536,-1.92462)", f"({c[0]:.6f},{c[1]:.6f},{c[2]:.6f})"))
+    (d / f"{rs}1.LBL").write_text(text, encoding="latin-1")
+    shutil.copy(SOL / f"{STEM}_.jpg", d / f"{rs}_.jpg")
+
+
+def test_index_of_real_frames(tmp_path):
+    lbl = _left(tmp_path / "labels")
+    r = import_labels(tmp_path / "labels", tmp_path / "out")
+    assert (r.n_frames, r.n_stations, r.stereo_stations) == (1, 1, [])
+    idx = yaml.safe_load(r.index.read_text())
+    f = idx["frames"][0]
+    assert f["instrument_id"] == "NAV_LEFT_A" and f["station"] == "site0003_drive00382" and f["image"].endswith(".jpg")
+    assert f["camera_model"]["kind"] == "CAHVOR" and f["camera_model"]["C"] == [0.941373, 0.343536, -1.92462]
+    assert abs(f["mast_deg"]["azimuth_measured_deg"] - np.rad2deg(3.15249)) < 1e-9
+    assert f["rover_position_ned_m"] == [-1.90435, 33.2072, 1.32141]
+    # the pose is the label's: the camera axis through our T_site_rover changes azimuth (site - rover frame) as the
+    # label's own derived azimuths do (INSTRUMENT_AZIMUTH of SITE_ and ROVER_DERIVED_GEOMETRY_PARMS)
+    from pipeline.frames import R_FRD_ROVER, T_site_rover_from_pose
+
+    lab = pvl.load(str(lbl))
+    d_az = lab["SITE_DERIVED_GEOMETRY_PARMS"]["INSTRUMENT_AZIMUTH"].value - \
+        lab["ROVER_DERIVED_GEOMETRY_PARMS"]["INSTRUMENT_AZIMUTH"].value
+    T = T_site_rover_from_pose(f["rover_position_ned_m"], *f["rover_heading_pitch_roll_deg"])
+    a_nav = np.array(f["camera_model"]["A"])
+    a_site = T[:3, :3] @ R_FRD_ROVER.T @ a_nav
+    ours = np.degrees(np.arctan2(a_site[1], a_site[0]) - np.arctan2(a_nav[1], a_nav[0]))
+    assert abs(ours - d_az) < 0.05
+    assert abs(f["rover_heading_pitch_roll_deg"][0] - d_az) > 0.5  # roll/pitch matter at -28 deg elevation
+
+
+def test_stereo_pair_becomes_a_station_archive(tmp_path):
+    d = tmp_path / "labels"
+    _left(d)
+    _right_from_left(d)
+    r = import_labels(d, tmp_path / "out")
+    assert r.stereo_stations == ["site0003_drive00382"]
+    root = tmp_path / "out" / "stations" / "site0003_drive00382"
+    st = Station.open(root)
+    model = RoverModel.load(st.info.rover_config)
+    cl, cr = model.camera(st.navcam.camera_left), model.camera(st.navcam.camera_right)
+    st.check_image(st.navcam.pairs[0].id, "left", (cl.height_px, cl.width_px))
+    assert cl.kind == "pinhole" and "px rms" in model.config.cameras["navcam_left"].note
+    p = st.navcam.pairs[0]
+    assert abs(p.yaw_deg - np.rad2deg(3.15249)) < 1e-9 and abs(p.pitch_deg - np.rad2deg(1.09883)) < 1e-9
+    # the pair's geometry through the tree at the capture angles: the labels' baseline and the left camera's centre
+    T_r_l = model.T(cr.frame, cl.frame, p.yaw_deg, p.pitch_deg)
+    assert abs(np.linalg.norm(T_r_l[:3, 3]) - 0.424) < 1e-6
+    C = model.T("rover_nav", cl.frame, p.yaw_deg, p.pitch_deg)[:3, 3]
+    assert np.abs(C - [0.941373, 0.343536, -1.92462]).max() < 1e-6
+    # today's terrain stereo stage rectifies it
+    from stages.terrain.stereo import rectification
+
+    rect = rectification(model, st.navcam.camera_left, st.navcam.camera_right)
+    assert abs(rect.baseline_m - 0.424) < 1e-6
+    # with the labels' own CAHVOR models the archive loads too
+    r2 = import_labels(d, tmp_path / "out2", camera_model="cahvor")
+    m2 = RoverModel.load(tmp_path / "out2" / "stations" / r2.stereo_stations[0] / "rover.yaml")
+    assert m2.camera("navcam_left").kind == "cahvor"

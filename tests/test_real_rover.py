@@ -1,0 +1,98 @@
+"""msl-curiosity: the config contract for another rover, and the fitted config against held-back flight labels."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline import label_fit as lf
+from pipeline.errors import BadInput, FrameError
+from pipeline.pds3 import read_label
+from pipeline.rover_model import RoverModel
+
+REAL = Path("/work/shared/real/msl_navcam")
+
+
+@pytest.fixture(scope="module")
+def msl():
+    return RoverModel.load("msl-curiosity")
+
+
+def _labels(msl, inst, n=6):
+    """A few labels of held-back (validation) sols of one string, from two sols."""
+    val = msl.config.provenance["validation_sols"]
+    out = []
+    for sol in val:
+        d = REAL / f"sol{sol:04d}"
+        prefix = "NLA" if inst.endswith("A") else "NLB"
+        files = sorted(d.glob(f"{prefix}_*.LBL"))[: n // 2]
+        out += [read_label(f) for f in files]
+        if len({r.sol for r in out}) >= 2 and len(out) >= n:
+            break
+    return [r for r in out if r.lines == 256]
+
+
+def test_tree_names_and_frames(msl):
+    assert msl.joint_names == ("azimuth", "elevation")
+    assert (msl.pan_frame, msl.tilt_frame) == ("rsm_azimuth", "rsm_elevation")
+    assert {"navcam_left_a", "navcam_left_b"} <= set(msl.config.cameras) and "rover_nav" in msl.frame_names
+    # rover_nav is MSL's ROVER_NAV_FRAME: X forward (= rover Z), Y right, Z down (= -rover X)
+    R = msl.T_rover("rover_nav")[:3, :3]
+    assert np.allclose(R[:, 0], [0, 0, 1]) and np.allclose(R[:, 1], [0, 1, 0]) and np.allclose(R[:, 2], [-1, 0, 0])
+    assert msl.camera("navcam_left_a").kind == "cahvor"
+    assert msl.limits_deg("yaw") == msl.limits_deg("azimuth") == (0.0, 360.0)
+    with pytest.raises(FrameError):
+        msl.mscam  # no MSCam on this rover
+    # +azimuth turns clockwise seen from above: forward -> right
+    f0 = msl.T("rover_nav", "navcam_left_a", 180.0, 90.0)[:3, 2]
+    f1 = msl.T("rover_nav", "navcam_left_a", 270.0, 90.0)[:3, 2]
+    assert f0[0] > 0.9 and f1[1] > 0.9
+
+
+@pytest.mark.parametrize("inst,reproj_px", [("NAV_LEFT_A", 0.05), ("NAV_LEFT_B", 0.05)])
+def test_config_reproduces_held_back_labels(msl, inst, reproj_px):
+    recs = _labels(msl, inst)
+    assert len({r.sol for r in recs}) >= 2 and not set(r.sol for r in recs) & set(msl.config.provenance["fit_sols"])
+    a = lf.agreement(msl, recs)
+    assert 0 < a.centre_rms_m < 1e-4  # <= 0.1 mm
+    assert 0 < a.pointing_rms_deg < 0.002
+    assert 0 < a.reprojection_rms_px < reproj_px
+    if inst.endswith("B"):  # without the thermal model string B is visibly worse
+        assert lf.agreement(msl, recs, thermal=False).reprojection_rms_px > 2 * a.reprojection_rms_px
+    # the requested angles are not where the mast went: 0.1-0.5 deg of pointing error
+    assert 0.1 < lf.agreement(msl, recs, angles="REQUESTED").pointing_rms_deg < 0.5
+
+
+def test_jpl_camera_keys_are_checked(write_rover):
+    cam = {"model": "cahvor", "frame": "mscam_optical", "width_px": 256, "height_px": 256, "c_m": [0, 0, 0],
+           "a": [0, 0, 1], "h_px": [300, 0, 128], "v_px": [0, 300, 128], "o": [0, 0, 1], "r": [0, 0, 0],
+           "roi": {"window_px": 256, "block_windows": [1, 1]}}
+    p = write_rover(edit=lambda c: c["cameras"].update(mscam=dict(cam)))
+    m = RoverModel.load(p)
+    assert m.mscam.kind == "cahvor" and np.allclose(m.mscam.project([[0, 0, 5.0]]), [[128, 128]])
+    for edit, words in ((lambda c: c.pop("r"), ["needs", "'r'"]), (lambda c: c.update(fx_px=300), ["fx_px", "not keys"]),
+                        (lambda c: c.update(a=[0, 0, 2]), ["a has norm", "unit"]),
+                        (lambda c: c.update(model="cahvore"), ["needs", "'e'"])):
+        bad = dict(cam)
+        edit(bad)
+        with pytest.raises(BadInput) as e:
+            RoverModel.load(write_rover(edit=lambda c, b=bad: c["cameras"].update(mscam=b)))
+        assert all(w in str(e.value) for w in words) and "cameras.mscam" in str(e.value)
+
+
+def test_mast_joint_mapping_is_checked(write_rover):
+    with pytest.raises(BadInput) as e:
+        RoverModel.load(write_rover(edit=lambda c: c.update(mast={"pan_joint": "azimuth"})))
+    assert "mast.pan_joint" in str(e.value) and "azimuth" in str(e.value)
+
+    def rename(c):
+        c["frames"]["mast_yaw"]["joint"]["name"] = "pan"
+        c["frames"]["mast_pitch"]["joint"]["name"] = "tilt"
+        c["mast"] = {"pan_joint": "pan", "tilt_joint": "tilt"}
+
+    m = RoverModel.load(write_rover(edit=rename))
+    ref = RoverModel.load(write_rover(name="ref.yaml"))
+    assert np.allclose(m.T_rover("mscam_optical", 30, -20), ref.T_rover("mscam_optical", 30, -20))
+    q = np.deg2rad([[30.0, -20.0]])
+    assert np.allclose(m.mscam_chain.points(np.array([[1.0, 2.0, 5.0]]), q), ref.mscam_chain.points(np.array([[1.0, 2.0, 5.0]]), q))
+    assert m.limits_deg("yaw") == ref.limits_deg("yaw")
