@@ -231,17 +231,24 @@ HEADER = """\
 # +elevation looks up) takes ELEVATION-MEASURED, both converted rad -> deg.
 # T_parent_child = Trans(xyz_m) . Rot(rpy_deg) . Rot(axis, q + zero_offset_deg).
 # Measured vs requested: the labels' REQUESTED angles are what was commanded;
-# the mast settles 0.06-0.08 deg rms (up to ~0.3 deg) away from them
-# (configs/mast_control/msl-rsm-navcam.yaml).  This config is fitted with the
-# MEASURED angles, so it predicts where a camera looked given the encoders; a
-# plan that uplinks angles must add that control error to its error budget
-# (the paper's 0.2 deg 1-sigma is the planning-side figure it replaces).
+# the encoders (MEASURED) sit 0.24-0.29 deg rms (max 0.37) away from them,
+# mostly a systematic offset (elevation -0.24 deg; azimuth -0.30 deg after a
+# positive move, -0.11..-0.13 deg after a negative one, like backlash) with a
+# random part of 0.015-0.04 deg; a chain refitted to the REQUESTED angles
+# still misses by 0.05-0.10 deg rms on held-back sols
+# (configs/mast_control/msl-rsm-navcam.yaml, benchmarks/bench_real_cameras.py).
+# This config is fitted with the MEASURED angles, so it predicts where a camera
+# looked given the encoders; a plan that uplinks angles must add the control
+# error (or model its bias) in its error budget, in place of the paper's
+# 0.2 deg (1 sigma) per axis.
 #
-# Cameras: one per string, CAHVOR in the camera's own frame (c_m = 0, a = z):
-# the median of the fit labels' models for the 256x256 frames (4x4 summed).
-# String B's flight models are temperature-compensated: its principal point
-# moves ~0.27 px over -29..+4 degC; `thermal` gives H and V linear in the CCD
-# temperature (the label's B_LEFT_NAV_CCD); RoverModel.camera(name, temperature_degc=T).
+# Cameras: one per string, CAHVOR in the camera's own frame (a = z; c_m = 0
+# for A, a few micrometres for B): the median of the fit labels' models for
+# the 256x256 frames (4x4 summed).  String B's flight models are
+# temperature-compensated: its principal point moves ~0.27 px over
+# -29..+4 degC and its centre ~5 um/degC; `thermal` gives C, H and V linear in
+# the CCD temperature (the label's B_LEFT_NAV_CCD):
+# RoverModel.camera(name, temperature_degc=T).
 # The aim camera is unset: Curiosity carries no MSCam in this config.
 """
 

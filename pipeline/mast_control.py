@@ -113,3 +113,23 @@ def load_sigma_deg(name: str = "msl-rsm-navcam", string: str | None = None) -> d
     if string is not None:
         return dict(st[string]["sigma_deg"])
     return {ax: max(s["sigma_deg"][ax] for s in st.values()) for ax in ("azimuth", "elevation")}
+
+
+def main(argv=None) -> int:
+    """``python -m pipeline.mast_control LABEL_DIR --out configs/mast_control/msl-rsm-navcam.yaml``."""
+    import argparse
+
+    from .pds3 import read_labels
+
+    ap = argparse.ArgumentParser(description="measured-minus-requested mast angles from PDS3 labels")
+    ap.add_argument("labels", type=Path)
+    ap.add_argument("--out", type=Path, default=MAST_CONTROL_DIR / "msl-rsm-navcam.yaml")
+    a = ap.parse_args(argv)
+    recs = read_labels(a.labels)
+    write_control_errors(control_errors(recs), a.out, f"{len(recs)} labels under {a.labels.name}/ (read with pipeline.pds3)")
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -96,3 +96,16 @@ def test_mast_joint_mapping_is_checked(write_rover):
     q = np.deg2rad([[30.0, -20.0]])
     assert np.allclose(m.mscam_chain.points(np.array([[1.0, 2.0, 5.0]]), q), ref.mscam_chain.points(np.array([[1.0, 2.0, 5.0]]), q))
     assert m.limits_deg("yaw") == ref.limits_deg("yaw")
+
+
+def test_mast_control_error_file_and_table():
+    from pipeline.mast_control import control_errors, load_sigma_deg
+
+    s = load_sigma_deg()
+    assert 0.1 < s["azimuth"] < 0.5 and 0.1 < s["elevation"] < 0.5  # measured, against the paper's 0.2 deg
+    recs = [read_label(p) for p in sorted((REAL / "sol0026").glob("*.LBL"))[:8]]
+    (e,) = control_errors(recs)
+    assert e.instrument_id == "NAV_LEFT_A" and e.azimuth.n == 8
+    r = recs[0]
+    d = np.rad2deg(r.rsm_rad["ELEVATION-MEASURED"] - r.rsm_rad["ELEVATION-REQUESTED"])
+    assert abs(e.elevation.max_abs_deg) >= abs(d) - 1e-12 and abs(d) > 0.1
