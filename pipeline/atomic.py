@@ -1,6 +1,8 @@
 """Atomic file writes: write to a temporary sibling, fsync, then rename over the target.
 
-A crash at any point leaves either the old file or the new one, never a partial.
+A crash at any point leaves either the old file or the new one, never a partial.  A write the system
+refuses (full disk, file size limit, read-only filesystem, permissions) raises
+:class:`pipeline.outputs.WriteFailed` (exit 2) naming the file, and leaves the old file in place.
 """
 
 from __future__ import annotations
@@ -10,6 +12,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from .outputs import OUTPUT_ERRNOS, WriteFailed
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -18,8 +22,13 @@ os.umask(_UMASK)
 def atomic_path(path: str | Path):
     """Yield a temporary path beside ``path``; on clean exit it replaces ``path``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        if exc.errno in OUTPUT_ERRNOS or isinstance(exc, FileExistsError):
+            raise WriteFailed(path, exc.strerror or str(exc)) from None
+        raise
     os.close(fd)
     try:
         yield Path(tmp)
@@ -27,9 +36,11 @@ def atomic_path(path: str | Path):
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.errno in OUTPUT_ERRNOS:
+            raise WriteFailed(path, exc.strerror or str(exc)) from None
         raise
 
 

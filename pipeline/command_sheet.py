@@ -22,6 +22,8 @@ from .errors import MastaimError
 
 SCHEMA_ID = "mastaim.command_sheet/1"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schema.json"
+#: Size cap of a sheet read back (bytes): a sheet of a few hundred commands is well under it.
+SHEET_MAX_BYTES = 16 * 1024 * 1024
 
 
 @lru_cache(maxsize=1)
@@ -85,19 +87,26 @@ def write_sheet(sheet: dict, path: str | Path) -> tuple[Path, Path]:
 
 
 def load_sheet(path: str | Path) -> dict:
-    from .errors import BadInput
+    """Read a sheet through the strict loading path, validate it against the schema; ids must be safe ids."""
+    import re
 
-    try:
-        sheet = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BadInput("file not found", file=str(path)) from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise BadInput(f"not a JSON command sheet: {exc}", file=str(path)) from None
+    from .errors import BadInput
+    from .physical import ID_PATTERN
+    from .strict_io import read_data
+
+    if Path(path).suffix.lower() != ".json":
+        raise BadInput("a command sheet is a .json file", file=str(path))
+    sheet, _ = read_data(path, max_bytes=SHEET_MAX_BYTES)
     try:
         jsonschema.validate(sheet, schema(), cls=jsonschema.Draft202012Validator)
     except jsonschema.ValidationError as exc:
-        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {exc.message}", file=str(path),
+        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {exc.message[:200]}", file=str(path),
                        field="/".join(str(p) for p in exc.absolute_path) or None) from None
+    for part in ("commands", "refused"):
+        for i, c in enumerate(sheet[part]):
+            if not re.match(ID_PATTERN, c["target_id"]):
+                raise BadInput(f"target id {c['target_id'][:80]!r} is not a safe id (letters, digits, _ - ., at most "
+                               "64)", file=str(path), field=f"{part}/{i}/target_id")
     return sheet
 
 

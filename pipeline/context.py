@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from .frames import T_site_rover_from_pose
+from .physical import Id, Name
 from .results import PickResult
 from .rover_model import RoverModel
 from .settings import Settings
@@ -32,9 +33,9 @@ class DayRequest(BaseModel):
     rover: str | None = None  # config name or path; None: the one the station names
     targets: Path | None = None  # None: the station's targets.yaml, if any
     previous: Path | None = None  # workspace of the previous station (cross-station day)
-    handoff: list[str] | None = None  # targets to hand over; None: the previous sheet's out-of-range refusals
+    handoff: list[Id] | None = None  # targets to hand over; None: the previous sheet's out-of-range refusals
     force: bool = False  # accept targets on thinly supported DEM cells
-    until: str = "report"  # last stage to run (``dem`` for ``mastaim terrain``)
+    until: Name = "report"  # last stage to run (``dem`` for ``mastaim terrain``)
 
 
 @dataclass

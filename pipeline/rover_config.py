@@ -7,21 +7,23 @@ Lengths in metres, angles in degrees; every numeric key carries its unit.
 
 from __future__ import annotations
 
-import hashlib
+import re
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from .errors import BadInput
-from .yaml_io import read_yaml, validation_error_to_bad_input
+from .physical import (ID_PATTERN, AngleDeg, BitDepth, DistortionCoef, FocalPx, Id, ImagePx, JplPx, Linearity, Name,
+                       PartM, PerDegc, PrincipalPx, RangeM, TemperatureDegc, Text, UnitComp, Vec3Angle, Vec3Part,
+                       Vec3Unit, WavelengthNm, Windows)
+from .strict_io import load_model
 
 ROOT_FRAME = "rover"
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "rovers"
 
 Vec3 = tuple[float, float, float]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class _Strict(BaseModel):
@@ -31,11 +33,11 @@ class _Strict(BaseModel):
 class JointSpec(_Strict):
     """A joint on a frame: revolute (``name`` + ``limits_deg``) or fixed at ``fixed_deg``."""
 
-    name: str | None = None
-    axis: tuple[Finite, Finite, Finite]
-    fixed_deg: Finite | None = None
-    limits_deg: tuple[Finite, Finite] | None = None
-    zero_offset_deg: Finite = 0.0
+    name: Name | None = None
+    axis: Vec3Unit
+    fixed_deg: AngleDeg | None = None
+    limits_deg: tuple[AngleDeg, AngleDeg] | None = None
+    zero_offset_deg: AngleDeg = 0.0
 
     @field_validator("axis")
     @classmethod
@@ -68,21 +70,21 @@ class JointSpec(_Strict):
 class FrameSpec(_Strict):
     """One frame of the tree, placed relative to its parent."""
 
-    parent: str
-    xyz_m: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
-    rpy_deg: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
+    parent: Name
+    xyz_m: Vec3Part = (0.0, 0.0, 0.0)
+    rpy_deg: Vec3Angle = (0.0, 0.0, 0.0)
     joint: JointSpec | None = None
-    note: str | None = None
+    note: Text | None = None
 
 
 class RoiSpec(_Strict):
     """ROI downlink grid: square windows of ``window_px``; default block of rows x cols windows."""
 
-    window_px: Annotated[int, Field(gt=0)] = 256
-    block_windows: tuple[Annotated[int, Field(gt=0)], Annotated[int, Field(gt=0)]] = (2, 3)
+    window_px: ImagePx = 256
+    block_windows: tuple[Windows, Windows] = (2, 3)
 
 
-Vec3F = tuple[Finite, Finite, Finite]
+Vec3F = tuple[JplPx, JplPx, JplPx]
 
 
 class ThermalSpec(_Strict):
@@ -93,12 +95,12 @@ class ThermalSpec(_Strict):
     (the same frame as the model).
     """
 
-    reference_degc: Finite
-    dc_m_per_degc: Vec3F = (0.0, 0.0, 0.0)
-    dh_px_per_degc: Vec3F = (0.0, 0.0, 0.0)
-    dv_px_per_degc: Vec3F = (0.0, 0.0, 0.0)
-    range_degc: tuple[Finite, Finite] | None = None
-    note: str | None = None
+    reference_degc: TemperatureDegc
+    dc_m_per_degc: tuple[PerDegc, PerDegc, PerDegc] = (0.0, 0.0, 0.0)
+    dh_px_per_degc: tuple[PerDegc, PerDegc, PerDegc] = (0.0, 0.0, 0.0)
+    dv_px_per_degc: tuple[PerDegc, PerDegc, PerDegc] = (0.0, 0.0, 0.0)
+    range_degc: tuple[TemperatureDegc, TemperatureDegc] | None = None
+    note: Text | None = None
 
 
 PINHOLE_KEYS = ("fx_px", "fy_px", "cx_px", "cy_px")
@@ -110,28 +112,28 @@ class CameraSpec(_Strict):
     ``cahvor`` (``c_m, a, h_px, v_px, o, r`` as in the PDS labels) or ``cahvore`` (plus ``e``, ``linearity``)."""
 
     model: Literal["pinhole", "cahvor", "cahvore"] = "pinhole"
-    frame: str
-    width_px: Annotated[int, Field(gt=0)]
-    height_px: Annotated[int, Field(gt=0)]
-    fx_px: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
-    fy_px: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
-    cx_px: Finite | None = None
-    cy_px: Finite | None = None
-    distortion: tuple[Finite, Finite, Finite, Finite, Finite] = (0.0, 0.0, 0.0, 0.0, 0.0)
-    c_m: Vec3F | None = None
-    a: Vec3F | None = None
+    frame: Name
+    width_px: ImagePx
+    height_px: ImagePx
+    fx_px: FocalPx | None = None
+    fy_px: FocalPx | None = None
+    cx_px: PrincipalPx | None = None
+    cy_px: PrincipalPx | None = None
+    distortion: tuple[DistortionCoef, DistortionCoef, DistortionCoef, DistortionCoef, DistortionCoef] = (0.0,) * 5
+    c_m: Vec3Part | None = None
+    a: Vec3Unit | None = None
     h_px: Vec3F | None = None
     v_px: Vec3F | None = None
-    o: Vec3F | None = None
-    r: Vec3F | None = None
-    e: Vec3F | None = None
-    linearity: Finite | None = None
+    o: Vec3Unit | None = None
+    r: tuple[DistortionCoef, DistortionCoef, DistortionCoef] | None = None
+    e: tuple[DistortionCoef, DistortionCoef, DistortionCoef] | None = None
+    linearity: Linearity | None = None
     thermal: ThermalSpec | None = None
-    bit_depth: Annotated[int, Field(ge=1, le=16)] = 8
+    bit_depth: BitDepth = 8
     roi: RoiSpec | None = None
-    min_range_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
-    bands_nm: tuple[Annotated[float, Field(gt=0)], ...] | None = None
-    note: str | None = None
+    min_range_m: RangeM = 0.0
+    bands_nm: tuple[WavelengthNm, ...] | None = None
+    note: Text | None = None
 
     @model_validator(mode="after")
     def _model_keys(self):
@@ -143,6 +145,10 @@ class CameraSpec(_Strict):
                 raise ValueError(f"a pinhole camera needs {missing}")
             if wrong:
                 raise ValueError(f"{wrong} are not keys of a pinhole camera (set model: cahvor / cahvore)")
+            for k, size in (("cx_px", self.width_px), ("cy_px", self.height_px)):
+                v = getattr(self, k)
+                if not -0.5 <= v <= size - 0.5:
+                    raise ValueError(f"{k} {v} is outside the {size}-px image; expected -0.5 <= {k} <= {size - 0.5}")
         else:
             need = list(JPL_KEYS) + (["e", "linearity"] if self.model == "cahvore" else [])
             missing = [k for k in need if getattr(self, k) is None]
@@ -179,20 +185,46 @@ class CameraSpec(_Strict):
 class MastSpec(_Strict):
     """Which revolute joints are the mast's pan (``yaw_deg``) and tilt (``pitch_deg``), and the aiming camera."""
 
-    pan_joint: str = "yaw"
-    tilt_joint: str = "pitch"
-    aim_camera: str | None = None
-    note: str | None = None
+    pan_joint: Name = "yaw"
+    tilt_joint: Name = "pitch"
+    aim_camera: Name | None = None
+    note: Text | None = None
+
+
+class BodySpec(_Strict):
+    """The rover body as a box in the rover frame (m): a target inside it is refused (check ``rover_body``).
+
+    ``min_m``/``max_m`` are the (X, Y, Z) corners: X up, Y right, Z forward.  The
+    box is the solid chassis (deck, wheels, deployed solar panels), not the
+    mast; a rover config without ``body`` has no such check.
+    """
+
+    min_m: Vec3Part
+    max_m: Vec3Part
+    note: Text | None = None
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        for k, (lo, hi) in enumerate(zip(self.min_m, self.max_m)):
+            if not lo < hi:
+                raise ValueError(f"body box axis {'XYZ'[k]}: min_m {lo} >= max_m {hi}; expected min < max")
+        return self
+
+    def contains(self, p_rover) -> bool:
+        """Whether the rover-frame point ``p_rover`` (m) is inside the box (boundary included)."""
+        p = np.asarray(p_rover, float)
+        return bool(np.all(p >= np.array(self.min_m)) and np.all(p <= np.array(self.max_m)))
 
 
 class RoverConfig(_Strict):
-    """A whole rover: its kinematic tree and its cameras."""
+    """A whole rover: its kinematic tree, its cameras and (optionally) its body box."""
 
-    name: str
-    description: str | None = None
-    frames: dict[str, FrameSpec]
-    cameras: dict[str, CameraSpec]
+    name: Id
+    description: Text | None = None
+    frames: dict[Name, FrameSpec]
+    cameras: dict[Name, CameraSpec]
     mast: MastSpec = MastSpec()
+    body: BodySpec | None = None
     provenance: dict | None = None
 
     @property
@@ -204,7 +236,7 @@ class RoverConfig(_Strict):
 
 
 ALL_FIELDS = set()
-for _m in (JointSpec, FrameSpec, RoiSpec, CameraSpec, RoverConfig, ThermalSpec, MastSpec):
+for _m in (JointSpec, FrameSpec, RoiSpec, CameraSpec, RoverConfig, ThermalSpec, MastSpec, BodySpec):
     ALL_FIELDS |= set(_m.model_fields)
 
 
@@ -281,24 +313,29 @@ def check_tree(cfg: RoverConfig, file: str) -> None:
             raise BadInput("the aim camera needs an roi: {window_px, block_windows}", file=file, field=f"cameras.{aim}.roi")
 
 
-def resolve_rover_path(name_or_path: str | Path) -> Path:
+def resolve_rover_path(name_or_path: str | Path, field: str = "--rover") -> Path:
     """A rover by file path, or by name under ``configs/rovers/`` (``zhurong-nominal``)."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         return p
+    if not re.match(ID_PATTERN, str(name_or_path)):
+        raise BadInput(f"{str(name_or_path)[:80]!r} is neither a YAML file nor a rover config name (letters, digits, "
+                       "_ - .) under configs/rovers/", field=field)
     return CONFIG_DIR / f"{name_or_path}.yaml"
 
 
 def load_rover_config(name_or_path: str | Path) -> tuple[RoverConfig, Path, str]:
     """Load and validate a rover config; returns (config, path, sha256 of the file bytes)."""
     path = resolve_rover_path(name_or_path)
-    raw = read_yaml(path)
-    if not isinstance(raw, dict):
-        raise BadInput("expected a mapping at the top level", file=str(path))
-    try:
-        cfg = RoverConfig.model_validate(raw)
-    except ValidationError as exc:
-        raise validation_error_to_bad_input(exc, path, ALL_FIELDS) from None
+    cfg, digest = load_model(path, RoverConfig)
     check_tree(cfg, str(path))
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
     return cfg, path, digest
+
+
+def validate_rover_dict(raw: dict, file: str | Path | None = None) -> RoverConfig:
+    """A rover config from plain data (e.g. a perturbed copy), through the same strict validation and tree checks."""
+    from .strict_io import validate_model
+
+    cfg = validate_model(raw, RoverConfig, file, model_fields=ALL_FIELDS)
+    check_tree(cfg, str(file) if file is not None else "<rover config>")
+    return cfg

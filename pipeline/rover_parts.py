@@ -33,3 +33,9 @@ def stereo_part(model: RoverModel, left: str, right: str) -> Digest:
     cl, cr = model.chain(model.camera(left).frame), model.chain(model.camera(right).frame)
     between = set(cl).symmetric_difference(cr)
     return spec_digest(model, sorted(between), [left, right])
+
+
+def body_part(model: RoverModel) -> Digest:
+    """The rover body box (the ``rover_body`` check of the aim stage)."""
+    body = model.config.body
+    return Digest(hashlib.sha256(json.dumps(body.model_dump(mode="json") if body else None).encode()).hexdigest())

@@ -10,9 +10,9 @@ import hashlib
 import json
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
-from .yaml_io import read_yaml, validation_error_to_bad_input
+from .strict_io import load_model
 
 
 class _S(BaseModel):
@@ -106,11 +106,7 @@ class Settings(_S):
     def load(cls, path: str | Path | None) -> "Settings":
         if path is None:
             return cls()
-        raw = read_yaml(path) or {}
-        try:
-            return cls.model_validate(raw)
-        except ValidationError as exc:
-            raise validation_error_to_bad_input(exc, path) from None
+        return load_model(path, cls, allow_empty=True).model
 
     def sha256(self) -> str:
         return hashlib.sha256(json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()).hexdigest()

@@ -13,21 +13,24 @@ Every problem raises :class:`BadInput` naming the file and the field.
 
 from __future__ import annotations
 
-import hashlib
+import re
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, StringConstraints, field_validator
 
 from .errors import BadInput
-from .targets import RoverPose, TargetsFile, load_targets
-from .yaml_io import read_yaml, validation_error_to_bad_input
+from .hashing import file_sha256
+from .physical import ID_PATTERN, AngleDeg, ExposureMs, Id, Label, Name, Sol, Stamp, Text
+from .strict_io import load_model
+from .targets import RoverPose, Target, TargetsFile, load_targets
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+if TYPE_CHECKING:
+    from .rover_model import RoverModel
 
 
 class _Strict(BaseModel):
@@ -35,21 +38,21 @@ class _Strict(BaseModel):
 
 
 class StationInfo(_Strict):
-    id: str
-    sol: Annotated[int, Field(ge=0)]
-    site_frame: str
-    rover_config: str
+    id: Id
+    sol: Sol
+    site_frame: Label
+    rover_config: Annotated[str, StringConstraints(min_length=1, max_length=255)]
     rover_pose: RoverPose
-    start_utc: str | None = None
-    end_utc: str | None = None
-    note: str | None = None
+    start_utc: Stamp | None = None
+    end_utc: Stamp | None = None
+    note: Text | None = None
 
 
 class NavcamPair(_Strict):
-    id: str
-    yaw_deg: Finite
-    pitch_deg: Finite
-    exposure_ms: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 10.0
+    id: Id
+    yaw_deg: AngleDeg
+    pitch_deg: AngleDeg
+    exposure_ms: ExposureMs = 10.0
 
     @field_validator("id")
     @classmethod
@@ -60,14 +63,9 @@ class NavcamPair(_Strict):
 
 
 class NavcamIndex(_Strict):
-    camera_left: str = "navcam_left"
-    camera_right: str = "navcam_right"
+    camera_left: Name = "navcam_left"
+    camera_right: Name = "navcam_right"
     pairs: list[NavcamPair]
-
-
-_FIELDS = set()
-for _m in (StationInfo, NavcamPair, NavcamIndex, RoverPose):
-    _FIELDS |= set(_m.model_fields)
 
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -87,19 +85,6 @@ def png_header(path: Path) -> tuple[int, int, int, int] | None:
     return w, h, head[24], head[25]
 
 
-def _sha(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _validate(model, raw, path: Path):
-    if not isinstance(raw, dict):
-        raise BadInput("expected a mapping", file=str(path))
-    try:
-        return model.model_validate(raw)
-    except ValidationError as exc:
-        raise validation_error_to_bad_input(exc, path, _FIELDS) from None
-
-
 @dataclass
 class Station:
     """A station archive on disk; images are read and checked on demand."""
@@ -111,10 +96,12 @@ class Station:
     @classmethod
     def open(cls, root: str | Path) -> "Station":
         root = Path(root)
-        if not root.is_dir():
+        if not root.exists():
             raise BadInput("station folder not found", file=str(root))
-        info = _validate(StationInfo, read_yaml(root / "station.yaml"), root / "station.yaml")
-        nav = _validate(NavcamIndex, read_yaml(root / "navcam.yaml"), root / "navcam.yaml")
+        if not root.is_dir():
+            raise BadInput("is a file; a station archive is a folder", file=str(root))
+        info = load_model(root / "station.yaml", StationInfo).model
+        nav = load_model(root / "navcam.yaml", NavcamIndex).model
         ids = [p.id for p in nav.pairs]
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
@@ -125,10 +112,41 @@ class Station:
         for p in nav.pairs:
             for side in ("left", "right"):
                 f = st.image_path(p.id, side)
-                if not f.is_file():
+                if not f.exists():
                     raise BadInput(f"pair {p.id} is listed but its {side} image is missing",
                                    file=str(f), field=f"pairs[{p.id}].{side}")
+                if not f.is_file():
+                    raise BadInput(f"the {side} image of pair {p.id} is not a regular file", file=str(f),
+                                   field=f"pairs[{p.id}].{side}")
         return st
+
+    def rover_ref(self) -> str | Path:
+        """The rover config this station names (``rover_config`` of station.yaml).
+
+        A ``.yaml``/``.yml`` path is resolved against the station folder and must
+        stay inside it (symlinks included); anything else is a config name under
+        ``configs/rovers/``.  Never resolved against the current directory.
+        """
+        from .rover_config import CONFIG_DIR
+
+        name = self.info.rover_config
+        where = dict(file=str(self.root / "station.yaml"), field="rover_config")
+        if Path(name).suffix in (".yaml", ".yml"):
+            local = (self.root / name).resolve()
+            if not local.is_relative_to(self.root.resolve()):
+                raise BadInput(f"{name!r} points outside the station archive; give a config name under configs/rovers/ "
+                               "or a file inside the archive", **where)
+            if not local.is_file():
+                raise BadInput(f"{name!r}: no such file in the station archive", **where)
+            return local
+        if not re.match(ID_PATTERN, name):
+            raise BadInput(f"{name[:80]!r} is neither a config name under configs/rovers/ nor a .yaml file of the archive",
+                           **where)
+        if not (CONFIG_DIR / f"{name}.yaml").is_file():
+            known = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
+            raise BadInput(f"no rover config {name!r} under configs/rovers/ (has {known}); or give a .yaml file inside "
+                           "the archive", **where)
+        return name
 
     @property
     def id(self) -> str:
@@ -143,6 +161,9 @@ class Station:
                 return p
         raise BadInput(f"no pair {pair_id!r} (has {[p.id for p in self.navcam.pairs]})", file=str(self.root / "navcam.yaml"),
                        field="pairs")
+
+    def has_pair(self, pair_id: str) -> bool:
+        return any(p.id == pair_id for p in self.navcam.pairs)
 
     def check_image(self, pair_id: str, side: str, expect_shape: tuple[int, int]) -> None:
         """Check a navcam PNG from its header: a grey 8/16-bit PNG of the camera's size (H, W)."""
@@ -182,7 +203,7 @@ class Station:
     @cached_property
     def targets(self) -> TargetsFile | None:
         f = self.root / "targets.yaml"
-        return load_targets(f)[0] if f.exists() else None
+        return load_targets(f)[0] if f.exists() or f.is_symlink() else None
 
     def T_site_rover(self) -> np.ndarray:
         return self.info.rover_pose.T_site_rover()
@@ -194,4 +215,56 @@ class Station:
             files.append(self.root / "targets.yaml")
         for p in self.navcam.pairs:
             files += [self.image_path(p.id, "left"), self.image_path(p.id, "right")]
-        return [{"role": f"station:{f.relative_to(self.root)}", "path": str(f), "sha256": _sha(f)} for f in files]
+        return [{"role": f"station:{f.relative_to(self.root)}", "path": str(f), "sha256": file_sha256(f)} for f in files]
+
+
+#: Navcam angles at capture may sit this far outside the joint limits (deg): encoder readings at a hard stop.
+LIMIT_SLACK_DEG = 1.0
+
+
+def check_navcam(station: Station, model: "RoverModel") -> None:
+    """navcam.yaml against the rover: its cameras exist, its angles are inside the joint limits, images fit."""
+    nav_file = str(station.root / "navcam.yaml")
+    for side, cam_name in (("camera_left", station.navcam.camera_left), ("camera_right", station.navcam.camera_right)):
+        if cam_name not in model.config.cameras:
+            raise BadInput(f"camera {cam_name!r} is not a camera of rover {model.name!r} "
+                           f"(it has {', '.join(model.config.cameras)})", file=nav_file, field=side)
+    limits = {"yaw_deg": model.limits_deg("yaw"), "pitch_deg": model.limits_deg("pitch")}
+    for i, p in enumerate(station.navcam.pairs):
+        for key, (lo, hi) in limits.items():
+            v = getattr(p, key)
+            if not lo - LIMIT_SLACK_DEG <= v <= hi + LIMIT_SLACK_DEG:
+                raise BadInput(f"{v} is outside the joint limits [{lo}, {hi}] deg of rover {model.name!r}",
+                               file=nav_file, field=f"pairs[{i}] (id {p.id!r}).{key}")
+    cam_l, cam_r = model.camera(station.navcam.camera_left), model.camera(station.navcam.camera_right)
+    for p in station.navcam.pairs:
+        for side, cam in (("left", cam_l), ("right", cam_r)):
+            station.check_image(p.id, side, (cam.height_px, cam.width_px))
+
+
+def check_targets(targets: list[Target], file: str | Path | None, model: "RoverModel",
+                  station: Station | None = None) -> None:
+    """Targets against the rover and the station: ROI blocks fit the aim camera's window grid, navcam picks
+    name a pair of the station and a pixel of its left image (without a station they are refused later, by
+    the pick check).  Errors name the file, the target and the field (the option for command-line targets)."""
+    src = str(file) if file is not None else None
+    for i, t in enumerate(targets):
+        where = f"targets[{i}] (id {t.id!r})"
+
+        def fld(key: str) -> str:  # the key path in a file, the option for a target given on the command line
+            return f"{where}.{key}" if file is not None else "--" + key.split(".")[0].replace("_", "-")
+        if t.block is not None:
+            try:
+                model.mscam.grid.block(t.block.rows, t.block.cols, t.block.top_left_window)
+            except BadInput as exc:
+                raise BadInput(str(exc).split(": ", 1)[-1], file=src, field=fld("block")) from None
+        if t.navcam is not None and station is not None:
+            if not station.has_pair(t.navcam.pair):
+                raise BadInput(f"station {station.id!r} has no navcam pair {t.navcam.pair!r} (it has "
+                               f"{', '.join(p.id for p in station.navcam.pairs)})", file=src, field=fld("navcam.pair"))
+            cam = model.camera(station.navcam.camera_left)
+            for k, size in (("u", cam.width_px), ("v", cam.height_px)):
+                v = getattr(t.navcam, k)
+                if not -0.5 <= v <= size - 0.5:
+                    raise BadInput(f"{v} is outside the {cam.width_px}x{cam.height_px}-px left navcam image",
+                                   file=src, field=fld(f"navcam.{k}"))

@@ -91,7 +91,7 @@ def test_bad_targets_file_names_field(tmp_path):
     p = tmp_path / "t.yaml"
     p.write_text("targets:\n  - id: x\n    rover_m: [0, 1]\n")
     r = _run("aim", "--targets", p)
-    assert r.exit_code == 2 and str(p) in r.stderr and "targets.0.rover_m" in r.stderr
+    assert r.exit_code == 2 and str(p) in r.stderr and "targets[0] (id 'x').rover_m:" in r.stderr
 
 
 def test_error_map_writes_pngs_and_json(tmp_path):

@@ -15,6 +15,15 @@ description: >
   Zhurong-like rover with a deployable two-axis mast carrying the NaTeCam
   stereo pair and the multispectral camera (MSCam).  Geometry assumed from
   public dimensions (2.6 x 3.0 x 1.85 m deployed).
+# The rover body (check rover_body: a target inside it is refused, it cannot be
+# imaged): a box in the rover frame over the chassis, the deck and the
+# deployed solar wings, not the mast.  Assumed from the public 2.6 m (Y) x
+# 3.0 m (Z) footprint; from 0.2 m above the ground (X = -0.1, the ground
+# clearance; the ground under the wheels is at X = -0.3) to the top of the deck
+# (X = 0.35, where the mast stands).
+body:
+  min_m: [-0.10, -1.30, -1.50]
+  max_m: [0.35, 1.30, 1.50]
 frames:
   mast_base:
     parent: rover

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from pipeline.catalogue import Catalogue
 from pipeline.command_sheet import build_sheet
@@ -22,7 +23,8 @@ from pipeline.provenance import sheet_inputs
 from pipeline.results import PickedTarget, Refusal
 from pipeline.rover_model import RoverModel
 from pipeline.settings import Settings
-from pipeline.station import Station
+from pipeline.station import Station, check_targets
+from pipeline.strict_io import short
 from pipeline.targets import RoverPose, Target, load_targets
 from stages.aim.plan import plan_targets
 from stages.pick.picking import pick
@@ -47,15 +49,39 @@ class AimRequest:
     target_sigma_m: float | None = None
 
 
+_TARGET_OPTIONS = {"id": "--id", "rover_m": "--target-rover", "site_ned_m": "--target-site", "range_m": "--range-m",
+                   "dom_px": "--dom-px", "navcam": "--navcam"}
+
+
+def cli_target(**kw) -> Target:
+    """A target given on the command line; a bad value is exit 2 naming the option."""
+    try:
+        return Target(**kw)
+    except ValidationError as exc:
+        e = exc.errors(include_url=False)[0]
+        opt = _TARGET_OPTIONS.get(str(e["loc"][0]) if e["loc"] else "", "/".join(_TARGET_OPTIONS[k] for k in kw
+                                                                               if k in _TARGET_OPTIONS))
+        msg = e["msg"].removeprefix("Value error, ")
+        raise BadInput(f"invalid target: {msg}" + ("" if e["type"] == "value_error" else f" (got {short(e.get('input'))})"),
+                       field=opt) from None
+
+
+def _finite_option(values, option: str, lo: float, hi: float) -> None:
+    if values is not None and not all(np.isfinite(v) and lo <= v <= hi for v in values):
+        raise BadInput(f"{list(values)} is not finite within [{lo:g}, {hi:g}]", field=option)
+
+
 def aim_sheet(req: AimRequest) -> dict:
     """The sheet for the targets of ``req`` (validated inputs; refusals listed, no commands for them)."""
     settings = Settings.load(req.settings_file)
-    if req.joint_sigma_deg is not None:
-        settings.errors.joint_sigma_deg = req.joint_sigma_deg
-    if req.target_sigma_m is not None:
-        settings.errors.target_sigma_m = req.target_sigma_m
+    for opt, key, value in (("--joint-sigma-deg", "joint_sigma_deg", req.joint_sigma_deg),
+                            ("--target-sigma-m", "target_sigma_m", req.target_sigma_m)):
+        if value is not None:
+            _finite_option([value], opt, 0.0, 180.0 if key.endswith("_deg") else 100.0)
+            setattr(settings.errors, key, float(value))
+    _finite_option(req.current, "--current", -360.0, 360.0)
     station = Station.open(req.station) if req.station is not None else None
-    model = RoverModel.load(req.rover or (station.info.rover_config if station else "zhurong-nominal"))
+    model = RoverModel.load(req.rover or (station.rover_ref() if station else "zhurong-nominal"))
     pose, pose_source, current = None, None, req.current
     targets_file = req.targets_file
     if station is not None:
@@ -65,7 +91,7 @@ def aim_sheet(req: AimRequest) -> dict:
             current = (last.yaw_deg, last.pitch_deg)
         if targets_file is None and req.target_rover is None and req.target_site is None:
             targets_file = station.root / "targets.yaml"
-            if not targets_file.is_file():
+            if not (targets_file.exists() or targets_file.is_symlink()):
                 raise BadInput("the station has no targets.yaml; give --targets or a target", file=str(targets_file))
     given = sum(x is not None for x in (targets_file, req.target_rover, req.target_site))
     if given != 1:
@@ -75,22 +101,30 @@ def aim_sheet(req: AimRequest) -> dict:
         targets = list(tf.targets)
         if tf.rover_pose is not None:
             pose, pose_source = tf.rover_pose, f"rover_pose of {targets_file}"
+        check_targets(targets, targets_file, model, station)
     else:
         kw = {"rover_m": req.target_rover} if req.target_rover is not None else {"site_ned_m": req.target_site}
         lo, hi = req.range_m if req.range_m is not None else (model.mscam.min_range_m, 1e6)
-        try:
-            targets = [Target(id=req.target_id, range_m=(lo, hi), **kw)]
-        except ValueError as exc:
-            msg = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
-            raise BadInput(f"invalid target: {msg}", field="--target-rover/--target-site/--range-m") from None
+        targets = [cli_target(id=req.target_id, range_m=(lo, hi), **kw)]
     if req.pose_ned is not None or req.hpr is not None:
         if req.pose_ned is None or req.hpr is None:
             raise BadInput("--pose-ned and --hpr go together", field="--pose-ned/--hpr")
         if not np.all(np.isfinite([*req.pose_ned, *req.hpr])):
             raise BadInput(f"rover pose {list(req.pose_ned)} / {list(req.hpr)} is not finite", field="--pose-ned/--hpr")
-        pose = RoverPose(position_ned_m=tuple(req.pose_ned), heading_deg=req.hpr[0], pitch_deg=req.hpr[1],
-                         roll_deg=req.hpr[2])
+        try:
+            pose = RoverPose(position_ned_m=tuple(req.pose_ned), heading_deg=req.hpr[0], pitch_deg=req.hpr[1],
+                             roll_deg=req.hpr[2])
+        except ValidationError as exc:
+            e = exc.errors(include_url=False)[0]
+            opt = "--pose-ned" if e["loc"][0] == "position_ned_m" else "--hpr"
+            raise BadInput(f"{e['loc'][0]}: {e['msg']} (got {short(e.get('input'))})", field=opt) from None
         pose_source = "command line (--pose-ned, --hpr)"
+    if pose is None:
+        for i, t in enumerate(targets):
+            if t.site_ned_m is not None:
+                raise BadInput("given in site coordinates but no rover pose was given (use --pose-ned/--hpr, --station, "
+                               "or rover_pose in the targets file)", file=str(targets_file) if targets_file else None,
+                               field=f"targets[{i}] (id {t.id!r}).site_ned_m" if targets_file else "--target-site")
     block_override = None
     if req.block is not None or req.window is not None:
         rows, cols = req.block if req.block is not None else model.mscam.default_block
@@ -109,18 +143,22 @@ def aim_sheet(req: AimRequest) -> dict:
 
 
 def pick_into_catalogue(ws_root: Path, targets: list[Target] | None, force: bool = False,
-                        log=lambda m: None) -> tuple[list[PickedTarget], list[Refusal], Path]:
+                        log=lambda m: None, targets_file: Path | None = None) -> tuple[list[PickedTarget], list[Refusal], Path]:
     """Pick ``targets`` (default: the station's targets.yaml) on the workspace's terrain into its catalogue."""
     from pipeline.app.day import open_day, recorded_request
 
-    request = recorded_request(ws_root)
-    ctx = open_day(request, ws_root)
+    request = recorded_request(ws_root, "WORKSPACE")
+    ctx = open_day(request, ws_root, out_option="WORKSPACE")
     if ctx.ws.manifest("dem") is None:
         raise BadInput("the workspace has no terrain yet (run mastaim terrain STATION --out WS first)", file=str(ws_root))
     if targets is None:
         targets = ctx.targets
         if not targets:
             raise BadInput("no targets given and the station has no targets.yaml", file=str(ctx.station.root))
+    elif targets_file is not None:
+        check_targets(targets, targets_file, ctx.model, ctx.station)
+    else:
+        check_targets(targets, None, ctx.model, ctx.station)
     picked, refused = [], []
     terrain = ctx.terrain()
     with WorkspaceLock(ctx.ws.root, warn=log):

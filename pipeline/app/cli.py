@@ -39,8 +39,25 @@ def _main(version: bool = typer.Option(False, "--version", callback=_version, is
     """mastaim: Mars rover mast pointing for the multispectral camera."""
 
 
+#: Longest error line printed (characters); messages clip huge values before this.
+MAX_LINE = 600
+
+
+def _one_line(text: str) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= MAX_LINE else text[: MAX_LINE - 20] + f"... ({len(text)} chars)"
+
+
 def cli_errors(fn):
-    """Map mastaim errors to their exit code with a one-line reason on stderr."""
+    """Map mastaim errors to their exit code with a one-line reason on stderr.
+
+    A write the system refused (full disk, size limit, read-only, permissions) is exit 2 naming the path.
+    """
+    from pipeline.outputs import OUTPUT_ERRNOS, OUTPUT_MESSAGES
+
+    def fail(code: int, text: str, label: str = "error"):
+        err.print(f"[bold red]{label}[/]: {escape(_one_line(text))}", highlight=False, soft_wrap=True)
+        raise typer.Exit(code) from None
 
     @functools.wraps(fn)
     def wrapper(*a, **kw):
@@ -49,17 +66,37 @@ def cli_errors(fn):
         except typer.Exit:
             raise
         except MastaimError as exc:
-            err.print(f"[bold red]error[/]: {escape(str(exc))}", highlight=False, soft_wrap=True)
-            raise typer.Exit(exc.exit_code) from None
+            fail(exc.exit_code, str(exc))
         except KeyboardInterrupt:
             err.print("interrupted")
             raise typer.Exit(1) from None
+        except OSError as exc:
+            if exc.errno in OUTPUT_ERRNOS:
+                fail(2, f"{exc.filename or 'the output'}: cannot write: {exc.strerror}")
+            fail(1, f"{type(exc).__name__}: {exc}", "internal error")
         except Exception as exc:  # noqa: BLE001 - last resort, exit 1
-            err.print(f"[bold red]internal error[/]: {type(exc).__name__}: {escape(str(exc))}", highlight=False,
-                      soft_wrap=True)
-            raise typer.Exit(1) from None
+            if any(m in str(exc) for m in OUTPUT_MESSAGES):
+                fail(2, f"cannot write the output: {exc}")
+            fail(1, f"{type(exc).__name__}: {exc}", "internal error")
 
     return wrapper
+
+
+def _check_out_file(path: Path | None, *archives, option: str = "--out", sibling_txt: bool = False) -> None:
+    from pipeline.outputs import check_out_file
+
+    if path is not None:
+        if sibling_txt and path.suffix.lower() == ".txt":
+            raise BadInput("the sheet is JSON (its text rendering goes beside it as .txt); give a .json name",
+                           file=str(path), field=option)
+        check_out_file(path, option, archives=[a for a in archives if a[1] is not None],
+                       siblings=[path.with_suffix(".txt")] if sibling_txt else ())
+
+
+def _check_out_dir(path: Path, *archives, option: str = "--out") -> None:
+    from pipeline.outputs import check_out_dir
+
+    check_out_dir(path, option, archives=[a for a in archives if a[1] is not None])
 
 
 def _parse_block(block: str | None) -> tuple[int, int] | None:
@@ -115,6 +152,7 @@ def aim(
 
     from .adhoc import AimRequest, aim_sheet
 
+    _check_out_file(out_file, ("station archive", station), sibling_txt=True)
     sheet = aim_sheet(AimRequest(rover, station, targets, target_rover, target_site, pose_ned, hpr, target_id, range_m,
                                  _parse_block(block), window, current, settings, joint_sigma_deg, target_sigma_m))
     validate_sheet(sheet)
@@ -190,11 +228,12 @@ def handoff(
     """Cross-station: the new station's day with the earlier station's targets handed over (same stages as run)."""
     from .day import make_request, recorded_request, run_day
 
-    rec = recorded_request(to_ws)
+    recorded_request(from_ws, "--from")
+    rec = recorded_request(to_ws, "--to")
     req = make_request(rec.station, settings=rec.settings, rover=rec.rover, targets=rec.targets, previous=from_ws,
                        handoff=list(target) if target else None, force=rec.force)
     with progress() as pf:
-        res = run_day(req, to_ws, progress_factory=pf, log=log_line)
+        res = run_day(req, to_ws, progress_factory=pf, log=log_line, out_option="--to")
     _sheet_outcome(res.sheet, json_out, res.sheet_path)
 
 
@@ -211,23 +250,23 @@ def pick(
     force: bool = typer.Option(False, help="accept targets on thinly supported DEM cells"),
 ):
     """Pick targets on the rebuilt terrain into the workspace catalogue (3-D point and sigma)."""
-    from pipeline.targets import NavcamPick, Target, load_targets
+    from pipeline.targets import load_targets
 
-    from .adhoc import pick_into_catalogue
+    from .adhoc import cli_target, pick_into_catalogue
 
     given = [x for x in (site, dom_px, navcam) if x is not None]
     if len(given) > 1 or (given and targets):
         raise BadInput("give one of --targets, --site, --dom-px, --navcam", field="pick")
     tl = None
     if site is not None:
-        tl = [Target(id=target_id, site_ned_m=(site[0], site[1], 0.0), range_m=range_m)]
+        tl = [cli_target(id=target_id, site_ned_m=(site[0], site[1], 0.0), range_m=range_m)]
     elif dom_px is not None:
-        tl = [Target(id=target_id, dom_px=dom_px, range_m=range_m)]
+        tl = [cli_target(id=target_id, dom_px=dom_px, range_m=range_m)]
     elif navcam is not None:
-        tl = [Target(id=target_id, navcam=NavcamPick(pair=navcam[0], u=navcam[1], v=navcam[2]), range_m=range_m)]
+        tl = [cli_target(id=target_id, navcam={"pair": navcam[0], "u": navcam[1], "v": navcam[2]}, range_m=range_m)]
     elif targets is not None:
         tl = list(load_targets(targets)[0].targets)
-    picked, refused, cat = pick_into_catalogue(ws, tl, force=force, log=log_line)
+    picked, refused, cat = pick_into_catalogue(ws, tl, force=force, log=log_line, targets_file=targets)
     t = Table(title=f"picked -> {cat}")
     for c in ("target", "by", "N m", "E m", "D m", "σ m", "note"):
         t.add_column(c)
@@ -252,6 +291,7 @@ def replay(
     """Re-run archived stations by keys (only what the change touches) and diff the new sheets against the old."""
     from .replay import replay as do_replay
 
+    _check_out_dir(out_dir, *[("replay archive", a) for a in archives])
     with err.status(f"replaying {len(archives)} station(s) ..."):
         results = do_replay(archives, out_dir, rover, jobs, scheduler)
     if json_out:
@@ -267,6 +307,7 @@ def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="folder fo
     """The daily run on the sample data: station A, then B with hand-off; closed loop on the truth."""
     from .demo import demo as run_demo
 
+    _check_out_dir(out_dir)
     with progress() as pf:
         res = run_demo(out_dir, progress_factory=pf, log=log_line)
     t = Table(title="mastaim demo: sample stations A then B (closed loop on the true rover and terrain)")
@@ -315,7 +356,12 @@ def simulate(
     from pipeline.command_sheet import load_sheet
     from stages.simulator.closed_loop import simulate_sheet
 
+    from stages.simulator.truth import StationTruth
+
     sheet = load_sheet(sheet_file)
+    StationTruth.of(station)  # a foreign or broken truth/ is exit 2 before anything is written
+    if render:
+        _check_out_dir(out_dir, ("station archive", station))
     with progress() as pf:
         upd = pf("simulate")
         res = simulate_sheet(sheet, station, out_dir if render else None, render=render,
@@ -360,6 +406,7 @@ def error_map(
 
     if joint_sigma_deg < 0 or target_sigma_m < 0 or samples < 16 or step_m <= 0:
         raise BadInput("sigmas must be >= 0, samples >= 16 and step > 0", field="error-map options")
+    _check_out_dir(out_dir)
     model = RoverModel.load(rover)
     g = ErrorMapSettings(plane_x_m=plane_x_m, forward_m=forward_m, lateral_m=lateral_m, step_m=step_m,
                          samples=samples, seed=seed)
@@ -403,6 +450,8 @@ def rover_cmd(
     from pipeline.atomic import atomic_write_text
     from pipeline.rover_model import RoverModel
 
+    _check_out_file(urdf, option="--urdf")
+    _check_out_file(spice, option="--spice")
     model = RoverModel.load(rover)
     t = Table(title=f"{model.name}  ({model.path})")
     for c in ("frame", "parent", "joint", "origin in rover at 0,0 (m)"):
@@ -433,6 +482,7 @@ def import_labels_cmd(
     """Index real frames from their PDS3 labels; stereo pairs become station archives."""
     from pipeline.label_import import import_labels
 
+    _check_out_dir(out_dir, ("label folder", labels))
     r = import_labels(labels, out_dir, rover, camera_model)
     out.print(f"{r.n_frames} frames at {r.n_stations} stations -> {r.index}; "
               f"stereo station archives: {', '.join(r.stereo_stations) or 'none (no LEFT/RIGHT pair with images)'}")

@@ -22,12 +22,15 @@ from pipeline.catalogue import Catalogue
 from pipeline.context import DayRequest, PreviousStation, RunContext
 from pipeline.errors import BadInput
 from pipeline.lock import WorkspaceLock
+from pipeline.command_sheet import load_sheet as read_sheet
+from pipeline.outputs import check_out_dir
 from pipeline.products import load_aim, load_picks, load_sheet, picks_exist, sheet_exists, sheet_path
 from pipeline.results import DailyResult
 from pipeline.rover_model import RoverModel
 from pipeline.runner import Runner, Stage, StageState
 from pipeline.settings import Settings
-from pipeline.station import Station
+from pipeline.station import Station, check_navcam, check_targets
+from pipeline.strict_io import load_model, short
 from pipeline.targets import load_targets
 from pipeline.workspace import Workspace
 from stages.aim.stage import AimStage
@@ -61,67 +64,58 @@ def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | 
     p = Path(path)
     field = "--previous"
     if not p.is_dir():
-        raise BadInput("no such workspace folder", file=str(p), field=field)
+        raise BadInput("no such workspace folder" if not p.exists() else "is a file; a workspace is a folder",
+                       file=str(p), field=field)
     if p.resolve() == Path(ws_root).resolve():
         raise BadInput("is this run's own workspace; give the workspace of the previous station", file=str(p), field=field)
     w = Workspace(p)
-    try:
-        raw = w.read_json("request.json")
-    except (OSError, json.JSONDecodeError) as exc:
-        raise BadInput(f"unreadable request.json: {exc}", file=str(p / "request.json"), field=field) from None
-    if raw is None:
+    if not (p / "request.json").exists():
         raise BadInput("not a mastaim workspace (no request.json)", file=str(p), field=field)
-    try:
-        req = DayRequest.model_validate(raw)
-    except ValidationError as exc:
-        raise BadInput(f"not a request this version reads: {exc.errors()[0]['msg']}", file=str(p / "request.json"),
-                       field=field) from None
+    req = load_model(p / "request.json", DayRequest, what="a recorded request").model
     prev_station = Station.open(req.station)
     if prev_station.id == station.id:
         raise BadInput(f"is a workspace of the same station {station.id!r}; --previous needs an earlier station's",
                        file=str(p), field=field)
     if not sheet_exists(w) or not picks_exist(w):
         raise BadInput("has no command sheet (run mastaim run on it first)", file=str(p), field=field)
-    sheet = load_sheet(w)
+    sheet = read_sheet(sheet_path(w))
     todo = list(handoff) if handoff is not None else \
         [r["target_id"] for r in sheet["refused"] if r["check"] == "science_range"]
     keys = {n: (w.manifest(n) or {}).get("key", "missing") for n in DAY_STAGES}
     return PreviousStation(w, prev_station, sheet, load_picks(w), todo, keys)
 
 
-def open_day(request: DayRequest, ws_root: str | Path) -> RunContext:
-    """Validate every input of the request and build the run context; writes nothing."""
+def _present(p: Path) -> bool:
+    """Whether anything is at ``p`` (a file, a folder, a device, a dangling symlink): the loader judges it."""
+    return p.exists() or p.is_symlink()
+
+
+def open_day(request: DayRequest, ws_root: str | Path, out_option: str | None = "--out") -> RunContext:
+    """Validate every input of the request and build the run context; writes nothing.
+
+    ``out_option``: the option that named the workspace, checked as a place to write (None: only read, status).
+    """
     station = Station.open(request.station)
-    model = RoverModel.load(request.rover or _station_rover(station))
-    for side, cam_name in (("camera_left", station.navcam.camera_left), ("camera_right", station.navcam.camera_right)):
-        if cam_name not in model.config.cameras:
-            raise BadInput(f"camera {cam_name!r} is not a camera of rover {model.name!r} "
-                           f"(it has {', '.join(model.config.cameras)})", file=str(station.root / "navcam.yaml"),
-                           field=side)
-    cam_l, cam_r = model.camera(station.navcam.camera_left), model.camera(station.navcam.camera_right)
-    for p in station.navcam.pairs:
-        for side, cam in (("left", cam_l), ("right", cam_r)):
-            station.check_image(p.id, side, (cam.height_px, cam.width_px))
+    if request.previous is not None and Path(request.previous).resolve() == Path(ws_root).resolve():
+        raise BadInput("is this run's own workspace; give the workspace of the previous station",
+                       file=str(request.previous), field="--previous")
+    if out_option is not None:
+        check_out_dir(ws_root, out_option, archives=[("station archive", station.root),
+                                                     ("previous workspace", request.previous)])
+    model = RoverModel.load(request.rover or station.rover_ref())
+    check_navcam(station, model)
     targets_path = request.targets
-    if targets_path is None and (station.root / "targets.yaml").is_file():
+    if targets_path is None and _present(station.root / "targets.yaml"):
         targets_path = station.root / "targets.yaml"
     targets = list(load_targets(targets_path)[0].targets) if targets_path is not None else []
+    check_targets(targets, targets_path, model, station)
     ws = Workspace(ws_root)
     previous = _previous(request.previous, ws.root, station, request.handoff) if request.previous else None
     return RunContext(request, ws, station, model, targets, Path(targets_path) if targets_path else None, previous)
 
 
-def _station_rover(station: Station) -> str | Path:
-    """The rover config a station names: a name under configs/rovers/, or a path relative to the station."""
-    name = station.info.rover_config
-    local = (station.root / name).resolve()
-    if local.suffix in (".yaml", ".yml"):
-        if not local.is_relative_to(station.root.resolve()):
-            raise BadInput(f"rover_config {name!r} points outside the station archive; give a config name under "
-                           "configs/rovers/ or a file inside the archive", file=str(station.root / "station.yaml"),
-                           field="rover_config")
-        return local
-    return name
+_OPTION_OF = {"station": "STATION", "rover": "--rover", "targets": "--targets", "previous": "--previous",
+              "handoff": "--target", "force": "--force", "until": "until", "settings": "--settings"}
 
 
 def make_request(station: Path, *, settings_file: Path | None = None, settings: Settings | None = None,
@@ -130,33 +124,34 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
     """A request with absolute paths; the settings file is read and validated here."""
     s = settings if settings is not None else Settings.load(settings_file)
     r = str(Path(rover).resolve()) if rover and (Path(rover).suffix in (".yaml", ".yml") or Path(rover).exists()) else rover
-    return DayRequest(station=Path(station).resolve(), settings=s, rover=r,
-                      targets=Path(targets).resolve() if targets else None,
-                      previous=Path(previous).resolve() if previous else None, handoff=handoff, force=force, until=until)
-
-
-def recorded_request(ws_root: str | Path) -> DayRequest:
-    w = Workspace(ws_root)
-    f = w.root / "request.json"
-    if not w.root.is_dir():
-        raise BadInput("no such workspace folder", file=str(w.root))
     try:
-        raw = w.read_json("request.json")
-    except (OSError, json.JSONDecodeError) as exc:
-        raise BadInput(f"unreadable: {exc}", file=str(f)) from None
-    if raw is None:
-        raise BadInput("not a mastaim workspace (no request.json)", file=str(w.root))
-    try:
-        return DayRequest.model_validate(raw)
+        return DayRequest(station=Path(station).resolve(), settings=s, rover=r,
+                          targets=Path(targets).resolve() if targets else None,
+                          previous=Path(previous).resolve() if previous else None, handoff=handoff, force=force,
+                          until=until)
     except ValidationError as exc:
-        raise BadInput(f"not a request this version reads: {exc.errors()[0]['msg']}", file=str(f)) from None
+        e = exc.errors(include_url=False)[0]
+        opt = _OPTION_OF.get(str(e["loc"][0]), str(e["loc"][0]))
+        raise BadInput(f"{e['msg']} (got {short(e.get('input'))})", field=opt) from None
+
+
+def recorded_request(ws_root: str | Path, option: str | None = None) -> DayRequest:
+    """The request recorded in a workspace (``WS/request.json``), read strictly."""
+    w = Workspace(ws_root)
+    if not w.root.exists():
+        raise BadInput("no such workspace folder", file=str(w.root), field=option)
+    if not w.root.is_dir():
+        raise BadInput("is a file; a workspace is a folder", file=str(w.root), field=option)
+    if not (w.root / "request.json").exists():
+        raise BadInput("not a mastaim workspace (no request.json)", file=str(w.root), field=option)
+    return load_model(w.root / "request.json", DayRequest, what="a recorded request").model
 
 
 # ------------------------------------------------------------------------------------------ running
 def run_stages(request: DayRequest, ws_root: str | Path, *, rerun_from: str | None = None, progress_factory=None,
-               log=lambda msg: None) -> tuple[RunContext, dict]:
+               log=lambda msg: None, out_option: str = "--out") -> tuple[RunContext, dict]:
     """Validate, lock, record the request and run the requested stages; returns (context, run log)."""
-    ctx = open_day(request, ws_root)
+    ctx = open_day(request, ws_root, out_option)
     stages = stages_for(ctx)
     if rerun_from is not None and rerun_from not in [s.name for s in stages]:
         raise BadInput(f"no stage {rerun_from!r} in this run; its stages are {', '.join(s.name for s in stages)}",
@@ -171,9 +166,10 @@ def run_stages(request: DayRequest, ws_root: str | Path, *, rerun_from: str | No
 
 
 def run_day(request: DayRequest, ws_root: str | Path, *, rerun_from: str | None = None, progress_factory=None,
-            log=lambda msg: None) -> DailyResult:
+            log=lambda msg: None, out_option: str = "--out") -> DailyResult:
     """The whole day (``request.until`` = report): the sheet is written and published, whatever was refused."""
-    ctx, run_log = run_stages(request, ws_root, rerun_from=rerun_from, progress_factory=progress_factory, log=log)
+    ctx, run_log = run_stages(request, ws_root, rerun_from=rerun_from, progress_factory=progress_factory, log=log,
+                              out_option=out_option)
     return DailyResult(station=ctx.station.id, workspace=ctx.ws.root, sheet_path=ctx.ws.root / "sheet.json",
                        sheet=load_sheet(ctx.ws), run_log=run_log)
 
@@ -206,8 +202,8 @@ def _record_catalogue(ctx: RunContext) -> None:
 # ------------------------------------------------------------------------------------------ status
 def day_status(ws_root: str | Path) -> tuple[RunContext, list[StageState]]:
     """Every stage of the workspace's day: fresh / stale / missing with the reason; the branch not taken is listed."""
-    request = recorded_request(ws_root)
-    ctx = open_day(request, ws_root)
+    request = recorded_request(ws_root, "WORKSPACE")
+    ctx = open_day(request, ws_root, out_option=None)
     stages = stages_for(ctx, until="report")
     states = Runner(ctx.ws, stages, ctx).states()
     if "displacement" not in [s.name for s in stages]:

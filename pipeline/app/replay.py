@@ -16,16 +16,16 @@ process pool, or on a Dask cluster.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from pathlib import Path
 
 from pydantic import BaseModel
 
+from pipeline.command_sheet import load_sheet
 from pipeline.errors import BadInput
 
-from .day import make_request, recorded_request, run_day
+from .day import make_request, open_day, recorded_request, run_day
 
 
 class ReplayResult(BaseModel):
@@ -97,10 +97,13 @@ def replay_one(archive: str, out_root: str, rover: str | None = None, previous_m
     import time
 
     arch = Path(archive).resolve()
+    if not arch.is_dir():
+        raise BadInput("no such workspace folder" if not arch.exists() else "is a file; an archived run is a folder",
+                       file=str(arch), field="ARCHIVES")
     if not (arch / "sheet.json").is_file():
-        raise BadInput("not an archived run: request.json and sheet.json are needed", file=str(arch))
-    req = recorded_request(arch)
-    old = json.loads((arch / "sheet.json").read_text())
+        raise BadInput("not an archived run: request.json and sheet.json are needed", file=str(arch), field="ARCHIVES")
+    req = recorded_request(arch, "ARCHIVES")
+    old = load_sheet(arch / "sheet.json")
     ws = Path(out_root).resolve() / arch.name
     if ws == arch or arch in ws.parents:
         raise BadInput("the replay folder is inside the archive; archives are read-only", field="--out")
@@ -109,6 +112,7 @@ def replay_one(archive: str, out_root: str, rover: str | None = None, previous_m
         previous = Path(previous_map[str(previous)])
     new_req = make_request(req.station, settings=req.settings, rover=rover or req.rover, targets=req.targets,
                            previous=previous, handoff=req.handoff, force=req.force, until=req.until)
+    open_day(new_req, ws)  # every input validated before the copy: a bad archive writes nothing
     copy_archive(arch, ws)
     t0 = time.perf_counter()
     res = run_day(new_req, ws)
@@ -124,7 +128,7 @@ def _chains(archives: list[Path]) -> list[list[Path]]:
     by_path = {str(Path(a).resolve()): Path(a).resolve() for a in archives}
     prev = {}
     for key, a in by_path.items():
-        p = recorded_request(a).previous
+        p = recorded_request(a, "ARCHIVES").previous
         prev[key] = str(p) if p is not None and str(p) in by_path else None
     chains, placed = [], set()
     for key in by_path:

@@ -45,6 +45,10 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
     target sigma in the error prediction (e.g. with a displacement covariance).
     """
     p_rover, p_site = resolve_target(t, T_site_rover)
+    body = model.config.body
+    if body is not None and body.contains(p_rover):
+        raise TargetRefused(t.id, "rover_body", f"the target at rover X Y Z {np.round(p_rover, 3).tolist()} m is inside "
+                            f"the rover body box {list(body.min_m)}..{list(body.max_m)} m of {model.name!r}")
     cam = model.mscam
     grid = cam.grid
     if block_override is not None:

@@ -18,7 +18,7 @@ from pipeline.errors import TargetRefused
 from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
 from pipeline.products import load_displacement, load_picks, save_aim, sheet_path
 from pipeline.results import AimResult, Refusal
-from pipeline.rover_parts import chain_part
+from pipeline.rover_parts import body_part, chain_part
 from pipeline.runner import Digest, Stage
 
 from .advice import advice_text, suggest_station
@@ -41,7 +41,8 @@ class AimStage(Stage):
 
     def inputs(self, ctx):
         st = ctx.station
-        d = {"rover:mscam": chain_part(ctx.model, "mscam"), "station.yaml": st.root / "station.yaml",
+        d = {"rover:mscam": chain_part(ctx.model, "mscam"), "rover:body": body_part(ctx.model),
+             "station.yaml": st.root / "station.yaml",
              "navcam.yaml": st.root / "navcam.yaml"}
         if self.cross_station:
             d["previous:sheet"] = sheet_path(ctx.previous.ws)

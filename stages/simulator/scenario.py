@@ -19,7 +19,7 @@ from typing import Literal
 import cv2
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.errors import BadInput
@@ -27,7 +27,7 @@ from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
 from pipeline.geotiff import GridSpec, write_geotiff
 from pipeline.rover_config import RoverConfig, load_rover_config
 from pipeline.rover_model import RoverModel
-from pipeline.yaml_io import read_yaml, validation_error_to_bad_input
+from pipeline.strict_io import load_model
 
 from .placement import perturb_rover_config, place_rover
 from .render import Lighting, render_image
@@ -79,11 +79,7 @@ class Scenario(_S):
 
     @classmethod
     def load(cls, path: str | Path) -> "Scenario":
-        raw = read_yaml(path)
-        try:
-            return cls.model_validate(raw)
-        except ValidationError as exc:
-            raise validation_error_to_bad_input(exc, path) from None
+        return load_model(path, cls).model
 
 
 def _mast_ne(T_site_rover: np.ndarray, model: RoverModel) -> np.ndarray:

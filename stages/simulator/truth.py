@@ -1,61 +1,126 @@
-"""Reading a synthetic station's ``truth/`` (simulator and benchmarks only, never planning)."""
+"""Reading a synthetic station's ``truth/`` (simulator and benchmarks only, never planning).
+
+The files are the simulator's own format (written by :mod:`stages.simulator.scenario`);
+they are read through the strict loading path and validated when the truth is
+opened, so an archive whose ``truth/`` is something else (another tool's, a
+hand-edited one) is exit 2 naming the file and the field before anything runs.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from pipeline.errors import BadInput
 from pipeline.frames import T_site_rover_from_pose
-from pipeline.rover_config import RoverConfig
+from pipeline.physical import AngleDeg, Id, SiteM, TiltDeg
+from pipeline.rover_config import RoverConfig, check_tree
 from pipeline.rover_model import RoverModel
-from pipeline.yaml_io import read_yaml
+from pipeline.strict_io import load_model
 
 from .render import Lighting
 from .terrain import SyntheticTerrain, TerrainParams
 
+TRUTH_FILES = ("pose.yaml", "rover_true.yaml", "mast.yaml", "scene.yaml", "targets.yaml")
+
+
+class _S(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class TruthPose(_S):
+    position_ned_m: tuple[SiteM, SiteM, SiteM]
+    heading_deg: AngleDeg
+    pitch_deg: TiltDeg
+    roll_deg: TiltDeg
+
+
+class TruthMastPair(_S):
+    id: Id
+    yaw_deg: AngleDeg
+    pitch_deg: AngleDeg
+
+
+class TruthMast(_S):
+    pairs: list[TruthMastPair]
+
+
+class Sun(_S):
+    azimuth_deg: AngleDeg
+    elevation_deg: TiltDeg
+
+
+class TruthScene(_S):
+    terrain: TerrainParams
+    sun: Sun
+
+
+class TruthTarget(_S):
+    id: Id
+    kind: Literal["rock", "soil"]
+    station: Id
+    site_ned_m: tuple[SiteM, SiteM, SiteM]
+    occluded_from_station: Id | None = None
+
+
+class TruthTargets(_S):
+    targets: list[TruthTarget]
+
 
 @dataclass
 class StationTruth:
+    """The validated truth of a synthetic station (every file read and checked by :meth:`of`)."""
+
     root: Path
+    pose: TruthPose
+    rover: RoverModel
+    scene: TruthScene
+    mast_pairs: TruthMast
+    target_list: TruthTargets
 
     @classmethod
     def of(cls, station_dir: str | Path) -> "StationTruth":
         t = Path(station_dir) / "truth"
         if not (t / "pose.yaml").exists():
             raise BadInput("not a synthetic station: it has no truth/pose.yaml", file=str(t))
-        return cls(t)
+        what = "the simulator's truth format"
+        pose = load_model(t / "pose.yaml", TruthPose, what=f"a mapping ({what})").model
+        rover_cfg, digest = load_model(t / "rover_true.yaml", RoverConfig, what=f"a mapping ({what})")
+        check_tree(rover_cfg, str(t / "rover_true.yaml"))
+        if rover_cfg.aim_camera is None:
+            raise BadInput("the true rover has no aim camera (mast.aim_camera or an mscam)", file=str(t / "rover_true.yaml"),
+                           field="cameras")
+        scene = load_model(t / "scene.yaml", TruthScene, what=f"a mapping ({what})").model
+        mast = load_model(t / "mast.yaml", TruthMast, what=f"a mapping ({what})").model
+        targets = load_model(t / "targets.yaml", TruthTargets, what=f"a mapping ({what})").model
+        return cls(t, pose, RoverModel(rover_cfg, t / "rover_true.yaml", digest), scene, mast, targets)
 
-    @cached_property
+    @property
     def T_site_rover(self) -> np.ndarray:
-        p = read_yaml(self.root / "pose.yaml")
-        return T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
+        p = self.pose
+        return T_site_rover_from_pose(p.position_ned_m, p.heading_deg, p.pitch_deg, p.roll_deg)
 
-    @cached_property
-    def rover(self) -> RoverModel:
-        raw = read_yaml(self.root / "rover_true.yaml")
-        return RoverModel(RoverConfig.model_validate(raw), self.root / "rover_true.yaml")
-
-    @cached_property
+    @property
     def scene_info(self) -> dict:
-        return read_yaml(self.root / "scene.yaml")
+        return self.scene.model_dump(mode="json")
 
     @cached_property
     def terrain(self) -> SyntheticTerrain:
-        return SyntheticTerrain(TerrainParams.model_validate(self.scene_info["terrain"]))
+        return SyntheticTerrain(self.scene.terrain)
 
-    @cached_property
+    @property
     def lighting(self) -> Lighting:
-        s = self.scene_info["sun"]
-        return Lighting.from_az_el(s["azimuth_deg"], s["elevation_deg"])
+        return Lighting.from_az_el(self.scene.sun.azimuth_deg, self.scene.sun.elevation_deg)
 
-    @cached_property
+    @property
     def targets(self) -> dict[str, dict]:
-        return {t["id"]: t for t in read_yaml(self.root / "targets.yaml")["targets"]}
+        return {t.id: t.model_dump(mode="json") for t in self.target_list.targets}
 
-    @cached_property
+    @property
     def mast(self) -> dict[str, tuple[float, float]]:
-        return {p["id"]: (p["yaw_deg"], p["pitch_deg"]) for p in read_yaml(self.root / "mast.yaml")["pairs"]}
+        return {p.id: (p.yaw_deg, p.pitch_deg) for p in self.mast_pairs.pairs}
