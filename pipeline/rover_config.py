@@ -137,7 +137,7 @@ class CameraSpec(_Strict):
 
     @model_validator(mode="after")
     def _model_keys(self):
-        given = {k for k in self.model_fields_set}
+        given = {k for k in self.model_fields_set if getattr(self, k) is not None}
         if self.model == "pinhole":
             missing = [k for k in PINHOLE_KEYS if getattr(self, k) is None]
             wrong = sorted(given & {*JPL_KEYS, "e", "linearity", "thermal"})

@@ -220,6 +220,8 @@ class Station:
 
 #: Navcam angles at capture may sit this far outside the joint limits (deg): encoder readings at a hard stop.
 LIMIT_SLACK_DEG = 1.0
+#: Shortest stereo baseline (m) the terrain stages accept (Zhurong's NaTeCams: 0.27 m).
+MIN_BASELINE_M = 0.01
 
 
 def check_navcam(station: Station, model: "RoverModel") -> None:
@@ -229,6 +231,15 @@ def check_navcam(station: Station, model: "RoverModel") -> None:
         if cam_name not in model.config.cameras:
             raise BadInput(f"camera {cam_name!r} is not a camera of rover {model.name!r} "
                            f"(it has {', '.join(model.config.cameras)})", file=nav_file, field=side)
+    if station.navcam.camera_left == station.navcam.camera_right:
+        raise BadInput(f"camera_left and camera_right are both {station.navcam.camera_left!r}; a stereo pair needs two "
+                       "cameras", file=nav_file, field="camera_right")
+    left, right = model.camera(station.navcam.camera_left), model.camera(station.navcam.camera_right)
+    baseline = float(np.linalg.norm(model.T(left.frame, right.frame)[:3, 3]))
+    if not baseline > MIN_BASELINE_M:
+        raise BadInput(f"the navcams {station.navcam.camera_left!r} and {station.navcam.camera_right!r} are "
+                       f"{baseline:.3g} m apart; a stereo pair needs a baseline > {MIN_BASELINE_M} m",
+                       file=str(model.path) if model.path else None, field=f"frames.{right.frame}.xyz_m")
     limits = {"yaw_deg": model.limits_deg("yaw"), "pitch_deg": model.limits_deg("pitch")}
     for i, p in enumerate(station.navcam.pairs):
         for key, (lo, hi) in limits.items():

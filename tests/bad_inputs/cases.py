@@ -362,6 +362,9 @@ add("types_ranges", "run", "limits_1e9", _rover_edit(
     ["frames.mast_yaw.joint.limits_deg[1]", "1000000000"]))
 add("types_ranges", "aim", "distortion_nan", _rover_edit("aim", _cam("distortion", [float("nan"), 0, 0, 0, 0]),
                                                          ["cameras.mscam.distortion[0]", "nan"]))
+add("where_messages", "run", "zero_stereo_baseline", _rover_edit(
+    "run", lambda d: d["frames"]["navcam_right_optical"].__setitem__("xyz_m", d["frames"]["navcam_left_optical"]["xyz_m"]),
+    ["frames.navcam_right_optical.xyz_m", "baseline"]))
 add("types_ranges", "rover", "cx_outside", _rover_edit("rover", _cam("cx_px", 5000.0), ["cameras.mscam", "cx_px 5000"]))
 add("types_ranges", "rover", "bit_depth_99", _rover_edit("rover", _cam("bit_depth", 99), ["cameras.mscam.bit_depth", "99"]))
 add("types_ranges", "aim", "body_inverted", _rover_edit(
@@ -707,6 +710,9 @@ add("where_messages", "status", "unknown_camera_left", _station_edit(
     "status", lambda d: d.__setitem__("camera_left", "nocam"), ["camera_left", "'nocam'"], file="navcam.yaml"))
 add("where_messages", "terrain", "unknown_camera_right", _station_edit(
     "terrain", lambda d: d.__setitem__("camera_right", "mscam_x"), ["camera_right", "'mscam_x'"], file="navcam.yaml"))
+add("where_messages", "terrain", "same_camera_twice", _station_edit(
+    "terrain", lambda d: d.__setitem__("camera_left", "navcam_right"), ["camera_right", "both 'navcam_right'"],
+    file="navcam.yaml"))
 add("where_messages", "run", "navcam_yaw_beyond_limits", _station_edit(
     "run", _pair("yaw_deg", 200.0, 2), ["pairs[2] (id '002').yaw_deg", "joint limits"], file="navcam.yaml"))
 add("where_messages", "run", "rover_config_missing_file", _station_edit(

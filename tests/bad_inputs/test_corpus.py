@@ -23,7 +23,7 @@ from tests.conftest import REPO
 from .cases import CASES, by_id, counts, verbs
 from .sandbox import Sandbox, fingerprint
 
-CHUNK = 12
+CHUNK = 25
 _IDS = [c.id for c in CASES]
 _RESULTS: dict[str, dict] = {}
 _PREPARED: dict[str, tuple] = {}
