@@ -112,8 +112,34 @@ def check_out_file(path: str | Path, option: str = "--out", archives=(), sibling
     return p
 
 
-def contained(root: str | Path, path: str | Path) -> Path:
-    """``path`` if it resolves inside ``root`` (symlinks included); else BadInput naming both."""
-    if not inside(path, root):
-        raise BadInput(f"resolves outside the output folder {root}", file=str(path))
-    return Path(path)
+#: A failed stage whose folder cannot take a write of this size (or has less than LOW_SPACE_BYTES free)
+#: failed for lack of space, not for a bug.
+PROBE_BYTES = 1024 * 1024
+LOW_SPACE_BYTES = 64 * 1024 * 1024
+
+
+def write_problem(folder: str | Path) -> str | None:
+    """Why ``folder`` cannot take more output (full, size limit, read-only), or None when it can."""
+    import shutil
+    import tempfile
+
+    folder = Path(folder)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".probe-", dir=folder)
+    except OSError as exc:
+        return exc.strerror or str(exc) if exc.errno in OUTPUT_ERRNOS else None
+    try:
+        left = PROBE_BYTES
+        while left > 0:  # a write may be partial at a size limit; the next one fails
+            left -= os.write(fd, b"\0" * min(left, 65536))
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno in OUTPUT_ERRNOS:
+            return exc.strerror or str(exc)
+    finally:
+        os.close(fd)
+        os.unlink(tmp)
+    free = shutil.disk_usage(folder).free
+    if free < LOW_SPACE_BYTES:
+        return f"No space left on device ({free // 1024} kB free)"
+    return None

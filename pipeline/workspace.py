@@ -23,7 +23,13 @@ import tempfile
 from pathlib import Path
 
 from .atomic import atomic_write_text
+from .errors import BadInput, MastaimError
+from .outputs import WriteFailed, write_problem
 from .hashing import file_sha256 as sha256_file
+from .strict_io import read_data
+
+#: Size cap of a workspace's own JSON files read back (manifests, requests).
+ARTIFACT_MAX_BYTES = 64 * 1024 * 1024
 
 
 class Workspace:
@@ -45,10 +51,11 @@ class Workspace:
         p = self.stage_dir(name) / "manifest.json"
         if not p.exists():
             return None
-        try:
-            return json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError):
+        try:  # the strict reader: a manifest replaced by a device, a huge or a broken file is no manifest
+            m, _ = read_data(p, max_bytes=ARTIFACT_MAX_BYTES)
+        except BadInput:
             return None
+        return m if isinstance(m, dict) else None
 
     def clean_partials(self) -> None:
         """Remove folders of stages that were being written when a run died."""
@@ -63,6 +70,13 @@ class Workspace:
         tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=self.stages_dir))
         try:
             yield tmp
+        except MastaimError:
+            raise
+        except Exception as exc:  # a library's write error (numpy, GDAL, open3d): a full disk is exit 2, not a bug
+            why = write_problem(tmp)
+            if why is not None:
+                raise WriteFailed(tmp, why) from exc
+            raise
         finally:
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -111,4 +125,4 @@ class Workspace:
 
     def read_json(self, filename: str) -> dict | None:
         p = self.root / filename
-        return json.loads(p.read_text()) if p.exists() else None
+        return read_data(p, max_bytes=ARTIFACT_MAX_BYTES)[0] if p.exists() or p.is_symlink() else None

@@ -212,3 +212,16 @@ def test_the_rover_body_box_refuses_the_origin_and_passes_the_ground_in_front(mo
             plan_command(model, Target(id="t", rover_m=tuple(p), range_m=(0.0, 50.0)), None, Settings())
         except TargetRefused as exc:
             assert exc.check != "rover_body", exc
+
+
+def test_a_workspace_manifest_that_is_a_device_is_no_manifest(tmp_path):
+    from pipeline.workspace import Workspace
+
+    (tmp_path / "stages" / "dem").mkdir(parents=True)
+    os.symlink("/dev/zero", tmp_path / "stages" / "dem" / "manifest.json")
+    (tmp_path / "stages" / "pick").mkdir()
+    (tmp_path / "stages" / "pick" / "manifest.json").write_text('{"key": "k", "key": "k2"}')
+    (tmp_path / "stages" / "aim").mkdir()
+    (tmp_path / "stages" / "aim" / "manifest.json").write_text('{"key": "k"}')
+    w = Workspace(tmp_path)
+    assert w.manifest("dem") is None and w.manifest("pick") is None and w.manifest("aim") == {"key": "k"}

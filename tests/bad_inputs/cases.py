@@ -653,6 +653,14 @@ def _(sb: Sandbox) -> Spec:
                 stages_may_run=True, allow_new=("ws_A/.lock",))
 
 
+@case("output_locations", "terrain", "full_disk_in_stereo")
+def _(sb: Sandbox) -> Spec:
+    out = sb.root / "out_ws"
+    return Spec(["terrain", sb.station("A"), "--out", out, "--settings", MINI_SETTINGS],
+                [str(out / "stages" / ".stereo.tmp-"), "cannot write", "File too large"], fsize_limit=100_000,
+                stages_may_run=True, allow_new=("out_ws", "out_ws/request.json", "out_ws/.lock", "out_ws/stages"))
+
+
 @case("output_locations", "run", "out_is_the_station")
 def _(sb: Sandbox) -> Spec:
     st = sb.station("A")
