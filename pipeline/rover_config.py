@@ -16,8 +16,8 @@ from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from .errors import BadInput
 from .physical import (ID_PATTERN, AngleDeg, BitDepth, DistortionCoef, FocalPx, Id, ImagePx, JplPx, Linearity, Name,
-                       PartM, PerDegc, PrincipalPx, RangeM, TemperatureDegc, Text, UnitComp, Vec3Angle, Vec3Part,
-                       Vec3Unit, WavelengthNm, Windows)
+                       PerDegc, PrincipalPx, RangeM, TemperatureDegc, Text, Vec3Angle, Vec3Part, Vec3Unit,
+                       WavelengthNm, Windows)
 from .strict_io import load_model
 
 ROOT_FRAME = "rover"
