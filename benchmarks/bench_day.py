@@ -1,0 +1,78 @@
+"""The day as a keyed pipeline: cold run vs replay by keys, on the sample stations A then B.
+
+Prints, in one run on this machine:
+- the cold daily run of A and of B (with hand-off), per stage seconds;
+- a replay of both archived workspaces with nothing changed (goal: < 5 % of the cold run);
+- a replay after an MSCam-only change of the rover config (a boresight update): which stages
+  re-ran (goal: only aim, sheet, report) and its time (goal: < 10 % of the cold run).
+
+    .venv/bin/python benchmarks/bench_day.py [--mini]
+
+``--mini`` runs it on the mini stations of the tests (tests/data/mini_*.yaml) instead.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pipeline.app.day import make_request, run_day  # noqa: E402
+from pipeline.app.replay import replay  # noqa: E402
+
+
+def stations(mini: bool, tmp: Path):
+    if mini:
+        from tests.conftest import MINI_SETTINGS, build_mini
+
+        build = build_mini(tmp / "mini_build")
+        return build, MINI_SETTINGS, build / "A" / "rover.yaml"
+    from stages.simulator.sample import ensure_sample
+
+    build = ensure_sample(log=lambda m: None)
+    return build, None, Path(__file__).resolve().parent.parent / "configs" / "rovers" / "zhurong-nominal.yaml"
+
+
+def main(mini: bool = False) -> dict:
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        build, settings, rover_file = stations(mini, tmp)
+        cold = {}
+        t0 = time.perf_counter()
+        prev = None
+        for sid in ("A", "B"):
+            t1 = time.perf_counter()
+            res = run_day(make_request(build / sid, settings_file=settings, previous=prev), tmp / "ws" / sid)
+            cold[sid] = (time.perf_counter() - t1, {s["stage"]: s["seconds"] for s in res.run_log["stages"]})
+            prev = tmp / "ws" / sid
+        t_cold = time.perf_counter() - t0
+        archives = [tmp / "ws" / "A", tmp / "ws" / "B"]
+        t1 = time.perf_counter()
+        same = replay(archives, tmp / "replay_same", jobs=1)
+        t_same = time.perf_counter() - t1
+        cfg = yaml.safe_load(rover_file.read_text())
+        cfg["frames"]["mscam_optical"]["rpy_deg"][1] += 0.3
+        new_cfg = tmp / "recal.yaml"
+        new_cfg.write_text(yaml.safe_dump(cfg, sort_keys=False))
+        t1 = time.perf_counter()
+        recal = replay(archives, tmp / "replay_recal", rover=str(new_cfg), jobs=1)
+        t_recal = time.perf_counter() - t1
+    print(f"daily run on the {'mini' if mini else 'sample'} stations, cold: {t_cold:.1f} s")
+    for sid, (sec, per) in cold.items():
+        print(f"  {sid}: {sec:.1f} s  " + ", ".join(f"{k} {v:.1f}" for k, v in per.items()))
+    print(f"replay, nothing changed: {t_same:.2f} s = {100 * t_same / t_cold:.1f} % of the cold run (goal < 5 %); "
+          f"re-ran: {[r['reran'] for r in same]}")
+    print(f"replay, MSCam boresight +0.3 deg: {t_recal:.2f} s = {100 * t_recal / t_cold:.1f} % of the cold run "
+          f"(goal < 10 %); re-ran: {[r['reran'] for r in recal]}")
+    moved = [abs(r["d_yaw_deg"]) + abs(r["d_pitch_deg"]) for x in recal for r in x["rows"] if r["status"] == "commanded"]
+    print(f"  commands moved by {min(moved):.3f}..{max(moved):.3f} deg (|d yaw| + |d pitch|)")
+    return {"cold_s": t_cold, "same_ratio": t_same / t_cold, "recal_ratio": t_recal / t_cold}
+
+
+if __name__ == "__main__":
+    main(mini="--mini" in sys.argv)
