@@ -291,6 +291,46 @@ def rover_cmd(
         out.print(f"SPICE FK: {spice}")
 
 
+@app.command("spice")
+@cli_errors
+def spice_cmd(
+    sheet_file: Path = typer.Argument(..., help="command sheet JSON"),
+    out_dir: Path = typer.Option(..., "--out", help="folder for the kernels (FK, site FK, SCLK, CK, SPK, meta-kernel)"),
+    rover: Optional[str] = typer.Option(None, help="rover config (default: the file the sheet names; its sha256 must match)"),
+    prefix: Optional[str] = typer.Option(None, help="SPICE name prefix (default: the rover name's first word)"),
+    naif_id: int = typer.Option(-999, help="NAIF ID of the rover (negative); frame IDs are NAIF_ID*1000 - n"),
+    name: list[str] = typer.Option([], "--name", help="FRAME=SPICE_NAME: rename one frame (rover, site or a config frame)"),
+    json_out: bool = typer.Option(False, "--json", help="print the kernel index JSON on stdout"),
+):
+    """SPICE kernels of a sheet: pxform/spkpos reproduce every commanded camera pose."""
+    from pipeline.command_sheet import load_sheet
+    from pipeline.rover_model import RoverModel
+    from pipeline.spice import SpiceNaming, write_sheet_kernels
+
+    sheet = load_sheet(sheet_file)
+    names = {}
+    for n in name:
+        k, sep, v = n.partition("=")
+        if not sep or not k or not v:
+            raise BadInput(f"{n!r} is not FRAME=SPICE_NAME", field="--name")
+        names[k] = v
+    model = RoverModel.load(rover or sheet["rover"]["file"] or sheet["rover"]["name"])
+    k = write_sheet_kernels(sheet, model, out_dir, SpiceNaming(prefix=prefix, naif_id=naif_id, names=names),
+                            sheet_path=sheet_file)
+    if json_out:
+        sys.stdout.write(k.index.read_text())
+        return
+    t = Table(title=f"SPICE kernels of {sheet_file} -> {out_dir}")
+    for c in ("target", "yaw_deg", "pitch_deg", "ET (TDB s past J2000)", "calendar (TDB)"):
+        t.add_column(c)
+    for e in k.epochs:
+        t.add_row(e.target_id, f"{e.yaw_deg:.4f}", f"{e.pitch_deg:.4f}", f"{e.et_s:.1f}", e.calendar_tdb)
+    out.print(t)
+    out.print(f"kernels: {', '.join(p.name for p in k.kernels)}; load all with furnsh('{k.meta}')")
+    out.print(f"check: pxform/spkpos vs the rover FK at every command: {k.check.max_angle_deg:.2e} deg, "
+              f"{k.check.max_position_m:.2e} m (frames {', '.join(k.rover.name(f) for f in k.check.frames)})")
+
+
 def _progress_factory(prog):
     def factory(stage: str):
         task = prog.add_task(stage, total=1.0)

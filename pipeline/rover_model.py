@@ -157,44 +157,8 @@ class RoverModel:
         lines.append("</robot>")
         return "\n".join(lines) + "\n"
 
-    def to_spice_fk(self, base_id: int = -999000) -> str:
-        """SPICE frames-kernel text: fixed frames as TK frames, yaw/pitch-driven frames as CK frames.
+    def to_spice_fk(self, naming=None) -> str:
+        """SPICE frames-kernel text of the tree (see :mod:`pipeline.spice`; ``naming``: a SpiceNaming)."""
+        from .spice import fk_kernel
 
-        TKFRAME matrices map vectors from the defined frame to its RELATIVE (parent)
-        frame, listed column by column, as the FRAMES required reading specifies.
-        Offsets (``xyz_m``) are not frame data in SPICE; they are listed as comments.
-        """
-        ids = {f: base_id - 10 * (i + 1) for i, f in enumerate(self._frames)}
-        spice = lambda f: f"{self.name.upper().replace('-', '_')}_{f.upper()}"  # noqa: E731
-        out = [
-            "KPL/FK",
-            "",
-            f"Frames kernel for rover {self.name!r}, written by mastaim from {self.path.name if self.path else 'memory'}.",
-            "The rover body frame is ROVER (X up, Y right, Z forward).",
-            "Frames below a commandable joint (yaw, pitch) are CK-based: their",
-            "orientation at the commanded angles comes from a C-kernel.",
-            "",
-        ]
-        root = f"{self.name.upper().replace('-', '_')}_ROVER"
-        out += ["\\begindata", "", f"   FRAME_{root} = {base_id}", f"   FRAME_{base_id}_NAME = '{root}'",
-                f"   FRAME_{base_id}_CLASS = 3", f"   FRAME_{base_id}_CLASS_ID = {base_id}", f"   FRAME_{base_id}_CENTER = {base_id // 1000}",
-                f"   CK_{base_id}_SCLK = {base_id // 1000}", f"   CK_{base_id}_SPK = {base_id // 1000}", ""]
-        for f, spec in self._frames.items():
-            fid = ids[f]
-            name = spice(f)
-            parent = root if spec.parent == ROOT_FRAME else spice(spec.parent)
-            j = spec.joint
-            out += [f"   FRAME_{name} = {fid}", f"   FRAME_{fid}_NAME = '{name}'"]
-            if j is not None and j.name is not None:
-                out += [f"   FRAME_{fid}_CLASS = 3", f"   FRAME_{fid}_CLASS_ID = {fid}", f"   FRAME_{fid}_CENTER = {base_id // 1000}",
-                        f"   CK_{fid}_SCLK = {base_id // 1000}", f"   CK_{fid}_SPK = {base_id // 1000}", ""]
-                continue
-            M = self.T_fixed(f)[:3, :3]
-            cols = " ".join(f"{v:.15f}" for v in M.T.ravel())
-            t = self.T_fixed(f)[:3, 3]
-            out += [f"   FRAME_{fid}_CLASS = 4", f"   FRAME_{fid}_CLASS_ID = {fid}", f"   FRAME_{fid}_CENTER = {base_id // 1000}",
-                    f"   TKFRAME_{fid}_RELATIVE = '{parent}'", f"   TKFRAME_{fid}_SPEC = 'MATRIX'",
-                    f"   TKFRAME_{fid}_MATRIX = ( {cols} )", ""]
-            out += ["\\begintext", f"   {name}: origin at ({t[0]:.6f}, {t[1]:.6f}, {t[2]:.6f}) m in {parent}.", "", "\\begindata", ""]
-        out += ["\\begintext", ""]
-        return "\n".join(out)
+        return fk_kernel(self, naming)

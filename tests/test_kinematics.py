@@ -80,13 +80,13 @@ def test_spice_fk_matrices_are_parent_from_frame(model):
 
     text = model.to_spice_fk()
     assert text.startswith("KPL/FK")
-    m = re.search(r"FRAME_ZHURONG_NOMINAL_MSCAM_OPTICAL = (-?\d+)", text)
+    m = re.search(r"FRAME_ZHURONG_MSCAM_OPT +=\s*(-?\d+)", text)
     fid = m.group(1)
-    vals = re.search(rf"TKFRAME_{fid}_MATRIX = \( ([^)]*) \)", text).group(1).split()
+    vals = re.search(rf"TKFRAME_{fid}_MATRIX +=\s*\( ([^)]*) \)", text).group(1).split()
     M = np.array(vals, float).reshape(3, 3).T  # listed column by column
     assert np.allclose(M, model.T_fixed("mscam_optical")[:3, :3], atol=1e-12)
-    assert f"TKFRAME_{fid}_RELATIVE = 'ZHURONG_NOMINAL_MSCAM'" in text
-    assert "FRAME_ZHURONG_NOMINAL_MAST_YAW" in text and "CLASS = 3" in text
+    assert re.search(rf"TKFRAME_{fid}_RELATIVE +=\s*'ZHURONG_MSCAM'", text)
+    assert "FRAME_ZHURONG_MAST_YAW " in text and re.search(r"CLASS +=\s*3", text)
 
 
 def test_batched_chain_equals_fk_and_its_jacobian(model):

@@ -1,0 +1,208 @@
+"""SPICE: the FK loads under the NAIF rules; a sheet's CK/SCLK/SPK reproduce the rover FK at every command."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+import spiceypy as sp
+from scipy.spatial.transform import Rotation
+from typer.testing import CliRunner
+
+from pipeline.command_sheet import build_sheet, write_sheet
+from pipeline.errors import BadInput
+from pipeline.rover_model import RoverModel
+from pipeline.settings import Settings
+from pipeline.spice import SpiceNaming, fk_kernel, furnished, rover_spice, write_sheet_kernels
+from pipeline.station import Station
+from pipeline.targets import Target, load_targets
+from stages.aim.plan import plan_targets
+
+CAMERA_FRAMES = ("mscam_optical", "navcam_left_optical", "navcam_right_optical")
+DEG_TOL, M_TOL = 1e-9, 1e-9
+
+
+def _sheet(model, targets, pose=None, current=(0.0, 0.0), station=None):
+    T = pose.T_site_rover() if pose is not None else None
+    cmds, refused = plan_targets(model, targets, T, Settings(), current)
+    pose_d = None if pose is None else {"position_ned_m": list(pose.position_ned_m), "heading_deg": pose.heading_deg,
+                                        "pitch_deg": pose.pitch_deg, "roll_deg": pose.roll_deg, "source": "telemetry"}
+    return build_sheet(station=station, rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
+                       settings=Settings(), rover_pose=pose_d, current_mast_deg=current, commands=cmds, refused=refused)
+
+
+@pytest.fixture(scope="module")
+def sheet_a(model, sample_build):
+    """Station A's coordinate targets from its telemetry pose (the navcam pick needs terrain: refused)."""
+    st = Station.open(sample_build / "A")
+    tf, _ = load_targets(sample_build / "A" / "targets.yaml")
+    s = _sheet(model, list(tf.targets), st.info.rover_pose, station="A")
+    assert len(s["commands"]) >= 4
+    return s
+
+
+@pytest.fixture(scope="module")
+def sheet_wide(model):
+    """Rover-frame targets all around the rover: yaw over most of its range, pitch up and down."""
+    az = np.deg2rad([-160, -120, -60, -5, 30, 95, 150])
+    ts = [Target(id=f"t{i}", rover_m=(h, r * np.sin(a), r * np.cos(a)), range_m=(1.5, 20.0))
+          for i, (a, r, h) in enumerate(zip(az, [3, 5, 8, 2.5, 12, 4, 6], [-0.3, 1.5, -0.3, -0.9, 0.4, 3.5, -0.3]))]
+    s = _sheet(model, ts)
+    yaws = [c["mast"]["yaw_deg"] for c in s["commands"]]
+    pitches = [c["mast"]["pitch_deg"] for c in s["commands"]]
+    assert len(s["commands"]) == 7 and max(yaws) - min(yaws) > 250 and min(pitches) < -20 and max(pitches) > 20
+    return s
+
+
+def _angle_deg(M_to_from, R_from_to):
+    """Rotation angle between SPICE's pxform(from, to) and the inverse of R_from_to (maps to -> from)."""
+    return float(np.rad2deg(Rotation.from_matrix(M_to_from @ R_from_to).magnitude()))
+
+
+def _worst(model, k, sheet, frames=CAMERA_FRAMES, rs=None):
+    """Independent check: pxform/spkpos of the written kernels vs T_rover (and T_site_rover T_rover)."""
+    rs = rs or k.rover
+    pose = sheet["rover_pose"]
+    T_sr = None
+    if pose is not None:
+        from pipeline.frames import T_site_rover_from_pose
+
+        T_sr = T_site_rover_from_pose(pose["position_ned_m"], pose["heading_deg"], pose["pitch_deg"], pose["roll_deg"])
+    index = json.loads(k.index.read_text())
+    worst_a = worst_p = 0.0
+    sp.furnsh(str(k.meta))
+    try:
+        for c, e in zip(sheet["commands"], index["commands"]):
+            assert c["target_id"] == e["target_id"]
+            y, p = c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]
+            for f in frames:
+                T = model.T_rover(f, y, p)
+                refs = [(rs.name("rover"), rs.body_name, T)]
+                if T_sr is not None:
+                    refs.append((rs.name("site"), rs.name("site"), T_sr @ T))
+                for ref, obs, Tr in refs:
+                    worst_a = max(worst_a, _angle_deg(np.array(sp.pxform(ref, rs.name(f), e["et_tdb_s"])), Tr[:3, :3]))
+                    pos, _ = sp.spkpos(rs.name(f), e["et_tdb_s"], ref, "NONE", obs)
+                    worst_p = max(worst_p, float(np.linalg.norm(np.array(pos) * 1000.0 - Tr[:3, 3])))
+    finally:
+        sp.unload(str(k.meta))
+    return worst_a, worst_p
+
+
+def _pool_vars(text: str) -> list[str]:
+    body = re.findall(r"\\begindata(.*?)\\begintext", text, re.S)
+    return [m.group(1) for b in body for m in re.finditer(r"^\s*([A-Za-z0-9_\-]+)\s*\+?=", b, re.M)]
+
+
+@pytest.mark.parametrize("rover", ["nominal", "simple"])
+def test_fk_loads_and_keeps_the_naif_rules(model, write_rover, tmp_path, rover):
+    m = model if rover == "nominal" else RoverModel.load(write_rover())
+    text = fk_kernel(m)
+    assert max(len(ln) for ln in text.splitlines()) <= 132
+    names = _pool_vars(text)
+    assert names and max(len(v) for v in names) <= 32
+    p = tmp_path / "rover.tf"
+    p.write_text(text)
+    rs = rover_spice(m)
+    with furnished([p]):
+        for key, fr in rs.frames.items():
+            if key == "site":
+                continue
+            assert sp.namfrm(fr.name) == fr.frame_id and len(fr.name) <= 26
+        assert sp.bodn2c(rs.body_name) == rs.naif_id
+        for f in m.frame_names[1:]:
+            assert sp.bodn2c(rs.name(f)) == rs.body(f)
+        # the TK part of the tree from the FK alone: pitch head -> each camera
+        for f in m.config.cameras.values():
+            R = m.T("mast_pitch", f.frame)[:3, :3]
+            assert _angle_deg(np.array(sp.pxform(rs.name("mast_pitch"), rs.name(f.frame), 0.0)), R) < DEG_TOL
+        # the zero frame of each joint holds the misalignment and the zero offset, the CK only the joint angle
+        for f in ("mast_yaw", "mast_pitch"):
+            parent = m.config.frames[f].parent
+            M = np.array(sp.pxform(rs.name(parent), rs.name(f"{f}:zero"), 0.0))
+            assert _angle_deg(M, m.T_parent_child(f, 0.0, 0.0)[:3, :3]) < DEG_TOL
+            j = m.config.frames[f].joint
+            off = _angle_deg(M, m.T_parent_child(f, -j.zero_offset_deg if f == "mast_yaw" else 0.0,
+                                                 -j.zero_offset_deg if f == "mast_pitch" else 0.0)[:3, :3])
+            assert off == pytest.approx(abs(j.zero_offset_deg), abs=1e-9)
+
+
+def test_old_style_names_are_rejected_with_the_rule(model):
+    with pytest.raises(BadInput, match="at most 26"):
+        rover_spice(model, SpiceNaming(prefix="ZHURONG_NOMINAL"))
+    with pytest.raises(BadInput, match="used for both"):
+        rover_spice(model, SpiceNaming(names={"mscam": "ZR_CAM", "mscam_optical": "ZR_CAM"}))
+    with pytest.raises(BadInput, match="negative"):
+        rover_spice(model, SpiceNaming(naif_id=12))
+    with pytest.raises(BadInput, match="no frame"):
+        rover_spice(model, SpiceNaming(names={"nosuch": "X"}))
+
+
+@pytest.mark.parametrize("which", ["a", "wide"])
+def test_sheet_kernels_reproduce_the_fk_at_every_command(model, sheet_a, sheet_wide, tmp_path, which):
+    sheet = sheet_a if which == "a" else sheet_wide
+    k = write_sheet_kernels(sheet, model, tmp_path)
+    a, p = _worst(model, k, sheet)
+    assert 0 <= a <= DEG_TOL and 0 <= p <= M_TOL
+    assert k.check.max_angle_deg <= DEG_TOL and k.check.max_position_m <= M_TOL
+    assert (k.site_fk is not None) == (sheet["rover_pose"] is not None)
+    # every text kernel keeps the line rule
+    for t in (k.fk, k.sclk, k.meta, *([k.site_fk] if k.site_fk else [])):
+        assert max(len(ln) for ln in t.read_text().splitlines()) <= 132
+
+
+def test_the_pose_comes_from_the_ck_not_from_anywhere_else(model, sheet_wide, tmp_path):
+    """Kernels evaluated at another command's epoch, or between commands, do not give this command's pose."""
+    k = write_sheet_kernels(sheet_wide, model, tmp_path)
+    idx = json.loads(k.index.read_text())["commands"]
+    rs = k.rover
+    c1 = sheet_wide["commands"][1]
+    R1 = model.T_rover("mscam_optical", c1["mast"]["yaw_deg"], c1["mast"]["pitch_deg"])[:3, :3]
+    with furnished(k.kernels):
+        assert _angle_deg(np.array(sp.pxform(rs.name("rover"), rs.name("mscam_optical"), idx[1]["et_tdb_s"])), R1) < DEG_TOL
+        assert _angle_deg(np.array(sp.pxform(rs.name("rover"), rs.name("mscam_optical"), idx[0]["et_tdb_s"])), R1) > 10
+        gap = 0.5 * (idx[0]["stop_et_tdb_s"] + idx[1]["start_et_tdb_s"])
+        with pytest.raises(sp.utils.exceptions.SpiceyError):
+            sp.pxform(rs.name("rover"), rs.name("mscam_optical"), gap)
+
+
+def test_names_and_ids_are_configurable(model, sheet_a, tmp_path):
+    naming = SpiceNaming(prefix="ZR", naif_id=-245, names={"mscam_optical": "ZR_MSC", "site": "ZR_SITE_A"})
+    k = write_sheet_kernels(sheet_a, model, tmp_path, naming)
+    assert k.rover.name("mscam_optical") == "ZR_MSC" and k.rover.frames["rover"].frame_id == -245000
+    assert "SCLK01_COEFFICIENTS_245" in k.sclk.read_text()
+    a, p = _worst(model, k, sheet_a)
+    assert a <= DEG_TOL and p <= M_TOL
+
+
+def test_sheet_for_another_rover_file_is_refused(model, sheet_a, write_rover, tmp_path):
+    with pytest.raises(BadInput, match="not the one the sheet was planned with"):
+        write_sheet_kernels(sheet_a, RoverModel.load(write_rover()), tmp_path)
+
+
+def test_cli_writes_the_kernels_of_a_sheet(model, sheet_a, tmp_path):
+    from pipeline.cli import app
+
+    write_sheet(sheet_a, tmp_path / "sheet.json")
+    r = CliRunner().invoke(app, ["spice", str(tmp_path / "sheet.json"), "--out", str(tmp_path / "k"), "--json"])
+    assert r.exit_code == 0, r.output
+    idx = json.loads(r.stdout)
+    assert idx["schema"] == "mastaim.spice_kernels/1" and len(idx["commands"]) == len(sheet_a["commands"])
+    assert idx["check"]["max_angle_deg"] <= DEG_TOL and idx["check"]["max_position_m"] <= M_TOL
+    assert all((tmp_path / "k" / n).exists() for n in idx["kernels"])
+    bad = CliRunner().invoke(app, ["spice", str(tmp_path / "sheet.json"), "--out", str(tmp_path / "k2"), "--name", "x"])
+    assert bad.exit_code == 2 and "FRAME=SPICE_NAME" in bad.output
+
+
+@pytest.mark.slow
+def test_sample_day_sheets_reproduce_the_fk(model, sample_runs, tmp_path):
+    """The daily-run sheets of samples A and B (B with the cross-station hand-off, pose from the displacement)."""
+    from pipeline.command_sheet import load_sheet
+
+    for sid in ("A", "B"):
+        sheet = load_sheet(sample_runs["root"] / sid / "sheet.json")
+        k = write_sheet_kernels(sheet, model, tmp_path / sid)
+        a, p = _worst(model, k, sheet)
+        assert a <= DEG_TOL and p <= M_TOL, (sid, a, p)
