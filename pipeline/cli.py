@@ -80,7 +80,7 @@ def _print_refusals(sheet: dict) -> None:
 def run_aim(rover: Optional[str], targets_file: Optional[Path], target_rover, target_site, pose_ned, hpr, target_id: str,
             range_m, block: Optional[str], window: Optional[int], current, settings_file: Optional[Path],
             joint_sigma_deg: Optional[float], target_sigma_m: Optional[float], station_dir: Optional[Path] = None):
-    """Shared body of ``aim`` and the interim ``demo``: returns (sheet or None, refusals)."""
+    """Body of ``aim``: returns (sheet, refusals); a sheet is built even when every target was refused."""
     import hashlib
 
     from pipeline.command_sheet import build_sheet
@@ -98,10 +98,10 @@ def run_aim(rover: Optional[str], targets_file: Optional[Path], target_rover, ta
     station = Station.open(station_dir) if station_dir is not None else None
     model = RoverModel.load(rover or (station.info.rover_config if station else "zhurong-nominal"))
     inputs = [{"role": "rover", "path": str(model.path), "sha256": model.sha256}]
-    pose = None
+    pose, pose_source = None, None
     targets: list[Target] = []
     if station is not None:
-        pose = station.info.rover_pose
+        pose, pose_source = station.info.rover_pose, f"telemetry of station {station.id} (station.yaml)"
         f = station.root / "station.yaml"
         inputs.append({"role": "station", "path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest()})
         if current is None:
@@ -118,7 +118,8 @@ def run_aim(rover: Optional[str], targets_file: Optional[Path], target_rover, ta
         tf, digest = load_targets(targets_file)
         inputs.append({"role": "targets", "path": str(targets_file), "sha256": digest})
         targets = list(tf.targets)
-        pose = tf.rover_pose or pose
+        if tf.rover_pose is not None:
+            pose, pose_source = tf.rover_pose, f"rover_pose of the targets file {targets_file}"
     else:
         kw = {"rover_m": target_rover} if target_rover is not None else {"site_ned_m": target_site}
         lo, hi = range_m if range_m is not None else (model.mscam.min_range_m, 1e6)
@@ -132,6 +133,7 @@ def run_aim(rover: Optional[str], targets_file: Optional[Path], target_rover, ta
         if not np.all(np.isfinite([*pose_ned, *hpr])):
             raise BadInput(f"rover pose {list(pose_ned)} / {list(hpr)} is not finite", field="--pose-ned/--hpr")
         pose = RoverPose(position_ned_m=tuple(pose_ned), heading_deg=hpr[0], pitch_deg=hpr[1], roll_deg=hpr[2])
+        pose_source = "command line (--pose-ned, --hpr)"
     T_site_rover = pose.T_site_rover() if pose is not None else None
     block_override = None
     if block is not None or window is not None:
@@ -142,9 +144,7 @@ def run_aim(rover: Optional[str], targets_file: Optional[Path], target_rover, ta
     pose_d = None
     if pose is not None:
         pose_d = {"position_ned_m": list(pose.position_ned_m), "heading_deg": pose.heading_deg,
-                  "pitch_deg": pose.pitch_deg, "roll_deg": pose.roll_deg}
-    if not commands:
-        return None, refused
+                  "pitch_deg": pose.pitch_deg, "roll_deg": pose.roll_deg, "source": pose_source}
     sheet = build_sheet(station=station.id if station else None, rover=model, inputs=inputs, settings=settings, rover_pose=pose_d,
                         current_mast_deg=current, commands=commands, refused=refused)
     return sheet, refused
@@ -173,24 +173,19 @@ def aim(
     out_file: Optional[Path] = typer.Option(None, "--out", help="write the sheet here (JSON, plus .txt)"),
 ):
     """Solve mast yaw/pitch for targets given in rover or site coordinates -> command sheet."""
-    from pipeline.command_sheet import to_json, validate_sheet, write_sheet
+    from pipeline.command_sheet import sheet_rover, to_json, validate_sheet, write_sheet
 
     sheet, refused = run_aim(rover, targets, target_rover, target_site, pose_ned, hpr, target_id, range_m, block,
                              window, current, settings, joint_sigma_deg, target_sigma_m, station)
-    if sheet is None:
-        if len(refused) == 1:
-            r = refused[0]
-            raise_refused(r)
-        _print_refusals({"refused": refused})
-        err.print("[bold red]error[/]: every target was refused; no sheet written")
-        raise typer.Exit(3)
-    validate_sheet(sheet)
+    model = sheet_rover(sheet)
+    validate_sheet(sheet, model)
     if out_file is not None:
-        write_sheet(sheet, out_file)
+        write_sheet(sheet, out_file, model)
     if json_out:
         sys.stdout.write(to_json(sheet))
     else:
-        out.print(_commands_table(sheet))
+        if sheet["commands"]:
+            out.print(_commands_table(sheet))
         if out_file is not None:
             out.print(f"sheet: {out_file}  (+ {out_file.with_suffix('.txt').name})")
     _print_refusals(sheet)
@@ -521,7 +516,7 @@ def handoff(
     f = wb.path("displacement", "displacement.json")
     inputs.append({"role": "displacement", "path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest()})
     pose = {"position_ned_m": dd["position_ned_m"], "heading_deg": dd["heading_deg"], "pitch_deg": dd["pitch_deg"],
-            "roll_deg": dd["roll_deg"]}
+            "roll_deg": dd["roll_deg"], "source": f"displacement from station {sa.id}"}
     sheet = build_sheet(station=sb.id, rover=model, inputs=inputs, settings=settings, rover_pose=pose,
                         current_mast_deg=(last.yaw_deg, last.pitch_deg), commands=commands, refused=refused)
     if out_file:

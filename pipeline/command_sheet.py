@@ -1,24 +1,30 @@
 """The command sheet (SPEC §9): build, validate against the JSON Schema, write atomically, render.
 
 Schema: ``pipeline/schemas/command_sheet.schema.json`` (``mastaim.command_sheet/1``).
-A sheet is written only after it validates; the JSON and its text rendering
-are each replaced atomically.  Failed targets appear under ``refused`` with
-their reason and get no command.
+A sheet is written only after it validates: the schema (every number finite
+and bounded), the cross-field rules JSON Schema cannot state (unique target
+ids, ordered allowed ranges, the flag against the margin, ranges inside them)
+and the rover it was planned for (joint limits, image size, window grid).  The
+JSON and its text rendering are each replaced atomically.  Failed targets
+appear under ``refused`` with their reason and get no command; a day on which
+every target was refused still has its sheet (``commands: []``).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
 
 import jsonschema
+from jsonschema import Draft202012Validator
 
 from . import __version__
 from .atomic import atomic_write_text
-from .errors import MastaimError
+from .errors import BadInput, MastaimError
 
 SCHEMA_ID = "mastaim.command_sheet/1"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schema.json"
@@ -27,6 +33,97 @@ SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schem
 @lru_cache(maxsize=1)
 def schema() -> dict:
     return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+
+
+def _finite_number(checker, instance) -> bool:
+    return Draft202012Validator.TYPE_CHECKER.is_type(instance, "number") and math.isfinite(instance)
+
+
+#: Draft 2020-12 where a "number" (and an "integer") must also be finite: NaN and inf are no numbers here.
+FiniteValidator = jsonschema.validators.extend(
+    Draft202012Validator,
+    type_checker=Draft202012Validator.TYPE_CHECKER.redefine_many({
+        "number": _finite_number,
+        "integer": lambda c, x: _finite_number(c, x) and Draft202012Validator.TYPE_CHECKER.is_type(x, "integer"),
+    }),
+)
+
+
+@lru_cache(maxsize=1)
+def _validator():
+    return FiniteValidator(schema())
+
+
+def refusal_checks() -> tuple[str, ...]:
+    """The enumerated names a refusal's ``check`` may take."""
+    return tuple(schema()["$defs"]["refusal_check"]["enum"])
+
+
+def schema_errors(sheet: dict) -> list[str]:
+    """Every schema violation as ``path: message`` (deepest first)."""
+    errs = sorted(_validator().iter_errors(sheet), key=lambda e: (list(e.absolute_path), e.message))
+    return [f"{'/'.join(str(p) for p in e.absolute_path) or '/'}: {e.message}" for e in errs]
+
+
+def rule_errors(sheet: dict) -> list[str]:
+    """The cross-field rules JSON Schema cannot state (call on a schema-valid sheet)."""
+    out = []
+    ids = [c["target_id"] for c in sheet["commands"]] + [r["target_id"] for r in sheet["refused"]]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        out.append(f"target ids {dup} appear more than once (commands and refusals together)")
+    for k, c in enumerate(sheet["commands"]):
+        at = f"commands/{k} ({c['target_id']})"
+        lo, hi = c["allowed_range_m"]
+        if not lo < hi:
+            out.append(f"{at}/allowed_range_m: [{lo}, {hi}] is not ordered (min < max)")
+        elif not lo <= c["range_m"] <= hi:
+            out.append(f"{at}/range_m: {c['range_m']} m is outside allowed_range_m [{lo}, {hi}] though science_range passed")
+        e = c["aiming_error"]
+        slack = [m - s for m, s in zip(e["margin_px"], e["three_sigma_px"])]
+        if e["flagged"] != (min(slack) <= 0):
+            out.append(f"{at}/aiming_error/flagged: {e['flagged']} but the margin left after the 3-sigma extent is "
+                       f"{slack[0]:.1f}, {slack[1]:.1f} px (flagged exactly when one is not positive)")
+        b = c["mscam"]["block"]
+        if len(c["mscam"]["roi_windows"]) != b["rows"] * b["cols"] or b["top_left_window"] not in c["mscam"]["roi_windows"]:
+            out.append(f"{at}/mscam/roi_windows: {c['mscam']['roi_windows']} is not the {b['rows']}x{b['cols']} block "
+                       f"from window {b['top_left_window']}")
+    return out
+
+
+def rover_errors(sheet: dict, model) -> list[str]:
+    """What the sheet asks of its rover that the rover cannot do: joint limits, image size, window grid."""
+    out = []
+    if sheet["rover"]["sha256"] != model.sha256:
+        out.append(f"rover: the sheet names sha256 {sheet['rover']['sha256'][:12]}, the model is {str(model.sha256)[:12]}")
+    cam = model.mscam
+    w, h = cam.width_px, cam.height_px
+    lim = {j: model.limits_deg(j) for j in ("yaw", "pitch")}
+    nwin = cam.grid.n_windows
+
+    def inside(uv):
+        return -0.5 <= uv[0] <= w - 0.5 and -0.5 <= uv[1] <= h - 0.5
+
+    for k, c in enumerate(sheet["commands"]):
+        at = f"commands/{k} ({c['target_id']})"
+        states = [("mast", (c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]))]
+        states += [(f"solver/alternatives_deg/{i}", tuple(a)) for i, a in enumerate(c["solver"].get("alternatives_deg", []))]
+        for where, (y, p) in states:
+            for j, v in (("yaw", y), ("pitch", p)):
+                lo, hi = lim[j]
+                if not lo - 1e-9 <= v <= hi + 1e-9:
+                    out.append(f"{at}/{where}: {j} {v} deg is outside the joint limits [{lo}, {hi}] deg of {model.name}")
+        m = c["mscam"]
+        for key in ("aim_px", "predicted_target_px"):
+            if not inside(m[key]):
+                out.append(f"{at}/mscam/{key}: {m[key]} is outside the {w}x{h} px MSCam image")
+        u0, u1, v0, v1 = m["block"]["edges_px"]
+        if not (inside((u0, v0)) and inside((u1, v1))):
+            out.append(f"{at}/mscam/block/edges_px: {m['block']['edges_px']} leaves the {w}x{h} px image")
+        bad = [x for x in m["roi_windows"] if x > nwin]
+        if bad:
+            out.append(f"{at}/mscam/roi_windows: {bad} beyond the {nwin} windows of {model.name}'s MSCam")
+    return out
 
 
 @lru_cache(maxsize=1)
@@ -61,22 +158,34 @@ def build_sheet(*, station: str | None, rover, inputs: list[dict], settings, rov
     }
 
 
-def validate_sheet(sheet: dict) -> None:
-    """Raise MastaimError (exit 1) if the sheet breaks the schema: a bug, never uplinked."""
-    try:
-        jsonschema.validate(sheet, schema(), cls=jsonschema.Draft202012Validator)
-    except jsonschema.ValidationError as exc:
-        path = "/".join(str(p) for p in exc.absolute_path)
-        raise MastaimError(f"command sheet fails its schema at {path or '/'}: {exc.message}") from None
+def validate_sheet(sheet: dict, model=None) -> None:
+    """Raise MastaimError (exit 1) if the sheet breaks its schema or rules, or (``model``) its rover: a bug."""
+    errs = schema_errors(sheet)
+    if errs:
+        raise MastaimError(f"command sheet fails its schema at {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""))
+    errs = rule_errors(sheet) + (rover_errors(sheet, model) if model is not None else [])
+    if errs:
+        raise MastaimError(f"command sheet fails a check at {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""))
+
+
+def sheet_rover(sheet: dict):
+    """The RoverModel a sheet names (its config file); MastaimError if that file is gone."""
+    from .rover_model import RoverModel
+
+    f = sheet["rover"]["file"]
+    if not f or not Path(f).exists():
+        raise MastaimError(f"cannot check the sheet against its rover: config file {f!r} not found")
+    return RoverModel.load(f)
 
 
 def to_json(sheet: dict) -> str:
     return json.dumps(sheet, indent=2, sort_keys=False) + "\n"
 
 
-def write_sheet(sheet: dict, path: str | Path) -> tuple[Path, Path]:
-    """Validate, then atomically write ``path`` (JSON) and ``path`` with suffix .txt (rendering)."""
-    validate_sheet(sheet)
+def write_sheet(sheet: dict, path: str | Path, model=None) -> tuple[Path, Path]:
+    """Validate (schema, rules, the rover: ``model`` or the config the sheet names), then atomically write
+    ``path`` (JSON) and ``path`` with suffix .txt (rendering)."""
+    validate_sheet(sheet, model if model is not None else sheet_rover(sheet))
     path = Path(path)
     txt = path.with_suffix(".txt")
     atomic_write_text(txt, render_text(sheet))
@@ -85,19 +194,17 @@ def write_sheet(sheet: dict, path: str | Path) -> tuple[Path, Path]:
 
 
 def load_sheet(path: str | Path) -> dict:
-    from .errors import BadInput
-
+    """Read a sheet; BadInput (exit 2) naming the file and field unless it passes its schema and rules."""
     try:
         sheet = json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise BadInput("file not found", file=str(path)) from None
     except (OSError, json.JSONDecodeError) as exc:
         raise BadInput(f"not a JSON command sheet: {exc}", file=str(path)) from None
-    try:
-        jsonschema.validate(sheet, schema(), cls=jsonschema.Draft202012Validator)
-    except jsonschema.ValidationError as exc:
-        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {exc.message}", file=str(path),
-                       field="/".join(str(p) for p in exc.absolute_path) or None) from None
+    errs = schema_errors(sheet) or rule_errors(sheet)
+    if errs:
+        where, _, msg = errs[0].partition(": ")
+        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {msg}", file=str(path), field=where) from None
     return sheet
 
 

@@ -317,11 +317,12 @@ def sclk_kernel(naif_id: int) -> str:
 
 
 def meta_kernel(paths: list[Path]) -> str:
-    """A meta-kernel loading ``paths`` (absolute; long values continued with '+')."""
+    """A meta-kernel loading ``paths`` (absolute; kernel-pool strings hold 80 characters, so longer ones
+    are continued with '+')."""
     out = ["KPL/MK", "", "   mastaim: the kernels of one command sheet.", "", "\\begindata", "", "   KERNELS_TO_LOAD = ("]
     for p in paths:
         s = str(Path(p).resolve())
-        chunks = [s[i:i + 100] for i in range(0, len(s), 100)]
+        chunks = [s[i:i + 72] for i in range(0, len(s), 72)]
         for c in chunks[:-1]:
             out.append(f"      '{c}+'")
         out.append(f"      '{chunks[-1]}'")

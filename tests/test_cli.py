@@ -40,19 +40,35 @@ def test_aim_block_and_window():
     assert c["mscam"]["roi_windows"] == [1] and c["mscam"]["aim_px"] == [127.5, 127.5]
 
 
-@pytest.mark.parametrize("args,code,needle", [
-    (["--target-rover", -0.3, 0.0, -5.0], 3, "joint_limits"),
-    (["--target-rover", 1.52, -0.28, 1.07], 3, "behind_camera"),
-    (["--target-rover", 0.8, -0.28, 1.9], 3, "min_range"),
-    (["--target-site", 1, 2, 3], 2, "rover pose"),
-    (["--target-rover", -0.3, 0.8, 4.0, "--window", 99], 2, "window"),
-    (["--target-rover", -0.3, 0.8, 4.0, "--rover", "no-such-rover"], 2, "no-such-rover.yaml"),
-    (["--target-rover", -0.3, 0.8, 4.0, "--pose-ned", "nan", 0, 0, "--hpr", 0, 0, 0], 2, "not finite"),
+@pytest.mark.parametrize("args,needle", [
+    (["--target-rover", -0.3, 0.0, -5.0], "joint_limits"),
+    (["--target-rover", 1.52, -0.28, 1.07], "behind_camera"),
+    (["--target-rover", 0.8, -0.28, 1.9], "min_range"),
+    (["--target-rover", 1.4, -0.3, 1.8], "min_range"),
 ])
-def test_refusals_and_bad_input_write_no_sheet(tmp_path, args, code, needle):
+def test_refusal_only_day_writes_a_valid_sheet_and_exits_3(tmp_path, args, needle):
+    from pipeline.command_sheet import load_sheet
+
     out = tmp_path / "s.json"
     r = _run("aim", *args, "--out", out)
-    assert r.exit_code == code, r.output
+    assert r.exit_code == 3, r.output
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0]
+    sheet = load_sheet(out)  # schema-valid
+    assert sheet["commands"] == [] and [x["check"] for x in sheet["refused"]] == [needle]
+    assert "REFUSED" in out.with_suffix(".txt").read_text()
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--target-site", 1, 2, 3], "rover pose"),
+    (["--target-rover", -0.3, 0.8, 4.0, "--window", 99], "window"),
+    (["--target-rover", -0.3, 0.8, 4.0, "--rover", "no-such-rover"], "no-such-rover.yaml"),
+    (["--target-rover", -0.3, 0.8, 4.0, "--pose-ned", "nan", 0, 0, "--hpr", 0, 0, 0], "not finite"),
+])
+def test_bad_input_writes_no_sheet(tmp_path, args, needle):
+    out = tmp_path / "s.json"
+    r = _run("aim", *args, "--out", out)
+    assert r.exit_code == 2, r.output
     lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0]
     assert not out.exists()

@@ -42,7 +42,7 @@ def test_write_is_atomic_and_validates_first(sheet, tmp_path):
     before = path.read_bytes()
     assert load_sheet(path)["commands"][0]["target_id"] == "a"
     broken = json.loads(before)
-    broken["commands"] = []
+    broken["commands"][0]["mast"]["yaw_deg"] = float("nan")
     with pytest.raises(MastaimError):
         write_sheet(broken, path)
     assert path.read_bytes() == before  # the earlier sheet is intact
@@ -59,3 +59,123 @@ def test_load_rejects_non_sheets(tmp_path):
 def test_rendering_lists_commands_and_refusals(sheet):
     text = render_text(sheet)
     assert "MASTAIM COMMAND SHEET" in text and "27,28,29,35,36,37" in text and "REFUSED" in text
+
+
+# ---------------------------------------------------------------- schema mutations
+@pytest.fixture
+def full_sheet(model):
+    """Two commands and a refusal, targets in site coordinates with a telemetry pose."""
+    from pipeline.targets import RoverPose
+
+    pose = RoverPose(position_ned_m=(10.0, -2.0, 0.1), heading_deg=30.0, pitch_deg=1.5, roll_deg=-1.0)
+    T = pose.T_site_rover()
+    from pipeline.frames import transform_points
+
+    ts = [Target(id=i, site_ned_m=tuple(transform_points(T, p)), range_m=(1.5, 8.0))
+          for i, p in (("a", [-0.3, 0.5, 3.0]), ("b", [-0.3, -1.0, 5.0]), ("far", [-0.3, 0.5, 14.0]))]
+    cmds, refused = plan_targets(model, ts, T, Settings())
+    pose_d = {"position_ned_m": list(pose.position_ned_m), "heading_deg": 30.0, "pitch_deg": 1.5, "roll_deg": -1.0,
+              "source": "telemetry"}
+    s = build_sheet(station="X", rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
+                    settings=Settings(), rover_pose=pose_d, current_mast_deg=(0, 0), commands=cmds, refused=refused)
+    assert len(s["commands"]) == 2 and len(s["refused"]) == 1
+    return s
+
+
+def _set(sheet, path, value):
+    d = sheet
+    for k in path[:-1]:
+        d = d[k]
+    d[path[-1]] = value
+
+
+MUTATIONS = {
+    "yaw NaN": lambda s: _set(s, ["commands", 0, "mast", "yaw_deg"], float("nan")),
+    "yaw inf": lambda s: _set(s, ["commands", 0, "mast", "yaw_deg"], float("inf")),
+    "yaw 1e6": lambda s: _set(s, ["commands", 0, "mast", "yaw_deg"], 1e6),
+    "pitch 95": lambda s: _set(s, ["commands", 0, "mast", "pitch_deg"], 95.0),
+    "window 65": lambda s: _set(s, ["commands", 0, "mscam", "roi_windows", 0], 65),
+    "top-left window 0": lambda s: _set(s, ["commands", 0, "mscam", "block", "top_left_window"], 0),
+    "aim_px outside the image": lambda s: _set(s, ["commands", 0, "mscam", "aim_px"], [2100.0, 1023.5]),
+    "predicted px negative": lambda s: _set(s, ["commands", 0, "mscam", "predicted_target_px"], [-3.0, 10.0]),
+    "range NaN": lambda s: _set(s, ["commands", 0, "range_m"], float("nan")),
+    "duplicate target_id": lambda s: _set(s, ["commands", 1, "target_id"], "a"),
+    "refusal repeats a command's id": lambda s: _set(s, ["refused", 0, "target_id"], "b"),
+    "inverted allowed_range_m": lambda s: _set(s, ["commands", 0, "allowed_range_m"], [8.0, 1.5]),
+    "NaN in the pose": lambda s: _set(s, ["rover_pose", "position_ned_m", 1], float("nan")),
+    "NaN heading": lambda s: _set(s, ["rover_pose", "heading_deg"], float("nan")),
+    "pose without source": lambda s: s["rover_pose"].pop("source"),
+    "flagged with positive margin": lambda s: _set(s, ["commands", 0, "aiming_error", "flagged"], True),
+    "free-text refusal check": lambda s: _set(s, ["refused", 0, "check"], "it looked too far"),
+    "current mast NaN": lambda s: _set(s, ["current_mast_deg", "pitch_deg"], float("nan")),
+    "sigma inf": lambda s: _set(s, ["commands", 0, "target", "sigma_m"], float("inf")),
+    "residual NaN": lambda s: _set(s, ["commands", 0, "solver", "residual_px"], float("nan")),
+    "unknown key": lambda s: _set(s, ["commands", 0, "mast"], {**s["commands"][0]["mast"], "roll_deg": 0.0}),
+    "empty day": lambda s: (s.update(commands=[], refused=[])),
+}
+
+
+def test_unmutated_sheet_passes_schema_rules_and_rover(full_sheet, model):
+    validate_sheet(full_sheet, model)
+
+
+@pytest.mark.parametrize("name", list(MUTATIONS))
+def test_schema_mutation_is_rejected(full_sheet, model, tmp_path, name):
+    import copy
+
+    s = copy.deepcopy(full_sheet)
+    MUTATIONS[name](s)
+    with pytest.raises(MastaimError, match="command sheet fails"):
+        validate_sheet(s)
+    with pytest.raises(MastaimError):
+        write_sheet(s, tmp_path / "s.json", model)
+    assert not (tmp_path / "s.json").exists()
+    # and a file carrying it is bad input when read back
+    p = tmp_path / "in.json"
+    p.write_text(json.dumps(s))
+    with pytest.raises(BadInput, match=str(p)):
+        load_sheet(p)
+
+
+def test_rover_checks_before_writing(full_sheet, model, write_rover, tmp_path):
+    """Joint limits and image size come from the rover, not the schema."""
+    import copy
+
+    s = copy.deepcopy(full_sheet)
+    s["commands"][0]["mast"]["yaw_deg"] = 178.0  # inside the schema's bounds, outside the +-175 deg limits
+    validate_sheet(s)
+    with pytest.raises(MastaimError, match="outside the joint limits"):
+        validate_sheet(s, model)
+    with pytest.raises(MastaimError, match="joint limits"):
+        write_sheet(s, tmp_path / "s.json")  # the rover the sheet names is loaded and checked
+    assert not (tmp_path / "s.json").exists()
+
+    def small(c):
+        c["cameras"]["mscam"].update(width_px=1024, height_px=1024, cx_px=511.5, cy_px=511.5)
+
+    small_model = __import__("pipeline.rover_model", fromlist=["RoverModel"]).RoverModel.load(write_rover(edit=small))
+    cmds, refused = plan_targets(small_model, [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0))], None, Settings())
+    s2 = build_sheet(station=None, rover=small_model, inputs=[], settings=Settings(), rover_pose=None,
+                     current_mast_deg=(0, 0), commands=cmds, refused=refused)
+    validate_sheet(s2, small_model)
+    s2["commands"][0]["mscam"]["predicted_target_px"] = [1500.0, 500.0]  # inside 2048, outside this rover's 1024
+    validate_sheet(s2)
+    with pytest.raises(MastaimError, match="outside the 1024x1024 px MSCam image"):
+        validate_sheet(s2, small_model)
+
+
+def test_refusal_checks_cover_what_the_code_raises():
+    """Every check name the planning code can refuse with is one the schema enumerates."""
+    import re
+
+    from pipeline.command_sheet import refusal_checks
+    from tests.conftest import REPO
+
+    names = set(refusal_checks())
+    src = "\n".join(p.read_text() for p in (REPO / "stages").rglob("*.py"))
+    raised = set(re.findall(r'TargetRefused\((?!"displacement")[^,]+,\s*"([a-z_]+)"', src))
+    gates = set(re.findall(r'^\s+"([a-z_]+)": \{"value"', src, re.M))
+    disp = set(re.findall(r'TargetRefused\("displacement",\s*"([a-z_]+)"', src)) | gates
+    assert raised and disp
+    assert raised <= names, raised - names
+    assert {f"displacement:{k}" for k in disp} <= names, {f"displacement:{k}" for k in disp} - names

@@ -170,7 +170,9 @@ def test_the_pose_comes_from_the_ck_not_from_anywhere_else(model, sheet_wide, tm
 
 def test_names_and_ids_are_configurable(model, sheet_a, tmp_path):
     naming = SpiceNaming(prefix="ZR", naif_id=-245, names={"mscam_optical": "ZR_MSC", "site": "ZR_SITE_A"})
-    k = write_sheet_kernels(sheet_a, model, tmp_path, naming)
+    deep = tmp_path / ("a_long_folder_name_" * 6)  # meta-kernel paths beyond the pool's 80-character strings
+    k = write_sheet_kernels(sheet_a, model, deep, naming)
+    assert len(str(k.fk)) > 160
     assert k.rover.name("mscam_optical") == "ZR_MSC" and k.rover.frames["rover"].frame_id == -245000
     assert "SCLK01_COEFFICIENTS_245" in k.sclk.read_text()
     a, p = _worst(model, k, sheet_a)

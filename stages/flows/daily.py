@@ -86,6 +86,7 @@ def daily_run(station_dir: Path, ws_dir: Path, targets_file: Path | None = None,
                     refused.append({"target_id": tid, "check": f"displacement:{exc.check}", "reason": exc.reason,
                                     "advice": "no command: the cross-station displacement failed its gate"})
     return {"sheet": build_sheet(station=st.id, rover=model, inputs=inputs, settings=ctx.settings, rover_pose=pose_d,
-                                 current_mast_deg=current, commands=commands, refused=refused) if commands else None,
+                                 current_mast_deg=current, commands=commands, refused=refused)
+            if commands or refused else None,
             "commands": commands, "refused": refused, "ws": ws, "station": st, "model": model,
             "log": runner.ws.read_json("run_log.json")}
