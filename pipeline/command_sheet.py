@@ -208,8 +208,23 @@ def load_sheet(path: str | Path) -> dict:
     return sheet
 
 
+def _xyz(v, labels="XYZ") -> str:
+    return "-" if v is None else "  ".join(f"{a} {x:+.3f}" for a, x in zip(labels, v))
+
+
+def _wrap_field(first: str, text: str, width: int = 110) -> list[str]:
+    """``text`` wrapped after the prefix ``first``, continuation lines indented under the text."""
+    import textwrap
+
+    return textwrap.wrap(text, width, initial_indent=first, subsequent_indent=" " * len(first)) or [first]
+
+
 def render_text(sheet: dict) -> str:
-    """Human-readable rendering for the uplink review."""
+    """Human-readable rendering for the uplink review: every command in full, every refusal with its advice."""
+    p = sheet["rover_pose"]
+    pose = "none (targets given in the rover frame)" if p is None else (
+        f"N {p['position_ned_m'][0]:+.3f}  E {p['position_ned_m'][1]:+.3f}  D {p['position_ned_m'][2]:+.3f} m, "
+        f"heading {p['heading_deg']:.3f}  pitch {p['pitch_deg']:.3f}  roll {p['roll_deg']:.3f} deg")
     lines = [
         f"MASTAIM COMMAND SHEET  ({sheet['schema']})",
         f"station      : {sheet['station'] or '-'}",
@@ -217,23 +232,62 @@ def render_text(sheet: dict) -> str:
         f"software     : {sheet['software']['name']} {sheet['software']['version']}"
         f"  {str(sheet['software']['git_commit'] or '')[:12]}",
         f"created (UTC): {sheet['created_utc']}",
-        f"mast before  : yaw {sheet['current_mast_deg']['yaw_deg']:.3f} deg, pitch {sheet['current_mast_deg']['pitch_deg']:.3f} deg",
-        "",
-        f"{'target':<14}{'flow':<14}{'yaw_deg':>10}{'pitch_deg':>11}{'range_m':>9}  {'windows':<22}"
-        f"{'3sig_deg':>9}{'margin_px':>11}  flag",
+        f"rover pose   : {pose}",
     ]
+    if p is not None:
+        lines.append(f"pose source  : {p['source']}")
+    lines += [f"mast before  : yaw {sheet['current_mast_deg']['yaw_deg']:.3f} deg, "
+              f"pitch {sheet['current_mast_deg']['pitch_deg']:.3f} deg", ""]
+    head = (f"{'target':<14}{'flow':<14}{'yaw_deg':>10}{'pitch_deg':>11}{'range_m':>9}  {'windows':<22}"
+            f"{'3sig_deg':>9}{'margin_u_px':>13}{'margin_v_px':>13}  flag")
+    lines += [f"COMMANDS ({len(sheet['commands'])})", head]
     for c in sheet["commands"]:
         m = c["aiming_error"]
         lines.append(
             f"{c['target_id']:<14}{c['flow']:<14}{c['mast']['yaw_deg']:>10.4f}{c['mast']['pitch_deg']:>11.4f}"
             f"{c['range_m']:>9.3f}  {','.join(map(str, c['mscam']['roi_windows'])):<22}"
-            f"{m['three_sigma_deg']:>9.3f}{min(m['margin_px']):>11.1f}  {'3SIGMA-OUT' if m['flagged'] else 'ok'}"
-        )
+            f"{m['three_sigma_deg']:>9.3f}{m['margin_px'][0]:>13.1f}{m['margin_px'][1]:>13.1f}  "
+            f"{'3SIGMA-OUT' if m['flagged'] else 'ok'}")
+    if not sheet["commands"]:
+        lines.append("  (none: every target was refused)")
+    for c in sheet["commands"]:
+        t, ms, e, sv = c["target"], c["mscam"], c["aiming_error"], c["solver"]
+        b = ms["block"]
+        slack = [mg - s3 for mg, s3 in zip(e["margin_px"], e["three_sigma_px"])]
+        checks = ", ".join(f"{k} {v}" for k, v in c["checks"].items() if k != "visibility_note")
+        lines += ["", f"{c['target_id']}  ({c['flow']}, picked by {t['picked_by']})"
+                  + (f"  - {t['note']}" if t.get("note") else "")]
+        lines += [
+            f"  mast (uplink) : yaw {c['mast']['yaw_deg']:.6f} deg   pitch {c['mast']['pitch_deg']:.6f} deg",
+            f"  target site   : {_xyz(t['site_ned_m'], 'NED')} m",
+            f"  target rover  : {_xyz(t['rover_m'])} m   sigma {t['sigma_m']:.3f} m",
+            f"  range         : {c['range_m']:.3f} m (allowed {c['allowed_range_m'][0]:g} - {c['allowed_range_m'][1]:g} m)",
+            f"  aim px        : u {ms['aim_px'][0]:.2f}  v {ms['aim_px'][1]:.2f}   predicted target px: "
+            f"u {ms['predicted_target_px'][0]:.2f}  v {ms['predicted_target_px'][1]:.2f}",
+            f"  ROI windows   : {','.join(map(str, ms['roi_windows']))}  ({b['rows']}x{b['cols']} from window "
+            f"{b['top_left_window']}; u {b['edges_px'][0]:g}..{b['edges_px'][1]:g}, v {b['edges_px'][2]:g}..{b['edges_px'][3]:g} px)",
+            f"  bands         : {', '.join(f'{x:g}' for x in ms['bands_nm']) + ' nm' if ms.get('bands_nm') else 'all (none chosen)'}",
+            f"  aiming 3-sigma: {e['three_sigma_deg']:.3f} deg = u {e['three_sigma_px'][0]:.1f}  v {e['three_sigma_px'][1]:.1f} px"
+            f"  (joint {e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)",
+            f"  margin        : u {e['margin_px'][0]:.1f}  v {e['margin_px'][1]:.1f} px to the block edge ({e['margin_deg']:.3f} deg);"
+            f" left after 3-sigma u {slack[0]:.1f}  v {slack[1]:.1f} px -> {'FLAGGED' if e['flagged'] else 'inside'}",
+            f"  solver        : {sv['method']}, {sv['iterations']} iterations, residual {sv['residual_px']:.2e} px"
+            + (f"; other solutions {', '.join(f'({a:.2f}, {b_:.2f})' for a, b_ in sv['alternatives_deg'])} deg"
+               if sv.get("alternatives_deg") else ""),
+            *_wrap_field("  checks        : ", checks + (f" ({c['checks']['visibility_note']})"
+                                                     if c["checks"].get("visibility_note") else "")),
+        ]
+        if c.get("advice"):
+            lines += _wrap_field("  advice        : ", c["advice"])
     if sheet["refused"]:
-        lines += ["", "REFUSED (no command):"]
+        lines += ["", f"REFUSED ({len(sheet['refused'])}, no command)"]
+        w = max(len(r["target_id"]) for r in sheet["refused"])
         for r in sheet["refused"]:
-            lines.append(f"  {r['target_id']}: [{r['check']}] {r['reason']}")
-    lines += ["", "inputs:"]
+            lines += _wrap_field(f"  {r['target_id']:<{w}}  ", f"[{r['check']}] {r['reason']}")
+            if r.get("advice"):
+                lines += _wrap_field(f"  {'':<{w}}  ", f"advice: {r['advice']}")
+    w = max([len("role")] + [len(i["role"]) for i in sheet["inputs"]])
+    lines += ["", "INPUTS", f"  {'role':<{w}}  {'sha256':<12}  path"]
     for i in sheet["inputs"]:
-        lines.append(f"  {i['role']:<10} {i['path']}  sha256 {i['sha256'][:12]}")
+        lines.append(f"  {i['role']:<{w}}  {i['sha256'][:12]:<12}  {i['path']}")
     return "\n".join(lines) + "\n"

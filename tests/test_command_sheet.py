@@ -179,3 +179,43 @@ def test_refusal_checks_cover_what_the_code_raises():
     assert raised and disp
     assert raised <= names, raised - names
     assert {f"displacement:{k}" for k in disp} <= names, {f"displacement:{k}" for k in disp} - names
+
+
+@pytest.mark.slow
+def test_refusal_only_daily_run_still_has_its_sheet(sample_runs, tmp_path):
+    """Every target of a day refused: the daily run returns a valid sheet with no commands and every refusal."""
+    import shutil
+
+    from stages.flows.daily import daily_run
+
+    ws = tmp_path / "ws"
+    shutil.copytree(sample_runs["root"] / "A", ws)  # the terrain stages stay fresh: only picking and planning rerun
+    tf = tmp_path / "targets.yaml"
+    tf.write_text("targets:\n"
+                  "  - {id: too_far, site_ned_m: [1.6599, 2.9394, -0.3196], range_m: [1.5, 6.0]}\n"
+                  "  - {id: off_dem, site_ned_m: [40.0, 40.0, 0.0], range_m: [1.5, 60.0]}\n")
+    res = daily_run(sample_runs["build"] / "A", ws, targets_file=tf)
+    sheet = res["sheet"]
+    assert sheet is not None and sheet["commands"] == []
+    assert {r["target_id"]: r["check"] for r in sheet["refused"]} == {"too_far": "science_range", "off_dem": "pick"}
+    assert sheet["rover_pose"]["source"] == "telemetry"
+    write_sheet(sheet, ws / "sheet.json")
+    assert load_sheet(ws / "sheet.json")["refused"][0]["advice"]
+
+
+def test_rendering_shows_everything_a_reviewer_checks(full_sheet):
+    s = full_sheet
+    s["refused"][0]["advice"] = "cross-station flow: drive to site N 1.00 E 2.00 (7.3 m), heading 50 deg"
+    s["inputs"].append({"role": "station:navcam/000_left.png", "path": "/x/000_left.png", "sha256": "ab" * 32})
+    text = render_text(s)
+    c = s["commands"][0]
+    e = c["aiming_error"]
+    assert "drive to site N 1.00 E 2.00" in text  # the cross-station drive advice
+    assert f"u {c['mscam']['aim_px'][0]:.2f}" in text and "predicted target px" in text
+    assert "joint_limits passed" in text and "visibility not_checked" in text
+    assert "480, 525, 650" in text and " nm" in text
+    assert "heading 30.000" in text and "pose source  : telemetry" in text
+    assert f"margin        : u {e['margin_px'][0]:.1f}  v {e['margin_px'][1]:.1f} px" in text
+    rows = text[text.index("INPUTS"):].splitlines()[1:]
+    cols = {ln.index(sha) for ln, sha in zip(rows[1:], [i["sha256"][:12] for i in s["inputs"]])}
+    assert len(rows) == len(s["inputs"]) + 1 and len(cols) == 1 and rows[0].index("sha256") in cols
