@@ -213,14 +213,14 @@ def error_map(
     seed: int = typer.Option(0, help="random seed"),
     out_dir: Path = typer.Option(Path("out/error_map"), "--out", help="output folder"),
 ):
-    """Monte Carlo aiming-error maps (PNG, like the paper's Figs. 7-8) and 3σ figures (JSON)."""
+    """Monte Carlo aiming-error maps (PNG + SVG, like the paper's Figs. 7-8), grid values (NPZ, CSV), 3σ figures (JSON)."""
     from rich.progress import Progress
 
     from pipeline.atomic import atomic_write_text
     from pipeline.rover_model import RoverModel
     from pipeline.settings import ErrorMapSettings
     from stages.error_analysis import error_maps
-    from stages.error_analysis.plots import write_map_png
+    from stages.error_analysis.plots import write_error_maps
 
     if joint_sigma_deg < 0 or target_sigma_m < 0 or samples < 16 or step_m <= 0:
         raise BadInput("sigmas must be >= 0, samples >= 16 and step > 0", field="error-map options")
@@ -238,12 +238,8 @@ def error_map(
     summary["aim_px"] = list(aim_px)
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pngs = []
-    for which, title in (("joint", f"mast control error {joint_sigma_deg}° 1σ per axis"),
-                         ("target", f"target location error {target_sigma_m} m 1σ per axis"),
-                         ("combined", "combined")):
-        pngs.append(str(write_map_png(maps, which, out_dir / f"{which}_error.png", f"Aiming error (3σ): {title}")))
-    summary["png"] = pngs
+    files = write_error_maps(maps, out_dir)
+    summary.update(files)
     atomic_write_text(out_dir / "error_map.json", json.dumps(summary, indent=2) + "\n")
     t = Table(title="aiming error, 3σ over the grid (deg)")
     for c in ("source", "max", "mean", "min", "paper"):
@@ -253,7 +249,7 @@ def error_map(
         if s:
             t.add_row(k, f"{s['max']:.3f}", f"{s['mean']:.3f}", f"{s['min']:.3f}", paper)
     out.print(t)
-    out.print(f"written: {out_dir}/error_map.json, " + ", ".join(Path(p).name for p in pngs))
+    out.print(f"written: {out_dir}/error_map.json, " + ", ".join(Path(p).name for k in ("png", "svg", "data") for p in files[k]))
 
 
 @app.command("rover")

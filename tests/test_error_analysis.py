@@ -60,3 +60,66 @@ def test_flag_when_3sigma_leaves_the_block(model, aim_px):
     bad = predict_aiming_error(sol, block, 4818, 4818, 0.2, np.eye(3) * 0.2**2)
     assert ok.inside_block_3sigma and not bad.inside_block_3sigma
     assert ok.margin_px == (384.0, 256.0) or np.allclose(ok.margin_px, (384.0, 256.0), atol=1e-3)
+
+
+@pytest.fixture(scope="module")
+def small_maps(model, aim_px):
+    return error_maps(model, aim_px, 0.2, 0.1, ErrorMapSettings(step_m=1.0, samples=32, forward_m=(1.0, 6.0),
+                                                            lateral_m=(-2.3, 1.7)))
+
+
+def test_maps_carry_their_inputs_and_the_mast(model, small_maps, aim_px):
+    m = small_maps
+    mast = model.T_rover("mast_yaw")[:3, 3]
+    assert m.mast_yz_m == pytest.approx((mast[1], mast[2])) and m.aim_px == tuple(aim_px) and m.plane_x_m == -0.3
+    assert np.isnan(m.combined_3sigma_deg[2, 0])  # right under the mast: pitch beyond its limits, no command
+
+
+def test_figures_and_grid_data_for_people(small_maps, tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from PIL import Image
+
+    from stages.error_analysis.plots import _figure, map_title, read_grid_csv, write_error_maps
+
+    files = write_error_maps(small_maps, tmp_path)
+    assert len(files["png"]) == len(files["svg"]) == 3
+    for p in files["png"]:
+        with Image.open(p) as im:
+            assert im.info["dpi"][0] == pytest.approx(200, abs=1) and im.size[0] >= 1000
+    svg = ET.parse(files["svg"][2]).getroot()
+    assert svg.tag.endswith("svg")
+    text = "".join(t.text or "" for t in svg.iter() if t.tag.endswith("text"))
+    assert "0.2° 1σ" in text and "0.1 m 1σ" in text and "rover Y, right (m)" in text and "rover Z, forward (m)" in text
+    t = map_title(small_maps, "combined")
+    assert "0.2° 1σ per axis" in t and "0.1 m 1σ per axis" in t
+    fig = _figure(small_maps, "combined")
+    ax = fig.axes[0]
+    mast = [ln for ln in ax.get_lines() if ln.get_label().startswith("mast yaw axis")]
+    assert len(mast) == 1 and tuple(mast[0].get_xydata()[0]) == pytest.approx(small_maps.mast_yz_m)
+    assert ax.get_ylim()[0] < small_maps.mast_yz_m[1] < ax.get_ylim()[1]
+    assert "(m)" in ax.get_xlabel() and "(deg)" in fig.axes[1].get_ylabel()
+    # the grid values, re-readable without mastaim
+    npz = np.load(files["data"][0])
+    for w in ("joint", "target", "combined"):
+        assert np.array_equal(npz[f"{w}_3sigma_deg"], getattr(small_maps, f"{w}_3sigma_deg"), equal_nan=True)
+    assert float(npz["joint_sigma_deg"]) == 0.2 and np.array_equal(npz["forward_m"], small_maps.forward_m)
+    cols = read_grid_csv(files["data"][1])
+    assert len(cols["rover_y_m"]) == small_maps.combined_3sigma_deg.size
+    back = cols["combined_3sigma_deg"].reshape(small_maps.combined_3sigma_deg.shape)
+    assert np.allclose(back, small_maps.combined_3sigma_deg, atol=1e-6, equal_nan=True)
+    assert np.array_equal(cols["rover_z_m"].reshape(back.shape)[0], small_maps.forward_m)
+
+
+def test_error_map_cli_writes_png_svg_and_data(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from pipeline.cli import app
+
+    r = CliRunner().invoke(app, ["error-map", "--samples", "16", "--step-m", "1.0", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "error_map.json").read_text())
+    assert all(len(s[k]) == n for k, n in (("png", 3), ("svg", 3), ("data", 2)))
+    assert all(__import__("pathlib").Path(p).exists() for k in ("png", "svg", "data") for p in s[k])

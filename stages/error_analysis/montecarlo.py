@@ -38,6 +38,9 @@ class ErrorMaps:
     joint_sigma_deg: float
     target_sigma_m: float
     samples: int
+    plane_x_m: float = -0.3  # rover X of the ground plane
+    aim_px: tuple[float, float] | None = None  # MSCam pixel the targets are aimed at
+    mast_yz_m: tuple[float, float] | None = None  # rover (Y, Z) of the mast's yaw axis
 
     def summary(self) -> dict:
         def stats(m):
@@ -117,5 +120,7 @@ def error_maps(model: RoverModel, aim_px, joint_sigma_deg: float, target_sigma_m
         if progress:
             progress(min(1.0, (k0 + n) / idx.size))
     shape = Z.shape
+    mast = model.T_rover("mast_yaw")[:3, 3]
     return ErrorMaps(fz, fy, np.rad2deg(joint).reshape(shape), np.rad2deg(target).reshape(shape),
-                     np.rad2deg(comb).reshape(shape), joint_sigma_deg, target_sigma_m, S)
+                     np.rad2deg(comb).reshape(shape), joint_sigma_deg, target_sigma_m, S, float(g.plane_x_m),
+                     (float(aim_px[0]), float(aim_px[1])), (float(mast[1]), float(mast[2])))
