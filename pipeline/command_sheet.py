@@ -1,24 +1,30 @@
 """The command sheet (SPEC §9): build, validate against the JSON Schema, write atomically, render.
 
 Schema: ``pipeline/schemas/command_sheet.schema.json`` (``mastaim.command_sheet/1``).
-A sheet is written only after it validates; the JSON and its text rendering
-are each replaced atomically.  Failed targets appear under ``refused`` with
-their reason and get no command.
+A sheet is written only after it validates: the schema (every number finite
+and bounded), the cross-field rules JSON Schema cannot state (unique target
+ids, ordered allowed ranges, the flag against the margin, ranges inside them)
+and the rover it was planned for (joint limits, image size, window grid).  The
+JSON and its text rendering are each replaced atomically.  Failed targets
+appear under ``refused`` with their reason and get no command; a day on which
+every target was refused still has its sheet (``commands: []``).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
 
 import jsonschema
+from jsonschema import Draft202012Validator
 
 from . import __version__
 from .atomic import atomic_write_text
-from .errors import MastaimError
+from .errors import BadInput, MastaimError
 
 SCHEMA_ID = "mastaim.command_sheet/1"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schema.json"
@@ -27,6 +33,97 @@ SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schem
 @lru_cache(maxsize=1)
 def schema() -> dict:
     return json.loads(SCHEMA_PATH.read_text(encoding="utf-8"))
+
+
+def _finite_number(checker, instance) -> bool:
+    return Draft202012Validator.TYPE_CHECKER.is_type(instance, "number") and math.isfinite(instance)
+
+
+#: Draft 2020-12 where a "number" (and an "integer") must also be finite: NaN and inf are no numbers here.
+FiniteValidator = jsonschema.validators.extend(
+    Draft202012Validator,
+    type_checker=Draft202012Validator.TYPE_CHECKER.redefine_many({
+        "number": _finite_number,
+        "integer": lambda c, x: _finite_number(c, x) and Draft202012Validator.TYPE_CHECKER.is_type(x, "integer"),
+    }),
+)
+
+
+@lru_cache(maxsize=1)
+def _validator():
+    return FiniteValidator(schema())
+
+
+def refusal_checks() -> tuple[str, ...]:
+    """The enumerated names a refusal's ``check`` may take."""
+    return tuple(schema()["$defs"]["refusal_check"]["enum"])
+
+
+def schema_errors(sheet: dict) -> list[str]:
+    """Every schema violation as ``path: message`` (deepest first)."""
+    errs = sorted(_validator().iter_errors(sheet), key=lambda e: (list(e.absolute_path), e.message))
+    return [f"{'/'.join(str(p) for p in e.absolute_path) or '/'}: {e.message}" for e in errs]
+
+
+def rule_errors(sheet: dict) -> list[str]:
+    """The cross-field rules JSON Schema cannot state (call on a schema-valid sheet)."""
+    out = []
+    ids = [c["target_id"] for c in sheet["commands"]] + [r["target_id"] for r in sheet["refused"]]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        out.append(f"target ids {dup} appear more than once (commands and refusals together)")
+    for k, c in enumerate(sheet["commands"]):
+        at = f"commands/{k} ({c['target_id']})"
+        lo, hi = c["allowed_range_m"]
+        if not lo < hi:
+            out.append(f"{at}/allowed_range_m: [{lo}, {hi}] is not ordered (min < max)")
+        elif not lo <= c["range_m"] <= hi:
+            out.append(f"{at}/range_m: {c['range_m']} m is outside allowed_range_m [{lo}, {hi}] though science_range passed")
+        e = c["aiming_error"]
+        slack = [m - s for m, s in zip(e["margin_px"], e["three_sigma_px"])]
+        if e["flagged"] != (min(slack) <= 0):
+            out.append(f"{at}/aiming_error/flagged: {e['flagged']} but the margin left after the 3-sigma extent is "
+                       f"{slack[0]:.1f}, {slack[1]:.1f} px (flagged exactly when one is not positive)")
+        b = c["mscam"]["block"]
+        if len(c["mscam"]["roi_windows"]) != b["rows"] * b["cols"] or b["top_left_window"] not in c["mscam"]["roi_windows"]:
+            out.append(f"{at}/mscam/roi_windows: {c['mscam']['roi_windows']} is not the {b['rows']}x{b['cols']} block "
+                       f"from window {b['top_left_window']}")
+    return out
+
+
+def rover_errors(sheet: dict, model) -> list[str]:
+    """What the sheet asks of its rover that the rover cannot do: joint limits, image size, window grid."""
+    out = []
+    if sheet["rover"]["sha256"] != model.sha256:
+        out.append(f"rover: the sheet names sha256 {sheet['rover']['sha256'][:12]}, the model is {str(model.sha256)[:12]}")
+    cam = model.mscam
+    w, h = cam.width_px, cam.height_px
+    lim = {j: model.limits_deg(j) for j in ("yaw", "pitch")}
+    nwin = cam.grid.n_windows
+
+    def inside(uv):
+        return -0.5 <= uv[0] <= w - 0.5 and -0.5 <= uv[1] <= h - 0.5
+
+    for k, c in enumerate(sheet["commands"]):
+        at = f"commands/{k} ({c['target_id']})"
+        states = [("mast", (c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]))]
+        states += [(f"solver/alternatives_deg/{i}", tuple(a)) for i, a in enumerate(c["solver"].get("alternatives_deg", []))]
+        for where, (y, p) in states:
+            for j, v in (("yaw", y), ("pitch", p)):
+                lo, hi = lim[j]
+                if not lo - 1e-9 <= v <= hi + 1e-9:
+                    out.append(f"{at}/{where}: {j} {v} deg is outside the joint limits [{lo}, {hi}] deg of {model.name}")
+        m = c["mscam"]
+        for key in ("aim_px", "predicted_target_px"):
+            if not inside(m[key]):
+                out.append(f"{at}/mscam/{key}: {m[key]} is outside the {w}x{h} px MSCam image")
+        u0, u1, v0, v1 = m["block"]["edges_px"]
+        if not (inside((u0, v0)) and inside((u1, v1))):
+            out.append(f"{at}/mscam/block/edges_px: {m['block']['edges_px']} leaves the {w}x{h} px image")
+        bad = [x for x in m["roi_windows"] if x > nwin]
+        if bad:
+            out.append(f"{at}/mscam/roi_windows: {bad} beyond the {nwin} windows of {model.name}'s MSCam")
+    return out
 
 
 @lru_cache(maxsize=1)
@@ -61,22 +158,34 @@ def build_sheet(*, station: str | None, rover, inputs: list[dict], settings, rov
     }
 
 
-def validate_sheet(sheet: dict) -> None:
-    """Raise MastaimError (exit 1) if the sheet breaks the schema: a bug, never uplinked."""
-    try:
-        jsonschema.validate(sheet, schema(), cls=jsonschema.Draft202012Validator)
-    except jsonschema.ValidationError as exc:
-        path = "/".join(str(p) for p in exc.absolute_path)
-        raise MastaimError(f"command sheet fails its schema at {path or '/'}: {exc.message}") from None
+def validate_sheet(sheet: dict, model=None) -> None:
+    """Raise MastaimError (exit 1) if the sheet breaks its schema or rules, or (``model``) its rover: a bug."""
+    errs = schema_errors(sheet)
+    if errs:
+        raise MastaimError(f"command sheet fails its schema at {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""))
+    errs = rule_errors(sheet) + (rover_errors(sheet, model) if model is not None else [])
+    if errs:
+        raise MastaimError(f"command sheet fails a check at {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""))
+
+
+def sheet_rover(sheet: dict):
+    """The RoverModel a sheet names (its config file); MastaimError if that file is gone."""
+    from .rover_model import RoverModel
+
+    f = sheet["rover"]["file"]
+    if not f or not Path(f).exists():
+        raise MastaimError(f"cannot check the sheet against its rover: config file {f!r} not found")
+    return RoverModel.load(f)
 
 
 def to_json(sheet: dict) -> str:
     return json.dumps(sheet, indent=2, sort_keys=False) + "\n"
 
 
-def write_sheet(sheet: dict, path: str | Path) -> tuple[Path, Path]:
-    """Validate, then atomically write ``path`` (JSON) and ``path`` with suffix .txt (rendering)."""
-    validate_sheet(sheet)
+def write_sheet(sheet: dict, path: str | Path, model=None) -> tuple[Path, Path]:
+    """Validate (schema, rules, the rover: ``model`` or the config the sheet names), then atomically write
+    ``path`` (JSON) and ``path`` with suffix .txt (rendering)."""
+    validate_sheet(sheet, model if model is not None else sheet_rover(sheet))
     path = Path(path)
     txt = path.with_suffix(".txt")
     atomic_write_text(txt, render_text(sheet))
@@ -85,24 +194,37 @@ def write_sheet(sheet: dict, path: str | Path) -> tuple[Path, Path]:
 
 
 def load_sheet(path: str | Path) -> dict:
-    from .errors import BadInput
-
+    """Read a sheet; BadInput (exit 2) naming the file and field unless it passes its schema and rules."""
     try:
         sheet = json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise BadInput("file not found", file=str(path)) from None
     except (OSError, json.JSONDecodeError) as exc:
         raise BadInput(f"not a JSON command sheet: {exc}", file=str(path)) from None
-    try:
-        jsonschema.validate(sheet, schema(), cls=jsonschema.Draft202012Validator)
-    except jsonschema.ValidationError as exc:
-        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {exc.message}", file=str(path),
-                       field="/".join(str(p) for p in exc.absolute_path) or None) from None
+    errs = schema_errors(sheet) or rule_errors(sheet)
+    if errs:
+        where, _, msg = errs[0].partition(": ")
+        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {msg}", file=str(path), field=where) from None
     return sheet
 
 
+def _xyz(v, labels="XYZ") -> str:
+    return "-" if v is None else "  ".join(f"{a} {x:+.3f}" for a, x in zip(labels, v))
+
+
+def _wrap_field(first: str, text: str, width: int = 110) -> list[str]:
+    """``text`` wrapped after the prefix ``first``, continuation lines indented under the text."""
+    import textwrap
+
+    return textwrap.wrap(text, width, initial_indent=first, subsequent_indent=" " * len(first)) or [first]
+
+
 def render_text(sheet: dict) -> str:
-    """Human-readable rendering for the uplink review."""
+    """Human-readable rendering for the uplink review: every command in full, every refusal with its advice."""
+    p = sheet["rover_pose"]
+    pose = "none (targets given in the rover frame)" if p is None else (
+        f"N {p['position_ned_m'][0]:+.3f}  E {p['position_ned_m'][1]:+.3f}  D {p['position_ned_m'][2]:+.3f} m, "
+        f"heading {p['heading_deg']:.3f}  pitch {p['pitch_deg']:.3f}  roll {p['roll_deg']:.3f} deg")
     lines = [
         f"MASTAIM COMMAND SHEET  ({sheet['schema']})",
         f"station      : {sheet['station'] or '-'}",
@@ -110,23 +232,62 @@ def render_text(sheet: dict) -> str:
         f"software     : {sheet['software']['name']} {sheet['software']['version']}"
         f"  {str(sheet['software']['git_commit'] or '')[:12]}",
         f"created (UTC): {sheet['created_utc']}",
-        f"mast before  : yaw {sheet['current_mast_deg']['yaw_deg']:.3f} deg, pitch {sheet['current_mast_deg']['pitch_deg']:.3f} deg",
-        "",
-        f"{'target':<14}{'flow':<14}{'yaw_deg':>10}{'pitch_deg':>11}{'range_m':>9}  {'windows':<22}"
-        f"{'3sig_deg':>9}{'margin_px':>11}  flag",
+        f"rover pose   : {pose}",
     ]
+    if p is not None:
+        lines.append(f"pose source  : {p['source']}")
+    lines += [f"mast before  : yaw {sheet['current_mast_deg']['yaw_deg']:.3f} deg, "
+              f"pitch {sheet['current_mast_deg']['pitch_deg']:.3f} deg", ""]
+    head = (f"{'target':<14}{'flow':<14}{'yaw_deg':>10}{'pitch_deg':>11}{'range_m':>9}  {'windows':<22}"
+            f"{'3sig_deg':>9}{'margin_u_px':>13}{'margin_v_px':>13}  flag")
+    lines += [f"COMMANDS ({len(sheet['commands'])})", head]
     for c in sheet["commands"]:
         m = c["aiming_error"]
         lines.append(
             f"{c['target_id']:<14}{c['flow']:<14}{c['mast']['yaw_deg']:>10.4f}{c['mast']['pitch_deg']:>11.4f}"
             f"{c['range_m']:>9.3f}  {','.join(map(str, c['mscam']['roi_windows'])):<22}"
-            f"{m['three_sigma_deg']:>9.3f}{min(m['margin_px']):>11.1f}  {'3SIGMA-OUT' if m['flagged'] else 'ok'}"
-        )
+            f"{m['three_sigma_deg']:>9.3f}{m['margin_px'][0]:>13.1f}{m['margin_px'][1]:>13.1f}  "
+            f"{'3SIGMA-OUT' if m['flagged'] else 'ok'}")
+    if not sheet["commands"]:
+        lines.append("  (none: every target was refused)")
+    for c in sheet["commands"]:
+        t, ms, e, sv = c["target"], c["mscam"], c["aiming_error"], c["solver"]
+        b = ms["block"]
+        slack = [mg - s3 for mg, s3 in zip(e["margin_px"], e["three_sigma_px"])]
+        checks = ", ".join(f"{k} {v}" for k, v in c["checks"].items() if k != "visibility_note")
+        lines += ["", f"{c['target_id']}  ({c['flow']}, picked by {t['picked_by']})"
+                  + (f"  - {t['note']}" if t.get("note") else "")]
+        lines += [
+            f"  mast (uplink) : yaw {c['mast']['yaw_deg']:.6f} deg   pitch {c['mast']['pitch_deg']:.6f} deg",
+            f"  target site   : {_xyz(t['site_ned_m'], 'NED')} m",
+            f"  target rover  : {_xyz(t['rover_m'])} m   sigma {t['sigma_m']:.3f} m",
+            f"  range         : {c['range_m']:.3f} m (allowed {c['allowed_range_m'][0]:g} - {c['allowed_range_m'][1]:g} m)",
+            f"  aim px        : u {ms['aim_px'][0]:.2f}  v {ms['aim_px'][1]:.2f}   predicted target px: "
+            f"u {ms['predicted_target_px'][0]:.2f}  v {ms['predicted_target_px'][1]:.2f}",
+            f"  ROI windows   : {','.join(map(str, ms['roi_windows']))}  ({b['rows']}x{b['cols']} from window "
+            f"{b['top_left_window']}; u {b['edges_px'][0]:g}..{b['edges_px'][1]:g}, v {b['edges_px'][2]:g}..{b['edges_px'][3]:g} px)",
+            f"  bands         : {', '.join(f'{x:g}' for x in ms['bands_nm']) + ' nm' if ms.get('bands_nm') else 'all (none chosen)'}",
+            f"  aiming 3-sigma: {e['three_sigma_deg']:.3f} deg = u {e['three_sigma_px'][0]:.1f}  v {e['three_sigma_px'][1]:.1f} px"
+            f"  (joint {e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)",
+            f"  margin        : u {e['margin_px'][0]:.1f}  v {e['margin_px'][1]:.1f} px to the block edge ({e['margin_deg']:.3f} deg);"
+            f" left after 3-sigma u {slack[0]:.1f}  v {slack[1]:.1f} px -> {'FLAGGED' if e['flagged'] else 'inside'}",
+            f"  solver        : {sv['method']}, {sv['iterations']} iterations, residual {sv['residual_px']:.2e} px"
+            + (f"; other solutions {', '.join(f'({a:.2f}, {b_:.2f})' for a, b_ in sv['alternatives_deg'])} deg"
+               if sv.get("alternatives_deg") else ""),
+            *_wrap_field("  checks        : ", checks + (f" ({c['checks']['visibility_note']})"
+                                                     if c["checks"].get("visibility_note") else "")),
+        ]
+        if c.get("advice"):
+            lines += _wrap_field("  advice        : ", c["advice"])
     if sheet["refused"]:
-        lines += ["", "REFUSED (no command):"]
+        lines += ["", f"REFUSED ({len(sheet['refused'])}, no command)"]
+        w = max(len(r["target_id"]) for r in sheet["refused"])
         for r in sheet["refused"]:
-            lines.append(f"  {r['target_id']}: [{r['check']}] {r['reason']}")
-    lines += ["", "inputs:"]
+            lines += _wrap_field(f"  {r['target_id']:<{w}}  ", f"[{r['check']}] {r['reason']}")
+            if r.get("advice"):
+                lines += _wrap_field(f"  {'':<{w}}  ", f"advice: {r['advice']}")
+    w = max([len("role")] + [len(i["role"]) for i in sheet["inputs"]])
+    lines += ["", "INPUTS", f"  {'role':<{w}}  {'sha256':<12}  path"]
     for i in sheet["inputs"]:
-        lines.append(f"  {i['role']:<10} {i['path']}  sha256 {i['sha256'][:12]}")
+        lines.append(f"  {i['role']:<{w}}  {i['sha256'][:12]:<12}  {i['path']}")
     return "\n".join(lines) + "\n"

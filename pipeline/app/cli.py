@@ -79,11 +79,12 @@ def _sheet_outcome(sheet: dict, json_out: bool, written: Path | None) -> None:
     else:
         out.print(commands_table(sheet))
     print_refusals(sheet["refused"])
-    if written is not None:
-        err.print(f"sheet: {written}  (+ {written.with_suffix('.txt').name})", highlight=False)
+    if not json_out:
+        if sheet["refused"] and not sheet["commands"]:
+            out.print("every target was refused: the sheet holds no command, only the refusals")
+        if written is not None:
+            out.print(f"sheet: {written}  (+ {written.with_suffix('.txt').name})")
     if sheet["refused"]:
-        if not sheet["commands"]:
-            err.print("[bold red]every target was refused[/]: the sheet holds no command, only the refusals")
         raise typer.Exit(3)
 
 
@@ -111,15 +112,16 @@ def aim(
     out_file: Optional[Path] = typer.Option(None, "--out", help="write the sheet here (JSON, plus .txt beside it)"),
 ):
     """Solve mast yaw/pitch for targets given in rover or site coordinates -> command sheet."""
-    from pipeline.command_sheet import validate_sheet, write_sheet
+    from pipeline.command_sheet import sheet_rover, validate_sheet, write_sheet
 
     from .adhoc import AimRequest, aim_sheet
 
     sheet = aim_sheet(AimRequest(rover, station, targets, target_rover, target_site, pose_ned, hpr, target_id, range_m,
                                  _parse_block(block), window, current, settings, joint_sigma_deg, target_sigma_m))
-    validate_sheet(sheet)
+    model = sheet_rover(sheet)
+    validate_sheet(sheet, model)
     if out_file is not None:
-        write_sheet(sheet, out_file)
+        write_sheet(sheet, out_file, model)
     _sheet_outcome(sheet, json_out, out_file)
 
 
@@ -349,14 +351,14 @@ def error_map(
     seed: int = typer.Option(0, help="random seed"),
     out_dir: Path = typer.Option(Path("out/error_map"), "--out", help="output folder"),
 ):
-    """Monte Carlo aiming-error maps (PNG, like the paper's Figs. 7-8) and 3σ figures (JSON)."""
+    """Monte Carlo aiming-error maps (PNG + SVG, like the paper's Figs. 7-8), grid values (NPZ, CSV), 3σ figures (JSON)."""
     from rich.progress import Progress
 
     from pipeline.atomic import atomic_write_text
     from pipeline.rover_model import RoverModel
     from pipeline.settings import ErrorMapSettings
     from stages.error_analysis import error_maps
-    from stages.error_analysis.plots import write_map_png
+    from stages.error_analysis.plots import write_error_maps
 
     if joint_sigma_deg < 0 or target_sigma_m < 0 or samples < 16 or step_m <= 0:
         raise BadInput("sigmas must be >= 0, samples >= 16 and step > 0", field="error-map options")
@@ -374,12 +376,8 @@ def error_map(
     summary["aim_px"] = list(aim_px)
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     out_dir.mkdir(parents=True, exist_ok=True)
-    pngs = []
-    for which, title in (("joint", f"mast control error {joint_sigma_deg}° 1σ per axis"),
-                         ("target", f"target location error {target_sigma_m} m 1σ per axis"),
-                         ("combined", "combined")):
-        pngs.append(str(write_map_png(maps, which, out_dir / f"{which}_error.png", f"Aiming error (3σ): {title}")))
-    summary["png"] = pngs
+    files = write_error_maps(maps, out_dir)
+    summary.update(files)
     atomic_write_text(out_dir / "error_map.json", json.dumps(summary, indent=2) + "\n")
     t = Table(title="aiming error, 3σ over the grid (deg)")
     for c in ("source", "max", "mean", "min", "paper"):
@@ -389,7 +387,7 @@ def error_map(
         if s:
             t.add_row(k, f"{s['max']:.3f}", f"{s['mean']:.3f}", f"{s['min']:.3f}", paper)
     out.print(t)
-    out.print(f"written: {out_dir}/error_map.json, " + ", ".join(Path(p).name for p in pngs))
+    out.print(f"written: {out_dir}/error_map.json, " + ", ".join(Path(p).name for k in ("png", "svg", "data") for p in files[k]))
 
 
 @app.command("rover")
@@ -420,6 +418,46 @@ def rover_cmd(
     if spice:
         atomic_write_text(spice, model.to_spice_fk())
         out.print(f"SPICE FK: {spice}")
+
+
+@app.command("spice")
+@cli_errors
+def spice_cmd(
+    sheet_file: Path = typer.Argument(..., help="command sheet JSON"),
+    out_dir: Path = typer.Option(..., "--out", help="folder for the kernels (FK, site FK, SCLK, CK, SPK, meta-kernel)"),
+    rover: Optional[str] = typer.Option(None, help="rover config (default: the file the sheet names; its sha256 must match)"),
+    prefix: Optional[str] = typer.Option(None, help="SPICE name prefix (default: the rover name's first word)"),
+    naif_id: int = typer.Option(-999, help="NAIF ID of the rover (negative); frame IDs are NAIF_ID*1000 - n"),
+    name: list[str] = typer.Option([], "--name", help="FRAME=SPICE_NAME: rename one frame (rover, site or a config frame)"),
+    json_out: bool = typer.Option(False, "--json", help="print the kernel index JSON on stdout"),
+):
+    """SPICE kernels of a sheet: pxform/spkpos reproduce every commanded camera pose."""
+    from pipeline.command_sheet import load_sheet
+    from pipeline.rover_model import RoverModel
+    from pipeline.spice import SpiceNaming, write_sheet_kernels
+
+    sheet = load_sheet(sheet_file)
+    names = {}
+    for n in name:
+        k, sep, v = n.partition("=")
+        if not sep or not k or not v:
+            raise BadInput(f"{n!r} is not FRAME=SPICE_NAME", field="--name")
+        names[k] = v
+    model = RoverModel.load(rover or sheet["rover"]["file"] or sheet["rover"]["name"])
+    k = write_sheet_kernels(sheet, model, out_dir, SpiceNaming(prefix=prefix, naif_id=naif_id, names=names),
+                            sheet_path=sheet_file)
+    if json_out:
+        sys.stdout.write(k.index.read_text())
+        return
+    t = Table(title=f"SPICE kernels of {sheet_file} -> {out_dir}")
+    for c in ("target", "yaw_deg", "pitch_deg", "ET (TDB s past J2000)", "calendar (TDB)"):
+        t.add_column(c)
+    for e in k.epochs:
+        t.add_row(e.target_id, f"{e.yaw_deg:.4f}", f"{e.pitch_deg:.4f}", f"{e.et_s:.1f}", e.calendar_tdb)
+    out.print(t)
+    out.print(f"kernels: {', '.join(p.name for p in k.kernels)}; load all with furnsh('{k.meta}')")
+    out.print(f"check: pxform/spkpos vs the rover FK at every command: {k.check.max_angle_deg:.2e} deg, "
+              f"{k.check.max_position_m:.2e} m (frames {', '.join(k.rover.name(f) for f in k.check.frames)})")
 
 
 @app.command("import-labels")
