@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from .errors import BadInput
 from .results import AimResult, PickResult
 from .workspace import Workspace
@@ -45,6 +47,55 @@ def _save_json(out: Path, name: str, data) -> Path:
     p = Path(out) / name
     p.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
     return p
+
+
+# stereo: per pair the disparity (uint16 sixteenths of a pixel plus one, 0 = invalid) and the rectified
+# left image, both raw .npy (fast to write and read), plus the rectification (no remap tables)
+def save_disparity(out: Path, pair_id: str, disp: np.ndarray) -> Path:
+    d16 = np.where(np.isfinite(disp), np.rint(disp * 16.0) + 1, 0).astype(np.uint16)
+    p = Path(out) / f"disp_{pair_id}.npy"
+    np.save(p, d16)
+    return p
+
+
+def load_disparity16(ws, pair_id: str) -> np.ndarray | None:
+    """The stored uint16 disparity of a pair (see save_disparity), or None if there is none."""
+    p = _ws(ws).path("stereo", f"disp_{pair_id}.npy")
+    return np.load(p) if p.exists() else None
+
+
+def disparity_px(d16: np.ndarray) -> np.ndarray:
+    """float32 disparity (px) from the stored uint16 form, NaN where invalid."""
+    return np.where(d16 > 0, (d16.astype(np.float32) - 1) / 16.0, np.nan).astype(np.float32)
+
+
+def save_rect_left(out: Path, pair_id: str, img: np.ndarray) -> Path:
+    p = Path(out) / f"rect_{pair_id}_left.npy"
+    np.save(p, img)
+    return p
+
+
+def load_rect_left(ws, pair_id: str) -> np.ndarray:
+    return np.load(_ws(ws).path("stereo", f"rect_{pair_id}_left.npy"))
+
+
+def save_rectification(out: Path, rect) -> Path:
+    meta = {"f_px": rect.f_px, "cx_px": rect.cx_px, "cy_px": rect.cy_px, "baseline_m": rect.baseline_m,
+            "R1": np.asarray(rect.R1).tolist(), "R2": np.asarray(rect.R2).tolist(), "size": list(rect.size),
+            "scale": rect.scale, "origin_left_m": np.asarray(rect.origin_left_m).tolist(),
+            "epipolar_rms_px": None if rect.residual is None else rect.residual.rms_px}
+    p = Path(out) / "rectification.json"
+    p.write_text(json.dumps(meta, indent=2))
+    return p
+
+
+def load_rectification(ws):
+    """The rectification the stereo stage recorded (without remap tables)."""
+    from .rectify import Rectification
+
+    m = _load_json(ws, ("stereo", "rectification.json"))
+    return Rectification(np.array(m["R1"]), np.array(m["R2"]), m["f_px"], m["cx_px"], m["cy_px"], m["baseline_m"],
+                         None, None, tuple(m["size"]), m["scale"], np.array(m["origin_left_m"]))
 
 
 # pick

@@ -96,6 +96,31 @@ def _maps(cam: CameraModel, R: np.ndarray, f: float, cx: float, cy: float, size:
     return mx, my
 
 
+def opencv_rectify(cl, cr, T_right_left: np.ndarray, downscale: int = 1, check: bool = True) -> Rectification:
+    """A pinhole pair through OpenCV's ``stereoRectify`` (``CALIB_ZERO_DISPARITY``, ``alpha=0``: the rectified
+    images show only valid pixels); same frames and fields as :func:`stereo_rectify`."""
+    a, b = cl.scaled(downscale), cr.scaled(downscale)
+    T = np.asarray(T_right_left, dtype=float)
+    size = (a.width_px, a.height_px)
+    R1, R2, P1, P2, *_ = cv2.stereoRectify(a.K, a.dist, b.K, b.dist, size, T[:3, :3].copy(), T[:3, 3].reshape(3, 1).copy(),
+                                           flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+    ml = cv2.initUndistortRectifyMap(a.K, a.dist, R1, P1, size, cv2.CV_32FC1)
+    mr = cv2.initUndistortRectifyMap(b.K, b.dist, R2, P2, size, cv2.CV_32FC1)
+    rect = Rectification(R1, R2, float(P1[0, 0]), float(P1[0, 2]), float(P1[1, 2]), float(-P2[0, 3] / P2[0, 0]), ml, mr,
+                         size, downscale, np.zeros(3))
+    if check:
+        rect.residual = epipolar_residual(rect, a, b, T)
+    return rect
+
+
+def rectify_pair_models(cam_left: CameraModel, cam_right: CameraModel, T_right_left: np.ndarray,
+                        downscale: int = 1) -> Rectification:
+    """The rectification the stereo stage uses: OpenCV's for a pinhole pair, the model-based one otherwise."""
+    if cam_left.kind == "pinhole" and cam_right.kind == "pinhole":
+        return opencv_rectify(cam_left, cam_right, T_right_left, downscale)
+    return stereo_rectify(cam_left, cam_right, T_right_left, downscale)
+
+
 def stereo_rectify(cam_left: CameraModel, cam_right: CameraModel, T_right_left: np.ndarray, downscale: int = 1,
                    check: bool = True) -> Rectification:
     """Rectify a pair of any camera models; ``T_right_left`` maps the left camera's frame to the right's.

@@ -76,6 +76,8 @@ def _digest(v) -> str:
 
 
 def _why(old: dict, desc: dict, stale_upstream: list[str]) -> str:
+    if not all(isinstance(old.get(k), dict) for k in ("code", "params", "inputs")):
+        return "made by an older mastaim (its manifest has another form)"
     if old.get("params") != desc["params"]:
         op = old.get("params") or {}
         diff = {k: [op.get(k), v] for k, v in desc["params"].items() if op.get(k) != v}

@@ -73,13 +73,20 @@ def sample_runs(sample_build, tmp_path_factory):
 
     from pipeline.app.day import make_request, run_day
 
-    root = tmp_path_factory.getbasetemp().parent / "sample_runs"
+    root = tmp_path_factory.getbasetemp().parent / f"sample_runs-{_repo_tag()}"
     root.mkdir(parents=True, exist_ok=True)
     with open(root / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         ra = run_day(make_request(sample_build / "A"), root / "A")
         rb = run_day(make_request(sample_build / "B", previous=root / "A"), root / "B")
     return {"A": ra, "B": rb, "root": root, "build": sample_build}
+
+
+def _repo_tag() -> str:
+    """Runs shared by the test workers of one checkout (and kept between sessions: the keys decide reuse)."""
+    import hashlib
+
+    return hashlib.sha256(str(REPO).encode()).hexdigest()[:10]
 
 
 # ---------------------------------------------------------------------------------------- the mini scenario
@@ -148,7 +155,7 @@ def mini_runs(mini_build, tmp_path_factory):
 
     from pipeline.app.day import make_request, run_day
 
-    root = tmp_path_factory.getbasetemp().parent / "mini_runs"
+    root = tmp_path_factory.getbasetemp().parent / f"mini_runs-{_repo_tag()}"
     root.mkdir(parents=True, exist_ok=True)
     with open(root / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)

@@ -46,12 +46,5 @@ def test_jacobian_matches_finite_differences():
         assert np.abs(J[:, :, k] - num).max() < 1e-4
 
 
-def test_scaled_matches_the_terrain_stage_scaling():
-    from stages.terrain.stereo import scaled
-
-    for s in (1, 2, 4):
-        a, b = CAM.scaled(s), scaled(CAM, s)
-        p = _pts(30)
-        assert (a.width_px, a.height_px) == (b.width_px, b.height_px)
-        assert np.abs(a.project(p) - b.project(p)).max() < 1e-12
+def test_scaled_keeps_the_pixel_centre_convention():
     assert np.allclose(CAM.scaled(2).project(_pts(5)), (CAM.project(_pts(5)) + 0.5) / 2 - 0.5)

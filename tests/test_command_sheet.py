@@ -11,14 +11,19 @@ from pipeline.targets import Target
 from stages.aim.plan import plan_targets
 
 
+def _dicts(cmds, refused):
+    """Commands and refusals as their sheet entries."""
+    return [c.model_dump(mode="json") for c in cmds], [r.model_dump(mode="json") for r in refused]
+
+
 @pytest.fixture
 def sheet(model):
     ts = [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0)),
           Target(id="far", rover_m=(-0.3, 0.5, 14.0), range_m=(1.5, 6.0))]
-    cmds, refused = plan_targets(model, ts, None, Settings())
+    cmds, refused = _dicts(*plan_targets(model, ts, None, Settings()))
     return build_sheet(station=None, rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
                        settings=Settings(), rover_pose=None, current_mast_deg=(0, 0),
-                       commands=[c.model_dump(mode="json") for c in cmds], refused=[r.model_dump(mode="json") for r in refused])
+                       commands=cmds, refused=refused)
 
 
 def test_sheet_validates_and_has_the_contract_fields(sheet):
@@ -74,7 +79,7 @@ def full_sheet(model):
 
     ts = [Target(id=i, site_ned_m=tuple(transform_points(T, p)), range_m=(1.5, 8.0))
           for i, p in (("a", [-0.3, 0.5, 3.0]), ("b", [-0.3, -1.0, 5.0]), ("far", [-0.3, 0.5, 14.0]))]
-    cmds, refused = plan_targets(model, ts, T, Settings())
+    cmds, refused = _dicts(*plan_targets(model, ts, T, Settings()))
     pose_d = {"position_ned_m": list(pose.position_ned_m), "heading_deg": 30.0, "pitch_deg": 1.5, "roll_deg": -1.0,
               "source": "telemetry"}
     s = build_sheet(station="X", rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
@@ -155,7 +160,7 @@ def test_rover_checks_before_writing(full_sheet, model, write_rover, tmp_path):
         c["cameras"]["mscam"].update(width_px=1024, height_px=1024, cx_px=511.5, cy_px=511.5)
 
     small_model = __import__("pipeline.rover_model", fromlist=["RoverModel"]).RoverModel.load(write_rover(edit=small))
-    cmds, refused = plan_targets(small_model, [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0))], None, Settings())
+    cmds, refused = _dicts(*plan_targets(small_model, [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0))], None, Settings()))
     s2 = build_sheet(station=None, rover=small_model, inputs=[], settings=Settings(), rover_pose=None,
                      current_mast_deg=(0, 0), commands=cmds, refused=refused)
     validate_sheet(s2, small_model)
@@ -187,7 +192,7 @@ def test_refusal_only_daily_run_still_has_its_sheet(sample_runs, tmp_path):
     """Every target of a day refused: the daily run returns a valid sheet with no commands and every refusal."""
     import shutil
 
-    from stages.flows.daily import daily_run
+    from pipeline.app.day import make_request, run_day
 
     ws = tmp_path / "ws"
     shutil.copytree(sample_runs["root"] / "A", ws)  # the terrain stages stay fresh: only picking and planning rerun
@@ -195,8 +200,9 @@ def test_refusal_only_daily_run_still_has_its_sheet(sample_runs, tmp_path):
     tf.write_text("targets:\n"
                   "  - {id: too_far, site_ned_m: [1.6599, 2.9394, -0.3196], range_m: [1.5, 6.0]}\n"
                   "  - {id: off_dem, site_ned_m: [40.0, 40.0, 0.0], range_m: [1.5, 60.0]}\n")
-    res = daily_run(sample_runs["build"] / "A", ws, targets_file=tf)
-    sheet = res["sheet"]
+    res = run_day(make_request(sample_runs["build"] / "A", targets=tf), ws)
+    sheet = res.sheet
+    assert [s["status"] for s in res.run_log["stages"]][:3] == ["fresh"] * 3
     assert sheet is not None and sheet["commands"] == []
     assert {r["target_id"]: r["check"] for r in sheet["refused"]} == {"too_far": "science_range", "off_dem": "pick"}
     assert sheet["rover_pose"]["source"] == "telemetry"

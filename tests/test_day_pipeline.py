@@ -282,7 +282,7 @@ def test_a_kill_in_any_stage_then_a_rerun_gives_the_reference_sheet(stage, mini_
     assert not (ws / "stages" / stage / "manifest.json").exists()
     assert list((ws / "stages").glob(f".{stage}.tmp-*")), "the killed stage left its staging folder"
     r = cli(*args)
-    assert r.returncode == 3, r.stderr
+    assert r.returncode == (3 if ref["refused"] else 0), r.stderr
     assert not list((ws / "stages").glob(".*.tmp-*"))
     assert comparable(json.loads((ws / "sheet.json").read_text())) == comparable(ref)
 

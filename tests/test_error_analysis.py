@@ -116,7 +116,7 @@ def test_error_map_cli_writes_png_svg_and_data(tmp_path):
 
     from typer.testing import CliRunner
 
-    from pipeline.cli import app
+    from pipeline.app.cli import app
 
     r = CliRunner().invoke(app, ["error-map", "--samples", "16", "--step-m", "1.0", "--out", str(tmp_path)])
     assert r.exit_code == 0, r.output

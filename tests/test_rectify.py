@@ -54,12 +54,20 @@ def test_maps_invert_rectify_points():
     assert np.abs(back - uv).max() < 0.02
 
 
-def test_pinhole_pair_matches_the_opencv_path(model):
-    from stages.terrain.stereo import rectification
+def _opencv_rectification(a, b, T):
+    """OpenCV's stereoRectify of a pinhole pair: the independent reference (R1, f, cx, cy, baseline)."""
+    from types import SimpleNamespace
 
+    R1, R2, P1, P2, *_ = cv2.stereoRectify(a.K, a.dist, b.K, b.dist, (a.width_px, a.height_px), T[:3, :3].copy(),
+                                           T[:3, 3].reshape(3, 1).copy(), flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+    return SimpleNamespace(R1=R1, f_px=float(P1[0, 0]), cx_px=float(P1[0, 2]), cy_px=float(P1[1, 2]),
+                           baseline_m=float(-P2[0, 3] / P2[0, 0]), size=(a.width_px, a.height_px))
+
+
+def test_pinhole_pair_matches_the_opencv_path(model):
     a, b = model.camera("navcam_left"), model.camera("navcam_right")
     rect = stereo_rectify(a, b, model.T(b.frame, a.frame), downscale=2)
-    ref = rectification(model, "navcam_left", "navcam_right", 2)
+    ref = _opencv_rectification(a.scaled(2), b.scaled(2), model.T(b.frame, a.frame))
     assert abs(rect.baseline_m - ref.baseline_m) < 1e-9 and 0 <= rect.residual.rms_px < 1e-6
     # the same rectified frame up to a rotation about the baseline: the row of a point is the same up to f and cy
     P = np.array([[0.4, 0.6, 9.0]])
@@ -90,3 +98,17 @@ def test_cahvore_pair_residual_is_reported():
     rect = stereo_rectify(el, er, np.eye(4), downscale=4)
     # non-central: rectified for points at infinity, a small row disagreement at 2-20 m
     assert 1e-6 < rect.residual.rms_px < 0.5
+
+
+def test_the_stereo_stage_rectifies_pinholes_like_opencv_and_cahvor_from_the_models(model):
+    from pipeline.rectify import rectify_pair_models
+
+    a, b = model.camera("navcam_left"), model.camera("navcam_right")
+    T = model.T(b.frame, a.frame)
+    rect = rectify_pair_models(a, b, T, 2)
+    ref = _opencv_rectification(a.scaled(2), b.scaled(2), T)
+    assert np.allclose(rect.R1, ref.R1, atol=1e-12) and abs(rect.f_px - ref.f_px) < 1e-9
+    assert 0 <= rect.residual.rms_px < 1e-6
+    cl, cr = mer_pair()
+    r2 = rectify_pair_models(cl, cr, np.eye(4), 4)
+    assert r2.residual.rms_px < 1e-6 and abs(r2.baseline_m - 0.2003) < 1e-3

@@ -26,11 +26,16 @@ DEG_TOL, M_TOL = 1e-9, 1e-9
 
 def _sheet(model, targets, pose=None, current=(0.0, 0.0), station=None):
     T = pose.T_site_rover() if pose is not None else None
-    cmds, refused = plan_targets(model, targets, T, Settings(), current)
+    cmds, refused = _dicts(*plan_targets(model, targets, T, Settings(), current))
     pose_d = None if pose is None else {"position_ned_m": list(pose.position_ned_m), "heading_deg": pose.heading_deg,
                                         "pitch_deg": pose.pitch_deg, "roll_deg": pose.roll_deg, "source": "telemetry"}
     return build_sheet(station=station, rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
                        settings=Settings(), rover_pose=pose_d, current_mast_deg=current, commands=cmds, refused=refused)
+
+
+def _dicts(cmds, refused):
+    """Commands and refusals as their sheet entries."""
+    return [c.model_dump(mode="json") for c in cmds], [r.model_dump(mode="json") for r in refused]
 
 
 @pytest.fixture(scope="module")
@@ -185,7 +190,7 @@ def test_sheet_for_another_rover_file_is_refused(model, sheet_a, write_rover, tm
 
 
 def test_cli_writes_the_kernels_of_a_sheet(model, sheet_a, tmp_path):
-    from pipeline.cli import app
+    from pipeline.app.cli import app
 
     write_sheet(sheet_a, tmp_path / "sheet.json")
     r = CliRunner().invoke(app, ["spice", str(tmp_path / "sheet.json"), "--out", str(tmp_path / "k"), "--json"])

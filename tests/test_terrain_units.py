@@ -6,12 +6,12 @@ import pytest
 from pipeline.geotiff import GridSpec, read_geotiff, write_geotiff
 from pipeline.settings import GridSettings
 from stages.terrain.grid import make_grids
-from stages.terrain.stereo import pixel_rays, rectification, triangulate
+from pipeline.rectify import rectify_points
+from pipeline.stereo_geometry import pixel_rays, triangulate
+from stages.terrain.stereo import rectification
 
 
 def test_rectified_rows_agree_and_disparity_gives_depth(model):
-    import cv2
-
     rect = rectification(model, "navcam_left", "navcam_right")
     cl, cr = model.camera("navcam_left"), model.camera("navcam_right")
     T_r_l = model.T(cr.frame, cl.frame)
@@ -19,11 +19,8 @@ def test_rectified_rows_agree_and_disparity_gives_depth(model):
     P = np.column_stack([rng.uniform(-2, 2, 50), rng.uniform(-1, 2, 50), rng.uniform(2, 15, 50)])
     ul = cl.project(P)
     ur = cr.project(P @ T_r_l[:3, :3].T + T_r_l[:3, 3])
-    P1 = np.array([[rect.f_px, 0, rect.cx_px, 0], [0, rect.f_px, rect.cy_px, 0], [0, 0, 1, 0]])
-    R2 = cv2.stereoRectify(cl.K, cl.dist, cr.K, cr.dist, rect.size, T_r_l[:3, :3].copy(), T_r_l[:3, 3].reshape(3, 1).copy(),
-                           flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)[1]
-    rl = cv2.undistortPoints(ul.reshape(-1, 1, 2), cl.K, cl.dist, R=rect.R1, P=P1).reshape(-1, 2)
-    rr = cv2.undistortPoints(ur.reshape(-1, 1, 2), cr.K, cr.dist, R=R2, P=P1).reshape(-1, 2)
+    rl = rectify_points(rect, cl, "left", ul)
+    rr = rectify_points(rect, cr, "right", ur)
     assert np.abs(rl[:, 1] - rr[:, 1]).max() < 1e-6  # same row
     d = rl[:, 0] - rr[:, 0]
     z_rect = (P @ rect.R1.T)[:, 2]

@@ -55,9 +55,14 @@ class AimStage(Stage):
         vis = dem_visibility(model, terrain, T)
         aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
         picks = load_picks(ctx.ws)
-        res = AimResult(station=st.id, refused=list(picks.refused))
-        n = len(picks.picked) + (len(ctx.previous.handoff) if self.cross_station else 0)
-        for k, pt in enumerate(picks.picked):
+        res = AimResult(station=st.id)
+        refused_at_pick = {r.target_id: r for r in picks.refused}
+        n = len(ctx.targets) + (len(ctx.previous.handoff) if self.cross_station else 0)
+        for k, t in enumerate(ctx.targets):  # the day's targets in their order: each a command or a refusal
+            pt = picks.get(t.id)
+            if pt is None:
+                res.refused.append(refused_at_pick[t.id])
+                continue
             try:
                 res.commands.append(plan_command(model, pt.as_target(), T, settings, ctx.current_mast_deg, visibility=vis,
                                                  picked_by=pt.picked_by))

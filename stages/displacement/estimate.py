@@ -82,7 +82,8 @@ def _project(cam, p_cam):
 
 def overlaps(A: StationFeatures, B: StationFeatures, T_site_A, T_site_B_prior, n_sample: int = 3000):
     """(A pair, B pair, fraction of A's points that fall in B's image) with the prior, best first."""
-    from stages.terrain.stereo import disparity_px, load_disparity16, pixel_rays, triangulate
+    from pipeline.products import disparity_px, load_disparity16
+    from pipeline.stereo_geometry import pixel_rays, triangulate
 
     rect = A.rect
     rays = pixel_rays(rect)
@@ -90,7 +91,7 @@ def overlaps(A: StationFeatures, B: StationFeatures, T_site_A, T_site_B_prior, n
     T_B_site = invert_T(T_site_B_prior)
     rng = np.random.default_rng(0)
     for pa in A.station.navcam.pairs:
-        disp = disparity_px(load_disparity16(A.ws.stage_dir("stereo"), pa.id))
+        disp = disparity_px(load_disparity16(A.ws, pa.id))
         pts, *_ = triangulate(rect, disp, rays, 0.25, 15.0)
         if len(pts) == 0:
             continue

@@ -14,10 +14,11 @@ import cv2
 import numpy as np
 
 from pipeline.features import Features, extract
+from pipeline.products import load_disparity16, load_rectification
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
+from pipeline.stereo_geometry import points_at_pixels
 from pipeline.workspace import Workspace
-from stages.terrain.stereo import load_disparity16
 
 
 @dataclass
@@ -33,18 +34,14 @@ class PairFeatures:
 
 class StationFeatures:
     def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000):
-        from stages.terrain.stereo import load_rectification as _load_rect
-
         self.station, self.ws, self.model = station, ws, model
-        self.rect = _load_rect(ws.stage_dir("stereo"))
+        self.rect = load_rectification(ws)
         self.max_features = max_features
         self._cache: dict[str, PairFeatures] = {}
 
     @cached_property
     def cam(self):
-        from stages.terrain.stereo import scaled
-
-        return scaled(self.model.camera(self.station.navcam.camera_left), self.rect.scale)
+        return self.model.camera(self.station.navcam.camera_left).scaled(self.rect.scale)
 
     def pair(self, pair_id: str) -> PairFeatures:
         if pair_id in self._cache:
@@ -56,32 +53,11 @@ class StationFeatures:
         if r.scale > 1:
             img = cv2.resize(img, r.size, interpolation=cv2.INTER_AREA)
         f = extract(img, max_features=self.max_features)
-        d16 = load_disparity16(self.ws.stage_dir("stereo"), pair_id)
-        P1 = np.array([[r.f_px, 0, r.cx_px], [0, r.f_px, r.cy_px], [0, 0, 1.0]])
-        ru = cv2.undistortPoints(f.xy.reshape(-1, 1, 2).astype(np.float64), self.cam.K, self.cam.dist, R=r.R1, P=P1).reshape(-1, 2)
-        iu, iv = np.rint(ru[:, 0]).astype(int), np.rint(ru[:, 1]).astype(int)
-        inside = (iu >= 1) & (iv >= 1) & (iu < r.size[0] - 1) & (iv < r.size[1] - 1)
-        disp = np.full(len(f), np.nan)
-        idx = np.flatnonzero(inside)
-        # median of the valid disparities in the 3x3 around the keypoint, if they agree
-        win = np.stack([d16[iv[idx] + dy, iu[idx] + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=1).astype(float)
-        win = np.where(win > 0, (win - 1) / 16.0, np.nan)
-        enough = np.isfinite(win).sum(1) >= 5
-        win[~enough] = 0.0  # decided below by ``enough``; keeps nan-reductions quiet
-        med = np.where(enough, np.nanmedian(win, axis=1), np.nan)
-        spread = np.where(enough, np.nanmax(win, axis=1) - np.nanmin(win, axis=1), np.inf)
-        ok = np.isfinite(med) & (spread < 1.0)
-        disp[idx[ok]] = med[ok]
-        keep = np.isfinite(disp) & (disp > 0)
-        Z = r.f_px * r.baseline_m / disp[keep]
-        ruk = ru[keep]
-        p_rect = np.column_stack([(ruk[:, 0] - r.cx_px) / r.f_px * Z, (ruk[:, 1] - r.cy_px) / r.f_px * Z, Z])
-        p_left = p_rect @ r.R1
+        p_left, uvd, sig = points_at_pixels(r, self.cam, load_disparity16(self.ws, pair_id), f.xy)
+        keep = np.all(np.isfinite(p_left), axis=1)
         p = self.station.pair(pair_id)
         T = self.model.T_rover(self.cam.frame, p.yaw_deg, p.pitch_deg)
-        p_rover = p_left @ T[:3, :3].T + T[:3, 3]
-        sig = Z * Z * 0.25 / (r.f_px * r.baseline_m)
-        pf = PairFeatures(pair_id, Features(f.keypoints[keep], f.descriptors[keep]), p_rover,
-                          np.column_stack([ruk, disp[keep]]), sig, T, r.R1)
+        p_rover = p_left[keep] @ T[:3, :3].T + T[:3, 3]
+        pf = PairFeatures(pair_id, Features(f.keypoints[keep], f.descriptors[keep]), p_rover, uvd[keep], sig[keep], T, r.R1)
         self._cache[pair_id] = pf
         return pf

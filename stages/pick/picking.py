@@ -8,12 +8,13 @@ location sigma combines the DEM's expected sigma_z with half a cell.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from pipeline.errors import TargetRefused
 from pipeline.frames import transform_points
+from pipeline.products import load_disparity16, load_rectification
 from pipeline.results import PickedTarget
+from pipeline.stereo_geometry import points_at_pixels
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
 from pipeline.targets import Target
@@ -60,33 +61,18 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
 
 def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, u: float, v: float):
     """3-D point (site, m) and its depth sigma (m) of left-image pixel (u, v) of a pair, via its disparity."""
-    from stages.terrain.stereo import load_rectification as _load_rect
-    from stages.terrain.stereo import scaled
-
-    sd = ws.stage_dir("stereo")
-    rect = _load_rect(sd)
-    from stages.terrain.stereo import load_disparity16
-
-    d16 = load_disparity16(sd, pair)
+    d16 = load_disparity16(ws, pair)
     if d16 is None:
         return None, None
-    cam = scaled(model.camera(station.navcam.camera_left), rect.scale)
+    rect = load_rectification(ws)
+    cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
     us, vs = (u + 0.5) / rect.scale - 0.5, (v + 0.5) / rect.scale - 0.5
-    P1 = np.array([[rect.f_px, 0, rect.cx_px], [0, rect.f_px, rect.cy_px], [0, 0, 1.0]])
-    r = cv2.undistortPoints(np.array([[[us, vs]]], np.float64), cam.K, cam.dist, R=rect.R1, P=P1).reshape(2)
-    iu, iv = int(round(r[0])), int(round(r[1]))
-    win = d16[max(0, iv - 1):iv + 2, max(0, iu - 1):iu + 2].astype(np.float64)
-    vals = (win[win > 0] - 1) / 16.0
-    if vals.size == 0:
+    p_left, _, sigma = points_at_pixels(rect, cam, d16, [[us, vs]], min_valid=1, max_spread_px=np.inf)
+    if not np.all(np.isfinite(p_left)):
         return None, None
-    d = float(np.median(vals))
-    Z = rect.f_px * rect.baseline_m / d
-    p_rect = np.array([(r[0] - rect.cx_px) / rect.f_px * Z, (r[1] - rect.cy_px) / rect.f_px * Z, Z])
-    p_left = rect.R1.T @ p_rect
     p = station.pair(pair)
     T = station.T_site_rover() @ model.T_rover(cam.frame, p.yaw_deg, p.pitch_deg)
-    sigma = Z * Z * 0.25 / (rect.f_px * rect.baseline_m)
-    return transform_points(T, p_left), float(sigma)
+    return transform_points(T, p_left[0]), float(sigma[0])
 
 
 def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain: TerrainProducts,

@@ -6,11 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.products import disparity_px, load_disparity16, load_rect_left, load_rectification
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Stage
+from pipeline.stereo_geometry import pixel_rays, triangulate
 
 from .cloud import clean_cloud, write_ply
-from .stereo import disparity_px, load_disparity16, load_rectification, pixel_rays, triangulate
 
 
 class CloudStage(Stage):
@@ -29,16 +30,15 @@ class CloudStage(Stage):
 
     def run(self, ctx, out: Path, progress):
         c = ctx.settings.terrain.cloud
-        sd = ctx.ws.stage_dir("stereo")
-        rect = load_rectification(sd)
+        rect = load_rectification(ctx.ws)
         rays = pixel_rays(rect)
         T_site_rover = ctx.station.T_site_rover()
         cam_frame = ctx.model.camera(ctx.station.navcam.camera_left).frame
         xyz, inten, sig = [], [], []
         pairs = ctx.station.navcam.pairs
         for k, p in enumerate(pairs):
-            disp = disparity_px(load_disparity16(sd, p.id))
-            lr = np.load(sd / f"rect_{p.id}_left.npy")
+            disp = disparity_px(load_disparity16(ctx.ws, p.id))
+            lr = load_rect_left(ctx.ws, p.id)
             pts, v, u, s = triangulate(rect, disp, rays, c.sigma_disparity_px, c.max_range_m, c.thin_near_m)
             T = T_site_rover @ ctx.model.T_rover(cam_frame, p.yaw_deg, p.pitch_deg)
             xyz.append((pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)))

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.hashing import text_sha256
+from pipeline.products import save_disparity, save_rect_left, save_rectification
 from pipeline.rover_parts import stereo_part
 from pipeline.runner import Digest, Stage
 
-from .stereo import disparity, rectification, rectify_pair, save_disparity16, sgbm
+from .stereo import disparity, rectification, rectify_pair, sgbm
 
 
 class StereoStage(Stage):
@@ -48,11 +49,10 @@ class StereoStage(Stage):
             t0 = time.perf_counter()
             d = disparity(matcher, lr, rr)
             t_match += time.perf_counter() - t0
-            save_disparity16(out, p.id, d)
-            np.save(out / f"rect_{p.id}_left.npy", lr)
+            save_disparity(out, p.id, d)
+            save_rect_left(out, p.id, lr)
             valid.append(float(np.isfinite(d).mean()))
             progress((k + 1) / len(nav.pairs), f"pair {p.id}")
-        meta = {"f_px": rect.f_px, "cx_px": rect.cx_px, "cy_px": rect.cy_px, "baseline_m": rect.baseline_m,
-                "R1": rect.R1.tolist(), "size": list(rect.size), "scale": rect.scale}
-        (out / "rectification.json").write_text(json.dumps(meta, indent=2))
-        return {"sgbm_s": round(t_match, 3), "valid_fraction": valid}
+        save_rectification(out, rect)
+        return {"sgbm_s": round(t_match, 3), "valid_fraction": valid,
+                "epipolar_rms_px": None if rect.residual is None else rect.residual.rms_px}
