@@ -46,9 +46,10 @@ def copy_ws(src: Path, dst: Path) -> Path:
 
 
 def comparable(sheet: dict) -> dict:
-    """A sheet without its timestamp and with inputs compared by role and digest (workspace paths differ)."""
+    """A sheet without its timestamp and commit, inputs compared by role and digest (workspace paths differ)."""
     s = json.loads(json.dumps(sheet))
     s.pop("created_utc")
+    s["software"].pop("git_commit")  # the reference may come from an earlier commit of unrelated code
     s["inputs"] = sorted((i["role"], i["sha256"]) for i in s["inputs"] if i["role"] != "displacement")
     return s
 
