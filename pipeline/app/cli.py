@@ -241,6 +241,19 @@ def pick(
 
 @app.command()
 @cli_errors
+def serve(
+    ws: Path = typer.Argument(..., help="workspace of the station (with its terrain)"),
+    host: str = typer.Option("127.0.0.1", help="address to listen on (loopback by default)"),
+    port: int = typer.Option(8765, min=0, max=65535, help="port to listen on (0: any free port, printed)"),
+):
+    """The local picking and review page on a workspace: DOM, hillshade, navcams, picks, aim, sheet (HTTP API)."""
+    from .server import serve as run_server
+
+    run_server(ws, host, port, announce=lambda m: print(m, flush=True))
+
+
+@app.command()
+@cli_errors
 def replay(
     archives: list[Path] = typer.Argument(..., help="workspaces of earlier runs (request.json + sheet.json)"),
     rover: Optional[str] = typer.Option(None, help="replay with this rover config instead of the recorded one"),

@@ -1,0 +1,64 @@
+"""What the plan expects the MSCam to see, drawn from the rebuilt terrain (DEM + DOM), never from truth.
+
+Shared by the report stage and the picking page (``pipeline.app.server``):
+``footprint`` is where the ROI block's edge rays meet the DEM (site N, E in m),
+``mscam_preview`` renders the MSCam frame with the window grid and the block,
+``to_dom_px`` maps site (N, E) to pixels of the north-up DOM image.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pipeline.rover_model import RoverModel
+from pipeline.terrain_products import TerrainProducts
+
+
+def to_dom_px(terrain: TerrainProducts, ne: np.ndarray) -> np.ndarray:
+    i, j = terrain.grid.ij_of(ne[:, 0], ne[:, 1])
+    return np.column_stack([j, terrain.grid.n_north - 1 - i])  # (x = col, y = row) of the north-up image
+
+
+def footprint(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict, n: int = 24):
+    """Site (N, E) polygon where the ROI block's edge rays meet the DEM (None where they miss)."""
+    cam = model.mscam
+    u0, u1, v0, v1 = cmd["mscam"]["block"]["edges_px"]
+    t = np.linspace(0, 1, n, endpoint=False)
+    edge = np.concatenate([np.column_stack([u0 + (u1 - u0) * t, np.full(n, v0)]),
+                           np.column_stack([np.full(n, u1), v0 + (v1 - v0) * t]),
+                           np.column_stack([u1 - (u1 - u0) * t, np.full(n, v1)]),
+                           np.column_stack([np.full(n, u0), v1 - (v1 - v0) * t])])
+    T = T_site_rover @ model.T_rover(cam.frame, cmd["mast"]["yaw_deg"], cmd["mast"]["pitch_deg"])
+    d = cam.unproject(edge) @ T[:3, :3].T
+    hit = terrain.cast(T[:3, 3], d)
+    ok = np.isfinite(hit)
+    if ok.sum() < 3:
+        return None
+    return (T[:3, 3] + d[ok] * hit[ok, None])[:, :2]
+
+
+def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict, step: int = 4):
+    """MSCam frame rendered from the DEM + DOM at 1/step resolution, with the window grid and the block."""
+    cam = model.mscam
+    u, v = np.meshgrid(np.arange(step / 2 - 0.5, cam.width_px, step), np.arange(step / 2 - 0.5, cam.height_px, step))
+    T = T_site_rover @ model.T_rover(cam.frame, cmd["mast"]["yaw_deg"], cmd["mast"]["pitch_deg"])
+    d = cam.unproject(np.column_stack([u.ravel(), v.ravel()])) @ T[:3, :3].T
+    t = terrain.cast(T[:3, 3], d)
+    img = np.full(t.shape, 40.0)
+    ok = np.isfinite(t)
+    P = T[:3, 3] + d[ok] * t[ok, None]
+    g = terrain.dom_at(P[:, 0], P[:, 1])
+    img[ok] = np.where(np.isfinite(g), g * 255.0, 90.0)
+    rgb = cv2.cvtColor(img.reshape(u.shape).clip(0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    w = cam.grid.window_px // step
+    for k in range(1, cam.grid.n_cols):
+        cv2.line(rgb, (k * w, 0), (k * w, rgb.shape[0]), (90, 90, 90), 1)
+    for k in range(1, cam.grid.n_rows):
+        cv2.line(rgb, (0, k * w), (rgb.shape[1], k * w), (90, 90, 90), 1)
+    u0, u1, v0, v1 = (np.array(cmd["mscam"]["block"]["edges_px"]) + 0.5) / step
+    cv2.rectangle(rgb, (int(u0), int(v0)), (int(u1) - 1, int(v1) - 1), (0, 220, 0), 2)
+    a = np.array(cmd["mscam"]["aim_px"]) / step
+    cv2.drawMarker(rgb, (int(a[0]), int(a[1])), (255, 255, 0), cv2.MARKER_CROSS, 16, 1)
+    cv2.putText(rgb, cmd["target_id"], (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 1)
+    return rgb
