@@ -5,12 +5,16 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.setup-done
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test test-fast bench lock clean
+.PHONY: setup system-deps demo test test-fast bench lock clean
 
-setup: $(STAMP)
+# system-deps runs every time (cheap when everything is there): Debian's libusb for open3d and
+# chromium for the browser test of `mastaim serve` (.ci/ensure-system-deps)
+setup: system-deps $(STAMP)
 
-$(STAMP): pyproject.toml requirements.lock .ci/ensure-system-deps
+system-deps:
 	@bash .ci/ensure-system-deps
+
+$(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --disable-pip-version-check -r requirements.lock
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .

@@ -8,7 +8,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-BENCHES = ["bench_solver", "bench_error_map", "bench_terrain", "bench_flows", "bench_simulator"]
+BENCHES = ["bench_solver", "bench_error_map", "bench_terrain", "bench_flows", "bench_simulator", "bench_pick_ui"]
 
 if __name__ == "__main__":
     for name in BENCHES:

@@ -276,6 +276,8 @@ class Session:
                 out.range_m = float(sol.range_m)
                 ok, note = v.visibility(p_rover, sol.yaw_deg, sol.pitch_deg)
                 out.visibility = Visibility(clear=bool(ok), note=note)
+            if exc.check == "visibility":  # in range: the same-station flow, but the MSCam cannot see it from here
+                out.flow = "same_station"
             if exc.check == "science_range":
                 aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
                 s = suggest_station(model, v.terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px)
@@ -417,8 +419,9 @@ class Session:
         for tid, h in history.items():
             if tid not in out:
                 out[tid] = TargetState(id=tid, status="catalogued", allowed_range_m=tuple(h["range_m"]), note=h["note"])
+        handoff = set(prev.handoff) if prev is not None else set()
         for tid, st in out.items():
-            st.in_day_targets = tid in day
+            st.in_day_targets = tid in day or tid in handoff
             h = history.get(tid)
             if h is not None:
                 st.history = h["history"]

@@ -327,7 +327,12 @@ function renderPick() {
   if (o.advice) h += row("drive advice", esc(o.advice.text), "", "advice");
   if (o.visibility) h += row("visibility", esc(o.visibility.clear ? `clear: ${o.visibility.note}` : `occluded: ${o.visibility.note}`),
     o.visibility.clear ? "" : "bad", "visibility");
-  if (o.refusal) h += row("no command", esc(`[${o.refusal.check}] ${o.refusal.reason}`), "bad", "refusal");
+  if (o.refusal) {
+    const why = o.refusal.check === "visibility" ? "occluded from the MSCam (see visibility)"
+      : o.refusal.check === "science_range" ? "out of the allowed range from here: cross-station flow (see the advice)"
+      : `[${o.refusal.check}] ${o.refusal.reason}`;
+    h += row("no command", esc(why), "bad", "refusal");
+  }
   const views = Object.keys(o.navcam_px || {});
   if (views.length) h += row("in navcams", views.map((k) => `${k} (${fmt(o.navcam_px[k][0], 0)}, ${fmt(o.navcam_px[k][1], 0)})`).join(", "));
   $("#pick-out").innerHTML = h;
@@ -434,7 +439,7 @@ function renderTargets() {
   }
   if (t.note) h += row("note", esc(t.note));
   if (t.history.length) h += row("catalogue", `${t.history.length} observation(s): ${t.history.map((o) => `${esc(o.station)} by ${esc(o.picked_by)}`).join(", ")}`);
-  box.innerHTML = `<dl>${h}</dl>` + (t.in_day_targets ? `<button id="drop">Drop from the day's targets</button>` : "");
+  box.innerHTML = `<dl>${h}</dl>` + (t.in_day_targets && !t.handed_over_from ? `<button id="drop">Drop from the day's targets</button>` : "");
   const drop = $("#drop");
   if (drop) drop.onclick = async () => {
     try { await api("DELETE", `/api/targets/${encodeURIComponent(t.id)}`); say(`dropped ${t.id} from the day's targets`); await refresh(); }

@@ -1,0 +1,128 @@
+"""``mastaim serve`` in a real browser: Debian's headless Chromium (/usr/bin/chromium) driven by Playwright.
+
+The server is the real command on a free loopback port; the page clicks a
+visible ground point on the DOM, the panel must show the range the day's sheet
+has for that point and, after "Aim", its mast command and the predicted MSCam
+view; the page fetches nothing but the server.  The screenshot is kept at
+``out/test-artifacts/serve_pick.png`` (ignored by git).  ``make setup`` installs
+Chromium (.ci/ensure-system-deps); in CI a missing browser is a failure, not a skip.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO
+from tests.test_day_pipeline import copy_ws
+
+CHROMIUM = Path("/usr/bin/chromium")
+# the flags this machine needs: no sandbox as root, no GPU, and no background connections to the closed network
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+ARTIFACTS = REPO / "out" / "test-artifacts"
+
+
+def _browser_or_skip():
+    why = None
+    try:
+        from playwright.sync_api import sync_playwright  # noqa: F401
+    except ImportError:
+        why = "the Python package playwright is not installed (pip install -r requirements.lock)"
+    if why is None and not (CHROMIUM.is_file() and os.access(CHROMIUM, os.X_OK)):
+        why = f"{CHROMIUM} is missing (Debian package chromium; make setup installs it)"
+    if why is not None:
+        if os.environ.get("CI"):
+            pytest.fail(f"browser test cannot run in CI: {why}")
+        pytest.skip(why)
+
+
+@pytest.fixture
+def server(mini_runs, tmp_path):
+    """``mastaim serve`` on a copy of the mini station A, port 0 (a free one, printed), loopback."""
+    ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline.app.cli", "serve", str(ws), "--port", "0"], cwd=REPO,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    url, lines, t0 = None, [], time.monotonic()
+    try:
+        while url is None and time.monotonic() - t0 < 90:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            m = re.search(r"serving on (http://127\.0\.0\.1:\d+/)", line)
+            url = m.group(1) if m else None
+        assert url, "the server did not start:\n" + "".join(lines)
+        yield url, ws
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def test_click_a_ground_point_on_the_dom_and_aim_it(server):
+    _browser_or_skip()
+    from playwright.sync_api import sync_playwright
+
+    url, ws = server
+    sheet = json.loads((ws / "sheet.json").read_text())
+    # a visible ground point: a soil target the day commanded from here
+    c = next(c for c in sheet["commands"] if c["target_id"] == "soil_mid")
+    n, e, _ = c["target"]["site_ned_m"]
+    requests: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.on("request", lambda r: requests.append(r.url))
+            errors: list[str] = []
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.goto(url)
+            page.wait_for_function("window.mastaim && window.mastaim.ready", timeout=20000)
+            lefts = len(list(Path(json.loads((ws / "request.json").read_text())["station"], "navcam").glob("*_left.png")))
+            assert page.locator("#strip figure").count() == lefts and page.locator("#tabs button").count() == 2 + lefts
+            assert page.locator("#targets li[data-status=commanded]").count() == len(sheet["commands"])
+            # zoom in on the point (wheel over it), so a click lands within a few centimetres
+            xy = page.evaluate(f"window.mastaim.siteToPage({n}, {e})")
+            k0 = page.evaluate("window.mastaim.viewer.k")
+            page.mouse.move(xy["x"], xy["y"])
+            page.mouse.wheel(0, -600)
+            page.wait_for_function(f"window.mastaim.viewer.k > {k0} * 1.5")
+            xy = page.evaluate(f"window.mastaim.siteToPage({n}, {e})")
+            page.mouse.click(xy["x"], xy["y"])
+            page.wait_for_selector("[data-testid=range]")
+            shown = float(page.text_content("[data-testid=range]"))
+            assert 0 <= abs(shown - c["range_m"]) < 0.02, (shown, c["range_m"])
+            assert page.text_content("[data-testid=flow]") == "same-station"
+            assert "DOM row" in page.text_content("[data-testid=pick-out]")
+            assert page.text_content("[data-testid=visibility]").startswith("clear")
+            page.click("[data-testid=aim]")
+            page.wait_for_selector("[data-testid=command]")
+            yaw, pitch = map(float, re.findall(r"-?\d+\.\d+", page.text_content("[data-testid=command]")))
+            assert abs(yaw - c["mast"]["yaw_deg"]) < 0.05 and abs(pitch - c["mast"]["pitch_deg"]) < 0.05
+            assert page.text_content("[data-testid=windows]").startswith(", ".join(map(str, c["mscam"]["roi_windows"])))
+            page.wait_for_function("document.querySelector('#preview').naturalWidth === 512")
+            page.click(f"#targets li[data-id={c['target_id']}]")  # select it: its ROI footprint is drawn
+            page.evaluate("document.querySelector('aside').scrollTop = 0")
+            ARTIFACTS.mkdir(parents=True, exist_ok=True)
+            shot = ARTIFACTS / "serve_pick.png"
+            page.screenshot(path=str(shot))
+            assert not errors, errors
+        finally:
+            browser.close()
+    assert shot.stat().st_size > 50_000
+    shutil.copy(shot, ws.parent / shot.name)  # beside the test's workspace too
+    foreign = [u for u in requests if not (u.startswith(url) or u.startswith("data:"))]
+    assert requests and not foreign, foreign  # nothing fetched from the network
