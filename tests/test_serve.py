@@ -326,3 +326,14 @@ def test_serve_refuses_a_folder_that_is_not_a_workspace_and_a_busy_port(tmp_path
     shutil.rmtree(terrain_only / "stages" / "dem")
     r = runner.invoke(cli_app, ["serve", str(terrain_only)], catch_exceptions=False)
     assert r.exit_code == 2 and "no terrain yet" in r.stderr
+
+
+def test_loopback_is_the_default_and_other_addresses_are_flagged():
+    from pipeline.app.server import is_loopback
+
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost") and is_loopback("127.3.0.1")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.0.2.7") and not is_loopback("example.org")
+    serve_cmd = next(c for c in cli_app.registered_commands if c.name == "serve" or c.callback.__name__ == "serve")
+    import inspect
+
+    assert inspect.signature(serve_cmd.callback).parameters["host"].default.default == "127.0.0.1"

@@ -10,6 +10,7 @@ Chromium (.ci/ensure-system-deps); in CI a missing browser is a failure, not a s
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
@@ -33,9 +34,7 @@ ARTIFACTS = REPO / "out" / "test-artifacts"
 
 def _browser_or_skip():
     why = None
-    try:
-        from playwright.sync_api import sync_playwright  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("playwright") is None:
         why = "the Python package playwright is not installed (pip install -r requirements.lock)"
     if why is None and not (CHROMIUM.is_file() and os.access(CHROMIUM, os.X_OK)):
         why = f"{CHROMIUM} is missing (Debian package chromium; make setup installs it)"

@@ -40,7 +40,7 @@ def write(ws_root: Path, targets: list[Target]) -> Path:
     """Validate (unique ids, one pick each) and replace the file atomically."""
     tf = TargetsFile(targets=targets)
     body = {"targets": [t.model_dump(mode="json", exclude_none=True) for t in tf.targets]}
-    return atomic_write_text(path_of(ws_root), HEADER + yaml.safe_dump(body, sort_keys=False))
+    return atomic_write_text(path_of(ws_root), HEADER + yaml.safe_dump(body, sort_keys=False, default_flow_style=None))
 
 
 def upsert(current: list[Target], target: Target) -> list[Target]:

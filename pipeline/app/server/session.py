@@ -71,6 +71,7 @@ class _View:
     T_dem: np.ndarray  # T_site_rover the DEM was built with (station telemetry)
     visibility: object
     version: tuple
+    dem_key: str | None
 
     @cached_property
     def extent(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -108,9 +109,15 @@ class Session:
             if ctx.ws.manifest("dem") is None:
                 raise BadInput("the workspace has no terrain yet (run mastaim terrain STATION --out WS first)",
                                file=str(self.root))
-            terrain = ctx.terrain()
+            key = ctx.ws.manifest("dem").get("key")
+            old = self._view
+            if old is not None and old.dem_key == key and old.ctx.station.root == ctx.station.root:
+                terrain = old.terrain  # same committed DEM: keep it and its ray-casting scene
+                ctx._terrain[key] = terrain
+            else:
+                terrain = ctx.terrain()
             T = ctx.station.T_site_rover()
-            self._view = _View(ctx, terrain, T, dem_visibility(ctx.model, terrain, T), v)
+            self._view = _View(ctx, terrain, T, dem_visibility(ctx.model, terrain, T), v, key)
             self._thumbs.clear()
             return self._view
 

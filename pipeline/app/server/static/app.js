@@ -344,7 +344,9 @@ $("#aim").onclick = async () => {
   $("#aim").disabled = true;
   say("aiming …");
   try {
+    S.pick.body = targetBody(S.pick.how);  // the name and range as they are now
     const a = await api("POST", `/api/aim${q}`, S.pick.body);
+    S.pick.outcome.target_id = S.pick.body.id;
     S.pick.aim = a;
     renderAim(a);
     say("");
@@ -385,6 +387,7 @@ $("#save").onclick = async () => {
   if (exists) q.set("replace", "true");
   try {
     const r = await api("POST", `/api/targets?${q}`, body);
+    S.pick.outcome.target_id = r.picked.id;
     say(`saved ${r.picked.id} to the catalogue and the day's targets (${r.day_targets.length}): build the sheet to command it`);
     await refresh();
     const m = body.id.match(/^(.*?)(\d+)$/);
