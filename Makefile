@@ -7,12 +7,16 @@ PYTEST_ARGS ?=
 # uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else
 UV_VERSION := 0.13.14
 
-.PHONY: setup demo test test-fast bench lock clean
+.PHONY: setup system-deps demo test test-fast bench lock clean
 
-setup: $(STAMP)
+# system-deps runs every time (cheap when everything is there): Debian's libusb for open3d and
+# chromium for the browser test of `mastaim serve` (.ci/ensure-system-deps)
+setup: system-deps $(STAMP)
 
-$(STAMP): pyproject.toml requirements.lock .ci/ensure-system-deps
+system-deps:
 	@bash .ci/ensure-system-deps
+
+$(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@test -x $(BIN)/uv || $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
