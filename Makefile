@@ -4,23 +4,29 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.setup-done
 PYTEST_ARGS ?=
+# uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else
+UV_VERSION := 0.13.14
 
-.PHONY: setup demo test test-fast bench lock clean
+.PHONY: setup system-deps demo test test-fast bench lock clean
 
-setup: $(STAMP)
+# system-deps runs every time (cheap when everything is there): Debian's libusb for open3d and
+# chromium for the browser test of `mastaim serve` (.ci/ensure-system-deps)
+setup: system-deps $(STAMP)
 
-$(STAMP): pyproject.toml requirements.lock .ci/ensure-system-deps
+system-deps:
 	@bash .ci/ensure-system-deps
+
+$(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --disable-pip-version-check -r requirements.lock
-	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@test -x $(BIN)/uv || $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
+	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
 demo: setup
 	$(BIN)/mastaim demo
 
 test: setup
-	$(BIN)/mastaim sample
 	$(BIN)/python -m pytest -q -n 2 $(PYTEST_ARGS)
 
 test-fast: setup
@@ -30,7 +36,7 @@ bench: setup
 	$(BIN)/python benchmarks/run_all.py
 
 lock:
-	$(BIN)/python -m pip freeze --all --exclude-editable | grep -v "^pip==" | grep -v '^mastaim' > requirements.lock
+	$(BIN)/python -m pip freeze --all --exclude-editable | grep -v "^pip==" | grep -v '^uv==' | grep -v '^mastaim' > requirements.lock
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
+from .errors import BadInput
 from .frames import T_site_rover_from_pose
 from .physical import (AngleDeg, Id, PixelPx, RangeM, SigmaDeg, SigmaM, SiteM, TargetRoverM, Text, TiltDeg,
                        WavelengthNm, WindowNumber, Windows)
@@ -88,8 +89,6 @@ class TargetsFile(_Strict):
     @field_validator("targets")
     @classmethod
     def _unique(cls, v):
-        if not v:
-            raise ValueError("the targets list is empty; a targets file gives at least one target")
         ids = [t.id for t in v]
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
@@ -97,6 +96,13 @@ class TargetsFile(_Strict):
         return v
 
 
-def load_targets(path: str | Path) -> tuple[TargetsFile, str]:
-    """Load and validate a targets file; returns (targets, sha256 of the file)."""
-    return tuple(load_model(path, TargetsFile, what="a mapping with a 'targets' list"))
+def load_targets(path: str | Path, allow_empty: bool = False) -> tuple[TargetsFile, str]:
+    """Load and validate a targets file; returns (targets, sha256 of the file).
+
+    An empty ``targets`` list is bad input (exit 2) unless ``allow_empty`` (a file a tool keeps, e.g. the
+    picking page's day targets after the last pick was removed)."""
+    tf, digest = load_model(path, TargetsFile, what="a mapping with a 'targets' list")
+    if not tf.targets and not allow_empty:
+        raise BadInput("the targets list is empty; a targets file gives at least one target", file=str(path),
+                       field="targets")
+    return tf, digest

@@ -46,9 +46,10 @@ def copy_ws(src: Path, dst: Path) -> Path:
 
 
 def comparable(sheet: dict) -> dict:
-    """A sheet without its timestamp and with inputs compared by role and digest (workspace paths differ)."""
+    """A sheet without its timestamp and commit, inputs compared by role and digest (workspace paths differ)."""
     s = json.loads(json.dumps(sheet))
     s.pop("created_utc")
+    s["software"].pop("git_commit")  # the reference may come from an earlier commit of unrelated code
     s["inputs"] = sorted((i["role"], i["sha256"]) for i in s["inputs"] if i["role"] != "displacement")
     return s
 
@@ -282,7 +283,7 @@ def test_a_kill_in_any_stage_then_a_rerun_gives_the_reference_sheet(stage, mini_
     assert not (ws / "stages" / stage / "manifest.json").exists()
     assert list((ws / "stages").glob(f".{stage}.tmp-*")), "the killed stage left its staging folder"
     r = cli(*args)
-    assert r.returncode == 3, r.stderr
+    assert r.returncode == (3 if ref["refused"] else 0), r.stderr
     assert not list((ws / "stages").glob(".*.tmp-*"))
     assert comparable(json.loads((ws / "sheet.json").read_text())) == comparable(ref)
 

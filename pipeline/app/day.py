@@ -79,10 +79,16 @@ def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | 
     if not sheet_exists(w) or not picks_exist(w):
         raise BadInput("has no command sheet (run mastaim run on it first)", file=str(p), field=field)
     sheet = read_sheet(sheet_path(w))
+    picks = load_picks(w)
     todo = list(handoff) if handoff is not None else \
         [r["target_id"] for r in sheet["refused"] if r["check"] == "science_range"]
+    picked = [p.id for p in picks.picked]
+    unknown = [t for t in todo if t not in picked]
+    if handoff is not None and unknown:
+        raise BadInput(f"station {prev_station.id!r} has no pick of {unknown[0]!r} to hand over (picked: "
+                       f"{', '.join(picked) or 'none'})", field="--target")
     keys = {n: (w.manifest(n) or {}).get("key", "missing") for n in DAY_STAGES}
-    return PreviousStation(w, prev_station, sheet, load_picks(w), todo, keys)
+    return PreviousStation(w, prev_station, sheet, picks, todo, keys)
 
 
 def _present(p: Path) -> bool:

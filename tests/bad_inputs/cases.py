@@ -856,6 +856,9 @@ add("cli_options", "pick", "two_pick_options", _opt("pick", lambda sb: ["pick", 
                                                                         "--navcam", "000", "1", "1"], ["pick", "give one of"]))
 add("cli_options", "handoff", "from_is_to", _opt("handoff", lambda sb: ["handoff", "--from", sb.ws("A"), "--to", sb.ws("A")],
                                                  ["--previous", "own workspace"]))
+add("cli_options", "handoff", "target_not_picked", _opt("handoff", lambda sb: ["handoff", "--from", sb.ws("A"), "--to",
+                                                                               sb.ws("B"), "--target", "no_such_target"],
+                                                      ["--target", "no pick of 'no_such_target'"]))
 add("cli_options", "handoff", "from_missing", _opt("handoff", lambda sb: ["handoff", "--from", sb.root / "nope", "--to",
                                                                           sb.ws("B")], ["--from", "no such workspace"]))
 add("cli_options", "rover", "unknown_name", _opt("rover", lambda sb: ["rover", "no-such-rover"], ["no-such-rover.yaml",
