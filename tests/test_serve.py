@@ -214,7 +214,7 @@ def test_the_preview_is_the_reports_mscam_view(api_a, ws_a):
     ({"id": "x", "dom_px": [1e6, 3.0]}, 400, "outside the DOM"),
     ({"id": "x", "navcam": {"pair": "999", "u": 10, "v": 10}}, 400, "no navcam pair '999'"),
     ({"id": "x", "navcam": {"pair": "000", "u": 10, "v": 5000}}, 400, "outside the 512x512 px"),
-    ({"id": "../etc", "dom_px": [10, 10]}, 400, "target id '../etc'"),
+    ({"id": "../etc", "dom_px": [10, 10]}, 422, "body.id: String should match pattern"),  # the safe-id type
     ({"id": "x", "dom_px": [10, 10], "site_ned_m": [0, 0, 0]}, 422, "give exactly one of"),
     ({"id": "x", "dom_px": [10, 10], "range_m": [5, 2]}, 422, "needs min < max"),
     ({"id": "x", "dom_px": [10, "a"]}, 422, "dom_px.1"),

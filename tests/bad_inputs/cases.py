@@ -512,7 +512,8 @@ def _(sb: Sandbox) -> Spec:
 
 @case("ids_paths", "simulate", "sheet_target_id_escape")
 def _(sb: Sandbox) -> Spec:
-    tid, can = canary(sb)
+    name = f"mcan_{os.getpid()}_{len(sb.root.name)}"
+    tid, can = "../" * 20 + f"tmp/{name}", f"/tmp/mscam_{name}.png"  # under the schema's 128 characters
 
     def edit(d):
         d["commands"][0]["target_id"] = tid
