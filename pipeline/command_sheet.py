@@ -28,6 +28,8 @@ from .errors import BadInput, MastaimError
 
 SCHEMA_ID = "mastaim.command_sheet/1"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schema.json"
+#: Size cap of a sheet read back (bytes): a sheet of a few hundred commands is well under it.
+SHEET_MAX_BYTES = 16 * 1024 * 1024
 
 
 @lru_cache(maxsize=1)
@@ -194,17 +196,27 @@ def write_sheet(sheet: dict, path: str | Path, model=None) -> tuple[Path, Path]:
 
 
 def load_sheet(path: str | Path) -> dict:
-    """Read a sheet; BadInput (exit 2) naming the file and field unless it passes its schema and rules."""
-    try:
-        sheet = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise BadInput("file not found", file=str(path)) from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise BadInput(f"not a JSON command sheet: {exc}", file=str(path)) from None
+    """Read a sheet through the strict loading path (pipeline/strict_io.py); BadInput (exit 2) naming the file
+    and field unless it passes its schema and rules and its target ids are safe ids (they name files)."""
+    import re
+
+    from .physical import ID_PATTERN
+    from .strict_io import read_data
+
+    if Path(path).suffix.lower() != ".json":
+        raise BadInput("a command sheet is a .json file", file=str(path))
+    sheet, _ = read_data(path, max_bytes=SHEET_MAX_BYTES)
+    if not isinstance(sheet, dict):
+        raise BadInput(f"not a valid {SCHEMA_ID} sheet: expected a JSON object", file=str(path))
     errs = schema_errors(sheet) or rule_errors(sheet)
     if errs:
         where, _, msg = errs[0].partition(": ")
-        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {msg}", file=str(path), field=where) from None
+        raise BadInput(f"not a valid {SCHEMA_ID} sheet: {msg[:200]}", file=str(path), field=where) from None
+    for part in ("commands", "refused"):
+        for i, c in enumerate(sheet[part]):
+            if not re.match(ID_PATTERN, c["target_id"]):
+                raise BadInput(f"target id {c['target_id'][:80]!r} is not a safe id (letters, digits, _ - ., at most "
+                               "64)", file=str(path), field=f"{part}/{i}/target_id")
     return sheet
 
 

@@ -33,7 +33,7 @@ def path_of(ws_root: Path) -> Path:
 def read(ws_root: Path) -> list[Target] | None:
     """The page's day targets, or None when no pick was saved yet."""
     p = path_of(ws_root)
-    return list(load_targets(p)[0].targets) if p.is_file() else None
+    return list(load_targets(p, allow_empty=True)[0].targets) if p.is_file() else None
 
 
 def write(ws_root: Path, targets: list[Target]) -> Path:
