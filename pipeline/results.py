@@ -50,17 +50,62 @@ class PickedTarget(_M):
         return np.array(self.site_ned_m, float)
 
 
+class SuggestedPose(_M):
+    """The drive advice of the cross-station flow as a pose: where the rover should stand to image the target.
+
+    ``position_ned_m`` (rover origin, m) and ``heading_deg`` are in the stated site frame; ``rover_m`` is
+    the same origin in the current rover frame (m), whatever the site frame.  ``range_m`` is the MSCam
+    to target distance from there; slope (deg) and roughness (m) of the ground under the rover.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    position_ned_m: Vec3
+    heading_deg: float
+    rover_m: Vec3
+    drive_m: float = Field(ge=0)
+    range_m: float = Field(gt=0)
+    slope_deg: float = Field(ge=0)
+    roughness_m: float = Field(ge=0)
+
+    @classmethod
+    def of_advice(cls, s: dict, T_site_rover: np.ndarray) -> "SuggestedPose":
+        """From the advice's result dict (site NED position and heading in the frame of ``T_site_rover``)."""
+        p = np.asarray(s["position_ned_m"], float)
+        r = T_site_rover[:3, :3].T @ (p - T_site_rover[:3, 3])
+        return cls(position_ned_m=tuple(float(x) for x in p), heading_deg=float(s["heading_deg"]),
+                   rover_m=tuple(float(x) for x in r), drive_m=float(s["drive_m"]), range_m=float(s["range_m"]),
+                   slope_deg=float(s["slope_deg"]), roughness_m=float(s["roughness_m"]))
+
+    def in_frame(self, T_site_rover: np.ndarray, T_site_rover_was: np.ndarray) -> "SuggestedPose":
+        """The same pose in the site frame of ``T_site_rover`` (it was stated through ``T_site_rover_was``)."""
+        p = T_site_rover[:3, :3] @ np.array(self.rover_m) + T_site_rover[:3, 3]
+        h = np.deg2rad(self.heading_deg)
+        f = T_site_rover[:3, :3] @ T_site_rover_was[:3, :3].T @ np.array([np.cos(h), np.sin(h), 0.0])
+        return self.model_copy(update={"position_ned_m": tuple(float(x) for x in p),
+                                       "heading_deg": float(np.degrees(np.arctan2(f[1], f[0])))})
+
+
 class Refusal(_M):
-    """A target that gets no command: the check that refused it, why, and advice where there is some."""
+    """A target that gets no command: the check that refused it, why, and advice where there is some
+    (for an out-of-range target, ``suggested_pose``: the advised drive spot, machine-readable)."""
 
     target_id: str
     check: str
     reason: str
     advice: str | None = None
+    suggested_pose: SuggestedPose | None = None
 
     @classmethod
-    def of(cls, exc: TargetRefused, advice: str | None = None, prefix: str = "") -> "Refusal":
-        return cls(target_id=exc.target_id, check=f"{prefix}{exc.check}", reason=exc.reason, advice=advice)
+    def of(cls, exc: TargetRefused, advice: str | None = None, prefix: str = "",
+           suggested_pose: SuggestedPose | None = None) -> "Refusal":
+        return cls(target_id=exc.target_id, check=f"{prefix}{exc.check}", reason=exc.reason, advice=advice,
+                   suggested_pose=suggested_pose)
+
+    def in_frame(self, T_site_rover: np.ndarray, T_site_rover_was: np.ndarray) -> "Refusal":
+        """The same refusal with its suggested pose (if any) in the site frame of ``T_site_rover``."""
+        if self.suggested_pose is None:
+            return self
+        return self.model_copy(update={"suggested_pose": self.suggested_pose.in_frame(T_site_rover, T_site_rover_was)})
 
 
 class PickResult(_M):

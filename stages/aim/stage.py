@@ -17,7 +17,7 @@ import numpy as np
 from pipeline.errors import TargetRefused
 from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
 from pipeline.products import load_displacement, load_picks, save_aim, sheet_path
-from pipeline.results import AimResult, Refusal
+from pipeline.results import AimResult, Refusal, SuggestedPose
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Digest, Stage
 
@@ -67,10 +67,11 @@ class AimStage(Stage):
                 res.commands.append(plan_command(model, pt.as_target(), T, settings, ctx.current_mast_deg, visibility=vis,
                                                  picked_by=pt.picked_by))
             except TargetRefused as exc:
-                advice = None
+                advice = pose = None
                 if exc.check == "science_range":
-                    advice = advice_text(suggest_station(model, terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px))
-                res.refused.append(Refusal.of(exc, advice))
+                    s = suggest_station(model, terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px)
+                    advice, pose = advice_text(s), (SuggestedPose.of_advice(s, T) if s is not None else None)
+                res.refused.append(Refusal.of(exc, advice, suggested_pose=pose))
             progress((k + 1) / max(n, 1), pt.id)
         if self.cross_station:
             self._handoff(ctx, res, terrain, T)

@@ -2,7 +2,8 @@
 
 Shared by the report stage and the picking page (``pipeline.app.server``):
 ``footprint`` is where the ROI block's edge rays meet the DEM (site N, E in m),
-``mscam_preview`` renders the MSCam frame with the window grid and the block,
+``mscam_render`` renders the MSCam frame (DOM reflectance, NaN = nodata),
+``mscam_preview`` draws it with the window grid and numbers, the block, aim and prediction,
 ``to_dom_px`` maps site (N, E) to pixels of the north-up DOM image.
 """
 
@@ -13,6 +14,8 @@ import numpy as np
 
 from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
+
+from .grey_raster import grey_rgb
 
 
 def to_dom_px(terrain: TerrainProducts, ne: np.ndarray) -> np.ndarray:
@@ -38,27 +41,51 @@ def footprint(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndar
     return (T[:3, 3] + d[ok] * hit[ok, None])[:, :2]
 
 
-def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict, step: int = 4):
-    """MSCam frame rendered from the DEM + DOM at 1/step resolution, with the window grid and the block."""
+def mscam_render(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict,
+                 step: int = 4) -> np.ndarray:
+    """The MSCam frame at 1/step resolution: DOM reflectance (0-1) where each pixel's ray meets the DEM.
+
+    Pixel (r, c) is the ray through MSCam pixel (u, v) = (c*step + step/2 - 0.5, r*step + step/2 - 0.5);
+    NaN where the ray misses the DEM or the DOM has no data there.
+    """
     cam = model.mscam
     u, v = np.meshgrid(np.arange(step / 2 - 0.5, cam.width_px, step), np.arange(step / 2 - 0.5, cam.height_px, step))
     T = T_site_rover @ model.T_rover(cam.frame, cmd["mast"]["yaw_deg"], cmd["mast"]["pitch_deg"])
     d = cam.unproject(np.column_stack([u.ravel(), v.ravel()])) @ T[:3, :3].T
     t = terrain.cast(T[:3, 3], d)
-    img = np.full(t.shape, 40.0)
+    img = np.full(t.shape, np.nan, np.float32)
     ok = np.isfinite(t)
     P = T[:3, 3] + d[ok] * t[ok, None]
-    g = terrain.dom_at(P[:, 0], P[:, 1])
-    img[ok] = np.where(np.isfinite(g), g * 255.0, 90.0)
-    rgb = cv2.cvtColor(img.reshape(u.shape).clip(0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    img[ok] = terrain.dom_at(P[:, 0], P[:, 1])
+    return img.reshape(u.shape)
+
+
+def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict, step: int = 4,
+                  render: np.ndarray | None = None) -> np.ndarray:
+    """BGR picture of :func:`mscam_render` (nodata striped pale blue) with the window grid and numbers (1-64),
+    the ROI block (green), the aim point (cyan +) and the predicted target (red x)."""
+    cam = model.mscam
+    img = mscam_render(model, terrain, T_site_rover, cmd, step) if render is None else render
+    rgb = cv2.cvtColor(grey_rgb(img, period_px=8), cv2.COLOR_RGB2BGR)
     w = cam.grid.window_px // step
     for k in range(1, cam.grid.n_cols):
         cv2.line(rgb, (k * w, 0), (k * w, rgb.shape[0]), (90, 90, 90), 1)
     for k in range(1, cam.grid.n_rows):
         cv2.line(rgb, (0, k * w), (rgb.shape[1], k * w), (90, 90, 90), 1)
+    inside = set(cmd["mscam"]["roi_windows"])
+    for r in range(cam.grid.n_rows):
+        for c in range(cam.grid.n_cols):
+            k = cam.grid.number(r, c)
+            org = (c * w + 4, r * w + 14)
+            cv2.putText(rgb, str(k), org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_8)
+            cv2.putText(rgb, str(k), org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 230, 0) if k in inside else (255, 255, 255),
+                        1, cv2.LINE_8)
     u0, u1, v0, v1 = (np.array(cmd["mscam"]["block"]["edges_px"]) + 0.5) / step
     cv2.rectangle(rgb, (int(u0), int(v0)), (int(u1) - 1, int(v1) - 1), (0, 220, 0), 2)
     a = np.array(cmd["mscam"]["aim_px"]) / step
     cv2.drawMarker(rgb, (int(a[0]), int(a[1])), (255, 255, 0), cv2.MARKER_CROSS, 16, 1)
-    cv2.putText(rgb, cmd["target_id"], (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 1)
+    p = np.array(cmd["mscam"]["predicted_target_px"]) / step
+    cv2.drawMarker(rgb, (int(p[0]), int(p[1])), (40, 40, 255), cv2.MARKER_TILTED_CROSS, 12, 1)
+    cv2.putText(rgb, cmd["target_id"], (8, rgb.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(rgb, cmd["target_id"], (8, rgb.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 1, cv2.LINE_AA)
     return rgb

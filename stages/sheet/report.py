@@ -1,75 +1,208 @@
-"""The run report: Markdown plus PNGs (DOM with targets and ROI footprints, hillshade, MSCam previews).
+"""The run report: Markdown plus pictures of the day, each explained in the Markdown.
 
-MSCam previews are rendered from the rebuilt terrain (DEM surface textured
-with the DOM), never from truth: they show what the plan expects to see.
+- ``dom_targets.png``, ``hillshade.png``: site maps (:mod:`.site_map`), north up, in site metres
+  of the frame the DEM was built in, with scale bar, north arrow, legend, the rover, every target
+  (commanded with its ROI footprint, handed over, refused with its check) and the advised drive spots.
+- ``mscam_ID_figure.png``: the annotated MSCam preview of each command (:mod:`.mscam_figure`);
+  ``mscam_ID.png`` is the same view at 1/4 scale, pixel-aligned, as the picking page shows it.
+
+Previews are rendered from the rebuilt terrain (DEM surface textured with the
+DOM), never from truth: they show what the plan expects to see.  Targets are
+drawn from their rover coordinates through ``T_site_rover_dem``, the pose the
+DEM was built with, whatever site frame the sheet states.
 """
 
 from __future__ import annotations
 
-import shutil
+import io
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_write_bytes, atomic_write_text
+from pipeline.frames import T_site_rover_from_pose
 from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
 
-from .mscam_view import footprint, mscam_preview, to_dom_px
+from .mscam_figure import draw_mscam_figure
+from .mscam_view import footprint, mscam_preview, mscam_render
+from .site_map import DriveSpot, MapScene, MapTarget, draw_site_map
 
 
-def _png(path: Path, img: np.ndarray) -> str:
-    ok, buf = cv2.imencode(".png", img)
-    atomic_write_bytes(path, buf.tobytes())
+
+@dataclass
+class RefusedAt:
+    """Where a refused target is, in the DEM's site frame (N, E m), and how that was found."""
+
+    ne_m: tuple[float, float] | None
+    note: str
+    handover_from: str | None = None
+
+
+def _site(T: np.ndarray, rover_m) -> np.ndarray:
+    return T[:3, :3] @ np.asarray(rover_m, float) + T[:3, 3]
+
+
+def build_scene(sheet: dict, model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, site_frame: str,
+                refused_at: dict[str, RefusedAt], handover_from: str | None = None) -> MapScene:
+    """What the maps draw, in the DEM's frame: commands from their ``rover_m``, refusals where ``refused_at``
+    puts them, drive spots from each refusal's ``suggested_pose`` (its ``rover_m``; the heading turned from
+    the sheet's site frame into the DEM's)."""
+    scene = MapScene(station=str(sheet["station"]), site_frame=site_frame, T_site_rover=T_site_rover_dem)
+    for c in sheet["commands"]:
+        p = _site(T_site_rover_dem, c["target"]["rover_m"])
+        hand = c["flow"] == "cross_station"
+        scene.targets.append(MapTarget(id=c["target_id"], kind="handover" if hand else "commanded", ne_m=(p[0], p[1]),
+                                       handover_from=handover_from if hand else None,
+                                       footprint_ne_m=footprint(model, terrain, T_site_rover_dem, c)))
+    pose = sheet.get("rover_pose")
+    R_sheet = (T_site_rover_from_pose(pose["position_ned_m"], pose["heading_deg"], pose["pitch_deg"],
+                                      pose["roll_deg"])[:3, :3] if pose else T_site_rover_dem[:3, :3])
+    for r in sheet["refused"]:
+        at = refused_at.get(r["target_id"], RefusedAt(None, "no position known"))
+        scene.targets.append(MapTarget(id=r["target_id"], kind="refused", ne_m=at.ne_m, check=r["check"],
+                                       handover_from=at.handover_from, position_note=at.note))
+        s = r.get("suggested_pose")
+        if r["check"] == "science_range" and not s:
+            scene.no_drive_spot.append(r["target_id"])
+        if s:
+            p = _site(T_site_rover_dem, s["rover_m"])
+            h = np.deg2rad(s["heading_deg"])
+            f = T_site_rover_dem[:3, :3] @ R_sheet.T @ np.array([np.cos(h), np.sin(h), 0.0])
+            scene.drive_spots.append(DriveSpot(r["target_id"], (p[0], p[1]), float(np.degrees(np.arctan2(f[1], f[0]))),
+                                               s["drive_m"], s["range_m"]))
+    return scene
+
+
+def _png_bytes(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=fig.dpi, pil_kwargs={"compress_level": 1})
+    return buf.getvalue()
+
+
+def _write(path: Path, data: bytes) -> str:
+    atomic_write_bytes(path, data)
     return path.name
 
 
-def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
-                 extra: dict | None = None) -> Path:
-    """``out/report.md`` with its PNGs; returns the Markdown path.
+def _cv_png(img: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".png", img)
+    return buf.tobytes()
 
-    Targets are drawn from their rover coordinates through ``T_site_rover_dem``, the pose
-    the DEM was built with, whatever site frame the sheet states.
-    """
+
+def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
+                 scene: MapScene, extra: dict | None = None) -> Path:
+    """``out/report.md`` with its pictures (see the module doc); returns the Markdown path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    dom = cv2.imread(str(terrain.source / "dom.png"), cv2.IMREAD_GRAYSCALE)
-    rgb = cv2.cvtColor(dom, cv2.COLOR_GRAY2BGR)
+    files = {layer: _write(out / name, _png_bytes(draw_site_map(scene, terrain, layer)))
+             for layer, name in (("dom", "dom_targets.png"), ("hillshade", "hillshade.png"))}
+    previews = {}
     for c in sheet["commands"]:
-        fp = footprint(model, terrain, T_site_rover_dem, c)
-        site = T_site_rover_dem[:3, :3] @ np.array(c["target"]["rover_m"]) + T_site_rover_dem[:3, 3]
-        if fp is not None:
-            cv2.polylines(rgb, [np.rint(to_dom_px(terrain, fp)).astype(np.int32)], True, (0, 200, 0), 2)
-        x, y = np.rint(to_dom_px(terrain, np.array([site[:2]]))[0]).astype(int)
-        cv2.circle(rgb, (x, y), 8, (0, 0, 255), 2)
-        cv2.putText(rgb, c["target_id"], (x + 10, y - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 255, 255), 2)
-    files = {"dom": _png(out / "dom_targets.png", rgb)}
-    shutil.copy(terrain.source / "hillshade.png", out / "hillshade.png")
-    files["hillshade"] = "hillshade.png"
-    previews = {c["target_id"]: _png(out / f"mscam_{c['target_id']}.png", mscam_preview(model, terrain, T_site_rover_dem, c))
-                for c in sheet["commands"]}
-    lines = [f"# mastaim run report — station {sheet['station']}", "",
-             f"Software {sheet['software']['version']} ({str(sheet['software']['git_commit'] or '')[:12]}), rover "
-             f"{sheet['rover']['name']}, created {sheet['created_utc']}.", "",
-             "## Commands", "",
-             "| target | flow | yaw deg | pitch deg | range m | windows | 3σ deg | margin px |",
-             "|---|---|---|---|---|---|---|---|"]
-    for c in sheet["commands"]:
-        e = c["aiming_error"]
-        lines.append(f"| {c['target_id']} | {c['flow']} | {c['mast']['yaw_deg']:.4f} | {c['mast']['pitch_deg']:.4f} | "
-                     f"{c['range_m']:.2f} | {','.join(map(str, c['mscam']['roi_windows']))} | {e['three_sigma_deg']:.2f} | "
-                     f"{min(e['margin_px']):.0f}{' FLAG' if e['flagged'] else ''} |")
-    if sheet["refused"]:
-        lines += ["", "## Refused (no command)", ""]
-        for r in sheet["refused"]:
-            lines.append(f"- **{r['target_id']}** [{r['check']}]: {r['reason']}" + (f" — {r['advice']}" if r.get("advice") else ""))
+        tid = c["target_id"]
+        img = mscam_render(model, terrain, T_site_rover_dem, c)
+        previews[tid] = (_write(out / f"mscam_{tid}_figure.png", _png_bytes(draw_mscam_figure(model, c, img))),
+                         _write(out / f"mscam_{tid}.png", _cv_png(mscam_preview(model, terrain, T_site_rover_dem, c,
+                                                                                render=img))))
+    lines = _head(sheet) + _commands(sheet) + _refusals(sheet, scene)
     for k, v in (extra or {}).items():
         lines += ["", f"## {k}", "", v]
-    lines += ["", "## Terrain", "", f"![DOM with targets and ROI footprints]({files['dom']})", "",
-              f"![hillshade]({files['hillshade']})", "", "## MSCam previews (rendered from the rebuilt terrain)", ""]
-    for tid, f in previews.items():
-        lines.append(f"![{tid}]({f})")
+    lines += _terrain_section(scene, files) + _preview_section(sheet, previews, model)
     md = out / "report.md"
     atomic_write_text(md, "\n".join(lines) + "\n")
     return md
+
+
+def _head(sheet: dict) -> list[str]:
+    p = sheet.get("rover_pose")
+    pose = (f"Rover pose of the sheet: N {p['position_ned_m'][0]:.3f} E {p['position_ned_m'][1]:.3f} "
+            f"D {p['position_ned_m'][2]:.3f} m, heading {p['heading_deg']:.2f}°, pitch {p['pitch_deg']:.2f}°, "
+            f"roll {p['roll_deg']:.2f}° (source: {p['source']})." if p else "The sheet states no rover pose.")
+    return [f"# mastaim run report — station {sheet['station']}", "",
+            f"Software {sheet['software']['version']} ({str(sheet['software']['git_commit'] or '')[:12]}), rover "
+            f"{sheet['rover']['name']}, created {sheet['created_utc']}.", "", pose]
+
+
+def _commands(sheet: dict) -> list[str]:
+    lines = ["", "## Commands", ""]
+    if not sheet["commands"]:
+        return lines + ["None: every target was refused."]
+    lines += ["| target | flow | yaw deg | pitch deg | range m | windows | 3σ deg | margin u, v px |",
+              "|---|---|---|---|---|---|---|---|"]
+    for c in sheet["commands"]:
+        e = c["aiming_error"]
+        flow = "cross_station (hand-over)" if c["flow"] == "cross_station" else c["flow"]
+        lines.append(f"| {c['target_id']} | {flow} | {c['mast']['yaw_deg']:.4f} | {c['mast']['pitch_deg']:.4f} | "
+                     f"{c['range_m']:.2f} | {','.join(map(str, c['mscam']['roi_windows']))} | {e['three_sigma_deg']:.2f} | "
+                     f"{e['margin_px'][0]:.0f}, {e['margin_px'][1]:.0f}{' FLAG' if e['flagged'] else ''} |")
+    return lines
+
+
+def _refusals(sheet: dict, scene: MapScene) -> list[str]:
+    if not sheet["refused"]:
+        return []
+    where = {t.id: t for t in scene.targets if t.kind == "refused"}
+    lines = ["", "## Refused (no command)", ""]
+    for r in sheet["refused"]:
+        t = where.get(r["target_id"])
+        pos = ("not on the maps (no position)" if t is None or t.ne_m is None
+               else f"on the maps at N {t.ne_m[0]:.2f} E {t.ne_m[1]:.2f} ({t.position_note})")
+        lines.append(f"- **{r['target_id']}** [{r['check']}]: {r['reason']}" + (f" — {r['advice']}" if r.get("advice") else "")
+                     + f" — {pos}.")
+        s = r.get("suggested_pose")
+        if s:
+            n, e, d = s["position_ned_m"]
+            lines.append(f"  - drive spot (sheet's site frame): N {n:.2f} E {e:.2f} D {d:.2f} m, heading "
+                         f"{s['heading_deg']:.1f}°; {s['drive_m']:.1f} m from the rover; from there the MSCam is "
+                         f"{s['range_m']:.2f} m from the target; ground slope {s['slope_deg']:.1f}°, roughness "
+                         f"{s['roughness_m']:.2f} m")
+    return lines
+
+
+def _terrain_section(scene: MapScene, files: dict) -> list[str]:
+    kinds = {t.kind for t in scene.targets if t.ne_m is not None}
+    drawn = ["the rover's origin (cyan dot) and heading (cyan arrow), in the pose the DEM was built with"]
+    if "commanded" in kinds:
+        drawn.append("each commanded target (green dot) with its ROI block's footprint on the DEM (green polygon: "
+                     "where the block's edge rays meet the terrain)")
+    if "handover" in kinds:
+        drawn.append("each hand-over target commanded here (magenta diamond, dashed magenta footprint)")
+    if "refused" in kinds:
+        drawn.append("each refused target (red X, labelled with its check; a magenta edge marks a refused hand-over)")
+    if scene.drive_spots:
+        drawn.append("the advised drive spot of each out-of-range target (orange star, orange arrow: the heading to "
+                     "drive to; dashed: the straight line from the rover; dotted: to the target)")
+    missing = [t.id for t in scene.targets if t.ne_m is None]
+    if missing:
+        drawn.append(f"not drawn, for want of a position: {', '.join(missing)}")
+    common = ("Axes: site east (right) and north (up) in metres of site frame "
+              f"{scene.site_frame}, as the DEM was built (the station's telemetry pose); a scale bar at the lower "
+              "right, a north arrow at the upper left. Pale blue stripes: no data (cells the navcams did not see or "
+              "beyond the DEM's range), never ground. Drawn: " + "; ".join(drawn) + ".")
+    return ["", "## Terrain", "",
+            f"![DOM with the day's targets]({files['dom']})", "",
+            "**DOM** (orthoimage, grey = reflectance, 1-99 % stretch). " + common, "",
+            f"![hillshade with the day's targets]({files['hillshade']})", "",
+            "**Hillshade** of the DEM (sun from azimuth 315°, elevation 45°, 1-99 % stretch): relief, rocks and slopes around the "
+            "targets and the drive spots; the same marks as on the DOM."]
+
+
+def _preview_section(sheet: dict, previews: dict, model: RoverModel) -> list[str]:
+    if not previews:
+        return []
+    g = model.mscam.grid
+    lines = ["", "## MSCam previews (rendered from the rebuilt terrain)", "",
+             f"Each figure is what the plan expects the MSCam to see at the commanded yaw/pitch: the rebuilt DEM "
+             f"textured with the DOM (never the truth), on MSCam pixel axes (u right, v down). White lines: the "
+             f"{g.n_rows}×{g.n_cols} ROI windows of {g.window_px} px, each with its number (1-{g.n_windows}, row-major; "
+             "green: the commanded block's windows); green box: the ROI block; cyan +: the aim point; red x: where "
+             "the target is predicted to land (on the aim point when the solver converged); dashed yellow: its 3σ "
+             "aiming error; pale blue stripes: rays that miss the DEM or land on DOM nodata. The title gives the "
+             "target, yaw/pitch, range and allowed range, windows, 3σ and margin. The plain 1/4-scale view (as on "
+             "the picking page) is linked under each figure.", ""]
+    for c in sheet["commands"]:
+        fig, raw = previews[c["target_id"]]
+        lines += [f"![{c['target_id']}]({fig})", "", f"[{c['target_id']}: plain view]({raw})", ""]
+    return lines

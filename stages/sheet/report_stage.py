@@ -1,15 +1,25 @@
-"""The report stage: Markdown and pictures of the day (DOM with targets and ROI footprints, MSCam previews)."""
+"""The report stage: Markdown and pictures of the day (site maps with every target, MSCam previews).
+
+Refused targets have no command to draw them from; the stage finds where each
+is in the DEM's frame: this station's pick, else (a hand-over) the previous
+station's pick carried through the measured displacement, else the target's
+own coordinates (``site_ned_m``, ``rover_m``, ``dom_px``); a navcam pick that
+never resolved has no position and is listed instead of drawn.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from pipeline.products import displacement_exists, load_displacement, load_sheet
+import numpy as np
+
+from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
+from pipeline.products import displacement_exists, load_displacement, load_picks, load_sheet
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Stage
 
-from .report import write_report
+from .report import RefusedAt, build_scene, write_report
 
 
 def displacement_text(rec: dict) -> str:
@@ -28,13 +38,47 @@ def displacement_text(rec: dict) -> str:
     return "\n".join(lines)
 
 
+def refused_positions(ctx, sheet: dict) -> dict[str, RefusedAt]:
+    """Where each refused target of the sheet is, in the DEM's site frame (see the module doc)."""
+    T_dem = ctx.station.T_site_rover()
+    picks = load_picks(ctx.ws)
+    targets = {t.id: t for t in ctx.targets}
+    prev = ctx.previous
+    rec = load_displacement(ctx.ws) if prev is not None and displacement_exists(ctx.ws) else None
+    out: dict[str, RefusedAt] = {}
+    for r in sheet["refused"]:
+        tid = r["target_id"]
+        pk, t = picks.get(tid), targets.get(tid)
+        if pk is not None:
+            out[tid] = RefusedAt((pk.site_ned_m[0], pk.site_ned_m[1]), "this station's pick")
+        elif prev is not None and tid in prev.handoff and prev.picks.get(tid) is not None:
+            # the previous pick is in its telemetry frame; its sheet states its own frame; B's pose in that frame
+            p = transform_points(prev.T_site_rover @ invert_T(prev.station.T_site_rover()), prev.picks.get(tid).p_site)
+            if rec is not None and rec["passed"]:
+                T_corr = T_site_rover_from_pose(rec["position_ned_m"], rec["heading_deg"], rec["pitch_deg"], rec["roll_deg"])
+                p, note = transform_points(T_dem @ invert_T(T_corr), p), "the previous pick through the displacement"
+            else:
+                note = "the previous pick, through the odometry (no measured displacement)"
+            out[tid] = RefusedAt((float(p[0]), float(p[1])), note, handover_from=prev.station.id)
+        elif t is not None and t.site_ned_m is not None:
+            out[tid] = RefusedAt((t.site_ned_m[0], t.site_ned_m[1]), "the target's site_ned_m")
+        elif t is not None and t.rover_m is not None:
+            p = transform_points(T_dem, np.array(t.rover_m))
+            out[tid] = RefusedAt((float(p[0]), float(p[1])), "the target's rover_m through the DEM pose")
+        elif t is not None and t.dom_px is not None:
+            out[tid] = RefusedAt(ctx.terrain().dom_px_to_ne(*t.dom_px), "the target's dom_px")
+        else:
+            out[tid] = RefusedAt(None, "no position: a navcam pick that did not resolve on the DEM")
+    return out
+
+
 class ReportStage(Stage):
     name = "report"
-    depends = ("dem", "sheet")
+    depends = ("dem", "pick", "sheet")
 
     def __init__(self, cross_station: bool = False):
         self.cross_station = cross_station
-        self.depends = ("dem", "displacement", "sheet") if cross_station else ("dem", "sheet")
+        self.depends = ("dem", "pick", "displacement", "sheet") if cross_station else ("dem", "pick", "sheet")
 
     def inputs(self, ctx):
         return {"rover:mscam": chain_part(ctx.model, "mscam"), "station.yaml": ctx.station.root / "station.yaml"}
@@ -43,5 +87,8 @@ class ReportStage(Stage):
         extra = {}
         if self.cross_station and displacement_exists(ctx.ws):
             extra["Cross-station displacement"] = displacement_text(load_displacement(ctx.ws))
-        md = write_report(out, ctx.terrain(), load_sheet(ctx.ws), ctx.model, ctx.station.T_site_rover(), extra)
-        return {"markdown": md.name}
+        sheet, terrain, T_dem = load_sheet(ctx.ws), ctx.terrain(), ctx.station.T_site_rover()
+        scene = build_scene(sheet, ctx.model, terrain, T_dem, ctx.station.info.site_frame, refused_positions(ctx, sheet),
+                            handover_from=ctx.previous.station.id if ctx.previous is not None else None)
+        md = write_report(out, terrain, sheet, ctx.model, T_dem, scene, extra)
+        return {"markdown": md.name, "pictures": 2 + 2 * len(sheet["commands"])}
