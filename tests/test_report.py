@@ -23,7 +23,7 @@ from pipeline.products import load_sheet, report_path
 from pipeline.results import Refusal, SuggestedPose
 from stages.sheet.grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb
 from stages.sheet.mscam_figure import FONT, draw_mscam_figure
-from stages.sheet.mscam_view import mscam_preview, mscam_render
+from stages.sheet.mscam_view import NUMBER_FONT, NUMBER_OFFSET_PX, NUMBER_SCALE, mscam_preview, mscam_render
 from stages.sheet.report import build_scene, write_report
 from stages.sheet.report_stage import refused_positions
 from stages.sheet.site_map import COLORS, draw_site_map
@@ -258,6 +258,17 @@ def test_the_mscam_figure_numbers_every_window_and_draws_block_aim_prediction_an
         and f"pitch {c['mast']['pitch_deg']:+.3f}°" in title and f"range {c['range_m']:.2f} m" in title
 
 
+def _read_number(corner: np.ndarray, bare: np.ndarray, colour) -> int:
+    """Which window number (1-64) is drawn on a window's corner (BGR): the one whose drawing onto the bare
+    picture gives the closest pixels."""
+    def drawn(k):
+        a = bare.astype(np.uint8).copy()
+        for c, t in (((0, 0, 0), 3), (colour, 1)):
+            cv2.putText(a, str(k), NUMBER_OFFSET_PX, NUMBER_FONT, NUMBER_SCALE, c, t, cv2.LINE_8)
+        return a.astype(int)
+    return 1 + int(np.argmin([np.abs(drawn(k) - corner).sum() for k in range(1, 65)]))
+
+
 def test_the_plain_preview_carries_the_window_numbers(mini_runs, day_a):
     """Every window's corner holds its number (white; green inside the block), on the written file."""
     ctx, sheet, _ = day_a
@@ -274,6 +285,10 @@ def test_the_plain_preview_carries_the_window_numbers(mini_runs, day_a):
             box, was = png[sl].reshape(-1, 3), bare[sl].reshape(-1, 3)
             lit = np.abs(box - was).max(axis=1) > 60  # the number's glyph and outline
             assert lit.sum() >= 8, (c["target_id"], k)
+            # the glyphs are those of k: of all numbers 1-64 drawn at that corner, k's drawing matches best
+            corner = (slice(r * w, r * w + 24), slice(col * w, col * w + 30))
+            colour = (0, 230, 0) if k in c["mscam"]["roi_windows"] else (255, 255, 255)  # BGR
+            assert _read_number(png[corner], bare[corner], colour) == k, (c["target_id"], k)
             bright = box[lit & (box.max(axis=1) > 200)]
             green = np.mean(bright[:, 1] - np.maximum(bright[:, 0], bright[:, 2]) > 100)  # BGR
             assert len(bright) >= 3 and (green > 0.7 if k in c["mscam"]["roi_windows"] else green == 0), \

@@ -17,6 +17,9 @@ from pipeline.terrain_products import TerrainProducts
 
 from .grey_raster import grey_rgb
 
+NUMBER_FONT, NUMBER_SCALE = cv2.FONT_HERSHEY_SIMPLEX, 0.4
+NUMBER_OFFSET_PX = (4, 14)  # baseline-left of a window's number from the window's top-left corner (preview px)
+
 
 def to_dom_px(terrain: TerrainProducts, ne: np.ndarray) -> np.ndarray:
     i, j = terrain.grid.ij_of(ne[:, 0], ne[:, 1])
@@ -76,9 +79,9 @@ def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.
     for r in range(cam.grid.n_rows):
         for c in range(cam.grid.n_cols):
             k = cam.grid.number(r, c)
-            org = (c * w + 4, r * w + 14)
-            cv2.putText(rgb, str(k), org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_8)
-            cv2.putText(rgb, str(k), org, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 230, 0) if k in inside else (255, 255, 255),
+            org = (c * w + NUMBER_OFFSET_PX[0], r * w + NUMBER_OFFSET_PX[1])
+            cv2.putText(rgb, str(k), org, NUMBER_FONT, NUMBER_SCALE, (0, 0, 0), 3, cv2.LINE_8)
+            cv2.putText(rgb, str(k), org, NUMBER_FONT, NUMBER_SCALE, (0, 230, 0) if k in inside else (255, 255, 255),
                         1, cv2.LINE_8)
     u0, u1, v0, v1 = (np.array(cmd["mscam"]["block"]["edges_px"]) + 0.5) / step
     cv2.rectangle(rgb, (int(u0), int(v0)), (int(u1) - 1, int(v1) - 1), (0, 220, 0), 2)

@@ -148,7 +148,7 @@ def _refusals(sheet: dict, scene: MapScene) -> list[str]:
     for r in sheet["refused"]:
         t = where.get(r["target_id"])
         pos = ("not on the maps (no position)" if t is None or t.ne_m is None
-               else f"on the maps at N {t.ne_m[0]:.2f} E {t.ne_m[1]:.2f} ({t.position_note})")
+               else f"drawn on the maps at N {t.ne_m[0]:.2f} E {t.ne_m[1]:.2f} of the DEM's frame ({t.position_note})")
         lines.append(f"- **{r['target_id']}** [{r['check']}]: {r['reason']}" + (f" — {r['advice']}" if r.get("advice") else "")
                      + f" — {pos}.")
         s = r.get("suggested_pose")

@@ -3,7 +3,8 @@
 On a cross-station day whose displacement passed, the sheet's frame is the
 site frame as corrected by the displacement: the rover pose is the measured
 one and every target's ``site_ned_m`` is ``T_site_rover · rover_m`` with that
-pose.  Otherwise the pose is the station's telemetry.  A day on which every
+pose; an out-of-range refusal's advised drive spot (``suggested_pose``) is
+restated the same way.  Otherwise the pose is the station's telemetry.  A day on which every
 target was refused still gets its sheet (no commands, every refusal).
 """
 
