@@ -5,17 +5,19 @@ Measured, per station, in this process (median of ``--repeat`` runs):
 
 - the stage as the day runs it: ``run_day(..., rerun_from="report")``, the
   seconds the run log records (terrain load, scene, every picture, Markdown);
-- its parts, called one by one on the same workspace: the raycasting scene of
-  the DEM (built once per day, shared with the aim stage's code paths), the
-  ROI footprints, the two site maps (draw + PNG), the MSCam renders (raycasts),
-  the annotated MSCam figures (draw + PNG) and the plain previews (OpenCV);
-- baseline, measured in the same run: the work the report did before the
-  annotated figures (the MSCam renders and the plain OpenCV previews); the
-  ratio says what the annotated figures cost on top.
+- the report itself (``build_scene`` + ``write_report`` on freshly loaded
+  terrain), wall and CPU seconds of this process (open3d's threads included);
+- baseline, measured in the same run and alternating with it: the report as it
+  was before the annotated figures (``stages/sheet`` at commit BASELINE_COMMIT,
+  loaded from git), on the same workspace and freshly loaded terrain;
+- the parts of the new report one by one: the DEM's raycasting scene (mesh; the
+  BVH is built by the first cast, inside "ROI footprints"), the footprints, the
+  two site maps (draw + PNG), the MSCam renders (raycasts), the annotated MSCam
+  figures (draw + PNG) and the plain previews (OpenCV).
 
-Also printed: importing matplotlib's figure machinery in a fresh process
-(paid once per ``mastaim`` process), and the load average (2 shared cores:
-figures are inflated when other work runs).
+Also printed: importing matplotlib's figure machinery in a fresh process (paid
+once per ``mastaim`` process) and the load average: the machine's 2 cores are
+shared, so wall seconds grow with the load; CPU seconds less so.
 
     .venv/bin/python benchmarks/bench_report.py [--repeat 3]
 """
@@ -24,9 +26,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import importlib
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -38,11 +42,12 @@ from pipeline.products import load_sheet  # noqa: E402
 from pipeline.terrain_products import TerrainProducts  # noqa: E402
 from stages.sheet.mscam_figure import draw_mscam_figure  # noqa: E402
 from stages.sheet.mscam_view import footprint, mscam_preview, mscam_render  # noqa: E402
-from stages.sheet.report import _cv_png, _png_bytes, build_scene  # noqa: E402
+from stages.sheet.report import _cv_png, _png_bytes, build_scene, write_report  # noqa: E402
 from stages.sheet.report_stage import refused_positions  # noqa: E402
 from stages.sheet.site_map import draw_site_map  # noqa: E402
 
 OUT = REPO / "out" / "bench_report"
+BASELINE_COMMIT = "8872896"  # main before the annotated report
 
 
 def workspaces() -> dict[str, Path]:
@@ -67,6 +72,32 @@ def stage_seconds(ws: Path) -> float:
     (s,) = [s for s in log["stages"] if s["stage"] == "report"]
     assert s["status"] == "ran"
     return float(s["seconds"])
+
+
+def baseline_module():
+    """``stages/sheet`` of BASELINE_COMMIT as package ``baseline_sheet`` (its report.py and mscam_view.py)."""
+    d = Path(tempfile.mkdtemp(prefix="bench_report-")) / "baseline_sheet"
+    d.mkdir()
+    for f in ("__init__.py", "report.py", "mscam_view.py"):
+        src = subprocess.run(["git", "show", f"{BASELINE_COMMIT}:stages/sheet/{f}"], cwd=REPO, capture_output=True,
+                             text=True, check=True).stdout
+        (d / f).write_text(src)
+    sys.path.insert(0, str(d.parent))
+    return importlib.import_module("baseline_sheet.report")
+
+
+def report_once(ws: Path, ctx, sheet, new: bool, old_mod) -> tuple[float, float]:
+    """(wall, cpu) seconds of one report into a temporary folder, terrain loaded afresh."""
+    T = ctx.station.T_site_rover()
+    with tempfile.TemporaryDirectory() as tmp:
+        w0, c0 = time.perf_counter(), time.process_time()
+        ter = TerrainProducts.load(ws)
+        if new:
+            scene = build_scene(sheet, ctx.model, ter, T, ctx.station.info.site_frame, refused_positions(ctx, sheet))
+            write_report(Path(tmp), ter, sheet, ctx.model, T, scene)
+        else:
+            old_mod.write_report(Path(tmp), ter, sheet, ctx.model, T)
+        return time.perf_counter() - w0, time.process_time() - c0
 
 
 def parts(ws: Path) -> dict[str, float]:
@@ -99,21 +130,31 @@ def import_seconds() -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=3)
-    a = ap.parse_args()
+    a = ap.parse_args([] if __name__ != "__main__" else None)
     wss = workspaces()
+    old_mod = baseline_module()
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print(f"import of matplotlib's figure machinery (fresh process): {import_seconds():.2f} s")
     for name, ws in wss.items():
+        ctx = open_day(recorded_request(ws), ws)
+        sheet = load_sheet(ctx.ws)
+        new, old = [], []
+        for _ in range(a.repeat):  # alternating, so that both see the same load
+            new.append(report_once(ws, ctx, sheet, True, old_mod))
+            old.append(report_once(ws, ctx, sheet, False, old_mod))
         st = statistics.median(stage_seconds(ws) for _ in range(a.repeat))
         runs = [parts(ws) for _ in range(a.repeat)]
         med = {k: statistics.median(r[k] for r in runs) for k in runs[0] if not k.startswith("_")}
-        base = med["MSCam renders (raycasts)"] + med["plain previews (OpenCV)"]
-        print(f"\nstation {name}: {runs[0]['_commands']} commands; report stage {st:.2f} s (run log, median of {a.repeat})")
+        nw, nc = (statistics.median(x[i] for x in new) for i in (0, 1))
+        ow, oc = (statistics.median(x[i] for x in old) for i in (0, 1))
+        print(f"\nstation {name}: {runs[0]['_commands']} commands, {len(sheet['refused'])} refused "
+              f"(medians of {a.repeat}; load now {os.getloadavg()[0]:.2f})")
+        print(f"  report stage (run log)             {st:6.2f} s")
+        print(f"  report (scene + pictures + md)     {nw:6.2f} s wall, {nc:6.2f} s CPU")
+        print(f"  baseline: the report at {BASELINE_COMMIT}     {ow:6.2f} s wall, {oc:6.2f} s CPU")
+        print(f"  ratio new / baseline               {nw / ow:6.2f} wall, {nc / oc:6.2f} CPU")
         for k, v in med.items():
-            print(f"  {k:30s} {v:6.2f} s")
-        figs = med["site maps (2, draw + PNG)"] + med["MSCam figures (draw + PNG)"]
-        print(f"  baseline (renders + plain previews, the report before) {base:.2f} s; annotated figures {figs:.2f} s; "
-              f"stage / baseline = {st / base:.2f}")
+            print(f"    {k:32s} {v:6.2f} s")
 
 
 if __name__ == "__main__":

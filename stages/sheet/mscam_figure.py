@@ -13,7 +13,6 @@ Artists carry ``gid``s (``block``, ``aim``, ``predicted``, ``three_sigma``,
 from __future__ import annotations
 
 import numpy as np
-from matplotlib import patheffects
 from matplotlib.collections import PathCollection
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
@@ -28,7 +27,6 @@ from pipeline.rover_model import RoverModel
 from .grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb
 
 DPI = 100
-STROKE = [patheffects.withStroke(linewidth=2.2, foreground="black")]
 FONT = FontProperties(family="DejaVu Sans", weight="bold")
 
 
