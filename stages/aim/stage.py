@@ -88,7 +88,7 @@ class AimStage(Stage):
         for tid in prev.handoff:
             pt = prev.picks.get(tid)
             if pt is None:
-                res.refused.append(Refusal(target_id=tid, check="handoff", reason=f"station {prev.station.id} has no pick "
+                res.refused.append(Refusal(target_id=tid, check="catalogue", reason=f"station {prev.station.id} has no pick "
                                            f"of {tid!r} to hand over (picked: {[p.id for p in prev.picks.picked]})"))
                 continue
             if not rec["passed"]:
