@@ -52,7 +52,7 @@ def test_aim_then_simulate_lands_inside_the_block(sample_build, tmp_path):
     assert r.exit_code == 0, r.output
     r = runner.invoke(app, ["simulate", str(sheet), "--station", str(sample_build / "A"), "--out", str(tmp_path), "--json"])
     assert r.exit_code == 0, r.output
-    res = json.loads(r.stdout)
+    res = json.loads(r.stdout)["results"]
     assert res[0]["target_id"] == "rock_vega" and res[0]["truth_source"] == "truth"
     assert res[0]["inside_block"] and res[0]["visible"] and res[0]["miss_px"] < 20
     assert (tmp_path / "rock_vega_mscam.png").read_bytes()[:4] == b"\x89PNG"
@@ -63,7 +63,7 @@ def test_occluded_target_is_reported_hidden(sample_build, tmp_path):
     r = runner.invoke(app, ["aim", "--station", str(sample_build / "A"), "--out", str(sheet)])
     assert r.exit_code == 3  # the navcam-picked and the out-of-range targets are refused
     r = runner.invoke(app, ["simulate", str(sheet), "--station", str(sample_build / "A"), "--no-render", "--json"])
-    res = {x["target_id"]: x for x in json.loads(r.stdout)}
+    res = {x["target_id"]: x for x in json.loads(r.stdout)["results"]}
     assert r.exit_code == 3 and not res["soil_hidden"]["visible"]
     assert all(x["inside_block"] for x in res.values())
     assert all(x["visible"] for k, x in res.items() if k != "soil_hidden")

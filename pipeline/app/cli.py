@@ -23,7 +23,7 @@ from pipeline.errors import BadInput, MastaimError
 from .render import (commands_table, err, log_line, out, print_refusals, progress, replay_tables, stages_table,
                      status_table)
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=True, no_args_is_help=True,
                   help="mastaim: Mars rover mast pointing for the multispectral camera.")
 
 
@@ -107,6 +107,11 @@ def _parse_block(block: str | None) -> tuple[int, int] | None:
         return int(r), int(c)
     except ValueError:
         raise BadInput(f"{block!r} is not ROWSxCOLS (e.g. 2x3)", field="--block") from None
+
+
+def _print_json(schema: str, body: dict) -> None:
+    """Machine-readable output of a verb: one JSON document on stdout carrying its schema id."""
+    sys.stdout.write(json.dumps({"schema": schema, **body}, indent=2, default=str) + "\n")
 
 
 def _sheet_outcome(sheet: dict, json_out: bool, written: Path | None) -> None:
@@ -196,6 +201,7 @@ def terrain(
     settings: Optional[Path] = typer.Option(None, help="settings YAML overriding the defaults"),
     rover: Optional[str] = typer.Option(None, help="rover config instead of the one the station names"),
     rerun_from: Optional[str] = typer.Option(None, help="recompute this stage and every later one"),
+    json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
 ):
     """DEM and DOM from the station's navcam stereo (the stages stereo, cloud, dem of the day)."""
     from .day import make_request, run_stages
@@ -204,17 +210,30 @@ def terrain(
     req = make_request(station, settings_file=settings, rover=rover, until="dem")
     with progress() as pf:
         ctx, log = run_stages(req, ws, rerun_from=rerun_from, progress_factory=pf, log=log_line)
+    if json_out:
+        _print_json("mastaim.run_log/1", {"station": ctx.station.id, "workspace": str(ws), **log,
+                                          "products": {k: str(ws / "stages" / "dem" / f"{k}.tif")
+                                                       for k in ("dem", "dom", "sigma_z", "count", "filled")}})
+        return
     out.print(stages_table(f"terrain of station {ctx.station.id} -> {ws}", log))
     out.print(f"DEM: {ws}/stages/dem/dem.tif  DOM: {ws}/stages/dem/dom.tif  ({time.perf_counter() - t0:.1f} s)")
 
 
 @app.command()
 @cli_errors
-def status(ws: Path = typer.Argument(..., help="workspace folder")):
+def status(
+    ws: Path = typer.Argument(..., help="workspace folder"),
+    json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
+):
     """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
     from .day import day_status
 
     ctx, states = day_status(ws)
+    if json_out:
+        _print_json("mastaim.status/1", {"station": ctx.station.id, "workspace": str(ws),
+                                         "stages": [{"stage": s.name, "status": s.status, "reason": s.reason, "key": s.key}
+                                                    for s in states]})
+        return
     out.print(status_table(f"workspace {ws} (station {ctx.station.id})", states))
 
 
@@ -244,12 +263,16 @@ def handoff(
 def pick(
     ws: Path = typer.Argument(..., help="workspace of the station (with its terrain)"),
     targets: Optional[Path] = typer.Option(None, "--targets", help="targets YAML (default: the station's targets.yaml)"),
-    site: Optional[tuple[float, float]] = typer.Option(None, help="site N E (m): height from the DEM"),
-    dom_px: Optional[tuple[float, float]] = typer.Option(None, help="DOM pixel ROW COL"),
-    navcam: Optional[tuple[str, float, float]] = typer.Option(None, help="navcam PAIR U V (left image)"),
+    site: Optional[tuple[float, float]] = typer.Option(None, "--target-site", "--site",
+                                                       help="target at site N E (m); its height from the DEM"),
+    dom_px: Optional[tuple[float, float]] = typer.Option(None, "--target-dom-px", "--dom-px",
+                                                         help="target at DOM pixel ROW COL"),
+    navcam: Optional[tuple[str, float, float]] = typer.Option(None, "--target-navcam", "--navcam",
+                                                             help="target at navcam PAIR U V (left image)"),
     target_id: str = typer.Option("target", "--id", help="id of the single target given on the command line"),
     range_m: tuple[float, float] = typer.Option((1.5, 15.0), help="allowed MSCam distance MIN MAX (m)"),
     force: bool = typer.Option(False, help="accept targets on thinly supported DEM cells"),
+    json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
 ):
     """Pick targets on the rebuilt terrain into the workspace catalogue (3-D point and sigma)."""
     from pipeline.targets import load_targets
@@ -258,7 +281,7 @@ def pick(
 
     given = [x for x in (site, dom_px, navcam) if x is not None]
     if len(given) > 1 or (given and targets):
-        raise BadInput("give one of --targets, --site, --dom-px, --navcam", field="pick")
+        raise BadInput("give one of --targets, --target-site, --target-dom-px, --target-navcam", field="pick")
     tl = None
     if site is not None:
         tl = [cli_target(id=target_id, site_ned_m=(site[0], site[1], 0.0), range_m=range_m)]
@@ -269,6 +292,12 @@ def pick(
     elif targets is not None:
         tl = list(load_targets(targets)[0].targets)
     picked, refused, cat = pick_into_catalogue(ws, tl, force=force, log=log_line, targets_file=targets)
+    if json_out:
+        _print_json("mastaim.picks/1", {"catalogue": str(cat), "picked": [p.model_dump(mode="json") for p in picked],
+                                        "refused": [r.model_dump(mode="json") for r in refused]})
+        if refused:
+            raise typer.Exit(3)
+        return
     t = Table(title=f"picked -> {cat}")
     for c in ("target", "by", "N m", "E m", "D m", "σ m", "note"):
         t.add_column(c)
@@ -382,7 +411,8 @@ def simulate(
         res = simulate_sheet(sheet, station, out_dir if render else None, render=render,
                              progress=lambda k, n: upd(k / max(n, 1), f"command {k}/{n}"))
     if json_out:
-        sys.stdout.write(json.dumps([r.as_dict() for r in res], indent=2) + "\n")
+        _print_json("mastaim.closed_loop/1", {"sheet": str(sheet_file), "station": str(station),
+                                              "results": [r.as_dict() for r in res]})
     else:
         t = Table(title=f"closed loop on the truth of {station}")
         for c in ("target", "true px", "miss px", "in block", "visible", "truth", "frame"):
@@ -409,6 +439,7 @@ def error_map(
     plane_x_m: float = typer.Option(-0.3, help="ground plane height, rover X (m)"),
     seed: int = typer.Option(0, help="random seed"),
     out_dir: Path = typer.Option(Path("out/error_map"), "--out", help="output folder"),
+    json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
 ):
     """Monte Carlo aiming-error maps (PNG + SVG, like the paper's Figs. 7-8), grid values (NPZ, CSV), 3σ figures (JSON)."""
     from rich.progress import Progress
@@ -439,6 +470,9 @@ def error_map(
     files = write_error_maps(maps, out_dir)
     summary.update(files)
     atomic_write_text(out_dir / "error_map.json", json.dumps(summary, indent=2) + "\n")
+    if json_out:
+        _print_json("mastaim.error_map/1", summary)
+        return
     t = Table(title="aiming error, 3σ over the grid (deg)")
     for c in ("source", "max", "mean", "min", "paper"):
         t.add_column(c, justify="right")
@@ -453,17 +487,34 @@ def error_map(
 @app.command("rover")
 @cli_errors
 def rover_cmd(
-    rover: str = typer.Argument("zhurong-nominal", help="rover config name or YAML path"),
+    config: Optional[str] = typer.Argument(None, metavar="[ROVER]", help="rover config name or YAML path (or --rover)"),
+    rover: Optional[str] = typer.Option(None, help="rover config name under configs/rovers/ or a YAML path "
+                                        "(default: zhurong-nominal)"),
     urdf: Optional[Path] = typer.Option(None, help="write the tree as URDF here"),
     spice: Optional[Path] = typer.Option(None, help="write a SPICE frames kernel here"),
+    json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
 ):
     """Validate a rover config, show its frames and export URDF / SPICE FK."""
     from pipeline.atomic import atomic_write_text
     from pipeline.rover_model import RoverModel
 
+    if config is not None and rover is not None and config != rover:
+        raise BadInput(f"two rover configs given ({config!r} and --rover {rover!r}); give one", field="--rover")
     _check_out_file(urdf, option="--urdf")
     _check_out_file(spice, option="--spice")
-    model = RoverModel.load(rover)
+    model = RoverModel.load(rover or config or "zhurong-nominal")
+    if json_out:
+        frames = [{"frame": f, "parent": model.config.frames[f].parent,
+                   "joint": None if model.config.frames[f].joint is None else model.config.frames[f].joint.model_dump(mode="json"),
+                   "origin_in_rover_m": [float(v) for v in model.T_rover(f)[:3, 3]]} for f in model.frame_names[1:]]
+        if urdf:
+            atomic_write_text(urdf, model.to_urdf())
+        if spice:
+            atomic_write_text(spice, model.to_spice_fk())
+        _print_json("mastaim.rover/1", {"name": model.name, "file": str(model.path), "sha256": model.sha256,
+                                        "frames": frames, "cameras": sorted(model.config.cameras),
+                                        "urdf": str(urdf) if urdf else None, "spice_fk": str(spice) if spice else None})
+        return
     t = Table(title=f"{model.name}  ({model.path})")
     for c in ("frame", "parent", "joint", "origin in rover at 0,0 (m)"):
         t.add_column(c)
