@@ -39,12 +39,12 @@ def _dicts(cmds, refused):
 
 
 @pytest.fixture(scope="module")
-def sheet_a(model, sample_build):
+def sheet_a(model, mini_build):
     """Station A's coordinate targets from its telemetry pose (the navcam pick needs terrain: refused)."""
-    st = Station.open(sample_build / "A")
-    tf, _ = load_targets(sample_build / "A" / "targets.yaml")
+    st = Station.open(mini_build / "A")
+    tf, _ = load_targets(mini_build / "A" / "targets.yaml")
     s = _sheet(model, list(tf.targets), st.info.rover_pose, station="A")
-    assert len(s["commands"]) >= 4
+    assert len(s["commands"]) >= 2
     return s
 
 
