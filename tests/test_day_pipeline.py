@@ -205,16 +205,21 @@ def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_shee
 # ------------------------------------------------------------------------------------------ one writer, no half runs
 def test_a_second_run_on_a_locked_workspace_exits_2_at_once(mini_runs, tmp_path):
     ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")
+    go = tmp_path / "go"  # the first run pauses in its stereo stage (holding the lock) until this file exists
     first = subprocess.Popen([sys.executable, "-m", "pipeline.app.cli", "run", mini_runs["build"] / "A", "--out", ws,
                               "--settings", MINI_SETTINGS, "--rerun-from", "stereo"], cwd=REPO,
-                             env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
-    for _ in range(600):  # wait (by polling, not by guessing) until the first run holds the lock
-        if (ws / ".lock").exists() and (ws / ".lock").read_text().strip():
-            break
-        time.sleep(0.05)
-    t0 = time.perf_counter()
-    second = cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS)
+                             env={**os.environ, "PYTHONPATH": str(REPO), "MASTAIM_FAULT": f"stereo:hold={go}"},
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for _ in range(1200):  # wait (by polling, not by guessing) until the first run holds the lock
+            if (ws / ".lock").exists() and (ws / ".lock").read_text().strip():
+                break
+            time.sleep(0.05)
+        t0 = time.perf_counter()
+        second = cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS)
+        assert first.poll() is None  # the first run was still running when the second one was refused
+    finally:
+        go.touch()
     assert second.returncode == 2 and "locked by another mastaim process" in second.stderr
     assert f"pid {first.pid}" in second.stderr and time.perf_counter() - t0 < 30
     _, stderr = first.communicate(timeout=300)

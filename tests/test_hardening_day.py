@@ -31,7 +31,7 @@ def test_a_report_holds_only_its_own_runs_files_and_a_target_in_the_body_is_refu
     commits its folder atomically), and a target inside the rover body box gets no command (check rover_body)."""
     ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")
     old = sorted(p.name for p in (ws / "stages" / "report").glob("mscam_*.png"))
-    assert old == ["mscam_rock_nav.png", "mscam_rock_near.png", "mscam_soil_mid.png"]
+    assert old == [f"mscam_{t}{kind}.png" for t in ("rock_nav", "rock_near", "soil_mid") for kind in ("", "_figure")]
     targets = tmp_path / "t.yaml"
     targets.write_text(yaml.safe_dump({"targets": [
         {"id": "near_again", "rover_m": [-0.3, 0.9, 3.5], "range_m": [1.5, 6.0]},
@@ -43,7 +43,8 @@ def test_a_report_holds_only_its_own_runs_files_and_a_target_in_the_body_is_refu
     assert [(x["target_id"], x["check"]) for x in sheet["refused"]] == [("in_the_deck", "rover_body")]
     assert "[rover_body]" in r.stderr and "Traceback" not in r.stderr
     new = sorted(p.name for p in (ws / "stages" / "report").iterdir())
-    assert new == ["dom_targets.png", "hillshade.png", "manifest.json", "mscam_near_again.png", "report.md"]
+    assert new == ["dom_targets.png", "hillshade.png", "manifest.json", "mscam_near_again.png",
+                   "mscam_near_again_figure.png", "report.md"]
     manifest = json.loads((ws / "stages" / "report" / "manifest.json").read_text())
     assert sorted(manifest["outputs"]) == [n for n in new if n != "manifest.json"]
 
