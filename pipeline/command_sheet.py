@@ -84,6 +84,9 @@ def rule_errors(sheet: dict) -> list[str]:
         if e["flagged"] != (min(slack) <= 0):
             out.append(f"{at}/aiming_error/flagged: {e['flagged']} but the margin left after the 3-sigma extent is "
                        f"{slack[0]:.1f}, {slack[1]:.1f} px (flagged exactly when one is not positive)")
+        bc = c["checks"].get("block_3sigma")
+        if bc is not None and (bc == "flagged") != e["flagged"]:
+            out.append(f"{at}/checks/block_3sigma: {bc!r} but aiming_error/flagged is {e['flagged']}")
         b = c["mscam"]["block"]
         if len(c["mscam"]["roi_windows"]) != b["rows"] * b["cols"] or b["top_left_window"] not in c["mscam"]["roi_windows"]:
             out.append(f"{at}/mscam/roi_windows: {c['mscam']['roi_windows']} is not the {b['rows']}x{b['cols']} block "

@@ -35,6 +35,7 @@ class DayRequest(BaseModel):
     handoff: list[str] | None = None  # targets to hand over; None: the previous sheet's out-of-range refusals
     force: bool = False  # accept targets on thinly supported DEM cells
     until: str = "report"  # last stage to run (``dem`` for ``mastaim terrain``)
+    block: tuple[int, int] | None = None  # ROI block rows x cols for targets without their own (None: the rover's)
 
 
 @dataclass

@@ -1,7 +1,10 @@
 """Fitting rover-config geometry to observations (SPEC §12, §13): one module, two kinds of observation.
 
-* :class:`PixelObservation` — the measured pixel of a known point (rover frame)
-  seen by a camera of the tree at given mast angles (calibration refinement).
+* :class:`PixelObservation` — the measured pixel of a known point seen by a
+  camera of the tree at given mast angles (calibration refinement).  The point
+  is given in ``rover``, or in another tree frame at other mast angles (a
+  point measured by the navcams of a pair): then it moves with that frame's
+  chain when the parameters change.
 * :class:`PoseObservation` — a measured pose of a tree frame in another tree
   frame at given mast angles (the camera poses of flight image labels).
 
@@ -52,15 +55,22 @@ class Param:
 
 @dataclass(frozen=True)
 class PixelObservation:
-    """Camera ``camera`` at mast angles sees the rover-frame point ``point_rover_m`` at pixel ``uv_px``."""
+    """Camera ``camera`` at mast angles (deg) sees the point ``point_m`` at pixel ``uv_px`` (σ ``sigma_px``).
+
+    ``point_m`` is in ``point_frame`` at the mast angles ``point_yaw_deg`` / ``point_pitch_deg``
+    (``rover``, the default, does not move with the mast: the angles are unused).
+    """
 
     camera: str
     yaw_deg: float
     pitch_deg: float
-    point_rover_m: tuple[float, float, float]
+    point_m: tuple[float, float, float]
     uv_px: tuple[float, float]
     sigma_px: float = 0.5
     id: str = ""
+    point_frame: str = "rover"
+    point_yaw_deg: float = 0.0
+    point_pitch_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -150,6 +160,19 @@ def with_values(config: RoverConfig, params: Sequence[Param], values) -> RoverCo
 
 
 # ---------------------------------------------------------- residuals
+def _points_rover(model: RoverModel, obs: Sequence[PixelObservation]) -> np.ndarray:
+    """The observations' points in ``rover`` (N, 3), each through its ``point_frame`` at its angles."""
+    out = np.array([o.point_m for o in obs], dtype=float).reshape(-1, 3)
+    by_frame: dict[str, list[int]] = {}
+    for k, o in enumerate(obs):
+        if o.point_frame != "rover":
+            by_frame.setdefault(o.point_frame, []).append(k)
+    for f, idx in by_frame.items():
+        T = model.T_rover_batch(f, [obs[k].point_yaw_deg for k in idx], [obs[k].point_pitch_deg for k in idx])
+        out[idx] = np.einsum("nij,nj->ni", T[:, :3, :3], out[idx]) + T[:, :3, 3]
+    return out
+
+
 def _residual_blocks(model: RoverModel, obs: Sequence[Observation], cameras: dict) -> list[np.ndarray]:
     """Normalised residuals per observation (pixel: 2, pose: 6), grouped for speed."""
     out: list[np.ndarray | None] = [None] * len(obs)
@@ -163,7 +186,7 @@ def _residual_blocks(model: RoverModel, obs: Sequence[Observation], cameras: dic
         y = np.array([obs[i].yaw_deg for i in idx])
         p = np.array([obs[i].pitch_deg for i in idx])
         T = model.T_rover_batch(cam.frame, y, p)
-        P = np.array([obs[i].point_rover_m for i in idx]) - T[:, :3, 3]
+        P = _points_rover(model, [obs[i] for i in idx]) - T[:, :3, 3]
         pc = np.einsum("nji,nj->ni", T[:, :3, :3], P)
         r = (cam.project(pc) - np.array([obs[i].uv_px for i in idx])) / np.array([obs[i].sigma_px for i in idx])[:, None]
         for k, i in enumerate(idx):
@@ -275,8 +298,12 @@ def _stack(blocks) -> np.ndarray:
 
 def fit(model: RoverModel, params: Sequence[Param], observations: Sequence[Observation],
         validation: Sequence[Observation] = (), loss: str = "soft_l1", f_scale: float = 3.0,
-        weak_singular_value: float = 1.0, max_nfev: int = 200) -> FitResult:
+        weak_singular_value: float = 1.0, max_nfev: int = 200, variance_floor: float | None = None) -> FitResult:
     """Robust least squares of ``params`` to ``observations``; see the module doc.
+
+    The covariance is scaled by the variance factor of unit weight (robust for a robust loss);
+    ``variance_floor`` (e.g. 1) keeps it from shrinking below that when the observations' sigmas are
+    to be trusted as a floor (few observations fit almost exactly).
 
     A direction of parameter space is *unobservable* when the data Jacobian (in
     prior-σ units) has a singular value below ``weak_singular_value`` along it:
@@ -306,7 +333,9 @@ def fit(model: RoverModel, params: Sequence[Param], observations: Sequence[Obser
     n_data = sol.fun.size - len(params)
     J = sol.jac
     Jd = J[:n_data] * sig[None]  # data Jacobian in prior-σ units
-    _, s_all, Vt = np.linalg.svd(Jd, full_matrices=False)
+    _, s_data, Vt = np.linalg.svd(Jd, full_matrices=True)
+    s_all = np.zeros(len(params))  # fewer data rows than parameters: the rest of the space is unseen (0)
+    s_all[: s_data.size] = s_data
     info = Jd.T @ Jd + np.eye(len(params))  # prior information is identity in these units
     post = np.sqrt(np.diag(np.linalg.inv(info)))
     ratio = {p.name: float(r) for p, r in zip(params, post)}
@@ -335,6 +364,8 @@ def fit(model: RoverModel, params: Sequence[Param], observations: Sequence[Obser
         vf = float(np.sum(r_data ** 2) / dof)
     else:
         vf = float((1.4826 * np.median(np.abs(r_data - np.median(r_data)))) ** 2)
+    if variance_floor is not None:
+        vf = max(vf, variance_floor)
     Js = sol.jac
     try:
         cov = np.linalg.inv(Js.T @ Js) * max(vf, 1e-300)
@@ -347,3 +378,30 @@ def fit(model: RoverModel, params: Sequence[Param], observations: Sequence[Obser
         validation_before=residuals(model, validation) if validation else None,
         validation_after=residuals(m_after, validation) if validation else None,
         variance_factor=vf, n_obs=len(observations), success=bool(sol.success), message=str(sol.message))
+
+
+# ------------------------------------------------------- propagation
+def pixel_jacobian(model: RoverModel, params: Sequence[Param], camera: str, p_rover, yaw_deg: float, pitch_deg: float,
+                   step_deg: float = 1e-3, step_m: float = 1e-5) -> np.ndarray:
+    """d(u, v)/d(params) (2, n): px per degree (angles) or per metre (lever arms), central differences.
+
+    ``p_rover`` (m) is held fixed in ``rover``; the camera at mast angles ``yaw_deg``/``pitch_deg``.
+    """
+    params = list(params)
+    x0 = param_values(model.config, params)
+    p = np.asarray(p_rover, float).reshape(1, 3)
+    J = np.zeros((2, len(params)))
+
+    def uv(cfg):
+        m = RoverModel(cfg)
+        cam = m.camera(camera)
+        T = m.T_rover(cam.frame, yaw_deg, pitch_deg)
+        return cam.project((p - T[:3, 3]) @ T[:3, :3])[0]
+
+    for k, prm in enumerate(params):
+        h = step_m if prm.key == "xyz_m" else step_deg
+        xp, xm = x0.copy(), x0.copy()
+        xp[k] += h
+        xm[k] -= h
+        J[:, k] = (uv(with_values(model.config, params, xp)) - uv(with_values(model.config, params, xm))) / (2 * h)
+    return J

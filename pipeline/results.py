@@ -116,8 +116,10 @@ class AimingErrorInfo(_M):
     margin_px: Vec2
     margin_deg: float
     flagged: bool
-    joint_sigma_deg: float
+    joint_sigma_deg: float  # flat joint error (uncalibrated config) or control error (calibrated config)
     target_sigma_m: float
+    error_model: Literal["flat_joint_sigma", "calibrated_covariance"] = "flat_joint_sigma"
+    survey_sigma_px: Vec2 | None = None  # 1-sigma (u, v) of the fitted survey covariance (calibrated config)
 
 
 class Checks(_M):
@@ -128,6 +130,9 @@ class Checks(_M):
     converged: Literal["passed"] = "passed"
     visibility: Literal["passed", "not_checked"]
     visibility_note: str | None = None
+    #: the 3-sigma fits inside the block; "flagged": it does not (only the rover's default block; a
+    #: requested block that it does not fit is refused by the check block_3sigma)
+    block_3sigma: Literal["passed", "flagged"] = "passed"
 
 
 class Command(_M):

@@ -185,6 +185,89 @@ class MastSpec(_Strict):
     note: str | None = None
 
 
+class CalibratedParam(_Strict):
+    """One fitted survey parameter: the config entry (``frames.<frame>.<key>[index]``), its value and 1σ.
+
+    ``value`` is the value the config's frame holds (checked at load); ``prior`` and ``prior_sigma``
+    what the fit started from.  Unit: deg for ``rpy_deg`` and ``zero_offset_deg``, m for ``xyz_m``.
+    """
+
+    frame: str
+    key: Literal["xyz_m", "rpy_deg", "zero_offset_deg"]
+    index: Annotated[int, Field(ge=0, le=2)] = 0
+    group: str = ""
+    value: Finite
+    sigma: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    prior: Finite
+    prior_sigma: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+    @property
+    def name(self) -> str:
+        if self.key == "zero_offset_deg":
+            return f"frames.{self.frame}.joint.zero_offset_deg"
+        return f"frames.{self.frame}.{self.key}[{self.index}]"
+
+
+class HeldParam(_Strict):
+    """A candidate parameter the observations could not see: held at its prior value (SPEC §13)."""
+
+    frame: str
+    key: Literal["xyz_m", "rpy_deg", "zero_offset_deg"]
+    index: Annotated[int, Field(ge=0, le=2)] = 0
+    group: str = ""
+    prior_sigma: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    reason: str
+
+
+class CalibrationSpec(_Strict):
+    """What ``mastaim calibrate`` fitted (SPEC §13): parameters with their covariance, and the provenance.
+
+    ``covariance`` (n x n, in the parameters' units: deg², m², deg·m) is what the per-command 3σ
+    propagates; ``control_sigma_deg`` is the mast's control error (1σ per axis) to add to it in place of
+    the flat joint error of an uncalibrated config (None: the settings' ``errors.control_sigma_deg``).
+    """
+
+    method: str
+    date_utc: str
+    based_on: str  # the config the fit started from (name, file, sha256)
+    workspaces: list[str]
+    n_observations: Annotated[int, Field(ge=1)]
+    parameters: list[CalibratedParam]
+    held: list[HeldParam] = []
+    covariance: list[list[Finite]]
+    singular_values: list[Finite] = []
+    control_sigma_deg: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
+    residuals_px: dict[str, Finite] = {}
+    observations: list[dict] = []
+    note: str | None = None
+
+    @model_validator(mode="after")
+    def _covariance(self):
+        n = len(self.parameters)
+        C = np.array(self.covariance, dtype=float) if self.covariance else np.zeros((0, 0))
+        if C.shape != (n, n):
+            raise ValueError(f"covariance is {C.shape[0]}x{C.shape[1] if C.ndim == 2 else '?'}; expected {n}x{n} "
+                             "(one row and column per fitted parameter)")
+        if n:
+            scale = max(float(np.abs(C).max()), 1e-300)
+            if not np.allclose(C, C.T, rtol=1e-6, atol=1e-9 * scale):
+                raise ValueError("covariance is not symmetric")
+            ev = np.linalg.eigvalsh(0.5 * (C + C.T))
+            if ev.min() < -1e-9 * scale:
+                raise ValueError(f"covariance is not positive semi-definite (eigenvalue {ev.min():.3g})")
+        names = [p.name for p in self.parameters] + [
+            CalibratedParam(frame=h.frame, key=h.key, index=h.index, value=0, sigma=0, prior=0, prior_sigma=1).name
+            for h in self.held]
+        dup = sorted({x for x in names if names.count(x) > 1})
+        if dup:
+            raise ValueError(f"parameters listed twice: {dup}")
+        return self
+
+    @property
+    def covariance_array(self) -> np.ndarray:
+        return np.array(self.covariance, dtype=float).reshape(len(self.parameters), len(self.parameters))
+
+
 class RoverConfig(_Strict):
     """A whole rover: its kinematic tree and its cameras."""
 
@@ -194,6 +277,7 @@ class RoverConfig(_Strict):
     cameras: dict[str, CameraSpec]
     mast: MastSpec = MastSpec()
     provenance: dict | None = None
+    calibration: CalibrationSpec | None = None
 
     @property
     def aim_camera(self) -> str | None:
@@ -204,7 +288,8 @@ class RoverConfig(_Strict):
 
 
 ALL_FIELDS = set()
-for _m in (JointSpec, FrameSpec, RoiSpec, CameraSpec, RoverConfig, ThermalSpec, MastSpec):
+for _m in (JointSpec, FrameSpec, RoiSpec, CameraSpec, RoverConfig, ThermalSpec, MastSpec, CalibrationSpec,
+           CalibratedParam, HeldParam):
     ALL_FIELDS |= set(_m.model_fields)
 
 
@@ -279,6 +364,27 @@ def check_tree(cfg: RoverConfig, file: str) -> None:
                            field=f"frames.{cf}.parent")
         if cfg.cameras[aim].roi is None:
             raise BadInput("the aim camera needs an roi: {window_px, block_windows}", file=file, field=f"cameras.{aim}.roi")
+    if cfg.calibration is not None:
+        check_calibration(cfg, file)
+
+
+def check_calibration(cfg: RoverConfig, file: str) -> None:
+    """Every fitted or held parameter names an entry of this config; fitted values are the config's own."""
+    cal = cfg.calibration
+    for section, items in (("parameters", cal.parameters), ("held", cal.held)):
+        for k, p in enumerate(items):
+            at = f"calibration.{section}[{k}]"
+            spec = cfg.frames.get(p.frame)
+            if spec is None:
+                raise BadInput(f"frame {p.frame!r} is not a frame of this rover", file=file, field=f"{at}.frame")
+            if p.key == "zero_offset_deg" and (spec.joint is None or spec.joint.name is None):
+                raise BadInput(f"frame {p.frame!r} carries no revolute joint, so it has no zero_offset_deg", file=file,
+                               field=f"{at}.key")
+            if section == "parameters":
+                have = spec.joint.zero_offset_deg if p.key == "zero_offset_deg" else getattr(spec, p.key)[p.index]
+                if abs(have - p.value) > 1e-9 * max(1.0, abs(have)):
+                    raise BadInput(f"value {p.value!r} is not the config's {p.name} = {have!r}: the covariance belongs "
+                                   "to the fitted geometry (edit neither without the other)", file=file, field=f"{at}.value")
 
 
 def resolve_rover_path(name_or_path: str | Path) -> Path:

@@ -33,3 +33,10 @@ def stereo_part(model: RoverModel, left: str, right: str) -> Digest:
     cl, cr = model.chain(model.camera(left).frame), model.chain(model.camera(right).frame)
     between = set(cl).symmetric_difference(cr)
     return spec_digest(model, sorted(between), [left, right])
+
+
+def calibration_part(model: RoverModel) -> Digest:
+    """The config's calibration block (fitted covariance, control error): what the per-command 3-sigma uses."""
+    cal = model.config.calibration
+    text = json.dumps(cal.model_dump(mode="json") if cal is not None else None, sort_keys=True)
+    return Digest(hashlib.sha256(text.encode()).hexdigest())

@@ -30,10 +30,21 @@ class SolverSettings(_S):
 
 
 class ErrorModel(_S):
-    """1-sigma inputs of the per-command aiming-error prediction (SPEC §5)."""
+    """1-sigma inputs of the per-command aiming-error prediction (SPEC §5, §13).
 
-    #: 1-sigma error of each mast axis (the paper's 0.2 deg)
+    An uncalibrated rover config gets the paper's flat ``joint_sigma_deg`` per mast axis (it stands for
+    everything the survey and the mast control leave).  A config written by ``mastaim calibrate``
+    carries the covariance of its fitted survey parameters; its commands get that covariance
+    propagated to the pixel, plus ``control_sigma_deg`` per axis (the config's own value, if it
+    states one), plus the target's location sigma.
+    """
+
+    #: 1-sigma error of each mast axis (the paper's 0.2 deg), for an uncalibrated config
     joint_sigma_deg: float = Field(0.2, ge=0)
+    #: 1-sigma mast control error per axis with a calibrated config: what is left of the commanded angle
+    #: once the fitted zero offsets absorb the systematic part; Curiosity's mast measures 0.022-0.043 deg
+    #: (random part of measured - requested, configs/mast_control/msl-rsm-navcam.yaml)
+    control_sigma_deg: float = Field(0.03, ge=0)
     #: 1-sigma location error per axis of a target that carries no sigma_m of its own;
     #: 2 cm is the navcam stereo error at about 7 m (z^2 sd / (f B), sd = 0.25 px).
     #: The paper's error analysis uses 0.1 m (``mastaim error-map`` default).

@@ -28,7 +28,37 @@ targets:
      allowed_range_m: [1.5, 8.0], pick: navcam, note: "picked on a navcam image"}
   - {id: soil_hidden, station: A, kind: soil, range_m: 6.5, bearing_deg: 55.0, size_m: 0.2,
      allowed_range_m: [1.5, 10.0], occluder: true, note: "behind a rock as seen from A"}
-  - {id: soil_altair, station: A, kind: soil, range_m: 11.0, bearing_deg: 8.0, size_m: 0.3,
+  - {id: soil_altair, station: A, kind: soil, range_m: 10.98, bearing_deg: 7.95, size_m: 0.3,
      allowed_range_m: [1.5, 6.0], note: "out of range from A: cross-station"}
   - {id: rock_castor, station: B, kind: rock, range_m: 3.5, bearing_deg: -30.0, size_m: 0.3,
      allowed_range_m: [1.5, 6.0], note: "picked at B"}
+  # more targets, spread in yaw, range and pitch: enough commanded frames (>= 12 over A and B)
+  # for the calibration refinement (mastaim calibrate) to fit and hold some back
+  - {id: rock_sirius, station: A, kind: rock, range_m: 3.8, bearing_deg: 15.0, size_m: 0.3,
+     allowed_range_m: [1.5, 8.0], note: "rock ahead, slightly right"}
+  - {id: soil_vela, station: A, kind: soil, range_m: 4.2, bearing_deg: -75.0, size_m: 0.3,
+     allowed_range_m: [1.5, 8.0], note: "soil patch far left"}
+  - {id: rock_mira, station: A, kind: rock, range_m: 6.5, bearing_deg: -30.0, size_m: 0.4,
+     allowed_range_m: [1.5, 10.0], note: "rock, mid range"}
+  - {id: soil_carina, station: A, kind: soil, range_m: 2.6, bearing_deg: 50.0, size_m: 0.25,
+     allowed_range_m: [1.5, 6.0], note: "soil patch, near right"}
+  - {id: soil_pollux, station: B, kind: soil, range_m: 4.5, bearing_deg: 25.0, size_m: 0.3,
+     allowed_range_m: [1.5, 8.0], note: "soil patch at B"}
+  - {id: rock_spica, station: B, kind: rock, range_m: 5.5, bearing_deg: -60.0, size_m: 0.35,
+     allowed_range_m: [1.5, 8.0], note: "rock, left of B"}
+  - {id: rock_hadar, station: B, kind: rock, range_m: 2.8, bearing_deg: 60.0, size_m: 0.3,
+     allowed_range_m: [1.5, 6.0], note: "near rock, right of B"}
+  - {id: soil_ara, station: B, kind: soil, range_m: 6.5, bearing_deg: -15.0, size_m: 0.3,
+     allowed_range_m: [1.5, 9.0], note: "soil patch, far at B"}
+  - {id: rock_altais, station: A, kind: rock, range_m: 5.0, bearing_deg: -8.0, size_m: 0.3,
+     allowed_range_m: [1.5, 8.0], note: "rock ahead"}
+  - {id: soil_hydra, station: A, kind: soil, range_m: 3.4, bearing_deg: -42.0, size_m: 0.25,
+     allowed_range_m: [1.5, 6.0], note: "soil patch, near left"}
+  - {id: rock_antares, station: A, kind: rock, range_m: 4.8, bearing_deg: 88.0, size_m: 0.35,
+     allowed_range_m: [1.5, 8.0], note: "rock, right"}
+  - {id: rock_naos, station: B, kind: rock, range_m: 4.0, bearing_deg: 85.0, size_m: 0.3,
+     allowed_range_m: [1.5, 8.0], note: "rock, far right of B"}
+  - {id: soil_mimosa, station: B, kind: soil, range_m: 3.2, bearing_deg: -5.0, size_m: 0.3,
+     allowed_range_m: [1.5, 6.0], note: "soil patch ahead of B"}
+  - {id: rock_alnair, station: B, kind: rock, range_m: 6.0, bearing_deg: 40.0, size_m: 0.35,
+     allowed_range_m: [1.5, 9.0], note: "rock, far right at B"}

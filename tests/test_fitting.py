@@ -35,7 +35,7 @@ def _pixel_obs(mt, n, seed, noise_px=0.3):
 def test_pixel_observations_recover_known_perturbations(model, seed):
     mt = _truth(model)
     obs = _pixel_obs(mt, 40, seed)
-    obs[3] = PixelObservation(obs[3].camera, obs[3].yaw_deg, obs[3].pitch_deg, obs[3].point_rover_m,
+    obs[3] = PixelObservation(obs[3].camera, obs[3].yaw_deg, obs[3].pitch_deg, obs[3].point_m,
                               (obs[3].uv_px[0] + 40.0, obs[3].uv_px[1]), 0.3)  # one outlier: the robust loss copes
     r = fit(model, PARAMS, obs, _pixel_obs(mt, 20, seed + 100))
     truth = dict(zip([p.name for p in PARAMS], param_values(mt.config, PARAMS)))

@@ -137,13 +137,16 @@ def run(
     rover: Optional[str] = typer.Option(None, help="rover config instead of the one the station names"),
     force: bool = typer.Option(False, help="accept targets on thinly supported DEM cells"),
     rerun_from: Optional[str] = typer.Option(None, help="recompute this stage and every later one"),
+    block: Optional[str] = typer.Option(None, help="ROI block ROWSxCOLS windows for targets without their own block "
+                                        "(e.g. 1x1: one 256-px window; refused where its 3σ does not fit)"),
     json_out: bool = typer.Option(False, "--json", help="print the sheet JSON on stdout"),
 ):
     """Daily planning: stereo -> cloud -> dem -> pick -> [displacement] -> aim -> sheet -> report."""
     from .day import make_request, run_day
 
     t0 = time.perf_counter()
-    req = make_request(station, settings_file=settings, rover=rover, targets=targets, previous=previous, force=force)
+    req = make_request(station, settings_file=settings, rover=rover, targets=targets, previous=previous, force=force,
+                       block=_parse_block(block))
     with progress() as pf:
         res = run_day(req, ws, rerun_from=rerun_from, progress_factory=pf, log=log_line)
     err.print(f"report: {ws}/stages/report/report.md  ({time.perf_counter() - t0:.1f} s)", highlight=False)
@@ -324,6 +327,8 @@ def simulate(
     station: Path = typer.Option(..., help="synthetic station archive (with truth/)"),
     out_dir: Path = typer.Option(Path("out/simulate"), "--out", help="folder for the rendered MSCam frames"),
     render: bool = typer.Option(True, help="render the MSCam frames (else only project the true targets)"),
+    frames: bool = typer.Option(True, help="also write the returned frames (the downlinked windows) to OUT/frames "
+                                "for mastaim calibrate"),
     json_out: bool = typer.Option(False, "--json", help="print the results as JSON"),
 ):
     """Render what the MSCam sees for each command on the station's truth; report miss and block."""
@@ -334,7 +339,8 @@ def simulate(
     with progress() as pf:
         upd = pf("simulate")
         res = simulate_sheet(sheet, station, out_dir if render else None, render=render,
-                             progress=lambda k, n: upd(k / max(n, 1), f"command {k}/{n}"))
+                             progress=lambda k, n: upd(k / max(n, 1), f"command {k}/{n}"),
+                             frames_dir=out_dir / "frames" if frames else None)
     if json_out:
         sys.stdout.write(json.dumps([r.as_dict() for r in res], indent=2) + "\n")
     else:
@@ -346,8 +352,51 @@ def simulate(
                       "yes" if r.inside_block else "[red]NO[/]", "yes" if r.visible else "[red]NO[/]", r.truth_source,
                       Path(r.png).name if r.png else "-")
         out.print(t)
+        if frames:
+            out.print(f"returned frames (downlinked windows): {out_dir / 'frames'}  (mastaim calibrate WS --frames ...)")
     if not all(r.inside_block and r.visible for r in res):
         raise typer.Exit(3)
+
+
+@app.command()
+@cli_errors
+def calibrate(
+    workspaces: list[Path] = typer.Argument(..., help="workspaces whose commands came back as MSCam frames"),
+    out_file: Path = typer.Option(..., "--out", help="the calibrated rover config to write (a new file: never "
+                                  "overwritten, never an input)"),
+    frames: Optional[list[Path]] = typer.Option(None, "--frames", help="returned-frames folder, one per workspace in "
+                                                "order (default WS/frames; mastaim simulate writes OUT/frames)"),
+    fit_groups: Optional[str] = typer.Option(None, "--fit", help="survey groups to fit, comma separated: mount, "
+                                             "pan_axis, tilt_axis, zero_offsets, camera_rotation (default: all)"),
+    lever_arms: bool = typer.Option(False, help="also fit the lever arms (xyz_m of the pan, tilt and MSCam frames)"),
+    prior_sigma_deg: float = typer.Option(0.5, help="prior 1σ of each misalignment angle (deg)"),
+    control_sigma_deg: Optional[float] = typer.Option(None, help="mast control error 1σ per axis to state in the "
+                                                      "config (default: the settings' errors.control_sigma_deg)"),
+    name: Optional[str] = typer.Option(None, help="name of the new config (default: the --out file's stem)"),
+    json_out: bool = typer.Option(False, "--json", help="print the calibration block as JSON"),
+):
+    """Fit the survey parameters to where the targets really landed in the returned frames -> a new rover config."""
+    from stages.calibrate.calibrate import calibrate as run_calibrate, parse_groups, write_config
+
+    from .render import calibration_tables
+
+    if prior_sigma_deg <= 0 or (control_sigma_deg is not None and control_sigma_deg < 0):
+        raise BadInput("--prior-sigma-deg must be > 0 and --control-sigma-deg >= 0", field="--prior-sigma-deg")
+    groups = parse_groups(fit_groups)
+    inputs = [*workspaces, *(frames or [])]
+    if out_file.exists() or any(Path(p).resolve() == out_file.resolve() for p in inputs):
+        write_config({}, out_file, inputs)  # raises the one-line BadInput (exit 2) before any work
+    with err.status(f"registering the frames of {len(workspaces)} workspace(s) and fitting ..."):
+        run = run_calibrate(workspaces, frames, groups, lever_arms=lever_arms, rot_sigma_deg=prior_sigma_deg,
+                            control_sigma_deg=control_sigma_deg, name=name or out_file.stem)
+    path = write_config(run.config, out_file, [*inputs, run.base.path])
+    if json_out:
+        sys.stdout.write(json.dumps(run.config["calibration"], indent=2) + "\n")
+    else:
+        for t in calibration_tables(run):
+            out.print(t)
+    err.print(f"calibrated config: {path}  (based on {run.base.name}; replay with mastaim replay WS... --rover {path})",
+              highlight=False)
 
 
 @app.command("error-map")

@@ -106,6 +106,8 @@ def open_day(request: DayRequest, ws_root: str | Path) -> RunContext:
     if targets_path is None and (station.root / "targets.yaml").is_file():
         targets_path = station.root / "targets.yaml"
     targets = list(load_targets(targets_path)[0].targets) if targets_path is not None else []
+    if request.block is not None:
+        model.mscam.grid.block(*request.block)  # BadInput (field block) when it does not fit the window grid
     ws = Workspace(ws_root)
     previous = _previous(request.previous, ws.root, station, request.handoff) if request.previous else None
     return RunContext(request, ws, station, model, targets, Path(targets_path) if targets_path else None, previous)
@@ -126,13 +128,15 @@ def _station_rover(station: Station) -> str | Path:
 
 def make_request(station: Path, *, settings_file: Path | None = None, settings: Settings | None = None,
                  rover: str | None = None, targets: Path | None = None, previous: Path | None = None,
-                 handoff: list[str] | None = None, force: bool = False, until: str = "report") -> DayRequest:
+                 handoff: list[str] | None = None, force: bool = False, until: str = "report",
+                 block: tuple[int, int] | None = None) -> DayRequest:
     """A request with absolute paths; the settings file is read and validated here."""
     s = settings if settings is not None else Settings.load(settings_file)
     r = str(Path(rover).resolve()) if rover and (Path(rover).suffix in (".yaml", ".yml") or Path(rover).exists()) else rover
     return DayRequest(station=Path(station).resolve(), settings=s, rover=r,
                       targets=Path(targets).resolve() if targets else None,
-                      previous=Path(previous).resolve() if previous else None, handoff=handoff, force=force, until=until)
+                      previous=Path(previous).resolve() if previous else None, handoff=handoff, force=force, until=until,
+                      block=tuple(block) if block is not None else None)
 
 
 def recorded_request(ws_root: str | Path) -> DayRequest:

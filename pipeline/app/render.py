@@ -103,3 +103,37 @@ def progress():
 
 def log_line(msg: str) -> None:
     err.print(escape(msg), highlight=False, soft_wrap=True)
+
+
+def calibration_tables(run) -> list[Table]:
+    """``mastaim calibrate``: the observations (shift, sigma, residuals), the parameters, the observability."""
+    cal = run.config["calibration"]
+    rows = {r["id"]: r for r in cal["observations"]}
+    t = Table(title=f"observations from the returned frames ({len(run.used)} used, {len(run.refused)} refused)")
+    for c in ("station/target", "shift px", "σ px", "peak", "ECC", "residual before px", "after px", "note"):
+        t.add_column(c)
+    for o in run.observations:
+        r, g = rows[f"{o.station}/{o.target_id}"], o.registration
+        shift = "{:+.2f}, {:+.2f}".format(*g.shift_px) if g is not None and o.ok else ""
+        t.add_row(escape(r["id"]), shift, "{:.2f}".format(r["sigma_px"]) if o.ok else "",
+                  f"{g.peak:.2f}" if g is not None and g.peak == g.peak else "",
+                  f"{g.ecc:.2f}" if g is not None and g.ecc == g.ecc else "",
+                  f"{r['residual_before_px']:.2f}" if o.ok else "", f"{r['residual_after_px']:.2f}" if o.ok else "",
+                  escape(r["used"] if o.ok else f"refused [{o.check}]: {o.reason}"))
+    p = Table(title=f"survey parameters ({cal['n_observations']} observations; singular values "
+                    + ", ".join(f"{s:.3g}" for s in cal["singular_values"]) + " in prior-σ units)")
+    for c in ("parameter", "group", "prior", "fitted", "σ", "status"):
+        p.add_column(c)
+    for x in cal["parameters"]:
+        name = f"frames.{x['frame']}." + ("joint.zero_offset_deg" if x["key"] == "zero_offset_deg" else f"{x['key']}[{x['index']}]")
+        p.add_row(name, x["group"], f"{x['prior']:.4f}", f"{x['value']:.4f}", f"{x['sigma']:.4f}", "fitted")
+    for x in cal["held"]:
+        name = f"frames.{x['frame']}." + ("joint.zero_offset_deg" if x["key"] == "zero_offset_deg" else f"{x['key']}[{x['index']}]")
+        p.add_row(name, x["group"], "", "", f"(prior {x['prior_sigma']})", escape(x["reason"]))
+    r = cal["residuals_px"]
+    s = Table(title="residuals of the fit observations (px)")
+    for c in ("", "rms", "median", "max"):
+        s.add_column(c)
+    s.add_row("before", f"{r['fit_before_rms']:.2f}", f"{r['fit_before_median']:.2f}", "")
+    s.add_row("after", f"{r['fit_after_rms']:.2f}", f"{r['fit_after_median']:.2f}", f"{r['fit_after_max']:.2f}")
+    return [t, p, s]

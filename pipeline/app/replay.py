@@ -108,7 +108,7 @@ def replay_one(archive: str, out_root: str, rover: str | None = None, previous_m
     if previous is not None and previous_map and str(previous) in previous_map:
         previous = Path(previous_map[str(previous)])
     new_req = make_request(req.station, settings=req.settings, rover=rover or req.rover, targets=req.targets,
-                           previous=previous, handoff=req.handoff, force=req.force, until=req.until)
+                           previous=previous, handoff=req.handoff, force=req.force, until=req.until, block=req.block)
     copy_archive(arch, ws)
     t0 = time.perf_counter()
     res = run_day(new_req, ws)

@@ -2,6 +2,14 @@
 
 Each target ends either as a :class:`~pipeline.results.Command` (SPEC §9) or a
 :class:`~pipeline.results.Refusal`; nothing in between.
+
+The predicted 3-sigma (SPEC §5, §13): the paper's flat joint error for an
+uncalibrated rover config; for a config written by ``mastaim calibrate`` the
+fitted survey covariance propagated to the pixel, plus the mast control error
+and the target's sigma.  A block the planner asked for (per run or per target,
+e.g. one 256-px window) is commanded only where that 3-sigma fits inside it;
+otherwise the target is refused by the check ``block_3sigma``.  The rover's
+default block keeps the flag of SPEC §5.
 """
 
 from __future__ import annotations
@@ -9,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import BadInput, MastaimError, TargetRefused
+from pipeline.fitting import Param, pixel_jacobian
 from pipeline.frames import invert_T, transform_points
 from pipeline.results import (AimingErrorInfo, BlockInfo, Checks, Command, MastAngles, MscamInfo, Refusal, SolverInfo,
                               TargetInfo)
@@ -68,9 +77,20 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
     sigma = t.sigma_m if t.sigma_m is not None else settings.errors.target_sigma_m
     cov = target_cov_m2 if target_cov_m2 is not None else np.eye(3) * sigma**2
     sigma = float(np.sqrt(np.trace(cov) / 3.0))
-    err = predict_aiming_error(sol, block, cam.fx_px, cam.fy_px, settings.errors.joint_sigma_deg, cov)
+    joint_sigma, J_params, params_cov = _error_inputs(model, settings, p_rover, sol)
+    err = predict_aiming_error(sol, block, cam.fx_px, cam.fy_px, joint_sigma, cov, J_params, params_cov)
+    requested = block_override is not None or t.block is not None
+    if requested and not err.inside_block_3sigma:
+        su, sv = err.three_sigma_px
+        mu, mv = err.margin_px
+        raise TargetRefused(t.id, "block_3sigma",
+                            f"the predicted 3-sigma aiming error ({su:.1f}, {sv:.1f}) px (u, v; "
+                            f"{'fitted survey covariance' if J_params is not None else f'flat joint error {joint_sigma} deg'}"
+                            f" + target sigma {sigma:.3f} m) does not fit the requested {block.rows}x{block.cols} block "
+                            f"(windows {block.windows}): the margin to its edge is ({mu:.1f}, {mv:.1f}) px; "
+                            "ask for a larger block, or plan with a calibrated rover config (mastaim calibrate)")
     err_d = err.as_dict()
-    err_d.update(joint_sigma_deg=settings.errors.joint_sigma_deg, target_sigma_m=float(sigma))
+    err_d.update(joint_sigma_deg=joint_sigma, target_sigma_m=float(sigma))
     return Command(
         target_id=t.id, flow=flow,
         target=TargetInfo(picked_by=picked_by or t.picked_by, rover_m=tuple(float(x) for x in p_rover),
@@ -85,8 +105,19 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
         solver=SolverInfo(method=sol.method, iterations=sol.iterations, residual_px=sol.residual_px,
                           alternatives_deg=[tuple(a) for a in sol.alternatives]),
         aiming_error=AimingErrorInfo(**err_d),
-        checks=verified_checks(model, sol, (lo, hi), settings, vis_state, vis_note),
+        checks=verified_checks(model, sol, (lo, hi), settings, vis_state, vis_note, err.inside_block_3sigma),
     )
+
+
+def _error_inputs(model: RoverModel, settings: Settings, p_rover: np.ndarray, sol):
+    """(joint sigma deg, d(u,v)/d(params) or None, their covariance or None) for the 3-sigma prediction."""
+    cal = model.config.calibration
+    if cal is None or not cal.parameters:
+        return settings.errors.joint_sigma_deg, None, None
+    params = [Param(p.frame, p.key, p.index, p.prior_sigma, p.group) for p in cal.parameters]
+    J = pixel_jacobian(model, params, model.config.aim_camera, p_rover, sol.yaw_deg, sol.pitch_deg)
+    control = cal.control_sigma_deg if cal.control_sigma_deg is not None else settings.errors.control_sigma_deg
+    return control, J, cal.covariance_array
 
 
 def _verified(name: str, ok: bool, detail: str) -> str:
@@ -95,7 +126,8 @@ def _verified(name: str, ok: bool, detail: str) -> str:
     return "passed"
 
 
-def verified_checks(model: RoverModel, sol, allowed_range_m, settings: Settings, vis_state: str, vis_note: str) -> Checks:
+def verified_checks(model: RoverModel, sol, allowed_range_m, settings: Settings, vis_state: str, vis_note: str,
+                    block_fits: bool = True) -> Checks:
     """The checks of SPEC §4 re-evaluated on the final solution: each says what it measured."""
     (ylo, yhi), (plo, phi) = model.limits_deg("yaw"), model.limits_deg("pitch")
     lo, hi = allowed_range_m
@@ -106,7 +138,7 @@ def verified_checks(model: RoverModel, sol, allowed_range_m, settings: Settings,
         min_range=_verified("min_range", sol.range_m >= model.mscam.min_range_m, f"{sol.range_m:.3f} m"),
         science_range=_verified("science_range", lo <= sol.range_m <= hi, f"{sol.range_m:.3f} m"),
         converged=_verified("converged", sol.residual_px <= settings.solver.tol_px, f"{sol.residual_px:.3g} px"),
-        visibility=vis_state, visibility_note=vis_note)
+        visibility=vis_state, visibility_note=vis_note, block_3sigma="passed" if block_fits else "flagged")
 
 
 def plan_targets(model: RoverModel, targets: list[Target], T_site_rover, settings: Settings,

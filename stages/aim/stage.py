@@ -17,14 +17,21 @@ import numpy as np
 from pipeline.errors import TargetRefused
 from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
 from pipeline.products import load_displacement, load_picks, save_aim, sheet_path
-from pipeline.results import AimResult, Refusal
-from pipeline.rover_parts import chain_part
+from pipeline.results import AimResult, PickedTarget, Refusal
+from pipeline.rover_parts import calibration_part, chain_part
 from pipeline.runner import Digest, Stage
 
 from .advice import advice_text, suggest_station
 from .handoff import handoff_command
 from .plan import plan_command
 from .visibility import dem_visibility
+
+
+def with_run_block(pt: PickedTarget | None, block: tuple[int, int] | None) -> PickedTarget | None:
+    """The pick with the run's ROI block (rows, cols; centred) when it has no block of its own."""
+    if pt is None or block is None or pt.block is not None:
+        return pt
+    return pt.model_copy(update={"block": {"rows": int(block[0]), "cols": int(block[1]), "top_left_window": None}})
 
 
 class AimStage(Stage):
@@ -37,12 +44,13 @@ class AimStage(Stage):
     def params(self, ctx):
         s = ctx.settings
         return {"solver": s.solver.model_dump(mode="json"), "errors": s.errors.model_dump(mode="json"),
-                "handoff": list(ctx.previous.handoff) if self.cross_station else []}
+                "handoff": list(ctx.previous.handoff) if self.cross_station else [],
+                "block": list(ctx.request.block) if ctx.request.block else None}
 
     def inputs(self, ctx):
         st = ctx.station
-        d = {"rover:mscam": chain_part(ctx.model, "mscam"), "station.yaml": st.root / "station.yaml",
-             "navcam.yaml": st.root / "navcam.yaml"}
+        d = {"rover:mscam": chain_part(ctx.model, "mscam"), "rover:calibration": calibration_part(ctx.model),
+             "station.yaml": st.root / "station.yaml", "navcam.yaml": st.root / "navcam.yaml"}
         if self.cross_station:
             d["previous:sheet"] = sheet_path(ctx.previous.ws)
             d["previous:pick"] = Digest(ctx.previous.stage_keys.get("pick", "missing"))
@@ -59,7 +67,7 @@ class AimStage(Stage):
         refused_at_pick = {r.target_id: r for r in picks.refused}
         n = len(ctx.targets) + (len(ctx.previous.handoff) if self.cross_station else 0)
         for k, t in enumerate(ctx.targets):  # the day's targets in their order: each a command or a refusal
-            pt = picks.get(t.id)
+            pt = with_run_block(picks.get(t.id), ctx.request.block)
             if pt is None:
                 res.refused.append(refused_at_pick[t.id])
                 continue
@@ -84,7 +92,7 @@ class AimStage(Stage):
         # frame its sheet states (its telemetry pose for a first station, else its own corrected pose)
         T_prev = prev.T_site_rover @ invert_T(prev.station.T_site_rover())
         for tid in prev.handoff:
-            pt = prev.picks.get(tid)
+            pt = with_run_block(prev.picks.get(tid), ctx.request.block)
             if pt is None:
                 res.refused.append(Refusal(target_id=tid, check="handoff", reason=f"station {prev.station.id} has no pick "
                                            f"of {tid!r} to hand over (picked: {[p.id for p in prev.picks.picked]})"))

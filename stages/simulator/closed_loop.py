@@ -5,7 +5,11 @@ mast at the commanded angles, renders the MSCam frame of the true terrain;
 the true target is projected to find where it really lands, its miss from
 the aim pixel (px), whether it is inside the downlinked block, and whether
 the terrain hides it.  Annotated PNGs show the windows, the block, the aim
-point and the true target.
+point and the true target.  With ``frames_dir`` the returned frames are
+written too (:mod:`pipeline.calibration_frames`): per command the downlinked
+ROI windows as the MSCam records them (rendered at the true rover, DN of its
+bit depth, zero outside the block), indexed with the commanded angles, the
+input of ``mastaim calibrate``.
 """
 
 from __future__ import annotations
@@ -13,10 +17,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import dataclasses
+import hashlib
+
 import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_write_bytes
+from pipeline.calibration_frames import FrameEntry, write_frames
 from pipeline.frames import invert_T, transform_points
 from pipeline.roi import RoiBlock
 
@@ -58,15 +66,30 @@ def _annotate(img: np.ndarray, bit_depth: int, block: RoiBlock, aim, true_px, la
     return rgb
 
 
+def downlinked_frame(scene: Scene, cam, T_site_cam: np.ndarray, light, block: RoiBlock, seed: int) -> np.ndarray:
+    """The full-size frame (DN) with only ``block``'s windows rendered (a pinhole camera cropped to the block)."""
+    u0, u1, v0, v1 = (int(round(x + 0.5)) for x in block.edges_px)
+    full = np.zeros((cam.height_px, cam.width_px), np.uint8 if cam.bit_depth <= 8 else np.uint16)
+    if getattr(cam, "kind", "") == "pinhole":
+        crop = dataclasses.replace(cam, width_px=u1 - u0, height_px=v1 - v0, cx_px=cam.cx_px - u0, cy_px=cam.cy_px - v0,
+                                   grid=None)
+        full[v0:v1, u0:u1] = render_image(scene, crop, T_site_cam, light, seed=seed)
+    else:
+        full[v0:v1, u0:u1] = render_image(scene, cam, T_site_cam, light, seed=seed)[v0:v1, u0:u1]
+    return full
+
+
 def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | None = None, render: bool = True,
-                   progress=None) -> list[LoopResult]:
-    """Run every command of ``sheet`` on the truth of ``station_dir``; PNGs into ``out_dir``."""
+                   progress=None, frames_dir: str | Path | None = None) -> list[LoopResult]:
+    """Run every command of ``sheet`` on the truth of ``station_dir``; PNGs into ``out_dir``, returned frames
+    (the downlinked windows, see the module doc) into ``frames_dir``."""
     truth = StationTruth.of(station_dir)
     model = truth.rover
     cam = model.mscam
     scene = Scene(truth.terrain)  # also for the line-of-sight check
     T_site_rover = truth.T_site_rover
     results = []
+    frames = []
     for k, c in enumerate(sheet["commands"]):
         tid = c["target_id"]
         if tid in truth.targets:
@@ -99,7 +122,14 @@ def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | N
             ok, buf = cv2.imencode(".png", _annotate(img, cam.bit_depth, block, aim, uv, label))
             png = str(Path(out_dir) / f"{tid}_mscam.png")
             atomic_write_bytes(png, buf.tobytes())
+        if frames_dir is not None:
+            seed = int(hashlib.sha256(f"{sheet.get('station')}/{tid}/{yaw!r}/{pitch!r}".encode()).hexdigest()[:8], 16)
+            img = downlinked_frame(scene, cam, T_site_cam, truth.lighting, block, seed)
+            frames.append((FrameEntry(target_id=tid, file=f"{tid}.png", yaw_deg=yaw, pitch_deg=pitch,
+                                      windows=block.windows), img))
         results.append(LoopResult(tid, src, (float(uv[0]), float(uv[1])), aim, miss, inside, visible, png))
         if progress:
             progress(k + 1, len(sheet["commands"]))
+    if frames_dir is not None:
+        write_frames(frames_dir, str(sheet.get("station") or Path(station_dir).name), cam.name, cam.bit_depth, frames)
     return results

@@ -1,0 +1,257 @@
+"""Calibration refinement from returned MSCam frames (issue 15), on the sample stations A then B.
+
+In one run on this machine:
+- the daily runs of A and B with the nominal config, and their returned frames (the simulator
+  renders the downlinked windows at the true rover: the frames are inputs, like downlinked images);
+- the observations (registration of the predicted DEM + DOM view against each frame), with the
+  registration error against the truth (where the DEM point seen at the predicted pixel truly lands);
+- 3-fold cross-validation over the commands: fit on two thirds, re-plan the held-back third with
+  the calibrated config, and run it on the truth.  Per held-back command, before (nominal) and
+  after (calibrated): the closed-loop miss of the true target (px from the aim pixel), the shift
+  its new returned frame shows against the plan's predicted view (the registration: the pointing
+  error relative to the terrain the plan sees, what a calibration can correct; the rest of the
+  miss is the target's own pick error on the DEM), and whether a 1x1 block (one 256-px window)
+  holds the true target and is accepted by the 3-sigma check;
+- the fitted survey parameters (all commands) beside the simulator's true values, and beside the
+  values the same fit finds on exact synthetic observations of the true rover (the target of the fit);
+- a replay of both workspaces with the calibrated config (which stages re-ran, what changed).
+
+Baseline in the same run: the nominal config (before).  ``--mini`` runs it on the mini stations.
+
+    .venv/bin/python benchmarks/bench_calibrate.py [--mini] [--fit GROUPS]
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pipeline.app.day import make_request, run_day  # noqa: E402
+from pipeline.app.replay import replay  # noqa: E402
+from pipeline.errors import TargetRefused  # noqa: E402
+from pipeline.fitting import PixelObservation, fit, param_values, survey_params  # noqa: E402
+from pipeline.frames import invert_T, transform_points  # noqa: E402
+from pipeline.rover_model import RoverModel  # noqa: E402
+from pipeline.settings import Settings  # noqa: E402
+from pipeline.targets import Target  # noqa: E402
+from stages.aim.plan import plan_command  # noqa: E402
+from stages.calibrate.calibrate import GROUPS, calibrate, parse_groups, write_config  # noqa: E402
+from stages.calibrate.observations import PlannedWorkspace, register_command, window_mask  # noqa: E402
+from stages.simulator.closed_loop import downlinked_frame, simulate_sheet  # noqa: E402
+from stages.simulator.scene import Scene  # noqa: E402
+from stages.simulator.truth import StationTruth  # noqa: E402
+
+
+def stations(mini: bool, tmp: Path):
+    if mini:
+        from tests.conftest import MINI_SETTINGS, build_mini
+
+        return build_mini(tmp / "mini_build"), MINI_SETTINGS
+    from stages.simulator.sample import ensure_sample
+
+    return ensure_sample(log=lambda m: None), None
+
+
+def true_px(truth: StationTruth, cmd: dict, new: dict) -> np.ndarray:
+    """Where the true target (truth/targets.yaml) lands in the true MSCam at ``new``'s angles (the closed loop)."""
+    p_site = np.array(truth.targets[cmd["target_id"]]["site_ned_m"], float)
+    cam = truth.rover.mscam
+    T = truth.T_site_rover @ truth.rover.T_rover(cam.frame, new["mast"]["yaw_deg"], new["mast"]["pitch_deg"])
+    return cam.project(transform_points(invert_T(T), p_site)[None])[0]
+
+
+class Sim:
+    """The truth of a station for the benchmark: its scene (built once) and the returned frame of any command."""
+
+    def __init__(self, station_dir: Path):
+        self.truth = StationTruth.of(station_dir)
+        self.scene = Scene(self.truth.terrain)
+
+    def frame(self, cmd: dict, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        cam = self.truth.rover.mscam
+        b = cmd["mscam"]["block"]
+        block = cam.grid.block(b["rows"], b["cols"], b["top_left_window"])
+        T = self.truth.T_site_rover @ self.truth.rover.T_rover(cam.frame, cmd["mast"]["yaw_deg"], cmd["mast"]["pitch_deg"])
+        return downlinked_frame(self.scene, cam, T, self.truth.lighting, block, seed), window_mask(cam.grid, block.windows)
+
+
+def evaluate(model: RoverModel, cmd: dict, pw: PlannedWorkspace, sim: Sim, settings: Settings) -> dict:
+    """Re-plan a command's target with ``model``: the true miss, the residual shift its returned frame shows
+    against the plan's predicted view (registration: the terrain-relative pointing error), and a 1x1 window."""
+    t = Target(id=cmd["target_id"], rover_m=tuple(cmd["target"]["rover_m"]), range_m=tuple(cmd["allowed_range_m"]),
+               sigma_m=cmd["target"]["sigma_m"])
+    c = plan_command(model, t, None, settings, (0.0, 0.0)).model_dump(mode="json")
+    out = {"miss_px": float(np.hypot(*(true_px(sim.truth, cmd, c) - np.array(c["mscam"]["aim_px"]))))}
+    img, got = sim.frame(c, seed=hash(cmd["target_id"]) % 10000)
+    reg, _, _ = register_command(model, pw.terrain, pw.T_site_rover_dem, c, img, got)
+    out["shift_px"] = float(np.hypot(*reg.shift_px)) if reg.ok else float("nan")
+    # one 256-px window: accepted by the 3-sigma check? does it hold the true target?
+    grid = model.mscam.grid
+    try:
+        c1 = plan_command(model, t, None, settings, (0.0, 0.0), block_override=grid.block(1, 1)).model_dump(mode="json")
+        b1 = c1["mscam"]["block"]
+        out.update(win_accepted=True, win_inside=grid.block(b1["rows"], b1["cols"], b1["top_left_window"]).contains(
+            *true_px(sim.truth, cmd, c1)), win_3sigma_px=max(c1["aiming_error"]["three_sigma_px"]))
+    except TargetRefused as exc:
+        # refused: would the true target still have been inside the window (|offset| < 128 px from the aim pixel)?
+        d = np.abs(true_px(sim.truth, cmd, c) - np.array(c["mscam"]["aim_px"]))
+        out.update(win_accepted=False, win_inside=bool(np.all(d < grid.window_px / 2)), win_3sigma_px=float("nan"),
+                   win_reason=exc.check)
+    return out
+
+
+def truth_equivalent(base: RoverModel, truth_model: RoverModel, groups, obs_like: list[PixelObservation]) -> dict:
+    """The values the same parameter set takes when fitted to exact observations of the true rover at the same
+    command angles and points (anchored the same way): the fit's target, for the comparison with truth."""
+    exact = []
+    for o in obs_like:
+        T = truth_model.T_rover(o.point_frame, o.point_yaw_deg, o.point_pitch_deg) if o.point_frame != "rover" else np.eye(4)
+        X = T[:3, :3] @ np.array(o.point_m) + T[:3, 3]
+        cam = truth_model.mscam
+        Tc = truth_model.T(cam.frame, "rover", o.yaw_deg, o.pitch_deg)
+        uv = cam.project((Tc[:3, :3] @ X + Tc[:3, 3])[None])[0]
+        exact.append(PixelObservation(o.camera, o.yaw_deg, o.pitch_deg, o.point_m, tuple(uv), 0.05, o.id,
+                                      o.point_frame, o.point_yaw_deg, o.point_pitch_deg))
+    r = fit(base, survey_params(base, groups=tuple(groups)), exact, loss="linear")
+    return {p.name: float(v) for p, v in zip(r.params, r.values)}
+
+
+def _stats(a) -> str:
+    a = np.asarray([x for x in a if np.isfinite(x)])
+    return f"median {np.median(a):5.2f}  max {a.max():5.2f}  rms {np.sqrt(np.mean(a * a)):5.2f}" if a.size else "-"
+
+
+def main(mini: bool = False, groups=GROUPS, folds: int = 3) -> dict:
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        build, settings_file = stations(mini, tmp)
+        settings = Settings.load(settings_file)
+        t0 = time.perf_counter()
+        prev, ws = None, {}
+        for sid in ("A", "B"):
+            run_day(make_request(build / sid, settings_file=settings_file, previous=prev), tmp / "ws" / sid)
+            prev = ws[sid] = tmp / "ws" / sid
+        t_days = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        frames = {}
+        for sid in ws:
+            pw = PlannedWorkspace.open(ws[sid])
+            simulate_sheet(pw.sheet, build / sid, None, render=False, frames_dir=tmp / "frames" / sid)
+            frames[sid] = tmp / "frames" / sid
+        t_frames = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        full = calibrate([ws["A"], ws["B"]], [frames["A"], frames["B"]], groups)
+        t_cal = time.perf_counter() - t0
+        pws = {sid: PlannedWorkspace.open(ws[sid]) for sid in ws}
+        base = full.base
+        print(f"sample: {'mini' if mini else 'sample'} stations; daily runs {t_days:.0f} s, returned frames "
+              f"{t_frames:.0f} s, observations + fit {t_cal:.1f} s; fitted groups: {', '.join(groups)}")
+        # ------------------------------------------------------------------ observations
+        sims = {sid: Sim(build / sid) for sid in ws}
+        print(f"\nobservations: {len(full.used)} of {len(full.observations)} frames registered")
+        print(f"{'station/target':<20}{'range m':>8}{'scale':>6}{'measured shift px':>20}{'σ px':>7}{'peak':>6}{'ECC':>6}"
+              f"{'true target offset px':>24}  gate")
+        for o in full.observations:
+            cmd = next(c for c in pws[o.station].sheet["commands"] if c["target_id"] == o.target_id)
+            tt = true_px(sims[o.station].truth, cmd, cmd) - np.array(o.predicted_px)
+            r = o.registration
+            ms = "{:+7.2f} {:+7.2f}".format(*r.shift_px) if o.ok else "-"
+            print(f"{o.station + '/' + o.target_id:<20}{o.range_m:>8.2f}{r.scale if r else 0:>6}{ms:>20}"
+                  f"{(f'{max(r.sigma_px):.2f}' if o.ok else '-'):>7}{(f'{r.peak:.2f}' if r and r.peak == r.peak else '-'):>6}"
+                  f"{(f'{r.ecc:.2f}' if r and r.ecc == r.ecc else '-'):>6}{'{:+8.2f} {:+8.2f}'.format(*tt):>24}  "
+                  f"{'ok' if o.ok else o.check}")
+        # ------------------------------------------------------------------ cross-validation
+        used = [o for o in full.used]
+        ids = [o.observation.id for o in used]
+        cmds = {f"{sid}/{c['target_id']}": (sid, c) for sid in ws for c in pws[sid].sheet["commands"]}
+        rows = []
+        for k in range(folds):
+            held = [i for j, i in enumerate(ids) if j % folds == k]
+            if not held:
+                continue
+            run = calibrate([ws["A"], ws["B"]], [frames["A"], frames["B"]], groups, exclude=held)
+            cfg = tmp / f"fold{k}.yaml"
+            write_config(run.config, cfg)
+            after = RoverModel.load(cfg)
+            for i in held:
+                sid, c = cmds[i]
+                b = evaluate(base, c, pws[sid], sims[sid], settings)
+                a = evaluate(after, c, pws[sid], sims[sid], settings)
+                rows.append((i, c["range_m"], b, a))
+        # commands without an observation are held back from every fold (they never entered a fit)
+        for i, (sid, c) in cmds.items():
+            if i not in ids:
+                b = evaluate(base, c, pws[sid], sims[sid], settings)
+                run_cfg = tmp / "all.yaml"
+                if not run_cfg.exists():
+                    write_config(full.config, run_cfg)
+                a = evaluate(RoverModel.load(run_cfg), c, pws[sid], sims[sid], settings)
+                rows.append((i + " (no obs)", c["range_m"], b, a))
+        print(f"\nheld-back commands ({folds}-fold cross-validation: each command re-planned with a config fitted "
+              "without it), before = nominal, after = calibrated")
+        print(f"{'station/target':<26}{'range m':>8}{'miss px before':>15}{'after':>8}{'frame shift px before':>23}"
+              f"{'after':>8}{'1x1 before':>13}{'1x1 after':>13}")
+
+        def win(d):
+            return ("in" if d["win_inside"] else "OUT") + (f" {d['win_3sigma_px']:.0f}" if d["win_accepted"] else
+                                                           f" [{d.get('win_reason')}]")
+        for i, rng, b, a in rows:
+            print(f"{i:<26}{rng:>8.2f}{b['miss_px']:>15.2f}{a['miss_px']:>8.2f}{b['shift_px']:>23.2f}"
+                  f"{a['shift_px']:>8.2f}{win(b):>13}{win(a):>13}")
+        mb, ma = [r[2]["miss_px"] for r in rows], [r[3]["miss_px"] for r in rows]
+        pb, pa = [r[2]["shift_px"] for r in rows], [r[3]["shift_px"] for r in rows]
+        print(f"closed-loop miss of the true target  before: {_stats(mb)}")
+        print(f"                                     after : {_stats(ma)}   (goal: median <= 3, max <= 8 px)")
+        print(f"frame shift against the prediction   before: {_stats(pb)}")
+        print(f"  (registration, terrain-relative)   after : {_stats(pa)}   ratio after/before (median) "
+              f"{np.nanmedian(pa) / np.nanmedian(pb):.2f}")
+        n = len(rows)
+        for tag, j in (("before", 2), ("after", 3)):
+            ins = sum(r[j]["win_inside"] for r in rows)
+            acc = sum(r[j]["win_accepted"] for r in rows)
+            print(f"1x1 window {tag:<6}: true target inside {ins}/{n} = {100 * ins / n:.0f} % (goal 100 %); accepted by "
+                  f"the 3-sigma check {acc}/{n}")
+        # ------------------------------------------------------------------ parameters beside truth
+        eq = truth_equivalent(base, sims["A"].truth.rover, groups, [o.observation for o in used])
+        print(f"\nfitted survey parameters (all {len(used)} observations) beside the simulator's truth "
+              "(truth/rover_true.yaml) and the truth-equivalent (the same fit on exact observations of the true rover)")
+        print(f"{'parameter':<44}{'nominal':>9}{'fitted':>9}{'σ':>8}{'truth':>9}{'truth-eq':>9}{'(fit-eq)/σ':>11}")
+        tm = sims["A"].truth.rover
+        for p, v, s, x0 in zip(full.fit.params, full.fit.values, full.fit.sigma, full.fit.prior):
+            tv = param_values(tm.config, [p])[0]
+            e = eq.get(p.name, float("nan"))
+            print(f"{p.name:<44}{x0:>9.4f}{v:>9.4f}{s:>8.4f}{tv:>9.4f}{e:>9.4f}{(v - e) / s:>11.2f}")
+        for p in full.fit.held:
+            tv = param_values(tm.config, [p])[0]
+            x0 = param_values(base.config, [p])[0]
+            print(f"{p.name:<44}{x0:>9.4f}{'held':>9}{'':>8}{tv:>9.4f}   (unobservable from these frames)")
+        # ------------------------------------------------------------------ replay
+        cfg = tmp / "calibrated.yaml"
+        if not cfg.exists():
+            write_config(full.config, cfg)
+        t0 = time.perf_counter()
+        rep = replay([ws["A"], ws["B"]], tmp / "replay", rover=str(cfg), jobs=1)
+        t_rep = time.perf_counter() - t0
+        print(f"\nreplay of A and B with the calibrated config: {t_rep:.1f} s; re-ran "
+              + "; ".join(f"{r['station']}: {', '.join(r['reran'])}" for r in rep))
+        for r in rep:
+            for row in r["rows"]:
+                if row["status"] == "commanded":
+                    print(f"  {r['station']}/{row['target_id']:<14} Δyaw {row['d_yaw_deg']:+.4f}  Δpitch {row['d_pitch_deg']:+.4f} deg"
+                          f"  windows {'CHANGED' if row['windows_changed'] else 'same'}")
+                else:
+                    print(f"  {r['station']}/{row['target_id']:<14} {row['status']}")
+    return {"miss_before": mb, "miss_after": ma, "shift_before": pb, "shift_after": pa}
+
+
+if __name__ == "__main__":
+    g = GROUPS
+    if "--fit" in sys.argv:
+        g = parse_groups(sys.argv[sys.argv.index("--fit") + 1])
+    main(mini="--mini" in sys.argv, groups=g)
