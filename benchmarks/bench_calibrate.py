@@ -16,9 +16,11 @@ In one run on this machine:
   values the same fit finds on exact synthetic observations of the true rover (the target of the fit);
 - a replay of both workspaces with the calibrated config (which stages re-ran, what changed).
 
-Baseline in the same run: the nominal config (before).  ``--mini`` runs it on the mini stations.
+Baseline in the same run: the nominal config (before).  ``--mini`` runs it on the mini stations, whose
+few targets are joined by ``--extra N`` (default 10 there, 0 on the sample) picked on each station's
+rebuilt terrain.
 
-    .venv/bin/python benchmarks/bench_calibrate.py [--mini] [--fit GROUPS]
+    .venv/bin/python benchmarks/bench_calibrate.py [--mini] [--fit GROUPS] [--extra N]
 """
 
 from __future__ import annotations
@@ -28,7 +30,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import hashlib
+
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -41,11 +46,12 @@ from pipeline.rover_model import RoverModel  # noqa: E402
 from pipeline.settings import Settings  # noqa: E402
 from pipeline.targets import Target  # noqa: E402
 from stages.aim.plan import plan_command  # noqa: E402
-from stages.calibrate.calibrate import GROUPS, calibrate, parse_groups, write_config  # noqa: E402
+from stages.calibrate.calibrate import DEFAULT_GROUPS, GROUPS, calibrate, parse_groups, write_config  # noqa: E402
 from stages.calibrate.observations import PlannedWorkspace, register_command, window_mask  # noqa: E402
 from stages.simulator.closed_loop import downlinked_frame, simulate_sheet  # noqa: E402
 from stages.simulator.scene import Scene  # noqa: E402
 from stages.simulator.truth import StationTruth  # noqa: E402
+from tests.targets_gen import dem_targets  # noqa: E402
 
 
 def stations(mini: bool, tmp: Path):
@@ -58,9 +64,18 @@ def stations(mini: bool, tmp: Path):
     return ensure_sample(log=lambda m: None), None
 
 
+def true_target(truth: StationTruth, cmd: dict) -> np.ndarray:
+    """The true target (truth/targets.yaml) in the true site frame; for a target picked on the DEM with no truth
+    entry, the true ground at the horizontal place its rover-frame point names."""
+    if cmd["target_id"] in truth.targets:
+        return np.array(truth.targets[cmd["target_id"]]["site_ned_m"], float)
+    p = transform_points(truth.T_site_rover, np.array(cmd["target"]["rover_m"], float))
+    return np.array([p[0], p[1], -float(truth.terrain.height_at(p[:1], p[1:2])[0])])
+
+
 def true_px(truth: StationTruth, cmd: dict, new: dict) -> np.ndarray:
-    """Where the true target (truth/targets.yaml) lands in the true MSCam at ``new``'s angles (the closed loop)."""
-    p_site = np.array(truth.targets[cmd["target_id"]]["site_ned_m"], float)
+    """Where the true target lands in the true MSCam at ``new``'s angles (the closed loop)."""
+    p_site = true_target(truth, cmd)
     cam = truth.rover.mscam
     T = truth.T_site_rover @ truth.rover.T_rover(cam.frame, new["mast"]["yaw_deg"], new["mast"]["pitch_deg"])
     return cam.project(transform_points(invert_T(T), p_site)[None])[0]
@@ -88,7 +103,7 @@ def evaluate(model: RoverModel, cmd: dict, pw: PlannedWorkspace, sim: Sim, setti
                sigma_m=cmd["target"]["sigma_m"])
     c = plan_command(model, t, None, settings, (0.0, 0.0)).model_dump(mode="json")
     out = {"miss_px": float(np.hypot(*(true_px(sim.truth, cmd, c) - np.array(c["mscam"]["aim_px"]))))}
-    img, got = sim.frame(c, seed=hash(cmd["target_id"]) % 10000)
+    img, got = sim.frame(c, seed=int(hashlib.sha256(cmd["target_id"].encode()).hexdigest()[:8], 16))
     reg, _, _ = register_command(model, pw.terrain, pw.T_site_rover_dem, c, img, got)
     out["shift_px"] = float(np.hypot(*reg.shift_px)) if reg.ok else float("nan")
     # one 256-px window: accepted by the 3-sigma check? does it hold the true target?
@@ -127,16 +142,24 @@ def _stats(a) -> str:
     return f"median {np.median(a):5.2f}  max {a.max():5.2f}  rms {np.sqrt(np.mean(a * a)):5.2f}" if a.size else "-"
 
 
-def main(mini: bool = False, groups=GROUPS, folds: int = 3) -> dict:
+def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int = 0) -> dict:
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         build, settings_file = stations(mini, tmp)
         settings = Settings.load(settings_file)
         t0 = time.perf_counter()
         prev, ws = None, {}
-        for sid in ("A", "B"):
-            run_day(make_request(build / sid, settings_file=settings_file, previous=prev), tmp / "ws" / sid)
-            prev = ws[sid] = tmp / "ws" / sid
+        for k, sid in enumerate(("A", "B")):
+            w = tmp / "ws" / sid
+            run_day(make_request(build / sid, settings_file=settings_file, previous=prev), w)
+            if extra:  # more targets, picked on the station's rebuilt terrain (measured DEM cells)
+                pw = PlannedWorkspace.open(w)
+                own = yaml.safe_load((build / sid / "targets.yaml").read_text())["targets"]
+                more = dem_targets(pw.terrain, pw.T_site_rover_dem, pw.model, extra, seed=11 + k, prefix=f"dem{sid}")
+                tf = tmp / f"targets_{sid}.yaml"
+                tf.write_text(yaml.safe_dump({"targets": own + more}, sort_keys=False))
+                run_day(make_request(build / sid, settings_file=settings_file, previous=prev, targets=tf), w)
+            prev = ws[sid] = w
         t_days = time.perf_counter() - t0
         t0 = time.perf_counter()
         frames = {}
@@ -150,7 +173,7 @@ def main(mini: bool = False, groups=GROUPS, folds: int = 3) -> dict:
         t_cal = time.perf_counter() - t0
         pws = {sid: PlannedWorkspace.open(ws[sid]) for sid in ws}
         base = full.base
-        print(f"sample: {'mini' if mini else 'sample'} stations; daily runs {t_days:.0f} s, returned frames "
+        print(f"{'mini' if mini else 'sample'} stations (+{extra} targets picked on each DEM); daily runs {t_days:.0f} s, returned frames "
               f"{t_frames:.0f} s, observations + fit {t_cal:.1f} s; fitted groups: {', '.join(groups)}")
         # ------------------------------------------------------------------ observations
         sims = {sid: Sim(build / sid) for sid in ws}
@@ -231,6 +254,14 @@ def main(mini: bool = False, groups=GROUPS, folds: int = 3) -> dict:
             tv = param_values(tm.config, [p])[0]
             x0 = param_values(base.config, [p])[0]
             print(f"{p.name:<44}{x0:>9.4f}{'held':>9}{'':>8}{tv:>9.4f}   (unobservable from these frames)")
+        if tuple(groups) != GROUPS:
+            every = calibrate([ws["A"], ws["B"]], [frames["A"], frames["B"]], GROUPS)
+            print(f"\nobservability of every survey group ({len(every.fit.params) + len(every.fit.held)} parameters, "
+                  f"singular values " + ", ".join(f"{x:.3g}" for x in every.fit.singular_values) + " in prior-σ units):")
+            for p, v, sg, x0 in zip(every.fit.params, every.fit.values, every.fit.sigma, every.fit.prior):
+                print(f"  {p.name:<44} fitted {v - x0:+.4f} ± {sg:.4f} deg (prior σ {p.prior_sigma})")
+            for p in every.fit.held:
+                print(f"  {p.name:<44} held: unobservable")
         # ------------------------------------------------------------------ replay
         cfg = tmp / "calibrated.yaml"
         if not cfg.exists():
@@ -251,7 +282,8 @@ def main(mini: bool = False, groups=GROUPS, folds: int = 3) -> dict:
 
 
 if __name__ == "__main__":
-    g = GROUPS
+    g = DEFAULT_GROUPS
     if "--fit" in sys.argv:
         g = parse_groups(sys.argv[sys.argv.index("--fit") + 1])
-    main(mini="--mini" in sys.argv, groups=g)
+    n_extra = int(sys.argv[sys.argv.index("--extra") + 1]) if "--extra" in sys.argv else (10 if "--mini" in sys.argv else 0)
+    main(mini="--mini" in sys.argv, groups=g, extra=n_extra)

@@ -366,8 +366,10 @@ def calibrate(
                                   "overwritten, never an input)"),
     frames: Optional[list[Path]] = typer.Option(None, "--frames", help="returned-frames folder, one per workspace in "
                                                 "order (default WS/frames; mastaim simulate writes OUT/frames)"),
-    fit_groups: Optional[str] = typer.Option(None, "--fit", help="survey groups to fit, comma separated: mount, "
-                                             "pan_axis, tilt_axis, zero_offsets, camera_rotation (default: all)"),
+    fit_groups: Optional[str] = typer.Option(None, "--fit", help="survey groups to fit, comma separated, or all: "
+                                             "mount, pan_axis, tilt_axis, zero_offsets, camera_rotation (default: "
+                                             "camera_rotation; the others are mostly unobservable from frames registered "
+                                             "against the navcam terrain, and reported so)"),
     lever_arms: bool = typer.Option(False, help="also fit the lever arms (xyz_m of the pan, tilt and MSCam frames)"),
     prior_sigma_deg: float = typer.Option(0.5, help="prior 1σ of each misalignment angle (deg)"),
     control_sigma_deg: Optional[float] = typer.Option(None, help="mast control error 1σ per axis to state in the "

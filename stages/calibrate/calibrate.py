@@ -4,7 +4,8 @@ Observations come from the returned frames of every command of the given
 workspaces (:mod:`.observations`).  The candidate parameters are survey groups
 of the rover (:func:`pipeline.fitting.survey_params`: mast mount, pan-axis
 tilt, tilt-axis non-orthogonality, joint zero offsets, MSCam mounting rotation;
-lever arms only on request), each with a prior sigma.  :func:`pipeline.fitting.fit`
+lever arms only on request), each with a prior sigma; by default the MSCam's
+rotation (:data:`DEFAULT_GROUPS` says why).  :func:`pipeline.fitting.fit`
 solves robust least squares, holds what the observations cannot see at its
 prior (and says so), and gives the covariance of the rest.  The new config is
 the old one with the fitted values and a ``calibration`` block: parameters
@@ -34,6 +35,12 @@ from .observations import FrameObservation, PlannedWorkspace, frame_observations
 from .register import Gates
 
 GROUPS = ("mount", "pan_axis", "tilt_axis", "zero_offsets", "camera_rotation")
+#: what is fitted unless asked otherwise: the MSCam's own rotation on the mast head.  The frames are
+#: registered against terrain the navcams measured through the same mast, so the mount, the pan-axis
+#: tilt and the pan zero offset cancel exactly (reported as unobservable when asked for); the tilt-axis
+#: terms and the tilt zero offset are seen only through the pan angle between a command and the pair
+#: that saw its terrain, and a change of them moves that terrain too (a replay rebuilds it).
+DEFAULT_GROUPS = ("camera_rotation",)
 METHOD = ("registration of the predicted MSCam view (DEM + DOM) against the returned frames (OpenCV normalised "
           "cross-correlation + ECC); pipeline.fitting.fit, soft-L1 robust least squares with a prior per parameter")
 
@@ -60,8 +67,10 @@ class CalibrationRun:
 
 
 def parse_groups(text: str | None) -> tuple[str, ...]:
-    """``mount,pan_axis,...`` -> the survey groups (BadInput naming --fit for an unknown one)."""
+    """``mount,pan_axis,...`` (or ``all``) -> the survey groups (BadInput naming --fit for an unknown one)."""
     if text is None:
+        return DEFAULT_GROUPS
+    if text.strip() == "all":
         return GROUPS
     gs = tuple(g.strip() for g in text.split(",") if g.strip())
     bad = [g for g in gs if g not in GROUPS]
@@ -93,7 +102,7 @@ def collect(workspaces: Sequence[Path], frames: Sequence[Path] | None = None, ga
     return base, out
 
 
-def calibrate(workspaces: Sequence[Path], frames: Sequence[Path] | None = None, groups: Sequence[str] = GROUPS,
+def calibrate(workspaces: Sequence[Path], frames: Sequence[Path] | None = None, groups: Sequence[str] = DEFAULT_GROUPS,
               lever_arms: bool = False, rot_sigma_deg: float = 0.5, offset_sigma_deg: float = 1.0,
               lever_sigma_m: float = 0.02, control_sigma_deg: float | None = None, name: str | None = None,
               gates: Gates = Gates(), exclude: Sequence[str] = ()) -> CalibrationRun:

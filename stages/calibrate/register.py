@@ -18,7 +18,7 @@ cell average.  Then
 
 Quality gates (each a named check; a frame that fails one gives no observation):
 ``coverage`` (the DEM covers too little of the block), ``texture`` (the view is
-too featureless to register: predicted sigma too large), ``peak_at_edge`` (the
+too featureless to register: predicted sigma too large; or the frame itself is flat), ``peak_at_edge`` (the
 shift reaches the search limit), ``weak_peak`` (low correlation), ``ambiguous``
 (a second peak nearly as high), ``ecc`` (no convergence or a low coefficient),
 ``inconsistent`` (ECC and the correlation peak disagree).
@@ -43,6 +43,7 @@ class Gates:
 
     min_coverage: float = 0.7  # fraction of the block the DEM + DOM cover
     view_noise: float = 0.01  # DOM reflectance noise and mismatch (1-sigma, DOM units) the texture is judged against
+    min_frame_contrast: float = 0.01  # std / mean of the frame at the DOM's scale: below it, a featureless frame
     max_sigma_px: float = 3.0  # predicted 1-sigma of the shift (full-resolution px): above it, too featureless
     min_peak: float = 0.8  # normalised cross-correlation at the peak
     max_second_ratio: float = 0.85  # best correlation away from the peak / the peak
@@ -164,6 +165,11 @@ def register(frame_block: np.ndarray, frame_valid: np.ndarray, view: np.ndarray,
         return refuse("texture", f"the predicted view is too featureless to register: its contrast gives the shift "
                                  f"to {sig_pred:.3g} px (1-sigma) at best along its weakest direction "
                                  f"(> {gates.max_sigma_px} px)")
+    fv = Ff[Fv]
+    if fv.size == 0 or float(fv.std()) < gates.min_frame_contrast * max(float(np.abs(fv.mean())), 1.0):
+        return refuse("texture", f"the returned frame is featureless over the block (contrast "
+                                 f"{float(fv.std()) / max(float(np.abs(fv.mean())), 1.0):.2g} < {gates.min_frame_contrast} at "
+                                 "the DOM's scale): nothing to register")
     Pz, Fz = _z(Pf, valid), _z(Ff, Fv)
     A = _structure(Pz, valid)
     m = int(np.ceil(max_shift_px / s))
