@@ -21,6 +21,7 @@ few targets are joined by ``--extra N`` (default 10 there, 0 on the sample) pick
 rebuilt terrain.
 
     .venv/bin/python benchmarks/bench_calibrate.py [--mini] [--fit GROUPS] [--extra N]
+    .venv/bin/python benchmarks/bench_calibrate.py --build-time   # the sample's build cost, 21 vs 7 targets
 """
 
 from __future__ import annotations
@@ -281,7 +282,41 @@ def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int =
     return {"miss_before": mb, "miss_after": ma, "shift_before": pb, "shift_after": pa}
 
 
+def build_time(reps: int = 2) -> dict:
+    """The sample build's cost with all its targets against the seven it had before this issue: terrain layout +
+    scene, and one navcam image (a build renders 22; the targets add rocks and patches, not images)."""
+    from stages.simulator.render import Lighting, render_image
+    from stages.simulator.sample import SCENARIO
+    from stages.simulator.scenario import Builder, Scenario
+
+    full = Scenario.load(SCENARIO)
+    variants = {"7 targets": full.model_copy(update={"targets": full.targets[:7]}), f"{len(full.targets)} targets": full}
+    out = {}
+    for _ in range(reps):
+        for name, sc in variants.items():
+            t0 = time.perf_counter()
+            b = Builder(sc, log=lambda m: None)
+            terrain, st, _ = b.layout()
+            scene = Scene(terrain)
+            t1 = time.perf_counter()
+            cam = b.true_model.camera("navcam_left")
+            render_image(scene, cam, st["A"]["T"] @ b.true_model.T_rover(cam.frame, 0.0, -28.0), Lighting.from_az_el(115, 42), 1)
+            t2 = time.perf_counter()
+            lay, img = out.get(name, (np.inf, np.inf))
+            out[name] = (min(lay, t1 - t0), min(img, t2 - t1))
+    (l0, i0), (l1, i1) = out.values()
+    e0, e1 = l0 + 22 * i0, l1 + 22 * i1
+    for name, (lay, img) in out.items():
+        print(f"sample build, {name}: layout + scene {lay:.1f} s, one navcam image {img:.1f} s -> "
+              f"estimate {lay + 22 * img:.0f} s")
+    print(f"build time ratio {e1 / e0:.3f} (goal <= 1.10)")
+    return {"ratio": e1 / e0}
+
+
 if __name__ == "__main__":
+    if "--build-time" in sys.argv:
+        build_time()
+        raise SystemExit(0)
     g = DEFAULT_GROUPS
     if "--fit" in sys.argv:
         g = parse_groups(sys.argv[sys.argv.index("--fit") + 1])

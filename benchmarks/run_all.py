@@ -9,7 +9,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 BENCHES = ["bench_solver", "bench_error_map", "bench_terrain", "bench_flows", "bench_day", "bench_simulator",
-           "bench_products", "bench_pick_ui", "bench_real_cameras"]
+           "bench_products", "bench_pick_ui", "bench_real_cameras", "bench_calibrate"]
 
 if __name__ == "__main__":
     for name in BENCHES:

@@ -271,7 +271,10 @@ def render_text(sheet: dict) -> str:
             f"{b['top_left_window']}; u {b['edges_px'][0]:g}..{b['edges_px'][1]:g}, v {b['edges_px'][2]:g}..{b['edges_px'][3]:g} px)",
             f"  bands         : {', '.join(f'{x:g}' for x in ms['bands_nm']) + ' nm' if ms.get('bands_nm') else 'all (none chosen)'}",
             f"  aiming 3-sigma: {e['three_sigma_deg']:.3f} deg = u {e['three_sigma_px'][0]:.1f}  v {e['three_sigma_px'][1]:.1f} px"
-            f"  (joint {e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)",
+            + (f"  (fitted survey covariance u {e['survey_sigma_px'][0]:.1f}  v {e['survey_sigma_px'][1]:.1f} px, control "
+               f"{e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)"
+               if e.get("error_model") == "calibrated_covariance" and e.get("survey_sigma_px") else
+               f"  (joint {e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)"),
             f"  margin        : u {e['margin_px'][0]:.1f}  v {e['margin_px'][1]:.1f} px to the block edge ({e['margin_deg']:.3f} deg);"
             f" left after 3-sigma u {slack[0]:.1f}  v {slack[1]:.1f} px -> {'FLAGGED' if e['flagged'] else 'inside'}",
             f"  solver        : {sv['method']}, {sv['iterations']} iterations, residual {sv['residual_px']:.2e} px"

@@ -231,6 +231,7 @@ class CalibrationSpec(_Strict):
     date_utc: str
     based_on: str  # the config the fit started from (name, file, sha256)
     workspaces: list[str]
+    frames: list[str] = []  # the returned-frames folders, one per workspace
     n_observations: Annotated[int, Field(ge=1)]
     parameters: list[CalibratedParam]
     held: list[HeldParam] = []

@@ -153,7 +153,8 @@ def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(sample_runs, tm
     log = json.loads((ws / "run_log.json").read_text())
     assert [s["status"] for s in log["stages"]] == ["fresh"] * 7
     sheet = json.loads((ws / "sheet.json").read_text())
-    assert {c["target_id"] for c in sheet["commands"]} >= {"rock_vega", "soil_lyra", "rock_deneb", "rock_rigel"}
+    assert [c["target_id"] for c in sheet["commands"]] == [c["target_id"] for c in sample_runs["A"].sheet["commands"]]
+    assert {c["target_id"] for c in sheet["commands"]} >= {"rock_vega", "soil_lyra", "rock_rigel"}
     assert (ws / "stages" / "report" / "report.md").exists() and "advice for soil_altair" in r.stderr
 
 

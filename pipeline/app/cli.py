@@ -378,7 +378,7 @@ def calibrate(
     json_out: bool = typer.Option(False, "--json", help="print the calibration block as JSON"),
 ):
     """Fit the survey parameters to where the targets really landed in the returned frames -> a new rover config."""
-    from stages.calibrate.calibrate import calibrate as run_calibrate, parse_groups, write_config
+    from stages.calibrate.calibrate import calibrate as run_calibrate, check_out, parse_groups, write_config
 
     from .render import calibration_tables
 
@@ -386,8 +386,7 @@ def calibrate(
         raise BadInput("--prior-sigma-deg must be > 0 and --control-sigma-deg >= 0", field="--prior-sigma-deg")
     groups = parse_groups(fit_groups)
     inputs = [*workspaces, *(frames or [])]
-    if out_file.exists() or any(Path(p).resolve() == out_file.resolve() for p in inputs):
-        write_config({}, out_file, inputs)  # raises the one-line BadInput (exit 2) before any work
+    check_out(out_file, inputs)  # before any work: a new file, never an input
     with err.status(f"registering the frames of {len(workspaces)} workspace(s) and fitting ..."):
         run = run_calibrate(workspaces, frames, groups, lever_arms=lever_arms, rot_sigma_deg=prior_sigma_deg,
                             control_sigma_deg=control_sigma_deg, name=name or out_file.stem)

@@ -87,8 +87,9 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
                             f"the predicted 3-sigma aiming error ({su:.1f}, {sv:.1f}) px (u, v; "
                             f"{'fitted survey covariance' if J_params is not None else f'flat joint error {joint_sigma} deg'}"
                             f" + target sigma {sigma:.3f} m) does not fit the requested {block.rows}x{block.cols} block "
-                            f"(windows {block.windows}): the margin to its edge is ({mu:.1f}, {mv:.1f}) px; "
-                            "ask for a larger block, or plan with a calibrated rover config (mastaim calibrate)")
+                            f"(windows {block.windows}): the margin to its edge is ({mu:.1f}, {mv:.1f}) px; ask for a "
+                            "larger block" + (", or plan with a calibrated rover config (mastaim calibrate)"
+                                              if J_params is None else ", or locate the target better"))
     err_d = err.as_dict()
     err_d.update(joint_sigma_deg=joint_sigma, target_sigma_m=float(sigma))
     return Command(

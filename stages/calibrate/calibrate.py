@@ -179,6 +179,7 @@ def calibrated_config(base: RoverModel, res: FitResult, obs: list[FrameObservati
         "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "based_on": f"{base.name} ({base.path}, sha256 {base.sha256})",
         "workspaces": [str(w) for w in workspaces],
+        "frames": [str(f) for f in frames],
         "n_observations": len(fit_ids),
         "parameters": [{"frame": p.frame, "key": p.key, "index": p.index, "group": p.group, "value": float(v),
                         "sigma": float(s), "prior": float(x0), "prior_sigma": p.prior_sigma}
@@ -190,7 +191,7 @@ def calibrated_config(base: RoverModel, res: FitResult, obs: list[FrameObservati
         "control_sigma_deg": control_sigma_deg,
         "residuals_px": resid,
         "observations": rows,
-        "note": (f"frames: {', '.join(str(f) for f in frames)}; candidates: {len(candidates)} parameters "
+        "note": (f"candidates: {len(candidates)} parameters "
                  f"({', '.join(sorted({p.group for p in candidates}))}); variance factor {res.variance_factor:.3g}"),
     }
     d["calibration"] = cal
@@ -213,8 +214,8 @@ HEADER = """\
 """
 
 
-def write_config(d: dict, out: Path, inputs: Sequence[Path] = ()) -> Path:
-    """Write the calibrated config to ``out``: never over an existing file or one of ``inputs`` (BadInput)."""
+def check_out(out: Path, inputs: Sequence[Path] = ()) -> Path:
+    """``out`` is a new .yaml file in an existing folder and none of ``inputs`` (BadInput, field --out)."""
     out = Path(out)
     res = out.resolve()
     for p in inputs:
@@ -227,6 +228,12 @@ def write_config(d: dict, out: Path, inputs: Sequence[Path] = ()) -> Path:
         raise BadInput("expected a .yaml file name", file=str(out), field="--out")
     if not out.parent.is_dir():
         raise BadInput("its folder does not exist", file=str(out), field="--out")
+    return out
+
+
+def write_config(d: dict, out: Path, inputs: Sequence[Path] = ()) -> Path:
+    """Write the calibrated config to ``out``: never over an existing file or one of ``inputs`` (BadInput)."""
+    out = check_out(out, inputs)
     cal = d["calibration"]
     text = HEADER.format(name=d["name"], date=cal["date_utc"], base=cal["based_on"], n=cal["n_observations"])
     atomic_write_text(out, text + yaml.safe_dump(d, sort_keys=False, width=120, default_flow_style=None))
