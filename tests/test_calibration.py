@@ -25,7 +25,7 @@ from pipeline.calibration_frames import load_frames, read_frame
 from pipeline.errors import BadInput
 from pipeline.fitting import PixelObservation, fit, param_values, survey_params, with_values
 from pipeline.rover_model import RoverModel
-from stages.calibrate.register import Gates, register
+from stages.calibrate.register import register
 
 from .conftest import MINI_SETTINGS
 from .targets_gen import dem_targets

@@ -27,7 +27,7 @@ import yaml
 
 from pipeline.atomic import atomic_write_text
 from pipeline.errors import BadInput
-from pipeline.fitting import FitResult, Param, fit, param_values, residuals, survey_params
+from pipeline.fitting import FitResult, Param, fit, residuals, survey_params
 from pipeline.rover_config import RoverConfig, check_tree
 from pipeline.rover_model import RoverModel
 
