@@ -86,6 +86,9 @@ def rule_errors(sheet: dict) -> list[str]:
         if e["flagged"] != (min(slack) <= 0):
             out.append(f"{at}/aiming_error/flagged: {e['flagged']} but the margin left after the 3-sigma extent is "
                        f"{slack[0]:.1f}, {slack[1]:.1f} px (flagged exactly when one is not positive)")
+        bc = c["checks"].get("block_3sigma")
+        if bc is not None and (bc == "flagged") != e["flagged"]:
+            out.append(f"{at}/checks/block_3sigma: {bc!r} but aiming_error/flagged is {e['flagged']}")
         b = c["mscam"]["block"]
         if len(c["mscam"]["roi_windows"]) != b["rows"] * b["cols"] or b["top_left_window"] not in c["mscam"]["roi_windows"]:
             out.append(f"{at}/mscam/roi_windows: {c['mscam']['roi_windows']} is not the {b['rows']}x{b['cols']} block "
@@ -280,7 +283,10 @@ def render_text(sheet: dict) -> str:
             f"{b['top_left_window']}; u {b['edges_px'][0]:g}..{b['edges_px'][1]:g}, v {b['edges_px'][2]:g}..{b['edges_px'][3]:g} px)",
             f"  bands         : {', '.join(f'{x:g}' for x in ms['bands_nm']) + ' nm' if ms.get('bands_nm') else 'all (none chosen)'}",
             f"  aiming 3-sigma: {e['three_sigma_deg']:.3f} deg = u {e['three_sigma_px'][0]:.1f}  v {e['three_sigma_px'][1]:.1f} px"
-            f"  (joint {e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)",
+            + (f"  (fitted survey covariance u {e['survey_sigma_px'][0]:.1f}  v {e['survey_sigma_px'][1]:.1f} px, control "
+               f"{e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)"
+               if e.get("error_model") == "calibrated_covariance" and e.get("survey_sigma_px") else
+               f"  (joint {e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)"),
             f"  margin        : u {e['margin_px'][0]:.1f}  v {e['margin_px'][1]:.1f} px to the block edge ({e['margin_deg']:.3f} deg);"
             f" left after 3-sigma u {slack[0]:.1f}  v {slack[1]:.1f} px -> {'FLAGGED' if e['flagged'] else 'inside'}",
             f"  solver        : {sv['method']}, {sv['iterations']} iterations, residual {sv['residual_px']:.2e} px"

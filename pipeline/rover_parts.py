@@ -39,3 +39,10 @@ def body_part(model: RoverModel) -> Digest:
     """The rover body box (the ``rover_body`` check of the aim stage)."""
     body = model.config.body
     return Digest(hashlib.sha256(json.dumps(body.model_dump(mode="json") if body else None).encode()).hexdigest())
+
+
+def calibration_part(model: RoverModel) -> Digest:
+    """The config's calibration block (fitted covariance, control error): what the per-command 3-sigma uses."""
+    cal = model.config.calibration
+    text = json.dumps(cal.model_dump(mode="json") if cal is not None else None, sort_keys=True)
+    return Digest(hashlib.sha256(text.encode()).hexdigest())

@@ -115,18 +115,21 @@ def open_day(request: DayRequest, ws_root: str | Path, out_option: str | None = 
         targets_path = station.root / "targets.yaml"
     targets = list(load_targets(targets_path)[0].targets) if targets_path is not None else []
     check_targets(targets, targets_path, model, station)
+    if request.block is not None:
+        model.mscam.grid.block(*request.block)  # BadInput (field block) when it does not fit the window grid
     ws = Workspace(ws_root)
     previous = _previous(request.previous, ws.root, station, request.handoff) if request.previous else None
     return RunContext(request, ws, station, model, targets, Path(targets_path) if targets_path else None, previous)
 
 
 _OPTION_OF = {"station": "STATION", "rover": "--rover", "targets": "--targets", "previous": "--previous",
-              "handoff": "--target", "force": "--force", "until": "until", "settings": "--settings"}
+              "handoff": "--target", "force": "--force", "until": "until", "settings": "--settings", "block": "--block"}
 
 
 def make_request(station: Path, *, settings_file: Path | None = None, settings: Settings | None = None,
                  rover: str | None = None, targets: Path | None = None, previous: Path | None = None,
-                 handoff: list[str] | None = None, force: bool = False, until: str = "report") -> DayRequest:
+                 handoff: list[str] | None = None, force: bool = False, until: str = "report",
+                 block: tuple[int, int] | None = None) -> DayRequest:
     """A request with absolute paths; the settings file is read and validated here."""
     s = settings if settings is not None else Settings.load(settings_file)
     r = str(Path(rover).resolve()) if rover and (Path(rover).suffix in (".yaml", ".yml") or Path(rover).exists()) else rover
@@ -134,7 +137,7 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
         return DayRequest(station=Path(station).resolve(), settings=s, rover=r,
                           targets=Path(targets).resolve() if targets else None,
                           previous=Path(previous).resolve() if previous else None, handoff=handoff, force=force,
-                          until=until)
+                          until=until, block=tuple(block) if block is not None else None)
     except ValidationError as exc:
         e = exc.errors(include_url=False)[0]
         opt = _OPTION_OF.get(str(e["loc"][0]), str(e["loc"][0]))
