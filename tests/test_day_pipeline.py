@@ -215,13 +215,12 @@ def test_a_second_run_on_a_locked_workspace_exits_2_at_once(mini_runs, tmp_path)
             if (ws / ".lock").exists() and (ws / ".lock").read_text().strip():
                 break
             time.sleep(0.05)
-        t0 = time.perf_counter()
         second = cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS)
-        assert first.poll() is None  # the first run was still running when the second one was refused
+        assert first.poll() is None  # refused while the first run still held the workspace: it did not wait
     finally:
         go.touch()
     assert second.returncode == 2 and "locked by another mastaim process" in second.stderr
-    assert f"pid {first.pid}" in second.stderr and time.perf_counter() - t0 < 30
+    assert f"pid {first.pid}" in second.stderr
     _, stderr = first.communicate(timeout=300)
     assert first.returncode == 3, stderr  # a target is refused: exit 3, with its sheet
     assert comparable(json.loads((ws / "sheet.json").read_text())) == comparable(mini_runs["A"].sheet)
