@@ -3,6 +3,7 @@
 import json
 
 import pytest
+import yaml
 
 from pipeline.command_sheet import build_sheet, load_sheet, render_text, validate_sheet, write_sheet
 from pipeline.errors import BadInput, MastaimError
@@ -187,20 +188,23 @@ def test_refusal_checks_cover_what_the_code_raises():
     assert {f"displacement:{k}" for k in disp} <= names, {f"displacement:{k}" for k in disp} - names
 
 
-@pytest.mark.slow
-def test_refusal_only_daily_run_still_has_its_sheet(sample_runs, tmp_path):
+def test_refusal_only_daily_run_still_has_its_sheet(mini_runs, tmp_path):
     """Every target of a day refused: the daily run returns a valid sheet with no commands and every refusal."""
     import shutil
 
     from pipeline.app.day import make_request, run_day
 
     ws = tmp_path / "ws"
-    shutil.copytree(sample_runs["root"] / "A", ws)  # the terrain stages stay fresh: only picking and planning rerun
+    from tests.conftest import MINI_SETTINGS
+
+    shutil.copytree(mini_runs["root"] / "A", ws)  # the terrain stages stay fresh: only picking and planning rerun
+    far = next(t for t in mini_runs["A"].sheet["refused"] if t["check"] == "science_range")
+    site = next(t for t in yaml.safe_load((mini_runs["build"] / "A" / "targets.yaml").read_text())["targets"]
+                if t["id"] == far["target_id"])["site_ned_m"]
     tf = tmp_path / "targets.yaml"
-    tf.write_text("targets:\n"
-                  "  - {id: too_far, site_ned_m: [1.6599, 2.9394, -0.3196], range_m: [1.5, 6.0]}\n"
-                  "  - {id: off_dem, site_ned_m: [40.0, 40.0, 0.0], range_m: [1.5, 60.0]}\n")
-    res = run_day(make_request(sample_runs["build"] / "A", targets=tf), ws)
+    tf.write_text(yaml.safe_dump({"targets": [{"id": "too_far", "site_ned_m": site, "range_m": [1.5, 2.5]},
+                                              {"id": "off_dem", "site_ned_m": [40.0, 40.0, 0.0], "range_m": [1.5, 60.0]}]}))
+    res = run_day(make_request(mini_runs["build"] / "A", targets=tf, settings_file=MINI_SETTINGS), ws)
     sheet = res.sheet
     assert [s["status"] for s in res.run_log["stages"]][:3] == ["fresh"] * 3
     assert sheet is not None and sheet["commands"] == []

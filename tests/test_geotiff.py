@@ -81,10 +81,9 @@ def test_small_rasters_need_no_overviews(tmp_path):
         write_geotiff(tmp_path / "t.tif", np.ones((3, 4), np.float32), g, description=["a", "b"])
 
 
-@pytest.mark.slow
-def test_terrain_products_of_the_sample_day(sample_runs):
+def test_terrain_products_of_the_day(mini_runs):
     """Every GeoTIFF the daily run wrote (DEM, DOM, sigma_z, count, filled) passes the same checks."""
-    tifs = sorted((sample_runs["root"] / "A" / "stages" / "dem").glob("*.tif"))
+    tifs = sorted((mini_runs["root"] / "A" / "stages" / "dem").glob("*.tif"))
     assert len(tifs) >= 5
     site = None
     for p in tifs:

@@ -203,13 +203,13 @@ def test_cli_writes_the_kernels_of_a_sheet(model, sheet_a, tmp_path):
     assert bad.exit_code == 2 and "FRAME=SPICE_NAME" in bad.output
 
 
-@pytest.mark.slow
-def test_sample_day_sheets_reproduce_the_fk(model, sample_runs, tmp_path):
-    """The daily-run sheets of samples A and B (B with the cross-station hand-off, pose from the displacement)."""
+def test_day_sheets_reproduce_the_fk(mini_runs, tmp_path):
+    """The daily-run sheets of mini stations A and B (B with the cross-station hand-off, pose from the displacement)."""
     from pipeline.command_sheet import load_sheet
 
     for sid in ("A", "B"):
-        sheet = load_sheet(sample_runs["root"] / sid / "sheet.json")
+        sheet = load_sheet(mini_runs["root"] / sid / "sheet.json")
+        model = RoverModel.load(mini_runs["build"] / sid / "rover.yaml")
         k = write_sheet_kernels(sheet, model, tmp_path / sid)
         a, p = _worst(model, k, sheet)
         assert a <= DEG_TOL and p <= M_TOL, (sid, a, p)

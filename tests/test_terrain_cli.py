@@ -1,4 +1,4 @@
-"""`mastaim terrain` on a small copy of sample station A: resume, kill safety, bad input (exit 2)."""
+"""`mastaim terrain` on a two-pair copy of mini station A: resume, kill safety, bad input (exit 2)."""
 
 import os
 import shutil
@@ -15,20 +15,21 @@ from typer.testing import CliRunner
 from pipeline.app.cli import app
 from pipeline.geotiff import read_geotiff
 
-pytestmark = pytest.mark.slow
 runner = CliRunner()
-FAST = {"terrain": {"stereo": {"downscale": 2}, "grid": {"half_extent_m": 8.0, "max_range_m": 8.0}}}
+FAST = {"terrain": {"stereo": {"min_disparity_px": 2, "num_disparities_px": 112},
+                     "grid": {"half_extent_m": 8.0, "max_range_m": 8.0}}}
 
 
 @pytest.fixture(scope="module")
-def small_station(sample_build, tmp_path_factory):
-    """Station A with two pairs only."""
+def small_station(mini_build, tmp_path_factory):
+    """Mini station A with two pairs only (its rover config beside it)."""
     root = tmp_path_factory.mktemp("st") / "A2"
-    src = sample_build / "A"
+    src = mini_build / "A"
     (root / "navcam").mkdir(parents=True)
     shutil.copy(src / "station.yaml", root)
+    shutil.copy(src / "rover.yaml", root)
     nav = yaml.safe_load((src / "navcam.yaml").read_text())
-    nav["pairs"] = [p for p in nav["pairs"] if p["id"] in ("002", "003")]
+    nav["pairs"] = [p for p in nav["pairs"] if p["id"] in ("001", "002")]
     (root / "navcam.yaml").write_text(yaml.safe_dump(nav))
     for p in nav["pairs"]:
         for side in ("left", "right"):
@@ -101,12 +102,12 @@ def _bad_copy(small_station, tmp_path, how):
     bad = tmp_path / f"bad_{how}"
     shutil.copytree(small_station, bad)
     if how == "missing_image":
-        (bad / "navcam" / "003_right.png").unlink()
+        (bad / "navcam" / "002_right.png").unlink()
     elif how == "wrong_size":
-        img = cv2.imread(str(bad / "navcam" / "002_left.png"), cv2.IMREAD_UNCHANGED)
-        cv2.imwrite(str(bad / "navcam" / "002_left.png"), img[:1024, :1024])
+        img = cv2.imread(str(bad / "navcam" / "001_left.png"), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(bad / "navcam" / "001_left.png"), img[:256, :256])
     elif how == "unreadable":
-        (bad / "navcam" / "003_left.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+        (bad / "navcam" / "002_left.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     elif how == "pair_absent":
         nav = yaml.safe_load((bad / "navcam.yaml").read_text())
         nav["pairs"].append({"id": "007", "yaw_deg": 10.0, "pitch_deg": -28.0, "exposure_ms": 12.0})
@@ -118,9 +119,9 @@ def _bad_copy(small_station, tmp_path, how):
 
 
 @pytest.mark.parametrize("how,file,field", [
-    ("missing_image", "003_right.png", "pairs[003].right"),
-    ("wrong_size", "002_left.png", "pairs[002].left"),
-    ("unreadable", "003_left.png", "pairs[003].left"),
+    ("missing_image", "002_right.png", "pairs[002].right"),
+    ("wrong_size", "001_left.png", "pairs[001].left"),
+    ("unreadable", "002_left.png", "pairs[002].left"),
     ("pair_absent", "007_left.png", "pairs[007].left"),
     ("nan_telemetry", "station.yaml", "rover_pose.heading_deg"),
 ])
