@@ -1,14 +1,21 @@
-"""Render camera images of a scene: Lambertian shading, cast shadows, sensor noise, quantisation.
+"""Render camera images of a scene: Lambertian shading, cast shadows, sky, sensor noise, quantisation.
 
 Rays come from the camera model itself (``PinholeCamera.unproject`` of every
-pixel centre), so lens distortion is exactly the planning model's.  Image
-values are DN of ``bit_depth`` bits (uint8 for 8 bit, uint16 otherwise).
+pixel centre), so lens distortion is exactly the planning model's.  Rays that
+miss the terrain (raster, rocks and far field) see the sky: a dark, featureless
+band, slightly darker toward the zenith.  Image values are DN of ``bit_depth``
+bits (uint8 for 8 bit, uint16 otherwise).  ``RenderPool`` renders many images
+of one terrain on worker processes.
 """
 
 from __future__ import annotations
 
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
+import multiprocessing
 
 import numpy as np
 
@@ -56,7 +63,9 @@ def radiance(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light: Li
     d = rays_cam @ R.T
     t, pid, nrm = scene.cast(o, d)
     hit = np.isfinite(t)
-    L = np.full(t.shape, light.sky, np.float32)
+    # sky: featureless, 0.7 of light.sky at the zenith, light.sky at the horizon
+    elev = np.clip(-d[:, 2], 0.0, 1.0)
+    L = (light.sky * (1.0 - 0.3 * elev)).astype(np.float32)
     idx = np.flatnonzero(hit)
     P = o + d[idx] * t[idx, None]
     n = nrm[idx]
@@ -69,7 +78,8 @@ def radiance(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light: Li
     footprint = t[idx] / cam.fx_px / np.sqrt(np.maximum(cos_v, 0.1))
     rock = scene.rock_of_tri[pid[idx]]
     is_rock = rock >= 0
-    ground = ~is_rock
+    far = pid[idx] >= scene.far_tri0
+    ground = ~is_rock & ~far
     alb = np.empty(idx.size, np.float32)
     lit = np.ones(idx.size, np.float32)
     t1, t2 = tr.tiles
@@ -80,6 +90,11 @@ def radiance(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light: Li
         det = 0.75 * t1.sample(gn, ge, footprint[g]) + 0.6 * t2.sample(gn, ge, footprint[g])
         alb[g] = tr.albedo_at(gn, ge) * (1.0 + c * det)
         lit[g] = tr.height_at(gn, ge, scene.ground_shadow(s))  # bilinear lookup on the grid
+    fg = np.flatnonzero(far)
+    if fg.size:
+        fn, fe = P[fg, 0], P[fg, 1]
+        det = 0.75 * t1.sample(fn, fe, footprint[fg]) + 0.6 * t2.sample(fn, fe, footprint[fg])
+        alb[fg] = tr.albedo_far(fn, fe, footprint[fg]) * (1.0 + c * det)
     rk = np.flatnonzero(is_rock)
     if rk.size:
         # rock texture: sample the tiles in a plane mixing height, so steep faces are not smeared
@@ -117,3 +132,73 @@ def render_image(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light
     L, _ = radiance(scene, cam, T_site_cam, light)
     return expose(L, cam.bit_depth, light, sensor or Sensor(), np.random.default_rng(seed),
                   scene.terrain.params.base_albedo)
+
+
+@dataclass(frozen=True)
+class RenderJob:
+    """One image to render: camera, pose (``T_site_cam``), lighting, noise seed."""
+
+    cam: PinholeCamera
+    T_site_cam: np.ndarray
+    light: Lighting
+    seed: int
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(params_json: str) -> None:
+    from .terrain import SyntheticTerrain, TerrainParams
+
+    _WORKER["scene"] = Scene(SyntheticTerrain(TerrainParams.model_validate_json(params_json)))
+
+
+def _worker_render(job: RenderJob) -> tuple[np.ndarray, float]:
+    t0 = time.perf_counter()
+    img = render_image(_WORKER["scene"], job.cam, job.T_site_cam, job.light, job.seed)
+    return img, time.perf_counter() - t0
+
+
+def render_workers() -> int:
+    """Worker processes for rendering: the CPUs this process may use, at most 2 (``MASTAIM_RENDER_WORKERS``)."""
+    env = os.environ.get("MASTAIM_RENDER_WORKERS")
+    if env:
+        return max(1, int(env))
+    return max(1, min(2, len(os.sched_getaffinity(0))))
+
+
+class RenderPool:
+    """Renders images of one terrain, on ``workers`` spawned processes (each builds its own Scene
+    from the terrain parameters: open3d's thread pool does not survive a fork) or in-process."""
+
+    def __init__(self, scene: Scene, workers: int | None = None):
+        self.scene = scene
+        self.workers = render_workers() if workers is None else workers
+        self._ex = None
+        if self.workers > 1:
+            ctx = multiprocessing.get_context("spawn")
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_worker_init,
+                                           initargs=(scene.terrain.params.model_dump_json(),))
+            for _ in range(self.workers):  # start the workers now: their scenes build while the caller works
+                self._ex.submit(int)
+
+    def render(self, jobs: list[RenderJob]) -> list[tuple[np.ndarray, float]]:
+        """(image, seconds) per job, in order; identical to ``render_image`` in-process."""
+        if self._ex is None:
+            out = []
+            for j in jobs:
+                t0 = time.perf_counter()
+                out.append((render_image(self.scene, j.cam, j.T_site_cam, j.light, j.seed), time.perf_counter() - t0))
+            return out
+        return list(self._ex.map(_worker_render, jobs))
+
+    def close(self) -> None:
+        if self._ex is not None:
+            self._ex.shutdown()
+            self._ex = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,9 +1,13 @@
-"""The embedded sample data: built from ``sample_data/scenario.yaml`` on first use, then cached.
+"""Embedded synthetic scenes: each scenario file under ``sample_data/`` is built on first use, then cached.
 
-The cache (``sample_data/build/``) is valid while its manifest's hash of the
-scenario file and of the simulator's source matches; otherwise it is rebuilt.
-A build writes into a temporary folder and renames it into place, so an
-interrupted build never leaves a half-built sample that counts as done.
+``sample_data/scenario.yaml`` is *the sample* (stations A and B, cached in
+``sample_data/build/``); any other ``sample_data/NAME.yaml`` is the scene NAME,
+cached in ``sample_data/build_NAME/`` (``ensure_scene("dunes")``).  A cache is
+valid while its manifest's hash of the scenario file, the rover config it names
+and the simulator's source matches; otherwise it is rebuilt.  A build writes
+into a temporary folder and renames it into place, so an interrupted build
+never leaves a half-built scene that counts as done; concurrent callers wait
+on a per-scene lock and then find it fresh.
 """
 
 from __future__ import annotations
@@ -24,13 +28,34 @@ BUILD = SAMPLE_DIR / "build"
 _SOURCES = ["terrain.py", "scene.py", "render.py", "placement.py", "scenario.py", "sample.py"]
 
 
+def scene_paths(name: str) -> tuple[Path, Path]:
+    """(scenario file, build folder) of a scene; ``"sample"`` is sample_data/scenario.yaml."""
+    if name == "sample":
+        return SCENARIO, BUILD
+    return SAMPLE_DIR / f"{name}.yaml", SAMPLE_DIR / f"build_{name}"
+
+
+def scene_names() -> list[str]:
+    """Every scene under sample_data/: ``sample`` first, then the other scenario files."""
+    return ["sample"] + sorted(p.stem for p in SAMPLE_DIR.glob("*.yaml") if p != SCENARIO)
+
+
+def _rover_config_file(scenario: Path) -> Path:
+    import yaml
+
+    name = (yaml.safe_load(scenario.read_text()) or {}).get("rover_config", "zhurong-nominal")
+    return REPO / "configs" / "rovers" / f"{name}.yaml"
+
+
 def fingerprint(scenario: Path = SCENARIO) -> str:
     h = hashlib.sha256(scenario.read_bytes())
     here = Path(__file__).parent
     for f in _SOURCES:
         h.update((here / f).read_bytes())
     h.update((REPO / "pipeline" / "camera.py").read_bytes())
-    h.update((REPO / "configs" / "rovers" / "zhurong-nominal.yaml").read_bytes())
+    rc = _rover_config_file(scenario)
+    if rc.exists():
+        h.update(rc.read_bytes())
     return h.hexdigest()
 
 
@@ -47,8 +72,18 @@ def sample_status(build: Path = BUILD, scenario: Path = SCENARIO) -> tuple[bool,
     return True, "fresh"
 
 
+def ensure_scene(name: str, force: bool = False, log=print) -> Path:
+    """The build folder of scene ``name`` (one folder per station inside), building it if missing or stale."""
+    from pipeline.errors import BadInput
+
+    scenario, build = scene_paths(name)
+    if not scenario.exists():
+        raise BadInput(f"no scenario {name!r} (have {', '.join(scene_names())})", file=str(scenario))
+    return ensure_sample(build, scenario, force, log)
+
+
 def ensure_sample(build: Path = BUILD, scenario: Path = SCENARIO, force: bool = False, log=print) -> Path:
-    """Return the build folder holding stations ``A`` and ``B``, building it if missing or stale."""
+    """Return the build folder of ``scenario`` (the sample: stations ``A`` and ``B``), building it if needed."""
     import fcntl
 
     from .scenario import Builder, Scenario
@@ -57,7 +92,7 @@ def ensure_sample(build: Path = BUILD, scenario: Path = SCENARIO, force: bool = 
     if ok and not force:
         return build
     build.parent.mkdir(parents=True, exist_ok=True)
-    with open(build.parent / ".build.lock", "w") as lock:
+    with open(build.parent / f".{build.name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # one builder at a time; the others wait, then find it fresh
         ok, why = sample_status(build, scenario)
         if ok and not force:
@@ -66,8 +101,8 @@ def ensure_sample(build: Path = BUILD, scenario: Path = SCENARIO, force: bool = 
 
 
 def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Path:
-    log(f"building the sample stations ({why}) ...")
-    tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=build.parent))
+    log(f"building {scenario.name} ({why}) ...")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{build.name}-", dir=build.parent))
     try:
         stats = Builder(Scenario.load(scenario), log=log).build(tmp)
         atomic_write_text(tmp / "manifest.json", json.dumps({
@@ -75,7 +110,7 @@ def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Pat
             "render_s_median": sorted(stats["render_s"])[len(stats["render_s"]) // 2]}, indent=2))
         old = None
         if build.exists():
-            old = build.with_name(f".old-{os.getpid()}")
+            old = build.with_name(f".old-{build.name}-{os.getpid()}")
             os.replace(build, old)
         os.replace(tmp, build)
         if old is not None:
@@ -83,5 +118,5 @@ def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Pat
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    log(f"sample stations built in {stats['seconds']:.0f} s: {build}")
+    log(f"{scenario.name} built in {stats['seconds']:.0f} s: {build}")
     return build

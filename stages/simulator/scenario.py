@@ -30,7 +30,7 @@ from pipeline.rover_model import RoverModel
 from pipeline.yaml_io import read_yaml, validation_error_to_bad_input
 
 from .placement import perturb_rover_config, place_rover
-from .render import Lighting, render_image
+from .render import Lighting, RenderJob, RenderPool
 from .scene import Scene
 from .terrain import PatchSpec, RockSpec, SyntheticTerrain, TerrainParams
 
@@ -178,6 +178,7 @@ class Builder:
         t0 = time.perf_counter()
         terrain, stations, targets = self.layout()
         scene = Scene(terrain)
+        pool = RenderPool(scene)  # renders on both cores
         self.log(f"terrain {terrain.h.shape[0]}x{terrain.h.shape[1]} nodes, {len(terrain.rocks)} rocks "
                  f"({time.perf_counter() - t0:.1f} s)")
         grid = GridSpec(float(terrain.north[0]), float(terrain.east[0]), terrain.params.cell_m, *terrain.h.shape)
@@ -212,7 +213,7 @@ class Builder:
                 sig = {"position_sigma_m": round(0.1 * trav, 3), "heading_sigma_deg": 3.0, "attitude_sigma_deg": 0.1}
             pose_k = {"position_ned_m": [round(float(v), 4) for v in pos_k], "heading_deg": round(float(hpr_k[0]), 4),
                       "pitch_deg": round(float(hpr_k[1]), 4), "roll_deg": round(float(hpr_k[2]), 4), **sig}
-            pairs, mast_truth = [], []
+            pairs, mast_truth, jobs = [], [], []
             for i, yaw in enumerate(sd.pan_yaw_deg):
                 pid = f"{i:03d}"
                 e = rng.normal(0, sc.mast_angle_error_deg, 2)
@@ -220,15 +221,15 @@ class Builder:
                 for side in ("left", "right"):
                     cam = self.true_model.camera(f"navcam_{side}")
                     T_site_cam = T_true @ self.true_model.T_rover(cam.frame, yt, pt)
-                    t1 = time.perf_counter()
                     seed = int(hashlib.sha256(f"{sc.seed}/{sd.id}/{pid}/{side}".encode()).hexdigest()[:8], 16)
-                    img = render_image(scene, cam, T_site_cam, light, seed)
-                    timings["render_s"].append(time.perf_counter() - t1)
-                    ok, buf = cv2.imencode(".png", img)
-                    atomic_write_bytes(root / "navcam" / f"{pid}_{side}.png", buf.tobytes())
+                    jobs.append((root / "navcam" / f"{pid}_{side}.png", RenderJob(cam, T_site_cam, light, seed)))
                 pairs.append({"id": pid, "yaw_deg": float(yaw), "pitch_deg": float(sd.pan_pitch_deg), "exposure_ms": 12.0})
                 mast_truth.append({"id": pid, "yaw_deg": float(yt), "pitch_deg": float(pt)})
-                self.log(f"station {sd.id}: pair {pid} rendered (yaw {yaw:+.0f} deg)")
+            for (path, _), (img, secs) in zip(jobs, pool.render([j for _, j in jobs])):
+                timings["render_s"].append(secs)
+                ok, buf = cv2.imencode(".png", img)
+                atomic_write_bytes(path, buf.tobytes())
+            self.log(f"station {sd.id}: {len(pairs)} pairs rendered")
             info = {"id": sd.id, "sol": sd.sol, "site_frame": sc.site_frame, "rover_config": sc.rover_config,
                     "rover_pose": pose_k, "start_utc": f"sol {sd.sol} 10:30 LMST", "end_utc": f"sol {sd.sol} 11:05 LMST",
                     "note": "synthetic station built by mastaim from sample_data/scenario.yaml"}
@@ -272,6 +273,7 @@ class Builder:
             write_geotiff(root / "truth" / "dem.tif", dem, grid, nodata=float("nan"), tags={"value": "height_up_m"})
             write_geotiff(root / "truth" / "albedo.tif", albedo, grid, tags={"value": "albedo"})
             prev_T = T_true
+        pool.close()
         return {"seconds": time.perf_counter() - t0, "render_s": timings["render_s"]}
 
     def _navcam_pick(self, p_rover, pairs, mast_truth) -> dict:

@@ -9,7 +9,10 @@ from .terrain import SyntheticTerrain
 
 
 class Scene:
-    """Ground heightfield + rocks as one triangle soup; per-triangle material lookups."""
+    """Ground heightfield + rocks + far field as one triangle soup; per-triangle material lookups.
+
+    Triangle ids: ground raster first, then the rocks, then the far field (``far_tri0`` on).
+    """
 
     def __init__(self, terrain: SyntheticTerrain):
         self.terrain = terrain
@@ -23,6 +26,12 @@ class Scene:
             tris.append(r.triangles + off)
             rock_of.append(np.full(r.triangles.shape[0], i, dtype=np.int32))
             off += r.vertices.shape[0]
+        self.far_tri0 = sum(t.shape[0] for t in tris)
+        if terrain.far_mesh is not None:
+            Vf, Tf = terrain.far_mesh
+            verts.append(Vf)
+            tris.append(Tf.astype(np.int64) + off)
+            rock_of.append(np.full(Tf.shape[0], -1, dtype=np.int32))
         self.n_ground_tris = T.shape[0]
         self.rock_of_tri = np.concatenate(rock_of)
         self.rock_albedo = np.array([r.albedo for r in terrain.rocks] + [0.0], dtype=np.float32)

@@ -5,8 +5,11 @@ Site frame: X north, Y east, Z down (metres).  The terrain is a heightfield
 polyhedra sitting on it, plus an albedo made of a coarse raster on the same
 grid (cm-m scale: soil patches, dust, rock colour) times two quasi-periodic
 detail tiles (mm-cm scale, at incommensurate periods and rotations so that no
-pattern repeats over the scene).  Everything follows from ``TerrainParams``
-and its seed.
+pattern repeats over the scene).  Optional dunes (asymmetric ripples with
+meandering crests) ride on the relief.  Beyond the raster's edge a coarse far
+field (1 m facets, ``far_extent_m`` wide, blended into the raster's edge)
+carries the terrain to a horizon; above it the renderer draws the sky.
+Everything follows from ``TerrainParams`` and its seed.
 """
 
 from __future__ import annotations
@@ -63,6 +66,12 @@ class TerrainParams(BaseModel):
     patches: list[PatchSpec] = []
     base_albedo: float = 0.22
     detail_contrast: float = 0.28
+    dune_height_m: float = Field(0.0, ge=0)  # crest-to-trough height of the dunes (0: none)
+    dune_wavelength_m: float = Field(7.0, gt=0)  # crest spacing
+    dune_azimuth_deg: float = 0.0  # direction the lee faces point to (clockwise from north)
+    dune_lee_fraction: float = Field(0.3, gt=0, lt=1)  # part of a wavelength on the steep lee side
+    far_extent_m: float = Field(250.0, ge=0)  # far field beyond the raster's edge (0: none)
+    far_cell_m: float = Field(1.0, gt=0)
 
 
 def _smooth_noise(rng, shape, cells_per_sample: float) -> np.ndarray:
@@ -185,6 +194,8 @@ class SyntheticTerrain:
             rr = np.hypot(N[sl] - cn, E[sl] - ce) / R
             prof = np.where(rr < 1, -d + (d + rim) * rr**2, rim * np.clip(rr, 1, None) ** -3)
             h[sl] += prof
+        if p.dune_height_m > 0:
+            h += self._dunes(N, E, p.cell_m)
         # the site origin is a surface point: h(0, 0) = 0
         h -= self.height_at(np.array([0.0]), np.array([0.0]), h)[0]
         self.h = h.astype(np.float32)
@@ -206,6 +217,95 @@ class SyntheticTerrain:
         ]
 
     # ------------------------------------------------------------------
+    def _dunes(self, N: np.ndarray, E: np.ndarray, cell_m: float) -> np.ndarray:
+        """Dune relief (m) on a grid of ``cell_m``: an asymmetric ripple (gentle stoss, steep lee)
+        facing ``dune_azimuth_deg``, crests meandering and varying in height (own seeded noise)."""
+        p = self.params
+        rng = np.random.default_rng([p.seed, 17])
+        az = np.deg2rad(p.dune_azimuth_deg)
+        s = N * np.cos(az) + E * np.sin(az)
+        meander = 0.6 * p.dune_wavelength_m * _smooth_noise(rng, N.shape, 12.0 / cell_m / 2.0)
+        scale = np.clip(1.0 + 0.3 * _smooth_noise(rng, N.shape, 16.0 / cell_m / 2.0), 0.3, None)
+        f = np.mod((s + meander) / p.dune_wavelength_m, 1.0)
+        a = 1.0 - p.dune_lee_fraction
+        prof = np.where(f < a, f / a, (1.0 - f) / (1.0 - a)) - 0.5
+        d = (p.dune_height_m * scale * prof).astype(np.float32)
+        k = 0.3 / cell_m  # round the crests and troughs (about 0.3 m)
+        if k > 0.5:
+            d = cv2.GaussianBlur(d, (0, 0), k, borderType=cv2.BORDER_REFLECT)
+        return d.astype(np.float64)
+
+    def inside(self, n: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """True where site (N, E) lies on the raster (not in the far field)."""
+        p = self.params
+        return ((n >= p.north_range_m[0]) & (n <= p.north_range_m[1]) & (e >= p.east_range_m[0])
+                & (e <= p.east_range_m[1]))
+
+    @cached_property
+    def far_mesh(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(vertices site NED float32, triangles uint32) of the far field around the raster, or None.
+
+        Heights continue the raster's slope (levelling off over ~30 m), its long-wave relief
+        and its dunes; within 8 m of the raster they blend into its edge heights.  Under the
+        raster the far field stays 5 cm lower (hidden); triangles wholly under it are dropped.
+        """
+        p = self.params
+        if p.far_extent_m <= 0:
+            return None
+        c = p.far_cell_m
+        n0, n1 = p.north_range_m[0] - p.far_extent_m, p.north_range_m[1] + p.far_extent_m
+        e0, e1 = p.east_range_m[0] - p.far_extent_m, p.east_range_m[1] + p.far_extent_m
+        fn = np.arange(n0, n1 + 1e-9, c)
+        fe = np.arange(e0, e1 + 1e-9, c)
+        N, E = np.meshgrid(fn, fe, indexing="ij")
+        rng = np.random.default_rng([p.seed, 29])
+        az = np.deg2rad(p.slope_azimuth_deg)
+        s = N * np.cos(az) + E * np.sin(az)
+        L0, L = 30.0, 30.0
+        st = np.where(np.abs(s) < L0, s, np.sign(s) * (L0 + L * np.tanh((np.abs(s) - L0) / L)))
+        h = np.tan(np.deg2rad(p.slope_deg)) * st
+        wl, amp = 64.0, p.relief_m * 2.0
+        while wl >= 4 * c:
+            h += amp * _smooth_noise(rng, N.shape, wl / c / 2.0)
+            wl /= 2.0
+            amp /= p.relief_falloff
+        if p.dune_height_m > 0:
+            h += self._dunes(N, E, c)
+        # distance outside the raster (0 inside)
+        dn = np.maximum(p.north_range_m[0] - N, 0) + np.maximum(N - p.north_range_m[1], 0)
+        de = np.maximum(p.east_range_m[0] - E, 0) + np.maximum(E - p.east_range_m[1], 0)
+        out = np.hypot(dn, de)
+        edge = self.height_at(N.ravel(), E.ravel()).reshape(N.shape)  # clamped: the raster's edge heights
+        w = np.clip(out / 8.0, 0, 1)
+        w = w * w * (3 - 2 * w)
+        h = (1 - w) * edge + w * (h - h.mean() + edge.mean())
+        inside = out == 0
+        h = np.where(inside, h - 0.05, h)
+        V = np.column_stack([N.ravel(), E.ravel(), -h.ravel()]).astype(np.float32)
+        ny, nx = N.shape
+        I, J = np.meshgrid(np.arange(ny - 1, dtype=np.int64), np.arange(nx - 1, dtype=np.int64), indexing="ij")
+        a = (I * nx + J).ravel()
+        b, cc = a + 1, a + nx
+        d = cc + 1
+        # drop quads whose four corners lie more than one far cell inside the raster
+        deep = ((N > p.north_range_m[0] + c) & (N < p.north_range_m[1] - c) & (E > p.east_range_m[0] + c)
+                & (E < p.east_range_m[1] - c)).ravel()
+        keep = ~(deep[a] & deep[b] & deep[cc] & deep[d])
+        a, b, cc, d = a[keep], b[keep], cc[keep], d[keep]
+        T = np.concatenate([np.column_stack([a, b, cc]), np.column_stack([b, d, cc])]).astype(np.uint32)
+        return V, T
+
+    @cached_property
+    def far_tile(self) -> "DetailTile":
+        """Large-scale albedo variation of the far field (0.25 m texels, 256 m period)."""
+        rng = np.random.default_rng([self.params.seed, 31])
+        return DetailTile(_pyramid(_tile(rng, 1024)), 0.25, np.deg2rad(23.0), (0.0, 0.0))
+
+    def albedo_far(self, n: np.ndarray, e: np.ndarray, footprint_m: np.ndarray) -> np.ndarray:
+        """Coarse albedo of the far field at site (N, E)."""
+        v = self.params.base_albedo * (1.0 + 0.15 * self.far_tile.sample(n, e, footprint_m))
+        return v.astype(np.float32)
+
     def _window(self, n: float, e: float, r: float):
         p = self.params
         i0 = max(0, int((n - r - p.north_range_m[0]) / p.cell_m))
