@@ -1,14 +1,19 @@
-"""Terrain stage on sample station A against its truth (SPEC §6, issue [terrain]).
+"""Terrain stages against the truth, on station A of the sample and of the second scene (SPEC §6, issue #10).
 
-Prints, per range bin from the rover (2-4, 4-7, 7-10, 10-15 m): median |dz|,
-RMSE, the stereo sigma_z for the bin (z^2 sigma_d / (f B), sigma_d = 0.25 px,
-z the distance from the navcams) and RMSE / sigma_z (target <= 1.5), and the
-coverage of the cells the navcams truly see (target >= 90 % in 2-10 m); the
-DOM's correlation with the true albedo; and the speed: SGBM matching alone,
-the whole terrain run for the same station in the same run, their ratio
-(target <= 1.5) and absolute seconds.
+Per range bin from the rover (2-4, 4-7, 7-10, 10-15 m), over the cells the true
+navcams see: coverage (measured / filled), median |dz|, median dz (bias), RMSE,
+the stereo sigma_z of the bin (z^2 sigma_d / (f B), sigma_d = 0.25 px) and
+RMSE / sigma_z (goal <= 1.5), the fraction of cells within 3 of their own DEM
+sigma_z; over every DEM cell: spike cells (outside the true heights of their
+3x3 nodes by more than 5 of their sigma_z and more than 0.2 m; goal: none within
+10 m).  Over 200 random true surface points that the true MSCam sees and both
+true navcams of a pair saw: the fraction pickable (goal >= 99 %), the fraction
+of picked heights within 3 sigma of the truth (goal >= 99 %) and the fraction
+whose line of sight over the DEM is clear.  Speed: SGBM matching alone (the
+station's pairs one after the other, same images, this run), the whole terrain
+run, their ratio (goal <= 1.2), and the stage times.
 
-    .venv/bin/python benchmarks/bench_terrain.py
+    .venv/bin/python benchmarks/bench_terrain.py [sample|dunes ...]
 """
 
 from __future__ import annotations
@@ -22,110 +27,164 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.frames import invert_T, transform_points  # noqa: E402
+from pipeline.errors import TargetRefused  # noqa: E402
 from pipeline.geotiff import read_geotiff  # noqa: E402
+from pipeline.targets import Target  # noqa: E402
+from pipeline.terrain_products import TerrainProducts  # noqa: E402
 from pipeline.wiring import open_terrain_run  # noqa: E402
-from stages.simulator.sample import ensure_sample  # noqa: E402
+from pipeline.workspace import Workspace  # noqa: E402
+from stages.pick.picking import pick  # noqa: E402
+from stages.simulator.dem_check import BINS_M, envelope_error, ground_points, mscam_centre, seen_nodes, truth_on_grid  # noqa: E402
+from stages.simulator.sample import ensure_scene  # noqa: E402
 from stages.simulator.scene import Scene  # noqa: E402
 from stages.simulator.truth import StationTruth  # noqa: E402
+from stages.terrain.stereo import disparity, rectification, rectify_pair, sgbm  # noqa: E402
 
-BINS = [(2, 4), (4, 7), (7, 10), (10, 15)]
+N_POINTS = 200
 
 
-def visible_cells(truth: StationTruth, station, grid, dem_true: np.ndarray, max_range: float) -> np.ndarray:
-    """Grid nodes that at least one true left navcam sees (in its image and not occluded)."""
-    scene = Scene(truth.terrain)
+def sgbm_only_s(ctx) -> float:
+    """Seconds of SGBM matching alone over the station's pairs, one after the other."""
+    s = ctx.settings.terrain.stereo
+    nav = ctx.station.navcam
+    rect = rectification(ctx.model, nav.camera_left, nav.camera_right, s.downscale)
+    matcher = sgbm(s, s.downscale)
+    total = 0.0
+    for p in nav.pairs:
+        lr, rr = rectify_pair(rect, ctx.station.read_image(p.id, "left", raw=True),
+                              ctx.station.read_image(p.id, "right", raw=True))
+        t0 = time.perf_counter()
+        disparity(matcher, lr, rr)
+        total += time.perf_counter() - t0
+    return total
+
+
+def dem_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
+    d = ws / "stages" / "dem"
+    dem, grid, _ = read_geotiff(d / "dem.tif")
+    sig, _, _ = read_geotiff(d / "sigma_z.tif")
+    filled, _, _ = read_geotiff(d / "filled.tif")
+    dom, _, _ = read_geotiff(d / "dom.tif")
+    truth = StationTruth.of(sdir)
+    dem_true = truth_on_grid(sdir, grid)
+    alb_true = truth_on_grid(sdir, grid, "albedo")
+    vis = seen_nodes(truth, ctx.station, grid, dem_true, 15.0, scene)
     nn, ee = np.meshgrid(grid.north, grid.east, indexing="ij")
     rover = truth.T_site_rover[:3, 3]
-    cand = np.isfinite(dem_true) & (np.hypot(nn - rover[0], ee - rover[1]) <= max_range)
-    idx = np.flatnonzero(cand)
-    P = np.column_stack([nn.ravel()[idx], ee.ravel()[idx], -dem_true.ravel()[idx]])
-    seen = np.zeros(idx.size, bool)
-    cam = truth.rover.camera(station.navcam.camera_left)
-    for p in station.navcam.pairs:
-        yaw, pitch = truth.mast[p.id]
-        T = truth.T_site_rover @ truth.rover.T_rover(cam.frame, yaw, pitch)
-        pc = transform_points(invert_T(T), P)
-        front = pc[:, 2] > 0.5
-        uv = np.full((idx.size, 2), -1e9)
-        uv[front] = cam.project(pc[front])
-        inimg = front & cam.in_image(uv, 2.0)
-        sel = np.flatnonzero(inimg & ~seen)
-        if sel.size == 0:
+    r = np.hypot(nn - rover[0], ee - rover[1])
+    head = truth.T_site_rover @ np.r_[truth.rover.T_rover("mast_pitch")[:3, 3], 1.0]
+    slant = np.sqrt((nn - head[0]) ** 2 + (ee - head[1]) ** 2 + (dem_true + head[2]) ** 2)
+    cam = ctx.model.camera(ctx.station.navcam.camera_left)
+    fB = cam.fx_px * 0.27
+    sd = ctx.settings.terrain.cloud.sigma_disparity_px
+    dz = dem - dem_true
+    env = envelope_error(dem, dem_true)
+    have = np.isfinite(dem)
+    meas = have & (filled == 0)
+    spike = have & (env > 5 * sig) & (env > 0.2)
+    print(f"{'range m':>9}{'seen':>9}{'measured':>10}{'filled':>8}{'med|dz|':>9}{'med dz':>8}{'RMSE':>7}"
+          f"{'sz bin':>8}{'RMSE/sz':>8}{'<=3sz':>7}{'spikes':>8}   (mm, %)")
+    rows = {}
+    for lo, hi in BINS_M:
+        b = (r >= lo) & (r < hi)
+        m = vis & b
+        h = m & have
+        e = dz[h]
+        rmse = float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
+        med = float(np.median(np.abs(e))) if e.size else float("nan")
+        bias = float(np.median(e)) if e.size else float("nan")
+        sz = float(np.median(slant[m] ** 2 * sd / fB)) if m.any() else float("nan")
+        within = float(np.mean(np.abs(e) <= 3 * sig[h])) if e.size else float("nan")
+        row = {"seen_cells": int(m.sum()), "measured": float((m & meas).sum() / max(m.sum(), 1)),
+               "filled": float((m & have & ~meas).sum() / max(m.sum(), 1)), "median_abs_dz_m": med,
+               "median_dz_m": bias, "rmse_m": rmse, "sigma_z_m": sz, "rmse_over_sigma": rmse / sz,
+               "within_3sigma": within, "spikes": int((spike & b).sum()),
+               "spikes_measured": int((spike & b & meas).sum())}
+        rows[f"{lo:g}-{hi:g}"] = row
+        print(f"{lo:>4g}-{hi:<4g}{m.sum():>9}{100 * row['measured']:>9.1f}%{100 * row['filled']:>7.1f}%"
+              f"{1e3 * med:>9.1f}{1e3 * bias:>8.1f}{1e3 * rmse:>7.1f}{1e3 * sz:>8.1f}{rmse / sz:>8.2f}"
+              f"{100 * within:>6.1f}%{row['spikes']:>8}")
+    both = np.isfinite(dom) & np.isfinite(alb_true) & vis
+    corr = float(np.corrcoef(dom[both], alb_true[both])[0, 1])
+    print(f"DOM vs true albedo: correlation {corr:.3f} over {both.sum()} cells")
+    return {"bins": rows, "dom_albedo_corr": corr}
+
+
+def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
+    truth = StationTruth.of(sdir)
+    station, model = ctx.station, ctx.model
+    terrain = TerrainProducts.load(ws)
+    pts = ground_points(truth, station, N_POINTS, seed=11, scene=scene)
+    T_known, T_true = station.T_site_rover(), truth.T_site_rover
+    picked = within = clear = 0
+    refused: dict[str, int] = {}
+    for k, gp in enumerate(pts):
+        p_known = transform(T_known, T_true, gp.site_ned_m)
+        t = Target(id=f"p{k}", site_ned_m=tuple(float(x) for x in p_known), range_m=(1.0, 20.0))
+        try:
+            pt = pick(t, station, Workspace(ws), model, terrain)
+        except TargetRefused as exc:
+            key = exc.reason.split(" at site")[0].split(":")[0][:70]
+            refused[key] = refused.get(key, 0) + 1
             continue
-        o = T[:3, 3]
-        d = P[sel] - o
-        dist = np.linalg.norm(d, axis=1)
-        t, _, _ = scene.cast(o[None], (d / dist[:, None]).astype(np.float32))
-        seen[sel[t >= dist - 0.02]] = True
-    out = np.zeros(dem_true.size, bool)
-    out[idx[seen]] = True
-    return out.reshape(dem_true.shape)
+        picked += 1
+        sz = pt.detail.get("sigma_z_m", pt.sigma_m)
+        dh = -pt.site_ned_m[2] - (-p_known[2])
+        within += abs(dh) <= 3 * sz
+        c = mscam_centre(model, T_known, pt.site_ned_m)
+        ok = terrain.visibility(c, pt.site_ned_m, **vis_kw(pt))[0]
+        clear += ok
+    n = len(pts)
+    out = {"points": n, "pickable": picked / n, "within_3sigma": within / max(picked, 1), "los_clear": clear / max(picked, 1),
+           "refusals": refused}
+    print(f"picks over {n} true surface points the MSCam sees and the navcams saw: pickable {100 * out['pickable']:.1f} % "
+          f"(goal >= 99), heights within 3 sigma {100 * out['within_3sigma']:.1f} % (goal >= 99), "
+          f"line of sight over the DEM clear {100 * out['los_clear']:.1f} %")
+    for why, cnt in sorted(refused.items(), key=lambda kv: -kv[1]):
+        print(f"  refused x{cnt}: {why}")
+    return out
 
 
-def main(station_id: str = "A") -> dict:
-    build = ensure_sample(log=lambda m: None)
+def vis_kw(pt) -> dict:
+    import inspect
+
+    from pipeline.terrain_products import TerrainProducts as TP
+
+    return {"target_sigma_m": pt.sigma_m} if "target_sigma_m" in inspect.signature(TP.visibility).parameters else {}
+
+
+def transform(T_known, T_true, p_site_true):
+    from pipeline.frames import invert_T, transform_points
+
+    return transform_points(T_known, transform_points(invert_T(T_true), p_site_true))
+
+
+def main(scene_name: str = "sample", station_id: str = "A") -> dict:
+    build = ensure_scene(scene_name, log=lambda m: None)
     sdir = build / station_id
-    with tempfile.TemporaryDirectory() as ws:
+    with tempfile.TemporaryDirectory() as tmp:
+        ws = Path(tmp)
         runner = open_terrain_run(sdir, ws)
+        base = sgbm_only_s(runner.ctx)
         t0 = time.perf_counter()
         runner.ctx.check_inputs()
         log = runner.run()
         total = time.perf_counter() - t0
-        sgbm_s = next(s for s in log["stages"] if s["stage"] == "stereo")["figures"]["sgbm_s"]
-        dem, grid, _ = read_geotiff(Path(ws) / "stages" / "dem" / "dem.tif")
-        dom, _, _ = read_geotiff(Path(ws) / "stages" / "dem" / "dom.tif")
         stage_s = {s["stage"]: s["seconds"] for s in log["stages"]}
-    truth = StationTruth.of(sdir)
-    dem_t, grid_t, _ = read_geotiff(sdir / "truth" / "dem.tif")
-    alb_t, _, _ = read_geotiff(sdir / "truth" / "albedo.tif")
-    if abs(grid.cell_m - grid_t.cell_m) > 1e-9:
-        raise SystemExit("the DEM grid is not aligned with the truth grid")
-    # truth on the DEM grid (nodes on the same multiples of the cell; NaN outside the truth)
-    i0 = int(round((grid.north0_m - grid_t.north0_m) / grid.cell_m))
-    j0 = int(round((grid.east0_m - grid_t.east0_m) / grid.cell_m))
-    dem_true = np.full(dem.shape, np.nan, np.float32)
-    alb_true = np.full(dem.shape, np.nan, np.float32)
-    a0, b0 = max(0, -i0), max(0, -j0)
-    a1 = min(grid.n_north, grid_t.n_north - i0)
-    b1 = min(grid.n_east, grid_t.n_east - j0)
-    dem_true[a0:a1, b0:b1] = dem_t[a0 + i0:a1 + i0, b0 + j0:b1 + j0]
-    alb_true[a0:a1, b0:b1] = alb_t[a0 + i0:a1 + i0, b0 + j0:b1 + j0]
-    station = runner.ctx.station
-    vis = visible_cells(truth, station, grid, dem_true, 15.0)
-    nn, ee = np.meshgrid(grid.north, grid.east, indexing="ij")
-    rover = truth.T_site_rover[:3, 3]
-    r = np.hypot(nn - rover[0], ee - rover[1])
-    head = transform_points(truth.T_site_rover, truth.rover.T_rover("mast_pitch")[:3, 3])
-    slant = np.sqrt((nn - head[0]) ** 2 + (ee - head[1]) ** 2 + (dem_true + head[2]) ** 2)
-    cam = runner.ctx.model.camera(station.navcam.camera_left)
-    fB = cam.fx_px * 0.27
-    sd = runner.ctx.settings.terrain.cloud.sigma_disparity_px
-    dz = dem - dem_true
-    print(f"terrain of sample station {station_id} vs truth (cells {grid.cell_m * 100:.0f} cm, "
-          f"visible cells from the true navcams)")
-    print(f"{'range m':>9}{'cells':>9}{'coverage':>10}{'median|dz| mm':>15}{'RMSE mm':>9}{'sigma_z mm':>12}{'RMSE/sz':>9}")
-    rows = {}
-    for lo, hi in BINS:
-        m = vis & (r >= lo) & (r < hi)
-        have = m & np.isfinite(dem)
-        cov = have.sum() / max(m.sum(), 1)
-        e = dz[have]
-        rmse = float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
-        med = float(np.median(np.abs(e))) if e.size else float("nan")
-        sz = float(np.median(slant[m] ** 2 * sd / fB)) if m.any() else float("nan")
-        rows[f"{lo}-{hi}"] = {"cells": int(m.sum()), "coverage": float(cov), "median_abs_dz_m": med, "rmse_m": rmse,
-                              "sigma_z_m": sz, "rmse_over_sigma": rmse / sz}
-        print(f"{lo:>4}-{hi:<4}{m.sum():>9}{100 * cov:>9.1f}%{1e3 * med:>15.1f}{1e3 * rmse:>9.1f}{1e3 * sz:>12.1f}"
-              f"{rmse / sz:>9.2f}")
-    both = np.isfinite(dom) & np.isfinite(alb_true) & vis
-    corr = float(np.corrcoef(dom[both], alb_true[both])[0, 1])
-    print(f"DOM vs true albedo: correlation {corr:.3f} over {both.sum()} cells")
-    print(f"speed: SGBM matching {sgbm_s:.1f} s; whole terrain run {total:.1f} s "
-          f"(stereo {stage_s['stereo']:.1f}, cloud {stage_s['cloud']:.1f}, dem {stage_s['dem']:.1f}); "
-          f"ratio {total / sgbm_s:.2f} (target <= 1.5)")
-    return {"bins": rows, "dom_albedo_corr": corr, "sgbm_s": sgbm_s, "total_s": total, "ratio": total / sgbm_s}
+        sgbm_in = next(s for s in log["stages"] if s["stage"] == "stereo")["figures"]["sgbm_s"]
+        print(f"terrain of {scene_name} station {station_id} vs truth ({len(runner.ctx.station.navcam.pairs)} pairs)")
+        scene = Scene(StationTruth.of(sdir).terrain)
+        res = dem_table(sdir, ws, runner.ctx, scene)
+        res["picks"] = pick_table(sdir, ws, runner.ctx, scene)
+    ratio = total / base
+    print(f"speed: SGBM alone {base:.1f} s (pairs one after the other); whole terrain run {total:.1f} s (stereo "
+          f"{stage_s['stereo']:.1f}, cloud {stage_s['cloud']:.1f}, dem {stage_s['dem']:.1f}; SGBM inside the stereo stage "
+          f"{sgbm_in:.1f} s summed over its workers); ratio {ratio:.2f} (goal <= 1.2)")
+    res.update({"sgbm_only_s": base, "total_s": total, "ratio": ratio, "stage_s": stage_s})
+    return res
 
 
 if __name__ == "__main__":
-    main(*(sys.argv[1:2] or []))
+    for name in sys.argv[1:] or ["sample", "dunes"]:
+        main(name)
+        print()
