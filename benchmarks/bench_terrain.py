@@ -38,13 +38,14 @@ from stages.simulator.dem_check import BINS_M, envelope_error, ground_points, ms
 from stages.simulator.sample import ensure_scene  # noqa: E402
 from stages.simulator.scene import Scene  # noqa: E402
 from stages.simulator.truth import StationTruth  # noqa: E402
-from stages.terrain.stereo import disparity, rectification, rectify_pair, sgbm  # noqa: E402
+from stages.terrain.stereo import match, rectification, rectify_pair, sgbm  # noqa: E402
 
 N_POINTS = 200
 
 
 def sgbm_only_s(ctx) -> float:
-    """Seconds of SGBM matching alone over the station's pairs, one after the other."""
+    """Seconds of SGBM matching alone (both passes, as the stereo stage runs it) over the station's
+    pairs, one after the other in this process (OpenCV's own threads on)."""
     s = ctx.settings.terrain.stereo
     nav = ctx.station.navcam
     rect = rectification(ctx.model, nav.camera_left, nav.camera_right, s.downscale)
@@ -54,7 +55,7 @@ def sgbm_only_s(ctx) -> float:
         lr, rr = rectify_pair(rect, ctx.station.read_image(p.id, "left", raw=True),
                               ctx.station.read_image(p.id, "right", raw=True))
         t0 = time.perf_counter()
-        disparity(matcher, lr, rr)
+        match(matcher, lr, rr, s)
         total += time.perf_counter() - t0
     return total
 

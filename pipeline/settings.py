@@ -64,7 +64,13 @@ class StereoSettings(_S):
     speckle_window_px: int = 120
     speckle_range_px: int = 2
     lr_max_diff_px: int = 1  # left-right consistency: |d_LR - d_RL| <= this, else invalid
-    mode: str = Field("sgbm", pattern="^(sgbm|3way|hh)$")  # OpenCV SGBM path mode: 5 paths, 3-way, full 8
+    mode: str = Field("3way", pattern="^(sgbm|3way|hh)$")  # OpenCV SGBM path mode: 5 paths, 3-way, full 8
+    flip_pass: bool = True  # match the upside-down pair too and average: removes SGBM's top-down path bias
+    pass_agreement_px: float = Field(1.0, gt=0)  # the two passes must agree this well
+    min_texture_dn: float = Field(2.5, ge=0)  # left-window grey std (8-bit DN) below which a match is dropped (sky)
+    texture_window_px: int = Field(9, ge=3)
+    border_px: int = Field(2, ge=0)  # matches whose window comes this close to an image edge are dropped
+    workers: int = Field(0, ge=0)  # threads matching pairs side by side (0: the CPUs available, at most 2)
 
 
 class CloudSettings(_S):
@@ -72,7 +78,8 @@ class CloudSettings(_S):
 
     sigma_disparity_px: float = Field(0.25, gt=0)  # matching error for the expected sigma_z
     max_range_m: float = Field(20.0, gt=0)  # stereo points farther from the camera are dropped
-    thin_near_m: tuple[float, float] = (3.0, 6.0)  # keep 1/16 of pixels nearer than [0], 1/4 nearer than [1]
+    thin_samples_per_cell: float = Field(2.0, ge=0)  # pixel columns kept across a voxel (0: keep every pixel)
+    thin_rows_below_m: float = Field(4.0, ge=0)  # rows thinned like the columns nearer than this
     voxel_m: float = Field(0.02, gt=0)  # voxel averaging before the outlier removal
     sor_neighbors: int = Field(8, ge=2)
     sor_std_ratio: float = Field(2.5, gt=0)
@@ -80,14 +87,28 @@ class CloudSettings(_S):
 
 
 class GridSettings(_S):
-    """The DEM/DOM grid: nodes on multiples of cell_m in the site frame."""
+    """The DEM/DOM grid: nodes on multiples of cell_m in the site frame, range-adaptive fits (stages/terrain/grid.py)."""
 
     cell_m: float = Field(0.02, gt=0)
     half_extent_m: float = Field(16.0, gt=0)  # square around the rover, unless north/east ranges are given
     north_range_m: tuple[float, float] | None = None
     east_range_m: tuple[float, float] | None = None
     max_range_m: float = Field(15.0, gt=0)  # cells farther from the rover stay nodata
-    fill_holes_cells: int = Field(3, ge=0)  # holes up to this radius are filled (and flagged)
+    scales_cells: tuple[float, ...] = (1.0, 2.0, 4.0)  # Gaussian widths (sigma, cells) of the local plane fits
+    min_support: float = Field(1.0, gt=0)  # Gaussian-weighted points a fit needs around its node
+    max_offset: float = Field(0.8, gt=0)  # the points' centroid within this many kernel sigmas of the node
+    footprint_factor: float = Field(1.5, gt=0)  # kernel sigma allowed: this x the pixel's ground footprint
+    fill_holes_cells: int = Field(5, ge=0)  # nodes this close to measured ones are filled (and flagged)
+    fill_sigma_per_m: float = Field(0.5, ge=0)  # a filled node's sigma grows by this x its distance to data
+
+
+class PickSettings(_S):
+    """Picking on the DEM (stages/pick): measured support around the target, and its height sigma."""
+
+    footprint_m: float = Field(0.04, gt=0)  # radius around the target whose DEM cells support its height
+    min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the cells within the footprint
+    max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
+    snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes the nearest height this close
 
 
 class TerrainSettings(_S):
@@ -99,6 +120,7 @@ class TerrainSettings(_S):
 class Settings(_S):
     solver: SolverSettings = SolverSettings()
     terrain: TerrainSettings = TerrainSettings()
+    pick: PickSettings = PickSettings()
     errors: ErrorModel = ErrorModel()
     error_map: ErrorMapSettings = ErrorMapSettings()
 

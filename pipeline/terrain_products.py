@@ -3,12 +3,14 @@
 The DEM lives in the ``site`` frame of the station's telemetry pose
 (``T_site_rover`` recorded in station.yaml); everything here that involves the
 rover converts through that same pose, so a later pose correction (cross-station)
-stays consistent with the terrain that was built.
+stays consistent with the terrain that was built.  A node is *measured* when it
+has a height and is not flagged filled; filled nodes carry an interpolation
+sigma that grows with their distance to measured data.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
@@ -55,6 +57,33 @@ class TerrainProducts:
 
     def sigma_at(self, n, e) -> np.ndarray:
         return self._bilinear(self.sigma_z, n, e)
+
+    @cached_property
+    def measured(self) -> np.ndarray:
+        """Nodes with a measured (not filled) height."""
+        return np.isfinite(self.dem) & (self.filled == 0)
+
+    def support(self, n: float, e: float, radius_m: float, search_m: float = 1.0) -> "Support":
+        """Measured support of site (N, E): measured nodes within ``radius_m``, and the nearest
+        measured node within ``search_m`` (its distance and place)."""
+        g = self.grid
+        fi, fj = g.ij_of(n, e)
+        r = int(np.ceil(max(radius_m, search_m) / g.cell_m))
+        i0, j0 = int(np.floor(fi)) - r, int(np.floor(fj)) - r
+        a0, b0 = max(i0, 0), max(j0, 0)
+        a1, b1 = min(i0 + 2 * r + 2, g.n_north), min(j0 + 2 * r + 2, g.n_east)
+        if a0 >= a1 or b0 >= b1:
+            return Support(0, 0, None, None, None)
+        ii, jj = np.mgrid[a0:a1, b0:b1]
+        d = np.hypot(ii - fi, jj - fj) * g.cell_m
+        m = self.measured[a0:a1, b0:b1]
+        disc = d <= radius_m
+        near = None
+        if m.any():
+            k = np.argmin(np.where(m, d, np.inf))
+            if d.flat[k] <= search_m:
+                near = (float(d.flat[k]), float(g.north0_m + ii.flat[k] * g.cell_m), float(g.east0_m + jj.flat[k] * g.cell_m))
+        return Support(int((m & disc).sum()), int(disc.sum()), *(near or (None, None, None)))
 
     def filled_at(self, n, e) -> np.ndarray:
         i, j = self.grid.ij_of(np.atleast_1d(n), np.atleast_1d(e))
@@ -111,14 +140,132 @@ class TerrainProducts:
         t = float(self.scene.cast_rays(o3d.core.Tensor(ray))["t_hit"].numpy()[0])
         return t, (origin_site + d / dist * t if np.isfinite(t) else None)
 
-    def visibility(self, origin_site: np.ndarray, target_site: np.ndarray, tol_m: float = 0.05) -> tuple[bool, str]:
-        """Whether the terrain leaves the line of sight free up to ``tol_m`` before the target."""
-        dist = float(np.linalg.norm(np.asarray(target_site) - origin_site))
-        t, hit = self.first_hit(origin_site, target_site)
-        if not np.isfinite(t) or t >= dist - tol_m:
-            return True, "clear"
-        h = -hit[2]
-        ground = self.height_at(hit[0], hit[1])[0]
-        return False, (f"the line of sight hits the terrain {t:.2f} m from the MSCam ({dist - t:.2f} m before the target), "
-                       f"at site N {hit[0]:.2f} E {hit[1]:.2f}, height {h:.2f} m"
-                       + (f" (a feature {h - ground:.2f} m above the local ground)" if np.isfinite(ground) else ""))
+    def line_of_sight(self, origin_site: np.ndarray, target_site: np.ndarray, target_sigma_m: float = 0.0,
+                      k_sigma: float = 3.0, min_depth_m: float = 0.01) -> "LineOfSight":
+        """The line of sight origin -> target over the DEM, sampled every half cell.
+
+        At a sample a fraction f of the way, the clearance is the ray's height minus the DEM's;
+        its sigma combines the DEM's sigma_z there and the target's height sigma carried along
+        the ray (f * target_sigma_m).  The ray is blocked where the DEM rises above it by more
+        than ``k_sigma`` of that sigma and more than ``min_depth_m``.
+        """
+        o = np.asarray(origin_site, float)
+        p = np.asarray(target_site, float)
+        L = float(np.linalg.norm(p - o))
+        step = 0.5 * self.grid.cell_m
+        f = np.linspace(0.0, 1.0, max(2, int(np.ceil(L / step)) + 1))
+        q = o + f[:, None] * (p - o)
+        H = self.height_at(q[:, 0], q[:, 1])
+        S = self.sigma_at(q[:, 0], q[:, 1])
+        clear = -q[:, 2] - H
+        sig = np.sqrt(np.nan_to_num(S, nan=0.0) ** 2 + (f * target_sigma_m) ** 2)
+        known = np.isfinite(clear)
+        blocked = known & (clear < -k_sigma * sig) & (clear < -min_depth_m)
+        ds = L / (len(f) - 1)
+        los = LineOfSight(L, bool(not blocked.any()), float(blocked.sum() * ds), float((~known).sum() * ds))
+        if blocked.any():
+            depth = np.where(blocked, -clear, -np.inf)
+            k = int(np.argmax(depth))
+            los.first_block_m = float(f[np.argmax(blocked)] * L)
+            los.max_depth_m = float(-clear[k])
+            los.max_depth_sigma = float(-clear[k] / max(sig[k], 1e-6))
+            los.blocker = self.feature_at(q[k, 0], q[k, 1], q[blocked][:, :2])
+        return los
+
+    def feature_at(self, n: float, e: float, along: np.ndarray | None = None, radius_m: float = 0.3,
+                   ground_m: float = 1.0) -> "Feature":
+        """The terrain feature around site (N, E): its top (the highest DEM node within ``radius_m``
+        of the point or of the ``along`` points) and its height above the local ground (the
+        10th percentile of the DEM within ``ground_m``)."""
+        g = self.grid
+        pts = np.atleast_2d(along) if along is not None else np.array([[n, e]])
+        lo_n, hi_n = pts[:, 0].min() - ground_m, pts[:, 0].max() + ground_m
+        lo_e, hi_e = pts[:, 1].min() - ground_m, pts[:, 1].max() + ground_m
+        a0 = max(int(np.floor((lo_n - g.north0_m) / g.cell_m)), 0)
+        a1 = min(int(np.ceil((hi_n - g.north0_m) / g.cell_m)) + 1, g.n_north)
+        b0 = max(int(np.floor((lo_e - g.east0_m) / g.cell_m)), 0)
+        b1 = min(int(np.ceil((hi_e - g.east0_m) / g.cell_m)) + 1, g.n_east)
+        win = self.dem[a0:a1, b0:b1]
+        N = g.north0_m + g.cell_m * np.arange(a0, a1)[:, None] + 0 * win
+        E = g.east0_m + g.cell_m * np.arange(b0, b1)[None, :] + 0 * win
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(pts).query(np.column_stack([N.ravel(), E.ravel()]))
+        dist = dist.reshape(win.shape)
+        ok = np.isfinite(win)
+        top_m = ok & (dist <= radius_m)
+        gr = ok & (dist <= ground_m)
+        if not top_m.any() or not gr.any():
+            return Feature(float(n), float(e), float("nan"), float("nan"))
+        k = int(np.argmax(np.where(top_m, win, -np.inf)))
+        top = float(win.flat[k])
+        ground = float(np.percentile(win[gr], 10))
+        return Feature(float(N.flat[k]), float(E.flat[k]), top, top - ground)
+
+    def visibility(self, origin_site: np.ndarray, target_site: np.ndarray, target_sigma_m: float = 0.0,
+                   k_sigma: float = 3.0) -> tuple[bool, str]:
+        """Whether the terrain leaves the line of sight free (see :meth:`line_of_sight`), and why not."""
+        los = self.line_of_sight(origin_site, target_site, target_sigma_m, k_sigma)
+        return los.clear, los.describe()
+
+
+@dataclass
+class Support:
+    """Measured DEM nodes within a pick's footprint, and the nearest measured node."""
+
+    measured: int
+    cells: int
+    nearest_m: float | None
+    nearest_n: float | None
+    nearest_e: float | None
+
+    @property
+    def fraction(self) -> float:
+        return self.measured / self.cells if self.cells else 0.0
+
+    def describe(self, radius_m: float) -> str:
+        near = (f"the nearest measured point is {self.nearest_m:.2f} m away, at site N {self.nearest_n:.2f} "
+                f"E {self.nearest_e:.2f}" if self.nearest_m is not None else "no measured point within 1 m")
+        return (f"{self.measured} of the {self.cells} DEM cells within {radius_m:.2f} m are measured "
+                f"({100 * self.fraction:.0f} %); {near}")
+
+
+@dataclass
+class Feature:
+    """A terrain feature: its top (site N, E, height up, m) and its height above the local ground (m)."""
+
+    north_m: float
+    east_m: float
+    top_up_m: float
+    height_m: float
+
+    def describe(self) -> str:
+        if not self.height_m >= 0.03:
+            return (f"the ground itself near site N {self.north_m:.2f} E {self.east_m:.2f} (height {self.top_up_m:.2f} m up, "
+                    "no raised feature: the target lies below the DEM's surface there)")
+        return (f"a {self.height_m:.2f} m high feature (top {self.top_up_m:.2f} m up) at site N {self.north_m:.2f} "
+                f"E {self.east_m:.2f}")
+
+
+@dataclass
+class LineOfSight:
+    """How the terrain meets a line of sight: blocked stretch, depth, blocker; stretches without DEM."""
+
+    length_m: float
+    clear: bool
+    blocked_m: float = 0.0
+    unknown_m: float = 0.0
+    first_block_m: float | None = None
+    max_depth_m: float = 0.0
+    max_depth_sigma: float = 0.0
+    blocker: Feature | None = field(default=None)
+
+    def describe(self) -> str:
+        unk = f"; {self.unknown_m:.2f} m of it over no DEM data" if self.unknown_m > 0.05 else ""
+        if self.clear:
+            return f"clear over {self.length_m:.2f} m{unk}"
+        b = self.blocker.describe() if self.blocker is not None else "the terrain"
+        return (f"the line of sight hits the terrain {self.first_block_m:.2f} m from the MSCam "
+                f"({self.length_m - self.first_block_m:.2f} m before the target): blocked over {self.blocked_m:.2f} m "
+                f"of its {self.length_m:.2f} m, by up to {self.max_depth_m:.2f} m ({self.max_depth_sigma:.0f} sigma), "
+                f"by {b}{unk}")

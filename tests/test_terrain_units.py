@@ -44,22 +44,116 @@ def test_rectified_rows_agree_and_disparity_gives_depth(model):
     assert np.allclose(sig, zz**2 * 0.25 / (rect.f_px * rect.baseline_m), rtol=1e-4)
 
 
-def test_grid_of_a_plane_holes_and_range():
-    gs = GridSettings(cell_m=0.1, half_extent_m=3.0, max_range_m=2.5, fill_holes_cells=1)
+def _plane_points(rng, n, holes=(), extent=3.0):
+    ne = rng.uniform(-extent, extent, (n, 2))
+    for (hn, he), r in holes:
+        ne = ne[np.hypot(ne[:, 0] - hn, ne[:, 1] - he) > r]
+    up = 0.1 * ne[:, 0] - 0.05 * ne[:, 1] + 0.3
+    return ne[:, 0], ne[:, 1], up
+
+
+def test_grid_of_a_plane_gaps_holes_and_range():
+    gs = GridSettings(cell_m=0.02, half_extent_m=1.0, max_range_m=0.9)
     rng = np.random.default_rng(1)
-    n, e = rng.uniform(-3, 3, 200000), rng.uniform(-3, 3, 200000)
-    keep = ~((np.abs(n - 1.0) < 0.05) & (np.abs(e - 1.0) < 0.05))  # one missing cell: a small hole
-    n, e = n[keep], e[keep]
-    up = 0.1 * n - 0.05 * e + 0.3
-    xyz = np.column_stack([n, e, -up]).astype(np.float32)
-    g = make_grids(xyz, np.full(len(n), 128, np.uint8), np.full(len(n), 0.01, np.float32), gs, np.array([0.0, 0.0]))
+    # about one point per cell, a 20-cm hole at (0.4, 0.4), a 30-cm one at (-0.4, -0.4); one empty cell at (-0.3, 0.2)
+    n, e, up = _plane_points(rng, 20000, holes=(((0.4, 0.4), 0.1), ((-0.4, -0.4), 0.15)), extent=1.0)
+    keep = ~((np.abs(n + 0.3) < 0.011) & (np.abs(e - 0.2) < 0.011))
+    n, e, up = n[keep], e[keep], up[keep]
+    g = make_grids(n, e, up, np.full(len(n), 128, np.uint8), np.full(len(n), 0.004, np.float32), gs, np.zeros(2))
     nn, ee = np.meshgrid(g.grid.north, g.grid.east, indexing="ij")
     ok = np.isfinite(g.dem)
-    assert np.abs(g.dem[ok] - (0.1 * nn - 0.05 * ee + 0.3)[ok]).max() < 0.01
-    i, j = int(round((1.0 - g.grid.north0_m) / 0.1)), int(round((1.0 - g.grid.east0_m) / 0.1))
-    assert g.filled[i, j] == 1 and np.isfinite(g.dem[i, j]) and g.count[i, j] == 0
-    assert not np.any(ok & (np.hypot(nn, ee) > 2.5))  # beyond the range: nodata
-    assert np.allclose(g.sigma_z[ok], 0.01, atol=1e-6) and np.allclose(g.dom[ok], 128 / 255, atol=1e-6)
+    truth = 0.1 * nn - 0.05 * ee + 0.3
+    err = np.abs(g.dem - truth)[ok]
+    assert 0 < np.max(err) < 0.002  # local plane fits: exact on a plane, to float rounding and the prior
+    ij = lambda a, b: (int(round((a - g.grid.north0_m) / 0.02)), int(round((b - g.grid.east0_m) / 0.02)))  # noqa: E731
+    # the empty cell is measured by its neighbours (no flag); the holes are filled up to 10 cm
+    # from the data, flagged, with a sigma growing with the distance; the 30-cm hole's centre stays nodata
+    i, j = ij(-0.3, 0.2)
+    assert g.count[i, j] == 0 and np.isfinite(g.dem[i, j]) and g.filled[i, j] == 0
+    i, j = ij(0.4, 0.4)
+    assert g.filled[i, j] == 1 and 0.04 < g.sigma_z[i, j] < 0.06
+    i, j = ij(-0.4, -0.4)
+    assert not np.isfinite(g.dem[i, j])
+    d = np.hypot(nn - 0.4, ee - 0.4)
+    rim = (g.filled == 1) & (d < 0.2)
+    assert rim.any() and np.all(d[rim] < 0.11) and np.all(g.sigma_z[rim] > 0.004)
+    inner, outer = rim & (d < 0.07), rim & (d > 0.085)
+    assert np.median(g.sigma_z[inner]) > np.median(g.sigma_z[outer])
+    assert not np.any(ok & (np.hypot(nn, ee) > 0.9))  # beyond the range: nodata
+    meas = ok & (g.filled == 0)
+    assert np.allclose(g.sigma_z[meas], 0.004, atol=5e-4) and np.allclose(g.dom[ok], 128 / 255, atol=1e-5)
+
+
+def test_far_field_gridding_follows_the_footprint():
+    """Rows of points 12 cm apart: near the rover (2 cm pixel footprint) the kernels stay 2 cm
+    wide and leave the cells between the rows unmeasured; at 12 m, where a pixel covers 3 cm
+    of ground along the line of sight, wider kernels measure every cell."""
+    from stages.terrain.grid import Viewpoint
+
+    gs = GridSettings(cell_m=0.02, half_extent_m=13.0, max_range_m=13.0)
+    rng = np.random.default_rng(2)
+    rows = np.arange(-12.9, 12.9, 0.12)
+    n = np.repeat(rows, 400) + rng.normal(0, 0.002, rows.size * 400)
+    e = np.tile(np.linspace(-1.0, 1.0, 400), rows.size)
+    up = 0.05 * n
+    view = Viewpoint((0.0, 0.0, 1.9), 2400.0)
+    g = make_grids(n, e, up, np.full(n.size, 100, np.uint8), np.full(n.size, 0.01, np.float32), gs, np.zeros(2), view)
+    i_far = np.abs(g.grid.north - 12.0) < 0.5
+    i_near = np.abs(g.grid.north - 2.0) < 0.5
+    j = np.abs(g.grid.east) < 0.8
+    meas = np.isfinite(g.dem) & (g.filled == 0)
+    assert meas[np.ix_(i_far, j)].mean() > 0.99
+    assert 0.1 < meas[np.ix_(i_near, j)].mean() < 0.5
+    assert np.nanmax(g.kernel_m[np.ix_(i_near, j)]) == np.float32(0.02)
+    assert np.nanmedian(g.kernel_m[np.ix_(i_far, j)]) >= np.float32(0.04)  # on the rows themselves, 2 cm
+    err = np.abs(g.dem - 0.05 * g.grid.north[:, None])[np.ix_(i_far, j)][meas[np.ix_(i_far, j)]]
+    assert 0 < err.max() < 0.003
+
+
+def test_cloud_ply_through_open3d_keeps_axes_and_sigma(tmp_path):
+    from stages.terrain.cloud import Cloud, read_ply, voxel_mean, write_ply
+
+    ned = np.array([[1.0, 2.0, -0.5], [1.001, 2.001, -0.502], [-3.0, 4.0, 0.25]])
+    c = Cloud.from_ned(ned, np.array([10, 30, 200], np.uint8), np.array([0.01, 0.03, 0.05], np.float32))
+    assert np.allclose(c.xyz[0], [2.0, 1.0, 0.5])  # x east, y north, z up
+    v = voxel_mean(c, 0.02)
+    assert len(v) == 2
+    k = int(np.argmin(np.abs(v.xyz[:, 0] - 2.0)))
+    assert np.allclose(v.xyz[k], [2.0005, 1.0005, 0.501], atol=1e-6) and v.grey[k] == 20 and np.isclose(v.sigma_z[k], 0.02)
+    write_ply(tmp_path / "c.ply", c, "site_test")
+    head = (tmp_path / "c.ply").read_bytes()[:600].decode("ascii", "replace")
+    assert "x east, y north, z up" in head and "site_test" in head and "property float sigma_z" in head
+    assert "Open3D" not in head.split("end_header")[0]
+    b = read_ply(tmp_path / "c.ply")
+    assert np.allclose(b.xyz, c.xyz) and np.array_equal(b.grey, c.grey) and np.allclose(b.sigma_z, c.sigma_z)
+
+
+def test_flip_pass_removes_the_top_down_path_bias():
+    """A slanted surface whose disparity grows downward (the ground): one SGBM pass reads it
+    low by ~0.1-0.3 px; the mean of the upright and the upside-down pass does not."""
+    import cv2
+
+    from pipeline.settings import StereoSettings
+    from stages.terrain.stereo import disparity, match, sgbm
+
+    rng = np.random.default_rng(5)
+    h, w = 600, 900
+    tex = cv2.GaussianBlur(rng.uniform(0, 255, (h, w + 200)).astype(np.float32), (0, 0), 1.2)
+    tex = (tex - tex.mean()) / tex.std() * 40 + 120
+    d_true = 20.0 + 0.06 * np.arange(h, dtype=np.float32)[:, None] + np.zeros((1, w), np.float32)
+    xs = np.arange(w, dtype=np.float32)[None, :] + 100
+    left = cv2.remap(tex, xs + np.zeros((h, 1), np.float32), np.arange(h, dtype=np.float32)[:, None] + 0 * xs, cv2.INTER_CUBIC)
+    right = cv2.remap(tex, xs + d_true, np.arange(h, dtype=np.float32)[:, None] + 0 * xs, cv2.INTER_CUBIC)
+    noise = lambda a: np.clip(np.rint(a + rng.normal(0, 1.0, a.shape)), 0, 255).astype(np.uint8)  # noqa: E731
+    # a point at column x of the left image is at x - d in the right one
+    left, right = noise(left), noise(right)
+    for mode, lo, hi in (("sgbm", -0.4, -0.08), ("3way", -0.3, -0.04)):
+        s = StereoSettings(mode=mode, num_disparities_px=64, min_disparity_px=0)
+        m = sgbm(s, 1)
+        one = np.nanmedian((disparity(m, left, right) - d_true)[20:-20, 120:-20])
+        two = np.nanmedian((match(m, left, right, s) - d_true)[20:-20, 120:-20])
+        assert lo < one < hi, (mode, one)
+        assert abs(two) < 0.03, (mode, two)
 
 
 def test_geotiff_round_trip_and_georeference(tmp_path):

@@ -24,12 +24,13 @@ from stages.pick.picking import pick, to_catalogue
 from .next_station import advice_text, suggest_station
 
 
-def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray):
-    """Visibility check over a DEM built with ``T_site_rover_dem`` (targets/cameras given in the rover frame)."""
+def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, target_sigma_m: float = 0.0):
+    """Visibility check over a DEM built with ``T_site_rover_dem`` (targets/cameras given in the rover frame),
+    judged against the DEM's sigma_z and the target's own sigma along the ray."""
 
     def check(p_rover, yaw_deg, pitch_deg):
         T_cam = T_site_rover_dem @ model.T_rover(model.mscam.frame, yaw_deg, pitch_deg)
-        return terrain.visibility(T_cam[:3, 3], transform_points(T_site_rover_dem, p_rover))
+        return terrain.visibility(T_cam[:3, 3], transform_points(T_site_rover_dem, p_rover), target_sigma_m)
 
     return check
 
@@ -40,18 +41,18 @@ def plan_station(station: Station, ws: Workspace, model: RoverModel, settings: S
     terrain = TerrainProducts.load(ws.root)
     T = station.T_site_rover()
     cat = Catalogue.of_workspace(ws.root)
-    vis = dem_visibility(model, terrain, T)
     commands, refused = [], []
     aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
     for t in targets:
         try:
-            pt = pick(t, station, ws, model, terrain, force=force)
+            pt = pick(t, station, ws, model, terrain, force=force, settings=settings.pick)
         except TargetRefused as exc:
             refused.append({"target_id": t.id, "check": exc.check, "reason": exc.reason, "advice": None})
             continue
         to_catalogue(cat, station.id, pt)
         tt = pt.as_target()
         try:
+            vis = dem_visibility(model, terrain, T, pt.sigma_m)
             commands.append(plan_command(model, tt, T, settings, current_deg, visibility=vis, picked_by=pt.picked_by))
         except TargetRefused as exc:
             advice = None
@@ -89,7 +90,7 @@ def handoff_command(target_id: str, ws_from: Workspace, ws_to: Workspace, statio
     J = np.hstack([R @ skew(v), -R])
     cov = R @ cov_t @ R.T + J @ displacement.cov6 @ J.T
     terrain_to = TerrainProducts.load(ws_to.root)
-    vis = dem_visibility(model, terrain_to, station_to.T_site_rover())
+    vis = dem_visibility(model, terrain_to, station_to.T_site_rover(), float(np.sqrt(np.trace(cov) / 3)))
     t = Target(id=target_id, rover_m=tuple(float(x) for x in p_rover), range_m=tuple(rec["range_m"]),
                bands_nm=tuple(rec["bands_nm"]) if rec["bands_nm"] else None, note=rec["note"])
     cmd = plan_command(model, t, station_to.T_site_rover(), settings, current_deg, flow="cross_station", visibility=vis,

@@ -1,9 +1,16 @@
 """Turn a target as picked (SPEC §8) into a 3-D point in ``site`` with its uncertainty.
 
-By site coordinates or DOM pixel: the height comes from the DEM (bilinear);
-cells without data or only hole-filled are refused unless forced.  By navcam
-pixel: through that pair's disparity (stereo stage), the point itself.  The
-location sigma combines the DEM's expected sigma_z with half a cell.
+By site coordinates or DOM pixel: the height comes from the DEM (bilinear),
+and the pick is decided from the DEM's *measured support* around the target,
+not from a per-cell flag: within the target's footprint (``pick.footprint_m``)
+enough DEM cells must be measured (``min_measured_fraction``) and the height
+sigma there must be small (``max_sigma_z_m``).  A single filled cell between
+measured ones is pickable (its interpolation sigma grows with the distance to
+the data); a true hole (an occlusion shadow, a gap wider than the footprint) is
+refused, the refusal giving the support found and the nearest measured point.
+``force`` accepts any spot with a DEM height.  By navcam pixel: through that
+pair's disparity (stereo stage), the point itself.  The location sigma combines
+the DEM's sigma_z with half a cell.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import numpy as np
 from pipeline.errors import TargetRefused
 from pipeline.frames import transform_points
 from pipeline.rover_model import RoverModel
+from pipeline.settings import PickSettings
 from pipeline.station import Station
 from pipeline.targets import Target
 from pipeline.terrain_products import TerrainProducts
@@ -43,40 +51,49 @@ class PickedTarget:
                       bands_nm=tuple(self.bands_nm) if self.bands_nm else None, sigma_m=self.sigma_m, note=self.note)
 
 
-def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: bool,
-              snap_cells: int = 3, given_down_m: float | None = None) -> tuple[np.ndarray, float, dict]:
-    """Height from the DEM at (n, e); if the exact spot has no data (a rock crest on an occlusion
-    edge, say) the nearest measured node within ``snap_cells`` is used and reported."""
-    h = terrain.height_at(n, e)[0]
-    det: dict = {}
+def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: bool, ps: PickSettings,
+              given_down_m: float | None = None) -> tuple[np.ndarray, float, dict]:
+    """Height from the DEM at (n, e), judged by the measured support within the footprint.
+
+    A spot without a DEM height (a rock crest on an occlusion edge, say) takes the nearest
+    node with a height within ``snap_m``, and says so.
+    """
+    sup = terrain.support(n, e, ps.footprint_m)
+    h = float(terrain.height_at(n, e)[0])
+    sz = float(terrain.sigma_at(n, e)[0])
+    det: dict = {"measured_cells": sup.measured, "footprint_cells": sup.cells,
+                 "nearest_measured_m": sup.nearest_m}
+    where = f"site N {n:.2f} E {e:.2f}"
     if not np.isfinite(h):
         g = terrain.grid
-        i, j = g.ij_of(n, e)
-        i0, j0 = int(round(float(i))), int(round(float(j)))
-        best = None
-        for di in range(-snap_cells, snap_cells + 1):
-            for dj in range(-snap_cells, snap_cells + 1):
-                a, b = i0 + di, j0 + dj
-                if 0 <= a < g.n_north and 0 <= b < g.n_east and np.isfinite(terrain.dem[a, b]):
-                    dist = np.hypot(a - i, b - j) * g.cell_m
-                    if best is None or dist < best[0]:
-                        best = (dist, a, b)
-        if best is None and force and given_down_m is not None:
+        fi, fj = g.ij_of(n, e)
+        r = int(np.ceil(ps.snap_m / g.cell_m))
+        i0, j0 = int(np.floor(fi)), int(np.floor(fj))
+        a0, b0 = max(i0 - r, 0), max(j0 - r, 0)
+        win = terrain.dem[a0:i0 + r + 2, b0:j0 + r + 2]
+        if win.size and np.isfinite(win).any():
+            ii, jj = np.mgrid[a0:a0 + win.shape[0], b0:b0 + win.shape[1]]
+            d = np.where(np.isfinite(win), np.hypot(ii - fi, jj - fj) * g.cell_m, np.inf)
+            k = int(np.argmin(d))
+            if d.flat[k] <= ps.snap_m:
+                h, sz = float(win.flat[k]), float(terrain.sigma_z[ii.flat[k], jj.flat[k]])
+                det["snapped_m"] = float(d.flat[k])
+    if not np.isfinite(h):
+        if force and given_down_m is not None:
             # forced: keep the coordinates as given; the visibility check still judges the line of sight
-            return np.array([n, e, given_down_m]), 0.1, {"height": "as given (no DEM data)", "forced": True}
-        if best is None:
-            raise TargetRefused(tid, "pick", f"the DEM has no data at site N {n:.2f} E {e:.2f}: the navcams did not "
-                                             "see it (hidden behind something, or outside the panorama)")
-        _, a, b = best
-        h = float(terrain.dem[a, b])
-        det["snapped_m"] = float(best[0])
-    filled = bool(terrain.filled_at(n, e)[0])
-    if filled and not force:
-        raise TargetRefused(tid, "pick", f"the DEM cell at site N {n:.2f} E {e:.2f} is hole-filled, not measured "
+            return np.array([n, e, given_down_m]), 0.1, {**det, "height": "as given (no DEM data)", "forced": True}
+        raise TargetRefused(tid, "pick", f"the DEM has no height at {where}: the navcams did not see it (hidden "
+                                         f"behind something, or outside the panorama); {sup.describe(ps.footprint_m)}")
+    if not force and sup.fraction < ps.min_measured_fraction:
+        raise TargetRefused(tid, "pick", f"too little measured terrain around {where} (a hole or an occlusion shadow): "
+                                         f"{sup.describe(ps.footprint_m)}; needs {100 * ps.min_measured_fraction:.0f} % "
                                          "(pick again, or force)")
-    sz = float(terrain.sigma_at(n, e)[0])
-    sigma = float(np.hypot(sz if np.isfinite(sz) else 0.05, 0.5 * terrain.grid.cell_m))
-    det.update({"dem_height_m": float(h), "hole_filled": filled, "sigma_z_m": sz})
+    if not force and not sz <= ps.max_sigma_z_m:
+        raise TargetRefused(tid, "pick", f"the DEM height at {where} is too uncertain: sigma_z {sz:.3f} m > "
+                                         f"{ps.max_sigma_z_m:.3f} m; {sup.describe(ps.footprint_m)} (pick again, or force)")
+    sigma = float(np.hypot(sz, 0.5 * terrain.grid.cell_m))
+    det.update({"dem_height_m": h, "sigma_z_m": sz, "measured_fraction": round(sup.fraction, 3),
+                "filled": bool(terrain.filled_at(n, e)[0])})
     return np.array([n, e, -h]), sigma, det
 
 
@@ -112,8 +129,9 @@ def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, 
 
 
 def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain: TerrainProducts,
-         force: bool = False) -> PickedTarget:
+         force: bool = False, settings: PickSettings | None = None) -> PickedTarget:
     """Resolve one target of a targets file at this station (refusals raise TargetRefused)."""
+    ps = settings or PickSettings()
     common = dict(range_m=tuple(t.range_m), block=t.block.model_dump() if t.block else None,
                   bands_nm=list(t.bands_nm) if t.bands_nm else None, note=t.note)
     if t.rover_m is not None:
@@ -121,12 +139,12 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
         return PickedTarget(t.id, p, t.sigma_m if t.sigma_m is not None else 0.02, "rover_m", **common)
     if t.site_ned_m is not None:
         n, e, dn = t.site_ned_m
-        p, s, det = _from_dem(t.id, terrain, n, e, force, given_down_m=dn)
+        p, s, det = _from_dem(t.id, terrain, n, e, force, ps, given_down_m=dn)
         det["given_down_m"] = dn
         return PickedTarget(t.id, p, t.sigma_m if t.sigma_m is not None else s, "site_ned_m", detail=det, **common)
     if t.dom_px is not None:
         n, e = terrain.dom_px_to_ne(*t.dom_px)
-        p, s, det = _from_dem(t.id, terrain, n, e, force)
+        p, s, det = _from_dem(t.id, terrain, n, e, force, ps)
         det["dom_px"] = list(t.dom_px)
         return PickedTarget(t.id, p, s, "dom_px", detail=det, **common)
     nv = t.navcam

@@ -53,14 +53,14 @@ def envelope_error(dem: np.ndarray, dem_true: np.ndarray, r: int = 1) -> np.ndar
 
 def seen_nodes(truth: StationTruth, station, grid: GridSpec, dem_true: np.ndarray, max_range_m: float,
                scene: Scene | None = None) -> np.ndarray:
-    """Grid nodes that at least one true left navcam sees (in its image and not occluded)."""
+    """Grid nodes that both true navcams of at least one pair see (in their images and not occluded)."""
     scene = scene or Scene(truth.terrain)
     nn, ee = np.meshgrid(grid.north, grid.east, indexing="ij")
     rover = truth.T_site_rover[:3, 3]
     cand = np.isfinite(dem_true) & (np.hypot(nn - rover[0], ee - rover[1]) <= max_range_m)
     idx = np.flatnonzero(cand)
     P = np.column_stack([nn.ravel()[idx], ee.ravel()[idx], -dem_true.ravel()[idx]])
-    seen = navcams_see(truth, station, P, scene)
+    seen = navcams_see(truth, station, P, scene, both=True)
     out = np.zeros(dem_true.size, bool)
     out[idx[seen]] = True
     return out.reshape(dem_true.shape)

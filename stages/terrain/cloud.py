@@ -1,90 +1,131 @@
-"""Merging the pairs' stereo points in ``site`` and cleaning them with open3d.
+"""The merged stereo cloud: voxel means and outlier removal (open3d tensor API), PLY I/O.
 
-Voxel averaging comes first (it also averages each point's expected sigma,
-carried in the normal channel), then statistical outlier removal on the much
-smaller cloud: SOR on millions of raw points would cost more than the stereo.
+One convention for the cloud and the DEM: **x east, y north, z up, metres of
+the site frame** (the DEM's GeoTIFF axes; site NED (n, e, d) is (y, x, -z)).
+Every point carries ``sigma_z`` (m), its expected stereo error z^2 sigma_d / (f B),
+written to the PLY as a float scalar field next to the grey value (as
+red = green = blue), so that CloudCompare and other viewers show it.
 """
 
 from __future__ import annotations
 
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 import open3d as o3d
 
-
-def voxel_average(xyz: np.ndarray, intensity: np.ndarray, sigma: np.ndarray, voxel_m: float):
-    """Average points, intensities and sigmas per voxel of ``voxel_m`` (a sort, then segment sums)."""
-    q = np.floor(xyz * np.float32(1.0 / voxel_m)).astype(np.int32)
-    q -= q.min(axis=0)
-    span = q.max(axis=0).astype(np.int64) + 1
-    key = (q[:, 0].astype(np.int64) * span[1] + q[:, 1]) * span[2] + q[:, 2]
-    order = np.argsort(key)
-    ks = key[order]
-    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    cnt = np.diff(np.r_[starts, ks.size]).astype(np.float32)
-    p = (np.add.reduceat(xyz[order], starts, axis=0, dtype=np.float64) / cnt[:, None]).astype(np.float32)
-    i = np.add.reduceat(intensity[order], starts, dtype=np.float32) / cnt
-    s = np.add.reduceat(sigma[order], starts, dtype=np.float32) / cnt
-    return p, np.clip(np.rint(i), 0, 255).astype(np.uint8), s.astype(np.float32)
+PLY_COMMENT = ("mastaim stereo cloud; axes x east, y north, z up (m) of site frame {frame}; "
+               "sigma_z: expected height error (m); grey as red = green = blue")
 
 
-def clean_cloud(xyz: np.ndarray, intensity: np.ndarray, sigma: np.ndarray, voxel_m: float, neighbors: int,
-                std_ratio: float, sigma_bands: tuple[float, ...] = ()) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """Voxel-average, then open3d statistical outlier removal; returns (xyz, intensity, sigma, figures).
+@dataclass
+class Cloud:
+    """Points in the site frame with DEM axes: ``xyz`` (N, 3) float32 east, north, up (m)."""
+
+    xyz: np.ndarray
+    grey: np.ndarray  # (N,) uint8
+    sigma_z: np.ndarray  # (N,) float32 (m)
+
+    @classmethod
+    def from_ned(cls, ned: np.ndarray, grey: np.ndarray, sigma_z: np.ndarray) -> "Cloud":
+        xyz = np.column_stack([ned[:, 1], ned[:, 0], -ned[:, 2]]).astype(np.float32)
+        return cls(xyz, grey.astype(np.uint8), sigma_z.astype(np.float32))
+
+    def __len__(self) -> int:
+        return int(self.xyz.shape[0])
+
+    def select(self, m: np.ndarray) -> "Cloud":
+        return Cloud(self.xyz[m], self.grey[m], self.sigma_z[m])
+
+    def tensor(self) -> o3d.t.geometry.PointCloud:
+        pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(np.ascontiguousarray(self.xyz)))
+        pc.point.colors = o3d.core.Tensor(np.ascontiguousarray(np.repeat(self.grey[:, None], 3, axis=1)))
+        pc.point.sigma_z = o3d.core.Tensor(np.ascontiguousarray(self.sigma_z[:, None]))
+        return pc
+
+    @classmethod
+    def of_tensor(cls, pc: o3d.t.geometry.PointCloud) -> "Cloud":
+        col = pc.point.colors.numpy()
+        grey = col[:, 0] if col.dtype == np.uint8 else np.clip(np.rint(col[:, 0]), 0, 255).astype(np.uint8)
+        return cls(pc.point.positions.numpy().astype(np.float32), np.ascontiguousarray(grey),
+                   pc.point.sigma_z.numpy().reshape(-1).astype(np.float32))
+
+
+def voxel_mean(cloud: Cloud, voxel_m: float) -> Cloud:
+    """open3d voxel means of positions, grey and sigma_z (``voxel_down_sample(reduction="mean")``)."""
+    pc = cloud.tensor()
+    pc.point.colors = pc.point.colors.to(o3d.core.float32)  # averaged, then rounded
+    return Cloud.of_tensor(pc.voxel_down_sample(voxel_m, reduction="mean"))
+
+
+def clean_cloud(cloud: Cloud, voxel_m: float, neighbors: int, std_ratio: float,
+                sigma_bands: tuple[float, ...] = ()) -> tuple[Cloud, dict]:
+    """Voxel means, then open3d statistical outlier removal; returns (cloud, figures).
 
     The point density falls with range, and SOR judges each point against the global
     distribution of neighbour distances, so it would strip the sparse far field.  With
     ``sigma_bands`` (edges in expected sigma, i.e. in range) SOR runs per band, each
     band seeing its neighbours in a 20 % margin beyond its edges.
     """
-    p, i, s = voxel_average(xyz, intensity, sigma, voxel_m)
-    keep = np.zeros(p.shape[0], bool)
+    v = voxel_mean(cloud, voxel_m)
+    s = v.sigma_z
+    keep = np.zeros(len(v), bool)
     edges = [0.0, *sorted(sigma_bands), np.inf]
     for lo, hi in zip(edges[:-1], edges[1:]):
         own = (s >= lo) & (s < hi)
         if not own.any():
             continue
-        ctx = (s >= lo / 1.2) & (s < hi * 1.2)
-        idx = np.flatnonzero(ctx)
+        idx = np.flatnonzero((s >= lo / 1.2) & (s < hi * 1.2))
         if idx.size <= neighbors:
             keep[own] = True
             continue
-        pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(p[idx]))
+        pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(np.ascontiguousarray(v.xyz[idx])))
         _, mask = pc.remove_statistical_outliers(nb_neighbors=neighbors, std_ratio=std_ratio)
         m = mask.numpy().astype(bool)
         sel = own[idx]
         keep[idx[sel]] = m[sel]
-    return p[keep], i[keep], s[keep], {"points_in": int(xyz.shape[0]), "voxels": int(p.shape[0]),
-                                        "points_out": int(keep.sum())}
+    return v.select(keep), {"points_in": len(cloud), "voxels": len(v), "points_out": int(keep.sum())}
 
 
-PLY_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
-                      ("sigma_z", "<f4")])
+def write_ply(path: str | Path, cloud: Cloud, frame: str = "site") -> None:
+    """Binary PLY through open3d's tensor I/O: x, y, z (east, north, up), red, green, blue, sigma_z.
 
-
-def write_ply(path, xyz: np.ndarray, intensity: np.ndarray, sigma: np.ndarray) -> None:
-    """Binary little-endian PLY: x, y, z (site NED, m), grey as red=green=blue, sigma_z (m).
-
-    open3d and other viewers read x/y/z and colours; mastaim reads sigma_z back too.
+    open3d writes its own header comment; the file's header then gets ours (axes, units,
+    frame) in its place, the body copied in the kernel.
     """
-    rec = np.empty(xyz.shape[0], PLY_DTYPE)
-    rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    rec["red"] = rec["green"] = rec["blue"] = intensity
-    rec["sigma_z"] = sigma
-    header = ("ply\nformat binary_little_endian 1.0\ncomment mastaim stereo cloud, frame site (NED, m)\n"
-              f"element vertex {xyz.shape[0]}\nproperty float x\nproperty float y\nproperty float z\n"
-              "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty float sigma_z\nend_header\n")
-    with open(path, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(rec.tobytes())
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.o3d.ply")
+    if not o3d.t.io.write_point_cloud(str(tmp), cloud.tensor(), write_ascii=False):
+        raise OSError(f"open3d could not write {tmp}")
+    comment = "comment " + PLY_COMMENT.format(frame=frame).replace("\n", " ") + "\n"
+    with open(tmp, "rb") as src:
+        head = src.read(4096)
+        end = head.index(b"end_header\n") + len(b"end_header\n")
+        lines = [ln for ln in head[:end].decode("ascii").splitlines(keepends=True) if not ln.startswith("comment")]
+        lines.insert(2, comment)
+        size = os.fstat(src.fileno()).st_size
+        part = path.with_name(f".{path.name}.part")
+        with open(part, "wb") as dst:
+            dst.write("".join(lines).encode("ascii"))
+            dst.flush()
+            off, todo = end, size - end
+            while todo > 0:
+                n = os.copy_file_range(src.fileno(), dst.fileno(), todo, off)
+                if n == 0:
+                    break
+                off += n
+                todo -= n
+    os.replace(part, path)
+    tmp.unlink()
 
 
-def read_ply(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Read a cloud written by :func:`write_ply`: (xyz, intensity, sigma)."""
-    with open(path, "rb") as fh:
-        data = fh.read()
-    end = data.index(b"end_header\n") + len(b"end_header\n")
-    header = data[:end].decode("ascii")
-    n = int(next(ln.split()[2] for ln in header.splitlines() if ln.startswith("element vertex")))
-    rec = np.frombuffer(data, PLY_DTYPE, count=n, offset=end)
-    xyz = np.column_stack([rec["x"], rec["y"], rec["z"]])
-    return xyz, rec["red"].copy(), rec["sigma_z"].copy()
+def read_ply(path: str | Path) -> Cloud:
+    """Read a cloud written by :func:`write_ply` (open3d tensor I/O)."""
+    pc = o3d.t.io.read_point_cloud(str(path))
+    if "sigma_z" not in pc.point or "colors" not in pc.point:
+        from pipeline.errors import BadInput
+
+        raise BadInput("the point cloud has no sigma_z or colour fields", file=str(path))
+    return Cloud.of_tensor(pc)

@@ -1,8 +1,23 @@
-"""Gridding the cleaned cloud: DEM (height up, m), DOM, counts, hole mask, expected sigma_z.
+"""Gridding the cleaned cloud: DEM (height up, m), DOM, counts, filled mask, sigma_z -- range-adaptive.
 
-Cell (i, j) is centred on the grid node north0 + i*cell, east0 + j*cell and
-averages the points inside it, weighted by 1/sigma^2.  Small holes (no point,
-but valid cells around) are filled by normalised convolution and flagged.
+Node (i, j) sits at north0 + i*cell, east0 + j*cell.  Its height is a weighted
+(1/sigma^2) local plane fit to the points around it, evaluated at the node,
+with Gaussian weights of a width chosen per node: the finest of
+``scales_cells`` that holds enough points around the node (not all on one
+side of it), and never wider than the pixel footprint there allows
+(``footprint_factor`` x the along-slope ground spacing of one navcam pixel,
+from the slant range and the incidence on the local plane).  So the near field
+keeps its 2-cm detail while the far field, whose pixel rows land several cells
+apart, is still measured in every cell.  Such nodes are *measured*.
+
+Nodes without measured support but within ``fill_holes_cells`` of measured
+ones are *filled* from the widest scale, their sigma growing with the distance
+d to measured data: sigma = hypot(sigma_fit, fill_sigma_per_m * d).  Wider
+gaps (occlusion shadows) stay nodata.
+
+sigma_z of a measured node: hypot(the points' own sigma (z^2 sigma_d / (f B),
+not divided by their number: neighbouring SGBM matches share their errors),
+the weighted RMS residual of the plane fit (roughness, rock edges)).
 """
 
 from __future__ import annotations
@@ -19,11 +34,20 @@ from pipeline.settings import GridSettings
 @dataclass
 class Grids:
     grid: GridSpec
-    dem: np.ndarray  # float32, NaN = nodata
+    dem: np.ndarray  # float32 height up (m), NaN = nodata
     dom: np.ndarray  # float32 in [0, 1], NaN = nodata
     count: np.ndarray  # uint16 points per cell
-    filled: np.ndarray  # uint8, 1 where hole-filled
+    filled: np.ndarray  # uint8, 1 where filled (no measured support), 0 measured or nodata
     sigma_z: np.ndarray  # float32 (m), NaN = nodata
+    kernel_m: np.ndarray  # float32: Gaussian sigma (m) of the fit of a measured node, NaN otherwise
+
+
+@dataclass(frozen=True)
+class Viewpoint:
+    """Where the cloud was seen from: the navcam head in site (N, E, Up, m) and the focal length (px)."""
+
+    head_neu_m: tuple[float, float, float]
+    f_px: float
 
 
 def grid_spec(gs: GridSettings, rover_ne: np.ndarray) -> GridSpec:
@@ -37,50 +61,146 @@ def grid_spec(gs: GridSettings, rover_ne: np.ndarray) -> GridSpec:
     return GridSpec(float(n0), float(e0), c, nn, ne)
 
 
-def make_grids(xyz: np.ndarray, intensity: np.ndarray, sigma: np.ndarray, gs: GridSettings,
-               rover_ne: np.ndarray) -> Grids:
+def _gauss(img: np.ndarray, s_cells: float) -> np.ndarray:
+    """Correlation with a peak-1 Gaussian of sigma ``s_cells`` (zero outside the grid)."""
+    r = int(np.ceil(3 * s_cells))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / s_cells) ** 2)
+    return cv2.sepFilter2D(img, cv2.CV_64F, k, k, borderType=cv2.BORDER_CONSTANT)
+
+
+@dataclass
+class _Fit:
+    h: np.ndarray  # height at the node
+    slope: tuple[np.ndarray, np.ndarray]  # dh/dn, dh/de
+    sigma: np.ndarray  # sigma_z of the node
+    support: np.ndarray  # Gaussian-weighted number of points
+    offset: np.ndarray  # distance (m) of the weighted centroid from the node
+    dom: np.ndarray
+
+
+def _plane_fits(M: dict[str, np.ndarray], X: np.ndarray, Y: np.ndarray, s_m: float) -> _Fit:
+    """Weighted plane h = a + b dx + c dy about each node (X, Y) from blurred global moments."""
+    m0 = M["w"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx = M["x"] - X * m0
+        my = M["y"] - Y * m0
+        mxx = M["xx"] - 2 * X * M["x"] + X * X * m0
+        mxy = M["xy"] - X * M["y"] - Y * M["x"] + X * Y * m0
+        myy = M["yy"] - 2 * Y * M["y"] + Y * Y * m0
+        mh, mxh, myh = M["h"], M["xh"] - X * M["h"], M["yh"] - Y * M["h"]
+        # a weak prior of zero slope keeps a fit to a single row of points defined
+        mu = m0 * (0.25 * s_m) ** 2
+        a11, a12, a13, a22, a23, a33 = m0, mx, my, mxx + mu, mxy, myy + mu
+        c11 = a22 * a33 - a23 * a23
+        c12 = a13 * a23 - a12 * a33
+        c13 = a12 * a23 - a13 * a22
+        c22 = a11 * a33 - a13 * a13
+        c23 = a12 * a13 - a11 * a23
+        c33 = a11 * a22 - a12 * a12
+        det = a11 * c11 + a12 * c12 + a13 * c13
+        a = (c11 * mh + c12 * mxh + c13 * myh) / det
+        b = (c12 * mh + c22 * mxh + c23 * myh) / det
+        c = (c13 * mh + c23 * mxh + c33 * myh) / det
+        # weighted residual of the fit (the unregularised normal matrix)
+        rss = (M["hh"] - 2 * (a * mh + b * mxh + c * myh)
+               + a * a * m0 + b * b * mxx + c * c * myy + 2 * (a * b * mx + a * c * my + b * c * mxy))
+        resid2 = np.maximum(rss / m0, 0.0)
+        sig = np.sqrt(M["n"] / m0 + resid2)
+        off = np.hypot(mx, my) / m0
+        dom = M["i"] / m0
+    return _Fit(a, (b, c), sig, M["n"], off, dom)
+
+
+def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: np.ndarray, sigma: np.ndarray,
+               gs: GridSettings, rover_ne: np.ndarray, view: Viewpoint | None = None) -> Grids:
+    """Grid points (site north, east, height up in m; grey 0-255; sigma_z in m) around the rover."""
     g = grid_spec(gs, rover_ne)
-    i = np.rint((xyz[:, 0] - g.north0_m) / g.cell_m).astype(np.int64)
-    j = np.rint((xyz[:, 1] - g.east0_m) / g.cell_m).astype(np.int64)
-    inside = (i >= 0) & (i < g.n_north) & (j >= 0) & (j < g.n_east)
-    i, j = i[inside], j[inside]
-    h = -xyz[inside, 2].astype(np.float64)
-    w = 1.0 / np.maximum(sigma[inside].astype(np.float64), 1e-4) ** 2
+    c = g.cell_m
+    i = np.rint((north - g.north0_m) / c).astype(np.int64)
+    j = np.rint((east - g.east0_m) / c).astype(np.int64)
+    ok = (i >= 0) & (i < g.n_north) & (j >= 0) & (j < g.n_east)
+    i, j = i[ok], j[ok]
+    shape = (g.n_north, g.n_east)
     k = i * g.n_east + j
     n = g.n_north * g.n_east
-    cnt = np.bincount(k, minlength=n)
-    sw = np.bincount(k, weights=w, minlength=n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        dem = np.bincount(k, weights=w * h, minlength=n) / sw
-        dom = np.bincount(k, weights=w * intensity[inside] / 255.0, minlength=n) / sw
-        sig = np.sqrt(cnt / sw)
-    shape = (g.n_north, g.n_east)
-    dem, dom, sig, cnt = dem.reshape(shape), dom.reshape(shape), sig.reshape(shape), cnt.reshape(shape)
-    valid = cnt > 0
-    # range limit from the rover
-    nn, ee = np.meshgrid(g.north, g.east, indexing="ij")
+    # moments about the grid centre (float64: keeps the centred second moments exact to ~1e-12 m^2)
+    nc, ec = g.north0_m + c * (g.n_north - 1) / 2, g.east0_m + c * (g.n_east - 1) / 2
+    x = north[ok].astype(np.float64) - nc
+    y = east[ok].astype(np.float64) - ec
+    h_ref = float(np.median(up[ok])) if ok.any() else 0.0
+    h = up[ok].astype(np.float64) - h_ref
+    w = 1.0 / np.maximum(sigma[ok].astype(np.float64), 1e-4) ** 2
+    terms = {"w": w, "x": w * x, "y": w * y, "xx": w * x * x, "xy": w * x * y, "yy": w * y * y, "h": w * h,
+             "xh": w * x * h, "yh": w * y * h, "hh": w * h * h, "n": None, "i": w * intensity[ok] / 255.0}
+    S = {}
+    for key, v in terms.items():
+        S[key] = (np.bincount(k, minlength=n) if v is None else np.bincount(k, weights=v, minlength=n)
+                  ).astype(np.float64).reshape(shape)
+    count = S["n"]
+    X = (g.north - nc)[:, None] * np.ones((1, g.n_east))
+    Y = np.ones((g.n_north, 1)) * (g.east - ec)[None, :]
+    nn, ee = X + nc, Y + ec
     in_range = np.hypot(nn - rover_ne[0], ee - rover_ne[1]) <= gs.max_range_m
+
+    def fit(k: int, idx: np.ndarray) -> tuple[_Fit, np.ndarray]:
+        """The plane fits of scale k at the flat node indices ``idx``, and which of them are good."""
+        s = gs.scales_cells[k]
+        M = {key: _gauss(v, s).ravel()[idx] for key, v in S.items()}
+        f = _plane_fits(M, X.ravel()[idx], Y.ravel()[idx], s * c)
+        good = (f.support >= gs.min_support) & (f.offset <= gs.max_offset * s * c) & np.isfinite(f.h)
+        return f, good
+
+    dem = np.full(n, np.nan)
+    sig = np.full(n, np.nan)
+    dom = np.full(n, np.nan)
+    kern = np.full(n, np.nan)
+    measured = np.zeros(n, bool)
+    # the widest fit everywhere near data: the local plane for the footprint, and the fill
+    K = len(gs.scales_cells) - 1
+    near = np.flatnonzero((_gauss(count, gs.scales_cells[K]) > 0).ravel() & in_range.ravel())
+    fw, gw = fit(K, near)
+    if view is not None:
+        # the widest kernel the pixel footprint allows: slant / f / sin(incidence on the local plane)
+        hN, hE, hU = view.head_neu_m
+        dn, de, du = nn.ravel()[near] - hN, ee.ravel()[near] - hE, fw.h + h_ref - hU
+        slant = np.sqrt(dn * dn + de * de + du * du)
+        nx, ny = -fw.slope[0], -fw.slope[1]
+        with np.errstate(invalid="ignore"):
+            sin_inc = np.abs(nx * dn + ny * de + du) / (np.sqrt(nx * nx + ny * ny + 1.0) * slant)
+        footprint = slant / view.f_px / np.clip(sin_inc, 0.05, 1.0)
+        allowed = np.where(np.isfinite(footprint), gs.footprint_factor * footprint, 0.0)
+    else:
+        allowed = np.zeros(near.size)
+    allowed = np.maximum(allowed, gs.scales_cells[0] * c)
+    for k, s in enumerate(gs.scales_cells):
+        todo = ~measured[near] & (s * c <= allowed + 1e-9)
+        if not todo.any():
+            continue
+        f, good = (fw, gw) if k == K else fit(k, near[todo])
+        if k == K:
+            f = _Fit(f.h[todo], (f.slope[0][todo], f.slope[1][todo]), f.sigma[todo], f.support[todo], f.offset[todo],
+                     f.dom[todo])
+            good = good[todo]
+        take = near[todo][good]
+        dem[take], sig[take], dom[take], kern[take] = f.h[good], f.sigma[good], f.dom[good], s * c
+        measured[take] = True
+    measured = measured.reshape(shape)
+    # filling: from the widest fit, sigma growing with the distance to measured data
     filled = np.zeros(shape, np.uint8)
-    r = gs.fill_holes_cells
-    if r > 0:
-        ksz = (2 * r + 1, 2 * r + 1)
-        vf = valid.astype(np.float32)
-        num = cv2.blur(np.where(valid, dem, 0).astype(np.float32), ksz, borderType=cv2.BORDER_CONSTANT)
-        den = cv2.blur(vf, ksz, borderType=cv2.BORDER_CONSTANT)
-        numd = cv2.blur(np.where(valid, dom, 0).astype(np.float32), ksz, borderType=cv2.BORDER_CONSTANT)
-        nums = cv2.blur(np.where(valid, sig, 0).astype(np.float32), ksz, borderType=cv2.BORDER_CONSTANT)
-        # a hole is small when at least half of its neighbourhood is measured
-        hole = ~valid & (den >= 0.5) & in_range
-        dem = np.where(hole, num / np.maximum(den, 1e-6), dem)
-        dom = np.where(hole, numd / np.maximum(den, 1e-6), dom)
-        sig = np.where(hole, nums / np.maximum(den, 1e-6), sig)
-        filled[hole] = 1
-        valid = valid | hole
-    keep = valid & in_range
+    if gs.fill_holes_cells > 0 and measured.any():
+        dist = (cv2.distanceTransform((~measured).astype(np.uint8), cv2.DIST_L2, 5) * c).ravel()
+        fill = ~measured.ravel()[near] & gw & (dist[near] <= gs.fill_holes_cells * c)
+        at = near[fill]
+        dem[at], dom[at] = fw.h[fill], fw.dom[fill]
+        sig[at] = np.hypot(fw.sigma[fill], gs.fill_sigma_per_m * dist[at])
+        filled.ravel()[at] = 1
+    dem, sig, dom, kern = dem.reshape(shape), sig.reshape(shape), dom.reshape(shape), kern.reshape(shape)
     nan = np.float32(np.nan)
-    return Grids(g, np.where(keep, dem, nan).astype(np.float32), np.where(keep, dom, nan).astype(np.float32),
-                 np.minimum(cnt, 65535).astype(np.uint16), (filled & keep).astype(np.uint8),
-                 np.where(keep, sig, nan).astype(np.float32))
+    keep = np.isfinite(dem)
+    return Grids(g, np.where(keep, dem + h_ref, nan).astype(np.float32),
+                 np.where(keep, np.clip(dom, 0, 1), nan).astype(np.float32),
+                 np.minimum(count, 65535).astype(np.uint16), filled, np.where(keep, sig, nan).astype(np.float32),
+                 kern.astype(np.float32))
 
 
 def hillshade(dem: np.ndarray, cell_m: float, azimuth_deg: float = 315.0, elevation_deg: float = 45.0) -> np.ndarray:

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,16 +14,17 @@ import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_write_bytes
+from pipeline.errors import BadInput
 from pipeline.geotiff import write_geotiff
 from pipeline.rover_model import RoverModel
 from pipeline.runner import Stage
 from pipeline.settings import Settings
 from pipeline.station import Station
 
-from .cloud import clean_cloud, read_ply, write_ply
-from .grid import dom_png, hillshade, make_grids
-from .stereo import (Rectification, disparity, disparity_px, load_disparity16, pixel_rays, rectification, rectify_pair,
-                     save_disparity16, sgbm, triangulate)
+from .cloud import Cloud, clean_cloud, read_ply, write_ply
+from .grid import Viewpoint, dom_png, hillshade, make_grids
+from .stereo import (Rectification, clean_disparity, disparity_px, load_disparity16, pixel_rays,
+                     match, rectification, rectify_pair, save_disparity16, sgbm, triangulate)
 
 
 @dataclass
@@ -59,14 +63,46 @@ def _png(path: Path, img: np.ndarray) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
+def workers(n: int) -> int:
+    """Threads for per-pair work: ``n``, or (0) the CPUs this process may use, at most 2."""
+    return n if n > 0 else max(1, min(2, len(os.sched_getaffinity(0))))
+
+
+class _Matcher(threading.local):
+    """One SGBM matcher per thread (a matcher keeps its work buffers between calls)."""
+
+    def __init__(self, s):
+        self.m = sgbm(s, s.downscale)
+
+
+def _match_pair(rect: Rectification, matcher: _Matcher, s, pair_id: str, left_png: Path, right_png: Path,
+                out: Path) -> dict:
+    """Rectify and match one pair; writes disp_<id>.npy and rect_<id>_left.npy into ``out``.
+
+    OpenCV releases the GIL, so pairs run side by side on threads."""
+    imgs = [cv2.imread(str(f), cv2.IMREAD_UNCHANGED) for f in (left_png, right_png)]
+    for f, img in zip((left_png, right_png), imgs):
+        if img is None:
+            raise BadInput("not a readable PNG image", file=str(f))
+    lr, rr = rectify_pair(rect, *imgs)
+    t0 = time.perf_counter()
+    d = match(matcher.m, lr, rr, s)
+    t_match = time.perf_counter() - t0
+    removed = clean_disparity(d, lr, rr, s)
+    save_disparity16(out, pair_id, d)
+    np.save(out / f"rect_{pair_id}_left.npy", lr)
+    return {"pair": pair_id, "sgbm_s": t_match, "valid": float(np.isfinite(d).mean()), **removed}
+
+
 class StereoStage(Stage):
-    """Rectify each pair from the rover model and match it with SGBM (left-right checked)."""
+    """Rectify each pair from the rover model and match it with SGBM (two passes, left-right checked),
+    pairs side by side on both cores."""
 
     name = "stereo"
-    code = ("stages.terrain.stereo",)
+    code = ("stages.terrain.stereo", "stages.terrain.stages")
 
     def params(self, ctx):
-        return ctx.settings.terrain.stereo.model_dump(mode="json")
+        return ctx.settings.terrain.stereo.model_dump(mode="json", exclude={"workers"})
 
     def inputs(self, ctx):
         return _station_inputs(ctx, images=True)
@@ -75,24 +111,21 @@ class StereoStage(Stage):
         s = ctx.settings.terrain.stereo
         nav = ctx.station.navcam
         rect = rectification(ctx.model, nav.camera_left, nav.camera_right, s.downscale)
-        matcher = sgbm(s, s.downscale)
-        t_match = 0.0
-        valid = []
-        for k, p in enumerate(nav.pairs):
-            left = ctx.station.read_image(p.id, "left", raw=True)
-            right = ctx.station.read_image(p.id, "right", raw=True)
-            lr, rr = rectify_pair(rect, left, right)
-            t0 = time.perf_counter()
-            d = disparity(matcher, lr, rr)
-            t_match += time.perf_counter() - t0
-            save_disparity16(out, p.id, d)
-            np.save(out / f"rect_{p.id}_left.npy", lr)
-            valid.append(float(np.isfinite(d).mean()))
-            progress((k + 1) / len(nav.pairs), f"pair {p.id}")
+        matcher = _Matcher(s)
+        jobs = [(p.id, ctx.station.image_path(p.id, "left"), ctx.station.image_path(p.id, "right")) for p in nav.pairs]
+        n = min(workers(s.workers), len(jobs))
+        with ThreadPoolExecutor(n) as ex:
+            futs = [ex.submit(_match_pair, rect, matcher, s, *j, out) for j in jobs]
+            res = []
+            for k, f in enumerate(futs):
+                res.append(f.result())
+                progress((k + 1) / len(jobs), f"pair {jobs[k][0]}")
         meta = {"f_px": rect.f_px, "cx_px": rect.cx_px, "cy_px": rect.cy_px, "baseline_m": rect.baseline_m,
                 "R1": rect.R1.tolist(), "size": list(rect.size), "scale": rect.scale}
         (out / "rectification.json").write_text(json.dumps(meta, indent=2))
-        return {"sgbm_s": round(t_match, 3), "valid_fraction": valid}
+        return {"sgbm_s": round(sum(r["sgbm_s"] for r in res), 3), "workers": n,
+                "valid_fraction": [round(r["valid"], 4) for r in res],
+                "removed_featureless": [r["featureless"] for r in res], "removed_border": [r["border"] for r in res]}
 
 
 def _load_rect(d: Path) -> Rectification:
@@ -106,7 +139,7 @@ class CloudStage(Stage):
 
     name = "cloud"
     depends = ("stereo",)
-    code = ("stages.terrain.stereo", "stages.terrain.cloud")
+    code = ("stages.terrain.stereo", "stages.terrain.cloud", "stages.terrain.stages")
 
     def params(self, ctx):
         return ctx.settings.terrain.cloud.model_dump(mode="json")
@@ -121,35 +154,38 @@ class CloudStage(Stage):
         rays = pixel_rays(rect)
         T_site_rover = ctx.station.T_site_rover()
         cam_frame = ctx.model.camera(ctx.station.navcam.camera_left).frame
-        xyz, inten, sig = [], [], []
-        pairs = ctx.station.navcam.pairs
-        for k, p in enumerate(pairs):
+        thin = (c.voxel_m, c.thin_samples_per_cell, c.thin_rows_below_m) if c.thin_samples_per_cell > 0 else None
+        ENU = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])  # site NED -> the cloud's (east, north, up)
+
+        def pair_cloud(p):
             disp = disparity_px(load_disparity16(sd, p.id))
-            lr = np.load(sd / f"rect_{p.id}_left.npy")
-            pts, v, u, s = triangulate(rect, disp, rays, c.sigma_disparity_px, c.max_range_m, c.thin_near_m)
+            pts, v, u, s = triangulate(rect, disp, rays, c.sigma_disparity_px, c.max_range_m, thin=thin)
             T = T_site_rover @ ctx.model.T_rover(cam_frame, p.yaw_deg, p.pitch_deg)
-            xyz.append((pts @ T[:3, :3].T.astype(np.float32) + T[:3, 3].astype(np.float32)))
-            inten.append(lr[v, u])
-            sig.append(s)
-            progress(0.6 * (k + 1) / len(pairs), f"pair {p.id}")
-        xyz = np.concatenate(xyz)
-        inten = np.concatenate(inten)
-        sig = np.concatenate(sig)
-        progress(0.65, "voxel + outlier removal")
+            R, t = (ENU @ T[:3, :3]).astype(np.float32), (ENU @ T[:3, 3]).astype(np.float32)
+            grey = np.load(sd / f"rect_{p.id}_left.npy", mmap_mode="r")[v, u]
+            return Cloud(pts @ R.T + t, grey, s)
+
+        pairs = ctx.station.navcam.pairs
+        with ThreadPoolExecutor(workers(ctx.settings.terrain.stereo.workers)) as ex:
+            parts = list(ex.map(pair_cloud, pairs))
+        progress(0.5, "voxel means + outlier removal")
+        cloud = Cloud(np.concatenate([q.xyz for q in parts]), np.concatenate([q.grey for q in parts]),
+                      np.concatenate([q.sigma_z for q in parts]))
+        del parts
         fb = rect.f_px * rect.baseline_m
         bands = tuple(z * z * c.sigma_disparity_px / fb for z in c.sor_range_bands_m)
-        p, i, s, fig = clean_cloud(xyz, inten, sig, c.voxel_m, c.sor_neighbors, c.sor_std_ratio, bands)
-        write_ply(out / "cloud.ply", p, i, s)
+        cleaned, fig = clean_cloud(cloud, c.voxel_m, c.sor_neighbors, c.sor_std_ratio, bands)
+        write_ply(out / "cloud.ply", cleaned, ctx.station.info.site_frame)
         progress(1.0, "written")
         return fig
 
 
 class DemStage(Stage):
-    """Grid the cleaned cloud: DEM, DOM, counts, hole mask, sigma_z; GeoTIFFs and quicklooks."""
+    """Grid the cleaned cloud: DEM, DOM, counts, filled mask, sigma_z; GeoTIFFs and quicklooks."""
 
     name = "dem"
     depends = ("cloud",)
-    code = ("stages.terrain.grid", "pipeline.geotiff")
+    code = ("stages.terrain.grid", "stages.terrain.cloud", "pipeline.geotiff")
 
     def params(self, ctx):
         return ctx.settings.terrain.grid.model_dump(mode="json")
@@ -159,15 +195,19 @@ class DemStage(Stage):
 
     def run(self, ctx, out: Path, progress):
         gs = ctx.settings.terrain.grid
-        xyz, inten, sig = read_ply(ctx.ws.path("cloud", "cloud.ply"))
-        rover_ne = ctx.station.T_site_rover()[:2, 3]
-        g = make_grids(xyz, inten, sig, gs, rover_ne)
+        cl = read_ply(ctx.ws.path("cloud", "cloud.ply"))
+        T = ctx.station.T_site_rover()
+        rover_ne = T[:2, 3]
+        head = T @ np.r_[ctx.model.T_rover("mast_pitch")[:3, 3], 1.0]
+        cam = ctx.model.camera(ctx.station.navcam.camera_left)
+        view = Viewpoint((float(head[0]), float(head[1]), float(-head[2])), cam.fx_px / ctx.settings.terrain.stereo.downscale)
+        g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view)
         progress(0.5, "gridded")
         tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame}
         write_geotiff(out / "dem.tif", g.dem, g.grid, nodata=float("nan"), tags={**tags, "value": "height_up_m"})
         write_geotiff(out / "dom.tif", g.dom, g.grid, nodata=float("nan"), tags={**tags, "value": "reflectance_0_1"})
         write_geotiff(out / "count.tif", g.count, g.grid, tags={**tags, "value": "points_per_cell"})
-        write_geotiff(out / "filled.tif", g.filled, g.grid, tags={**tags, "value": "1_where_hole_filled"})
+        write_geotiff(out / "filled.tif", g.filled, g.grid, tags={**tags, "value": "1_where_filled_no_measured_support"})
         write_geotiff(out / "sigma_z.tif", g.sigma_z, g.grid, nodata=float("nan"), tags={**tags, "value": "expected_sigma_z_m"})
         _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))
         _png(out / "dom.png", dom_png(g.dom))

@@ -87,14 +87,80 @@ def sgbm(s: StereoSettings, scale: int) -> cv2.StereoSGBM:
                                  speckleRange=s.speckle_range_px, mode=MODES[s.mode])
 
 
+#: OpenCV's SGBM rounds its sub-pixel offset as trunc((16 a + D) / 2D), truncating toward zero:
+#: offsets below -1/32 px come out 1/16 px too large, +15/512 px on average (uniform fractions)
+SUBPIXEL_ROUNDING_PX = 15.0 / 512.0
+
+
 def disparity(matcher: cv2.StereoSGBM, left_r: np.ndarray, right_r: np.ndarray) -> np.ndarray:
-    """SGBM disparity (px, float32; NaN where invalid).  Left-right checked by SGBM (disp12MaxDiff)."""
-    raw = matcher.compute(left_r, right_r)
-    d = raw.astype(np.float32) / 16.0
+    """One SGBM pass: disparity (px, float32; NaN where invalid), left-right checked (disp12MaxDiff),
+    corrected for OpenCV's sub-pixel rounding."""
+    # SGBM leaves the first minDisparity + numDisparities columns unmatched (no room to search):
+    # pad both images on the left so that the left image's edge is matched too
+    pad = matcher.getMinDisparity() + matcher.getNumDisparities()
+    lp = cv2.copyMakeBorder(left_r, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+    rp = cv2.copyMakeBorder(right_r, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+    raw = matcher.compute(lp, rp)[:, pad:]
+    d = raw.astype(np.float32) / 16.0 - np.float32(SUBPIXEL_ROUNDING_PX)
     d[raw <= (matcher.getMinDisparity() - 1) * 16] = np.nan
     # pixels outside either rectified image carry no information
     d[(left_r == 0)] = np.nan
     return d
+
+
+def match(matcher: cv2.StereoSGBM, left_r: np.ndarray, right_r: np.ndarray, s: StereoSettings) -> np.ndarray:
+    """The disparity of a rectified pair: SGBM, and (``flip_pass``) SGBM again on the pair turned
+    upside down; the two must agree within ``pass_agreement_px`` and are averaged.
+
+    SGBM aggregates its costs along paths that all run downward (5 paths in mode "sgbm", 3 in
+    "3way"), so on the ground, whose disparity grows downward, every match is pulled toward the
+    smaller disparities above it: -0.25 px ("sgbm"), -0.11 px ("3way"), i.e. a DEM biased low by
+    millimetres near and centimetres far.  The upside-down pass is biased the other way; their
+    mean is not, and their disagreement flags unreliable matches.
+    """
+    d = disparity(matcher, left_r, right_r)
+    if not s.flip_pass:
+        return d
+    d2 = disparity(matcher, np.ascontiguousarray(left_r[::-1]), np.ascontiguousarray(right_r[::-1]))[::-1]
+    with np.errstate(invalid="ignore"):
+        agree = np.abs(d - d2) <= s.pass_agreement_px
+    return np.where(agree, 0.5 * (d + d2), np.nan).astype(np.float32)
+
+
+def clean_disparity(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, s: StereoSettings) -> dict:
+    """Remove, in place, matches that carry no information; returns the count removed per cause.
+
+    - featureless: the left window's grey-level standard deviation is below ``min_texture_dn``
+      (the sky, a dark featureless band, where SGBM matches noise to noise);
+    - border: the window reaches the rectified images' edge or their black surround, in the
+      left image or, through the match, in the right one (partial windows match anything).
+    """
+    win = s.texture_window_px
+    f = left_r.astype(np.float32)
+    m = cv2.boxFilter(f, -1, (win, win), borderType=cv2.BORDER_REFLECT)
+    m2 = cv2.boxFilter(f * f, -1, (win, win), borderType=cv2.BORDER_REFLECT)
+    flat = np.sqrt(np.maximum(m2 - m * m, 0)) < s.min_texture_dn
+    r = s.block_size_px // 2 + s.border_px
+    k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+
+    def inner(img):
+        ok = (img > 0).astype(np.uint8)
+        ok[:r], ok[-r:], ok[:, :r], ok[:, -r:] = 0, 0, 0, 0
+        return cv2.erode(ok, k).astype(bool)
+
+    okl, okr = inner(left_r), inner(right_r)
+    valid = np.isfinite(d)
+    v, u = np.nonzero(valid)
+    ur = np.rint(u - d[v, u]).astype(np.int64)
+    bad_r = np.ones(v.size, bool)
+    inside = (ur >= 0) & (ur < d.shape[1])
+    bad_r[inside] = ~okr[v[inside], ur[inside]]
+    border = np.zeros(d.shape, bool)
+    border[v[bad_r], u[bad_r]] = True
+    border |= valid & ~okl
+    out = {"featureless": int((valid & flat).sum()), "border": int((border & ~flat).sum())}
+    d[flat | border] = np.nan
+    return out
 
 
 def pixel_rays(rect: Rectification) -> np.ndarray:
@@ -106,20 +172,32 @@ def pixel_rays(rect: Rectification) -> np.ndarray:
 
 
 def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray, sigma_d_px: float, max_range_m: float,
-                thin_near_m: tuple[float, float] = (0.0, 0.0)):
+                thin_near_m: tuple[float, float] = (0.0, 0.0), thin: tuple[float, float, float] | None = None):
     """Points in the left optical frame (N, 3) float32, their pixel (row, col) and depth sigma (m).
 
-    Near pixels are thinned where they are far denser than any DEM cell: every 4th row
-    and column nearer than thin_near_m[0], every 2nd nearer than thin_near_m[1].
+    Thinning where pixels are far denser than any DEM cell, either by range bands (every 4th
+    row and column nearer than thin_near_m[0], every 2nd nearer than thin_near_m[1]) or by
+    the pixel footprint, ``thin = (cell_m, samples_per_cell, rows_below_m)``: every s-th column
+    (s a power of 2, up to 8) so that ``samples_per_cell`` columns remain across a cell, the
+    rows likewise nearer than ``rows_below_m`` (farther, rows land a cell or more apart).
     """
     fb = np.float32(rect.f_px * rect.baseline_m)
     with np.errstate(invalid="ignore", divide="ignore"):
         Z = fb / disp
     ok = np.isfinite(Z) & (Z > 0) & (Z <= max_range_m)
-    if thin_near_m[1] > 0:
-        h, w = disp.shape
-        rr = np.arange(h)[:, None]
-        cc = np.arange(w)[None, :]
+    h, w = disp.shape
+    rr = np.arange(h)[:, None]
+    cc = np.arange(w)[None, :]
+    if thin is not None:
+        cell, per, rows_below = thin
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = cell * rect.f_px / (per * np.where(ok, Z, np.inf))
+        stride = np.ones(Z.shape, np.int64)
+        for k in (2, 4, 8):
+            stride[ratio >= k] = k
+        ok &= (cc & (stride - 1)) == 0
+        ok &= ((rr & (stride - 1)) == 0) | (Z >= rows_below)
+    elif thin_near_m[1] > 0:
         odd2 = (rr % 2 != 0) | (cc % 2 != 0)
         odd4 = (rr % 4 != 0) | (cc % 4 != 0)
         ok &= ~((Z < thin_near_m[1]) & odd2) & ~((Z < thin_near_m[0]) & odd4)

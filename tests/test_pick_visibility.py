@@ -1,0 +1,120 @@
+"""The pick policy (measured support, not a per-cell flag) and the line of sight over a DEM with sigma_z."""
+
+import numpy as np
+import pytest
+
+from pipeline.errors import TargetRefused
+from pipeline.geotiff import GridSpec
+from pipeline.settings import GridSettings, PickSettings
+from pipeline.targets import Target
+from pipeline.terrain_products import TerrainProducts
+from stages.pick.picking import pick
+from stages.terrain.grid import make_grids
+
+C = 0.02
+
+
+def _terrain(dem, sigma, filled):
+    g = GridSpec(-2.0, -2.0, C, dem.shape[0], dem.shape[1])
+    return TerrainProducts(g, dem.astype(np.float32), sigma.astype(np.float32), filled.astype(np.uint8),
+                           np.full(dem.shape, 0.5, np.float32), None)
+
+
+def _gridded_plane(holes):
+    """A DEM gridded from points on the plane up = 0.1 + 0.05 n, with point-free discs ((n, e), radius)."""
+    rng = np.random.default_rng(3)
+    ne = rng.uniform(-2, 2, (60000, 2))
+    empty_cell = (np.abs(ne[:, 0] - 0.5) < 0.011) & (np.abs(ne[:, 1] + 0.5) < 0.011)
+    ne = ne[~empty_cell]
+    for (hn, he), r in holes:
+        ne = ne[np.hypot(ne[:, 0] - hn, ne[:, 1] - he) > r]
+    up = 0.1 + 0.05 * ne[:, 0]
+    gs = GridSettings(cell_m=C, half_extent_m=2.0, max_range_m=3.0)
+    g = make_grids(ne[:, 0], ne[:, 1], up, np.full(len(up), 90, np.uint8), np.full(len(up), 0.005, np.float32), gs,
+                   np.zeros(2))
+    return TerrainProducts(g.grid, g.dem, g.sigma_z, g.filled, g.dom, None)
+
+
+def _pick(terrain, n, e, force=False):
+    t = Target(id="t", site_ned_m=(n, e, 0.0), range_m=(1.0, 10.0))
+    return pick(t, None, None, None, terrain, force=force, settings=PickSettings())
+
+
+def test_single_filled_cell_between_measured_ones_is_pickable():
+    dem = np.full((201, 201), 0.3)
+    sig = np.full(dem.shape, 0.005)
+    filled = np.zeros(dem.shape)
+    i, j = 100, 100  # site (0, 0)
+    filled[i, j] = 1
+    sig[i, j] = np.hypot(0.005, 0.5 * C)  # a filled cell's sigma grows with its distance to data
+    pt = _pick(_terrain(dem, sig, filled), 0.0, 0.0)
+    assert pt.detail["filled"] and pt.detail["measured_cells"] == pt.detail["footprint_cells"] - 1
+    assert 0.3 - 1e-6 < -pt.site_ned_m[2] < 0.3 + 1e-6 and 0.009 < pt.detail["sigma_z_m"] < 0.012
+
+
+def test_gridded_gaps_pickable_shadow_refused_with_support_and_nearest_point():
+    terrain = _gridded_plane(holes=[((0.0, 0.0), 0.10)])  # a 20-cm occlusion shadow at the origin
+    # the empty cell at (0.5, -0.5) is measured by its neighbours: pickable, height right
+    pt = _pick(terrain, 0.5, -0.5)
+    assert abs(-pt.site_ned_m[2] - 0.125) < 0.002 and pt.detail["measured_fraction"] > 0.9
+    # the shadow's centre: no measured support within the footprint; the nearest data ~10 cm off
+    with pytest.raises(TargetRefused) as e:
+        _pick(terrain, 0.0, 0.0)
+    msg = e.value.reason
+    assert e.value.check == "pick" and "0 of the" in msg and "within 0.04 m are measured" in msg
+    near = float(msg.split("nearest measured point is ")[1].split(" m")[0])
+    assert 0.08 <= near <= 0.12
+    # forced, the filled height is taken, with its large sigma
+    pt = _pick(terrain, 0.0, 0.0, force=True)
+    assert abs(-pt.site_ned_m[2] - 0.1) < 0.01 and pt.detail["sigma_z_m"] > 0.04
+    # on the shadow's edge, enough of the footprint is measured; 3 cm inside it, not
+    assert _pick(terrain, 0.0, 0.10).detail["measured_fraction"] >= 0.3
+    with pytest.raises(TargetRefused):
+        _pick(terrain, 0.0, 0.07)
+
+
+def test_uncertain_height_refused():
+    dem = np.full((201, 201), 0.3)
+    sig = np.full(dem.shape, 0.2)
+    with pytest.raises(TargetRefused) as e:
+        _pick(_terrain(dem, sig, np.zeros(dem.shape)), 0.3, 0.3)
+    assert "too uncertain" in e.value.reason and "0.200 m" in e.value.reason
+
+
+def _flat_with_rock(rock_h=0.42):
+    """Flat ground at 0 up over [-2, 10] x [-2, 2] m with a 0.42 m rock (a 0.3 m wide bump) at N 6, E 0."""
+    g = GridSpec(-2.0, -2.0, C, 601, 201)
+    nn, ee = np.meshgrid(g.north, g.east, indexing="ij")
+    dem = rock_h * np.clip(1 - (np.hypot(nn - 6.0, ee) / 0.15) ** 2, 0, None)
+    sig = np.full(dem.shape, 0.004)
+    return TerrainProducts(g, dem.astype(np.float32), sig.astype(np.float32), np.zeros(dem.shape, np.uint8),
+                           np.full(dem.shape, 0.5, np.float32), None)
+
+
+def test_blocker_named_with_its_real_height_and_place():
+    t = _flat_with_rock()
+    mscam = np.array([0.0, 0.0, -1.9])
+    ok, why = t.visibility(mscam, np.array([7.0, 0.0, 0.0]), target_sigma_m=0.01)
+    los = t.line_of_sight(mscam, np.array([7.0, 0.0, 0.0]), target_sigma_m=0.01)
+    assert not ok and not los.clear
+    b = los.blocker
+    assert 0.40 < b.height_m < 0.44 and abs(b.north_m - 6.0) < 0.03 and abs(b.east_m) < 0.03
+    assert "0.42 m high feature" in why and "N 6.00 E 0.00" in why
+    assert 0.05 < los.blocked_m < 0.3 and 0.1 < los.max_depth_m < 0.42 and los.max_depth_sigma > 10
+    # the same target with the rock 5 cm high is seen over it
+    assert _flat_with_rock(0.05).visibility(mscam, np.array([7.0, 0.0, 0.0]), 0.01)[0]
+
+
+def test_grazing_line_of_sight_tolerates_the_target_sigma():
+    """A target 15 mm below the DEM seen at 22 deg: the DEM rises above the ray a few cm before
+    the target, by less than the combined sigma -- clear; 10 cm below, it is hidden."""
+    g = GridSpec(-2.0, -2.0, C, 601, 201)
+    dem = np.zeros((g.n_north, g.n_east), np.float32)
+    t = TerrainProducts(g, dem, np.full(dem.shape, 0.006, np.float32), np.zeros(dem.shape, np.uint8), dem + 0.5, None)
+    target = np.array([4.7, 0.0, 0.015])  # 15 mm below the DEM
+    mscam = np.array([0.0, 0.0, -1.9])  # atan(1.9 / 4.7) = 22 deg
+    assert t.visibility(mscam, target, target_sigma_m=0.01)[0]
+    fixed = t.line_of_sight(mscam, target, target_sigma_m=0.0, k_sigma=0.0)
+    assert not fixed.clear and fixed.first_block_m > 4.9  # a fixed tolerance would call it occluded
+    los = t.line_of_sight(mscam, np.array([4.7, 0.0, 0.10]), target_sigma_m=0.01)
+    assert not los.clear and 0.1 < los.blocked_m < 0.3 and "the ground itself" in los.describe()
