@@ -5,8 +5,8 @@ navcams see: coverage (measured / filled), median |dz|, median dz (bias), RMSE,
 the stereo sigma_z of the bin (z^2 sigma_d / (f B), sigma_d = 0.25 px) and
 RMSE / sigma_z (goal <= 1.5), the fraction of cells within 3 of their own DEM
 sigma_z; over every DEM cell: spike cells (outside the true heights of their
-3x3 nodes by more than 5 of their sigma_z and more than 0.2 m; goal: none within
-10 m).  Over 200 random true surface points that the true MSCam sees and both
+3x3 nodes by more than 5 stereo sigma_z, z^2 sigma_d / (f B), and more than 0.2 m;
+goal: none within 10 m).  Over 200 random true surface points that the true MSCam sees and both
 true navcams of a pair saw: the fraction pickable (goal >= 99 %), the fraction
 of picked heights within 3 sigma of the truth (goal >= 99 %) and the fraction
 whose line of sight over the DEM is clear.  Speed: SGBM matching alone (the
@@ -82,7 +82,9 @@ def dem_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
     env = envelope_error(dem, dem_true)
     have = np.isfinite(dem)
     meas = have & (filled == 0)
-    spike = have & (env > 5 * sig) & (env > 0.2)
+    # spikes judged against the stereo sigma_z of the cell (z^2 sigma_d / (f B)), not the DEM's own
+    # sigma_z, which grows with the fit residual around a spike
+    spike = have & (env > 5 * slant**2 * sd / fB) & (env > 0.2)
     print(f"{'range m':>9}{'seen':>9}{'measured':>10}{'filled':>8}{'med|dz|':>9}{'med dz':>8}{'RMSE':>7}"
           f"{'sz bin':>8}{'RMSE/sz':>8}{'<=3sz':>7}{'spikes':>8}   (mm, %)")
     rows = {}
@@ -133,8 +135,7 @@ def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
         dh = -pt.site_ned_m[2] - (-p_known[2])
         within += abs(dh) <= 3 * sz
         c = mscam_centre(model, T_known, pt.site_ned_m)
-        ok = terrain.visibility(c, pt.site_ned_m, **vis_kw(pt))[0]
-        clear += ok
+        clear += terrain.visibility(c, pt.site_ned_m, target_sigma_m=pt.sigma_m)[0]
     n = len(pts)
     out = {"points": n, "pickable": picked / n, "within_3sigma": within / max(picked, 1), "los_clear": clear / max(picked, 1),
            "refusals": refused}
@@ -144,14 +145,6 @@ def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
     for why, cnt in sorted(refused.items(), key=lambda kv: -kv[1]):
         print(f"  refused x{cnt}: {why}")
     return out
-
-
-def vis_kw(pt) -> dict:
-    import inspect
-
-    from pipeline.terrain_products import TerrainProducts as TP
-
-    return {"target_sigma_m": pt.sigma_m} if "target_sigma_m" in inspect.signature(TP.visibility).parameters else {}
 
 
 def transform(T_known, T_true, p_site_true):
@@ -166,11 +159,13 @@ def main(scene_name: str = "sample", station_id: str = "A") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         ws = Path(tmp)
         runner = open_terrain_run(sdir, ws)
+        c0 = time.process_time()
         base = sgbm_only_s(runner.ctx)
-        t0 = time.perf_counter()
+        base_cpu = time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
         runner.ctx.check_inputs()
         log = runner.run()
-        total = time.perf_counter() - t0
+        total, total_cpu = time.perf_counter() - t0, time.process_time() - c0
         stage_s = {s["stage"]: s["seconds"] for s in log["stages"]}
         sgbm_in = next(s for s in log["stages"] if s["stage"] == "stereo")["figures"]["sgbm_s"]
         print(f"terrain of {scene_name} station {station_id} vs truth ({len(runner.ctx.station.navcam.pairs)} pairs)")
@@ -178,10 +173,11 @@ def main(scene_name: str = "sample", station_id: str = "A") -> dict:
         res = dem_table(sdir, ws, runner.ctx, scene)
         res["picks"] = pick_table(sdir, ws, runner.ctx, scene)
     ratio = total / base
-    print(f"speed: SGBM alone {base:.1f} s (pairs one after the other); whole terrain run {total:.1f} s (stereo "
-          f"{stage_s['stereo']:.1f}, cloud {stage_s['cloud']:.1f}, dem {stage_s['dem']:.1f}; SGBM inside the stereo stage "
-          f"{sgbm_in:.1f} s summed over its workers); ratio {ratio:.2f} (goal <= 1.2)")
-    res.update({"sgbm_only_s": base, "total_s": total, "ratio": ratio, "stage_s": stage_s})
+    print(f"speed: SGBM alone {base:.1f} s (both passes, pairs one after the other, OpenCV's threads); whole terrain "
+          f"run {total:.1f} s (stereo {stage_s['stereo']:.1f}, cloud {stage_s['cloud']:.1f}, dem {stage_s['dem']:.1f}); "
+          f"ratio {ratio:.2f} (goal <= 1.2); CPU seconds: SGBM alone {base_cpu:.1f}, terrain run {total_cpu:.1f}, "
+          f"ratio {total_cpu / base_cpu:.2f}; SGBM inside the stereo stage {sgbm_in:.1f} s summed over its threads")
+    res.update({"sgbm_only_s": base, "total_s": total, "ratio": ratio, "stage_s": stage_s, "cpu_ratio": total_cpu / base_cpu})
     return res
 
 

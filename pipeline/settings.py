@@ -55,7 +55,7 @@ class StereoSettings(_S):
     """Rectification and OpenCV SGBM (disparities in px of the matched images)."""
 
     downscale: int = Field(1, ge=1, le=4)  # match at full resolution / 2 / 4
-    min_disparity_px: int = 8  # ~80 m at full resolution: the sky and the far field are left out
+    min_disparity_px: int = 0  # 0: the far field to the horizon is matched (at small disparities), then cut by range
     num_disparities_px: int = Field(320, ge=16, multiple_of=16)  # up to ~2 m at full resolution
     block_size_px: int = Field(5, ge=1)
     p1_per_px2: int = 8  # P1 = p1 * block^2
@@ -78,10 +78,10 @@ class CloudSettings(_S):
 
     sigma_disparity_px: float = Field(0.25, gt=0)  # matching error for the expected sigma_z
     max_range_m: float = Field(20.0, gt=0)  # stereo points farther from the camera are dropped
-    thin_samples_per_cell: float = Field(2.0, ge=0)  # pixel columns kept across a voxel (0: keep every pixel)
+    thin_samples_per_cell: float = Field(1.0, ge=0)  # pixel columns kept across a voxel (0: keep every pixel)
     thin_rows_below_m: float = Field(4.0, ge=0)  # rows thinned like the columns nearer than this
     voxel_m: float = Field(0.02, gt=0)  # voxel averaging before the outlier removal
-    sor_neighbors: int = Field(8, ge=2)
+    sor_neighbors: int = Field(8, ge=0)  # statistical outlier removal (0: none)
     sor_std_ratio: float = Field(2.5, gt=0)
     sor_range_bands_m: tuple[float, ...] = (4.0, 7.0, 10.0, 14.0)  # SOR per range band (density falls with range)
 

@@ -127,3 +127,35 @@ def test_stereo_disparity_agrees_with_truth_depth(small_scene):
         errs.append(np.hypot(*(found - [ur, vr])))
     errs = np.array(errs)
     assert np.median(errs) < 0.25 and np.percentile(errs, 90) < 0.5
+
+
+def test_far_field_to_the_horizon_and_a_featureless_sky(small_scene):
+    """Looking level from the raster's edge: the terrain continues past the raster (the far field)
+    to a horizon just below level, and above it the sky is a dark band with only sensor noise."""
+    cam = PinholeCamera("h", "h_optical", 320, 240, 300.0, 300.0, 159.5, 119.5)
+    # at the raster's north edge (N 14), 1.6 m up, looking north and level
+    T = _look(np.array([13.0, 0.0, -1.6]), [60.0, 0.0, -1.6])
+    L, t = radiance(small_scene, cam, T, LIGHT)
+    rows_sky = np.flatnonzero(~np.isfinite(t).any(axis=1))
+    rows_ground = np.flatnonzero(np.isfinite(t).all(axis=1))
+    assert rows_sky.size and rows_ground.size and rows_sky.max() < rows_ground.min()
+    horizon = rows_ground.min()
+    assert 119.5 <= horizon <= 119.5 + 300 * np.tan(np.deg2rad(3.0))  # a little below level (the far field's edge)
+    far = np.isfinite(t) & (t > 5.0)
+    assert far.any() and np.nanmax(t) > 40.0  # beyond the raster: the far field
+    img = render_image(small_scene, cam, T, LIGHT, seed=3).astype(float)
+    sky = img[: max(rows_sky.max() - 2, 1)]
+    ground = img[horizon + 20:]
+    assert sky.std() < 2.0 and sky.mean() < 0.7 * ground.mean()
+    assert ground.std() > 4 * sky.std()
+
+
+def test_scenes_are_the_scenario_files():
+    from pipeline.errors import BadInput
+    from stages.simulator.sample import BUILD, SAMPLE_DIR, ensure_scene, scene_names, scene_paths
+
+    assert scene_paths("sample") == (SAMPLE_DIR / "scenario.yaml", BUILD)
+    assert scene_paths("dunes") == (SAMPLE_DIR / "dunes.yaml", SAMPLE_DIR / "build_dunes")
+    assert scene_names()[0] == "sample" and "dunes" in scene_names()
+    with pytest.raises(BadInput):
+        ensure_scene("no_such_scene")

@@ -70,6 +70,8 @@ def clean_cloud(cloud: Cloud, voxel_m: float, neighbors: int, std_ratio: float,
     band seeing its neighbours in a 20 % margin beyond its edges.
     """
     v = voxel_mean(cloud, voxel_m)
+    if neighbors <= 0:
+        return v, {"points_in": len(cloud), "voxels": len(v), "points_out": len(v)}
     s = v.sigma_z
     keep = np.zeros(len(v), bool)
     edges = [0.0, *sorted(sigma_bands), np.inf]

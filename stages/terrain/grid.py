@@ -155,14 +155,23 @@ def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: n
     dom = np.full(n, np.nan)
     kern = np.full(n, np.nan)
     measured = np.zeros(n, bool)
-    # the widest fit everywhere near data: the local plane for the footprint, and the fill
+
+    def take(at: np.ndarray, f: _Fit, sel: np.ndarray, s: float) -> None:
+        dem[at], sig[at], dom[at], kern[at] = f.h[sel], f.sigma[sel], f.dom[sel], s * c
+        measured[at] = True
+
+    # the finest kernel first, at every node near data
     K = len(gs.scales_cells) - 1
     near = np.flatnonzero((_gauss(count, gs.scales_cells[K]) > 0).ravel() & in_range.ravel())
-    fw, gw = fit(K, near)
-    if view is not None:
+    f0, g0 = fit(0, near)
+    take(near[g0], f0, g0, gs.scales_cells[0])
+    # the rest: the widest fit gives the local plane (for the footprint) and the fill
+    rest = near[~g0]
+    fw, gw = fit(K, rest)
+    if view is not None and rest.size:
         # the widest kernel the pixel footprint allows: slant / f / sin(incidence on the local plane)
         hN, hE, hU = view.head_neu_m
-        dn, de, du = nn.ravel()[near] - hN, ee.ravel()[near] - hE, fw.h + h_ref - hU
+        dn, de, du = nn.ravel()[rest] - hN, ee.ravel()[rest] - hE, fw.h + h_ref - hU
         slant = np.sqrt(dn * dn + de * de + du * du)
         nx, ny = -fw.slope[0], -fw.slope[1]
         with np.errstate(invalid="ignore"):
@@ -170,27 +179,25 @@ def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: n
         footprint = slant / view.f_px / np.clip(sin_inc, 0.05, 1.0)
         allowed = np.where(np.isfinite(footprint), gs.footprint_factor * footprint, 0.0)
     else:
-        allowed = np.zeros(near.size)
-    allowed = np.maximum(allowed, gs.scales_cells[0] * c)
-    for k, s in enumerate(gs.scales_cells):
-        todo = ~measured[near] & (s * c <= allowed + 1e-9)
+        allowed = np.zeros(rest.size)
+    for k in range(1, K + 1):
+        s = gs.scales_cells[k]
+        todo = ~measured[rest] & (s * c <= allowed + 1e-9)
         if not todo.any():
             continue
-        f, good = (fw, gw) if k == K else fit(k, near[todo])
         if k == K:
-            f = _Fit(f.h[todo], (f.slope[0][todo], f.slope[1][todo]), f.sigma[todo], f.support[todo], f.offset[todo],
-                     f.dom[todo])
-            good = good[todo]
-        take = near[todo][good]
-        dem[take], sig[take], dom[take], kern[take] = f.h[good], f.sigma[good], f.dom[good], s * c
-        measured[take] = True
+            sel = todo & gw
+            take(rest[sel], fw, sel, s)
+        else:
+            f, good = fit(k, rest[todo])
+            take(rest[todo][good], f, good, s)
     measured = measured.reshape(shape)
     # filling: from the widest fit, sigma growing with the distance to measured data
     filled = np.zeros(shape, np.uint8)
-    if gs.fill_holes_cells > 0 and measured.any():
+    if gs.fill_holes_cells > 0 and measured.any() and rest.size:
         dist = (cv2.distanceTransform((~measured).astype(np.uint8), cv2.DIST_L2, 5) * c).ravel()
-        fill = ~measured.ravel()[near] & gw & (dist[near] <= gs.fill_holes_cells * c)
-        at = near[fill]
+        fill = ~measured.ravel()[rest] & gw & (dist[rest] <= gs.fill_holes_cells * c)
+        at = rest[fill]
         dem[at], dom[at] = fw.h[fill], fw.dom[fill]
         sig[at] = np.hypot(fw.sigma[fill], gs.fill_sigma_per_m * dist[at])
         filled.ravel()[at] = 1
