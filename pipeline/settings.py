@@ -70,6 +70,8 @@ class StereoSettings(_S):
     min_texture_dn: float = Field(2.5, ge=0)  # left-window grey std (8-bit DN) below which a match is dropped (sky)
     texture_window_px: int = Field(9, ge=3)
     border_px: int = Field(2, ge=0)  # matches whose window comes this close to an image edge are dropped
+    edge_jump_px: float = Field(3.0, ge=0)  # disparity jump that marks an occlusion edge (0: keep edges)
+    edge_window_px: int = Field(3, ge=1)  # matches this close to an occlusion edge are dropped
     workers: int = Field(0, ge=0)  # threads matching pairs side by side (0: the CPUs available, at most 2)
 
 
@@ -78,10 +80,9 @@ class CloudSettings(_S):
 
     sigma_disparity_px: float = Field(0.25, gt=0)  # matching error for the expected sigma_z
     max_range_m: float = Field(20.0, gt=0)  # stereo points farther from the camera are dropped
-    thin_samples_per_cell: float = Field(1.0, ge=0)  # pixel columns kept across a voxel (0: keep every pixel)
-    thin_rows_below_m: float = Field(4.0, ge=0)  # rows thinned like the columns nearer than this
+    thin_samples_per_cell: float = Field(1.0, ge=0)  # pixels kept across a voxel, in rows and columns (0: all)
     voxel_m: float = Field(0.02, gt=0)  # voxel averaging before the outlier removal
-    sor_neighbors: int = Field(8, ge=0)  # statistical outlier removal (0: none)
+    sor_neighbors: int = Field(0, ge=0)  # open3d statistical outlier removal (0: none; occlusion edges are cut in stereo)
     sor_std_ratio: float = Field(2.5, gt=0)
     sor_range_bands_m: tuple[float, ...] = (4.0, 7.0, 10.0, 14.0)  # SOR per range band (density falls with range)
 

@@ -47,7 +47,7 @@ def rebuilt(request):
     d = match(sgbm(st, 2), lr, rr, st)
     clean_disparity(d, lr, rr, st)
     pts, v, u, sig = triangulate(rect, d, pixel_rays(rect), cl.sigma_disparity_px, cl.max_range_m,
-                                 thin=(cl.voxel_m, cl.thin_samples_per_cell, cl.thin_rows_below_m))
+                                 thin=(cl.voxel_m, cl.thin_samples_per_cell))
     ned = transform_points(T["left"], pts)
     cloud, _ = clean_cloud(Cloud.from_ned(ned, lr[v, u], sig), cl.voxel_m, cl.sor_neighbors, cl.sor_std_ratio,
                            tuple(z * z * cl.sigma_disparity_px / (rect.f_px * rect.baseline_m) for z in cl.sor_range_bands_m))

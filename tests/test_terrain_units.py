@@ -184,3 +184,26 @@ def test_workspace_commit_replaces_atomically(tmp_path, deep):
     assert ws.path("s", "a.bin").read_bytes() == b"2" and ws.manifest("s")["key"] == "k2"
     assert ws.outputs_intact("s", deep=deep)[0]
     assert sorted(p.name for p in ws.stages_dir.iterdir()) == ["s"]
+
+
+def test_clean_disparity_drops_sky_borders_and_occlusion_edges():
+    """Featureless windows (the sky), windows at the images' edges and the band SGBM fattens
+    around a near object (left of it, beyond the left-right check's hole; right of it, at the jump)."""
+    from pipeline.settings import StereoSettings
+    from stages.terrain.stereo import clean_disparity
+
+    rng = np.random.default_rng(4)
+    h, w = 120, 200
+    left = np.clip(rng.normal(120, 30, (h, w)), 1, 255).astype(np.uint8)
+    left[:30] = np.clip(rng.normal(50, 0.8, (30, w)), 1, 255).astype(np.uint8)  # a dark featureless sky band
+    right = left.copy()
+    d = np.full((h, w), 20.0, np.float32)
+    d[60:90, 80:83] = np.nan  # the half-occluded strip left of a near object
+    d[60:90, 83:120] = 40.0  # the near object
+    s = StereoSettings()
+    out = clean_disparity(d, left, right, s)
+    assert out["featureless"] > 0 and np.isnan(d[:25]).all()
+    assert np.isnan(d[:, :5]).all() and np.isnan(d[:, -5:]).all()  # image edges
+    assert np.isnan(d[70, 83:86]).all() and np.isfinite(d[70, 90:110]).all()  # fattened band left, object kept
+    assert np.isnan(d[70, 117:123]).all() and np.isfinite(d[70, 130:190]).all()  # the jump on the right
+    assert np.isfinite(d[40:55, 30:180]).all()  # textured ground away from the edges (and matched inside the right image)

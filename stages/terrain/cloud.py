@@ -1,4 +1,4 @@
-"""The merged stereo cloud: voxel means and outlier removal (open3d tensor API), PLY I/O.
+"""The merged stereo cloud: voxel means and (optional) outlier removal (open3d tensor API), PLY I/O.
 
 One convention for the cloud and the DEM: **x east, y north, z up, metres of
 the site frame** (the DEM's GeoTIFF axes; site NED (n, e, d) is (y, x, -z)).

@@ -212,15 +212,15 @@ def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: n
 
 def hillshade(dem: np.ndarray, cell_m: float, azimuth_deg: float = 315.0, elevation_deg: float = 45.0) -> np.ndarray:
     """8-bit hillshade of a north-up DEM array [i_north, j_east] (rows flipped for display)."""
-    d = np.nan_to_num(dem, nan=float(np.nanmean(dem)) if np.any(np.isfinite(dem)) else 0.0)
-    dzdn, dzde = np.gradient(d, cell_m)
+    ok = np.isfinite(dem)
+    d = np.where(ok, dem, np.float32(dem[ok].mean()) if ok.any() else np.float32(0)).astype(np.float32)
+    dzdn, dzde = np.gradient(d, np.float32(cell_m))
     a, e = np.deg2rad(azimuth_deg), np.deg2rad(elevation_deg)
     # surface normal (N, E, Up) ~ (-dz/dn, -dz/de, 1); sun from azimuth a (clockwise from north)
-    nrm = np.stack([-dzdn, -dzde, np.ones_like(d)], axis=-1)
-    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
-    sun = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-    hs = np.clip(nrm @ sun, 0, 1) * 255.0
-    hs[~np.isfinite(dem)] = 0
+    sun = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], np.float32)
+    hs = (sun[2] - sun[0] * dzdn - sun[1] * dzde) / np.sqrt(dzdn * dzdn + dzde * dzde + np.float32(1))
+    hs = np.clip(hs, 0, 1) * np.float32(255)
+    hs[~ok] = 0
     return hs.astype(np.uint8)[::-1]
 
 

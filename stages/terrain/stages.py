@@ -125,7 +125,8 @@ class StereoStage(Stage):
         (out / "rectification.json").write_text(json.dumps(meta, indent=2))
         return {"sgbm_s": round(sum(r["sgbm_s"] for r in res), 3), "workers": n,
                 "valid_fraction": [round(r["valid"], 4) for r in res],
-                "removed_featureless": [r["featureless"] for r in res], "removed_border": [r["border"] for r in res]}
+                "removed_featureless": [r["featureless"] for r in res], "removed_border": [r["border"] for r in res],
+                "removed_edge": [r["edge"] for r in res]}
 
 
 def _load_rect(d: Path) -> Rectification:
@@ -154,7 +155,7 @@ class CloudStage(Stage):
         rays = pixel_rays(rect)
         T_site_rover = ctx.station.T_site_rover()
         cam_frame = ctx.model.camera(ctx.station.navcam.camera_left).frame
-        thin = (c.voxel_m, c.thin_samples_per_cell, c.thin_rows_below_m) if c.thin_samples_per_cell > 0 else None
+        thin = (c.voxel_m, c.thin_samples_per_cell) if c.thin_samples_per_cell > 0 else None
         ENU = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])  # site NED -> the cloud's (east, north, up)
 
         def pair_cloud(p):
@@ -204,13 +205,17 @@ class DemStage(Stage):
         g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view)
         progress(0.5, "gridded")
         tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame}
-        write_geotiff(out / "dem.tif", g.dem, g.grid, nodata=float("nan"), tags={**tags, "value": "height_up_m"})
-        write_geotiff(out / "dom.tif", g.dom, g.grid, nodata=float("nan"), tags={**tags, "value": "reflectance_0_1"})
-        write_geotiff(out / "count.tif", g.count, g.grid, tags={**tags, "value": "points_per_cell"})
-        write_geotiff(out / "filled.tif", g.filled, g.grid, tags={**tags, "value": "1_where_filled_no_measured_support"})
-        write_geotiff(out / "sigma_z.tif", g.sigma_z, g.grid, nodata=float("nan"), tags={**tags, "value": "expected_sigma_z_m"})
-        _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))
-        _png(out / "dom.png", dom_png(g.dom))
+        nan = float("nan")
+        layers = [("dem.tif", g.dem, nan, "height_up_m"), ("dom.tif", g.dom, nan, "reflectance_0_1"),
+                  ("count.tif", g.count, None, "points_per_cell"),
+                  ("filled.tif", g.filled, None, "1_where_filled_no_measured_support"),
+                  ("sigma_z.tif", g.sigma_z, nan, "expected_sigma_z_m")]
+        with ThreadPoolExecutor(workers(ctx.settings.terrain.stereo.workers)) as ex:  # GDAL and the disk, side by side
+            jobs = [ex.submit(write_geotiff, out / f, a, g.grid, nodata=nd, tags={**tags, "value": v}) for f, a, nd, v in layers]
+            jobs.append(ex.submit(lambda: _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))))
+            jobs.append(ex.submit(lambda: _png(out / "dom.png", dom_png(g.dom))))
+            for j in jobs:
+                j.result()
         progress(1.0, "written")
         valid = np.isfinite(g.dem)
         return {"cells": int(g.dem.size), "valid_cells": int(valid.sum()), "filled_cells": int(g.filled.sum())}

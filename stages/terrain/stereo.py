@@ -133,7 +133,10 @@ def clean_disparity(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, s: S
     - featureless: the left window's grey-level standard deviation is below ``min_texture_dn``
       (the sky, a dark featureless band, where SGBM matches noise to noise);
     - border: the window reaches the rectified images' edge or their black surround, in the
-      left image or, through the match, in the right one (partial windows match anything).
+      left image or, through the match, in the right one (partial windows match anything);
+    - edge: within ``edge_window_px`` of a disparity jump of more than ``edge_jump_px`` (an
+      occlusion edge, where SGBM's windows carry the near surface's disparity onto the far
+      one: points floating behind rocks).
     """
     win = s.texture_window_px
     f = left_r.astype(np.float32)
@@ -150,17 +153,50 @@ def clean_disparity(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, s: S
 
     okl, okr = inner(left_r), inner(right_r)
     valid = np.isfinite(d)
-    v, u = np.nonzero(valid)
-    ur = np.rint(u - d[v, u]).astype(np.int64)
-    bad_r = np.ones(v.size, bool)
-    inside = (ur >= 0) & (ur < d.shape[1])
-    bad_r[inside] = ~okr[v[inside], ur[inside]]
-    border = np.zeros(d.shape, bool)
-    border[v[bad_r], u[bad_r]] = True
-    border |= valid & ~okl
-    out = {"featureless": int((valid & flat).sum()), "border": int((border & ~flat).sum())}
-    d[flat | border] = np.nan
+    h, w = d.shape
+    # the right image's pixel of each match: is its window inside the right image?
+    mapx = np.where(valid, np.arange(w, dtype=np.float32)[None, :] - d, -10.0).astype(np.float32)
+    mapy = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)).astype(np.float32)
+    in_right = cv2.remap(okr.astype(np.uint8), mapx, mapy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=0).astype(bool)
+    border = valid & (~okl | ~in_right)
+    edge = np.zeros(d.shape, bool)
+    if s.edge_jump_px > 0:
+        edge = occlusion_edges(d, s.edge_jump_px, s.edge_window_px)
+    bad = flat | border | edge
+    out = {"featureless": int((valid & flat).sum()), "border": int((border & ~flat).sum()),
+           "edge": int((edge & ~flat & ~border).sum())}
+    d[bad] = np.nan
     return out
+
+
+def occlusion_edges(d: np.ndarray, jump_px: float, k: int, reach_px: int = 64) -> np.ndarray:
+    """Valid matches within ``k`` px of an occlusion edge, where SGBM's windows carry the near
+    surface's disparity onto the far one (points floating just beyond a rock's outline).
+
+    Two signatures: a jump of more than ``jump_px`` within the (2k+1)^2 window (top and right
+    edges of near objects), and, on the left edges, where the far surface is hidden from the
+    right camera and the left-right check leaves a hole, the first k valid pixels right of a hole
+    whose disparity is above every valid one within ``reach_px`` to the left by more than ``jump_px``.
+    """
+    valid = np.isfinite(d)
+    ke = np.ones((2 * k + 1, 2 * k + 1), np.uint8)
+    hi = cv2.dilate(np.where(valid, d, -1e6).astype(np.float32), ke)
+    lo = cv2.erode(np.where(valid, d, 1e6).astype(np.float32), ke)
+    edge = valid & (hi - lo > jump_px) & (hi > -1e5) & (lo < 1e5)
+    # windows over the pixels to the left only: x - n .. x - 1 (kernel of n + 1, anchor at its end)
+    left = lambda n: np.r_[np.ones(n, np.uint8), 0][None, :]  # noqa: E731
+    left_max = cv2.dilate(np.where(valid, d, -1e6).astype(np.float32), left(reach_px), anchor=(reach_px, 0),
+                          borderType=cv2.BORDER_CONSTANT, borderValue=-1e6)
+    start = valid.copy()
+    start[:, 1:] &= ~valid[:, :-1]  # the first valid pixel right of a hole
+    start[:, 0] = False
+    with np.errstate(invalid="ignore"):
+        start &= d - left_max > jump_px
+    # and the k - 1 pixels after it: x - (k - 1) .. x
+    band = cv2.dilate(start.astype(np.uint8), np.ones((1, k), np.uint8), anchor=(k - 1, 0),
+                      borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool) & valid
+    return edge | band
 
 
 def pixel_rays(rect: Rectification) -> np.ndarray:
@@ -172,14 +208,14 @@ def pixel_rays(rect: Rectification) -> np.ndarray:
 
 
 def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray, sigma_d_px: float, max_range_m: float,
-                thin_near_m: tuple[float, float] = (0.0, 0.0), thin: tuple[float, float, float] | None = None):
+                thin_near_m: tuple[float, float] = (0.0, 0.0), thin: tuple[float, float] | None = None):
     """Points in the left optical frame (N, 3) float32, their pixel (row, col) and depth sigma (m).
 
     Thinning where pixels are far denser than any DEM cell, either by range bands (every 4th
-    row and column nearer than thin_near_m[0], every 2nd nearer than thin_near_m[1]) or by
-    the pixel footprint, ``thin = (cell_m, samples_per_cell, rows_below_m)``: every s-th column
-    (s a power of 2, up to 8) so that ``samples_per_cell`` columns remain across a cell, the
-    rows likewise nearer than ``rows_below_m`` (farther, rows land a cell or more apart).
+    row and column nearer than thin_near_m[0], every 2nd nearer than thin_near_m[1]) or by the
+    surface step between neighbouring pixels, ``thin = (cell_m, samples_per_cell)``: every s-th
+    column and every r-th row (powers of 2, up to 8) so that about ``samples_per_cell`` remain
+    across a cell, the step from one pixel to the next being hypot(Z / f, the change of Z).
     """
     fb = np.float32(rect.f_px * rect.baseline_m)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -189,14 +225,17 @@ def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray, sigma_d
     rr = np.arange(h)[:, None]
     cc = np.arange(w)[None, :]
     if thin is not None:
-        cell, per, rows_below = thin
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = cell * rect.f_px / (per * np.where(ok, Z, np.inf))
-        stride = np.ones(Z.shape, np.int64)
-        for k in (2, 4, 8):
-            stride[ratio >= k] = k
-        ok &= (cc & (stride - 1)) == 0
-        ok &= ((rr & (stride - 1)) == 0) | (Z >= rows_below)
+        cell, per = thin
+        Zc = np.where(ok, Z, np.nan).astype(np.float32)
+        lateral = Zc / np.float32(rect.f_px)
+        for axis, idx in ((1, cc), (0, rr)):
+            dz = np.abs(np.gradient(Zc, axis=axis))
+            with np.errstate(invalid="ignore"):
+                ratio = cell / (per * np.sqrt(lateral * lateral + np.nan_to_num(dz, nan=0.0) ** 2))
+            stride = np.ones(Z.shape, np.int64)
+            for k in (2, 4, 8):
+                stride[ratio >= k] = k
+            ok &= (idx & (stride - 1)) == 0
     elif thin_near_m[1] > 0:
         odd2 = (rr % 2 != 0) | (cc % 2 != 0)
         odd4 = (rr % 4 != 0) | (cc % 4 != 0)
