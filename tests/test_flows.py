@@ -85,6 +85,18 @@ def test_hidden_target_refused_by_visibility(sample_runs):
     cmds, refused = plan_station(st, Workspace(sample_runs["root"] / "A"), RoverModel.load("zhurong-nominal"), Settings(),
                                  [t], (0.0, 0.0), force=True)
     assert not cmds and refused[0]["check"] == "visibility" and "hits the terrain" in refused[0]["reason"]
+    # the refusal names the blocker by its real height and place: the rock put in front of the target
+    import re
+
+    reason = refused[0]["reason"]
+    m = re.search(r"a (\d+\.\d+) m high feature \(top (-?\d+\.\d+) m up\) at site N (-?\d+\.\d+) E (-?\d+\.\d+)", reason)
+    assert m, reason
+    h, top, bn, be = map(float, m.groups())
+    truth = StationTruth.of(sample_runs["build"] / "A")
+    rock = min(truth.terrain.rocks, key=lambda r: np.hypot(*(r.top_ned[:2] - [bn, be])))
+    ground = float(truth.terrain.height_at(rock.top_ned[:1], rock.top_ned[1:2])[0])
+    assert np.hypot(*(rock.top_ned[:2] - [bn, be])) < 0.15 and abs(top - (-rock.top_ned[2])) < 0.05
+    assert 0.2 < h and abs(h - (-rock.top_ned[2] - ground)) < 0.08
     # without force the pick itself refuses it: the navcams never saw that ground
     cmds, refused = plan_station(st, Workspace(sample_runs["root"] / "A"), RoverModel.load("zhurong-nominal"), Settings(),
                                  [t], (0.0, 0.0))

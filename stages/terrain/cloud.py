@@ -60,18 +60,16 @@ def voxel_mean(cloud: Cloud, voxel_m: float) -> Cloud:
     return Cloud.of_tensor(pc.voxel_down_sample(voxel_m, reduction="mean"))
 
 
-def clean_cloud(cloud: Cloud, voxel_m: float, neighbors: int, std_ratio: float,
-                sigma_bands: tuple[float, ...] = ()) -> tuple[Cloud, dict]:
-    """Voxel means, then open3d statistical outlier removal; returns (cloud, figures).
+def remove_outliers(v: Cloud, neighbors: int, std_ratio: float, sigma_bands: tuple[float, ...] = ()) -> tuple[Cloud, dict]:
+    """open3d statistical outlier removal (``neighbors`` 0: none); returns (cloud, figures).
 
     The point density falls with range, and SOR judges each point against the global
     distribution of neighbour distances, so it would strip the sparse far field.  With
     ``sigma_bands`` (edges in expected sigma, i.e. in range) SOR runs per band, each
     band seeing its neighbours in a 20 % margin beyond its edges.
     """
-    v = voxel_mean(cloud, voxel_m)
     if neighbors <= 0:
-        return v, {"points_in": len(cloud), "voxels": len(v), "points_out": len(v)}
+        return v, {"points_in": len(v), "points_out": len(v)}
     s = v.sigma_z
     keep = np.zeros(len(v), bool)
     edges = [0.0, *sorted(sigma_bands), np.inf]
@@ -88,7 +86,15 @@ def clean_cloud(cloud: Cloud, voxel_m: float, neighbors: int, std_ratio: float,
         m = mask.numpy().astype(bool)
         sel = own[idx]
         keep[idx[sel]] = m[sel]
-    return v.select(keep), {"points_in": len(cloud), "voxels": len(v), "points_out": int(keep.sum())}
+    return v.select(keep), {"points_in": len(v), "points_out": int(keep.sum())}
+
+
+def clean_cloud(cloud: Cloud, voxel_m: float, neighbors: int, std_ratio: float,
+                sigma_bands: tuple[float, ...] = ()) -> tuple[Cloud, dict]:
+    """Voxel means, then (``neighbors`` > 0) statistical outlier removal; returns (cloud, figures)."""
+    v = voxel_mean(cloud, voxel_m)
+    out, fig = remove_outliers(v, neighbors, std_ratio, sigma_bands)
+    return out, {"points_in": len(cloud), "voxels": len(v), "points_out": fig["points_out"]}
 
 
 def write_ply(path: str | Path, cloud: Cloud, frame: str = "site") -> None:

@@ -21,7 +21,7 @@ from pipeline.runner import Stage
 from pipeline.settings import Settings
 from pipeline.station import Station
 
-from .cloud import Cloud, clean_cloud, read_ply, write_ply
+from .cloud import Cloud, read_ply, remove_outliers, voxel_mean, write_ply
 from .grid import Viewpoint, dom_png, hillshade, make_grids
 from .stereo import (Rectification, clean_disparity, disparity_px, load_disparity16, pixel_rays,
                      match, rectification, rectify_pair, save_disparity16, sgbm, triangulate)
@@ -114,12 +114,18 @@ class StereoStage(Stage):
         matcher = _Matcher(s)
         jobs = [(p.id, ctx.station.image_path(p.id, "left"), ctx.station.image_path(p.id, "right")) for p in nav.pairs]
         n = min(workers(s.workers), len(jobs))
-        with ThreadPoolExecutor(n) as ex:
-            futs = [ex.submit(_match_pair, rect, matcher, s, *j, out) for j in jobs]
-            res = []
-            for k, f in enumerate(futs):
-                res.append(f.result())
-                progress((k + 1) / len(jobs), f"pair {jobs[k][0]}")
+        threads = cv2.getNumThreads()
+        if n > 1:
+            cv2.setNumThreads(1)  # one core per pair: cheaper than OpenCV splitting each pair over both
+        try:
+            with ThreadPoolExecutor(n) as ex:
+                futs = [ex.submit(_match_pair, rect, matcher, s, *j, out) for j in jobs]
+                res = []
+                for k, f in enumerate(futs):
+                    res.append(f.result())
+                    progress((k + 1) / len(jobs), f"pair {jobs[k][0]}")
+        finally:
+            cv2.setNumThreads(threads)
         meta = {"f_px": rect.f_px, "cx_px": rect.cx_px, "cy_px": rect.cy_px, "baseline_m": rect.baseline_m,
                 "R1": rect.R1.tolist(), "size": list(rect.size), "scale": rect.scale}
         (out / "rectification.json").write_text(json.dumps(meta, indent=2))
@@ -164,18 +170,23 @@ class CloudStage(Stage):
             T = T_site_rover @ ctx.model.T_rover(cam_frame, p.yaw_deg, p.pitch_deg)
             R, t = (ENU @ T[:3, :3]).astype(np.float32), (ENU @ T[:3, 3]).astype(np.float32)
             grey = np.load(sd / f"rect_{p.id}_left.npy", mmap_mode="r")[v, u]
-            return Cloud(pts @ R.T + t, grey, s)
+            raw = Cloud(pts @ R.T + t, grey, s)
+            return len(raw), voxel_mean(raw, c.voxel_m)
 
+        # per pair, side by side: triangulation, into site, voxel means (on the site's voxel grid; a
+        # voxel two pairs share keeps one mean of each)
         pairs = ctx.station.navcam.pairs
         with ThreadPoolExecutor(workers(ctx.settings.terrain.stereo.workers)) as ex:
             parts = list(ex.map(pair_cloud, pairs))
-        progress(0.5, "voxel means + outlier removal")
-        cloud = Cloud(np.concatenate([q.xyz for q in parts]), np.concatenate([q.grey for q in parts]),
-                      np.concatenate([q.sigma_z for q in parts]))
+        progress(0.6, "merge + outlier removal")
+        cloud = Cloud(np.concatenate([q.xyz for _, q in parts]), np.concatenate([q.grey for _, q in parts]),
+                      np.concatenate([q.sigma_z for _, q in parts]))
+        n_raw = sum(k for k, _ in parts)
         del parts
         fb = rect.f_px * rect.baseline_m
         bands = tuple(z * z * c.sigma_disparity_px / fb for z in c.sor_range_bands_m)
-        cleaned, fig = clean_cloud(cloud, c.voxel_m, c.sor_neighbors, c.sor_std_ratio, bands)
+        cleaned, fig = remove_outliers(cloud, c.sor_neighbors, c.sor_std_ratio, bands)
+        fig = {"points_in": n_raw, "voxels": len(cloud), "points_out": len(cleaned)}
         write_ply(out / "cloud.ply", cleaned, ctx.station.info.site_frame)
         progress(1.0, "written")
         return fig
