@@ -110,6 +110,7 @@ class PickSettings(_S):
     min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the cells within the footprint
     max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
     snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes the nearest height this close
+    given_sigma_m: float = Field(0.02, gt=0)  # forced, and no DEM height: the coordinates as given, this sigma
 
 
 class TerrainSettings(_S):

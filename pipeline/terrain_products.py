@@ -186,8 +186,8 @@ class TerrainProducts:
         b0 = max(int(np.floor((lo_e - g.east0_m) / g.cell_m)), 0)
         b1 = min(int(np.ceil((hi_e - g.east0_m) / g.cell_m)) + 1, g.n_east)
         win = self.dem[a0:a1, b0:b1]
-        N = g.north0_m + g.cell_m * np.arange(a0, a1)[:, None] + 0 * win
-        E = g.east0_m + g.cell_m * np.arange(b0, b1)[None, :] + 0 * win
+        N = np.broadcast_to(g.north0_m + g.cell_m * np.arange(a0, a1)[:, None], win.shape)
+        E = np.broadcast_to(g.east0_m + g.cell_m * np.arange(b0, b1)[None, :], win.shape)
         from scipy.spatial import cKDTree
 
         dist, _ = cKDTree(pts).query(np.column_stack([N.ravel(), E.ravel()]))

@@ -118,3 +118,15 @@ def test_grazing_line_of_sight_tolerates_the_target_sigma():
     assert not fixed.clear and fixed.first_block_m > 4.9  # a fixed tolerance would call it occluded
     los = t.line_of_sight(mscam, np.array([4.7, 0.0, 0.10]), target_sigma_m=0.01)
     assert not los.clear and 0.1 < los.blocked_m < 0.3 and "the ground itself" in los.describe()
+
+
+def test_blocker_found_next_to_nodata():
+    """The DEM has holes around the blocker (its shadow): the blocker is still named right."""
+    t = _flat_with_rock()
+    dem = t.dem.copy()
+    nn, ee = np.meshgrid(t.grid.north, t.grid.east, indexing="ij")
+    dem[(nn > 6.15) & (nn < 6.6) & (np.abs(ee) < 0.3)] = np.nan  # the shadow behind the rock
+    t2 = TerrainProducts(t.grid, dem, t.sigma_z, t.filled, t.dom, None)
+    los = t2.line_of_sight(np.array([0.0, 0.0, -1.9]), np.array([7.0, 0.0, 0.0]), target_sigma_m=0.01)
+    assert not los.clear and los.unknown_m > 0.3 and 0.40 < los.blocker.height_m < 0.44
+    assert "over no DEM data" in los.describe()

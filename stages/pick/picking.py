@@ -81,7 +81,8 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     if not np.isfinite(h):
         if force and given_down_m is not None:
             # forced: keep the coordinates as given; the visibility check still judges the line of sight
-            return np.array([n, e, given_down_m]), 0.1, {**det, "height": "as given (no DEM data)", "forced": True}
+            return (np.array([n, e, given_down_m]), ps.given_sigma_m,
+                    {**det, "height": "as given (no DEM data)", "forced": True})
         raise TargetRefused(tid, "pick", f"the DEM has no height at {where}: the navcams did not see it (hidden "
                                          f"behind something, or outside the panorama); {sup.describe(ps.footprint_m)}")
     if not force and sup.fraction < ps.min_measured_fraction:
