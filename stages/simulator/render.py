@@ -160,11 +160,16 @@ def _worker_render(job: RenderJob) -> tuple[np.ndarray, float]:
 
 
 def render_workers() -> int:
-    """Worker processes for rendering: the CPUs this process may use, at most 2 (``MASTAIM_RENDER_WORKERS``)."""
+    """Worker processes for rendering (``MASTAIM_RENDER_WORKERS`` overrides): the CPUs this process may
+    use, at most 2, when they are idle; one (in-process) when the machine is already busy, where a
+    second process only adds its ~15 s set-up (terrain, ray-casting structure) and competes for a core."""
     env = os.environ.get("MASTAIM_RENDER_WORKERS")
     if env:
         return max(1, int(env))
-    return max(1, min(2, len(os.sched_getaffinity(0))))
+    cpus = len(os.sched_getaffinity(0))
+    if os.getloadavg()[0] > cpus - 1.0:
+        return 1
+    return max(1, min(2, cpus))
 
 
 class RenderPool:
