@@ -53,7 +53,6 @@ class AimStage(Stage):
         model, st, settings = ctx.model, ctx.station, ctx.settings
         terrain = ctx.terrain()
         T = st.T_site_rover()
-        vis = dem_visibility(model, terrain, T)
         aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
         picks = load_picks(ctx.ws)
         res = AimResult(station=st.id)
@@ -65,6 +64,7 @@ class AimStage(Stage):
                 res.refused.append(refused_at_pick[t.id])
                 continue
             try:
+                vis = dem_visibility(model, terrain, T, pt.sigma_m)  # the line of sight knows the target's sigma
                 res.commands.append(plan_command(model, pt.as_target(), T, settings, ctx.current_mast_deg, visibility=vis,
                                                  picked_by=pt.picked_by))
             except TargetRefused as exc:

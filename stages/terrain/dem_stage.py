@@ -1,7 +1,9 @@
-"""The dem stage: grid the cleaned cloud into DEM, DOM, counts, hole mask, sigma_z; GeoTIFFs and quicklooks."""
+"""The dem stage: grid the cleaned cloud (range-adaptive local plane fits) into DEM, DOM, counts,
+filled mask, sigma_z; GeoTIFFs and quicklooks written side by side."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -9,10 +11,12 @@ import numpy as np
 
 from pipeline.atomic import atomic_write_bytes
 from pipeline.geotiff import write_geotiff
+from pipeline.products import load_rectification
 from pipeline.runner import Stage
 
 from .cloud import read_ply
-from .grid import dom_png, hillshade, make_grids
+from .grid import Viewpoint, dom_png, hillshade, make_grids
+from .threads import workers
 
 
 def _png(path: Path, img: np.ndarray) -> None:
@@ -34,18 +38,27 @@ class DemStage(Stage):
 
     def run(self, ctx, out: Path, progress):
         gs = ctx.settings.terrain.grid
-        xyz, inten, sig = read_ply(ctx.ws.path("cloud", "cloud.ply"))
-        rover_ne = ctx.station.T_site_rover()[:2, 3]
-        g = make_grids(xyz, inten, sig, gs, rover_ne)
+        cl = read_ply(ctx.ws.path("cloud", "cloud.ply"))
+        T = ctx.station.T_site_rover()
+        rover_ne = T[:2, 3]
+        # the navcams' viewpoint (the left camera at zero mast angles) and the matched images' focal length
+        cam_frame = ctx.model.camera(ctx.station.navcam.camera_left).frame
+        head = T @ np.r_[ctx.model.T_rover(cam_frame)[:3, 3], 1.0]
+        view = Viewpoint((float(head[0]), float(head[1]), float(-head[2])), load_rectification(ctx.ws).f_px)
+        g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view)
         progress(0.5, "gridded")
         tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame}
-        write_geotiff(out / "dem.tif", g.dem, g.grid, nodata=float("nan"), tags={**tags, "value": "height_up_m"})
-        write_geotiff(out / "dom.tif", g.dom, g.grid, nodata=float("nan"), tags={**tags, "value": "reflectance_0_1"})
-        write_geotiff(out / "count.tif", g.count, g.grid, tags={**tags, "value": "points_per_cell"})
-        write_geotiff(out / "filled.tif", g.filled, g.grid, tags={**tags, "value": "1_where_hole_filled"})
-        write_geotiff(out / "sigma_z.tif", g.sigma_z, g.grid, nodata=float("nan"), tags={**tags, "value": "expected_sigma_z_m"})
-        _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))
-        _png(out / "dom.png", dom_png(g.dom))
+        nan = float("nan")
+        layers = [("dem.tif", g.dem, nan, "height_up_m"), ("dom.tif", g.dom, nan, "reflectance_0_1"),
+                  ("count.tif", g.count, None, "points_per_cell"),
+                  ("filled.tif", g.filled, None, "1_where_filled_no_measured_support"),
+                  ("sigma_z.tif", g.sigma_z, nan, "expected_sigma_z_m")]
+        with ThreadPoolExecutor(workers(ctx.settings.terrain.stereo.workers)) as ex:  # GDAL and the disk, side by side
+            jobs = [ex.submit(write_geotiff, out / f, a, g.grid, nodata=nd, tags={**tags, "value": v}) for f, a, nd, v in layers]
+            jobs.append(ex.submit(lambda: _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))))
+            jobs.append(ex.submit(lambda: _png(out / "dom.png", dom_png(g.dom))))
+            for j in jobs:
+                j.result()
         progress(1.0, "written")
         valid = np.isfinite(g.dem)
         return {"cells": int(g.dem.size), "valid_cells": int(valid.sum()), "filled_cells": int(g.filled.sum())}

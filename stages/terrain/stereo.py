@@ -55,11 +55,114 @@ def sgbm(s: StereoSettings, scale: int) -> cv2.StereoSGBM:
                                  speckleRange=s.speckle_range_px, mode=MODES[s.mode])
 
 
+#: OpenCV's SGBM rounds its sub-pixel offset as trunc((16 a + D) / 2D), truncating toward zero:
+#: offsets below -1/32 px come out 1/16 px too large, +15/512 px on average (uniform fractions)
+SUBPIXEL_ROUNDING_PX = 15.0 / 512.0
+
+
 def disparity(matcher: cv2.StereoSGBM, left_r: np.ndarray, right_r: np.ndarray) -> np.ndarray:
-    """SGBM disparity (px, float32; NaN where invalid).  Left-right checked by SGBM (disp12MaxDiff)."""
-    raw = matcher.compute(left_r, right_r)
-    d = raw.astype(np.float32) / 16.0
+    """One SGBM pass: disparity (px, float32; NaN where invalid), left-right checked (disp12MaxDiff),
+    corrected for OpenCV's sub-pixel rounding."""
+    # SGBM leaves the first minDisparity + numDisparities columns unmatched (no room to search):
+    # pad both images on the left so that the left image's edge is matched too
+    pad = matcher.getMinDisparity() + matcher.getNumDisparities()
+    lp = cv2.copyMakeBorder(left_r, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+    rp = cv2.copyMakeBorder(right_r, 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+    raw = matcher.compute(lp, rp)[:, pad:]
+    d = raw.astype(np.float32) / 16.0 - np.float32(SUBPIXEL_ROUNDING_PX)
     d[raw <= (matcher.getMinDisparity() - 1) * 16] = np.nan
     # pixels outside either rectified image carry no information
     d[(left_r == 0)] = np.nan
     return d
+
+
+def match(matcher: cv2.StereoSGBM, left_r: np.ndarray, right_r: np.ndarray, s: StereoSettings) -> np.ndarray:
+    """The disparity of a rectified pair: SGBM, and (``flip_pass``) SGBM again on the pair turned
+    upside down; the two must agree within ``pass_agreement_px`` and are averaged.
+
+    SGBM aggregates its costs along paths that all run downward (5 paths in mode "sgbm", 3 in
+    "3way"), so on the ground, whose disparity grows downward, every match is pulled toward the
+    smaller disparities above it: -0.25 px ("sgbm"), -0.11 px ("3way"), i.e. a DEM biased low by
+    millimetres near and centimetres far.  The upside-down pass is biased the other way; their
+    mean is not, and their disagreement flags unreliable matches.
+    """
+    d = disparity(matcher, left_r, right_r)
+    if not s.flip_pass:
+        return d
+    d2 = disparity(matcher, np.ascontiguousarray(left_r[::-1]), np.ascontiguousarray(right_r[::-1]))[::-1]
+    with np.errstate(invalid="ignore"):
+        agree = np.abs(d - d2) <= s.pass_agreement_px
+    return np.where(agree, 0.5 * (d + d2), np.nan).astype(np.float32)
+
+
+def clean_disparity(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, s: StereoSettings) -> dict:
+    """Remove, in place, matches that carry no information; returns the count removed per cause.
+
+    - featureless: the left window's grey-level standard deviation is below ``min_texture_dn``
+      (the sky, a dark featureless band, where SGBM matches noise to noise);
+    - border: the window reaches the rectified images' edge or their black surround, in the
+      left image or, through the match, in the right one (partial windows match anything);
+    - edge: within ``edge_window_px`` of a disparity jump of more than ``edge_jump_px`` (an
+      occlusion edge, where SGBM's windows carry the near surface's disparity onto the far
+      one: points floating behind rocks).
+    """
+    win = s.texture_window_px
+    f = left_r.astype(np.float32)
+    m = cv2.boxFilter(f, -1, (win, win), borderType=cv2.BORDER_REFLECT)
+    m2 = cv2.boxFilter(f * f, -1, (win, win), borderType=cv2.BORDER_REFLECT)
+    flat = np.sqrt(np.maximum(m2 - m * m, 0)) < s.min_texture_dn
+    r = s.block_size_px // 2 + s.border_px
+    k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+
+    def inner(img):
+        ok = (img > 0).astype(np.uint8)
+        ok[:r], ok[-r:], ok[:, :r], ok[:, -r:] = 0, 0, 0, 0
+        return cv2.erode(ok, k).astype(bool)
+
+    okl, okr = inner(left_r), inner(right_r)
+    valid = np.isfinite(d)
+    h, w = d.shape
+    # the right image's pixel of each match: is its window inside the right image?
+    mapx = np.where(valid, np.arange(w, dtype=np.float32)[None, :] - d, -10.0).astype(np.float32)
+    mapy = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)).astype(np.float32)
+    in_right = cv2.remap(okr.astype(np.uint8), mapx, mapy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=0).astype(bool)
+    border = valid & (~okl | ~in_right)
+    edge = np.zeros(d.shape, bool)
+    if s.edge_jump_px > 0:
+        edge = occlusion_edges(d, s.edge_jump_px, s.edge_window_px)
+    bad = flat | border | edge
+    out = {"featureless": int((valid & flat).sum()), "border": int((border & ~flat).sum()),
+           "edge": int((edge & ~flat & ~border).sum())}
+    d[bad] = np.nan
+    return out
+
+
+def occlusion_edges(d: np.ndarray, jump_px: float, k: int, reach_px: int = 64) -> np.ndarray:
+    """Valid matches within ``k`` px of an occlusion edge, where SGBM's windows carry the near
+    surface's disparity onto the far one (points floating just beyond a rock's outline).
+
+    Two signatures: a jump of more than ``jump_px`` within the (2k+1)^2 window (top and right
+    edges of near objects), and, on the left edges, where the far surface is hidden from the
+    right camera and the left-right check leaves a hole, the first k valid pixels right of a hole
+    whose disparity is above every valid one within ``reach_px`` to the left by more than ``jump_px``.
+    """
+    valid = np.isfinite(d)
+    ke = np.ones((2 * k + 1, 2 * k + 1), np.uint8)
+    hi = cv2.dilate(np.where(valid, d, -1e6).astype(np.float32), ke)
+    lo = cv2.erode(np.where(valid, d, 1e6).astype(np.float32), ke)
+    edge = valid & (hi - lo > jump_px) & (hi > -1e5) & (lo < 1e5)
+    # windows over the pixels to the left only: x - n .. x - 1 (kernel of n + 1, anchor at its end)
+    left = lambda n: np.r_[np.ones(n, np.uint8), 0][None, :]  # noqa: E731
+    left_max = cv2.dilate(np.where(valid, d, -1e6).astype(np.float32), left(reach_px), anchor=(reach_px, 0),
+                          borderType=cv2.BORDER_CONSTANT, borderValue=-1e6)
+    start = valid.copy()
+    start[:, 1:] &= ~valid[:, :-1]  # the first valid pixel right of a hole
+    start[:, 0] = False
+    with np.errstate(invalid="ignore"):
+        start &= d - left_max > jump_px
+    # and the k - 1 pixels after it: x - (k - 1) .. x
+    band = cv2.dilate(start.astype(np.uint8), np.ones((1, k), np.uint8), anchor=(k - 1, 0),
+                      borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool) & valid
+    return edge | band
+

@@ -253,7 +253,7 @@ class Session:
 
     def _pick(self, v: _View, t: Target, force: bool) -> PickedTarget:
         c = v.ctx
-        return pick(t, c.station, c.ws, c.model, v.terrain, force=force)
+        return pick(t, c.station, c.ws, c.model, v.terrain, force=force, settings=c.settings.pick)
 
     def _block_centre(self, v: _View, t: Target) -> tuple[float, float]:
         grid, cam = v.ctx.model.mscam.grid, v.ctx.model.mscam
