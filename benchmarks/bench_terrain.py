@@ -27,11 +27,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from pipeline.app.day import make_request, open_day, run_stages  # noqa: E402
 from pipeline.errors import TargetRefused  # noqa: E402
 from pipeline.geotiff import read_geotiff  # noqa: E402
+from pipeline.products import load_rectification  # noqa: E402
 from pipeline.targets import Target  # noqa: E402
 from pipeline.terrain_products import TerrainProducts  # noqa: E402
-from pipeline.wiring import open_terrain_run  # noqa: E402
 from pipeline.workspace import Workspace  # noqa: E402
 from stages.pick.picking import pick  # noqa: E402
 from stages.simulator.dem_check import BINS_M, envelope_error, ground_points, mscam_centre, seen_nodes, truth_on_grid  # noqa: E402
@@ -75,8 +76,8 @@ def dem_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
     r = np.hypot(nn - rover[0], ee - rover[1])
     head = truth.T_site_rover @ np.r_[truth.rover.T_rover("mast_pitch")[:3, 3], 1.0]
     slant = np.sqrt((nn - head[0]) ** 2 + (ee - head[1]) ** 2 + (dem_true + head[2]) ** 2)
-    cam = ctx.model.camera(ctx.station.navcam.camera_left)
-    fB = cam.fx_px * 0.27
+    rect = load_rectification(ws)
+    fB = rect.f_px * rect.baseline_m  # of the matched images
     sd = ctx.settings.terrain.cloud.sigma_disparity_px
     dz = dem - dem_true
     env = envelope_error(dem, dem_true)
@@ -125,7 +126,7 @@ def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
         p_known = transform(T_known, T_true, gp.site_ned_m)
         t = Target(id=f"p{k}", site_ned_m=tuple(float(x) for x in p_known), range_m=(1.0, 20.0))
         try:
-            pt = pick(t, station, Workspace(ws), model, terrain)
+            pt = pick(t, station, Workspace(ws), model, terrain, settings=ctx.settings.pick)
         except TargetRefused as exc:
             key = exc.reason.split(" at site")[0].split(":")[0][:70]
             refused[key] = refused.get(key, 0) + 1
@@ -157,21 +158,21 @@ def main(scene_name: str = "sample", station_id: str = "A") -> dict:
     build = ensure_scene(scene_name, log=lambda m: None)
     sdir = build / station_id
     with tempfile.TemporaryDirectory() as tmp:
-        ws = Path(tmp)
-        runner = open_terrain_run(sdir, ws)
+        ws = Path(tmp) / "ws"
+        request = make_request(sdir, until="dem")
+        ctx = open_day(request, ws)  # validates, writes nothing
         c0 = time.process_time()
-        base = sgbm_only_s(runner.ctx)
+        base = sgbm_only_s(ctx)
         base_cpu = time.process_time() - c0
         t0, c0 = time.perf_counter(), time.process_time()
-        runner.ctx.check_inputs()
-        log = runner.run()
+        ctx, log = run_stages(request, ws)  # the day's terrain stages: stereo -> cloud -> dem
         total, total_cpu = time.perf_counter() - t0, time.process_time() - c0
         stage_s = {s["stage"]: s["seconds"] for s in log["stages"]}
         sgbm_in = next(s for s in log["stages"] if s["stage"] == "stereo")["figures"]["sgbm_s"]
-        print(f"terrain of {scene_name} station {station_id} vs truth ({len(runner.ctx.station.navcam.pairs)} pairs)")
+        print(f"terrain of {scene_name} station {station_id} vs truth ({len(ctx.station.navcam.pairs)} pairs)")
         scene = Scene(StationTruth.of(sdir).terrain)
-        res = dem_table(sdir, ws, runner.ctx, scene)
-        res["picks"] = pick_table(sdir, ws, runner.ctx, scene)
+        res = dem_table(sdir, ws, ctx, scene)
+        res["picks"] = pick_table(sdir, ws, ctx, scene)
     ratio = total / base
     print(f"speed: SGBM alone {base:.1f} s (both passes, pairs one after the other, OpenCV's threads); whole terrain "
           f"run {total:.1f} s (stereo {stage_s['stereo']:.1f}, cloud {stage_s['cloud']:.1f}, dem {stage_s['dem']:.1f}); "
