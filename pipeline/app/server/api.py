@@ -34,7 +34,7 @@ TargetBody = Annotated[Target, Body(description="the target as in a targets file
                                     "dom_px [row, col], navcam {pair, u, v}, site_ned_m [N, E, D] or rover_m, "
                                     "and optionally range_m [min, max], block, bands_nm, note",
                                     examples=[{"id": "rock_1", "dom_px": [400.0, 420.0], "range_m": [1.5, 6.0]}])]
-Force = Annotated[bool, Query(description="accept a hole-filled DEM cell (like mastaim pick --force)")]
+Force = Annotated[bool, Query(description="accept a target without enough measured DEM support around it (like mastaim pick --force)")]
 
 
 def _status(exc: BadInput) -> int:
