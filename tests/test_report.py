@@ -100,7 +100,8 @@ def test_the_maps_draw_the_rover_every_command_with_its_footprint_and_every_refu
         fig = draw_site_map(scene, ctx.terrain(), layer)
         art = _artists(fig)
         png = _png(report_path(mini_runs["root"] / "A").parent / name)
-        assert png.shape[:2] == (round(fig.get_figheight() * fig.dpi), round(fig.get_figwidth() * fig.dpi))
+        # the written picture is the figure at its dpi (to the pixel: matplotlib may round a half pixel down)
+        assert np.allclose(png.shape[:2], (fig.get_figheight() * fig.dpi, fig.get_figwidth() * fig.dpi), atol=1.0)
         # the rover at its DEM pose, cyan on the written picture
         (e,), (n,) = art["rover"].get_data()
         assert abs(n - T[0, 3]) < 1e-9 and abs(e - T[1, 3]) < 1e-9
@@ -117,21 +118,21 @@ def test_the_maps_draw_the_rover_every_command_with_its_footprint_and_every_refu
         (e,), (n,) = art[f"refused:{r['target_id']}"].get_data()
         assert (n, e) == pytest.approx(pick.site_ned_m[:2], abs=1e-9)
         assert _near(png[_px(fig, e, n)], COLORS["refused"])
-        # no drive spot was found for it: said so in the legend, nothing drawn as one
-        legend = [t.get_text() for t in fig.legends[0].get_texts()]
-        assert any(t.startswith(f"{r['target_id']}: out of range, no drive spot") for t in legend)
-        assert not any(k.startswith("drive:") for k in art)
+        # the drive spot the aim stage found for it (its line of sight judged against the DEM's sigma) is drawn
+        assert [d.target_id for d in scene.drive_spots] == [r["target_id"]] and not scene.no_drive_spot
+        assert any(k.startswith(f"drive:{r['target_id']}") for k in art)
         assert "scalebar" in art and "north" in art
 
 
-def test_a_refused_hand_over_is_drawn_where_the_target_is_on_this_stations_dem(mini_runs, day_b):
+def test_a_hand_over_is_drawn_where_the_target_is_on_this_stations_dem(mini_runs, day_b):
+    """soil_far, out of range from A, is handed over and (truly visible from B) commanded at B."""
     ctx, sheet, scene = day_b
     fig = draw_site_map(scene, ctx.terrain(), "dom")
     art = _artists(fig)
-    (r,) = [r for r in sheet["refused"]]
-    assert r["target_id"] == "soil_far" and r["target_id"] in ctx.previous.handoff
-    m = art[f"refused:{r['target_id']}"]
-    assert m.get_markeredgecolor() == COLORS["handover"]
+    (c,) = [c for c in sheet["commands"] if c["flow"] == "cross_station"]
+    assert c["target_id"] == "soil_far" and c["target_id"] in ctx.previous.handoff
+    m = art[f"handover:{c['target_id']}"]
+    assert m.get_color() == COLORS["handover"]
     (e,), (n,) = m.get_data()
     # the truth, in the frame B's DEM was built in (B's telemetry): the displacement carried it there
     tr = StationTruth.of(mini_runs["build"] / "B")
@@ -163,7 +164,7 @@ def test_a_drive_spot_is_drawn_as_the_sheet_states_it_through_the_sheets_own_fra
     pose = SuggestedPose.of_advice(advice, T_dem)
     ws = tmp_path / "B"
     shutil.copytree(mini_runs["root"] / "B", ws)
-    rec = Refusal(target_id=sheet["refused"][0]["target_id"], check="science_range", reason="out of range (test)",
+    rec = Refusal(target_id="soil_far", check="science_range", reason="out of range (test)",
                   advice="drive (test)", suggested_pose=pose).in_frame(T_sheet, T_dem).model_dump(mode="json")
     s2 = json.loads(json.dumps(sheet))
     s2["refused"] = [rec]
@@ -210,7 +211,10 @@ def test_nodata_is_striped_pale_blue_never_a_ground_grey(mini_runs, day_a):
             px = np.array([png[_px(fig, e[i], n[i])] for i in k])
             spread = px.max(axis=1) - px.min(axis=1)  # 0 for a grey
             if nodata:
-                assert np.mean((px[:, 2] - px[:, 0] > 30) & (spread > 30)) > 0.97, (layer, px[:5])
+                # striped, bar the odd sample under a label's text (black or white); never a ground grey
+                text = np.all(px < 40, axis=1) | np.all(px > 215, axis=1)
+                assert np.mean((px[:, 2] - px[:, 0] > 30) & (spread > 30)) > 0.93, (layer, px[:5])
+                assert not np.any((spread <= 6) & ~text), (layer, px[(spread <= 6) & ~text][:5])
             else:
                 assert np.mean(spread <= 6) > 0.97, (layer, px[:5])
     # the colours themselves: no grey level, and both stripe tones present

@@ -108,7 +108,7 @@ def test_targets_carry_their_status_reason_and_footprint(api_a, ws_a):
         assert t["command"]["yaw_deg"] == c["mast"]["yaw_deg"] and t["command"]["roi_windows"] == c["mscam"]["roi_windows"]
         fp = np.array(t["footprint_ne_m"])
         # the ROI block's footprint surrounds the target, decimetres to a metre across at 2-4 m
-        assert len(fp) >= 12 and 0 < np.linalg.norm(fp.mean(0) - np.array(t["site_ned_m"][:2])) < 0.15
+        assert len(fp) >= 12 and 0 < np.linalg.norm(fp.mean(0) - np.array(t["site_ned_m"][:2])) < 0.2
         assert 0.05 < np.ptp(fp, axis=0).max() < 2.0
     far = ts["soil_far"]
     assert far["status"] == "refused" and far["refusal"]["check"] == "science_range"

@@ -62,7 +62,7 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
             # forced: keep the coordinates as given; the visibility check still judges the line of sight
             return (np.array([n, e, given_down_m]), ps.given_sigma_m,
                     {**det, "height": "as given (no DEM data)", "forced": True})
-        raise TargetRefused(tid, "pick", f"the DEM has no height at {where}: the navcams did not see it (hidden "
+        raise TargetRefused(tid, "pick", f"the DEM has no data at {where}: the navcams did not see it (hidden "
                                          f"behind something, or outside the panorama); {sup.describe(ps.footprint_m)}")
     if not force and sup.fraction < ps.min_measured_fraction:
         raise TargetRefused(tid, "pick", f"too little measured terrain around {where} (a hole or an occlusion shadow): "
