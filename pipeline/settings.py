@@ -66,7 +66,7 @@ class StereoSettings(_S):
     """Rectification and OpenCV SGBM (disparities in px of the matched images)."""
 
     downscale: int = Field(1, ge=1, le=4)  # match at full resolution / 2 / 4
-    min_disparity_px: int = 8  # ~80 m at full resolution: the sky and the far field are left out
+    min_disparity_px: int = 0  # 0: the far field to the horizon is matched (at small disparities), then cut by range
     num_disparities_px: int = Field(320, ge=16, multiple_of=16)  # up to ~2 m at full resolution
     block_size_px: int = Field(5, ge=1)
     p1_per_px2: int = 8  # P1 = p1 * block^2
@@ -75,7 +75,15 @@ class StereoSettings(_S):
     speckle_window_px: int = 120
     speckle_range_px: int = 2
     lr_max_diff_px: int = 1  # left-right consistency: |d_LR - d_RL| <= this, else invalid
-    mode: str = Field("sgbm", pattern="^(sgbm|3way|hh)$")  # OpenCV SGBM path mode: 5 paths, 3-way, full 8
+    mode: str = Field("3way", pattern="^(sgbm|3way|hh)$")  # OpenCV SGBM path mode: 5 paths, 3-way, full 8
+    flip_pass: bool = True  # match the upside-down pair too and average: removes SGBM's top-down path bias
+    pass_agreement_px: float = Field(1.0, gt=0)  # the two passes must agree this well
+    min_texture_dn: float = Field(2.5, ge=0)  # left-window grey std (8-bit DN) below which a match is dropped (sky)
+    texture_window_px: int = Field(9, ge=3)
+    border_px: int = Field(2, ge=0)  # matches whose window comes this close to an image edge are dropped
+    edge_jump_px: float = Field(3.0, ge=0)  # disparity jump that marks an occlusion edge (0: keep edges)
+    edge_window_px: int = Field(3, ge=1)  # matches this close to an occlusion edge are dropped
+    workers: int = Field(0, ge=0)  # threads matching pairs side by side (0: the CPUs available, at most 2)
 
 
 class CloudSettings(_S):
@@ -83,22 +91,37 @@ class CloudSettings(_S):
 
     sigma_disparity_px: float = Field(0.25, gt=0)  # matching error for the expected sigma_z
     max_range_m: float = Field(20.0, gt=0)  # stereo points farther from the camera are dropped
-    thin_near_m: tuple[float, float] = (3.0, 6.0)  # keep 1/16 of pixels nearer than [0], 1/4 nearer than [1]
+    thin_samples_per_cell: float = Field(1.0, ge=0)  # pixels kept across a voxel, in rows and columns (0: all)
     voxel_m: float = Field(0.02, gt=0)  # voxel averaging before the outlier removal
-    sor_neighbors: int = Field(8, ge=2)
+    sor_neighbors: int = Field(0, ge=0)  # open3d statistical outlier removal (0: none; occlusion edges are cut in stereo)
     sor_std_ratio: float = Field(2.5, gt=0)
     sor_range_bands_m: tuple[float, ...] = (4.0, 7.0, 10.0, 14.0)  # SOR per range band (density falls with range)
 
 
 class GridSettings(_S):
-    """The DEM/DOM grid: nodes on multiples of cell_m in the site frame."""
+    """The DEM/DOM grid: nodes on multiples of cell_m in the site frame, range-adaptive fits (stages/terrain/grid.py)."""
 
     cell_m: float = Field(0.02, gt=0)
     half_extent_m: float = Field(16.0, gt=0)  # square around the rover, unless north/east ranges are given
     north_range_m: tuple[float, float] | None = None
     east_range_m: tuple[float, float] | None = None
     max_range_m: float = Field(15.0, gt=0)  # cells farther from the rover stay nodata
-    fill_holes_cells: int = Field(3, ge=0)  # holes up to this radius are filled (and flagged)
+    scales_cells: tuple[float, ...] = (1.0, 2.0, 4.0)  # Gaussian widths (sigma, cells) of the local plane fits
+    min_support: float = Field(1.0, gt=0)  # Gaussian-weighted points a fit needs around its node
+    max_offset: float = Field(0.8, gt=0)  # the points' centroid within this many kernel sigmas of the node
+    footprint_factor: float = Field(1.5, gt=0)  # kernel sigma allowed: this x the pixel's ground footprint
+    fill_holes_cells: int = Field(5, ge=0)  # nodes this close to measured ones are filled (and flagged)
+    fill_sigma_per_m: float = Field(0.5, ge=0)  # a filled node's sigma grows by this x its distance to data
+
+
+class PickSettings(_S):
+    """Picking on the DEM (stages/pick): measured support around the target, and its height sigma."""
+
+    footprint_m: float = Field(0.04, gt=0)  # radius around the target whose DEM cells support its height
+    min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the cells within the footprint
+    max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
+    snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes the nearest height this close
+    given_sigma_m: float = Field(0.02, gt=0)  # forced, and no DEM height: the coordinates as given, this sigma
 
 
 class TerrainSettings(_S):
@@ -110,6 +133,7 @@ class TerrainSettings(_S):
 class Settings(_S):
     solver: SolverSettings = SolverSettings()
     terrain: TerrainSettings = TerrainSettings()
+    pick: PickSettings = PickSettings()
     errors: ErrorModel = ErrorModel()
     error_map: ErrorMapSettings = ErrorMapSettings()
 

@@ -26,20 +26,35 @@ def pixel_rays(rect: Rectification) -> np.ndarray:
 
 
 def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray, sigma_d_px: float, max_range_m: float,
-                thin_near_m: tuple[float, float] = (0.0, 0.0)):
+                thin_near_m: tuple[float, float] = (0.0, 0.0), thin: tuple[float, float] | None = None):
     """Points in the left optical frame (N, 3) float32, their pixel (row, col) and depth sigma (m).
 
-    Near pixels are thinned where they are far denser than any DEM cell: every 4th row
-    and column nearer than thin_near_m[0], every 2nd nearer than thin_near_m[1].
+    Thinning where pixels are far denser than any DEM cell, either by range bands (every 4th
+    row and column nearer than thin_near_m[0], every 2nd nearer than thin_near_m[1]) or by the
+    surface step between neighbouring pixels, ``thin = (cell_m, samples_per_cell)``: every s-th
+    column and every r-th row (powers of 2, up to 8) so that about ``samples_per_cell`` remain
+    across a cell, the step from one pixel to the next being hypot(Z / f, the change of Z).
     """
     fb = np.float32(rect.f_px * rect.baseline_m)
     with np.errstate(invalid="ignore", divide="ignore"):
         Z = fb / disp
     ok = np.isfinite(Z) & (Z > 0) & (Z <= max_range_m)
-    if thin_near_m[1] > 0:
-        h, w = disp.shape
-        rr = np.arange(h)[:, None]
-        cc = np.arange(w)[None, :]
+    h, w = disp.shape
+    rr = np.arange(h)[:, None]
+    cc = np.arange(w)[None, :]
+    if thin is not None:
+        cell, per = thin
+        Zc = np.where(ok, Z, np.nan).astype(np.float32)
+        lateral = Zc / np.float32(rect.f_px)
+        for axis, idx in ((1, cc), (0, rr)):
+            dz = np.abs(np.gradient(Zc, axis=axis))
+            with np.errstate(invalid="ignore"):
+                ratio = cell / (per * np.sqrt(lateral * lateral + np.nan_to_num(dz, nan=0.0) ** 2))
+            stride = np.ones(Z.shape, np.int64)
+            for k in (2, 4, 8):
+                stride[ratio >= k] = k
+            ok &= (idx & (stride - 1)) == 0
+    elif thin_near_m[1] > 0:
         odd2 = (rr % 2 != 0) | (cc % 2 != 0)
         odd4 = (rr % 4 != 0) | (cc % 4 != 0)
         ok &= ~((Z < thin_near_m[1]) & odd2) & ~((Z < thin_near_m[0]) & odd4)

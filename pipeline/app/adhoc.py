@@ -166,7 +166,7 @@ def pick_into_catalogue(ws_root: Path, targets: list[Target] | None, force: bool
         try:
             for t in targets:
                 try:
-                    pt = pick(t, ctx.station, ctx.ws, ctx.model, terrain, force=force)
+                    pt = pick(t, ctx.station, ctx.ws, ctx.model, terrain, force=force, settings=ctx.settings.pick)
                 except TargetRefused as exc:
                     refused.append(Refusal.of(exc))
                     continue

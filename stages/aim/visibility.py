@@ -9,11 +9,13 @@ from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
 
 
-def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray):
-    """Check over a DEM built with ``T_site_rover_dem``: ``check(p_rover, yaw_deg, pitch_deg) -> (ok, reason)``."""
+def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, target_sigma_m: float = 0.0):
+    """Check over a DEM built with ``T_site_rover_dem``: ``check(p_rover, yaw_deg, pitch_deg) -> (ok, reason)``,
+    judged against the DEM's sigma_z and the target's own sigma (m) carried along the ray
+    (:meth:`TerrainProducts.line_of_sight`); a refusal names the blocker's real height and place."""
 
     def check(p_rover, yaw_deg, pitch_deg):
         T_cam = T_site_rover_dem @ model.T_rover(model.mscam.frame, yaw_deg, pitch_deg)
-        return terrain.visibility(T_cam[:3, 3], transform_points(T_site_rover_dem, p_rover))
+        return terrain.visibility(T_cam[:3, 3], transform_points(T_site_rover_dem, p_rover), target_sigma_m)
 
     return check

@@ -20,7 +20,7 @@ class PickStage(Stage):
     depends = ("stereo", "dem")
 
     def params(self, ctx):
-        return {"force": ctx.request.force}
+        return {"force": ctx.request.force, "pick": ctx.settings.pick.model_dump(mode="json")}
 
     def inputs(self, ctx):
         st = ctx.station
@@ -34,7 +34,8 @@ class PickStage(Stage):
         res = PickResult(station=ctx.station.id)
         for k, t in enumerate(ctx.targets):
             try:
-                res.picked.append(pick(t, ctx.station, ctx.ws, ctx.model, terrain, force=ctx.request.force))
+                res.picked.append(pick(t, ctx.station, ctx.ws, ctx.model, terrain, force=ctx.request.force,
+                                         settings=ctx.settings.pick))
             except TargetRefused as exc:
                 res.refused.append(Refusal.of(exc))
             progress((k + 1) / max(len(ctx.targets), 1), t.id)
