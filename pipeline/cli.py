@@ -452,7 +452,7 @@ def handoff(
     model = RoverModel.load(sb.info.rover_config)
     settings = Settings.model_validate(wb.read_json("request.json")["settings"])
     with err.status("cross-station displacement (SIFT, matching under the odometry prior, bundle adjustment) ..."):
-        d, reused = displacement(wa, sa, wb, sb, model)
+        d, reused = displacement(wa, sa, wb, sb, model, settings.displacement)
     dd = d.as_dict()
     err.print(f"displacement {sa.id} -> {sb.id}{' (reused)' if reused else ''}: {dd['inliers']} inliers of {dd['matches']}, "
               f"correction {np.linalg.norm(dd['correction_m']):.3f} m and {dd['heading_correction_deg']:+.3f} deg to the "

@@ -3,7 +3,8 @@
 pycolmap's Python API changes between releases (4.x: ``FeatureExtractor.create``
 returning ``FeatureKeypoints``/``FeatureDescriptors``; 0.x-3.x: ``pycolmap.Sift``
 returning arrays).  Everything else in mastaim calls only :func:`extract` and
-:func:`match`, which speak numpy: keypoints (N, 4) = x, y (px, pixel-centre
+:func:`match` (no window) and :func:`match_guided` (a window per
+keypoint), which speak numpy: keypoints (N, 4) = x, y (px, pixel-centre
 origin as in SPEC §2), scale (px), orientation (rad); descriptors (N, 128)
 float32, L2-normalised RootSIFT.
 """
@@ -88,24 +89,65 @@ def extract(image: np.ndarray, max_features: int = 8000, first_octave: int = 0,
     return Features(kp, d)
 
 
-def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True) -> np.ndarray:
-    """Descriptor matches (M, 2) of indices into f1, f2: ratio test, optional mutual check.
+def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True, approximate: bool = False,
+          with_distance: bool = False):
+    """Descriptor matches (M, 2) of indices into f1, f2 without any window: ratio test, optional mutual check.
 
-    (Matching restricted by a pose prior lives with the displacement: it needs 3-D points.)
+    ``approximate`` uses FLANN kd-trees (about 5x faster on 8000 x 8000 keypoints, a few
+    per cent of the true nearest neighbours missed); ``with_distance`` also returns the
+    descriptor distance of each match.
     """
+    empty = (np.zeros((0, 2), int), np.zeros(0)) if with_distance else np.zeros((0, 2), int)
     if len(f1) < 2 or len(f2) < 2:
-        return np.zeros((0, 2), int)
-    bf = cv2.BFMatcher(cv2.NORM_L2)
-    knn = bf.knnMatch(f1.descriptors, f2.descriptors, k=2)
-    pairs = [(m[0].queryIdx, m[0].trainIdx) for m in knn if len(m) == 2 and m[0].distance < ratio * m[1].distance]
-    out = np.array(pairs, dtype=int).reshape(-1, 2)
+        return empty
+    m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64}) if approximate else cv2.BFMatcher(cv2.NORM_L2)
+    knn = m.knnMatch(f1.descriptors, f2.descriptors, k=2)
+    rows = [(a.queryIdx, a.trainIdx, a.distance) for a, *rest in (k for k in knn if len(k) == 2)
+            if a.distance < ratio * rest[0].distance]
+    out = np.array([r[:2] for r in rows], dtype=int).reshape(-1, 2)
+    dist = np.array([r[2] for r in rows], dtype=float)
     if mutual and out.size:
-        back = bf.match(f2.descriptors, f1.descriptors)
+        back = m.knnMatch(f2.descriptors, f1.descriptors, k=1)
         best_back = np.full(len(f2), -1)
-        for m in back:
-            best_back[m.queryIdx] = m.trainIdx
-        out = out[best_back[out[:, 1]] == out[:, 0]]
-    return out
+        for b in back:
+            if b:
+                best_back[b[0].queryIdx] = b[0].trainIdx
+        keep = best_back[out[:, 1]] == out[:, 0]
+        out, dist = out[keep], dist[keep]
+    return (out, dist) if with_distance else out
+
+
+def match_guided(f1: Features, f2: Features, predicted_xy: np.ndarray, radius_px: np.ndarray, ratio: float = 0.9,
+                 max_distance: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+    """Matches (M, 2) and descriptor distances (M,) where each f1 keypoint looks only inside a window of f2.
+
+    ``predicted_xy`` (N1, 2) is where each f1 keypoint should appear in f2's image (NaN:
+    nowhere), ``radius_px`` (N1,) the window radius.  Inside a window the nearest
+    descriptor wins if it beats the second nearest by ``ratio``; each f2 keypoint keeps
+    only its best f1 keypoint.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(f1) == 0 or len(f2) == 0:
+        return np.zeros((0, 2), int), np.zeros(0)
+    tree = cKDTree(f2.xy)
+    ok = np.flatnonzero(np.all(np.isfinite(predicted_xy), axis=1))
+    cand = tree.query_ball_point(predicted_xy[ok], radius_px[ok])
+    best: dict[int, tuple[float, int]] = {}
+    for ia, c in zip(ok, cand):
+        if not c:
+            continue
+        d = np.linalg.norm(f2.descriptors[c] - f1.descriptors[ia], axis=1)
+        o = np.argsort(d)
+        if d[o[0]] > max_distance or (len(c) > 1 and d[o[0]] >= ratio * d[o[1]]):
+            continue
+        ib = c[o[0]]
+        if ib not in best or d[o[0]] < best[ib][0]:
+            best[ib] = (float(d[o[0]]), int(ia))
+    if not best:
+        return np.zeros((0, 2), int), np.zeros(0)
+    ib = np.fromiter(best.keys(), int)
+    return np.column_stack([[best[b][1] for b in ib], ib]).astype(int), np.array([best[b][0] for b in ib])
 
 
 def verify_fundamental(xy1: np.ndarray, xy2: np.ndarray, threshold_px: float = 1.5, confidence: float = 0.999):
@@ -117,3 +159,30 @@ def verify_fundamental(xy1: np.ndarray, xy2: np.ndarray, threshold_px: float = 1
     if F is None:
         return None, np.zeros(xy1.shape[0], bool)
     return F[:3], mask.ravel().astype(bool)
+
+
+def ground_affine(T_cam_site: np.ndarray, f_px: float, X: np.ndarray) -> np.ndarray:
+    """(K, 2, 2): d(image px)/d(north, east) of level ground at site points ``X`` (K, 3) seen by a pinhole camera."""
+    R, t = T_cam_site[:3, :3], T_cam_site[:3, 3]
+    Xc = X @ R.T + t
+    z = np.maximum(Xc[:, 2], 1e-3)
+    P = np.zeros((len(X), 2, 3))
+    P[:, 0, 0] = P[:, 1, 1] = f_px / z
+    P[:, 0, 2] = -f_px * Xc[:, 0] / z**2
+    P[:, 1, 2] = -f_px * Xc[:, 1] / z**2
+    return P @ R[:, :2]
+
+
+def view_change(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tilt (singular-value ratio >= 1) and scale (sqrt of their product) of the affine image a -> image b.
+
+    ``Ja``, ``Jb`` (K, 2, 2) map the same ground patches into each image (see ``ground_affine``).
+    SIFT matches reliably up to a tilt of about 2 and a scale change of a few (Morel & Yu, ASIFT);
+    degenerate views give an infinite tilt.
+    """
+    ok = np.abs(np.linalg.det(Ja)) > 1e-9
+    M = np.zeros_like(Ja)
+    M[ok] = Jb[ok] @ np.linalg.inv(Ja[ok])
+    sv = np.linalg.svd(M, compute_uv=False)
+    tilt = np.where(ok, sv[:, 0] / np.maximum(sv[:, 1], 1e-12), np.inf)
+    return tilt, np.sqrt(sv[:, 0] * sv[:, 1])

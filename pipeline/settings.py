@@ -96,11 +96,77 @@ class TerrainSettings(_S):
     grid: GridSettings = GridSettings()
 
 
+class CalibrationSigmas(_S):
+    """1-sigma errors of the rover's calibration that the navcam images cannot see.
+
+    They enter the displacement's bundle adjustment as nuisance parameters with these
+    priors, so its covariance holds what the survey (精测), the mast encoders and the
+    stereo calibration leave.  Defaults: the survey accuracy of one frame (0.03 deg,
+    1 mm), the encoder and zero-offset accuracy (0.02 deg) and the relative stereo
+    calibration (0.002 deg: 0.08 px of disparity) -- the sizes the simulator's true
+    rover is drawn with.
+    """
+
+    joint_deg: float = Field(0.02, ge=0)  # each pair's mast yaw and pitch (encoder, per capture)
+    zero_offset_deg: float = Field(0.02, ge=0)  # the mast's yaw and pitch zero offsets (common to all pairs)
+    mast_mount_deg: float = Field(0.042, ge=0)  # the yaw axis in the rover frame (mast base and yaw mount)
+    head_mount_deg: float = Field(0.03, ge=0)  # the pitch joint on the yaw joint
+    camera_mount_deg: float = Field(0.03, ge=0)  # the navcam head on the pitch joint
+    mount_xyz_m: float = Field(0.0012, ge=0)  # translation of each of these three mounts
+    disparity_bias_px: float = Field(0.08, ge=0)  # stereo disparity bias of the navcam pair
+
+
+class DisplacementSettings(_S):
+    """Cross-station displacement (SPEC §7): pair selection, coarse-to-fine matching, bundle adjustment, gates.
+
+    Pixels are full-resolution navcam pixels; distances in m; sigmas 1-sigma.
+    """
+
+    # pair selection by predicted shared ground
+    footprint_cell_m: float = Field(0.5, gt=0)  # cells of the shared-ground map
+    footprint_max_range_m: float = Field(14.0, gt=0)  # a pair's footprint: its stereo points nearer than this
+    max_tilt: float = Field(2.2, gt=1)  # a shared cell counts if the affine view change is this anisotropic at most
+    max_scale_ratio: float = Field(3.0, gt=1)  # ... and changes the scale by at most this factor
+    guided_max_tilt: float = Field(4.0, gt=1)  # the same for matching inside windows of the coarse estimate
+    near_m: float = Field(4.0, gt=0)  # pairs of pairs rank by shared ground weighted by (near_m / farther range)^2
+    min_shared_m2: float = Field(1.5, ge=0)  # a pair of pairs is matched if it shares at least this much ground
+    time_budget_s: float = Field(120.0, gt=0)  # matching stops taking pairs (best shared ground first) after this
+    max_features: int = Field(8000, ge=100)  # SIFT keypoints per left navcam image
+    feature_downscale: int = Field(1, ge=1, le=4)  # SIFT on the left image downsampled by this (faster, coarser)
+    # coarse: descriptor matching without a window, then 4-DoF RANSAC (IMU pitch/roll) on 3-D-3-D
+    coarse_ratio: float = Field(0.8, gt=0, le=1)
+    coarse_prior_k: float = Field(5.0, gt=0)  # hypotheses farther than this many prior sigmas are discarded
+    ransac_iters: int = Field(3000, ge=10)
+    min_coarse_inliers: int = Field(12, ge=3)
+    # guided: windows from the coarse estimate's covariance
+    guided_k: float = Field(3.0, gt=0)  # window radius in sigmas of the predicted pixel
+    guided_min_radius_px: float = Field(6.0, gt=0)
+    guided_max_radius_px: float = Field(120.0, gt=0)
+    guided_ratio: float = Field(0.9, gt=0, le=1)
+    inlier_k: float = Field(3.5, gt=0)  # 3-D residual tolerance in sigmas of the two stereo points
+    # bundle adjustment
+    sigma_px: float = Field(0.5, gt=0)
+    sigma_disp_px: float = Field(0.3, gt=0)
+    max_ba_points: int = Field(2500, ge=10)
+    reject_k: float = Field(4.0, gt=0)  # points with a residual beyond this many sigmas leave the adjustment
+    calibration: CalibrationSigmas = CalibrationSigmas()
+    # gates
+    min_inliers: int = Field(40, ge=3)
+    min_bearing_spread_deg: float = Field(10.0, ge=0)  # 10-90 % span of the inliers' bearing from the new station
+    min_range_spread_m: float = Field(1.0, ge=0)  # 10-90 % span of the inliers' range from the new station
+    max_sigma_heading_deg: float = Field(0.05, gt=0)
+    max_sigma_position_frac: float = Field(0.002, gt=0)  # of the traverse
+    max_rms_px: float = Field(1.5, gt=0)
+    prior_k: float = Field(3.0, gt=0)  # the estimate must agree with the odometry prior within this many sigmas
+    seed: int = 0
+
+
 class Settings(_S):
     solver: SolverSettings = SolverSettings()
     terrain: TerrainSettings = TerrainSettings()
     errors: ErrorModel = ErrorModel()
     error_map: ErrorMapSettings = ErrorMapSettings()
+    displacement: DisplacementSettings = DisplacementSettings()
 
     @classmethod
     def load(cls, path: str | Path | None) -> "Settings":

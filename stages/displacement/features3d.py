@@ -27,17 +27,33 @@ class PairFeatures:
     p_rover: np.ndarray  # (N, 3) m
     rect_uvd: np.ndarray  # (N, 3): rectified u, v (px) and disparity (px)
     sigma_m: np.ndarray  # (N,) depth sigma
+    range_m: np.ndarray  # (N,) distance from the left camera
     T_rover_cam: np.ndarray  # left optical frame at the pair's mast angles
     R1: np.ndarray
 
+    @property
+    def rays_rover(self) -> np.ndarray:
+        """(N, 3) unit directions from the left camera to the points, rover frame."""
+        d = self.p_rover - self.T_rover_cam[:3, 3]
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    def cov_rover(self, sigma_lateral_px: float, f_px: float) -> np.ndarray:
+        """(N, 3, 3) stereo covariance of the points (rover frame): sigma_m along the ray, range sigma/f across."""
+        r = self.rays_rover
+        lat = (self.range_m * sigma_lateral_px / f_px) ** 2
+        return lat[:, None, None] * np.eye(3) + (self.sigma_m**2 - lat)[:, None, None] * (r[:, :, None] * r[:, None, :])
+
 
 class StationFeatures:
-    def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000):
+    def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000,
+                 feature_downscale: int = 1, sigma_disp_px: float = 0.3):
         from stages.terrain.stages import _load_rect
 
         self.station, self.ws, self.model = station, ws, model
         self.rect = _load_rect(ws.stage_dir("stereo"))
         self.max_features = max_features
+        self.feature_downscale = feature_downscale  # SIFT on the image downsampled by this (faster; coarser keypoints)
+        self.sigma_disp_px = sigma_disp_px  # disparity sigma of a keypoint's stereo point
         self._cache: dict[str, PairFeatures] = {}
 
     @cached_property
@@ -45,6 +61,29 @@ class StationFeatures:
         from stages.terrain.stereo import scaled
 
         return scaled(self.model.camera(self.station.navcam.camera_left), self.rect.scale)
+
+    def T_rover_cam(self, pair_id: str) -> np.ndarray:
+        """Left optical frame of a pair in ``rover`` at its recorded mast angles."""
+        p = self.station.pair(pair_id)
+        return self.model.T_rover(self.cam.frame, p.yaw_deg, p.pitch_deg)
+
+    def pair_points(self, pair_id: str, step: int = 12, max_range_m: float = 14.0) -> tuple[np.ndarray, np.ndarray]:
+        """Stereo points of a pair on a ``step``-px lattice: (rover-frame points (N, 3) m, range from the camera (N,) m)."""
+        r = self.rect
+        d16 = load_disparity16(self.ws.stage_dir("stereo"), pair_id)
+        if d16 is None:
+            return np.zeros((0, 3)), np.zeros(0)
+        sub = d16[step // 2::step, step // 2::step]
+        v, u = np.nonzero(sub > 0)
+        d = (sub[v, u].astype(float) - 1) / 16.0
+        u, v = u * step + step // 2, v * step + step // 2
+        Z = r.f_px * r.baseline_m / np.maximum(d, 1e-6)
+        p_rect = np.column_stack([(u - r.cx_px) / r.f_px * Z, (v - r.cy_px) / r.f_px * Z, Z])
+        rng = np.linalg.norm(p_rect, axis=1)
+        keep = (d > 0) & (rng <= max_range_m)
+        p_left = p_rect[keep] @ r.R1
+        T = self.T_rover_cam(pair_id)
+        return p_left @ T[:3, :3].T + T[:3, 3], rng[keep]
 
     def pair(self, pair_id: str) -> PairFeatures:
         if pair_id in self._cache:
@@ -55,7 +94,14 @@ class StationFeatures:
             img = (img >> 8).astype(np.uint8)
         if r.scale > 1:
             img = cv2.resize(img, r.size, interpolation=cv2.INTER_AREA)
-        f = extract(img, max_features=self.max_features)
+        k = self.feature_downscale
+        if k > 1:
+            small = cv2.resize(img, (img.shape[1] // k, img.shape[0] // k), interpolation=cv2.INTER_AREA)
+            f = extract(small, max_features=self.max_features)
+            f.keypoints[:, :2] = (f.keypoints[:, :2] + 0.5) * k - 0.5  # pixel-centre convention
+            f.keypoints[:, 2] *= k
+        else:
+            f = extract(img, max_features=self.max_features)
         d16 = load_disparity16(self.ws.stage_dir("stereo"), pair_id)
         P1 = np.array([[r.f_px, 0, r.cx_px], [0, r.f_px, r.cy_px], [0, 0, 1.0]])
         ru = cv2.undistortPoints(f.xy.reshape(-1, 1, 2).astype(np.float64), self.cam.K, self.cam.dist, R=r.R1, P=P1).reshape(-1, 2)
@@ -80,8 +126,8 @@ class StationFeatures:
         p = self.station.pair(pair_id)
         T = self.model.T_rover(self.cam.frame, p.yaw_deg, p.pitch_deg)
         p_rover = p_left @ T[:3, :3].T + T[:3, 3]
-        sig = Z * Z * 0.25 / (r.f_px * r.baseline_m)
+        sig = Z * Z * self.sigma_disp_px / (r.f_px * r.baseline_m)
         pf = PairFeatures(pair_id, Features(f.keypoints[keep], f.descriptors[keep]), p_rover,
-                          np.column_stack([ruk, disp[keep]]), sig, T, r.R1)
+                          np.column_stack([ruk, disp[keep]]), sig, np.linalg.norm(p_left, axis=1), T, r.R1)
         self._cache[pair_id] = pf
         return pf

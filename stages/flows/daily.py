@@ -67,7 +67,7 @@ def daily_run(station_dir: Path, ws_dir: Path, targets_file: Path | None = None,
         if todo:
             log(f"cross-station: displacement {sa.id} -> {st.id} for {', '.join(todo)}")
             try:
-                d, _ = displacement(wa, sa, ws, st, model)
+                d, _ = displacement(wa, sa, ws, st, model, ctx.settings.displacement)
                 f = ws.path("displacement", "displacement.json")
                 inputs.append({"role": "displacement", "path": "WS/stages/displacement/displacement.json", "sha256": _sha(f)})
                 for w, sid in ((wa, sa.id),):

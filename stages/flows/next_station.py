@@ -6,17 +6,144 @@ candidate is kept when the DEM covers the rover's footprint, the fitted plane
 is gentle enough to drive (slope and roughness), the solved MSCam distance is
 inside the allowed range and the line of sight over the DEM is free.  The
 nearest kept candidate to the current position wins.
+
+The advice also prescribes the navcam pairs to take there (``prescribe_pairs``):
+the usual panorama, plus look-back pairs toward ground this station's DEM
+holds and saw at a comparable range -- what the cross-station displacement
+matches on -- and, if the panorama misses it, a pair on the target.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.frames import hpr_deg_from_T_site_rover, make_T, transform_points
+from pipeline.features import ground_affine, view_change
+from pipeline.frames import hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
 from pipeline.rover_model import RoverModel
+from pipeline.settings import DisplacementSettings
 from pipeline.terrain_products import TerrainProducts
 from stages.aim.solve import aim_target
+
+PANORAMA = ((80.0, -28.0), (40.0, -28.0), (0.0, -28.0), (-40.0, -28.0), (-80.0, -28.0))
+
+
+@dataclass
+class PairAdvice:
+    """A navcam pair to take at the next station: mast angles (deg), why, and the ground it shares (m^2)."""
+
+    yaw_deg: float
+    pitch_deg: float
+    purpose: str  # "panorama" | "look-back" | "target"
+    shared_m2: float
+
+
+def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.ndarray, yaw: float, pitch: float,
+                  prev_cams: list[np.ndarray], cell_m: float, max_tilt: float, max_scale: float, near_m: float,
+                  max_range_m: float, n_rays: int = 24) -> dict[tuple[int, int], float]:
+    """Cells of the previous DEM a new-station pair at (yaw, pitch) would share with a previous pair, SIFT-matchable.
+
+    Rays on a lattice of the left navcam image meet the previous DEM; a hit counts when some previous
+    pair (``prev_cams``: T_site_cam) sees it with a view change within ``max_tilt`` / ``max_scale``
+    (pipeline.features.view_change), weighted by (near_m / farther range)^2 <= 1.
+    """
+    cam = model.camera("navcam_left")
+    u, v = np.meshgrid(np.linspace(40, cam.width_px - 41, n_rays), np.linspace(40, cam.height_px - 41, n_rays))
+    rays_c = cam.unproject(np.column_stack([u.ravel(), v.ravel()]))
+    T = T_site_new @ model.T_rover(cam.frame, yaw, pitch)
+    dirs = rays_c @ T[:3, :3].T
+    t = terrain.cast(T[:3, 3], dirs)
+    ok = np.isfinite(t) & (t <= max_range_m)
+    if not ok.any():
+        return {}
+    hit = T[:3, 3] + dirs[ok] * t[ok, None]
+    Jn = ground_affine(invert_T(T), cam.fx_px, hit)
+    best = np.zeros(len(hit))
+    for Tp in prev_cams:
+        Tc = invert_T(Tp)
+        pc = transform_points(Tc, hit)
+        front = pc[:, 2] > 0.3
+        seen = front.copy()
+        seen[front] = cam.in_image(cam.project(pc[front]), 20.0)
+        rp = np.linalg.norm(pc, axis=1)
+        tilt, scale = view_change(ground_affine(Tc, cam.fx_px, hit), Jn)
+        good = seen & (rp <= max_range_m) & (tilt <= max_tilt) & (scale <= max_scale) & (scale >= 1 / max_scale)
+        w = np.minimum(1.0, (near_m / np.maximum(rp, t[ok])) ** 2)
+        best = np.where(good, np.maximum(best, w), best)
+    out: dict[tuple[int, int], float] = {}
+    for (a, b), w in zip(np.floor(hit[best > 0, :2] / cell_m).astype(int), best[best > 0]):
+        out[(int(a), int(b))] = max(out.get((int(a), int(b)), 0.0), float(w))
+    return out
+
+
+def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np.ndarray, prev_pairs, T_site_new: np.ndarray,
+                    target_site: np.ndarray | None = None, ds: DisplacementSettings | None = None, panorama=PANORAMA,
+                    max_lookback: int = 3, min_gain_m2: float = 1.0) -> list[PairAdvice]:
+    """The navcam pairs to take at a new station posed ``T_site_new`` (e.g. the odometry pose on arrival).
+
+    ``terrain`` is the previous station's DEM (posed ``T_site_prev``, its pairs' mast
+    angles ``prev_pairs``).  Look-back pairs are chosen greedily from a grid of mast
+    angles, each adding the most precision-weighted shared ground (the same tests as
+    the displacement's pair selection), while it adds ``min_gain_m2``.
+    """
+    ds = ds or DisplacementSettings()
+    cam = model.camera("navcam_left")
+    prev_cams = [T_site_prev @ model.T_rover(cam.frame, y, p) for y, p in prev_pairs]
+    lo, hi = model.limits_deg("yaw")
+    plo, phi = model.limits_deg("pitch")
+    area = ds.footprint_cell_m**2
+
+    def cells(y, p):
+        return _shared_cells(model, terrain, T_site_new, y, p, prev_cams, ds.footprint_cell_m, ds.max_tilt,
+                             ds.max_scale_ratio, ds.near_m, ds.footprint_max_range_m)
+
+    def gain(c, have):
+        return sum(w - have.get(k, 0.0) for k, w in c.items() if w > have.get(k, 0.0)) * area
+
+    out, have = [], {}
+    for y, p in panorama:
+        c = cells(y, p)
+        out.append(PairAdvice(float(y), float(p), "panorama", gain(c, have)))
+        for k, w in c.items():
+            have[k] = max(have.get(k, 0.0), w)
+    grid = [(float(y), float(p)) for y in np.arange(-170.0, 181.0, 10.0) for p in (-15.0, -25.0, -35.0, -45.0)
+            if lo <= y <= hi and plo <= p <= phi and (y, p) not in set(panorama)]
+    cand = {g: cells(*g) for g in grid}
+    for _ in range(max_lookback):
+        gains = {g: gain(c, have) for g, c in cand.items()}
+        g = max(gains, key=gains.get) if gains else None
+        if g is None or gains[g] < min_gain_m2:
+            break
+        out.append(PairAdvice(g[0], g[1], "look-back", gains[g]))
+        for k, w in cand.pop(g).items():
+            have[k] = max(have.get(k, 0.0), w)
+    if target_site is not None:
+        def offset(y, p):
+            pc = transform_points(invert_T(T_site_new @ model.T_rover(cam.frame, y, p)), target_site)
+            if pc[2] <= 0:
+                return np.inf
+            uv = cam.project(pc[None])[0]
+            return float(np.hypot(uv[0] - cam.cx_px, uv[1] - cam.cy_px)) if cam.in_image(uv[None], 150)[0] else np.inf
+
+        if not any(np.isfinite(offset(a.yaw_deg, a.pitch_deg)) for a in out):
+            d = {g: offset(*g) for g in grid}
+            g = min(d, key=d.get)
+            if np.isfinite(d[g]):
+                out.append(PairAdvice(g[0], g[1], "target", 0.0))
+    return out
+
+
+def pairs_text(pairs: list[PairAdvice]) -> str:
+    look = [p for p in pairs if p.purpose != "panorama"]
+    pano = [p for p in pairs if p.purpose == "panorama"]
+    txt = f"navcam pairs there: the panorama (yaw {', '.join(f'{p.yaw_deg:.0f}' for p in pano)} deg)"
+    if look:
+        txt += " plus " + ", ".join(f"{p.purpose} yaw {p.yaw_deg:.0f} / pitch {p.pitch_deg:.0f} deg"
+                                    + (f" ({p.shared_m2:.0f} m2 shared)" if p.shared_m2 else "") for p in look)
+    return txt
+
 
 FOOT_Y = np.linspace(-1.5, 1.5, 7)
 FOOT_Z = np.linspace(-1.3, 1.3, 7)
@@ -45,7 +172,13 @@ def rover_pose_on_dem(terrain: TerrainProducts, n: float, e: float, heading_deg:
 
 
 def suggest_station(model: RoverModel, terrain: TerrainProducts, target_site: np.ndarray, range_m: tuple[float, float],
-                    current_ne: np.ndarray, aim_px, max_slope_deg: float = 15.0, max_rough_m: float = 0.25) -> dict | None:
+                    current_ne: np.ndarray, aim_px, max_slope_deg: float = 15.0, max_rough_m: float = 0.25,
+                    T_site_current: np.ndarray | None = None, current_pairs=None,
+                    ds: DisplacementSettings | None = None) -> dict | None:
+    """Where to drive (dict: position_ned_m, heading_deg, drive_m, range_m, slope_deg, roughness_m), or None.
+
+    With the current station's pose and pair angles, also ``navcam_pairs``: the
+    pairs to take there (:func:`prescribe_pairs`)."""
     lo, hi = max(range_m[0], model.mscam.min_range_m), range_m[1]
     want = 0.5 * (lo + hi) if hi < 50 else lo + 2.5
     height = 1.85
@@ -83,6 +216,9 @@ def suggest_station(model: RoverModel, terrain: TerrainProducts, target_site: np
                         "drive_m": drive, "range_m": sol.range_m, "slope_deg": slope, "roughness_m": rough}
         if best is not None and abs(db) >= np.deg2rad(30):
             break
+    if best is not None and T_site_current is not None and current_pairs:
+        T_new = rover_pose_on_dem(terrain, best["position_ned_m"][0], best["position_ned_m"][1], best["heading_deg"])[0]
+        best["navcam_pairs"] = prescribe_pairs(model, terrain, T_site_current, current_pairs, T_new, target_site, ds)
     return best
 
 
@@ -92,4 +228,4 @@ def advice_text(s: dict | None) -> str:
     n, e, _ = s["position_ned_m"]
     return (f"cross-station flow: drive to site N {n:.2f} E {e:.2f} ({s['drive_m']:.1f} m), heading {s['heading_deg']:.0f} deg; "
             f"from there the target is {s['range_m']:.1f} m from the MSCam and visible over this DEM "
-            f"(ground slope {s['slope_deg']:.1f} deg)")
+            f"(ground slope {s['slope_deg']:.1f} deg)" + (f"; {pairs_text(s['navcam_pairs'])}" if s.get("navcam_pairs") else ""))

@@ -11,7 +11,7 @@ import numpy as np
 
 from pipeline.catalogue import Catalogue
 from pipeline.errors import TargetRefused
-from pipeline.frames import invert_T, transform_points
+from pipeline.frames import transform_points
 from pipeline.rover_model import RoverModel
 from pipeline.settings import Settings
 from pipeline.station import Station
@@ -24,12 +24,34 @@ from stages.pick.picking import pick, to_catalogue
 from .next_station import advice_text, suggest_station
 
 
-def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray):
-    """Visibility check over a DEM built with ``T_site_rover_dem`` (targets/cameras given in the rover frame)."""
+def visibility_tol_m(terrain: TerrainProducts, origin_site: np.ndarray, target_site: np.ndarray, sigma_target_m: float,
+                     k: float = 3.0) -> float:
+    """How far before the target the line of sight may touch the DEM and still count as clear (m).
+
+    k sigma of the target's height (its own sigma and the DEM's sigma_z there) over the
+    sine of the line of sight's elevation: a grazing ray meets a slightly wrong height
+    far before the target.  At least 5 cm, at most a quarter of the distance.
+    """
+    d = np.asarray(target_site, float) - origin_site
+    dist = float(np.linalg.norm(d))
+    sz = float(terrain.sigma_at(target_site[0], target_site[1])[0])
+    sv = float(np.hypot(sigma_target_m, sz if np.isfinite(sz) else 0.05))
+    return float(np.clip(k * sv / max(abs(d[2]) / dist, 0.05), 0.05, max(0.05, 0.25 * dist)))
+
+
+def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray,
+                   sigma_target_m: float | None = None):
+    """Visibility check over a DEM built with ``T_site_rover_dem`` (targets/cameras given in the rover frame).
+
+    With the target's sigma, the tolerance comes from it and the DEM's sigma (``visibility_tol_m``).
+    """
 
     def check(p_rover, yaw_deg, pitch_deg):
         T_cam = T_site_rover_dem @ model.T_rover(model.mscam.frame, yaw_deg, pitch_deg)
-        return terrain.visibility(T_cam[:3, 3], transform_points(T_site_rover_dem, p_rover))
+        p = transform_points(T_site_rover_dem, p_rover)
+        if sigma_target_m is None:
+            return terrain.visibility(T_cam[:3, 3], p)
+        return terrain.visibility(T_cam[:3, 3], p, tol_m=visibility_tol_m(terrain, T_cam[:3, 3], p, sigma_target_m))
 
     return check
 
@@ -40,7 +62,6 @@ def plan_station(station: Station, ws: Workspace, model: RoverModel, settings: S
     terrain = TerrainProducts.load(ws.root)
     T = station.T_site_rover()
     cat = Catalogue.of_workspace(ws.root)
-    vis = dem_visibility(model, terrain, T)
     commands, refused = [], []
     aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
     for t in targets:
@@ -51,12 +72,15 @@ def plan_station(station: Station, ws: Workspace, model: RoverModel, settings: S
             continue
         to_catalogue(cat, station.id, pt)
         tt = pt.as_target()
+        vis = dem_visibility(model, terrain, T, pt.sigma_m)
         try:
             commands.append(plan_command(model, tt, T, settings, current_deg, visibility=vis, picked_by=pt.picked_by))
         except TargetRefused as exc:
             advice = None
             if exc.check == "science_range":
-                s = suggest_station(model, terrain, pt.site_ned_m, pt.range_m, T[:2, 3], aim_px)
+                s = suggest_station(model, terrain, pt.site_ned_m, pt.range_m, T[:2, 3], aim_px, T_site_current=T,
+                                    current_pairs=[(p.yaw_deg, p.pitch_deg) for p in station.navcam.pairs],
+                                    ds=settings.displacement)
                 advice = advice_text(s)
             refused.append({"target_id": t.id, "check": exc.check, "reason": exc.reason, "advice": advice})
     cat.close()
@@ -76,20 +100,14 @@ def handoff_command(target_id: str, ws_from: Workspace, ws_to: Workspace, statio
     if not obs:
         raise TargetRefused(target_id, "catalogue", "the target has no observation from a previous station")
     last = obs[-1]
-    p_site = np.array(last["site_ned_m"], float)
-    T_corr = displacement.T_site_rover
-    p_rover = transform_points(invert_T(T_corr), p_site)
-    # uncertainty in the rover frame: the target's own sigma plus the displacement covariance
-    R = T_corr[:3, :3].T
-    cov_t = np.eye(3) * last["sigma_m"] ** 2
-    # d p_rover / d (rotation vector, translation) of T_site_rover
-    v = p_site - T_corr[:3, 3]
-    from pipeline.frames import skew
+    from stages.displacement.relocalise import relocalise
 
-    J = np.hstack([R @ skew(v), -R])
-    cov = R @ cov_t @ R.T + J @ displacement.cov6 @ J.T
+    # re-localised on the new DEM at the corrected pose: height fused, sigma with the displacement covariance
     terrain_to = TerrainProducts.load(ws_to.root)
-    vis = dem_visibility(model, terrain_to, station_to.T_site_rover())
+    loc = relocalise(terrain_to, np.array(last["site_ned_m"], float), float(last["sigma_m"]), displacement.T_site_rover,
+                     displacement.cov, station_to.T_site_rover())
+    p_site, p_rover, cov = loc.site_ned_m, loc.rover_m, loc.cov_rover_m2
+    vis = dem_visibility(model, terrain_to, station_to.T_site_rover(), loc.sigma_m)
     t = Target(id=target_id, rover_m=tuple(float(x) for x in p_rover), range_m=tuple(rec["range_m"]),
                bands_nm=tuple(rec["bands_nm"]) if rec["bands_nm"] else None, note=rec["note"])
     cmd = plan_command(model, t, station_to.T_site_rover(), settings, current_deg, flow="cross_station", visibility=vis,
@@ -97,6 +115,6 @@ def handoff_command(target_id: str, ws_from: Workspace, ws_to: Workspace, statio
     # the site coordinates of a handed-off target are those of the first station's frame (the site)
     cmd["target"]["site_ned_m"] = [float(x) for x in p_site]
     cat.add(target_id, station_to.id, p_site, float(np.sqrt(np.trace(cov) / 3)), "handoff", rec["range_m"],
-            detail={"from_station": last["station"], "rover_m": [float(x) for x in p_rover]})
+            detail={"from_station": last["station"], "rover_m": [float(x) for x in p_rover], "relocalised": loc.detail})
     cat.close()
     return cmd

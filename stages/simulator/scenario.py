@@ -52,6 +52,13 @@ class TargetDef(_S):
     note: str | None = None
 
 
+class PairDef(_S):
+    """One navcam pair's mast angles (deg), e.g. as the next-station advice prescribes them."""
+
+    yaw_deg: float
+    pitch_deg: float
+
+
 class StationDef(_S):
     id: str
     sol: int
@@ -59,6 +66,12 @@ class StationDef(_S):
     sun_elevation_deg: float
     pan_yaw_deg: list[float] = [80.0, 40.0, 0.0, -40.0, -80.0]
     pan_pitch_deg: float = -28.0
+    pairs: list[PairDef] | None = Field(None, description="explicit mast angles per pair; replaces the pan when given")
+
+    def pair_angles(self) -> list[tuple[float, float]]:
+        if self.pairs is not None:
+            return [(p.yaw_deg, p.pitch_deg) for p in self.pairs]
+        return [(y, self.pan_pitch_deg) for y in self.pan_yaw_deg]
 
 
 class Scenario(_S):
@@ -74,6 +87,10 @@ class Scenario(_S):
     targets: list[TargetDef]
     odometry_position_error_frac: float = 0.07
     odometry_heading_error_deg: float = 2.0
+    # the 1-sigma the telemetry states (station.yaml) for a later station
+    odometry_position_sigma_frac: float = Field(0.1, gt=0, description="of the traverse")
+    odometry_heading_sigma_deg: float = Field(3.0, gt=0)
+    imu_attitude_sigma_deg: float = Field(0.1, gt=0)
     imu_attitude_error_deg: float = 0.08
     mast_angle_error_deg: float = 0.02
 
@@ -173,7 +190,12 @@ class Builder:
         return terrain, stations, targets
 
     # -------------------------------------------------------------- build
-    def build(self, out_dir: Path) -> dict:
+    def build(self, out_dir: Path, only: set[str] | None = None) -> dict:
+        """Write the station archives (``only``: just these stations; the others' random draws are
+        still taken, so a station comes out the same built alone or with the rest).
+
+        Returns timings and every station's telemetry pose (``telemetry``), also of those not written.
+        """
         sc = self.sc
         t0 = time.perf_counter()
         terrain, stations, targets = self.layout()
@@ -184,13 +206,12 @@ class Builder:
         dem = scene.truth_dem()
         albedo = scene.truth_albedo(dem)
         rng = np.random.default_rng(sc.seed + 202)
-        timings = {"render_s": []}
+        timings = {"render_s": [], "telemetry": {}}
         prev_T = None
         for k, sd in enumerate(sc.stations):
+            write = only is None or sd.id in only
             st = stations[sd.id]
             root = out_dir / sd.id
-            (root / "navcam").mkdir(parents=True, exist_ok=True)
-            (root / "truth").mkdir(parents=True, exist_ok=True)
             light = Lighting.from_az_el(sd.sun_azimuth_deg, sd.sun_elevation_deg)
             T_true = st["T"]
             # telemetry: A defines the site frame (its pose is known by definition, attitude from
@@ -209,14 +230,23 @@ class Builder:
                 pos_k = pos_t + np.array([err * np.cos(ang), err * np.sin(ang), rng.normal(0, 0.02)])
                 dh = sc.odometry_heading_error_deg * rng.choice([-1.0, 1.0]) * rng.uniform(0.6, 1.0)
                 hpr_k = np.array([hpr_t[0] + dh, hpr_t[1] + att_err[0], hpr_t[2] + att_err[1]])
-                sig = {"position_sigma_m": round(0.1 * trav, 3), "heading_sigma_deg": 3.0, "attitude_sigma_deg": 0.1}
+                sig = {"position_sigma_m": round(sc.odometry_position_sigma_frac * trav, 3),
+                       "heading_sigma_deg": sc.odometry_heading_sigma_deg, "attitude_sigma_deg": sc.imu_attitude_sigma_deg}
             pose_k = {"position_ned_m": [round(float(v), 4) for v in pos_k], "heading_deg": round(float(hpr_k[0]), 4),
                       "pitch_deg": round(float(hpr_k[1]), 4), "roll_deg": round(float(hpr_k[2]), 4), **sig}
+            timings["telemetry"][sd.id] = pose_k
+            angles = sd.pair_angles()
+            if not write:
+                rng.normal(0, sc.mast_angle_error_deg, (len(angles), 2))  # the draws the station would take
+                prev_T = T_true
+                continue
+            (root / "navcam").mkdir(parents=True, exist_ok=True)
+            (root / "truth").mkdir(parents=True, exist_ok=True)
             pairs, mast_truth = [], []
-            for i, yaw in enumerate(sd.pan_yaw_deg):
+            for i, (yaw, pitch) in enumerate(angles):
                 pid = f"{i:03d}"
                 e = rng.normal(0, sc.mast_angle_error_deg, 2)
-                yt, pt = yaw + e[0], sd.pan_pitch_deg + e[1]
+                yt, pt = yaw + e[0], pitch + e[1]
                 for side in ("left", "right"):
                     cam = self.true_model.camera(f"navcam_{side}")
                     T_site_cam = T_true @ self.true_model.T_rover(cam.frame, yt, pt)
@@ -226,7 +256,7 @@ class Builder:
                     timings["render_s"].append(time.perf_counter() - t1)
                     ok, buf = cv2.imencode(".png", img)
                     atomic_write_bytes(root / "navcam" / f"{pid}_{side}.png", buf.tobytes())
-                pairs.append({"id": pid, "yaw_deg": float(yaw), "pitch_deg": float(sd.pan_pitch_deg), "exposure_ms": 12.0})
+                pairs.append({"id": pid, "yaw_deg": float(yaw), "pitch_deg": float(pitch), "exposure_ms": 12.0})
                 mast_truth.append({"id": pid, "yaw_deg": float(yt), "pitch_deg": float(pt)})
                 self.log(f"station {sd.id}: pair {pid} rendered (yaw {yaw:+.0f} deg)")
             info = {"id": sd.id, "sol": sd.sol, "site_frame": sc.site_frame, "rover_config": sc.rover_config,

@@ -1,0 +1,272 @@
+"""Cross-station hand-off on seeded scenarios of two terrain kinds, the second station imaged as advised.
+
+Each case: a terrain (flat and rocky, or sloped, smooth and of high relief),
+station A with its panorama and an out-of-range target, a drive of 5-12 m with
+an odometry error of 3-12 % and 1-3 deg.  A's daily run refuses the target
+(science range) with next-station advice; the advice's navcam pairs are
+prescribed for B at the pose B reports on arrival (odometry), the simulator
+takes them, and B's daily run computes the displacement and hands the target
+over.  Printed per case: traverse, odometry error, pairs used, inliers, the
+displacement error (% of the traverse, heading) against its predicted 1-sigma,
+the gates, and the closed loop on the truth (is the handed-over target inside
+its ROI block?).  Then the NEES of the 6-DoF pose error over the set against its
+95 % chi-square bounds, and the telemetry error as the baseline.  A last case
+shares no ground between the stations (B takes no look-back pairs): it must be
+refused with the reason, and the attempt written.
+
+Builds are cached under sample_data/build_handoff/ (keyed by the case and the
+simulator's sources); the terrain stages are reused while fresh.
+
+    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...]
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pipeline.command_sheet import write_sheet  # noqa: E402
+from pipeline.rover_model import RoverModel  # noqa: E402
+from pipeline.station import Station  # noqa: E402
+from pipeline.terrain_products import TerrainProducts  # noqa: E402
+from stages.displacement.result import DisplacementResult  # noqa: E402
+from stages.flows.daily import daily_run  # noqa: E402
+from stages.flows.next_station import prescribe_pairs  # noqa: E402
+from stages.simulator.closed_loop import simulate_sheet  # noqa: E402
+from stages.simulator.scenario import Builder, PairDef, Scenario  # noqa: E402
+from stages.simulator.truth import StationTruth  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+CACHE = REPO / "sample_data" / "build_handoff"
+
+TERRAINS = {
+    # flat, rocky, crisp texture
+    "rocky_flat": {"slope_deg": 1.5, "relief_m": 0.08, "relief_falloff": 2.8, "n_craters": 10,
+                   "rock_density_per_m2": 1.0, "detail_contrast": 0.28},
+    # sloped, smooth, high relief, soft texture
+    "sloped_smooth": {"slope_deg": 7.0, "slope_azimuth_deg": 200.0, "relief_m": 0.35, "relief_falloff": 2.4,
+                      "n_craters": 6, "rock_density_per_m2": 0.15, "detail_contrast": 0.2},
+}
+
+
+@dataclass
+class Case:
+    name: str
+    terrain: str
+    terrain_seed: int
+    seed: int
+    target_range_m: float  # the out-of-range target, from A's mast
+    target_bearing_deg: float
+    stop_m: float  # B stops this far short of it
+    odo_frac: float
+    odo_deg: float
+    heading_deg: float = 30.0
+    b_pairs: str = "advice"  # "advice" | "forward" (no look-back: the stations share no ground)
+    sun: tuple[float, float] = (120.0, 40.0)
+
+    def scenario(self) -> Scenario:
+        tgt = {"id": "far_target", "station": "A", "kind": "soil", "range_m": self.target_range_m,
+               "bearing_deg": self.target_bearing_deg, "size_m": 0.3, "allowed_range_m": [1.5, 6.0],
+               "note": "out of range from A"}
+        near = {"id": "near_rock", "station": "A", "kind": "rock", "range_m": 3.5, "bearing_deg": -35.0, "size_m": 0.3,
+                "allowed_range_m": [1.5, 6.0], "note": "in range from A"}
+        az, el = self.sun
+        return Scenario.model_validate({
+            "seed": self.seed, "site_frame": f"site_{self.name}",
+            "terrain": {"seed": self.terrain_seed, **TERRAINS[self.terrain]},
+            "station_a_ned_m": [-7.0, -5.0], "station_a_heading_deg": self.heading_deg,
+            "drive_to_target": "far_target", "drive_stop_m": self.stop_m,
+            "odometry_position_error_frac": self.odo_frac, "odometry_heading_error_deg": self.odo_deg,
+            "stations": [{"id": "A", "sol": 100, "sun_azimuth_deg": az, "sun_elevation_deg": el},
+                         {"id": "B", "sol": 101, "sun_azimuth_deg": az + 6.0, "sun_elevation_deg": el + 3.0}],
+            "targets": [near, tgt]})
+
+
+CASES = [
+    Case("flat_5m", "rocky_flat", 11, 4101, 9.5, 4.0, 3.6, 0.03, 1.0),
+    Case("flat_8m", "rocky_flat", 12, 4102, 12.0, -6.0, 3.2, 0.08, 2.0, heading_deg=-60.0, sun=(200.0, 35.0)),
+    Case("flat_11m", "rocky_flat", 13, 4103, 13.5, 3.0, 2.0, 0.12, 3.0, heading_deg=150.0),
+    Case("slope_6m", "sloped_smooth", 21, 4201, 10.5, -5.0, 3.8, 0.06, 1.2, heading_deg=75.0, sun=(140.0, 38.0)),
+    Case("slope_9m", "sloped_smooth", 22, 4202, 12.5, 6.0, 3.0, 0.10, 2.5, heading_deg=-20.0),
+    Case("slope_11m", "sloped_smooth", 23, 4203, 13.5, -3.0, 2.2, 0.05, 1.5, heading_deg=110.0, sun=(230.0, 42.0)),
+]
+NO_SHARED = Case("flat_noshare", "rocky_flat", 14, 4104, 13.0, 0.0, 2.5, 0.06, 1.5, heading_deg=10.0, b_pairs="forward")
+FORWARD_ONLY = [PairDef(yaw_deg=0.0, pitch_deg=-28.0), PairDef(yaw_deg=35.0, pitch_deg=-28.0),
+                PairDef(yaw_deg=-35.0, pitch_deg=-28.0)]
+
+_SIM = ["terrain.py", "scene.py", "render.py", "placement.py", "scenario.py"]
+
+
+def _digest(*parts) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(p if isinstance(p, bytes) else json.dumps(p, sort_keys=True, default=str).encode())
+    for f in _SIM:
+        h.update((REPO / "stages" / "simulator" / f).read_bytes())
+    h.update((REPO / "pipeline" / "camera.py").read_bytes())
+    h.update((REPO / "configs" / "rovers" / "zhurong-nominal.yaml").read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _build(sc: Scenario, out: Path, only: str, key: str) -> dict:
+    """Build one station of a scenario into ``out`` unless a build with the same key is there."""
+    stamp = out / f".built-{only}.json"
+    if stamp.exists() and json.loads(stamp.read_text()).get("key") == key:
+        return json.loads(stamp.read_text())["stats"]
+    if (out / only).exists():
+        shutil.rmtree(out / only)
+    stats = Builder(sc, log=lambda m: None).build(out, only={only})
+    stats = {"seconds": stats["seconds"], "telemetry": stats["telemetry"]}
+    stamp.write_text(json.dumps({"key": key, "stats": stats}))
+    return stats
+
+
+@dataclass
+class CaseRun:
+    case: Case
+    root: Path
+    pairs_b: list
+    result: DisplacementResult | None
+    sheet_b: dict | None
+    refused_b: list
+    seconds: dict = field(default_factory=dict)
+
+
+def run_case(case: Case, cache: Path = CACHE, log=print) -> CaseRun:
+    """Build (cached) and run A then B with hand-off; the displacement is recomputed when its code changed."""
+    root = cache / case.name
+    root.mkdir(parents=True, exist_ok=True)
+    sc = case.scenario()
+    secs = {}
+    t0 = time.perf_counter()
+    key_a = _digest(sc.model_dump(mode="json"))
+    stats = _build(sc, root, "A", key_a)
+    secs["build_A"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ra = daily_run(root / "A", root / "wsA")
+    if ra["sheet"] is not None:
+        write_sheet(ra["sheet"], root / "wsA" / "sheet.json")
+    secs["run_A"] = time.perf_counter() - t0
+    model = RoverModel.load("zhurong-nominal")
+    st_a = Station.open(root / "A")
+    if case.b_pairs == "advice":
+        # the advice for the pose B reports on arrival: A's DEM, A's pairs, the target as A picked it
+        tel = stats["telemetry"]["B"]
+        from pipeline.frames import T_site_rover_from_pose
+
+        T_b = T_site_rover_from_pose(tel["position_ned_m"], tel["heading_deg"], tel["pitch_deg"], tel["roll_deg"])
+        from pipeline.catalogue import Catalogue
+
+        cat = Catalogue.of_workspace(root / "wsA")
+        tgt = np.array(cat.target("far_target")["history"][-1]["site_ned_m"])
+        cat.close()
+        adv = prescribe_pairs(model, TerrainProducts.load(root / "wsA"), st_a.T_site_rover(),
+                              [(p.yaw_deg, p.pitch_deg) for p in st_a.navcam.pairs], T_b, tgt)
+        pairs = [PairDef(yaw_deg=a.yaw_deg, pitch_deg=a.pitch_deg) for a in adv]
+        purposes = [a.purpose for a in adv]
+    else:
+        pairs, purposes = FORWARD_ONLY, ["panorama"] * len(FORWARD_ONLY)
+    stations = [s.model_copy(update={"pairs": pairs}) if s.id == "B" else s for s in sc.stations]
+    sc_b = sc.model_copy(update={"stations": stations})
+    t0 = time.perf_counter()
+    _build(sc_b, root, "B", _digest(key_a, [p.model_dump() for p in pairs]))
+    secs["build_B"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    rb = daily_run(root / "B", root / "wsB", previous_ws=root / "wsA")
+    if rb["sheet"] is not None:
+        write_sheet(rb["sheet"], root / "wsB" / "sheet.json")
+    secs["run_B"] = time.perf_counter() - t0
+    f = root / "wsB" / "stages" / "displacement" / "displacement.json"
+    res = DisplacementResult.from_dict(json.loads(f.read_text())) if f.exists() else None
+    return CaseRun(case, root, list(zip([(p.yaw_deg, p.pitch_deg) for p in pairs], purposes)), res, rb["sheet"],
+                   rb["refused"], secs)
+
+
+@dataclass
+class Errors:
+    traverse_m: float
+    odo_pos_m: float
+    odo_heading_deg: float
+    pos_m: float
+    heading_deg: float
+    e6: np.ndarray  # [rotation (rad), translation (m)] of the estimate against the truth
+    nees: float
+
+
+def errors(run: CaseRun) -> Errors:
+    ta, tb = StationTruth.of(run.root / "A"), StationTruth.of(run.root / "B")
+    Tt = tb.T_site_rover
+    trav = float(np.linalg.norm(Tt[:2, 3] - ta.T_site_rover[:2, 3]))
+    from pipeline.frames import hpr_deg_from_T_site_rover
+
+    _, ht = hpr_deg_from_T_site_rover(Tt)
+    pose = Station.open(run.root / "B").info.rover_pose
+    odo_p = float(np.linalg.norm(np.array(pose.position_ned_m) - Tt[:3, 3]))
+    odo_h = float((pose.heading_deg - ht[0] + 180) % 360 - 180)
+    r = run.result
+    if r is None or r.estimate is None:
+        return Errors(trav, odo_p, odo_h, np.nan, np.nan, np.full(6, np.nan), np.nan)
+    T = r.T_site_rover
+    e6 = np.r_[Rotation.from_matrix(T[:3, :3] @ Tt[:3, :3].T).as_rotvec(), T[:3, 3] - Tt[:3, 3]]
+    return Errors(trav, odo_p, odo_h, float(np.linalg.norm(e6[3:])), float((r.estimate.heading_deg - ht[0] + 180) % 360 - 180),
+                  e6, float(e6 @ np.linalg.solve(r.cov, e6)))
+
+
+def closed_loop(run: CaseRun) -> list:
+    if run.sheet_b is None:
+        return []
+    return [x for x in simulate_sheet(run.sheet_b, run.root / "B", None, render=False) if x.target_id == "far_target"]
+
+
+def main(names: list[str] | None = None) -> dict:
+    cases = [c for c in CASES + [NO_SHARED] if not names or c.name in names]
+    rows, nees = [], []
+    hdr = (f"{'case':<13}{'terrain':<14}{'trav m':>7}{'odo %':>7}{'odo deg':>8}{'pairs':>6}{'inl':>6}{'err %':>7}"
+           f"{'sig %':>7}{'err deg':>9}{'sig deg':>8}{'NEES':>7}{'loop':>8}  gates")
+    lines = []
+    for c in cases:
+        t0 = time.perf_counter()
+        run = run_case(c)
+        e = errors(run)
+        r = run.result
+        loop = closed_loop(run)
+        used = [p for p in (r.pairs if r else []) if p.inliers > 0]
+        failed = ",".join(r.failed_gates) if r and r.failed_gates else "all passed"
+        sig_p = float(np.linalg.norm(r.sigma_position_m)) if r and r.estimate else np.nan
+        sig_h = r.sigma_heading_deg if r and r.estimate else np.nan
+        inside = "inside" if loop and all(x.inside_block for x in loop) else ("OUTSIDE" if loop else "-")
+        lines.append(f"{c.name:<13}{c.terrain:<14}{e.traverse_m:>7.2f}{100 * e.odo_pos_m / e.traverse_m:>7.1f}"
+                     f"{e.odo_heading_deg:>+8.2f}{len(used):>6}{(r.inliers if r else 0):>6}"
+                     f"{100 * e.pos_m / e.traverse_m:>7.3f}{100 * sig_p / e.traverse_m:>7.3f}{e.heading_deg:>+9.4f}"
+                     f"{sig_h:>8.4f}{e.nees:>7.2f}{inside:>8}  {failed}")
+        print(lines[-1] if len(lines) > 1 else hdr + "\n" + lines[-1], flush=True)
+        if c.b_pairs == "advice":
+            nees.append(e.nees)
+        rows.append({"case": c.name, "errors": e, "run": run, "loop": loop, "seconds": time.perf_counter() - t0})
+    ok = [x for x in nees if np.isfinite(x)]
+    if ok:
+        dof = 6 * len(ok)
+        lo, hi = chi2.ppf([0.025, 0.975], dof)
+        print(f"NEES over {len(ok)} cases: sum {sum(ok):.1f} for {dof} dof; 95 % bounds [{lo:.1f}, {hi:.1f}] "
+              f"({'inside' if lo <= sum(ok) <= hi else 'OUTSIDE'}); mean {np.mean(ok):.2f} per case (6 expected)")
+    for x in rows:
+        r = x["run"].result
+        if x["run"].case.b_pairs != "advice":
+            print(f"{x['case']}: {'refused' if r and not r.passed else 'NOT refused'}: {r.reason if r else 'no attempt written'}")
+            print(f"  attempt written: {(x['run'].root / 'wsB' / 'stages' / 'displacement' / 'displacement.json').exists()}")
+    return {"rows": rows, "nees": nees}
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:] or None)

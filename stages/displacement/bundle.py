@@ -1,0 +1,227 @@
+"""A small bundle adjustment of the new station's pose, with the calibration the images cannot see.
+
+Unknowns: the new station's pose (left rotation ``d`` in site axes and the
+translation ``t`` of ``T_site_rover``), every shared point ``X`` (site), and the
+nuisance calibration, each with a zero-mean prior of its known 1-sigma
+(``Settings.displacement.calibration``): a rotation of the mast base in the
+rover frame, of the pitch joint on the yaw joint and of the navcam head on the
+pitch joint (rotation and translation each; all common to the two stations: one
+rover), the stereo disparity bias, the mast's yaw and pitch zero
+offsets (common) and each pair's yaw and pitch encoder error.  Observations: each point in the rectified left image of one pair
+of each station, as (u, v, disparity) px.  The previous station's pose defines
+the site frame.  The pose covariance is the pose block of the inverse normal
+matrix with the points eliminated (Schur complement) and the nuisance
+marginalised, scaled by the reduced chi-square when that exceeds 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from pipeline.frames import hpr_deg_from_T_site_rover, invert_T, make_T
+from pipeline.settings import DisplacementSettings
+
+
+@dataclass
+class Rect:
+    """A station's rectified left camera: p_rect = R1 p_left; u = f x/z + cx; disparity = f B / z."""
+
+    R1: np.ndarray
+    f_px: float
+    cx_px: float
+    cy_px: float
+    baseline_m: float
+
+
+@dataclass
+class PairCam:
+    """One pair's left camera: ``T_rover_cam`` at the recorded angles and its twists per radian of yaw and pitch."""
+
+    station: str  # "from" (pose fixed: the site) or "to" (pose estimated)
+    pair: str
+    T_rover_cam: np.ndarray
+    twist_yaw: np.ndarray  # (6,) rotation, translation in the camera frame
+    twist_pitch: np.ndarray
+    T_rover_head: np.ndarray  # the yaw joint's frame at the pair's yaw (where the pitch joint is mounted)
+
+    @classmethod
+    def of(cls, station: str, pair: str, model, frame: str, yaw_deg: float, pitch_deg: float) -> "PairCam":
+        T0 = model.T_rover(frame, yaw_deg, pitch_deg)
+        eps = 1e-3
+        tw = []
+        for dy, dp in ((eps, 0.0), (0.0, eps)):
+            D = invert_T(T0) @ model.T_rover(frame, yaw_deg + dy, pitch_deg + dp)
+            tw.append(np.concatenate([Rotation.from_matrix(D[:3, :3]).as_rotvec(), D[:3, 3]]) / np.deg2rad(eps))
+        return cls(station, pair, T0, tw[0], tw[1], model.T_rover("mast_yaw", yaw_deg, pitch_deg))
+
+
+@dataclass
+class Obs:
+    cam: int  # index into the PairCam list
+    uvd: np.ndarray  # (n, 3) rectified u, v (px), disparity (px)
+    point: np.ndarray  # (n,) indices of the points
+
+
+@dataclass
+class BundleResult:
+    T_site_rover: np.ndarray
+    X: np.ndarray
+    cov6: np.ndarray  # [left rotation (rad), translation (m)]
+    rms_px: float
+    chi2_dof: float
+    nuisance: dict[str, np.ndarray]
+    point_norm_res: np.ndarray  # (n,) largest normalised residual of each point
+    obs_res: list[np.ndarray]  # per observation group: (n, 3) residuals u, v, disparity (px)
+
+
+def _se3(tw: np.ndarray) -> np.ndarray:
+    return make_T(Rotation.from_rotvec(tw[:3]).as_matrix(), tw[3:])
+
+
+def nuisance_sigmas(cal, n_cams: int) -> np.ndarray:
+    """1-sigma of the nuisance vector: mast mount, head mount, camera mount (rotation rad, then translation m,
+    each), disparity bias (px), yaw/pitch zero offsets (rad), then (yaw, pitch) encoder errors per camera (rad)."""
+    mount = []
+    for deg in (cal.mast_mount_deg, cal.head_mount_deg, cal.camera_mount_deg):
+        mount += [np.full(3, np.deg2rad(deg)), np.full(3, cal.mount_xyz_m)]
+    return np.concatenate(mount + [[cal.disparity_bias_px], np.full(2, np.deg2rad(cal.zero_offset_deg)),
+                                   np.full(2 * n_cams, np.deg2rad(cal.joint_deg))])
+
+
+class BundleProblem:
+    """The adjustment's model: parameters x = [d (3), t (3), nuisance (see nuisance_sigmas), points (3 n)]."""
+
+    N_COMMON = 21  # nuisance entries before the per-camera joints
+
+    def __init__(self, T0: np.ndarray, cams: list[PairCam], obs: list[Obs], T_site_from: np.ndarray, rects: dict[str, Rect],
+                 T_rover_mast: np.ndarray, s: DisplacementSettings, attitude_prior: tuple[float, float, float] | None):
+        self.T0, self.cams, self.obs, self.T_site_from, self.rects = T0, cams, obs, T_site_from, rects
+        self.T_rover_mast, self.T_mast_rover = T_rover_mast, invert_T(T_rover_mast)
+        self.attitude_prior = attitude_prior
+        self.n = 1 + max(int(o.point.max()) for o in obs)
+        self.sig_nui = np.maximum(nuisance_sigmas(s.calibration, len(cams)), 1e-9)  # zero sigma: fixed
+        self.K = 6 + len(self.sig_nui)
+        self.w = np.array([1 / s.sigma_px, 1 / s.sigma_px, 1 / s.sigma_disp_px])
+        self.head_inv = [invert_T(pc.T_rover_head) for pc in cams]
+
+    # ------------------------------------------------------------------ parameters
+    def unpack(self, x):
+        T = make_T(Rotation.from_rotvec(x[:3]).as_matrix() @ self.T0[:3, :3], x[3:6])
+        return T, x[6:self.K], x[self.K:].reshape(-1, 3)
+
+    def pack(self, T: np.ndarray, nu: np.ndarray, X: np.ndarray) -> np.ndarray:
+        d = Rotation.from_matrix(T[:3, :3] @ self.T0[:3, :3].T).as_rotvec()
+        return np.concatenate([d, T[:3, 3], nu, X.ravel()])
+
+    def camera_poses(self, T: np.ndarray, nu: np.ndarray) -> list[np.ndarray]:
+        """T_site_cam of every camera under pose ``T`` of the new station and nuisance ``nu``."""
+        M = self.T_rover_mast @ _se3(nu[0:6]) @ self.T_mast_rover
+        Hd, C = _se3(nu[6:12]), _se3(nu[12:18])
+        out = []
+        for c, pc in enumerate(self.cams):
+            J = _se3(pc.twist_yaw * (nu[19] + nu[21 + 2 * c]) + pc.twist_pitch * (nu[20] + nu[22 + 2 * c]))
+            H = pc.T_rover_head @ Hd @ self.head_inv[c]
+            out.append((self.T_site_from if pc.station == "from" else T) @ M @ H @ pc.T_rover_cam @ J @ C)
+        return out
+
+    def predict(self, T_site_cam: np.ndarray, X: np.ndarray, rect: Rect, bias: float) -> np.ndarray:
+        """Rectified (u, v, disparity) px of site points in a camera."""
+        Tc = invert_T(T_site_cam)
+        pr = (X @ Tc[:3, :3].T + Tc[:3, 3]) @ rect.R1.T
+        z = pr[:, 2]
+        return np.column_stack([rect.f_px * pr[:, 0] / z + rect.cx_px, rect.f_px * pr[:, 1] / z + rect.cy_px,
+                                rect.f_px * rect.baseline_m / z + bias])
+
+    def residuals(self, x: np.ndarray, priors: bool = True) -> np.ndarray:
+        T, nu, X = self.unpack(x)
+        poses = self.camera_poses(T, nu)
+        out = [((self.predict(poses[o.cam], X[o.point], self.rects[self.cams[o.cam].station], nu[18]) - o.uvd)
+                * self.w).ravel() for o in self.obs]
+        if priors:
+            out.append(nu / self.sig_nui)
+            if self.attitude_prior is not None:
+                pitch, roll, sig = self.attitude_prior
+                _, hpr = hpr_deg_from_T_site_rover(T)
+                out.append(np.array([hpr[1] - pitch, hpr[2] - roll]) / sig)
+        return np.concatenate(out)
+
+    def sparsity(self) -> sp.csr_matrix:
+        rows, cols = [], []
+        r0 = 0
+        K = self.K
+        for o in self.obs:
+            m = len(o.point)
+            rr = r0 + np.arange(3 * m)
+            dense = list(range(6, 6 + self.N_COMMON)) + [6 + self.N_COMMON + 2 * o.cam, 7 + self.N_COMMON + 2 * o.cam]
+            if self.cams[o.cam].station == "to":
+                dense += list(range(6))
+            for c in dense:
+                rows.append(rr)
+                cols.append(np.full(3 * m, c))
+            for k in range(3):
+                rows.append(rr)
+                cols.append(K + 3 * np.repeat(o.point, 3) + k)
+            r0 += 3 * m
+        for c in range(len(self.sig_nui)):
+            rows.append(np.array([r0]))
+            cols.append(np.array([6 + c]))
+            r0 += 1
+        if self.attitude_prior is not None:
+            for _ in range(2):
+                rows.append(np.full(3, r0))
+                cols.append(np.arange(3))
+                r0 += 1
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        S = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r0, K + 3 * self.n)).tocsr()
+        S.data[:] = 1
+        return S
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, X0: np.ndarray, max_nfev: int = 50) -> BundleResult:
+        K, n = self.K, self.n
+        x0 = self.pack(self.T0, np.zeros(len(self.sig_nui)), X0)
+        # plain least squares (a robust loss stalls trf far from the solution): outliers leave by rejection
+        sol = least_squares(self.residuals, x0, jac_sparsity=self.sparsity(), method="trf", x_scale="jac",
+                            max_nfev=max_nfev)
+        T, nu, X = self.unpack(sol.x)
+        # covariance: Schur complement of the points in J^T J, then the pose block of its inverse
+        J = sp.csr_matrix(sol.jac)
+        Jc, Jx = J[:, :K].toarray(), J[:, K:].tocsc()
+        Hcc = Jc.T @ Jc
+        Hxc = np.asarray(Jx.T @ Jc)  # (3n, K)
+        Hxx = (Jx.T @ Jx).tocoo()  # block diagonal: one 3x3 block per point
+        same = Hxx.row // 3 == Hxx.col // 3
+        blocks = np.zeros((n, 3, 3))
+        np.add.at(blocks, (Hxx.row[same] // 3, Hxx.row[same] % 3, Hxx.col[same] % 3), Hxx.data[same])
+        inv = np.linalg.pinv(blocks)
+        Hxc3 = Hxc.reshape(n, 3, K)
+        Sc = Hcc - np.einsum("nak,nab,nbl->kl", Hxc3, inv, Hxc3)
+        dof = max(1, len(sol.fun) - len(sol.x))
+        chi2_dof = float(2 * sol.cost / dof)
+        cov = np.linalg.pinv(Sc)[:6, :6] * max(1.0, chi2_dof)
+        r = self.residuals(sol.x, priors=False).reshape(-1, 3)
+        rms_px = float(np.sqrt(np.mean((r[:, :2] / self.w[:2]) ** 2)))
+        norm = np.zeros(n)
+        k0, groups = 0, []
+        for o in self.obs:
+            m = len(o.point)
+            np.maximum.at(norm, o.point, np.abs(r[k0:k0 + m]).max(axis=1))
+            groups.append(r[k0:k0 + m] / self.w)
+            k0 += m
+        nuis = {"mast_mount_deg": np.rad2deg(nu[0:3]), "mast_mount_m": nu[3:6], "head_mount_deg": np.rad2deg(nu[6:9]),
+                "head_mount_m": nu[9:12], "camera_mount_deg": np.rad2deg(nu[12:15]), "camera_mount_m": nu[15:18],
+                "disparity_bias_px": nu[18:19], "zero_offsets_deg": np.rad2deg(nu[19:21]),
+                "joints_deg": np.rad2deg(nu[21:]).reshape(-1, 2)}
+        return BundleResult(T, X, cov, rms_px, chi2_dof, nuis, norm, groups)
+
+
+def bundle_adjust(T0: np.ndarray, X0: np.ndarray, cams: list[PairCam], obs: list[Obs], T_site_from: np.ndarray,
+                  rects: dict[str, Rect], T_rover_mast: np.ndarray, s: DisplacementSettings,
+                  attitude_prior: tuple[float, float, float] | None) -> BundleResult:
+    """Refine the new station's ``T_site_rover`` from ``T0`` (see the module doc); ``attitude_prior`` = (pitch, roll, sigma) deg."""
+    return BundleProblem(T0, cams, obs, T_site_from, rects, T_rover_mast, s, attitude_prior).solve(X0)

@@ -1,0 +1,96 @@
+"""Which pairs of the two stations see the same ground: predicted shared ground under the odometry prior.
+
+A pair's footprint is the set of site cells (``footprint_cell_m``) its own
+stereo points fall in: the previous station's pairs through its pose (which
+defines the site frame), the new station's pairs through the odometry prior --
+the footprints of the pairs on the two stations' DEMs.  A cell both see counts
+as shared ground when SIFT can match it between the two views: the affine map
+of the local ground (taken level) from one image to the other has a tilt
+(ratio of its singular values) of at most ``max_tilt`` and a scale within
+``max_scale_ratio`` -- views from opposite sides at similar ranges qualify,
+oblique views from crossing directions do not.  Guided matching (a small
+window around a good prediction) reaches further: ``guided_max_tilt``.  The
+shared ground is the number of such cells times the cell area.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.features import ground_affine, view_change
+from pipeline.settings import DisplacementSettings
+
+from .features3d import StationFeatures
+
+
+@dataclass
+class Footprint:
+    pair: str
+    keys: np.ndarray  # (K,) int64 cell keys, sorted
+    centres: np.ndarray  # (K, 3) site, mean of the pair's points in each cell
+    T_cam_site: np.ndarray  # the pair's left camera under the pose used
+    f_px: float
+
+
+@dataclass
+class SharedGround:
+    pair_from: str
+    pair_to: str
+    shared_m2: float  # matchable without a window (tilt <= max_tilt)
+    guided_m2: float  # matchable in a window of a good estimate (tilt <= guided_max_tilt)
+    weight_m2: float  # guided_m2 weighted by the stereo precision of the farther view, (near_m / range)^2 <= 1
+
+
+def _keys(ne: np.ndarray, cell: float) -> np.ndarray:
+    ij = np.floor(ne / cell).astype(np.int64)
+    return (ij[:, 0] + (1 << 20)) * (1 << 21) + (ij[:, 1] + (1 << 20))
+
+
+def footprints(st: StationFeatures, T_site_rover: np.ndarray, s: DisplacementSettings) -> list[Footprint]:
+    """Each pair's footprint in site cells, through ``T_site_rover`` (the pose its DEM was built with)."""
+    out = []
+    for p in st.station.navcam.pairs:
+        T_site_cam = T_site_rover @ st.T_rover_cam(p.id)
+        T_cam_site = np.linalg.inv(T_site_cam)
+        pts, _ = st.pair_points(p.id, max_range_m=s.footprint_max_range_m)
+        if len(pts) == 0:
+            out.append(Footprint(p.id, np.zeros(0, np.int64), np.zeros((0, 3)), T_cam_site, st.rect.f_px))
+            continue
+        site = pts @ T_site_rover[:3, :3].T + T_site_rover[:3, 3]
+        key = _keys(site[:, :2], s.footprint_cell_m)
+        uk, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+        cen = np.zeros((len(uk), 3))
+        np.add.at(cen, inv, site)
+        out.append(Footprint(p.id, uk, cen / cnt[:, None], T_cam_site, st.rect.f_px))
+    return out
+
+
+def view_tilt_scale(fa: Footprint, fb: Footprint, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tilt and scale of the view change from pair ``fa`` to pair ``fb`` at level ground points ``X``."""
+    return view_change(ground_affine(fa.T_cam_site, fa.f_px, X), ground_affine(fb.T_cam_site, fb.f_px, X))
+
+
+def shared_ground(fa: list[Footprint], fb: list[Footprint], s: DisplacementSettings) -> list[SharedGround]:
+    """Shared ground of every (previous pair, new pair), largest first."""
+    out = []
+    area = s.footprint_cell_m**2
+    for a in fa:
+        for b in fb:
+            common, ia, _ = np.intersect1d(a.keys, b.keys, assume_unique=True, return_indices=True)
+            if len(common) == 0:
+                out.append(SharedGround(a.pair, b.pair, 0.0, 0.0, 0.0))
+                continue
+            X = a.centres[ia]
+            tilt, scale = view_tilt_scale(a, b, X)
+            sc = (scale <= s.max_scale_ratio) & (scale >= 1.0 / s.max_scale_ratio)
+            far = np.maximum(_range(a, X), _range(b, X))
+            g = sc & (tilt <= s.guided_max_tilt)
+            out.append(SharedGround(a.pair, b.pair, float(np.sum(sc & (tilt <= s.max_tilt)) * area), float(g.sum() * area),
+                                    float(np.sum(np.minimum(1.0, (s.near_m / far[g]) ** 2)) * area)))
+    return sorted(out, key=lambda g: (-g.weight_m2, -g.shared_m2))
+
+
+def _range(fp: Footprint, X: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(X @ fp.T_cam_site[:3, :3].T + fp.T_cam_site[:3, 3], axis=1)
