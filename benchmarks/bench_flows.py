@@ -1,7 +1,7 @@
 """Cross-station displacement and the closed loop on the sample stations A -> B.
 
 Prints the displacement error (position as % of the traverse, heading in
-degrees) next to what telemetry alone gives (targets: <= 0.5 %, <= 0.1 deg),
+degrees) next to what telemetry alone gives (targets: <= 0.2 %, <= 0.05 deg),
 and, for every sample target commanded at its station or after hand-off, the
 simulated miss (px) on the truth for the production solver and for the naive
 rotation-only solver aimed at the same target point, and whether each lands
@@ -72,11 +72,12 @@ def main() -> dict:
     e_bun = float(np.linalg.norm(np.array(d["position_ned_m"]) - pt))
     h_tel = float(pose.heading_deg - ht[0])
     h_bun = float(d["heading_deg"] - ht[0])
+    used = [(p["pair_from"], p["pair_to"], p["inliers"]) for p in d["pairs"] if p["inliers"]]
     print(f"displacement A -> B over a {trav:.2f} m traverse ({d['inliers']} inliers of {d['matches']} matches, "
-          f"pairs {[p[:2] for p in d['pairs']]}, reprojection RMS {d['rms_px']:.2f} px)")
+          f"pairs (A, B, inliers) {used}, reprojection RMS {d['rms_px']:.2f} px)")
     print(f"  telemetry : position error {e_tel:.3f} m = {100 * e_tel / trav:.2f} % of the traverse, heading {h_tel:+.3f} deg")
-    print(f"  estimated : position error {e_bun:.4f} m = {100 * e_bun / trav:.3f} % (target <= 0.5 %), "
-          f"heading {h_bun:+.4f} deg (target <= 0.1 deg)")
+    print(f"  estimated : position error {e_bun:.4f} m = {100 * e_bun / trav:.3f} % (target <= 0.2 %), "
+          f"heading {h_bun:+.4f} deg (target <= 0.05 deg)")
     print(f"  predicted 1-sigma: position {np.linalg.norm(d['sigma_position_m']):.4f} m, heading {d['sigma_rotation_deg'][2]:.4f} deg")
     print(f"run times: station A {t1 - t0:.1f} s, station B with hand-off {t2 - t1:.1f} s")
     print(f"{'station':<8}{'target':<13}{'flow':<15}{'range m':>8}{'miss px':>9}{'in block':>9}{'naive miss px':>15}{'naive in':>9}")

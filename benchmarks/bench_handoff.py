@@ -143,8 +143,10 @@ class CaseRun:
     seconds: dict = field(default_factory=dict)
 
 
-def run_case(case: Case, cache: Path = CACHE, log=print) -> CaseRun:
-    """Build (cached) and run A then B with hand-off; the displacement is recomputed when its code changed."""
+def run_case(case: Case, cache: Path = CACHE, log=print, build_only: bool = False) -> CaseRun | None:
+    """Build (cached) and run A then B with hand-off; the displacement is recomputed when its code changed.
+
+    ``build_only``: stop after B's terrain (no displacement, no hand-off)."""
     root = cache / case.name
     root.mkdir(parents=True, exist_ok=True)
     sc = case.scenario()
@@ -182,6 +184,11 @@ def run_case(case: Case, cache: Path = CACHE, log=print) -> CaseRun:
     t0 = time.perf_counter()
     _build(sc_b, root, "B", _digest(key_a, [p.model_dump() for p in pairs]))
     secs["build_B"] = time.perf_counter() - t0
+    if build_only:
+        from pipeline.wiring import open_terrain_run
+
+        open_terrain_run(root / "B", root / "wsB").run()
+        return None
     t0 = time.perf_counter()
     rb = daily_run(root / "B", root / "wsB", previous_ws=root / "wsA")
     if rb["sheet"] is not None:
@@ -269,4 +276,12 @@ def main(names: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or None)
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    if "--build-only" in sys.argv:
+        for c in CASES + [NO_SHARED]:
+            if not args or c.name in args:
+                t = time.perf_counter()
+                run_case(c, build_only=True)
+                print(f"{c.name} built in {time.perf_counter() - t:.0f} s", flush=True)
+    else:
+        main(args or None)

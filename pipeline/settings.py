@@ -104,7 +104,11 @@ class CalibrationSigmas(_S):
     stereo calibration leave.  Defaults: the survey accuracy of one frame (0.03 deg,
     1 mm), the encoder and zero-offset accuracy (0.02 deg) and the relative stereo
     calibration (0.002 deg: 0.08 px of disparity) -- the sizes the simulator's true
-    rover is drawn with.
+    rover is drawn with -- and the disparity errors SGBM makes on slanted ground
+    (measured on synthetic stations against the truth: -0.2 px, 0.1 % of the
+    disparity).  A disparity scale error scales both stations' points alike: the
+    traverse inherits it (no image sees it), so it bounds the displacement's
+    along-track accuracy.
     """
 
     joint_deg: float = Field(0.02, ge=0)  # each pair's mast yaw and pitch (encoder, per capture)
@@ -113,7 +117,9 @@ class CalibrationSigmas(_S):
     head_mount_deg: float = Field(0.03, ge=0)  # the pitch joint on the yaw joint
     camera_mount_deg: float = Field(0.03, ge=0)  # the navcam head on the pitch joint
     mount_xyz_m: float = Field(0.0012, ge=0)  # translation of each of these three mounts
-    disparity_bias_px: float = Field(0.08, ge=0)  # stereo disparity bias of the navcam pair
+    disparity_bias_px: float = Field(0.15, ge=0)  # disparity bias of the navcam pair (relative rotation, SGBM)
+    pair_disparity_bias_px: float = Field(0.05, ge=0)  # each pair's own (stereo error correlated over the pair: DEM error)
+    disparity_scale: float = Field(0.0015, ge=0)  # relative disparity error: baseline, focal, SGBM on slanted ground
 
 
 class DisplacementSettings(_S):
@@ -132,7 +138,7 @@ class DisplacementSettings(_S):
     min_shared_m2: float = Field(1.5, ge=0)  # a pair of pairs is matched if it shares at least this much ground
     time_budget_s: float = Field(120.0, gt=0)  # matching stops taking pairs (best shared ground first) after this
     max_features: int = Field(8000, ge=100)  # SIFT keypoints per left navcam image
-    feature_downscale: int = Field(1, ge=1, le=4)  # SIFT on the left image downsampled by this (faster, coarser)
+    feature_downscale: int = Field(2, ge=1, le=4)  # SIFT on the left image downsampled by this (4x faster than full)
     # coarse: descriptor matching without a window, then 4-DoF RANSAC (IMU pitch/roll) on 3-D-3-D
     coarse_ratio: float = Field(0.8, gt=0, le=1)
     coarse_prior_k: float = Field(5.0, gt=0)  # hypotheses farther than this many prior sigmas are discarded

@@ -5,12 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pipeline.errors import TargetRefused
 from pipeline.frames import hpr_deg_from_T_site_rover
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
 from pipeline.workspace import Workspace
-from stages.displacement.estimate import DisplacementSettings, estimate
+from stages.displacement.estimate import estimate
 from stages.displacement.features3d import StationFeatures
 from stages.simulator.closed_loop import simulate_sheet
 from stages.simulator.truth import StationTruth
@@ -46,32 +45,50 @@ def test_displacement_beats_telemetry_and_meets_targets(sample_runs, feats):
     trav = np.linalg.norm(pt[:2] - ta.T_site_rover[:2, 3])
     err = np.linalg.norm(d.position_ned_m - pt)
     prior_err = np.linalg.norm(np.array(B.station.info.rover_pose.position_ned_m) - pt)
-    assert err / trav <= 0.005 and abs(d.hpr_deg[0] - ht[0]) <= 0.1
+    assert 0 < err / trav <= 0.002 and 0 < abs(d.hpr_deg[0] - ht[0]) <= 0.05
     assert err < prior_err / 10
-    assert d.inliers >= 100 and all(g["passed"] for g in d.gates.values())
+    assert d.passed and d.inliers >= 100 and all(g.passed for g in d.gates)
+    # the error is within 3 sigma of the predicted covariance, which is not wildly pessimistic either
+    sp = np.linalg.norm(d.sigma_position_m)
+    assert 0.1 * sp < err < 3 * sp
 
 
-def test_gate_no_overlap(feats):
+def test_attempt_is_written_when_refused(sample_runs, feats, tmp_path):
+    import json
+    import shutil
+
+    from stages.displacement.run import attempt
+
     A, B = feats
-    with pytest.raises(TargetRefused) as e:
-        estimate(A, _with_prior(B, dn=80.0, sigma=1.0))
-    assert e.value.check == "overlap"
+    ws = Workspace(tmp_path / "B")
+    shutil.copytree(B.ws.stage_dir("stereo"), ws.stage_dir("stereo"))
+    st = _with_prior(B, dn=80.0, sigma=1.0).station
+    r, reused = attempt(A.ws, A.station, ws, st, B.model)
+    assert not reused and not r.passed and r.failed_gates == ["shared_ground_m2"]
+    d = json.loads(ws.path("displacement", "displacement.json").read_text())
+    assert d["passed"] is False and d["gates"][0]["name"] == "shared_ground_m2" and "look-back" in d["reason"]
+    r2, reused = attempt(A.ws, A.station, ws, st, B.model)
+    assert reused and r2 == r
+
+
+def test_gate_no_shared_ground(feats):
+    A, B = feats
+    d = estimate(A, _with_prior(B, dn=80.0, sigma=1.0))
+    assert not d.passed and d.failed_gates == ["shared_ground_m2"] and d.estimate is None
 
 
 def test_gate_too_few_matches(feats):
     A, B = feats
-    # the prior is 5 m off but claims 5 cm: its matching windows hold none of the true matches
-    with pytest.raises(TargetRefused) as e:
-        estimate(A, _with_prior(B, de=5.0, sigma=0.05), DisplacementSettings(min_overlap=0.0, max_pairs=2))
-    assert e.value.check in ("matches", "inliers", "overlap")
+    # the prior is 5 m off but claims 5 cm: no motion within its (wide) bounds is supported by the matches
+    d = estimate(A, _with_prior(B, de=5.0, sigma=0.05))
+    assert not d.passed and d.failed_gates[0] in ("shared_ground_m2", "coarse_inliers", "inliers", "prior_position_m")
 
 
 def test_gate_prior_disagrees_with_the_images(feats):
     A, B = feats
     # the prior is 0.6 m off and claims 0.1 m: the images find the true pose, which the prior rules out
-    with pytest.raises(TargetRefused) as e:
-        estimate(A, _with_prior(B, dn=0.6, sigma=0.1))
-    assert e.value.check == "prior_position_m"
+    d = estimate(A, _with_prior(B, dn=0.6, sigma=0.1))
+    assert not d.passed and "prior_position_m" in d.failed_gates and d.estimate is not None
 
 
 def test_hidden_target_refused_by_visibility(sample_runs):

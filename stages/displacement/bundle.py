@@ -85,28 +85,32 @@ def _se3(tw: np.ndarray) -> np.ndarray:
 
 def nuisance_sigmas(cal, n_cams: int) -> np.ndarray:
     """1-sigma of the nuisance vector: mast mount, head mount, camera mount (rotation rad, then translation m,
-    each), disparity bias (px), yaw/pitch zero offsets (rad), then (yaw, pitch) encoder errors per camera (rad)."""
+    each), disparity bias (px), yaw/pitch zero offsets (rad), disparity scale error (1), then per camera the yaw and pitch encoder errors
+    (rad) and the pair's own disparity bias (px: stereo error correlated over the pair, the DEM error)."""
     mount = []
     for deg in (cal.mast_mount_deg, cal.head_mount_deg, cal.camera_mount_deg):
         mount += [np.full(3, np.deg2rad(deg)), np.full(3, cal.mount_xyz_m)]
+    per_cam = np.tile([np.deg2rad(cal.joint_deg), np.deg2rad(cal.joint_deg), cal.pair_disparity_bias_px], n_cams)
     return np.concatenate(mount + [[cal.disparity_bias_px], np.full(2, np.deg2rad(cal.zero_offset_deg)),
-                                   np.full(2 * n_cams, np.deg2rad(cal.joint_deg))])
+                                   [cal.disparity_scale], per_cam])
 
 
 class BundleProblem:
     """The adjustment's model: parameters x = [d (3), t (3), nuisance (see nuisance_sigmas), points (3 n)]."""
 
-    N_COMMON = 21  # nuisance entries before the per-camera joints
+    N_COMMON = 22  # nuisance entries before the per-camera ones
+    N_CAM = 3  # per camera: yaw, pitch, disparity bias
 
     def __init__(self, T0: np.ndarray, cams: list[PairCam], obs: list[Obs], T_site_from: np.ndarray, rects: dict[str, Rect],
-                 T_rover_mast: np.ndarray, s: DisplacementSettings, attitude_prior: tuple[float, float, float] | None):
+                 T_rover_mast: np.ndarray, s: DisplacementSettings, attitude_prior: tuple[float, float, float] | None,
+                 sigmas: tuple[float, float, float] | None = None):
         self.T0, self.cams, self.obs, self.T_site_from, self.rects = T0, cams, obs, T_site_from, rects
         self.T_rover_mast, self.T_mast_rover = T_rover_mast, invert_T(T_rover_mast)
         self.attitude_prior = attitude_prior
         self.n = 1 + max(int(o.point.max()) for o in obs)
         self.sig_nui = np.maximum(nuisance_sigmas(s.calibration, len(cams)), 1e-9)  # zero sigma: fixed
         self.K = 6 + len(self.sig_nui)
-        self.w = np.array([1 / s.sigma_px, 1 / s.sigma_px, 1 / s.sigma_disp_px])
+        self.w = 1.0 / np.array(sigmas if sigmas is not None else (s.sigma_px, s.sigma_px, s.sigma_disp_px))
         self.head_inv = [invert_T(pc.T_rover_head) for pc in cams]
 
     # ------------------------------------------------------------------ parameters
@@ -124,24 +128,24 @@ class BundleProblem:
         Hd, C = _se3(nu[6:12]), _se3(nu[12:18])
         out = []
         for c, pc in enumerate(self.cams):
-            J = _se3(pc.twist_yaw * (nu[19] + nu[21 + 2 * c]) + pc.twist_pitch * (nu[20] + nu[22 + 2 * c]))
+            J = _se3(pc.twist_yaw * (nu[19] + nu[22 + 3 * c]) + pc.twist_pitch * (nu[20] + nu[23 + 3 * c]))
             H = pc.T_rover_head @ Hd @ self.head_inv[c]
             out.append((self.T_site_from if pc.station == "from" else T) @ M @ H @ pc.T_rover_cam @ J @ C)
         return out
 
-    def predict(self, T_site_cam: np.ndarray, X: np.ndarray, rect: Rect, bias: float) -> np.ndarray:
-        """Rectified (u, v, disparity) px of site points in a camera."""
+    def predict(self, T_site_cam: np.ndarray, X: np.ndarray, rect: Rect, bias: float, scale: float = 0.0) -> np.ndarray:
+        """Rectified (u, v, disparity) px of site points in a camera; disparity (1 + scale) f B / z + bias."""
         Tc = invert_T(T_site_cam)
         pr = (X @ Tc[:3, :3].T + Tc[:3, 3]) @ rect.R1.T
         z = pr[:, 2]
         return np.column_stack([rect.f_px * pr[:, 0] / z + rect.cx_px, rect.f_px * pr[:, 1] / z + rect.cy_px,
-                                rect.f_px * rect.baseline_m / z + bias])
+                                (1.0 + scale) * rect.f_px * rect.baseline_m / z + bias])
 
     def residuals(self, x: np.ndarray, priors: bool = True) -> np.ndarray:
         T, nu, X = self.unpack(x)
         poses = self.camera_poses(T, nu)
-        out = [((self.predict(poses[o.cam], X[o.point], self.rects[self.cams[o.cam].station], nu[18]) - o.uvd)
-                * self.w).ravel() for o in self.obs]
+        out = [((self.predict(poses[o.cam], X[o.point], self.rects[self.cams[o.cam].station], nu[18] + nu[24 + 3 * o.cam],
+                              nu[21]) - o.uvd) * self.w).ravel() for o in self.obs]
         if priors:
             out.append(nu / self.sig_nui)
             if self.attitude_prior is not None:
@@ -157,7 +161,7 @@ class BundleProblem:
         for o in self.obs:
             m = len(o.point)
             rr = r0 + np.arange(3 * m)
-            dense = list(range(6, 6 + self.N_COMMON)) + [6 + self.N_COMMON + 2 * o.cam, 7 + self.N_COMMON + 2 * o.cam]
+            dense = list(range(6, 6 + self.N_COMMON)) + [6 + self.N_COMMON + self.N_CAM * o.cam + k for k in range(self.N_CAM)]
             if self.cams[o.cam].station == "to":
                 dense += list(range(6))
             for c in dense:
@@ -215,13 +219,22 @@ class BundleProblem:
             k0 += m
         nuis = {"mast_mount_deg": np.rad2deg(nu[0:3]), "mast_mount_m": nu[3:6], "head_mount_deg": np.rad2deg(nu[6:9]),
                 "head_mount_m": nu[9:12], "camera_mount_deg": np.rad2deg(nu[12:15]), "camera_mount_m": nu[15:18],
-                "disparity_bias_px": nu[18:19], "zero_offsets_deg": np.rad2deg(nu[19:21]),
-                "joints_deg": np.rad2deg(nu[21:]).reshape(-1, 2)}
+                "disparity_bias_px": nu[18:19], "zero_offsets_deg": np.rad2deg(nu[19:21]), "disparity_scale": nu[21:22],
+                "joints_deg": np.rad2deg(nu[22:].reshape(-1, 3)[:, :2]), "pair_disparity_bias_px": nu[22:].reshape(-1, 3)[:, 2]}
         return BundleResult(T, X, cov, rms_px, chi2_dof, nuis, norm, groups)
 
 
 def bundle_adjust(T0: np.ndarray, X0: np.ndarray, cams: list[PairCam], obs: list[Obs], T_site_from: np.ndarray,
                   rects: dict[str, Rect], T_rover_mast: np.ndarray, s: DisplacementSettings,
-                  attitude_prior: tuple[float, float, float] | None) -> BundleResult:
-    """Refine the new station's ``T_site_rover`` from ``T0`` (see the module doc); ``attitude_prior`` = (pitch, roll, sigma) deg."""
-    return BundleProblem(T0, cams, obs, T_site_from, rects, T_rover_mast, s, attitude_prior).solve(X0)
+                  attitude_prior: tuple[float, float, float] | None,
+                  sigmas: tuple[float, float, float] | None = None) -> BundleResult:
+    """Refine the new station's ``T_site_rover`` from ``T0`` (see the module doc); ``attitude_prior`` = (pitch, roll, sigma) deg.
+
+    ``sigmas``: the observation sigmas (u, v, disparity) px, default the settings'."""
+    return BundleProblem(T0, cams, obs, T_site_from, rects, T_rover_mast, s, attitude_prior, sigmas).solve(X0)
+
+
+def robust_sigmas(res: BundleResult, floor: float = 0.05) -> tuple[float, float, float]:
+    """Observation sigmas (u, v, disparity) px from the residuals (1.4826 x median absolute), at least ``floor``."""
+    r = np.concatenate(res.obs_res)
+    return tuple(float(max(floor, 1.4826 * np.median(np.abs(r[:, k])))) for k in range(3))

@@ -29,7 +29,7 @@ from pipeline.features import match, match_guided
 from pipeline.frames import hpr_deg_from_T_site_rover, invert_T
 from pipeline.settings import DisplacementSettings
 
-from .bundle import Obs, PairCam, Rect, bundle_adjust
+from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
 from .features3d import PairFeatures, StationFeatures
 from .footprints import footprints, shared_ground
 from .result import DisplacementResult, Gate, PairUse, Pose
@@ -86,6 +86,17 @@ def _spreads(X: np.ndarray, T_site_B: np.ndarray, mast_rover: np.ndarray) -> tup
     return float(np.subtract(*np.percentile(rel, [90, 10]))), float(np.subtract(*np.percentile(r, [90, 10])))
 
 
+LOOK_BACK = "take look-back pairs toward the ground both stations see (the next-station advice prescribes them)"
+
+
+def _hint(failed: list[str]) -> str:
+    if any(f.startswith("prior_") for f in failed):
+        return "the images disagree with the odometry prior (check the telemetry and its sigma)"
+    if "rms_px" in failed:
+        return "the matches do not fit one motion well"
+    return "the shared ground is too small or too narrow for this accuracy; " + LOOK_BACK
+
+
 def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | None = None) -> DisplacementResult:
     """B's pose in site (A's pose defines site): the full attempt, passed or refused with every failed gate."""
     s = s or DisplacementSettings()
@@ -102,13 +113,12 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     gates: list[Gate] = []
     pairs: list[PairUse] = []
 
-    def result(estimate=None, cov=None, coarse=None, **kw) -> DisplacementResult:
+    def result(estimate=None, cov=None, coarse=None, hint: str | None = None, **kw) -> DisplacementResult:
         failed = [g.name for g in gates if not g.passed]
         reason = None
         if failed:
             reason = "; ".join(g.text() for g in gates if not g.passed)
-            reason = f"displacement {A.station.id} -> {B.station.id} refused: {reason}" + kw.pop("hint", "")
-        kw.pop("hint", None)
+            reason = f"displacement {A.station.id} -> {B.station.id} refused: {reason}: {hint or _hint(failed)}"
         secs["total"] = time.perf_counter() - t_all
         return DisplacementResult(
             from_station=A.station.id, to_station=B.station.id, passed=not failed, failed_gates=failed, reason=reason,
@@ -127,9 +137,8 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     if not gates[-1].passed:
         pairs.extend(PairUse(pair_from=g.pair_from, pair_to=g.pair_to, shared_m2=g.shared_m2, status="below_min_shared")
                      for g in sg if g.shared_m2 > 0)
-        return result(hint=": under the odometry prior no navcam pair of this station sees ground the previous station "
-                           "imaged at a comparable range; take look-back pairs toward it (the next-station advice "
-                           "prescribes them)")
+        return result(hint="under the odometry prior no navcam pair of this station sees ground the previous station "
+                           "imaged at a comparable range and angle; " + LOOK_BACK)
 
     # 2. coarse: descriptor matches without a window, 4-DoF RANSAC under the wide prior -----------
     t0 = time.perf_counter()
@@ -159,8 +168,10 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     used = [k for k, pu in enumerate(pairs) if pu.status in ("matched", "guided")]
     P, Q, SIG, LINK = (np.concatenate(a) if a else np.zeros((0, 3)) for a in (P, Q, SIG, LINK))
     LINK = LINK.astype(int)
+    # the wide prior: a claimed sigma too small must not hide the true motion (the prior gate judges that)
     prior = MotionPrior(np.deg2rad(prior_pose.heading_deg), np.deg2rad(prior_pose.pitch_deg), np.deg2rad(prior_pose.roll_deg),
-                        T_prior[:3, 3], np.deg2rad(s.coarse_prior_k * hd_sig + 2.0), s.coarse_prior_k * pos_sig + 0.5)
+                        T_prior[:3, 3], np.deg2rad(max(s.coarse_prior_k * hd_sig, 10.0)),
+                        max(s.coarse_prior_k * pos_sig, 0.25 * trav) + 0.5)
     T_c, inl = ransac_4dof(P, Q, SIG, prior, s.ransac_iters, s.inlier_k, np.random.default_rng(s.seed))
     if T_c is not None:
         T_c, inl = refine_rigid(T_c, P, Q, SIG, s.inlier_k)
@@ -170,7 +181,7 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     gates.append(Gate.check("coarse_inliers", int(inl.sum()), s.min_coarse_inliers, "min"))
     if not gates[-1].passed:
         n_c = sum(1 for k in used if pairs[k].status == "matched")
-        return result(coarse=T_c, hint=f": of {len(P)} descriptor matches on {n_c} pairs of pairs, too few agree "
+        return result(coarse=T_c, hint=f"of {len(P)} descriptor matches on {n_c} pairs of pairs, too few agree "
                                        "on one motion within the odometry prior")
     cov_c = rigid_covariance(T_c, P[inl], Q[inl], SIG[inl])
 
@@ -216,7 +227,7 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
         idx = np.sort(np.random.default_rng(s.seed).choice(idx, s.max_ba_points, replace=False))
     if len(idx) < 6:
         gates.append(Gate.check("inliers", len(idx), s.min_inliers, "min"))
-        return result(coarse=T_c, matches=n_match, hint=": the guided matches do not agree with the coarse estimate")
+        return result(coarse=T_c, matches=n_match, hint="the guided matches do not agree with the coarse estimate")
 
     # 4. bundle adjustment with the calibration as nuisance --------------------------------------
     t0 = time.perf_counter()
@@ -250,17 +261,25 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     att = (pose.pitch_deg, pose.roll_deg, att_sig) if att_sig > 0 else None
     T_mast = A.model.T_rover("mast_base")
     ba = bundle_adjust(T_g, qA[idx], cams, obs, T_site_A, rects, T_mast, s, att)
-    for _ in range(3):  # drop the points some residual of which is beyond reject_k sigmas, solve again
-        bad = ba.point_norm_res > s.reject_k
-        if not bad.any() or (~bad).sum() < 6:
+    sig_obs = None
+    for _ in range(3):  # observation sigmas from the residuals; drop points beyond reject_k of them; solve again
+        sig_obs = robust_sigmas(ba)
+        w = 1.0 / np.array(sig_obs)
+        norm = np.zeros(len(idx))
+        for o, r in zip(obs, ba.obs_res):
+            np.maximum.at(norm, o.point, np.abs(r * w).max(axis=1))
+        bad = norm > s.reject_k
+        if (~bad).sum() < 6:
             break
         keep = np.flatnonzero(~bad)
         remap = -np.ones(len(idx), int)
         remap[keep] = np.arange(len(keep))
         obs = [Obs(o.cam, o.uvd[~bad[o.point]], remap[o.point[~bad[o.point]]]) for o in obs]
         obs = [o for o in obs if len(o.point)]
-        ba = bundle_adjust(ba.T_site_rover, ba.X[keep], cams, obs, T_site_A, rects, T_mast, s, att)
+        ba = bundle_adjust(ba.T_site_rover, ba.X[keep], cams, obs, T_site_A, rects, T_mast, s, att, sig_obs)
         idx = idx[keep]
+        if not bad.any():
+            break
     secs["bundle"] = time.perf_counter() - t0
     for k in used:
         pairs[k].inliers = int(sum(1 for i in idx if links[i][0] == k))
@@ -286,5 +305,6 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
         Gate.check("prior_heading_deg", d_head, s.prior_k * hd_sig + 0.05, "max", " deg"),
         Gate.check("prior_attitude_deg", d_att, s.prior_k * att_sig + 0.2, "max", " deg"),
     ]
-    return result(estimate=T, cov=cov, coarse=T_c, matches=n_match, inliers=len(idx), rms_px=ba.rms_px,
-                  hint=" (the images disagree with the odometry prior, or share too little, too narrow ground)")
+    cal = {k: np.atleast_1d(v).ravel().round(6).tolist() for k, v in ba.nuisance.items()}
+    return result(estimate=T, cov=cov, coarse=T_c, matches=n_match, inliers=len(idx), rms_px=ba.rms_px, calibration=cal,
+                  observation_sigmas_px=tuple(sig_obs) if sig_obs else None)

@@ -55,7 +55,8 @@ def relocalise(terrain_new: TerrainProducts, p_site: np.ndarray, sigma_m: float,
     var_prev = sigma_m**2 + cov_d[2, 2]
     if np.isfinite(h_new):
         slope = _slope(terrain_new, p_dem[0], p_dem[1])
-        var_new = (sz_new if np.isfinite(sz_new) else 0.05) ** 2 + (slope * sig_h) ** 2 + (0.5 * terrain_new.grid.cell_m) ** 2
+        # the DEM's own sigma, and the slope times where on it the target really is (its sigma, half a cell)
+        var_new = (sz_new if np.isfinite(sz_new) else 0.05) ** 2 + slope**2 * (sig_h**2 + (0.5 * terrain_new.grid.cell_m) ** 2)
         z = (p_dem[2] / var_prev + (-h_new) / var_new) / (1 / var_prev + 1 / var_new)
         var_z = 1.0 / (1 / var_prev + 1 / var_new)
         det.update(new_dem_down_m=-h_new, new_dem_sigma_m=float(np.sqrt(var_new)), slope=slope,

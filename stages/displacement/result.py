@@ -91,6 +91,8 @@ class DisplacementResult(_R):
     matches: int = 0  # guided matches
     inliers: int = 0
     rms_px: float | None = None
+    observation_sigmas_px: tuple[float, float, float] | None = None  # u, v, disparity, from the residuals
+    calibration: dict[str, list[float]] = {}  # the nuisance calibration as the adjustment estimated it
     pairs: list[PairUse] = []
     gates: list[Gate] = []
     seconds: dict[str, float] = {}

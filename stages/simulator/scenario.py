@@ -302,7 +302,7 @@ class Builder:
             write_geotiff(root / "truth" / "dem.tif", dem, grid, nodata=float("nan"), tags={"value": "height_up_m"})
             write_geotiff(root / "truth" / "albedo.tif", albedo, grid, tags={"value": "albedo"})
             prev_T = T_true
-        return {"seconds": time.perf_counter() - t0, "render_s": timings["render_s"]}
+        return {"seconds": time.perf_counter() - t0, "render_s": timings["render_s"], "telemetry": timings["telemetry"]}
 
     def _navcam_pick(self, p_rover, pairs, mast_truth) -> dict:
         """The pixel where the target appears in the left image of the pair that sees it nearest the centre."""

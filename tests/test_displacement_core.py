@@ -1,0 +1,277 @@
+"""The displacement's parts on synthetic data with known motion: RANSAC, rigid fit covariance, the bundle
+adjustment and its covariance (NEES), matching in windows, view change, the attempt record, the
+re-localised target, the visibility tolerance and the prescribed look-back pairs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from pipeline.errors import TargetRefused
+from pipeline.features import Features, ground_affine, match_guided, view_change
+from pipeline.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
+from pipeline.geotiff import GridSpec
+from pipeline.settings import DisplacementSettings, Settings
+from pipeline.terrain_products import TerrainProducts
+from stages.displacement.bundle import BundleProblem, Obs, PairCam, Rect, _se3, nuisance_sigmas
+from stages.displacement.relocalise import relocalise
+from stages.displacement.result import DisplacementResult, Gate, Pose
+from stages.displacement.robust import MotionPrior, ransac_4dof, refine_rigid, rigid_covariance
+
+T_A = T_site_rover_from_pose([0.0, 0.0, -0.3], 30.0, 1.0, -2.0)
+T_B = T_site_rover_from_pose([6.0, 3.5, -0.45], 32.0, -1.5, 3.0)
+
+
+def _rot_err_deg(T, Tt):
+    return float(np.rad2deg(np.linalg.norm(Rotation.from_matrix(T[:3, :3] @ Tt[:3, :3].T).as_rotvec())))
+
+
+def _correspondences(rng, n=300, outliers=0.6):
+    """B-frame points p and site points q = T_B p + noise, a fraction replaced by random points."""
+    q = np.column_stack([rng.uniform(-3, 10, n), rng.uniform(-3, 9, n), rng.normal(0, 0.2, n)])
+    p = transform_points(invert_T(T_B), q)
+    sig = 0.002 + 0.0005 * np.linalg.norm(q - T_B[:3, 3], axis=1) ** 2
+    q = q + rng.normal(0, 1, q.shape) * sig[:, None] / np.sqrt(3)
+    bad = rng.random(n) < outliers
+    q[bad] = np.column_stack([rng.uniform(-3, 10, bad.sum()), rng.uniform(-3, 9, bad.sum()), rng.normal(0, 0.2, bad.sum())])
+    return p, q, sig, ~bad
+
+
+def _prior(T, heading_off_deg=2.0, offset_m=0.5):
+    pos, hpr = hpr_deg_from_T_site_rover(T)
+    return MotionPrior(np.deg2rad(hpr[0] + heading_off_deg), np.deg2rad(hpr[1]), np.deg2rad(hpr[2]),
+                       pos + [offset_m, -offset_m, 0.0], np.deg2rad(10.0), 2.0)
+
+
+def test_ransac_4dof_finds_the_motion_among_60_percent_outliers():
+    rng = np.random.default_rng(3)
+    p, q, sig, good = _correspondences(rng)
+    T, inl = ransac_4dof(p, q, sig, _prior(T_B), 1500, 3.5, rng)
+    T, inl = refine_rigid(T, p, q, sig, 3.5)
+    err = np.linalg.norm(T[:3, 3] - T_B[:3, 3])
+    assert 0 < err < 0.01 and 0 < _rot_err_deg(T, T_B) < 0.1
+    assert (inl & good).sum() >= 0.9 * good.sum() and (inl & ~good).sum() <= 0.02 * (~good).sum()
+
+
+def test_ransac_4dof_respects_the_prior_bounds():
+    rng = np.random.default_rng(4)
+    p, q, sig, _ = _correspondences(rng, outliers=0.3)
+    far = _prior(T_B, heading_off_deg=30.0)  # the true heading lies 30 deg outside a 10 deg bound
+    T, inl = ransac_4dof(p, q, sig, far, 800, 3.5, rng)
+    assert T is None or _rot_err_deg(T, T_B) > 1.0
+
+
+def test_rigid_covariance_matches_the_scatter_of_fits():
+    rng = np.random.default_rng(5)
+    q0 = np.column_stack([rng.uniform(-3, 10, 80), rng.uniform(-3, 9, 80), rng.normal(0, 0.3, 80)])
+    p = transform_points(invert_T(T_B), q0)
+    sig = np.full(80, 0.01)
+    errs = []
+    for _ in range(300):
+        q = q0 + rng.normal(0, 0.01, q0.shape)
+        T, _ = refine_rigid(T_B, p, q, sig, 10.0, rounds=1)
+        errs.append(np.r_[Rotation.from_matrix(T[:3, :3] @ T_B[:3, :3].T).as_rotvec(), T[:3, 3] - T_B[:3, 3]])
+    C = rigid_covariance(T_B, p, q0, sig)
+    ratio = np.var(np.array(errs), axis=0) / np.diag(C)
+    assert np.all((0.7 < ratio) & (ratio < 1.4)), ratio
+
+
+# ------------------------------------------------------------------ bundle adjustment
+def _bundle_case(model, rng, s, pairs_a, pairs_b, per_pair=60):
+    rect = Rect(np.eye(3), 2384.0, 1023.5, 1023.5, 0.27)
+    frame = model.camera("navcam_left").frame
+    cams = [PairCam.of("from", f"a{i}", model, frame, y, p) for i, (y, p) in enumerate(pairs_a)] + \
+           [PairCam.of("to", f"b{i}", model, frame, y, p) for i, (y, p) in enumerate(pairs_b)]
+    T_mast = model.T_rover("mast_base")
+    nu = rng.normal(0, nuisance_sigmas(s.calibration, len(cams)))
+    probe = BundleProblem(T_B, cams, [Obs(0, np.zeros((1, 3)), np.array([0]))], T_A, {"from": rect, "to": rect}, T_mast, s,
+                          None)
+    Tc = probe.camera_poses(T_B, nu)
+    obs, X = [], []
+    na = len(pairs_a)
+    for ia in range(na):
+        for ib in range(len(pairs_b)):
+            c = np.column_stack([rng.uniform(-2, 9, 6000), rng.uniform(-3, 8, 6000), rng.normal(0, 0.1, 6000)])
+            ua, ub = probe.predict(Tc[ia], c, rect, 0.0), probe.predict(Tc[na + ib], c, rect, 0.0)
+            ok = np.all((ua[:, :2] > 0) & (ua[:, :2] < 2047) & (ub[:, :2] > 0) & (ub[:, :2] < 2047), 1)
+            ok &= (ua[:, 2] > 60) & (ub[:, 2] > 60) & (ua[:, 2] < 700) & (ub[:, 2] < 700)
+            P = c[ok][:per_pair]
+            if len(P) < 10:
+                continue
+            k0 = sum(len(x) for x in X)
+            X.append(P)
+            for ci in (ia, na + ib):
+                u = probe.predict(Tc[ci], P, rect, nu[18] + nu[24 + 3 * ci], nu[21]) + rng.normal(0, 1, (len(P), 3)) * [s.sigma_px, s.sigma_px,
+                                                                                             s.sigma_disp_px]
+                obs.append(Obs(ci, u, k0 + np.arange(len(P))))
+    X = np.concatenate(X)
+    _, hpr = hpr_deg_from_T_site_rover(T_B)
+    att = (hpr[1] + rng.normal(0, 0.1), hpr[2] + rng.normal(0, 0.1), 0.1)
+    T0 = T_B @ _se3(np.r_[rng.normal(0, 0.002, 3), rng.normal(0, 0.02, 3)])
+    prob = BundleProblem(T0, cams, obs, T_A, {"from": rect, "to": rect}, T_mast, s, att)
+    return prob, X + rng.normal(0, 0.01, X.shape)
+
+
+def test_bundle_adjustment_nees_within_chi2_bounds(model):
+    """Observations drawn from the adjustment's own model, calibration drawn from its priors: NEES ~ chi2(6)."""
+    rng = np.random.default_rng(7)
+    s = DisplacementSettings()
+    nees, errs = [], []
+    for _ in range(8):
+        prob, X0 = _bundle_case(model, rng, s, [(0.0, -28.0), (35.0, -28.0)], [(175.0, -28.0), (150.0, -22.0)])
+        ba = prob.solve(X0)
+        T = ba.T_site_rover
+        e = np.r_[Rotation.from_matrix(T[:3, :3] @ T_B[:3, :3].T).as_rotvec(), T[:3, 3] - T_B[:3, 3]]
+        nees.append(float(e @ np.linalg.solve(ba.cov6, e)))
+        errs.append(np.linalg.norm(e[3:]))
+        assert 0.7 < ba.chi2_dof < 1.3
+    lo, hi = chi2.ppf([0.005, 0.995], 6 * len(nees))
+    assert lo < sum(nees) < hi, nees
+    assert 0 < np.median(errs) < 0.02
+
+
+def test_calibration_nuisance_widens_the_covariance(model):
+    rng = np.random.default_rng(8)
+    s = DisplacementSettings()
+    prob, X0 = _bundle_case(model, rng, s, [(0.0, -28.0)], [(175.0, -28.0)])
+    with_cal = prob.solve(X0)
+    s0 = DisplacementSettings(calibration={k: 0.0 for k in type(s.calibration).model_fields})
+    prob0 = BundleProblem(prob.T0, prob.cams, prob.obs, T_A, prob.rects, prob.T_rover_mast, s0, prob.attitude_prior)
+    without = prob0.solve(X0)
+    sh, sh0 = np.sqrt(with_cal.cov6[2, 2]), np.sqrt(without.cov6[2, 2])
+    sp, sp0 = np.sqrt(np.trace(with_cal.cov6[3:, 3:])), np.sqrt(np.trace(without.cov6[3:, 3:]))
+    assert 0 < sh0 < sh and 0 < sp0 < 0.7 * sp
+
+
+# ------------------------------------------------------------------ matching and views
+def test_match_guided_takes_the_match_inside_the_window():
+    rng = np.random.default_rng(9)
+    d = rng.normal(size=(200, 128)).astype(np.float32)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    xy1 = rng.uniform(0, 2000, (200, 2))
+    shift = np.array([35.0, -12.0])
+    # f2: the same features moved by ``shift`` (descriptors slightly perturbed), plus a decoy of each far away
+    d2 = d + rng.normal(0, 0.02, d.shape).astype(np.float32)
+    d2 /= np.linalg.norm(d2, axis=1, keepdims=True)
+    decoy = d + rng.normal(0, 0.01, d.shape).astype(np.float32)
+    decoy /= np.linalg.norm(decoy, axis=1, keepdims=True)
+    f1 = Features(np.column_stack([xy1, np.ones(200), np.zeros(200)]), d)
+    xy2 = np.concatenate([xy1 + shift, xy1 + shift + 400.0])
+    f2 = Features(np.column_stack([xy2, np.ones(400), np.zeros(400)]), np.concatenate([d2, decoy]))
+    m, dist = match_guided(f1, f2, xy1 + shift + rng.normal(0, 2, xy1.shape), np.full(200, 10.0))
+    assert len(m) > 190 and np.all(m[:, 1] == m[:, 0]) and np.all(dist < 0.5)
+    # a window that misses the true position finds nothing true
+    m, _ = match_guided(f1, f2, xy1, np.full(200, 10.0))
+    assert np.all(m[:, 1] != m[:, 0]) if len(m) else True
+
+
+def _cam_looking_at(eye, target):
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])  # image right
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return invert_T(make_T(np.column_stack([x, y, z]), eye))  # T_cam_site
+
+
+def test_view_change_tilt_and_scale():
+    X = np.array([[5.0, 0.0, 0.0]])
+    up = np.array([0.0, 0.0, -1.7])
+    same = ground_affine(_cam_looking_at(up, X[0]), 2000.0, X)
+    opposite = ground_affine(_cam_looking_at(up + [10.0, 0, 0], X[0]), 2000.0, X)
+    crossing = ground_affine(_cam_looking_at(up + [5.0, -5.0, 0], X[0]), 2000.0, X)
+    near = ground_affine(_cam_looking_at(up + [2.5, 0, 0], X[0]), 2000.0, X)
+    t, s = view_change(same, same)
+    assert abs(t[0] - 1) < 1e-9 and abs(s[0] - 1) < 1e-9
+    t, s = view_change(same, opposite)  # from the other side, same range: a rotation, no tilt
+    assert t[0] < 1.01 and 0.99 < s[0] < 1.01
+    t, _ = view_change(same, crossing)  # 90 deg apart at a grazing 19 deg: strongly anisotropic
+    assert t[0] > 5
+    t, s = view_change(same, near)  # half the range: twice the scale, tilt from the steeper view
+    assert 1.5 < s[0] < 3.5 and 1.2 < t[0] < 2.5
+
+
+# ------------------------------------------------------------------ the record
+def test_attempt_record_roundtrip_and_refusal():
+    g = [Gate.check("inliers", 35, 40, "min"), Gate.check("sigma_heading_deg", 0.02, 0.05, "max", " deg"),
+         Gate.check("rms_px", 2.0, 1.5, "max", " px")]
+    assert [x.passed for x in g] == [False, True, False]
+    r = DisplacementResult(from_station="A", to_station="B", passed=False, failed_gates=["inliers", "rms_px"],
+                           reason="refused: " + "; ".join(x.text() for x in g if not x.passed),
+                           prior=Pose.of([1, 2, 3], [10, 1, 2]), prior_sigma=(0.5, 3.0, 0.1), traverse_m=7.0,
+                           estimate=Pose.of([1.1, 2.0, 3.0], [10.5, 1.0, 2.0]), cov6=(np.eye(6) * 1e-6).tolist(), gates=g)
+    back = DisplacementResult.from_dict(json.loads(json.dumps(r.as_dict())))
+    assert back == r and back.as_dict()["correction_m"] == pytest.approx([0.1, 0.0, 0.0])
+    with pytest.raises(TargetRefused) as e:
+        back.raise_if_failed()
+    assert e.value.check == "inliers" and "inliers 35 (min 40)" in e.value.reason and "rms_px 2" in e.value.reason
+
+
+def test_displacement_settings_in_settings_file(tmp_path: Path):
+    f = tmp_path / "s.yaml"
+    f.write_text("displacement:\n  min_inliers: 55\n  calibration:\n    joint_deg: 0.05\n")
+    s = Settings.load(f)
+    assert s.displacement.min_inliers == 55 and s.displacement.calibration.joint_deg == 0.05
+    f.write_text("displacement:\n  min_inlier: 55\n")
+    from pipeline.errors import BadInput
+
+    with pytest.raises(BadInput):
+        Settings.load(f)
+
+
+# ------------------------------------------------------------------ the target at the new station
+def _flat_terrain(height=0.2, sigma=0.004, n=400, cell=0.05, origin=(-5.0, -5.0)):
+    g = GridSpec(origin[0], origin[1], cell, n, n)
+    dem = np.full((n, n), height, np.float32)
+    return TerrainProducts(g, dem, np.full((n, n), sigma, np.float32), np.zeros((n, n), np.uint8),
+                           np.zeros((n, n), np.float32), Path("."))
+
+
+def test_relocalise_moves_the_height_onto_the_new_dem():
+    terrain = _flat_terrain(height=0.2)
+    T_tel = T_site_rover_from_pose([0.0, 0.0, -0.5], 20.0, 0.0, 0.0)  # the new station's DEM frame (telemetry)
+    T_corr = T_site_rover_from_pose([0.3, -0.2, -0.5], 21.0, 0.0, 0.0)  # the corrected pose
+    T_dem_site = T_tel @ invert_T(T_corr)
+    p_dem_true = np.array([3.0, 1.0, -0.2])  # on the new DEM
+    p_site = transform_points(invert_T(T_dem_site), p_dem_true + [0, 0, 0.03])  # the previous height: 3 cm low
+    cov6 = np.diag([1e-8, 1e-8, 1e-8, 1e-6, 1e-6, 1e-6])
+    loc = relocalise(terrain, p_site, 0.02, T_corr, cov6, T_tel)
+    p_dem = transform_points(T_dem_site, loc.site_ned_m)
+    assert 0 < abs(p_dem[2] - p_dem_true[2]) < 0.005  # fused: the new DEM (sigma 4 mm) outweighs the old 2 cm
+    assert 0.025 < loc.detail["height_change_m"] < 0.03 and loc.detail["sigma_down_m"] < 0.01
+    assert np.allclose(loc.rover_m, transform_points(invert_T(T_corr), loc.site_ned_m))
+    # no data at the target: the previous height stays
+    far = transform_points(invert_T(T_dem_site), np.array([40.0, 0.0, -0.2]))
+    loc = relocalise(terrain, far, 0.02, T_corr, cov6, T_tel)
+    assert np.allclose(loc.site_ned_m, far) and "kept" in loc.detail["new_dem"]
+
+
+def test_visibility_tolerance_grows_along_grazing_lines():
+    from stages.flows.plan import visibility_tol_m
+
+    terrain = _flat_terrain(sigma=0.01)
+    steep = visibility_tol_m(terrain, np.array([0.0, 0.0, -2.0]), np.array([2.0, 0.0, 0.0]), 0.02)
+    grazing = visibility_tol_m(terrain, np.array([0.0, 0.0, -2.0]), np.array([9.0, 0.0, 0.0]), 0.02)
+    assert 0.05 <= steep < 0.12 and 0.25 < grazing <= 0.25 * 9.3
+    assert visibility_tol_m(terrain, np.array([0.0, 0.0, -2.0]), np.array([9.0, 0.0, 0.0]), 0.0) < grazing
+
+
+def test_advice_prescribes_a_look_back_pair(model):
+    from stages.flows.next_station import prescribe_pairs
+
+    terrain = _flat_terrain(height=0.0, n=500, cell=0.05, origin=(-6.0, -12.0))
+    T_prev = T_site_rover_from_pose([0.0, 0.0, -0.3], 0.0, 0.0, 0.0)  # heading north
+    prev = [(80.0, -28.0), (40.0, -28.0), (0.0, -28.0), (-40.0, -28.0), (-80.0, -28.0)]
+    T_new = T_site_rover_from_pose([7.0, 0.0, -0.3], 0.0, 0.0, 0.0)  # 7 m ahead, same heading
+    pairs = prescribe_pairs(model, terrain, T_prev, prev, T_new, np.array([11.0, 0.0, 0.0]))
+    look = [p for p in pairs if p.purpose == "look-back"]
+    assert [p.purpose for p in pairs[:5]] == ["panorama"] * 5
+    assert look and all(abs(p.yaw_deg) >= 140 for p in look) and 0 < look[0].shared_m2 < 60
+    # standing where the previous station never looked (far behind it): nothing to look back at
+    T_away = T_site_rover_from_pose([-30.0, 0.0, -0.3], 180.0, 0.0, 0.0)
+    assert not [p for p in prescribe_pairs(model, terrain, T_prev, prev, T_away) if p.purpose == "look-back"]
