@@ -55,7 +55,7 @@ TERRAINS = {
     "rocky_flat": {"slope_deg": 1.5, "relief_m": 0.08, "relief_falloff": 2.8, "n_craters": 10,
                    "rock_density_per_m2": 1.0, "detail_contrast": 0.28},
     # sloped, smooth, high relief, soft texture
-    "sloped_smooth": {"slope_deg": 7.0, "slope_azimuth_deg": 200.0, "relief_m": 0.35, "relief_falloff": 2.4,
+    "sloped_smooth": {"slope_deg": 7.0, "slope_azimuth_deg": 200.0, "relief_m": 0.3, "relief_falloff": 2.4,
                       "n_craters": 6, "rock_density_per_m2": 0.15, "detail_contrast": 0.2},
 }
 
@@ -97,9 +97,10 @@ CASES = [
     Case("flat_5m", "rocky_flat", 11, 4101, 9.5, 4.0, 3.6, 0.03, 1.0),
     Case("flat_8m", "rocky_flat", 12, 4102, 12.0, -6.0, 3.2, 0.08, 2.0, heading_deg=-60.0, sun=(200.0, 35.0)),
     Case("flat_11m", "rocky_flat", 13, 4103, 13.5, 3.0, 2.0, 0.12, 3.0, heading_deg=150.0),
-    Case("slope_6m", "sloped_smooth", 21, 4201, 10.5, -5.0, 3.8, 0.06, 1.2, heading_deg=75.0, sun=(140.0, 38.0)),
-    Case("slope_9m", "sloped_smooth", 22, 4202, 12.5, 6.0, 3.0, 0.10, 2.5, heading_deg=-20.0),
-    Case("slope_11m", "sloped_smooth", 23, 4203, 13.5, -3.0, 2.2, 0.05, 1.5, heading_deg=110.0, sun=(230.0, 42.0)),
+    # on the slope A faces uphill (the slope rises toward 200 deg): the ground ahead is seen, not hidden behind crests
+    Case("slope_6m", "sloped_smooth", 21, 4201, 10.5, -5.0, 3.8, 0.06, 1.2, heading_deg=200.0, sun=(140.0, 38.0)),
+    Case("slope_9m", "sloped_smooth", 22, 4202, 12.5, 6.0, 3.0, 0.10, 2.5, heading_deg=170.0),
+    Case("slope_11m", "sloped_smooth", 23, 4203, 13.5, -3.0, 2.2, 0.05, 1.5, heading_deg=230.0, sun=(230.0, 42.0)),
 ]
 NO_SHARED = Case("flat_noshare", "rocky_flat", 14, 4104, 13.0, 0.0, 2.5, 0.06, 1.5, heading_deg=10.0, b_pairs="forward")
 FORWARD_ONLY = [PairDef(yaw_deg=0.0, pitch_deg=-28.0), PairDef(yaw_deg=35.0, pitch_deg=-28.0),

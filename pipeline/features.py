@@ -186,3 +186,48 @@ def view_change(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     sv = np.linalg.svd(M, compute_uv=False)
     tilt = np.where(ok, sv[:, 0] / np.maximum(sv[:, 1], 1e-12), np.inf)
     return tilt, np.sqrt(sv[:, 0] * sv[:, 1])
+
+
+def refine_shift(ref: np.ndarray, img: np.ndarray, xy: np.ndarray, shift0: np.ndarray, half: int = 7, iters: int = 8,
+                 max_step_px: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel shifts (N, 2) px: where each ``ref`` patch around ``xy`` (N, 2) sits in ``img``, and their NCC (N,).
+
+    A (2 half + 1)^2 patch of ``ref`` is matched in ``img`` at ``xy + shift`` by Gauss-Newton on the
+    zero-mean patch difference (Lucas-Kanade, translation only), from ``shift0`` (N, 2), bicubic
+    interpolation (bilinear biases sub-pixel shifts by a few hundredths).  Used to refine stereo disparities (shift = (-disparity, vertical parallax)),
+    which block matchers such as SGBM quantise towards whole pixels.
+    """
+    ref = np.asarray(ref, np.float32)
+    img = np.asarray(img, np.float32)
+    gy, gx = np.gradient(img)
+    j, i = np.mgrid[-half:half + 1, -half:half + 1]
+    di, dj = i.ravel().astype(np.float32), j.ravel().astype(np.float32)
+    n = len(xy)
+    x0 = (xy[:, 0:1] + di[None]).astype(np.float32)
+    y0 = (xy[:, 1:2] + dj[None]).astype(np.float32)
+    P = cv2.remap(ref, x0, y0, cv2.INTER_CUBIC)
+    P = P - P.mean(axis=1, keepdims=True)
+    s = np.array(shift0, np.float64).copy()
+    start = s.copy()
+    for _ in range(iters):
+        xs, ys = (x0 + s[:, 0:1]).astype(np.float32), (y0 + s[:, 1:2]).astype(np.float32)
+        Q = cv2.remap(img, xs, ys, cv2.INTER_CUBIC)
+        Gx, Gy = cv2.remap(gx, xs, ys, cv2.INTER_CUBIC), cv2.remap(gy, xs, ys, cv2.INTER_CUBIC)
+        Gx, Gy = Gx - Gx.mean(axis=1, keepdims=True), Gy - Gy.mean(axis=1, keepdims=True)
+        e = (Q - Q.mean(axis=1, keepdims=True)) - P
+        a, b, c = (Gx * Gx).sum(1), (Gx * Gy).sum(1), (Gy * Gy).sum(1)
+        rx, ry = (Gx * e).sum(1), (Gy * e).sum(1)
+        det = a * c - b * b
+        ok = det > 1e-6 * (a + c) ** 2 + 1e-12
+        step = np.zeros((n, 2))
+        step[ok, 0] = -(c[ok] * rx[ok] - b[ok] * ry[ok]) / det[ok]
+        step[ok, 1] = -(a[ok] * ry[ok] - b[ok] * rx[ok]) / det[ok]
+        s += np.clip(step, -0.5, 0.5)
+        if np.max(np.abs(step)) < 1e-3:
+            break
+    xs, ys = (x0 + s[:, 0:1]).astype(np.float32), (y0 + s[:, 1:2]).astype(np.float32)
+    Q = cv2.remap(img, xs, ys, cv2.INTER_CUBIC)
+    Q = Q - Q.mean(axis=1, keepdims=True)
+    ncc = (P * Q).sum(1) / np.sqrt((P * P).sum(1) * (Q * Q).sum(1) + 1e-12)
+    s[np.abs(s - start).max(axis=1) > max_step_px] = np.nan  # wandered off: no refinement
+    return s, ncc

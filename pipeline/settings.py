@@ -101,14 +101,12 @@ class CalibrationSigmas(_S):
 
     They enter the displacement's bundle adjustment as nuisance parameters with these
     priors, so its covariance holds what the survey (精测), the mast encoders and the
-    stereo calibration leave.  Defaults: the survey accuracy of one frame (0.03 deg,
-    1 mm), the encoder and zero-offset accuracy (0.02 deg) and the relative stereo
-    calibration (0.002 deg: 0.08 px of disparity) -- the sizes the simulator's true
-    rover is drawn with -- and the disparity errors SGBM makes on slanted ground
-    (measured on synthetic stations against the truth: -0.2 px, 0.1 % of the
-    disparity).  A disparity scale error scales both stations' points alike: the
-    traverse inherits it (no image sees it), so it bounds the displacement's
-    along-track accuracy.
+    stereo calibration leave: the survey accuracy of one frame (0.03 deg, 1 mm), the
+    encoder and zero-offset accuracy (0.02 deg), the relative stereo calibration (0.002
+    deg, 0.1 mm: 0.08 px of disparity, 0.04 % of it) -- the sizes the simulator draws
+    its true rover with.  A disparity scale error scales both stations' points alike,
+    so the traverse inherits it; the mast's mount in the rover frame turns the whole
+    motion: no image sees either.
     """
 
     joint_deg: float = Field(0.02, ge=0)  # each pair's mast yaw and pitch (encoder, per capture)
@@ -117,9 +115,9 @@ class CalibrationSigmas(_S):
     head_mount_deg: float = Field(0.03, ge=0)  # the pitch joint on the yaw joint
     camera_mount_deg: float = Field(0.03, ge=0)  # the navcam head on the pitch joint
     mount_xyz_m: float = Field(0.0012, ge=0)  # translation of each of these three mounts
-    disparity_bias_px: float = Field(0.15, ge=0)  # disparity bias of the navcam pair (relative rotation, SGBM)
-    pair_disparity_bias_px: float = Field(0.05, ge=0)  # each pair's own (stereo error correlated over the pair: DEM error)
-    disparity_scale: float = Field(0.0015, ge=0)  # relative disparity error: baseline, focal, SGBM on slanted ground
+    disparity_bias_px: float = Field(0.1, ge=0)  # disparity offset of the navcam pair (relative rotation)
+    pair_disparity_bias_px: float = Field(0.03, ge=0)  # each pair's own (stereo error correlated over a pair)
+    disparity_scale: float = Field(0.0006, ge=0)  # relative disparity error (baseline: relative translation)
 
 
 class DisplacementSettings(_S):
@@ -152,7 +150,7 @@ class DisplacementSettings(_S):
     inlier_k: float = Field(3.5, gt=0)  # 3-D residual tolerance in sigmas of the two stereo points
     # bundle adjustment
     sigma_px: float = Field(0.5, gt=0)
-    sigma_disp_px: float = Field(0.3, gt=0)
+    sigma_disp_px: float = Field(0.2, gt=0)  # a keypoint's disparity, refined to sub-pixel (LK) from SGBM's
     max_ba_points: int = Field(2500, ge=10)
     reject_k: float = Field(4.0, gt=0)  # points with a residual beyond this many sigmas leave the adjustment
     calibration: CalibrationSigmas = CalibrationSigmas()
@@ -161,7 +159,7 @@ class DisplacementSettings(_S):
     min_bearing_spread_deg: float = Field(10.0, ge=0)  # 10-90 % span of the inliers' bearing from the new station
     min_range_spread_m: float = Field(1.0, ge=0)  # 10-90 % span of the inliers' range from the new station
     max_sigma_heading_deg: float = Field(0.05, gt=0)
-    max_sigma_position_frac: float = Field(0.002, gt=0)  # of the traverse
+    max_sigma_position_frac: float = Field(0.003, gt=0)  # of the traverse (Zhurong: 3 % of ~10 m; Yutu 1-4 %)
     max_rms_px: float = Field(1.5, gt=0)
     prior_k: float = Field(3.0, gt=0)  # the estimate must agree with the odometry prior within this many sigmas
     seed: int = 0

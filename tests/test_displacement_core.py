@@ -52,6 +52,8 @@ def test_ransac_4dof_finds_the_motion_among_60_percent_outliers():
     rng = np.random.default_rng(3)
     p, q, sig, good = _correspondences(rng)
     T, inl = ransac_4dof(p, q, sig, _prior(T_B), 1500, 3.5, rng)
+    # the two-point hypothesis alone (heading, translation; pitch and roll from the prior) already holds the inliers
+    assert (inl & good).sum() >= 0.8 * good.sum() and _rot_err_deg(T, T_B) < 0.3
     T, inl = refine_rigid(T, p, q, sig, 3.5)
     err = np.linalg.norm(T[:3, 3] - T_B[:3, 3])
     assert 0 < err < 0.01 and 0 < _rot_err_deg(T, T_B) < 0.1
@@ -77,18 +79,21 @@ def test_rigid_covariance_matches_the_scatter_of_fits():
         T, _ = refine_rigid(T_B, p, q, sig, 10.0, rounds=1)
         errs.append(np.r_[Rotation.from_matrix(T[:3, :3] @ T_B[:3, :3].T).as_rotvec(), T[:3, 3] - T_B[:3, 3]])
     C = rigid_covariance(T_B, p, q0, sig)
-    ratio = np.var(np.array(errs), axis=0) / np.diag(C)
+    E = np.array(errs)
+    ratio = np.var(E, axis=0) / np.diag(C)
     assert np.all((0.7 < ratio) & (ratio < 1.4)), ratio
+    nees = np.einsum("ni,ij,nj->n", E, np.linalg.inv(C), E)  # the cross terms too
+    assert 5.0 < nees.mean() < 7.0
 
 
 # ------------------------------------------------------------------ bundle adjustment
-def _bundle_case(model, rng, s, pairs_a, pairs_b, per_pair=60):
+def _bundle_case(model, rng, s, pairs_a, pairs_b, per_pair=60, calibration_errors=True):
     rect = Rect(np.eye(3), 2384.0, 1023.5, 1023.5, 0.27)
     frame = model.camera("navcam_left").frame
     cams = [PairCam.of("from", f"a{i}", model, frame, y, p) for i, (y, p) in enumerate(pairs_a)] + \
            [PairCam.of("to", f"b{i}", model, frame, y, p) for i, (y, p) in enumerate(pairs_b)]
     T_mast = model.T_rover("mast_base")
-    nu = rng.normal(0, nuisance_sigmas(s.calibration, len(cams)))
+    nu = rng.normal(0, nuisance_sigmas(s.calibration, len(cams))) * calibration_errors
     probe = BundleProblem(T_B, cams, [Obs(0, np.zeros((1, 3)), np.array([0]))], T_A, {"from": rect, "to": rect}, T_mast, s,
                           None)
     Tc = probe.camera_poses(T_B, nu)
@@ -106,8 +111,8 @@ def _bundle_case(model, rng, s, pairs_a, pairs_b, per_pair=60):
             k0 = sum(len(x) for x in X)
             X.append(P)
             for ci in (ia, na + ib):
-                u = probe.predict(Tc[ci], P, rect, nu[18] + nu[24 + 3 * ci], nu[21]) + rng.normal(0, 1, (len(P), 3)) * [s.sigma_px, s.sigma_px,
-                                                                                             s.sigma_disp_px]
+                noise = rng.normal(0, 1, (len(P), 3)) * [s.sigma_px, s.sigma_px, s.sigma_disp_px]
+                u = probe.predict(Tc[ci], P, rect, nu[18] + nu[24 + 3 * ci], nu[21]) + noise
                 obs.append(Obs(ci, u, k0 + np.arange(len(P))))
     X = np.concatenate(X)
     _, hpr = hpr_deg_from_T_site_rover(T_B)
@@ -138,14 +143,15 @@ def test_bundle_adjustment_nees_within_chi2_bounds(model):
 def test_calibration_nuisance_widens_the_covariance(model):
     rng = np.random.default_rng(8)
     s = DisplacementSettings()
-    prob, X0 = _bundle_case(model, rng, s, [(0.0, -28.0)], [(175.0, -28.0)])
+    # data without calibration errors: only the priors differ between the two adjustments
+    prob, X0 = _bundle_case(model, rng, s, [(0.0, -28.0)], [(175.0, -28.0)], calibration_errors=False)
     with_cal = prob.solve(X0)
     s0 = DisplacementSettings(calibration={k: 0.0 for k in type(s.calibration).model_fields})
     prob0 = BundleProblem(prob.T0, prob.cams, prob.obs, T_A, prob.rects, prob.T_rover_mast, s0, prob.attitude_prior)
     without = prob0.solve(X0)
     sh, sh0 = np.sqrt(with_cal.cov6[2, 2]), np.sqrt(without.cov6[2, 2])
     sp, sp0 = np.sqrt(np.trace(with_cal.cov6[3:, 3:])), np.sqrt(np.trace(without.cov6[3:, 3:]))
-    assert 0 < sh0 < sh and 0 < sp0 < 0.7 * sp
+    assert 5e-5 < sh0 < 0.7 * sh < 0.7 * 2e-3 and 5e-4 < sp0 < 0.7 * sp < 0.7 * 0.05  # rad, m
 
 
 # ------------------------------------------------------------------ matching and views
@@ -165,6 +171,11 @@ def test_match_guided_takes_the_match_inside_the_window():
     f2 = Features(np.column_stack([xy2, np.ones(400), np.zeros(400)]), np.concatenate([d2, decoy]))
     m, dist = match_guided(f1, f2, xy1 + shift + rng.normal(0, 2, xy1.shape), np.full(200, 10.0))
     assert len(m) > 190 and np.all(m[:, 1] == m[:, 0]) and np.all(dist < 0.5)
+    # an equally good second candidate inside the window: the ratio test drops it
+    twin = Features(np.column_stack([xy1 + shift + 3.0, np.ones(200), np.zeros(200)]), d2.copy())
+    both = Features(np.concatenate([f2.keypoints, twin.keypoints]), np.concatenate([f2.descriptors, twin.descriptors]))
+    m, _ = match_guided(f1, both, xy1 + shift, np.full(200, 10.0))
+    assert len(m) < 20
     # a window that misses the true position finds nothing true
     m, _ = match_guided(f1, f2, xy1, np.full(200, 10.0))
     assert np.all(m[:, 1] != m[:, 0]) if len(m) else True

@@ -108,7 +108,7 @@ class BundleProblem:
         self.T_rover_mast, self.T_mast_rover = T_rover_mast, invert_T(T_rover_mast)
         self.attitude_prior = attitude_prior
         self.n = 1 + max(int(o.point.max()) for o in obs)
-        self.sig_nui = np.maximum(nuisance_sigmas(s.calibration, len(cams)), 1e-9)  # zero sigma: fixed
+        self.sig_nui = np.maximum(nuisance_sigmas(s.calibration, len(cams)), 1e-6)  # zero sigma: (all but) fixed
         self.K = 6 + len(self.sig_nui)
         self.w = 1.0 / np.array(sigmas if sigmas is not None else (s.sigma_px, s.sigma_px, s.sigma_disp_px))
         self.head_inv = [invert_T(pc.T_rover_head) for pc in cams]

@@ -13,7 +13,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from pipeline.features import Features, extract
+from pipeline.features import Features, extract, refine_shift
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
 from pipeline.workspace import Workspace
@@ -46,7 +46,8 @@ class PairFeatures:
 
 class StationFeatures:
     def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000,
-                 feature_downscale: int = 1, sigma_disp_px: float = 0.3):
+                 feature_downscale: int = 1, sigma_disp_px: float = 0.3, refine_disparity: bool = True,
+                 min_ncc: float = 0.8):
         from stages.terrain.stages import _load_rect
 
         self.station, self.ws, self.model = station, ws, model
@@ -54,6 +55,7 @@ class StationFeatures:
         self.max_features = max_features
         self.feature_downscale = feature_downscale  # SIFT on the image downsampled by this (faster; coarser keypoints)
         self.sigma_disp_px = sigma_disp_px  # disparity sigma of a keypoint's stereo point
+        self.refine_disparity, self.min_ncc = refine_disparity, min_ncc
         self._cache: dict[str, PairFeatures] = {}
 
     @cached_property
@@ -85,6 +87,33 @@ class StationFeatures:
         T = self.T_rover_cam(pair_id)
         return p_left @ T[:3, :3].T + T[:3, 3], rng[keep]
 
+    @cached_property
+    def _rectifier(self):
+        from stages.terrain.stereo import rectification
+
+        nav = self.station.navcam
+        return rectification(self.model, nav.camera_left, nav.camera_right, self.rect.scale)
+
+    def _refined(self, pair_id: str, ru: np.ndarray, disp: np.ndarray) -> np.ndarray:
+        """Keypoint disparities refined to sub-pixel by matching a patch of the rectified left image in the right.
+
+        SGBM's sub-pixel disparities lean toward whole pixels (by up to 0.2 px); a
+        Lucas-Kanade shift of a 15 x 15 patch from SGBM's value is unbiased to a few
+        hundredths.  Keypoints whose patch does not correlate (NCC < min_ncc) are dropped.
+        """
+        from stages.terrain.stereo import rectify_pair
+
+        left, right = rectify_pair(self._rectifier, self.station.read_image(pair_id, "left", raw=True),
+                                   self.station.read_image(pair_id, "right", raw=True))
+        out = np.full(len(disp), np.nan)
+        k = np.flatnonzero(np.isfinite(disp))
+        if len(k) == 0:
+            return out
+        s, ncc = refine_shift(left, right, ru[k], np.column_stack([-disp[k], np.zeros(len(k))]), half=7)
+        good = np.isfinite(s[:, 0]) & (ncc >= self.min_ncc) & (np.abs(s[:, 1]) < 1.0)
+        out[k[good]] = -s[good, 0]
+        return out
+
     def pair(self, pair_id: str) -> PairFeatures:
         if pair_id in self._cache:
             return self._cache[pair_id]
@@ -104,7 +133,9 @@ class StationFeatures:
             f = extract(img, max_features=self.max_features)
         d16 = load_disparity16(self.ws.stage_dir("stereo"), pair_id)
         P1 = np.array([[r.f_px, 0, r.cx_px], [0, r.f_px, r.cy_px], [0, 0, 1.0]])
-        ru = cv2.undistortPoints(f.xy.reshape(-1, 1, 2).astype(np.float64), self.cam.K, self.cam.dist, R=r.R1, P=P1).reshape(-1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
+        ru = cv2.undistortPoints(f.xy.reshape(-1, 1, 2).astype(np.float64), self.cam.K, self.cam.dist, R=r.R1, P=P1,
+                                 criteria=crit).reshape(-1, 2)
         iu, iv = np.rint(ru[:, 0]).astype(int), np.rint(ru[:, 1]).astype(int)
         inside = (iu >= 1) & (iv >= 1) & (iu < r.size[0] - 1) & (iv < r.size[1] - 1)
         disp = np.full(len(f), np.nan)
@@ -118,6 +149,8 @@ class StationFeatures:
         spread = np.where(enough, np.nanmax(win, axis=1) - np.nanmin(win, axis=1), np.inf)
         ok = np.isfinite(med) & (spread < 1.0)
         disp[idx[ok]] = med[ok]
+        if self.refine_disparity:
+            disp = self._refined(pair_id, ru, disp)
         keep = np.isfinite(disp) & (disp > 0)
         Z = r.f_px * r.baseline_m / disp[keep]
         ruk = ru[keep]

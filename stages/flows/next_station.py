@@ -80,13 +80,16 @@ def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.nd
 
 def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np.ndarray, prev_pairs, T_site_new: np.ndarray,
                     target_site: np.ndarray | None = None, ds: DisplacementSettings | None = None, panorama=PANORAMA,
-                    max_lookback: int = 3, min_gain_m2: float = 1.0) -> list[PairAdvice]:
+                    max_lookback: int = 3, min_gain_m2: float = 1.0, second_view_deg: float = 15.0) -> list[PairAdvice]:
     """The navcam pairs to take at a new station posed ``T_site_new`` (e.g. the odometry pose on arrival).
 
     ``terrain`` is the previous station's DEM (posed ``T_site_prev``, its pairs' mast
     angles ``prev_pairs``).  Look-back pairs are chosen greedily from a grid of mast
     angles, each adding the most precision-weighted shared ground (the same tests as
-    the displacement's pair selection), while it adds ``min_gain_m2``.
+    the displacement's pair selection), while it adds ``min_gain_m2``.  Ground already
+    looked back at counts again, at half weight, for a pair whose yaw differs by at least
+    ``second_view_deg`` from the pairs that saw it: a second view with its own mast
+    angles averages their errors, which bound the heading.
     """
     ds = ds or DisplacementSettings()
     cam = model.camera("navcam_left")
@@ -99,10 +102,14 @@ def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np
         return _shared_cells(model, terrain, T_site_new, y, p, prev_cams, ds.footprint_cell_m, ds.max_tilt,
                              ds.max_scale_ratio, ds.near_m, ds.footprint_max_range_m)
 
-    def gain(c, have):
-        return sum(w - have.get(k, 0.0) for k, w in c.items() if w > have.get(k, 0.0)) * area
+    def gain(c, have, yaw=None):
+        g = sum(w - have.get(k, 0.0) for k, w in c.items() if w > have.get(k, 0.0))
+        if yaw is not None:  # a second view of ground looked back at from another yaw
+            g += 0.5 * sum(w for k, w in c.items() if len(seen.get(k, ())) == 1
+                           and all(abs((yaw - y + 180) % 360 - 180) >= second_view_deg for y in seen[k]))
+        return g * area
 
-    out, have = [], {}
+    out, have, seen = [], {}, {}
     for y, p in panorama:
         c = cells(y, p)
         out.append(PairAdvice(float(y), float(p), "panorama", gain(c, have)))
@@ -112,13 +119,14 @@ def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np
             if lo <= y <= hi and plo <= p <= phi and (y, p) not in set(panorama)]
     cand = {g: cells(*g) for g in grid}
     for _ in range(max_lookback):
-        gains = {g: gain(c, have) for g, c in cand.items()}
+        gains = {g: gain(c, have, g[0]) for g, c in cand.items()}
         g = max(gains, key=gains.get) if gains else None
         if g is None or gains[g] < min_gain_m2:
             break
         out.append(PairAdvice(g[0], g[1], "look-back", gains[g]))
         for k, w in cand.pop(g).items():
             have[k] = max(have.get(k, 0.0), w)
+            seen.setdefault(k, []).append(g[0])
     if target_site is not None:
         def offset(y, p):
             pc = transform_points(invert_T(T_site_new @ model.T_rover(cam.frame, y, p)), target_site)
