@@ -19,8 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from pipeline.frames import hpr_deg_from_T_site_rover, invert_T, make_T
@@ -154,61 +152,92 @@ class BundleProblem:
                 out.append(np.array([hpr[1] - pitch, hpr[2] - roll]) / sig)
         return np.concatenate(out)
 
-    def sparsity(self) -> sp.csr_matrix:
-        rows, cols = [], []
-        r0 = 0
-        K = self.K
-        for o in self.obs:
-            m = len(o.point)
-            rr = r0 + np.arange(3 * m)
-            dense = list(range(6, 6 + self.N_COMMON)) + [6 + self.N_COMMON + self.N_CAM * o.cam + k for k in range(self.N_CAM)]
-            if self.cams[o.cam].station == "to":
-                dense += list(range(6))
-            for c in dense:
-                rows.append(rr)
-                cols.append(np.full(3 * m, c))
-            for k in range(3):
-                rows.append(rr)
-                cols.append(K + 3 * np.repeat(o.point, 3) + k)
-            r0 += 3 * m
-        for c in range(len(self.sig_nui)):
-            rows.append(np.array([r0]))
-            cols.append(np.array([6 + c]))
-            r0 += 1
-        if self.attitude_prior is not None:
-            for _ in range(2):
-                rows.append(np.full(3, r0))
-                cols.append(np.arange(3))
-                r0 += 1
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
-        S = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(r0, K + 3 * self.n)).tocsr()
-        S.data[:] = 1
-        return S
-
     # ------------------------------------------------------------------ solve
-    def solve(self, X0: np.ndarray, max_nfev: int = 50) -> BundleResult:
+    def row_points(self) -> np.ndarray:
+        """For each residual row, the point it observes (-1 for the prior rows)."""
+        rows = [np.repeat(o.point, 3) for o in self.obs]
+        n_prior = len(self.sig_nui) + (2 if self.attitude_prior is not None else 0)
+        return np.concatenate(rows + [np.full(n_prior, -1)])
+
+    def jacobian(self, x: np.ndarray, r0: np.ndarray, rp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Forward-difference Jacobian: (rows, K) over pose and nuisance, and (rows, 3) over each row's own point.
+
+        A row sees one point only, so all points move at once per coordinate: K + 3 evaluations.
+        """
+        K = self.K
+        Jc = np.empty((len(r0), K))
+        for c in range(K):
+            h = 1e-7 * max(1.0, abs(x[c]))
+            xp = x.copy()
+            xp[c] += h
+            Jc[:, c] = (self.residuals(xp) - r0) / h
+        Jx = np.zeros((len(r0), 3))
+        for k in range(3):
+            h = 1e-7 * max(1.0, float(np.max(np.abs(x[K + k::3]))))
+            xp = x.copy()
+            xp[K + k::3] += h
+            Jx[:, k] = (self.residuals(xp) - r0) / h
+        Jx[rp < 0] = 0.0
+        return Jc, Jx
+
+    def normal_blocks(self, Jc, Jx, r, rp):
+        """J^T J and J^T r in blocks: Hcc (K, K), Hxc (n, 3, K), Hxx (n, 3, 3), gc (K,), gx (n, 3)."""
+        n, K = self.n, self.K
+        m = rp >= 0
+        Hxc = np.zeros((n, 3, K))
+        np.add.at(Hxc, rp[m], Jx[m, :, None] * Jc[m, None, :])
+        Hxx = np.zeros((n, 3, 3))
+        np.add.at(Hxx, rp[m], Jx[m, :, None] * Jx[m, None, :])
+        gx = np.zeros((n, 3))
+        np.add.at(gx, rp[m], Jx[m] * r[m, None])
+        return Jc.T @ Jc, Hxc, Hxx, Jc.T @ r, gx
+
+    def solve(self, X0: np.ndarray, max_iter: int = 20) -> BundleResult:
+        """Levenberg-Marquardt on the normal equations with the points eliminated (Schur complement).
+
+        Plain least squares (a robust loss only slows it far from the solution): outliers leave by rejection.
+        """
         K, n = self.K, self.n
-        x0 = self.pack(self.T0, np.zeros(len(self.sig_nui)), X0)
-        # plain least squares (a robust loss stalls trf far from the solution): outliers leave by rejection
-        sol = least_squares(self.residuals, x0, jac_sparsity=self.sparsity(), method="trf", x_scale="jac",
-                            max_nfev=max_nfev)
-        T, nu, X = self.unpack(sol.x)
+        x = self.pack(self.T0, np.zeros(len(self.sig_nui)), X0)
+        rp = self.row_points()
+        r = self.residuals(x)
+        cost = float(r @ r)
+        lam = 1e-4
+        for _ in range(max_iter):
+            Jc, Jx = self.jacobian(x, r, rp)
+            Hcc, Hxc, Hxx, gc, gx = self.normal_blocks(Jc, Jx, r, rp)
+            improved = False
+            for _ in range(8):
+                Dx = Hxx + lam * np.einsum("nii->ni", Hxx)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3)
+                inv = np.linalg.inv(Dx)
+                S = Hcc + lam * np.diag(np.diag(Hcc)) - np.einsum("nak,nab,nbl->kl", Hxc, inv, Hxc)
+                rhs = gc - np.einsum("nak,nab,nb->k", Hxc, inv, gx)
+                dc = -np.linalg.solve(S, rhs)
+                dX = -np.einsum("nab,nb->na", inv, gx + np.einsum("nak,k->na", Hxc, dc))
+                xn = x + np.concatenate([dc, dX.ravel()])
+                rn = self.residuals(xn)
+                cn = float(rn @ rn)
+                if cn < cost:
+                    improved = True
+                    break
+                lam *= 10.0
+            if not improved:
+                break
+            done = cost - cn < 1e-9 * cost
+            x, r, cost = xn, rn, cn
+            lam = max(lam / 10.0, 1e-9)
+            if done:
+                break
+        T, nu, X = self.unpack(x)
         # covariance: Schur complement of the points in J^T J, then the pose block of its inverse
-        J = sp.csr_matrix(sol.jac)
-        Jc, Jx = J[:, :K].toarray(), J[:, K:].tocsc()
-        Hcc = Jc.T @ Jc
-        Hxc = np.asarray(Jx.T @ Jc)  # (3n, K)
-        Hxx = (Jx.T @ Jx).tocoo()  # block diagonal: one 3x3 block per point
-        same = Hxx.row // 3 == Hxx.col // 3
-        blocks = np.zeros((n, 3, 3))
-        np.add.at(blocks, (Hxx.row[same] // 3, Hxx.row[same] % 3, Hxx.col[same] % 3), Hxx.data[same])
-        inv = np.linalg.pinv(blocks)
-        Hxc3 = Hxc.reshape(n, 3, K)
-        Sc = Hcc - np.einsum("nak,nab,nbl->kl", Hxc3, inv, Hxc3)
-        dof = max(1, len(sol.fun) - len(sol.x))
-        chi2_dof = float(2 * sol.cost / dof)
+        Jc, Jx = self.jacobian(x, r, rp)
+        Hcc, Hxc, Hxx, _, _ = self.normal_blocks(Jc, Jx, r, rp)
+        Sc = Hcc - np.einsum("nak,nab,nbl->kl", Hxc, np.linalg.pinv(Hxx), Hxc)
+        dof = max(1, len(r) - len(x))
+        chi2_dof = cost / dof
         cov = np.linalg.pinv(Sc)[:6, :6] * max(1.0, chi2_dof)
-        r = self.residuals(sol.x, priors=False).reshape(-1, 3)
+        sol_x = x
+        r = self.residuals(sol_x, priors=False).reshape(-1, 3)
         rms_px = float(np.sqrt(np.mean((r[:, :2] / self.w[:2]) ** 2)))
         norm = np.zeros(n)
         k0, groups = 0, []

@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from pipeline.features import match, match_guided
-from pipeline.frames import hpr_deg_from_T_site_rover, invert_T
+from pipeline.frames import hpr_deg_from_T_site_rover
 from pipeline.settings import DisplacementSettings
 
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
@@ -132,11 +132,11 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     t0 = time.perf_counter()
     sg = shared_ground(footprints(A, T_site_A, s), footprints(B, T_prior, s), s)
     secs["footprints"] = time.perf_counter() - t0
-    best = sg[0].shared_m2 if sg else 0.0
+    best = max((g.shared_m2 for g in sg), default=0.0)
     gates.append(Gate.check("shared_ground_m2", best, s.min_shared_m2, "min", " m2"))
     if not gates[-1].passed:
-        pairs.extend(PairUse(pair_from=g.pair_from, pair_to=g.pair_to, shared_m2=g.shared_m2, status="below_min_shared")
-                     for g in sg if g.shared_m2 > 0)
+        pairs.extend(PairUse(pair_from=g.pair_from, pair_to=g.pair_to, shared_m2=g.shared_m2, guided_m2=g.guided_m2,
+                             status="below_min_shared") for g in sg if g.guided_m2 > 0)
         return result(hint="under the odometry prior no navcam pair of this station sees ground the previous station "
                            "imaged at a comparable range and angle; " + LOOK_BACK)
 
@@ -153,10 +153,10 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
             pairs.append(PairUse(pair_from=g.pair_from, pair_to=g.pair_to, shared_m2=g.shared_m2, guided_m2=g.guided_m2,
                                  status="over_time_budget"))
             continue
-        coarse = g.shared_m2 >= s.min_shared_m2
+        blind = g.shared_m2 >= s.min_shared_m2  # matchable without a window
         pairs.append(PairUse(pair_from=g.pair_from, pair_to=g.pair_to, shared_m2=g.shared_m2, guided_m2=g.guided_m2,
-                             status="matched" if coarse else "guided"))
-        if not coarse:
+                             status="matched" if blind else "guided"))
+        if not blind:
             continue
         fa, fb = A.pair(g.pair_from), B.pair(g.pair_to)
         m = match(fa.feats, fb.feats, ratio=s.coarse_ratio, mutual=True, approximate=True)
