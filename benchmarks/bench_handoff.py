@@ -94,7 +94,7 @@ class Case:
 
 
 CASES = [
-    Case("flat_5m", "rocky_flat", 11, 4101, 9.5, 4.0, 3.6, 0.03, 1.0),
+    Case("flat_5m", "rocky_flat", 11, 4101, 9.5, 4.0, 3.6, 0.03, 1.6),
     Case("flat_8m", "rocky_flat", 12, 4102, 12.0, -6.0, 3.2, 0.08, 2.0, heading_deg=-60.0, sun=(200.0, 35.0)),
     Case("flat_11m", "rocky_flat", 13, 4103, 13.5, 3.0, 2.0, 0.12, 3.0, heading_deg=150.0),
     # on the slope A faces uphill (the slope rises toward 200 deg): the ground ahead is seen, not hidden behind crests
@@ -209,7 +209,8 @@ class Errors:
     pos_m: float
     heading_deg: float
     e6: np.ndarray  # [rotation (rad), translation (m)] of the estimate against the truth
-    nees: float
+    nees: float  # 6-DoF
+    nees4: float  # position and heading
 
 
 def errors(run: CaseRun) -> Errors:
@@ -224,11 +225,13 @@ def errors(run: CaseRun) -> Errors:
     odo_h = float((pose.heading_deg - ht[0] + 180) % 360 - 180)
     r = run.result
     if r is None or r.estimate is None:
-        return Errors(trav, odo_p, odo_h, np.nan, np.nan, np.full(6, np.nan), np.nan)
+        return Errors(trav, odo_p, odo_h, np.nan, np.nan, np.full(6, np.nan), np.nan, np.nan)
     T = r.T_site_rover
     e6 = np.r_[Rotation.from_matrix(T[:3, :3] @ Tt[:3, :3].T).as_rotvec(), T[:3, 3] - Tt[:3, 3]]
+    k = [2, 3, 4, 5]  # rotation about D (heading), N, E, D
+    e4, C4 = e6[k], r.cov[np.ix_(k, k)]
     return Errors(trav, odo_p, odo_h, float(np.linalg.norm(e6[3:])), float((r.estimate.heading_deg - ht[0] + 180) % 360 - 180),
-                  e6, float(e6 @ np.linalg.solve(r.cov, e6)))
+                  e6, float(e6 @ np.linalg.solve(r.cov, e6)), float(e4 @ np.linalg.solve(C4, e4)))
 
 
 def closed_loop(run: CaseRun) -> list:
@@ -241,7 +244,7 @@ def main(names: list[str] | None = None) -> dict:
     cases = [c for c in CASES + [NO_SHARED] if not names or c.name in names]
     rows, nees = [], []
     hdr = (f"{'case':<13}{'terrain':<14}{'trav m':>7}{'odo %':>7}{'odo deg':>8}{'pairs':>6}{'inl':>6}{'err %':>7}"
-           f"{'sig %':>7}{'err deg':>9}{'sig deg':>8}{'NEES':>7}{'loop':>8}  gates")
+           f"{'sig %':>7}{'err deg':>9}{'sig deg':>8}{'x odo':>7}{'NEES':>7}{'loop':>8}  gates")
     lines = []
     for c in cases:
         t0 = time.perf_counter()
@@ -257,17 +260,29 @@ def main(names: list[str] | None = None) -> dict:
         lines.append(f"{c.name:<13}{c.terrain:<14}{e.traverse_m:>7.2f}{100 * e.odo_pos_m / e.traverse_m:>7.1f}"
                      f"{e.odo_heading_deg:>+8.2f}{len(used):>6}{(r.inliers if r else 0):>6}"
                      f"{100 * e.pos_m / e.traverse_m:>7.3f}{100 * sig_p / e.traverse_m:>7.3f}{e.heading_deg:>+9.4f}"
-                     f"{sig_h:>8.4f}{e.nees:>7.2f}{inside:>8}  {failed}")
+                     f"{sig_h:>8.4f}{e.odo_pos_m / e.pos_m:>7.0f}{e.nees:>7.2f}{inside:>8}  {failed}")
         print(lines[-1] if len(lines) > 1 else hdr + "\n" + lines[-1], flush=True)
         if c.b_pairs == "advice":
-            nees.append(e.nees)
+            nees.append((e.nees, e.nees4))
         rows.append({"case": c.name, "errors": e, "run": run, "loop": loop, "seconds": time.perf_counter() - t0})
-    ok = [x for x in nees if np.isfinite(x)]
-    if ok:
-        dof = 6 * len(ok)
-        lo, hi = chi2.ppf([0.025, 0.975], dof)
-        print(f"NEES over {len(ok)} cases: sum {sum(ok):.1f} for {dof} dof; 95 % bounds [{lo:.1f}, {hi:.1f}] "
-              f"({'inside' if lo <= sum(ok) <= hi else 'OUTSIDE'}); mean {np.mean(ok):.2f} per case (6 expected)")
+    for k, (name, n_dof) in enumerate((("6-DoF pose", 6), ("position and heading", 4))):
+        ok = [x[k] for x in nees if np.isfinite(x[k])]
+        if ok:
+            dof = n_dof * len(ok)
+            lo, hi = chi2.ppf([0.025, 0.975], dof)
+            print(f"NEES of the {name} over {len(ok)} cases: sum {sum(ok):.1f} for {dof} dof; 95 % bounds [{lo:.1f}, {hi:.1f}] "
+                  f"({'inside' if lo <= sum(ok) <= hi else 'OUTSIDE'}); mean {np.mean(ok):.2f} per case ({n_dof} expected)")
+    errs = [(x["errors"].pos_m / x["errors"].traverse_m, abs(x["errors"].heading_deg), x["errors"].odo_pos_m / x["errors"].traverse_m)
+            for x in rows if x["run"].case.b_pairs == "advice" and np.isfinite(x["errors"].pos_m)]
+    if errs:
+        e = np.array(errs)
+        print(f"displacement error: position max {100 * e[:, 0].max():.3f} % of the traverse (target <= 0.2 %), heading max "
+              f"{e[:, 1].max():.4f} deg (target <= 0.05 deg); baseline, the odometry: {100 * e[:, 2].min():.1f}-"
+              f"{100 * e[:, 2].max():.1f} %, {np.median(e[:, 2] / e[:, 0]):.0f}x the displacement error (median)")
+    loops = [x["loop"] for x in rows if x["run"].case.b_pairs == "advice"]
+    n_in = sum(1 for lp in loops if lp and all(t.inside_block and t.visible for t in lp))
+    print(f"closed loop on the truth: the handed-over target inside its ROI block and visible in {n_in} of {len(loops)} "
+          f"cases (misses {', '.join(f'{t.miss_px:.0f}' for lp in loops for t in lp)} px from the aim point)")
     for x in rows:
         r = x["run"].result
         if x["run"].case.b_pairs != "advice":

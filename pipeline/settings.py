@@ -134,9 +134,9 @@ class DisplacementSettings(_S):
     guided_max_tilt: float = Field(4.0, gt=1)  # the same for matching inside windows of the coarse estimate
     near_m: float = Field(4.0, gt=0)  # pairs of pairs rank by shared ground weighted by (near_m / farther range)^2
     min_shared_m2: float = Field(1.5, ge=0)  # a pair of pairs is matched if it shares at least this much ground
-    time_budget_s: float = Field(120.0, gt=0)  # matching stops taking pairs (best shared ground first) after this
+    time_budget_s: float = Field(180.0, gt=0)  # matching stops taking pairs (best shared ground first) after this
     max_features: int = Field(8000, ge=100)  # SIFT keypoints per left navcam image
-    feature_downscale: int = Field(2, ge=1, le=4)  # SIFT on the left image downsampled by this (4x faster than full)
+    feature_downscale: int = Field(1, ge=1, le=4)  # SIFT on the left image downsampled by this (2: 4x faster, coarser)
     # coarse: descriptor matching without a window, then 4-DoF RANSAC (IMU pitch/roll) on 3-D-3-D
     coarse_ratio: float = Field(0.8, gt=0, le=1)
     coarse_prior_k: float = Field(5.0, gt=0)  # hypotheses farther than this many prior sigmas are discarded

@@ -268,7 +268,7 @@ def test_visibility_tolerance_grows_along_grazing_lines():
     terrain = _flat_terrain(sigma=0.01)
     steep = visibility_tol_m(terrain, np.array([0.0, 0.0, -2.0]), np.array([2.0, 0.0, 0.0]), 0.02)
     grazing = visibility_tol_m(terrain, np.array([0.0, 0.0, -2.0]), np.array([9.0, 0.0, 0.0]), 0.02)
-    assert 0.05 <= steep < 0.12 and 0.25 < grazing <= 0.25 * 9.3
+    assert 0.05 <= steep < 0.12 and 0.25 < grazing <= 0.5
     assert visibility_tol_m(terrain, np.array([0.0, 0.0, -2.0]), np.array([9.0, 0.0, 0.0]), 0.0) < grazing
 
 

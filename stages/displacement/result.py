@@ -138,6 +138,18 @@ class DisplacementResult(_R):
             raise self.refusal()
         return self
 
+    def summary(self) -> str:
+        """One line for a status display or a report."""
+        used = [p for p in self.pairs if p.inliers]
+        head = f"displacement {self.from_station} -> {self.to_station}"
+        if self.estimate is None:
+            return f"{head}: refused before an estimate ({', '.join(self.failed_gates)}): {self.reason}"
+        d = self.as_dict()
+        txt = (f"{head}: {'passed' if self.passed else 'REFUSED'}, {self.inliers} inliers on {len(used)} pairs of pairs, "
+               f"correction {np.linalg.norm(d['correction_m']):.3f} m / {d['heading_correction_deg']:+.3f} deg to the "
+               f"odometry, 1-sigma {np.linalg.norm(self.sigma_position_m):.4f} m / {self.sigma_heading_deg:.4f} deg")
+        return txt if self.passed else f"{txt}; {self.reason}"
+
     def as_dict(self) -> dict:
         """The JSON record, with the flat keys the sheet, the CLI and the report read."""
         d = self.model_dump(mode="json")

@@ -219,14 +219,14 @@ def suggest_station(model: RoverModel, terrain: TerrainProducts, target_site: np
                 continue
             drive = float(np.hypot(n - current_ne[0], e - current_ne[1]))
             if best is None or drive < best["drive_m"]:
+                best_T = T
                 _, hpr = hpr_deg_from_T_site_rover(T)
                 best = {"position_ned_m": [float(n), float(e), float(T[2, 3])], "heading_deg": float(hpr[0]),
                         "drive_m": drive, "range_m": sol.range_m, "slope_deg": slope, "roughness_m": rough}
         if best is not None and abs(db) >= np.deg2rad(30):
             break
     if best is not None and T_site_current is not None and current_pairs:
-        T_new = rover_pose_on_dem(terrain, best["position_ned_m"][0], best["position_ned_m"][1], best["heading_deg"])[0]
-        best["navcam_pairs"] = prescribe_pairs(model, terrain, T_site_current, current_pairs, T_new, target_site, ds)
+        best["navcam_pairs"] = prescribe_pairs(model, terrain, T_site_current, current_pairs, best_T, target_site, ds)
     return best
 
 
