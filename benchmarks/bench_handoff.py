@@ -97,10 +97,11 @@ CASES = [
     Case("flat_5m", "rocky_flat", 11, 4101, 9.5, 4.0, 3.6, 0.03, 1.6),
     Case("flat_8m", "rocky_flat", 12, 4102, 12.0, -6.0, 3.2, 0.08, 2.0, heading_deg=-60.0, sun=(200.0, 35.0)),
     Case("flat_11m", "rocky_flat", 13, 4103, 13.5, 3.0, 2.0, 0.12, 3.0, heading_deg=150.0),
-    # on the slope A faces uphill (the slope rises toward 200 deg): the ground ahead is seen, not hidden behind crests
+    # the slope rises toward 200 deg: A drives uphill (a near target: far uphill ground is above the pitched-down
+    # panorama) or across the slope (looking downhill, the far ground hides behind crests)
     Case("slope_6m", "sloped_smooth", 21, 4201, 10.5, -5.0, 3.8, 0.06, 1.2, heading_deg=200.0, sun=(140.0, 38.0)),
-    Case("slope_9m", "sloped_smooth", 22, 4202, 12.5, 6.0, 3.0, 0.10, 2.5, heading_deg=170.0),
-    Case("slope_11m", "sloped_smooth", 23, 4203, 13.5, -3.0, 2.2, 0.05, 1.5, heading_deg=230.0, sun=(230.0, 42.0)),
+    Case("slope_9m", "sloped_smooth", 22, 4202, 12.5, 6.0, 3.0, 0.10, 2.5, heading_deg=290.0),
+    Case("slope_11m", "sloped_smooth", 23, 4203, 13.5, -3.0, 2.2, 0.05, 1.5, heading_deg=110.0, sun=(230.0, 42.0)),
 ]
 NO_SHARED = Case("flat_noshare", "rocky_flat", 14, 4104, 13.0, 0.0, 2.5, 0.06, 1.5, heading_deg=10.0, b_pairs="forward")
 FORWARD_ONLY = [PairDef(yaw_deg=0.0, pitch_deg=-28.0), PairDef(yaw_deg=35.0, pitch_deg=-28.0),

@@ -86,7 +86,8 @@ def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np
     ``terrain`` is the previous station's DEM (posed ``T_site_prev``, its pairs' mast
     angles ``prev_pairs``).  Look-back pairs are chosen greedily from a grid of mast
     angles, each adding the most precision-weighted shared ground (the same tests as
-    the displacement's pair selection), while it adds ``min_gain_m2``.  Ground already
+    the displacement's pair selection), while it adds ``min_gain_m2`` (half that for the
+    second look-back pair).  Ground already
     looked back at counts again, at half weight, for a pair whose yaw differs by at least
     ``second_view_deg`` from the pairs that saw it: a second view with its own mast
     angles averages their errors, which bound the heading.
@@ -118,10 +119,10 @@ def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np
     grid = [(float(y), float(p)) for y in np.arange(-170.0, 181.0, 10.0) for p in (-15.0, -25.0, -35.0, -45.0)
             if lo <= y <= hi and plo <= p <= phi and (y, p) not in set(panorama)]
     cand = {g: cells(*g) for g in grid}
-    for _ in range(max_lookback):
+    for k in range(max_lookback):
         gains = {g: gain(c, have, g[0]) for g, c in cand.items()}
         g = max(gains, key=gains.get) if gains else None
-        if g is None or gains[g] < min_gain_m2:
+        if g is None or gains[g] < min_gain_m2 * (0.5 if k == 1 else 1.0):  # a second view is worth half as much
             break
         out.append(PairAdvice(g[0], g[1], "look-back", gains[g]))
         for k, w in cand.pop(g).items():
