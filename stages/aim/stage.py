@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
+from pipeline.frames import invert_T, transform_points
 from pipeline.products import load_displacement, load_picks, save_aim, sheet_path
 from pipeline.results import AimResult, Refusal, SuggestedPose
 from pipeline.rover_parts import body_part, chain_part
@@ -37,6 +37,7 @@ class AimStage(Stage):
     def params(self, ctx):
         s = ctx.settings
         return {"solver": s.solver.model_dump(mode="json"), "errors": s.errors.model_dump(mode="json"),
+                "displacement": s.displacement.model_dump(mode="json"),
                 "handoff": list(ctx.previous.handoff) if self.cross_station else []}
 
     def inputs(self, ctx):
@@ -70,7 +71,9 @@ class AimStage(Stage):
             except TargetRefused as exc:
                 advice = pose = None
                 if exc.check == "science_range":
-                    s = suggest_station(model, terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px)
+                    s = suggest_station(model, terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px, T_site_current=T,
+                                        current_pairs=[(p.yaw_deg, p.pitch_deg) for p in st.navcam.pairs],
+                                        ds=settings.displacement)
                     advice, pose = advice_text(s), (SuggestedPose.of_advice(s, T) if s is not None else None)
                 res.refused.append(Refusal.of(exc, advice, suggested_pose=pose))
             progress((k + 1) / max(n, 1), pt.id)
@@ -91,14 +94,15 @@ class AimStage(Stage):
                 res.refused.append(Refusal(target_id=tid, check="catalogue", reason=f"station {prev.station.id} has no pick "
                                            f"of {tid!r} to hand over (picked: {[p.id for p in prev.picks.picked]})"))
                 continue
-            if not rec["passed"]:
-                res.refused.append(Refusal(target_id=tid, check=f"displacement:{rec['failed_gate']}", reason=rec["reason"],
-                                           advice="no command: the cross-station displacement failed its gate"))
+            if not rec.passed:
+                res.refused.append(Refusal(target_id=tid, check=f"displacement:{rec.failed_gates[0]}", reason=rec.reason,
+                                           advice="no command: the cross-station displacement failed its gates"))
                 continue
-            T_corr = T_site_rover_from_pose(rec["position_ned_m"], rec["heading_deg"], rec["pitch_deg"], rec["roll_deg"])
             try:
-                res.commands.append(handoff_command(pt, transform_points(T_prev, pt.p_site), T_corr, np.array(rec["cov6"]),
-                                                    ctx.model, ctx.settings, terrain, T_dem, ctx.current_mast_deg))
+                cmd, loc = handoff_command(pt, transform_points(T_prev, pt.p_site), rec.T_site_rover, rec.cov,
+                                           ctx.model, ctx.settings, terrain, T_dem, ctx.current_mast_deg)
+                res.commands.append(cmd)
                 res.handed_over.append(tid)
+                res.relocalised[tid] = loc.detail
             except TargetRefused as exc:
                 res.refused.append(Refusal.of(exc))

@@ -1,8 +1,11 @@
 """SIFT keypoints of a station's left navcam images with their 3-D points from its own stereo.
 
 For every keypoint, the pair's disparity (stereo stage) gives the point in the
-left optical frame and, through the mast angles, in the ``rover`` frame; the
-rectified pixel and disparity are kept for the bundle adjustment.
+left optical frame (``pipeline.stereo_geometry.points_at_pixels``) and, through
+the mast angles, in the ``rover`` frame; its disparity is refined to sub-pixel
+by matching a patch of the rectified left image in the right one (SGBM leans
+toward whole pixels); the rectified pixel and disparity are kept for the
+bundle adjustment.  Frames: ``p_rect = R1 (p_left - origin_left_m)``.
 """
 
 from __future__ import annotations
@@ -13,8 +16,9 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from pipeline.features import Features, extract
-from pipeline.products import load_disparity16, load_rectification
+from pipeline.features import Features, extract, refine_shift
+from pipeline.products import disparity_px, load_disparity16, load_rectification
+from pipeline.rectify import rectify_pair_models, remap_pair
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
 from pipeline.stereo_geometry import points_at_pixels
@@ -28,36 +32,125 @@ class PairFeatures:
     p_rover: np.ndarray  # (N, 3) m
     rect_uvd: np.ndarray  # (N, 3): rectified u, v (px) and disparity (px)
     sigma_m: np.ndarray  # (N,) depth sigma
+    range_m: np.ndarray  # (N,) distance from the left camera
     T_rover_cam: np.ndarray  # left optical frame at the pair's mast angles
     R1: np.ndarray
 
+    @property
+    def rays_rover(self) -> np.ndarray:
+        """(N, 3) unit directions from the left camera to the points, rover frame."""
+        d = self.p_rover - self.T_rover_cam[:3, 3]
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    def cov_rover(self, sigma_lateral_px: float, f_px: float) -> np.ndarray:
+        """(N, 3, 3) stereo covariance of the points (rover frame): sigma_m along the ray, range sigma/f across."""
+        r = self.rays_rover
+        lat = (self.range_m * sigma_lateral_px / f_px) ** 2
+        return lat[:, None, None] * np.eye(3) + (self.sigma_m**2 - lat)[:, None, None] * (r[:, :, None] * r[:, None, :])
+
+
+def _u8(img: np.ndarray) -> np.ndarray:
+    return img if img.dtype == np.uint8 else (img >> 8).astype(np.uint8)
+
 
 class StationFeatures:
-    def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000):
+    def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000,
+                 feature_downscale: int = 1, sigma_disp_px: float = 0.3, refine_disparity: bool = True,
+                 min_ncc: float = 0.8):
         self.station, self.ws, self.model = station, ws, model
         self.rect = load_rectification(ws)
         self.max_features = max_features
+        self.feature_downscale = feature_downscale  # SIFT on the image downsampled by this (faster; coarser keypoints)
+        self.sigma_disp_px = sigma_disp_px  # disparity sigma of a keypoint's stereo point
+        self.refine_disparity, self.min_ncc = refine_disparity, min_ncc
         self._cache: dict[str, PairFeatures] = {}
 
     @cached_property
     def cam(self):
         return self.model.camera(self.station.navcam.camera_left).scaled(self.rect.scale)
 
+    def T_rover_cam(self, pair_id: str) -> np.ndarray:
+        """Left optical frame of a pair in ``rover`` at its recorded mast angles."""
+        p = self.station.pair(pair_id)
+        return self.model.T_rover(self.cam.frame, p.yaw_deg, p.pitch_deg)
+
+    def pair_points(self, pair_id: str, step: int = 12, max_range_m: float = 14.0) -> tuple[np.ndarray, np.ndarray]:
+        """Stereo points of a pair on a ``step``-px lattice: (rover-frame points (N, 3) m, range from the camera (N,) m)."""
+        r = self.rect
+        d16 = load_disparity16(self.ws, pair_id)
+        if d16 is None:
+            return np.zeros((0, 3)), np.zeros(0)
+        sub = d16[step // 2::step, step // 2::step]
+        v, u = np.nonzero(sub > 0)
+        d = disparity_px(sub[v, u]).astype(float)
+        u, v = u * step + step // 2, v * step + step // 2
+        Z = r.f_px * r.baseline_m / np.maximum(d, 1e-6)
+        p_rect = np.column_stack([(u - r.cx_px) / r.f_px * Z, (v - r.cy_px) / r.f_px * Z, Z])
+        rng = np.linalg.norm(p_rect, axis=1)
+        keep = (d > 0) & (rng <= max_range_m)
+        p_left = p_rect[keep] @ r.R1 + np.asarray(r.origin_left_m, float)
+        T = self.T_rover_cam(pair_id)
+        return p_left @ T[:3, :3].T + T[:3, 3], rng[keep]
+
+    @cached_property
+    def _rectifier(self):
+        """The stereo stage's rectification with its remap tables (rebuilt from the rover model)."""
+        nav = self.station.navcam
+        cl, cr = self.model.camera(nav.camera_left), self.model.camera(nav.camera_right)
+        return rectify_pair_models(cl, cr, self.model.T(cr.frame, cl.frame), self.rect.scale)
+
+    def _refined(self, pair_id: str, ru: np.ndarray, disp: np.ndarray) -> np.ndarray:
+        """Keypoint disparities refined to sub-pixel by matching a patch of the rectified left image in the right.
+
+        SGBM's sub-pixel disparities lean toward whole pixels (by up to 0.2 px); a
+        Lucas-Kanade shift of a 15 x 15 patch from SGBM's value is unbiased to a few
+        hundredths.  Keypoints whose patch does not correlate (NCC < min_ncc) are dropped.
+        """
+        rect = self._rectifier
+        imgs = []
+        for side in ("left", "right"):
+            img = _u8(self.station.read_image(pair_id, side, raw=True))
+            if rect.scale > 1:
+                img = cv2.resize(img, rect.size, interpolation=cv2.INTER_AREA)
+            imgs.append(img)
+        left, right = remap_pair(rect, *imgs)
+        out = np.full(len(disp), np.nan)
+        k = np.flatnonzero(np.isfinite(disp))
+        if len(k) == 0:
+            return out
+        s, ncc = refine_shift(left, right, ru[k], np.column_stack([-disp[k], np.zeros(len(k))]), half=7)
+        good = np.isfinite(s[:, 0]) & (ncc >= self.min_ncc) & (np.abs(s[:, 1]) < 1.0)
+        out[k[good]] = -s[good, 0]
+        return out
+
     def pair(self, pair_id: str) -> PairFeatures:
         if pair_id in self._cache:
             return self._cache[pair_id]
         r = self.rect
-        img = self.station.read_image(pair_id, "left", raw=True)
-        if img.dtype != np.uint8:
-            img = (img >> 8).astype(np.uint8)
+        img = _u8(self.station.read_image(pair_id, "left", raw=True))
         if r.scale > 1:
             img = cv2.resize(img, r.size, interpolation=cv2.INTER_AREA)
-        f = extract(img, max_features=self.max_features)
-        p_left, uvd, sig = points_at_pixels(r, self.cam, load_disparity16(self.ws, pair_id), f.xy)
-        keep = np.all(np.isfinite(p_left), axis=1)
-        p = self.station.pair(pair_id)
-        T = self.model.T_rover(self.cam.frame, p.yaw_deg, p.pitch_deg)
-        p_rover = p_left[keep] @ T[:3, :3].T + T[:3, 3]
-        pf = PairFeatures(pair_id, Features(f.keypoints[keep], f.descriptors[keep]), p_rover, uvd[keep], sig[keep], T, r.R1)
+        k = self.feature_downscale
+        if k > 1:
+            small = cv2.resize(img, (img.shape[1] // k, img.shape[0] // k), interpolation=cv2.INTER_AREA)
+            f = extract(small, max_features=self.max_features)
+            f.keypoints[:, :2] = (f.keypoints[:, :2] + 0.5) * k - 0.5  # pixel-centre convention
+            f.keypoints[:, 2] *= k
+        else:
+            f = extract(img, max_features=self.max_features)
+        _, uvd, _ = points_at_pixels(r, self.cam, load_disparity16(self.ws, pair_id), f.xy)
+        ru, disp = uvd[:, :2], uvd[:, 2]
+        if self.refine_disparity:
+            disp = self._refined(pair_id, ru, disp)
+        keep = np.isfinite(disp) & (disp > 0) & np.all(np.isfinite(ru), axis=1)
+        Z = r.f_px * r.baseline_m / disp[keep]
+        ruk = ru[keep]
+        p_rect = np.column_stack([(ruk[:, 0] - r.cx_px) / r.f_px * Z, (ruk[:, 1] - r.cy_px) / r.f_px * Z, Z])
+        p_left = p_rect @ r.R1 + np.asarray(r.origin_left_m, float)
+        T = self.T_rover_cam(pair_id)
+        p_rover = p_left @ T[:3, :3].T + T[:3, 3]
+        sig = Z * Z * self.sigma_disp_px / (r.f_px * r.baseline_m)
+        pf = PairFeatures(pair_id, Features(f.keypoints[keep], f.descriptors[keep]), p_rover,
+                          np.column_stack([ruk, disp[keep]]), sig, np.linalg.norm(p_rect, axis=1), T, r.R1)
         self._cache[pair_id] = pf
         return pf

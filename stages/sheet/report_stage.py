@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
+from pipeline.frames import invert_T, transform_points
 from pipeline.products import displacement_exists, load_displacement, load_picks, load_sheet
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Stage
@@ -22,19 +22,21 @@ from pipeline.runner import Stage
 from .report import RefusedAt, build_scene, write_report
 
 
-def displacement_text(rec: dict) -> str:
+def displacement_text(rec) -> str:
     """The displacement attempt for the report: estimate, gates with values and limits, pairs."""
-    lines = [f"Station {rec['from_station']} -> {rec['to_station']}: "
-             + ("**passed**" if rec["passed"] else f"**refused** at gate {rec['failed_gate']}: {rec['reason']}")]
-    if "position_ned_m" in rec:
-        lines.append(f"- position N E D {', '.join(f'{v:.3f}' for v in rec['position_ned_m'])} m, heading "
-                     f"{rec['heading_deg']:.3f} deg; correction to the odometry "
-                     f"{json.dumps([round(v, 3) for v in rec.get('correction_m', [])])} m")
-        lines.append(f"- {rec.get('inliers')} inliers of {rec.get('matches')} matches, pairs {rec.get('pairs')}")
-    for k, g in (rec.get("gates") or {}).items():
-        lim = g.get("min", g.get("max"))
-        lines.append(f"- gate {k}: {g['value']:.4g} ({'min' if 'min' in g else 'max'} {lim:.4g}) "
-                     f"{'passed' if g['passed'] else 'FAILED'}")
+    lines = [f"Station {rec.from_station} -> {rec.to_station}: "
+             + ("**passed**" if rec.passed else f"**refused** at gates {', '.join(rec.failed_gates)}: {rec.reason}"),
+             f"- {rec.summary()}"]
+    if rec.estimate is not None:
+        d = rec.as_dict()
+        lines.append(f"- position N E D {', '.join(f'{v:.3f}' for v in d['position_ned_m'])} m, heading "
+                     f"{d['heading_deg']:.3f} deg; correction to the odometry "
+                     f"{json.dumps([round(v, 3) for v in d['correction_m']])} m")
+    used = [(p.pair_from, p.pair_to, p.inliers) for p in rec.pairs if p.inliers]
+    lines.append(f"- {rec.inliers} inliers of {rec.matches} matches, pairs (previous, this, inliers) {used}")
+    for g in rec.gates:
+        lines.append(f"- gate {g.name}: {g.value:.4g}{g.unit} ({g.sense} {g.threshold:.4g}{g.unit}) "
+                     f"{'passed' if g.passed else 'FAILED'}")
     return "\n".join(lines)
 
 
@@ -54,8 +56,8 @@ def refused_positions(ctx, sheet: dict) -> dict[str, RefusedAt]:
         elif prev is not None and tid in prev.handoff and prev.picks.get(tid) is not None:
             # the previous pick is in its telemetry frame; its sheet states its own frame; B's pose in that frame
             p = transform_points(prev.T_site_rover @ invert_T(prev.station.T_site_rover()), prev.picks.get(tid).p_site)
-            if rec is not None and rec["passed"]:
-                T_corr = T_site_rover_from_pose(rec["position_ned_m"], rec["heading_deg"], rec["pitch_deg"], rec["roll_deg"])
+            if rec is not None and rec.passed:
+                T_corr = rec.T_site_rover
                 p, note = transform_points(T_dem @ invert_T(T_corr), p), "the previous pick through the displacement"
             else:
                 note = "the previous pick, through the odometry (no measured displacement)"

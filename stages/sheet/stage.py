@@ -26,10 +26,11 @@ def sheet_pose(ctx) -> dict:
            "roll_deg": pose.roll_deg, "source": "telemetry"}
     if ctx.previous is not None and displacement_exists(ctx.ws):
         rec = load_displacement(ctx.ws)
-        if rec["passed"]:
-            out = {"position_ned_m": rec["position_ned_m"], "heading_deg": rec["heading_deg"],
-                   "pitch_deg": rec["pitch_deg"], "roll_deg": rec["roll_deg"],
-                   "source": f"displacement from station {rec['from_station']}"}
+        if rec.passed:
+            e = rec.estimate
+            out = {"position_ned_m": list(e.position_ned_m), "heading_deg": e.heading_deg,
+                   "pitch_deg": e.pitch_deg, "roll_deg": e.roll_deg,
+                   "source": f"displacement from station {rec.from_station}"}
     return out
 
 
