@@ -228,13 +228,20 @@ def status(
     """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
     from .day import day_status
 
+    from pipeline.products import displacement_exists, load_displacement
+
     ctx, states = day_status(ws)
+    disp = load_displacement(ctx.ws) if ctx.previous is not None and displacement_exists(ctx.ws) else None
     if json_out:
-        _print_json("mastaim.status/1", {"station": ctx.station.id, "workspace": str(ws),
-                                         "stages": [{"stage": s.name, "status": s.status, "reason": s.reason, "key": s.key}
-                                                    for s in states]})
+        doc = {"station": ctx.station.id, "workspace": str(ws),
+               "stages": [{"stage": s.name, "status": s.status, "reason": s.reason, "key": s.key} for s in states]}
+        if disp is not None:  # the last displacement attempt, passed or not
+            doc["displacement"] = {"passed": disp.passed, "failed_gates": disp.failed_gates, "summary": disp.summary()}
+        _print_json("mastaim.status/1", doc)
         return
     out.print(status_table(f"workspace {ws} (station {ctx.station.id})", states))
+    if disp is not None:
+        out.print(disp.summary(), markup=False, highlight=False)
 
 
 @app.command()
