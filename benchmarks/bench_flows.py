@@ -21,10 +21,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from pipeline.app.day import make_request, run_day  # noqa: E402
 from pipeline.frames import hpr_deg_from_T_site_rover, invert_T, transform_points  # noqa: E402
+from pipeline.products import load_displacement  # noqa: E402
+from pipeline.station import Station  # noqa: E402
 from pipeline.rover_model import RoverModel  # noqa: E402
 from pipeline.pointing.naive import naive_angles_rad  # noqa: E402
-from stages.flows.daily import daily_run  # noqa: E402
 from stages.simulator.closed_loop import simulate_sheet  # noqa: E402
 from stages.simulator.sample import ensure_sample  # noqa: E402
 from stages.simulator.truth import StationTruth  # noqa: E402
@@ -53,26 +55,24 @@ def main() -> dict:
     build = ensure_sample(log=lambda m: None)
     model = RoverModel.load("zhurong-nominal")
     with tempfile.TemporaryDirectory() as tmp:
-        from pipeline.command_sheet import write_sheet
-
         t0 = time.perf_counter()
-        ra = daily_run(build / "A", Path(tmp) / "A")
-        write_sheet(ra["sheet"], Path(tmp) / "A" / "sheet.json")
+        ra = run_day(make_request(build / "A"), Path(tmp) / "A")
         t1 = time.perf_counter()
-        rb = daily_run(build / "B", Path(tmp) / "B", previous_ws=Path(tmp) / "A")
+        rb = run_day(make_request(build / "B", previous=Path(tmp) / "A"), Path(tmp) / "B")
         t2 = time.perf_counter()
-        import json
-
-        d = json.loads((Path(tmp) / "B" / "stages" / "displacement" / "displacement.json").read_text())
+        rec = load_displacement(Path(tmp) / "B")
+        d = rec.as_dict()
     ta, tb = StationTruth.of(build / "A"), StationTruth.of(build / "B")
     pt, ht = hpr_deg_from_T_site_rover(tb.T_site_rover)
     trav = float(np.linalg.norm(pt[:2] - ta.T_site_rover[:2, 3]))
-    pose = rb["station"].info.rover_pose
+    pose = Station.open(build / "B").info.rover_pose
     e_tel = float(np.linalg.norm(np.array(pose.position_ned_m) - pt))
     e_bun = float(np.linalg.norm(np.array(d["position_ned_m"]) - pt))
     h_tel = float(pose.heading_deg - ht[0])
     h_bun = float(d["heading_deg"] - ht[0])
-    used = [(p["pair_from"], p["pair_to"], p["inliers"]) for p in d["pairs"] if p["inliers"]]
+    if not rec.passed:
+        print(f"displacement A -> B refused: {rec.reason}")
+    used = [(p.pair_from, p.pair_to, p.inliers) for p in rec.pairs if p.inliers]
     print(f"displacement A -> B over a {trav:.2f} m traverse ({d['inliers']} inliers of {d['matches']} matches, "
           f"pairs (A, B, inliers) {used}, reprojection RMS {d['rms_px']:.2f} px)")
     print(f"  telemetry : position error {e_tel:.3f} m = {100 * e_tel / trav:.2f} % of the traverse, heading {h_tel:+.3f} deg")
@@ -83,15 +83,15 @@ def main() -> dict:
     print(f"{'station':<8}{'target':<13}{'flow':<15}{'range m':>8}{'miss px':>9}{'in block':>9}{'naive miss px':>15}{'naive in':>9}")
     rows = []
     for sid, r in (("A", ra), ("B", rb)):
-        sim = {x.target_id: x for x in simulate_sheet(r["sheet"], build / sid, None, render=False)}
-        nv = naive_miss(r["sheet"], build / sid, model)
-        for c in r["sheet"]["commands"]:
+        sim = {x.target_id: x for x in simulate_sheet(r.sheet, build / sid, None, render=False)}
+        nv = naive_miss(r.sheet, build / sid, model)
+        for c in r.sheet["commands"]:
             s = sim[c["target_id"]]
             m, ins = nv[c["target_id"]]
             rows.append((sid, c["target_id"], s.miss_px, s.inside_block, m, ins))
             print(f"{sid:<8}{c['target_id']:<13}{c['flow']:<15}{c['range_m']:>8.2f}{s.miss_px:>9.1f}"
                   f"{'yes' if s.inside_block else 'NO':>9}{m:>15.1f}{'yes' if ins else 'NO':>9}")
-        for x in r["sheet"]["refused"]:
+        for x in r.sheet["refused"]:
             print(f"{sid:<8}{x['target_id']:<13}refused [{x['check']}]")
     return {"position_error_pct": 100 * e_bun / trav, "heading_error_deg": h_bun, "rows": rows}
 

@@ -17,7 +17,7 @@ refused with the reason, and the attempt written.
 Builds are cached under sample_data/build_handoff/ (keyed by the case and the
 simulator's sources); the terrain stages are reused while fresh.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...]
+    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...] [--build-only]
 """
 
 from __future__ import annotations
@@ -36,13 +36,14 @@ from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.command_sheet import write_sheet  # noqa: E402
+from pipeline.app.day import make_request, run_day, run_stages  # noqa: E402
+from pipeline.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover  # noqa: E402
+from pipeline.products import displacement_exists, load_displacement, load_picks  # noqa: E402
+from pipeline.results import DisplacementResult  # noqa: E402
 from pipeline.rover_model import RoverModel  # noqa: E402
 from pipeline.station import Station  # noqa: E402
 from pipeline.terrain_products import TerrainProducts  # noqa: E402
-from stages.displacement.result import DisplacementResult  # noqa: E402
-from stages.flows.daily import daily_run  # noqa: E402
-from stages.flows.next_station import prescribe_pairs  # noqa: E402
+from stages.aim.advice import prescribe_pairs  # noqa: E402
 from stages.simulator.closed_loop import simulate_sheet  # noqa: E402
 from stages.simulator.scenario import Builder, PairDef, Scenario  # noqa: E402
 from stages.simulator.truth import StationTruth  # noqa: E402
@@ -158,23 +159,15 @@ def run_case(case: Case, cache: Path = CACHE, log=print, build_only: bool = Fals
     stats = _build(sc, root, "A", key_a)
     secs["build_A"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ra = daily_run(root / "A", root / "wsA")
-    if ra["sheet"] is not None:
-        write_sheet(ra["sheet"], root / "wsA" / "sheet.json")
+    run_day(make_request(root / "A"), root / "wsA")
     secs["run_A"] = time.perf_counter() - t0
     model = RoverModel.load("zhurong-nominal")
     st_a = Station.open(root / "A")
     if case.b_pairs == "advice":
         # the advice for the pose B reports on arrival: A's DEM, A's pairs, the target as A picked it
         tel = stats["telemetry"]["B"]
-        from pipeline.frames import T_site_rover_from_pose
-
         T_b = T_site_rover_from_pose(tel["position_ned_m"], tel["heading_deg"], tel["pitch_deg"], tel["roll_deg"])
-        from pipeline.catalogue import Catalogue
-
-        cat = Catalogue.of_workspace(root / "wsA")
-        tgt = np.array(cat.target("far_target")["history"][-1]["site_ned_m"])
-        cat.close()
+        tgt = load_picks(root / "wsA").get("far_target").p_site
         adv = prescribe_pairs(model, TerrainProducts.load(root / "wsA"), st_a.T_site_rover(),
                               [(p.yaw_deg, p.pitch_deg) for p in st_a.navcam.pairs], T_b, tgt)
         pairs = [PairDef(yaw_deg=a.yaw_deg, pitch_deg=a.pitch_deg) for a in adv]
@@ -187,19 +180,14 @@ def run_case(case: Case, cache: Path = CACHE, log=print, build_only: bool = Fals
     _build(sc_b, root, "B", _digest(key_a, [p.model_dump() for p in pairs]))
     secs["build_B"] = time.perf_counter() - t0
     if build_only:
-        from pipeline.wiring import open_terrain_run
-
-        open_terrain_run(root / "B", root / "wsB").run()
+        run_stages(make_request(root / "B", until="dem"), root / "wsB")
         return None
     t0 = time.perf_counter()
-    rb = daily_run(root / "B", root / "wsB", previous_ws=root / "wsA")
-    if rb["sheet"] is not None:
-        write_sheet(rb["sheet"], root / "wsB" / "sheet.json")
+    rb = run_day(make_request(root / "B", previous=root / "wsA"), root / "wsB")
     secs["run_B"] = time.perf_counter() - t0
-    f = root / "wsB" / "stages" / "displacement" / "displacement.json"
-    res = DisplacementResult.from_dict(json.loads(f.read_text())) if f.exists() else None
-    return CaseRun(case, root, list(zip([(p.yaw_deg, p.pitch_deg) for p in pairs], purposes)), res, rb["sheet"],
-                   rb["refused"], secs)
+    res = load_displacement(root / "wsB") if displacement_exists(root / "wsB") else None
+    return CaseRun(case, root, list(zip([(p.yaw_deg, p.pitch_deg) for p in pairs], purposes)), res, rb.sheet,
+                   rb.refused, secs)
 
 
 @dataclass
@@ -218,8 +206,6 @@ def errors(run: CaseRun) -> Errors:
     ta, tb = StationTruth.of(run.root / "A"), StationTruth.of(run.root / "B")
     Tt = tb.T_site_rover
     trav = float(np.linalg.norm(Tt[:2, 3] - ta.T_site_rover[:2, 3]))
-    from pipeline.frames import hpr_deg_from_T_site_rover
-
     _, ht = hpr_deg_from_T_site_rover(Tt)
     pose = Station.open(run.root / "B").info.rover_pose
     odo_p = float(np.linalg.norm(np.array(pose.position_ned_m) - Tt[:3, 3]))

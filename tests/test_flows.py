@@ -53,22 +53,21 @@ def test_displacement_beats_telemetry_and_meets_targets(sample_runs, feats):
     assert 0.1 * sp < err < 3 * sp
 
 
-def test_attempt_is_written_when_refused(sample_runs, feats, tmp_path):
+def test_attempt_is_written_when_refused(feats, tmp_path):
     import json
-    import shutil
 
-    from stages.displacement.run import attempt
+    from pipeline.products import DISPLACEMENT, load_displacement, save_displacement
 
     A, B = feats
+    r = estimate(A, _with_prior(B, dn=80.0, sigma=1.0))
+    assert not r.passed and r.failed_gates == ["shared_ground_m2"]
     ws = Workspace(tmp_path / "B")
-    shutil.copytree(B.ws.stage_dir("stereo"), ws.stage_dir("stereo"))
-    st = _with_prior(B, dn=80.0, sigma=1.0).station
-    r, reused = attempt(A.ws, A.station, ws, st, B.model)
-    assert not reused and not r.passed and r.failed_gates == ["shared_ground_m2"]
-    d = json.loads(ws.path("displacement", "displacement.json").read_text())
+    with ws.staging("displacement") as tmp:
+        save_displacement(tmp, r)
+        ws.commit("displacement", tmp, {"stage": "displacement", "key": "test"})
+    d = json.loads(ws.path(*DISPLACEMENT).read_text())
     assert d["passed"] is False and d["gates"][0]["name"] == "shared_ground_m2" and "look-back" in d["reason"]
-    r2, reused = attempt(A.ws, A.station, ws, st, B.model)
-    assert reused and r2 == r
+    assert load_displacement(ws) == r
 
 
 def test_gate_no_shared_ground(feats):
