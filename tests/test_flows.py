@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pipeline.errors import TargetRefused
 from pipeline.frames import hpr_deg_from_T_site_rover
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
