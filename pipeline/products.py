@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadInput
-from .results import AimResult, PickResult
+from .results import AimResult, DisplacementResult, PickResult
 from .workspace import Workspace
 
 PICKS = ("pick", "picks.json")
@@ -124,13 +124,13 @@ def aim_exists(ws) -> bool:
     return _exists(ws, AIM)
 
 
-# displacement (a record of the attempt, passed or not)
-def save_displacement(out: Path, record: dict) -> Path:
-    return _save_json(out, DISPLACEMENT[1], record)
+# displacement (the record of the attempt, passed or not)
+def save_displacement(out: Path, res: DisplacementResult) -> Path:
+    return _save_json(out, DISPLACEMENT[1], res.as_dict())
 
 
-def load_displacement(ws) -> dict:
-    return _load_json(ws, DISPLACEMENT)
+def load_displacement(ws) -> DisplacementResult:
+    return DisplacementResult.from_dict(_load_json(ws, DISPLACEMENT))
 
 
 def displacement_exists(ws) -> bool:

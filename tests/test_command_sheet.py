@@ -181,7 +181,7 @@ def test_refusal_checks_cover_what_the_code_raises():
     names = set(refusal_checks())
     src = "\n".join(p.read_text() for p in (REPO / "stages").rglob("*.py"))
     raised = set(re.findall(r'TargetRefused\((?!"displacement")[^,]+,\s*"([a-z_]+)"', src))
-    gates = set(re.findall(r'^\s+"([a-z_]+)": \{"value"', src, re.M))
+    gates = set(re.findall(r'Gate\.check\("([a-z_0-9]+)"', src))
     disp = set(re.findall(r'TargetRefused\("displacement",\s*"([a-z_]+)"', src)) | gates
     assert raised and disp
     assert raised <= names, raised - names

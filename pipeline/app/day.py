@@ -203,7 +203,8 @@ def _record_catalogue(ctx: RunContext) -> None:
         for c in aim.commands:
             if c.target_id in aim.handed_over:
                 cat.add(c.target_id, ctx.station.id, c.target.site_ned_m, c.target.sigma_m, "handoff", c.allowed_range_m,
-                        detail={"from_station": ctx.previous.station.id, "rover_m": list(c.target.rover_m)})
+                        detail={"from_station": ctx.previous.station.id, "rover_m": list(c.target.rover_m),
+                                "relocalised": aim.relocalised.get(c.target_id)})
     finally:
         cat.close()
 

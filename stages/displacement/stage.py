@@ -1,20 +1,21 @@
 """The displacement stage (cross-station days): station B's pose in the site frame from features shared with A.
 
-Every attempt is recorded, passed or not: the estimate where there is one, the
-gates with their values and thresholds, the pairs used (``displacement.json``).
+Every attempt is recorded, passed or not (``displacement.json``, a
+:class:`~pipeline.results.DisplacementResult`): the estimate where there is
+one, every gate with its value and threshold, the pairs considered and used.
+A refused attempt is a committed stage too: a rerun refuses again without
+recomputing while its inputs are unchanged.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
-from pipeline.errors import TargetRefused
 from pipeline.products import save_displacement
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Digest, Stage
 
-from .estimate import DisplacementSettings, estimate
+from .estimate import estimate
 from .features3d import StationFeatures
 
 
@@ -23,7 +24,7 @@ class DisplacementStage(Stage):
     depends = ("stereo", "dem")
 
     def params(self, ctx):
-        return dataclasses.asdict(DisplacementSettings())
+        return ctx.settings.displacement.model_dump(mode="json")
 
     def inputs(self, ctx):
         prev = ctx.previous
@@ -36,14 +37,11 @@ class DisplacementStage(Stage):
         return d
 
     def run(self, ctx, out: Path, progress):
+        s = ctx.settings.displacement
         prev = ctx.previous
-        A = StationFeatures(prev.station, prev.ws, ctx.model)
-        B = StationFeatures(ctx.station, ctx.ws, ctx.model)
-        record = {"from_station": prev.station.id, "to_station": ctx.station.id}
-        try:
-            d = estimate(A, B, DisplacementSettings())
-            record.update(passed=True, failed_gate=None, reason=None, **d.as_dict())
-        except TargetRefused as exc:
-            record.update(passed=False, failed_gate=exc.check, reason=exc.reason)
-        save_displacement(out, record)
-        return {"passed": record["passed"], "failed_gate": record["failed_gate"], "inliers": record.get("inliers")}
+        A, B = (StationFeatures(st, ws, ctx.model, s.max_features, s.feature_downscale, s.sigma_disp_px)
+                for st, ws in ((prev.station, prev.ws), (ctx.station, ctx.ws)))
+        res = estimate(A, B, s)
+        save_displacement(out, res)
+        return {"passed": res.passed, "failed_gates": res.failed_gates, "inliers": res.inliers,
+                "summary": res.summary()}
