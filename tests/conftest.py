@@ -77,9 +77,28 @@ def sample_runs(sample_build, tmp_path_factory):
     root.mkdir(parents=True, exist_ok=True)
     with open(root / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        ra = run_day(make_request(sample_build / "A"), root / "A")
-        rb = run_day(make_request(sample_build / "B", previous=root / "A"), root / "B")
+        ra, rb = _once_per_session(root, lambda: (
+            run_day(make_request(sample_build / "A"), root / "A"),
+            run_day(make_request(sample_build / "B", previous=root / "A"), root / "B")))
     return {"A": ra, "B": rb, "root": root, "build": sample_build}
+
+
+def _once_per_session(root: Path, run):
+    """The runs of a shared fixture, made by the first test worker of this pytest session; the other workers
+    load them (a second run_day, even with every stage fresh, would rewrite the run log and the sheet while
+    another worker's test compares the reference workspace byte for byte)."""
+    import os
+    import pickle
+
+    uid = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    marker, saved = root / ".session", root / ".results.pkl"
+    if uid and marker.exists() and marker.read_text() == uid and saved.exists():
+        return pickle.loads(saved.read_bytes())
+    res = run()
+    if uid:
+        saved.write_bytes(pickle.dumps(res))
+        marker.write_text(uid)
+    return res
 
 
 def _repo_tag() -> str:
@@ -159,6 +178,7 @@ def mini_runs(mini_build, tmp_path_factory):
     root.mkdir(parents=True, exist_ok=True)
     with open(root / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        ra = run_day(make_request(mini_build / "A", settings_file=MINI_SETTINGS), root / "A")
-        rb = run_day(make_request(mini_build / "B", settings_file=MINI_SETTINGS, previous=root / "A"), root / "B")
+        ra, rb = _once_per_session(root, lambda: (
+            run_day(make_request(mini_build / "A", settings_file=MINI_SETTINGS), root / "A"),
+            run_day(make_request(mini_build / "B", settings_file=MINI_SETTINGS, previous=root / "A"), root / "B")))
     return {"A": ra, "B": rb, "root": root, "build": mini_build}

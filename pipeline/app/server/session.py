@@ -287,7 +287,9 @@ class Session:
                 out.flow = "same_station"
             if exc.check == "science_range":
                 aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
-                s = suggest_station(model, v.terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px)
+                s = suggest_station(model, v.terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px, T_site_current=T,
+                                    current_pairs=[(p.yaw_deg, p.pitch_deg) for p in v.ctx.station.navcam.pairs],
+                                    ds=v.ctx.settings.displacement)
                 text = advice_text(s)
                 out.flow = "cross_station"
                 out.advice = Advice(text=text) if s is None else Advice(
