@@ -184,7 +184,7 @@ def run(
                                         "(e.g. 1x1: one 256-px window; refused where its 3σ does not fit)"),
     json_out: bool = typer.Option(False, "--json", help="print the sheet JSON on stdout"),
 ):
-    """Daily planning: stereo -> cloud -> dem -> pick -> [displacement] -> aim -> sheet -> report."""
+    """Daily planning: stereo -> cloud -> dem -> pick -> (displacement) -> aim -> sheet -> report."""
     from .day import make_request, run_day
 
     t0 = time.perf_counter()
