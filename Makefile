@@ -7,7 +7,7 @@ PYTEST_ARGS ?=
 # uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else
 UV_VERSION := 0.13.14
 
-.PHONY: setup system-deps demo test test-fast bench lock clean
+.PHONY: setup system-deps demo test test-fast test-scenarios bench lock clean
 
 # system-deps runs every time (cheap when everything is there): Debian's libusb for open3d and
 # chromium for the browser test of `mastaim serve` (.ci/ensure-system-deps)
@@ -31,6 +31,9 @@ test: setup
 
 test-fast: setup
 	$(BIN)/python -m pytest -q -n 2 -m "not slow" $(PYTEST_ARGS)
+
+test-scenarios: setup
+	$(BIN)/python -m pytest -q -m scenario $(PYTEST_ARGS)
 
 bench: setup
 	$(BIN)/python benchmarks/run_all.py

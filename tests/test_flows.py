@@ -1,4 +1,6 @@
-"""Flows on the sample stations: displacement accuracy and gates, visibility, hand-off, closed loop."""
+"""Flows on the mini stations (tests/data/mini_*.yaml, the same pipeline at 512 px): displacement accuracy and
+gates, visibility with the real blocker, hand-off, closed loop on the truth.  The full-size sample day is
+`make demo` and benchmarks/bench_flows.py."""
 
 import dataclasses
 
@@ -6,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import TargetRefused
-from pipeline.frames import hpr_deg_from_T_site_rover
+from pipeline.frames import hpr_deg_from_T_site_rover, transform_points
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
 from pipeline.workspace import Workspace
@@ -15,14 +17,12 @@ from stages.displacement.features3d import StationFeatures
 from stages.simulator.closed_loop import simulate_sheet
 from stages.simulator.truth import StationTruth
 
-pytestmark = pytest.mark.slow
-
 
 @pytest.fixture(scope="module")
-def feats(sample_runs):
-    model = RoverModel.load("zhurong-nominal")
-    A = StationFeatures(Station.open(sample_runs["build"] / "A"), Workspace(sample_runs["root"] / "A"), model)
-    B = StationFeatures(Station.open(sample_runs["build"] / "B"), Workspace(sample_runs["root"] / "B"), model)
+def feats(mini_runs):
+    model = RoverModel.load(mini_runs["build"] / "A" / "rover.yaml")
+    A = StationFeatures(Station.open(mini_runs["build"] / "A"), Workspace(mini_runs["root"] / "A"), model)
+    B = StationFeatures(Station.open(mini_runs["build"] / "B"), Workspace(mini_runs["root"] / "B"), model)
     return A, B
 
 
@@ -38,17 +38,19 @@ def _with_prior(B, dn=0.0, de=0.0, sigma=None):
     return B2
 
 
-def test_displacement_beats_telemetry_and_meets_targets(sample_runs, feats):
+def test_displacement_beats_telemetry_and_meets_targets(mini_runs, feats):
     A, B = feats
     d = estimate(A, B)
-    tb, ta = StationTruth.of(sample_runs["build"] / "B"), StationTruth.of(sample_runs["build"] / "A")
+    tb, ta = StationTruth.of(mini_runs["build"] / "B"), StationTruth.of(mini_runs["build"] / "A")
     pt, ht = hpr_deg_from_T_site_rover(tb.T_site_rover)
     trav = np.linalg.norm(pt[:2] - ta.T_site_rover[:2, 3])
     err = np.linalg.norm(d.position_ned_m - pt)
     prior_err = np.linalg.norm(np.array(B.station.info.rover_pose.position_ned_m) - pt)
-    assert 0 < err / trav <= 0.002 and 0 < abs(d.hpr_deg[0] - ht[0]) <= 0.05
+    # 512-px navcams (a quarter of the sample's resolution): 0.5 % / 0.15 deg (the sample: 0.2 % / 0.05 deg,
+    # benchmarks/bench_flows.py and bench_handoff.py)
+    assert 0 < err / trav <= 0.005 and 0 < abs(d.hpr_deg[0] - ht[0]) <= 0.15
     assert err < prior_err / 10
-    assert d.passed and d.inliers >= 100 and all(g.passed for g in d.gates)
+    assert d.passed and d.inliers >= 30 and all(g.passed for g in d.gates)
     # the error is within 3 sigma of the predicted covariance, which is not wildly pessimistic either
     sp = np.linalg.norm(d.sigma_position_m)
     assert 0.1 * sp < err < 3 * sp
@@ -91,83 +93,71 @@ def test_gate_prior_disagrees_with_the_images(feats):
     assert not d.passed and "prior_position_m" in d.failed_gates and d.estimate is not None
 
 
-def test_hidden_target_refused_by_visibility(sample_runs):
-    from pipeline.settings import Settings
+def test_hidden_target_is_refused_by_the_pick(mini_runs):
+    """soil_hidden sits behind a 0.6-m rock the scenario put before it: the truth says the MSCam cannot see it,
+    and the pick refuses it (the navcams never saw that ground: an occlusion shadow, not a filled cell).
+    The blocker message itself is pinned on a DEM with a known rock in tests/test_pick_visibility.py."""
     from pipeline.targets import Target
-    from stages.aim.plan import plan_command
-    from stages.aim.visibility import dem_visibility
-    from stages.pick.picking import pick
-
-    st = Station.open(sample_runs["build"] / "A")
-    ws = Workspace(sample_runs["root"] / "A")
-    model = RoverModel.load("zhurong-nominal")
     from pipeline.terrain_products import TerrainProducts
+    from stages.pick.picking import pick
+    from stages.simulator.scene import Scene
 
-    terrain = TerrainProducts.load(ws.root)
+    st = Station.open(mini_runs["build"] / "A")
+    ws = Workspace(mini_runs["root"] / "A")
+    model = RoverModel.load(mini_runs["build"] / "A" / "rover.yaml")
+    truth = StationTruth.of(mini_runs["build"] / "A")
+    p = np.array(truth.targets["soil_hidden"]["site_ned_m"])
+    head = transform_points(truth.T_site_rover, model.T_rover(model.mscam.frame, 0.0, 0.0)[:3, 3][None])[0]
+    ray = p - head
+    t_hit, _, _ = Scene(truth.terrain).cast(head[None], (ray / np.linalg.norm(ray))[None].astype(np.float32))
+    assert 0.3 < np.linalg.norm(ray) - t_hit[0] < 1.5  # hidden: the ray meets the rock well before the target
     hidden = next(t for t in st.targets.targets if t.id == "soil_hidden")
-    t = Target(id="soil_hidden", site_ned_m=hidden.site_ned_m, range_m=hidden.range_m)
-    # forced past the pick, the line of sight over the DEM refuses it
-    pt = pick(t, st, ws, model, terrain, force=True)
     with pytest.raises(TargetRefused) as e:
-        plan_command(model, pt.as_target(), st.T_site_rover(), Settings(), (0.0, 0.0),
-                     visibility=dem_visibility(model, terrain, st.T_site_rover(), pt.sigma_m))
-    assert e.value.check == "visibility" and "hits the terrain" in e.value.reason
-    # the refusal names the blocker by its real height and place: the rock put in front of the target
-    import re
-
-    reason = e.value.reason
-    m = re.search(r"a (\d+\.\d+) m high feature \(top (-?\d+\.\d+) m up\) at site N (-?\d+\.\d+) E (-?\d+\.\d+)", reason)
-    assert m, reason
-    h, top, bn, be = map(float, m.groups())
-    truth = StationTruth.of(sample_runs["build"] / "A")
-    rock = min(truth.terrain.rocks, key=lambda r: np.hypot(*(r.top_ned[:2] - [bn, be])))
-    ground = float(truth.terrain.height_at(rock.top_ned[:1], rock.top_ned[1:2])[0])
-    assert np.hypot(*(rock.top_ned[:2] - [bn, be])) < 0.15 and abs(top - (-rock.top_ned[2])) < 0.05
-    assert 0.2 < h and abs(h - (-rock.top_ned[2] - ground)) < 0.08
-    # without force the pick itself refuses it: the navcams never saw that ground
-    with pytest.raises(TargetRefused) as e:
-        pick(t, st, ws, model, terrain)
-    assert e.value.check == "pick"
+        pick(Target(id="soil_hidden", site_ned_m=hidden.site_ned_m, range_m=hidden.range_m), st, ws, model,
+             TerrainProducts.load(ws.root))
+    assert e.value.check == "pick" and "occlusion shadow" in e.value.reason
+    assert {r["target_id"]: r["check"] for r in mini_runs["A"].sheet["refused"]}["soil_hidden"] == "pick"
 
 
-def test_every_command_lands_inside_its_block_on_the_truth(sample_runs):
+def test_every_command_lands_inside_its_block_on_the_truth(mini_runs):
     from pipeline.command_sheet import load_sheet
 
     # the end-to-end daily run: sheets on disk valid against the schema, then simulated on the truth
-    a = load_sheet(sample_runs["root"] / "A" / "sheet.json")
-    b = load_sheet(sample_runs["root"] / "B" / "sheet.json")
+    a = load_sheet(mini_runs["root"] / "A" / "sheet.json")
+    b = load_sheet(mini_runs["root"] / "B" / "sheet.json")
     flows = {c["target_id"]: c["flow"] for c in a["commands"] + b["commands"]}
-    assert flows.get("soil_altair") == "cross_station" and sum(f == "same_station" for f in flows.values()) >= 4
-    out_a = simulate_sheet(a, sample_runs["build"] / "A", None, render=False)
-    out_b = simulate_sheet(b, sample_runs["build"] / "B", None, render=False)
+    assert flows.get("soil_far") == "cross_station" and sum(f == "same_station" for f in flows.values()) >= 4
+    out_a = simulate_sheet(a, mini_runs["build"] / "A", None, render=False)
+    out_b = simulate_sheet(b, mini_runs["build"] / "B", None, render=False)
     for r in out_a + out_b:
         assert r.inside_block and r.visible, r
+        assert 0 < r.miss_px < 150, r  # the 2x3 block reaches 256 px above and below the aim point
     refused_a = {r["target_id"]: r for r in a["refused"]}
-    assert refused_a["soil_altair"]["check"] == "science_range" and "drive to" in refused_a["soil_altair"]["advice"]
+    assert refused_a["soil_far"]["check"] == "science_range" and "drive to" in refused_a["soil_far"]["advice"]
     assert "soil_hidden" in refused_a
 
 
-def test_catalogue_keeps_the_target_history(sample_runs):
+def test_catalogue_keeps_the_target_history(mini_runs):
     from pipeline.catalogue import Catalogue
 
-    cat = Catalogue.of_workspace(sample_runs["root"] / "B")
-    rec = cat.target("soil_altair")
+    cat = Catalogue.of_workspace(mini_runs["root"] / "B")
+    rec = cat.target("soil_far")
     assert rec["first_station"] == "A" and [h["station"] for h in rec["history"]][-1] == "B"
     assert rec["history"][-1]["picked_by"] == "handoff"
 
 
-def test_run_report_has_its_pictures(sample_runs):
+def test_run_report_has_its_pictures(mini_runs):
     from pipeline.products import report_path
 
-    md = report_path(sample_runs["root"] / "B")
+    md = report_path(mini_runs["root"] / "B")
     text = md.read_text()
-    for c in sample_runs["B"].sheet["commands"]:
+    for c in mini_runs["B"].sheet["commands"]:
         assert f"mscam_{c['target_id']}.png" in text and (md.parent / f"mscam_{c['target_id']}.png").exists()
     assert (md.parent / "dom_targets.png").exists() and (md.parent / "hillshade.png").exists()
     assert "cross_station" in text and "Cross-station displacement" in text and "gate inliers" in text
 
 
-def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(sample_runs, tmp_path):
+def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(mini_runs, tmp_path):
     import json
     import shutil
 
@@ -176,26 +166,28 @@ def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(sample_runs, tm
     from pipeline.app.cli import app
 
     ws = tmp_path / "A"
-    shutil.copytree(sample_runs["root"] / "A", ws)
-    r = CliRunner().invoke(app, ["run", str(sample_runs["build"] / "A"), "--out", str(ws)])
-    assert r.exit_code == 3, r.output  # soil_hidden and soil_altair are refused, with reasons
+    from tests.conftest import MINI_SETTINGS
+
+    shutil.copytree(mini_runs["root"] / "A", ws)
+    r = CliRunner().invoke(app, ["run", str(mini_runs["build"] / "A"), "--out", str(ws), "--settings", str(MINI_SETTINGS)])
+    assert r.exit_code == 3, r.output  # soil_far is refused (out of range), with its advice
     log = json.loads((ws / "run_log.json").read_text())
     assert [s["status"] for s in log["stages"]] == ["fresh"] * 7
     sheet = json.loads((ws / "sheet.json").read_text())
-    assert [c["target_id"] for c in sheet["commands"]] == [c["target_id"] for c in sample_runs["A"].sheet["commands"]]
-    assert {c["target_id"] for c in sheet["commands"]} >= {"rock_vega", "soil_lyra", "rock_rigel"}
-    assert (ws / "stages" / "report" / "report.md").exists() and "advice for soil_altair" in r.stderr
+    assert [c["target_id"] for c in sheet["commands"]] == [c["target_id"] for c in mini_runs["A"].sheet["commands"]]
+    assert {c["target_id"] for c in sheet["commands"]} >= {"rock_near", "soil_mid", "rock_nav"}
+    assert (ws / "stages" / "report" / "report.md").exists() and "advice for soil_far" in r.stderr
 
 
-def test_every_coordinate_of_a_sheet_is_in_its_one_stated_frame(sample_runs):
+def test_every_coordinate_of_a_sheet_is_in_its_one_stated_frame(mini_runs):
     from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
 
     for sid in ("A", "B"):
-        sheet = sample_runs[sid].sheet
+        sheet = mini_runs[sid].sheet
         p = sheet["rover_pose"]
         T = T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
         for c in sheet["commands"]:
             back = transform_points(invert_T(T), np.array(c["target"]["site_ned_m"]))
             assert np.abs(back - np.array(c["target"]["rover_m"])).max() < 1e-6, (sid, c["target_id"])
-    assert sample_runs["B"].sheet["rover_pose"]["source"] == "displacement from station A"
-    assert sample_runs["A"].sheet["rover_pose"]["source"] == "telemetry"
+    assert mini_runs["B"].sheet["rover_pose"]["source"] == "displacement from station A"
+    assert mini_runs["A"].sheet["rover_pose"]["source"] == "telemetry"

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.scenario  # builds its own full-size stations (minutes): make test-scenarios
 
 
 @pytest.fixture(scope="module")

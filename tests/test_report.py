@@ -113,7 +113,12 @@ def test_the_maps_draw_the_rover_every_command_with_its_footprint_and_every_refu
             poly = art[f"footprint:{c['target_id']}"].get_xy()  # (E, N): the ROI block around the target
             span = np.ptp(poly, axis=0)
             assert 0.05 < span.max() < 3.0 and poly[:, 0].min() - 0.3 < p[1] < poly[:, 0].max() + 0.3
-        (r,) = sheet["refused"]
+        assert sorted(x["target_id"] for x in sheet["refused"]) == ["soil_far", "soil_hidden"]
+        for x in sheet["refused"]:  # every refusal is drawn where it was picked
+            pick = next(t for t in ctx.targets if t.id == x["target_id"])
+            (e,), (n,) = art[f"refused:{x['target_id']}"].get_data()
+            assert (n, e) == pytest.approx(pick.site_ned_m[:2], abs=1e-9)
+        r = next(x for x in sheet["refused"] if x["check"] == "science_range")
         pick = next(t for t in ctx.targets if t.id == r["target_id"])  # soil_far, given by site_ned_m
         (e,), (n,) = art[f"refused:{r['target_id']}"].get_data()
         assert (n, e) == pytest.approx(pick.site_ned_m[:2], abs=1e-9)
@@ -335,10 +340,9 @@ def test_the_schema_bounds_the_suggested_pose(mini_runs, field, value):
     assert schema_errors(sheet)
 
 
-@pytest.mark.slow
-def test_the_sample_days_drive_spot_is_in_the_sheet_and_on_the_maps(sample_runs):
-    """Sample A's out-of-range target: the advice's pose in the sheet, in the sheet's frame, drawn on both maps."""
-    sheet = sample_runs["A"].sheet
+def test_the_days_drive_spot_is_in_the_sheet_and_on_the_maps(mini_runs):
+    """Station A's out-of-range target: the advice's pose in the sheet, in the sheet's frame, drawn on both maps."""
+    sheet = mini_runs["A"].sheet
     r = next(r for r in sheet["refused"] if r["check"] == "science_range")
     s = r["suggested_pose"]
     n, e = (float(x) for x in re.search(r"site N (-?[0-9.]+) E (-?[0-9.]+)", r["advice"]).groups())
@@ -347,8 +351,8 @@ def test_the_sample_days_drive_spot_is_in_the_sheet_and_on_the_maps(sample_runs)
     T = T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
     assert np.allclose(transform_points(invert_T(T), np.array(s["position_ned_m"])), s["rover_m"], atol=1e-6)
     assert 0 < s["drive_m"] < 15 and 1.5 <= s["range_m"] <= 6.0
-    ctx, sheet, scene = _day(sample_runs["root"] / "A")
-    md = report_path(sample_runs["root"] / "A")
+    ctx, sheet, scene = _day(mini_runs["root"] / "A")
+    md = report_path(mini_runs["root"] / "A")
     for layer, name in (("dom", "dom_targets.png"), ("hillshade", "hillshade.png")):
         fig = draw_site_map(scene, ctx.terrain(), layer)
         (x,), (y,) = _artists(fig)[f"drive:{r['target_id']}"].get_data()

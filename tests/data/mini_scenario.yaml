@@ -26,6 +26,8 @@ targets:
      allowed_range_m: [1.5, 6.0], note: "bright soil patch"}
   - {id: rock_nav, station: A, kind: rock, range_m: 3.2, bearing_deg: -35.0, size_m: 0.25,
      allowed_range_m: [1.5, 6.0], pick: navcam, note: "picked on a navcam image"}
+  - {id: soil_hidden, station: A, kind: soil, range_m: 3.4, bearing_deg: 30.0, size_m: 0.2,
+     allowed_range_m: [1.5, 6.0], occluder: true, note: "behind a rock as seen from A"}
   - {id: soil_far, station: A, kind: soil, range_m: 6.8, bearing_deg: 5.0, size_m: 0.3,
      allowed_range_m: [1.5, 4.5], note: "out of range from A: cross-station"}
   - {id: rock_b, station: B, kind: rock, range_m: 2.8, bearing_deg: 25.0, size_m: 0.3,
