@@ -82,12 +82,14 @@ class TerrainProducts:
         d = np.hypot(ii - fi, jj - fj) * g.cell_m
         m = self.measured[a0:a1, b0:b1]
         disc = d <= radius_m
+        known = np.isfinite(self.dem[a0:a1, b0:b1])
         near = None
         if m.any():
             k = np.argmin(np.where(m, d, np.inf))
             if d.flat[k] <= search_m:
                 near = (float(d.flat[k]), float(g.north0_m + ii.flat[k] * g.cell_m), float(g.east0_m + jj.flat[k] * g.cell_m))
-        return Support(int((m & disc).sum()), int(disc.sum()), *(near or (None, None, None)))
+        return Support(int((m & disc).sum()), int((known & disc).sum()), *(near or (None, None, None)),
+                       nodata=int((~known & disc).sum()))
 
     def filled_at(self, n, e) -> np.ndarray:
         i, j = self.grid.ij_of(np.atleast_1d(n), np.atleast_1d(e))
@@ -215,13 +217,19 @@ class TerrainProducts:
 
 @dataclass
 class Support:
-    """Measured DEM nodes within a pick's footprint, and the nearest measured node."""
+    """DEM nodes within a pick's footprint: ``measured`` of the ``cells`` that have a height (measured or
+    filled), ``nodata`` more without one (beyond an occlusion edge, say), and the nearest measured node.
+
+    The support fraction is counted over the cells with a height: a rock's crest seen from one side has
+    data only on that side, and the shadow behind it neither supports the pick nor counts against it.
+    """
 
     measured: int
     cells: int
     nearest_m: float | None
     nearest_n: float | None
     nearest_e: float | None
+    nodata: int = 0
 
     @property
     def fraction(self) -> float:
@@ -230,8 +238,9 @@ class Support:
     def describe(self, radius_m: float) -> str:
         near = (f"the nearest measured point is {self.nearest_m:.2f} m away, at site N {self.nearest_n:.2f} "
                 f"E {self.nearest_e:.2f}" if self.nearest_m is not None else "no measured point within 1 m")
-        return (f"{self.measured} of the {self.cells} DEM cells within {radius_m:.2f} m are measured "
-                f"({100 * self.fraction:.0f} %); {near}")
+        shadow = f"; {self.nodata} more have no data" if self.nodata else ""
+        return (f"{self.measured} of the {self.cells} DEM cells with a height within {radius_m:.2f} m are measured "
+                f"({100 * self.fraction:.0f} %{shadow}); {near}")
 
 
 @dataclass

@@ -147,7 +147,8 @@ def test_dom_click_heights_lie_within_a_band_of_the_truth(mini_runs, station):
     true_dem, tg, _ = read_geotiff(mini_runs["build"] / station / "truth" / "dem.tif")
     ter = TerrainProducts.load(ws)
     rng = np.random.default_rng(3)
-    ok = np.isfinite(ter.dem) & (ter.filled == 0)
+    # measured ground the pick can place (its sigma_z under the pick's limit: the mini's far field is not)
+    ok = np.isfinite(ter.dem) & (ter.filled == 0) & (ter.sigma_z <= 0.10)
     ii, jj = np.nonzero(ok)
     shown, ne = [], []
     for k in rng.choice(len(ii), 24, replace=False):

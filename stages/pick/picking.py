@@ -3,7 +3,9 @@
 By site coordinates or DOM pixel: the height comes from the DEM (bilinear),
 and the pick is decided from the DEM's *measured support* around the target,
 not from a per-cell flag: within the target's footprint (``pick.footprint_m``)
-enough DEM cells must be measured (``min_measured_fraction``) and the height
+enough of the DEM cells that have a height must be measured (``min_measured_fraction``,
+at least ``min_measured_cells``; cells without data beyond an occlusion edge, as
+behind a rock's crest, neither support the pick nor count against it) and the height
 sigma there must be small (``max_sigma_z_m``).  A single filled cell between
 measured ones is pickable (its interpolation sigma grows with the distance to
 the data); a true hole (an occlusion shadow, a gap wider than the footprint) is
@@ -64,9 +66,10 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
                     {**det, "height": "as given (no DEM data)", "forced": True})
         raise TargetRefused(tid, "pick", f"the DEM has no data at {where}: the navcams did not see it (hidden "
                                          f"behind something, or outside the panorama); {sup.describe(ps.footprint_m)}")
-    if not force and sup.fraction < ps.min_measured_fraction:
+    if not force and (sup.fraction < ps.min_measured_fraction or sup.measured < ps.min_measured_cells):
         raise TargetRefused(tid, "pick", f"too little measured terrain around {where} (a hole or an occlusion shadow): "
                                          f"{sup.describe(ps.footprint_m)}; needs {100 * ps.min_measured_fraction:.0f} % "
+                                         f"and {ps.min_measured_cells} cells "
                                          "(pick again, or force)")
     if not force and not sz <= ps.max_sigma_z_m:
         raise TargetRefused(tid, "pick", f"the DEM height at {where} is too uncertain: sigma_z {sz:.3f} m > "
@@ -77,20 +80,39 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     return np.array([n, e, -h]), sigma, det
 
 
-def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, u: float, v: float):
-    """3-D point (site, m) and its depth sigma (m) of left-image pixel (u, v) of a pair, via its disparity."""
+def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, u: float, v: float,
+                 snap_px: float = 6.0):
+    """3-D point (site, m), its depth sigma (m) and the pixel offset used (px) of left-image pixel (u, v) of a
+    pair, via its disparity.
+
+    Where the disparity has no value at (u, v) itself (a rock's outline: the stereo drops the band SGBM's
+    windows fatten around it), the nearest pixel within ``snap_px`` (full-resolution px) that has one is used,
+    the nearer surface first among equally near ones (a click on a rock means the rock, not the ground
+    behind it).  (None, None, None) when there is none.
+    """
     d16 = load_disparity16(ws, pair)
     if d16 is None:
-        return None, None
+        return None, None, None
     rect = load_rectification(ws)
     cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
-    us, vs = (u + 0.5) / rect.scale - 0.5, (v + 0.5) / rect.scale - 0.5
-    p_left, _, sigma = points_at_pixels(rect, cam, d16, [[us, vs]], min_valid=1, max_spread_px=np.inf)
-    if not np.all(np.isfinite(p_left)):
-        return None, None
+    r = int(np.ceil(snap_px))
+    du, dv = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
+    off = np.column_stack([du.ravel(), dv.ravel()]).astype(float)
+    off = off[np.hypot(off[:, 0], off[:, 1]) <= snap_px]
+    off = off[np.argsort(np.hypot(off[:, 0], off[:, 1]), kind="stable")]
+    uv = np.array([u, v], float) + off
+    us, vs = (uv[:, 0] + 0.5) / rect.scale - 0.5, (uv[:, 1] + 0.5) / rect.scale - 0.5
+    p_left, ruvd, sigma = points_at_pixels(rect, cam, d16, np.column_stack([us, vs]), min_valid=1,
+                                           max_spread_px=np.inf)
+    ok = np.flatnonzero(np.all(np.isfinite(p_left), axis=1))
+    if ok.size == 0:
+        return None, None, None
+    dist = np.hypot(off[ok, 0], off[ok, 1])
+    near = ok[dist <= dist.min() + 1e-9]
+    k = int(near[np.argmax(ruvd[near, 2])])  # the largest disparity: the nearer surface
     p = station.pair(pair)
     T = station.T_site_rover() @ model.T_rover(cam.frame, p.yaw_deg, p.pitch_deg)
-    return transform_points(T, p_left[0]), float(sigma[0])
+    return transform_points(T, p_left[k]), float(sigma[k]), float(np.hypot(*off[k]))
 
 
 def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain: TerrainProducts,
@@ -116,9 +138,12 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
         return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=s, picked_by="dom_px", detail=det, **common)
     nv = t.navcam
     station.pair(nv.pair)
-    p, s = navcam_point(ws, station, model, nv.pair, nv.u, nv.v)
+    p, s, moved = navcam_point(ws, station, model, nv.pair, nv.u, nv.v, ps.navcam_snap_px)
     if p is None:
-        raise TargetRefused(t.id, "pick", f"no valid disparity at navcam pair {nv.pair} pixel ({nv.u}, {nv.v})")
+        raise TargetRefused(t.id, "pick", f"no valid disparity at navcam pair {nv.pair} pixel ({nv.u}, {nv.v}) "
+                                         f"nor within {ps.navcam_snap_px:g} px of it")
     sigma = float(np.hypot(s, 0.005))
-    return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=sigma, picked_by="navcam",
-                        detail={"pair": nv.pair, "u": nv.u, "v": nv.v}, **common)
+    det = {"pair": nv.pair, "u": nv.u, "v": nv.v}
+    if moved:
+        det["snapped_px"] = round(moved, 2)
+    return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=sigma, picked_by="navcam", detail=det, **common)
