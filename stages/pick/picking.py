@@ -69,8 +69,8 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     if not force and (sup.fraction < ps.min_measured_fraction or sup.measured < ps.min_measured_cells):
         raise TargetRefused(tid, "pick", f"too little measured terrain around {where} (a hole or an occlusion shadow): "
                                          f"{sup.describe(ps.footprint_m)}; needs {100 * ps.min_measured_fraction:.0f} % "
-                                         f"and {ps.min_measured_cells} cells "
-                                         "(pick again, or force)")
+                                         + (f"and {ps.min_measured_cells} cells " if ps.min_measured_cells > 1 else "")
+                                         + "(pick again, or force)")
     if not force and not sz <= ps.max_sigma_z_m:
         raise TargetRefused(tid, "pick", f"the DEM height at {where} is too uncertain: sigma_z {sz:.3f} m > "
                                          f"{ps.max_sigma_z_m:.3f} m; {sup.describe(ps.footprint_m)} (pick again, or force)")
