@@ -13,7 +13,11 @@ whose line of sight over the DEM is clear.  Speed: SGBM matching alone (the
 station's pairs one after the other, same images, this run), the whole terrain
 run, their ratio (goal <= 1.2), and the stage times.
 
-    .venv/bin/python benchmarks/bench_terrain.py [sample|dunes ...]
+``--true-rover``: each scene a second time with the planning rover config replaced by the rendering
+rover's (``truth/rover_true.yaml``), so that the median dz of the two runs separates the scene's
+survey errors (the planning config's mast/camera offsets) from the pipeline's own height bias.
+
+    .venv/bin/python benchmarks/bench_terrain.py [--true-rover] [sample|dunes ...]
 """
 
 from __future__ import annotations
@@ -154,12 +158,13 @@ def transform(T_known, T_true, p_site_true):
     return transform_points(T_known, transform_points(invert_T(T_true), p_site_true))
 
 
-def main(scene_name: str = "sample", station_id: str = "A") -> dict:
+def main(scene_name: str = "sample", station_id: str = "A", true_rover: bool = False) -> dict:
     build = ensure_scene(scene_name, log=lambda m: None)
     sdir = build / station_id
     with tempfile.TemporaryDirectory() as tmp:
         ws = Path(tmp) / "ws"
-        request = make_request(sdir, until="dem")
+        rover = str(sdir / "truth" / "rover_true.yaml") if true_rover else None
+        request = make_request(sdir, until="dem", rover=rover)
         ctx = open_day(request, ws)  # validates, writes nothing
         c0 = time.process_time()
         base = sgbm_only_s(ctx)
@@ -169,7 +174,8 @@ def main(scene_name: str = "sample", station_id: str = "A") -> dict:
         total, total_cpu = time.perf_counter() - t0, time.process_time() - c0
         stage_s = {s["stage"]: s["seconds"] for s in log["stages"]}
         sgbm_in = next(s for s in log["stages"] if s["stage"] == "stereo")["figures"]["sgbm_s"]
-        print(f"terrain of {scene_name} station {station_id} vs truth ({len(ctx.station.navcam.pairs)} pairs)")
+        print(f"terrain of {scene_name} station {station_id} vs truth ({len(ctx.station.navcam.pairs)} pairs"
+              f"{'; planning config = the TRUE rover, no survey errors' if true_rover else ''})")
         scene = Scene(StationTruth.of(sdir).terrain)
         res = dem_table(sdir, ws, ctx, scene)
         res["picks"] = pick_table(sdir, ws, ctx, scene)
@@ -183,6 +189,11 @@ def main(scene_name: str = "sample", station_id: str = "A") -> dict:
 
 
 if __name__ == "__main__":
-    for name in sys.argv[1:] or ["sample", "dunes"]:
+    args = sys.argv[1:]
+    true_rover = "--true-rover" in args
+    for name in [a for a in args if not a.startswith("--")] or ["sample", "dunes"]:
         main(name)
         print()
+        if true_rover:
+            main(name, true_rover=True)
+            print()

@@ -118,6 +118,10 @@ class PickSettings(_S):
     """Picking on the DEM (stages/pick): measured support around the target, and its height sigma."""
 
     footprint_m: float = Field(0.04, gt=0)  # radius around the target whose DEM cells support its height
+    # ... or this many times the DEM's resolution there (the fit kernel sigma of the nearest measured node),
+    # if larger: in the far field, where navcam pixels land several cells apart, a gap of one pixel footprint
+    # is the sampling, not a hole
+    resolution_factor: float = Field(1.0, ge=0)
     min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the cells within the footprint
     max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
     snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes the nearest height this close

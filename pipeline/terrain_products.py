@@ -29,6 +29,7 @@ class TerrainProducts:
     filled: np.ndarray
     dom: np.ndarray
     source: Path
+    kernel_m: np.ndarray | None = None  # Gaussian sigma (m) of a measured node's fit (its resolution), NaN elsewhere
 
     @classmethod
     def load(cls, ws: str | Path) -> "TerrainProducts":
@@ -40,7 +41,9 @@ class TerrainProducts:
         sz, _, _ = read_geotiff(d / "sigma_z.tif")
         fl, _, _ = read_geotiff(d / "filled.tif")
         dom, _, _ = read_geotiff(d / "dom.tif")
-        return cls(grid, dem.astype(np.float32), sz.astype(np.float32), fl.astype(np.uint8), dom.astype(np.float32), d)
+        kern = read_geotiff(d / "kernel_m.tif")[0].astype(np.float32) if (d / "kernel_m.tif").exists() else None
+        return cls(grid, dem.astype(np.float32), sz.astype(np.float32), fl.astype(np.uint8), dom.astype(np.float32), d,
+                   kern)
 
     def _bilinear(self, arr: np.ndarray, n, e) -> np.ndarray:
         i, j = self.grid.ij_of(np.atleast_1d(n), np.atleast_1d(e))
@@ -66,6 +69,25 @@ class TerrainProducts:
     def measured(self) -> np.ndarray:
         """Nodes with a measured (not filled) height."""
         return np.isfinite(self.dem) & (self.filled == 0)
+
+    def resolution_at(self, n: float, e: float, search_m: float = 0.2) -> float:
+        """The DEM's resolution near site (N, E): the fit kernel sigma (m) of the nearest measured node
+        within ``search_m`` (one cell without kernels or measured nodes)."""
+        g = self.grid
+        if self.kernel_m is None:
+            return g.cell_m
+        fi, fj = g.ij_of(n, e)
+        r = int(np.ceil(search_m / g.cell_m))
+        i0, j0 = int(np.floor(fi)) - r, int(np.floor(fj)) - r
+        a0, b0 = max(i0, 0), max(j0, 0)
+        a1, b1 = min(i0 + 2 * r + 2, g.n_north), min(j0 + 2 * r + 2, g.n_east)
+        if a0 >= a1 or b0 >= b1:
+            return g.cell_m
+        ii, jj = np.mgrid[a0:a1, b0:b1]
+        k = self.kernel_m[a0:a1, b0:b1]
+        d = np.where(self.measured[a0:a1, b0:b1] & np.isfinite(k), np.hypot(ii - fi, jj - fj), np.inf)
+        m = int(np.argmin(d))
+        return float(k.flat[m]) if np.isfinite(d.flat[m]) and d.flat[m] * g.cell_m <= search_m else g.cell_m
 
     def support(self, n: float, e: float, radius_m: float, search_m: float = 1.0) -> "Support":
         """Measured support of site (N, E): measured nodes within ``radius_m``, and the nearest

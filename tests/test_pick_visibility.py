@@ -130,3 +130,34 @@ def test_blocker_found_next_to_nodata():
     los = t2.line_of_sight(np.array([0.0, 0.0, -1.9]), np.array([7.0, 0.0, 0.0]), target_sigma_m=0.01)
     assert not los.clear and los.unknown_m > 0.3 and 0.40 < los.blocker.height_m < 0.44
     assert "over no DEM data" in los.describe()
+
+
+def _far_field(gap_halfwidth_m, kernel_m, disc_m=0.0):
+    """A flat DEM at 0.2 m whose measured nodes were fitted with ``kernel_m`` kernels (the far field:
+    navcam rows cells apart), with a filled strip |N| <= gap_halfwidth_m and a filled disc of radius disc_m
+    at (0, 1), the filled nodes' sigma growing with their distance to data."""
+    g = GridSpec(-2.0, -2.0, C, 201, 201)
+    nn, ee = np.meshgrid(g.north, g.east, indexing="ij")
+    hole = (np.abs(nn) <= gap_halfwidth_m + 1e-9) | (np.hypot(nn, ee - 1.0) <= disc_m + 1e-9)
+    dist = np.maximum(gap_halfwidth_m - np.abs(nn), disc_m - np.hypot(nn, ee - 1.0)) + C
+    sig = np.where(hole, np.hypot(0.03, 0.5 * dist), 0.03)
+    dem = np.full(nn.shape, 0.2)
+    kern = np.where(hole, np.nan, kernel_m)
+    return TerrainProducts(g, dem.astype(np.float32), sig.astype(np.float32), hole.astype(np.uint8),
+                           np.full(dem.shape, 0.5, np.float32), None, kern.astype(np.float32))
+
+
+def test_far_field_gap_of_one_pixel_row_pickable_shadow_refused():
+    """Support is judged over the footprint or the DEM's resolution there (the nearest measured node's
+    fit kernel), whichever is larger: three missing rows between 8-cm-kernel rows are the sampling, not a hole;
+    the same gap among 2-cm-kernel nodes, and a 20-cm shadow among 8-cm ones, are refused."""
+    pt = _pick(_far_field(0.03, 0.08), 0.0, 0.0)
+    assert pt.detail["filled"] and 0.079 < pt.detail["support_radius_m"] < 0.081
+    assert 0.3 <= pt.detail["measured_fraction"] < 0.6 and 0.03 < pt.detail["sigma_z_m"] < 0.06
+    assert abs(-pt.site_ned_m[2] - 0.2) < 1e-6
+    with pytest.raises(TargetRefused) as e:  # near field: the 4-cm footprint, 0 measured
+        _pick(_far_field(0.03, 0.02), 0.0, 0.0)
+    assert "within 0.04 m are measured" in e.value.reason
+    with pytest.raises(TargetRefused) as e:  # a 20-cm shadow in the far field
+        _pick(_far_field(0.0, 0.08, disc_m=0.10), 0.0, 1.0)
+    assert "0 of the" in e.value.reason and "within 0.08 m are measured" in e.value.reason

@@ -2,7 +2,9 @@
 
 By site coordinates or DOM pixel: the height comes from the DEM (bilinear),
 and the pick is decided from the DEM's *measured support* around the target,
-not from a per-cell flag: within the target's footprint (``pick.footprint_m``)
+not from a per-cell flag: within the target's footprint (``pick.footprint_m``, or
+``resolution_factor`` x the DEM's resolution there if larger: the fit kernel of the
+nearest measured node, 8 cm in the far field where pixel rows land cells apart)
 enough DEM cells must be measured (``min_measured_fraction``) and the height
 sigma there must be small (``max_sigma_z_m``).  A single filled cell between
 measured ones is pickable (its interpolation sigma grows with the distance to
@@ -37,10 +39,11 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     A spot without a DEM height (a rock crest on an occlusion edge, say) takes the nearest
     node with a height within ``snap_m``, and says so.
     """
-    sup = terrain.support(n, e, ps.footprint_m)
+    radius = max(ps.footprint_m, ps.resolution_factor * terrain.resolution_at(n, e))
+    sup = terrain.support(n, e, radius)
     h = float(terrain.height_at(n, e)[0])
     sz = float(terrain.sigma_at(n, e)[0])
-    det: dict = {"measured_cells": sup.measured, "footprint_cells": sup.cells,
+    det: dict = {"measured_cells": sup.measured, "footprint_cells": sup.cells, "support_radius_m": radius,
                  "nearest_measured_m": sup.nearest_m}
     where = f"site N {n:.2f} E {e:.2f}"
     if not np.isfinite(h):
@@ -63,14 +66,14 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
             return (np.array([n, e, given_down_m]), ps.given_sigma_m,
                     {**det, "height": "as given (no DEM data)", "forced": True})
         raise TargetRefused(tid, "pick", f"the DEM has no data at {where}: the navcams did not see it (hidden "
-                                         f"behind something, or outside the panorama); {sup.describe(ps.footprint_m)}")
+                                         f"behind something, or outside the panorama); {sup.describe(radius)}")
     if not force and sup.fraction < ps.min_measured_fraction:
         raise TargetRefused(tid, "pick", f"too little measured terrain around {where} (a hole or an occlusion shadow): "
-                                         f"{sup.describe(ps.footprint_m)}; needs {100 * ps.min_measured_fraction:.0f} % "
+                                         f"{sup.describe(radius)}; needs {100 * ps.min_measured_fraction:.0f} % "
                                          "(pick again, or force)")
     if not force and not sz <= ps.max_sigma_z_m:
         raise TargetRefused(tid, "pick", f"the DEM height at {where} is too uncertain: sigma_z {sz:.3f} m > "
-                                         f"{ps.max_sigma_z_m:.3f} m; {sup.describe(ps.footprint_m)} (pick again, or force)")
+                                         f"{ps.max_sigma_z_m:.3f} m; {sup.describe(radius)} (pick again, or force)")
     sigma = float(np.hypot(sz, 0.5 * terrain.grid.cell_m))
     det.update({"dem_height_m": h, "sigma_z_m": sz, "measured_fraction": round(sup.fraction, 3),
                 "filled": bool(terrain.filled_at(n, e)[0])})

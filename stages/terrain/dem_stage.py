@@ -1,5 +1,6 @@
 """The dem stage: grid the cleaned cloud (range-adaptive local plane fits) into DEM, DOM, counts,
-filled mask, sigma_z; GeoTIFFs and quicklooks written side by side."""
+filled mask, sigma_z and the fit kernel of each measured node (the DEM's resolution there); GeoTIFFs
+and quicklooks written side by side."""
 
 from __future__ import annotations
 
@@ -52,7 +53,8 @@ class DemStage(Stage):
         layers = [("dem.tif", g.dem, nan, "height_up_m"), ("dom.tif", g.dom, nan, "reflectance_0_1"),
                   ("count.tif", g.count, None, "points_per_cell"),
                   ("filled.tif", g.filled, None, "1_where_filled_no_measured_support"),
-                  ("sigma_z.tif", g.sigma_z, nan, "expected_sigma_z_m")]
+                  ("sigma_z.tif", g.sigma_z, nan, "expected_sigma_z_m"),
+                  ("kernel_m.tif", g.kernel_m, nan, "fit_kernel_sigma_m_of_measured_nodes")]
         with ThreadPoolExecutor(workers(ctx.settings.terrain.stereo.workers)) as ex:  # GDAL and the disk, side by side
             jobs = [ex.submit(write_geotiff, out / f, a, g.grid, nodata=nd, tags={**tags, "value": v}) for f, a, nd, v in layers]
             jobs.append(ex.submit(lambda: _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))))
