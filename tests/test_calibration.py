@@ -11,6 +11,7 @@ calibration, the replay re-runs only aim/sheet/report, 3-sigma from the fitted c
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -314,7 +315,7 @@ def test_calibrate_cli_writes_a_valid_config_that_loads_and_never_overwrites(min
     assert {o["id"] for o in cal.observations} == {f"A/{c['target_id']}" for c in
                                                    json.loads((ws / "sheet.json").read_text())["commands"]}
     assert all(o["residual_after_px"] < o["residual_before_px"] for o in cal.observations if o["used"] == "fit")
-    assert "survey parameters" in r.output and "refused [" in r.output
+    assert "survey parameters" in r.output and re.search(r"\(\d+ used, \d+ refused\)", r.output)
     # never overwritten, never an input
     before = out.read_bytes()
     r = cli("calibrate", ws, "--frames", frames, "--out", out)

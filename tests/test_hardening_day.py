@@ -34,7 +34,7 @@ def test_a_report_holds_only_its_own_runs_files_and_a_target_in_the_body_is_refu
     assert old == [f"mscam_{t}{kind}.png" for t in ("rock_nav", "rock_near", "soil_mid") for kind in ("", "_figure")]
     targets = tmp_path / "t.yaml"
     targets.write_text(yaml.safe_dump({"targets": [
-        {"id": "near_again", "rover_m": [-0.3, 0.9, 3.5], "range_m": [1.5, 6.0]},
+        {"id": "near_again", "rover_m": [-0.3, -0.9, 3.2], "range_m": [1.5, 6.0]},
         {"id": "in_the_deck", "rover_m": [0.2, 0.4, 0.3], "range_m": [0.0, 6.0]}]}))
     r = cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS, "--targets", targets)
     assert r.returncode == 3, r.stderr
