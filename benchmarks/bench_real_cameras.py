@@ -28,7 +28,8 @@ from pipeline.rover_model import RoverModel  # noqa: E402
 
 LABELS = REPO.parent.parent / "shared" / "real" / "msl_navcam"
 if not LABELS.is_dir():
-    LABELS = Path("/work/shared/real/msl_navcam")
+    LABELS = next((p for p in (Path(__file__).resolve().parents[2] / "shared" / "real" / "msl_navcam",
+                               Path("/work/shared/real/msl_navcam")) if p.is_dir()), Path("/work/shared/real/msl_navcam"))
 
 
 def row(name, a: lf.PoseAgreement):

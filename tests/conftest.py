@@ -11,6 +11,8 @@ import yaml
 from pipeline.rover_model import RoverModel
 
 REPO = Path(__file__).resolve().parent.parent
+#: ``../shared`` beside the checkout (real rover labels in ``real/``); this machine's /work/shared otherwise.
+SHARED = next((p for p in (REPO.parent / "shared", Path("/work/shared")) if (p / "real").is_dir()), REPO.parent / "shared")
 NOMINAL = REPO / "configs" / "rovers" / "zhurong-nominal.yaml"
 
 #: A hand-checkable rover: no misalignment, round offsets (see test_kinematics.py).

@@ -9,8 +9,9 @@ import pytest
 
 from pipeline.cahvor import CahvorCamera, CahvoreCamera, cahvor_from_components, from_opencv, to_opencv
 from pipeline.camera import PinholeCamera
+from tests.conftest import SHARED
 
-MER = Path("/work/shared/real/mer_navcam_sol767_cahvor.json")
+MER = SHARED / "real/mer_navcam_sol767_cahvor.json"
 
 
 def mer_pair():

@@ -13,8 +13,9 @@ from pipeline.label_import import import_labels
 from pipeline.pds3 import read_label
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
+from tests.conftest import SHARED
 
-SOL = Path("/work/shared/real/msl_navcam/sol0026")
+SOL = SHARED / "real/msl_navcam/sol0026"
 STEM = "NLA_399801979EDR_D0030382TRAV00006M"
 
 

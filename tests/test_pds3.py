@@ -7,8 +7,9 @@ import pytest
 
 from pipeline.errors import BadInput
 from pipeline.pds3 import parse_label, read_label
+from tests.conftest import SHARED
 
-REAL = Path("/work/shared/real/msl_navcam")
+REAL = SHARED / "real/msl_navcam"
 LBL = REAL / "sol0026" / "NLA_399801979EDR_D0030382TRAV00006M1.LBL"
 
 

@@ -9,8 +9,9 @@ from pipeline import label_fit as lf
 from pipeline.errors import BadInput, FrameError
 from pipeline.pds3 import read_label
 from pipeline.rover_model import RoverModel
+from tests.conftest import SHARED
 
-REAL = Path("/work/shared/real/msl_navcam")
+REAL = SHARED / "real/msl_navcam"
 
 
 @pytest.fixture(scope="module")

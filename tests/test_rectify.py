@@ -8,8 +8,9 @@ import numpy as np
 
 from pipeline.cahvor import CahvoreCamera, cahvor_from_components
 from pipeline.rectify import rectify_points, stereo_rectify
+from tests.conftest import SHARED
 
-MER = Path("/work/shared/real/mer_navcam_sol767_cahvor.json")
+MER = SHARED / "real/mer_navcam_sol767_cahvor.json"
 
 
 def mer_pair():
