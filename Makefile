@@ -4,8 +4,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.setup-done
 PYTEST_ARGS ?=
-# uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else
+# uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else.
+# --compile-bytecode: with PYTHONDONTWRITEBYTECODE set (as here) nothing is ever cached, and every process of
+# the suite would compile numpy, scipy, typer, rich ... from source again (the suite took 1.5x as long).
 UV_VERSION := 0.13.14
+# the project's own modules: cached bytecode (under __pycache__, ignored by git) for the suite's subprocesses
+RUN := env -u PYTHONDONTWRITEBYTECODE
 
 .PHONY: setup system-deps demo test test-fast test-scenarios bench lock clean
 
@@ -19,18 +23,18 @@ system-deps:
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@test -x $(BIN)/uv || $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
-	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
+	$(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
 demo: setup
-	$(BIN)/mastaim demo
+	$(RUN) $(BIN)/mastaim demo
 
 test: setup
-	$(BIN)/python -m pytest -q -n 2 $(PYTEST_ARGS)
+	$(RUN) $(BIN)/python -m pytest -q -n 2 $(PYTEST_ARGS)
 
 test-fast: setup
-	$(BIN)/python -m pytest -q -n 2 -m "not slow" $(PYTEST_ARGS)
+	$(RUN) $(BIN)/python -m pytest -q -n 2 -m "not slow" $(PYTEST_ARGS)
 
 test-scenarios: setup
 	$(BIN)/python -m pytest -q -m scenario $(PYTEST_ARGS)
