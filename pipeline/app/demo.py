@@ -15,15 +15,19 @@ from stages.simulator.sample import ensure_sample
 from .day import make_request, run_day
 
 
+#: the demo's true-MSCam pictures at half size (1024 px): a quarter of the rendering, the miss is exact anyway
+PREVIEW_SCALE = 2
+
+
 def closed_loop_cached(sheet: dict, station_dir: Path, out_dir: Path) -> dict[str, LoopResult]:
     """Closed-loop results of a sheet on the truth, reused while the sheet's commands are unchanged."""
-    key = hashlib.sha256(json.dumps([sheet["commands"], str(station_dir)], sort_keys=True).encode()).hexdigest()
+    key = hashlib.sha256(json.dumps([sheet["commands"], str(station_dir), PREVIEW_SCALE], sort_keys=True).encode()).hexdigest()
     cache = out_dir / "closed_loop.json"
     if cache.exists():
         data = json.loads(cache.read_text())
         if data.get("key") == key and all(Path(r["png"]).exists() for r in data["results"] if r["png"]):
             return {r["target_id"]: LoopResult(**r) for r in data["results"]}
-    res = simulate_sheet(sheet, station_dir, out_dir, render=True)
+    res = simulate_sheet(sheet, station_dir, out_dir, render=True, preview_scale=PREVIEW_SCALE)
     atomic_write_text(cache, json.dumps({"key": key, "results": [r.as_dict() for r in res]}, indent=2))
     return {r.target_id: r for r in res}
 

@@ -48,21 +48,29 @@ class LoopResult:
         return self.__dict__.copy()
 
 
-def _annotate(img: np.ndarray, bit_depth: int, block: RoiBlock, aim, true_px, label: str) -> np.ndarray:
+def _annotate(img: np.ndarray, bit_depth: int, block: RoiBlock, aim, true_px, label: str, scale: int = 1) -> np.ndarray:
+    """The frame with the window grid, the block, the aim point and the true target; ``img`` rendered at
+    1/``scale`` of the MSCam's size (pixel coordinates mapped with the pixel-centre convention)."""
+    def px(u: float) -> float:
+        return (u + 0.5) / scale - 0.5
+
     g = (img.astype(np.float32) / (2**bit_depth - 1) * 255.0).clip(0, 255).astype(np.uint8)
     rgb = cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
-    w = block.grid.window_px
+    w = block.grid.window_px / scale
     for k in range(1, block.grid.n_cols):
-        cv2.line(rgb, (k * w, 0), (k * w, rgb.shape[0]), (90, 90, 90), 1)
+        cv2.line(rgb, (int(round(k * w)), 0), (int(round(k * w)), rgb.shape[0]), (90, 90, 90), 1)
     for k in range(1, block.grid.n_rows):
-        cv2.line(rgb, (0, k * w), (rgb.shape[1], k * w), (90, 90, 90), 1)
+        cv2.line(rgb, (0, int(round(k * w))), (rgb.shape[1], int(round(k * w))), (90, 90, 90), 1)
     u0, u1, v0, v1 = block.edges_px
-    cv2.rectangle(rgb, (int(u0 + 0.5), int(v0 + 0.5)), (int(u1 - 0.5), int(v1 - 0.5)), (0, 220, 0), 3)
-    a = (int(round(aim[0])), int(round(aim[1])))
-    cv2.drawMarker(rgb, a, (255, 255, 0), cv2.MARKER_CROSS, 40, 2)
+    cv2.rectangle(rgb, (int(px(u0) + 0.5), int(px(v0) + 0.5)), (int(px(u1) - 0.5), int(px(v1) - 0.5)), (0, 220, 0),
+                  max(1, 3 // scale))
+    a = (int(round(px(aim[0]))), int(round(px(aim[1]))))
+    cv2.drawMarker(rgb, a, (255, 255, 0), cv2.MARKER_CROSS, max(10, 40 // scale), 2)
     if np.all(np.isfinite(true_px)):
-        cv2.circle(rgb, (int(round(true_px[0])), int(round(true_px[1]))), 24, (0, 0, 255), 3)
-    cv2.putText(rgb, label, (20, 50), cv2.FONT_HERSHEY_SIMPLEX, 1.4, (0, 255, 255), 3)
+        cv2.circle(rgb, (int(round(px(true_px[0]))), int(round(px(true_px[1])))), max(6, 24 // scale), (0, 0, 255),
+                   max(1, 3 // scale))
+    cv2.putText(rgb, label, (max(5, 20 // scale), max(15, 50 // scale)), cv2.FONT_HERSHEY_SIMPLEX, 1.4 / scale ** 0.5,
+                (0, 255, 255), max(1, 3 // scale))
     return rgb
 
 
@@ -80,9 +88,10 @@ def downlinked_frame(scene: Scene, cam, T_site_cam: np.ndarray, light, block: Ro
 
 
 def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | None = None, render: bool = True,
-                   progress=None, frames_dir: str | Path | None = None) -> list[LoopResult]:
-    """Run every command of ``sheet`` on the truth of ``station_dir``; PNGs into ``out_dir``, returned frames
-    (the downlinked windows, see the module doc) into ``frames_dir``."""
+                   progress=None, frames_dir: str | Path | None = None, preview_scale: int = 1) -> list[LoopResult]:
+    """Run every command of ``sheet`` on the truth of ``station_dir``; PNGs into ``out_dir`` (rendered at
+    1/``preview_scale`` of the MSCam's size; the miss and the block are computed exactly either way), returned
+    frames (the downlinked windows at full size, see the module doc) into ``frames_dir``."""
     truth = StationTruth.of(station_dir)
     model = truth.rover
     cam = model.mscam
@@ -117,9 +126,9 @@ def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | N
         visible = bool(t_hit[0] >= dist - 0.03)
         png = None
         if render and out_dir is not None:
-            img = render_image(scene, cam, T_site_cam, truth.lighting, seed=1000 + k)
+            img = render_image(scene, cam.scaled(preview_scale), T_site_cam, truth.lighting, seed=1000 + k)
             label = f"{tid}: miss {miss:.1f} px, {'inside' if inside else 'OUTSIDE'} block" + ("" if visible else ", HIDDEN")
-            ok, buf = cv2.imencode(".png", _annotate(img, cam.bit_depth, block, aim, uv, label))
+            ok, buf = cv2.imencode(".png", _annotate(img, cam.bit_depth, block, aim, uv, label, preview_scale))
             png = str(Path(out_dir) / f"{tid}_mscam.png")
             atomic_write_bytes(png, buf.tobytes())
         if frames_dir is not None:
