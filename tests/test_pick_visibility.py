@@ -161,3 +161,25 @@ def test_far_field_gap_of_one_pixel_row_pickable_shadow_refused():
     with pytest.raises(TargetRefused) as e:  # a 20-cm shadow in the far field
         _pick(_far_field(0.0, 0.08, disc_m=0.10), 0.0, 1.0)
     assert "0 of the" in e.value.reason and "within 0.08 m are measured" in e.value.reason
+
+
+def test_a_rock_crest_seen_from_one_side_is_pickable_a_filled_shadow_is_not():
+    """Measured up to the crest (site N <= 0), no data beyond it (the rock's own shadow): a target 3 cm past the
+    crest has a quarter of its footprint measured and the rest without data, which neither supports nor counts
+    against it -> pickable, its height snapped from the crest (3 cm past it here).  The same footprint with the shadow *filled*
+    (interpolated heights) has a quarter measured of the cells with a height -> refused."""
+    n_nodes = 201
+    north = -2.0 + C * np.arange(n_nodes)
+    dem = np.full((n_nodes, n_nodes), 0.4)
+    sig = np.full(dem.shape, 0.005)
+    beyond = north > 1e-9
+    shadow = dem.copy()
+    shadow[beyond, :] = np.nan
+    pt = _pick(_terrain(shadow, sig, np.zeros(dem.shape)), 0.03, 0.0)
+    assert 0.4 - 1e-6 < -pt.site_ned_m[2] < 0.4 + 1e-6 and 0.029 < pt.detail["snapped_m"] <= 0.031
+    assert pt.detail["measured_cells"] == pt.detail["footprint_cells"] == 3 and pt.detail["measured_fraction"] == 1.0
+    filled = np.zeros(dem.shape)
+    filled[beyond, :] = 1
+    with pytest.raises(TargetRefused) as e:
+        _pick(_terrain(dem, sig, filled), 0.03, 0.0)
+    assert e.value.check == "pick" and "too little measured terrain" in e.value.reason
