@@ -123,7 +123,6 @@ class PickSettings(_S):
     # is the sampling, not a hole
     resolution_factor: float = Field(1.0, ge=0)
     min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the footprint's cells that have a DEM height
-    min_measured_cells: int = Field(1, ge=1)  # and at least this many measured cells
     max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
     snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes the nearest height this close
     given_sigma_m: float = Field(0.02, gt=0)  # forced, and no DEM height: the coordinates as given, this sigma

@@ -30,6 +30,7 @@ from pipeline.app.server.api import STATIC, create_app
 from pipeline.app.server.session import Session
 from pipeline.geotiff import read_geotiff
 from pipeline.lock import WorkspaceLock
+from pipeline.settings import PickSettings
 from pipeline.terrain_products import TerrainProducts
 from tests.test_day_pipeline import copy_ws, tree_digest
 
@@ -148,7 +149,7 @@ def test_dom_click_heights_lie_within_a_band_of_the_truth(mini_runs, station):
     ter = TerrainProducts.load(ws)
     rng = np.random.default_rng(3)
     # measured ground the pick can place (its sigma_z under the pick's limit: the mini's far field is not)
-    ok = np.isfinite(ter.dem) & (ter.filled == 0) & (ter.sigma_z <= 0.10)
+    ok = np.isfinite(ter.dem) & (ter.filled == 0) & (ter.sigma_z <= PickSettings().max_sigma_z_m)
     ii, jj = np.nonzero(ok)
     shown, ne = [], []
     for k in rng.choice(len(ii), 24, replace=False):

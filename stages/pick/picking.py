@@ -5,9 +5,9 @@ and the pick is decided from the DEM's *measured support* around the target,
 not from a per-cell flag: within the target's footprint (``pick.footprint_m``, or
 ``resolution_factor`` x the DEM's resolution there if larger: the fit kernel of the
 nearest measured node, 8 cm in the far field where pixel rows land cells apart)
-enough of the DEM cells that have a height must be measured (``min_measured_fraction``,
-at least ``min_measured_cells``; cells without data beyond an occlusion edge, as
-behind a rock's crest, neither support the pick nor count against it) and the height
+enough of the DEM cells that have a height must be measured (``min_measured_fraction``;
+cells without data beyond an occlusion edge, as behind a rock's crest, neither
+support the pick nor count against it) and the height
 sigma there must be small (``max_sigma_z_m``).  A single filled cell between
 measured ones is pickable (its interpolation sigma grows with the distance to
 the data); a true hole (an occlusion shadow, a gap wider than the footprint) is
@@ -69,11 +69,10 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
                     {**det, "height": "as given (no DEM data)", "forced": True})
         raise TargetRefused(tid, "pick", f"the DEM has no data at {where}: the navcams did not see it (hidden "
                                          f"behind something, or outside the panorama); {sup.describe(radius)}")
-    if not force and (sup.fraction < ps.min_measured_fraction or sup.measured < ps.min_measured_cells):
+    if not force and sup.fraction < ps.min_measured_fraction:
         raise TargetRefused(tid, "pick", f"too little measured terrain around {where} (a hole or an occlusion shadow): "
                                          f"{sup.describe(radius)}; needs {100 * ps.min_measured_fraction:.0f} % "
-                                         + (f"and {ps.min_measured_cells} cells " if ps.min_measured_cells > 1 else "")
-                                         + "(pick again, or force)")
+                                         "(pick again, or force)")
     if not force and not sz <= ps.max_sigma_z_m:
         raise TargetRefused(tid, "pick", f"the DEM height at {where} is too uncertain: sigma_z {sz:.3f} m > "
                                          f"{ps.max_sigma_z_m:.3f} m; {sup.describe(radius)} (pick again, or force)")

@@ -89,24 +89,24 @@ class Sandbox:
         return d
 
     # ------------------------------------------------------------------ files
-    def put(self, path: str | Path, data: str | bytes) -> Path:
-        """Replace (never edit in place) ``path``; a relative path is under ``inputs/``."""
+    def _fresh(self, path: str | Path) -> Path:
+        """``path`` (relative: under ``inputs/``) with its folder made and anything there removed."""
         p = Path(path)
         if not p.is_absolute():
             p = self.root / "inputs" / p
         p.parent.mkdir(parents=True, exist_ok=True)
         if p.is_symlink() or p.exists():
             p.unlink()
+        return p
+
+    def put(self, path: str | Path, data: str | bytes) -> Path:
+        """Replace (never edit in place) ``path``; a relative path is under ``inputs/``."""
+        p = self._fresh(path)
         p.write_bytes(data.encode() if isinstance(data, str) else data)
         return p
 
     def link(self, path: str | Path, target: str | Path) -> Path:
-        p = Path(path)
-        if not p.is_absolute():
-            p = self.root / "inputs" / p
-        p.parent.mkdir(parents=True, exist_ok=True)
-        if p.is_symlink() or p.exists():
-            p.unlink()
+        p = self._fresh(path)
         os.symlink(target, p)
         return p
 
