@@ -359,3 +359,15 @@ def test_the_days_drive_spot_is_in_the_sheet_and_on_the_maps(mini_runs):
         assert (y, x) == pytest.approx((n, e), abs=0.006)
         assert _near(_png(md.parent / name)[_px(fig, x, y)], COLORS["drive"])
     assert f"drive spot for {r['target_id']}" in " ".join(t.get_text() for t in fig.axes[0].texts)
+
+
+def test_the_pictures_drawn_on_two_processes_are_the_bytes_drawn_in_one(mini_runs, day_a, tmp_path):
+    ctx, sheet, scene = day_a
+    assert sheet["commands"]
+    out = {}
+    for w in (1, 2):
+        md = write_report(tmp_path / f"w{w}", ctx.terrain(), sheet, ctx.model, ctx.station.T_site_rover(), scene,
+                          workers=w)
+        out[w] = {p.name: p.read_bytes() for p in sorted(md.parent.iterdir())}
+    assert out[1].keys() == out[2].keys() and len(out[1]) == 3 + 2 * len(sheet["commands"])
+    assert out[1] == out[2]

@@ -44,23 +44,31 @@ def footprint(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndar
     return (T[:3, 3] + d[ok] * hit[ok, None])[:, :2]
 
 
+def mscam_rays(model: RoverModel, step: int = 4) -> np.ndarray:
+    """Unit rays (MSCam optical frame) of the pixels :func:`mscam_render` samples, row-major, (H/step * W/step, 3)."""
+    cam = model.mscam
+    u, v = np.meshgrid(np.arange(step / 2 - 0.5, cam.width_px, step), np.arange(step / 2 - 0.5, cam.height_px, step))
+    return cam.unproject(np.column_stack([u.ravel(), v.ravel()]))
+
+
 def mscam_render(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict,
-                 step: int = 4) -> np.ndarray:
+                 step: int = 4, rays: np.ndarray | None = None) -> np.ndarray:
     """The MSCam frame at 1/step resolution: DOM reflectance (0-1) where each pixel's ray meets the DEM.
 
     Pixel (r, c) is the ray through MSCam pixel (u, v) = (c*step + step/2 - 0.5, r*step + step/2 - 0.5);
-    NaN where the ray misses the DEM or the DOM has no data there.
+    NaN where the ray misses the DEM or the DOM has no data there.  ``rays``: :func:`mscam_rays` of the
+    same model and step, when many commands are rendered.
     """
     cam = model.mscam
-    u, v = np.meshgrid(np.arange(step / 2 - 0.5, cam.width_px, step), np.arange(step / 2 - 0.5, cam.height_px, step))
+    shape = (len(np.arange(step / 2 - 0.5, cam.height_px, step)), len(np.arange(step / 2 - 0.5, cam.width_px, step)))
     T = T_site_rover @ model.T_rover(cam.frame, cmd["mast"]["yaw_deg"], cmd["mast"]["pitch_deg"])
-    d = cam.unproject(np.column_stack([u.ravel(), v.ravel()])) @ T[:3, :3].T
+    d = (mscam_rays(model, step) if rays is None else rays) @ T[:3, :3].T
     t = terrain.cast(T[:3, 3], d)
     img = np.full(t.shape, np.nan, np.float32)
     ok = np.isfinite(t)
     P = T[:3, 3] + d[ok] * t[ok, None]
     img[ok] = terrain.dom_at(P[:, 0], P[:, 1])
-    return img.reshape(u.shape)
+    return img.reshape(shape)
 
 
 def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict, step: int = 4,

@@ -15,6 +15,9 @@ DEM was built with, whatever site frame the sheet states.
 from __future__ import annotations
 
 import io
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +30,7 @@ from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
 
 from .mscam_figure import draw_mscam_figure
-from .mscam_view import footprint, mscam_preview, mscam_render
+from .mscam_view import footprint, mscam_preview, mscam_rays, mscam_render
 from .site_map import DriveSpot, MapScene, MapTarget, draw_site_map
 
 
@@ -92,20 +95,65 @@ def _cv_png(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+def report_workers() -> int:
+    """Processes drawing the report's pictures (``MASTAIM_REPORT_WORKERS`` overrides): the CPUs this process
+    may use, at most 2, when they are idle; 1 (in-process) on a busy machine, where a second process only
+    competes for a core."""
+    env = os.environ.get("MASTAIM_REPORT_WORKERS")
+    if env:
+        return max(1, int(env))
+    cpus = len(os.sched_getaffinity(0))
+    return 1 if os.getloadavg()[0] > cpus - 1.0 else max(1, min(2, cpus))
+
+
+# What the drawing jobs read, set before the pool forks (its workers inherit it; they never cast rays: the
+# DEM renders are made in the parent, where open3d's thread pool lives).
+_JOBS: dict = {}
+
+
+def _draw(job: tuple[str, str]) -> tuple[str, bytes]:
+    """One picture of the report, as PNG bytes: ("map", layer), ("figure", target id) or ("view", target id)."""
+    kind, key = job
+    j = _JOBS
+    if kind == "map":
+        return key, _png_bytes(draw_site_map(j["scene"], j["terrain"], key))
+    c, img = j["commands"][key], j["renders"][key]
+    if kind == "figure":
+        return key, _png_bytes(draw_mscam_figure(j["model"], c, img))
+    return key, _cv_png(mscam_preview(j["model"], j["terrain"], j["T"], c, render=img))
+
+
+def _draw_all(jobs: list[tuple[str, str]], workers: int) -> list[tuple[str, bytes]]:
+    if workers <= 1 or len(jobs) < 2:
+        return [_draw(j) for j in jobs]
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as ex:
+        return list(ex.map(_draw, jobs))
+
+
 def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
-                 scene: MapScene, extra: dict | None = None) -> Path:
-    """``out/report.md`` with its pictures (see the module doc); returns the Markdown path."""
+                 scene: MapScene, extra: dict | None = None, workers: int | None = None) -> Path:
+    """``out/report.md`` with its pictures (see the module doc); returns the Markdown path.
+
+    The MSCam views are ray-cast here; the pictures are drawn on ``workers`` forked processes
+    (:func:`report_workers` by default), the same bytes as in-process.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = {layer: _write(out / name, _png_bytes(draw_site_map(scene, terrain, layer)))
-             for layer, name in (("dom", "dom_targets.png"), ("hillshade", "hillshade.png"))}
-    previews = {}
-    for c in sheet["commands"]:
-        tid = c["target_id"]
-        img = mscam_render(model, terrain, T_site_rover_dem, c)
-        previews[tid] = (_write(out / f"mscam_{tid}_figure.png", _png_bytes(draw_mscam_figure(model, c, img))),
-                         _write(out / f"mscam_{tid}.png", _cv_png(mscam_preview(model, terrain, T_site_rover_dem, c,
-                                                                                render=img))))
+    commands = {c["target_id"]: c for c in sheet["commands"]}
+    rays = mscam_rays(model) if commands else None
+    renders = {tid: mscam_render(model, terrain, T_site_rover_dem, c, rays=rays) for tid, c in commands.items()}
+    _JOBS.update(scene=scene, terrain=terrain, model=model, T=T_site_rover_dem, commands=commands, renders=renders)
+    maps = (("dom", "dom_targets.png"), ("hillshade", "hillshade.png"))
+    jobs = [("map", layer) for layer, _ in maps] + [(k, tid) for tid in commands for k in ("figure", "view")]
+    try:
+        drawn = _draw_all(jobs, report_workers() if workers is None else workers)
+    finally:
+        _JOBS.clear()
+    pictures = dict(zip(jobs, (data for _, data in drawn)))
+    files = {layer: _write(out / name, pictures[("map", layer)]) for layer, name in maps}
+    previews = {tid: (_write(out / f"mscam_{tid}_figure.png", pictures[("figure", tid)]),
+                      _write(out / f"mscam_{tid}.png", pictures[("view", tid)])) for tid in commands}
     lines = _head(sheet) + _commands(sheet) + _refusals(sheet, scene)
     for k, v in (extra or {}).items():
         lines += ["", f"## {k}", "", v]

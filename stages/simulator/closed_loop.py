@@ -87,6 +87,19 @@ def downlinked_frame(scene: Scene, cam, T_site_cam: np.ndarray, light, block: Ro
     return full
 
 
+_SCENES: dict[str, Scene] = {}
+
+
+def truth_scene(truth: StationTruth) -> Scene:
+    """The ray-casting scene of a station's true terrain, built once per terrain per process (the stations of
+    one scenario share their terrain: a sequence of sheets renders on one scene)."""
+    key = truth.terrain.params.model_dump_json()
+    if key not in _SCENES:
+        _SCENES.clear()
+        _SCENES[key] = Scene(truth.terrain)
+    return _SCENES[key]
+
+
 def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | None = None, render: bool = True,
                    progress=None, frames_dir: str | Path | None = None, preview_scale: int = 1) -> list[LoopResult]:
     """Run every command of ``sheet`` on the truth of ``station_dir``; PNGs into ``out_dir`` (rendered at
@@ -95,7 +108,7 @@ def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | N
     truth = StationTruth.of(station_dir)
     model = truth.rover
     cam = model.mscam
-    scene = Scene(truth.terrain)  # also for the line-of-sight check
+    scene = truth_scene(truth)  # also for the line-of-sight check
     T_site_rover = truth.T_site_rover
     results = []
     frames = []

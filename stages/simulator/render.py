@@ -49,9 +49,14 @@ class Sensor:
 
 
 @lru_cache(maxsize=8)
+@lru_cache(maxsize=8)
 def _pixel_rays(cam: PinholeCamera, step: int = 1) -> np.ndarray:
+    """Unit rays (optical frame, float32, read-only) of every ``step``-th pixel, row-major; one Newton
+    undistortion per camera and process (a third of an image's rendering), not one per image."""
     u, v = np.meshgrid(np.arange(0, cam.width_px, step, dtype=float), np.arange(0, cam.height_px, step, dtype=float))
-    return cam.unproject(np.column_stack([u.ravel(), v.ravel()])).astype(np.float32)
+    rays = cam.unproject(np.column_stack([u.ravel(), v.ravel()])).astype(np.float32)
+    rays.flags.writeable = False
+    return rays
 
 
 def radiance(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light: Lighting, step: int = 1):

@@ -1,0 +1,41 @@
+"""The demo's orchestration on the mini stations: A then B (hand-off from A), each station's closed loop
+rendered in a second process while the next day runs; the results are those of the sequential run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+
+from pipeline.app.demo import PREVIEW_SCALE, demo
+from pipeline.app.replay import copy_archive
+from pipeline.rover_model import RoverModel
+from stages.simulator.closed_loop import simulate_sheet
+
+from .conftest import MINI_SETTINGS
+
+
+def test_the_demo_runs_both_days_and_every_commands_closed_loop(mini_build, mini_runs, tmp_path):
+    # the days as the reference runs left them (hard-linked copies: every stage is fresh, as on a second demo)
+    for sid in ("A", "B"):
+        copy_archive(mini_runs["root"] / sid, tmp_path / "demo" / f"ws_{sid}")
+    res = demo(tmp_path / "demo", build=mini_build, settings_file=MINI_SETTINGS)
+    assert [s["status"] for s in res["stations"]["A"][0].run_log["stages"]] == ["fresh"] * 7
+    b = res["stations"]["B"]
+    assert b[0].sheet["commands"] and any(c["flow"] == "cross_station" for c in b[0].sheet["commands"])
+    cam = RoverModel.load(mini_build / "A" / "rover.yaml").mscam
+    for sid, (day, loop) in res["stations"].items():
+        ids = [c["target_id"] for c in day.sheet["commands"]]
+        assert sorted(loop) == sorted(ids), sid
+        for tid in ids:
+            r = loop[tid]
+            img = cv2.imread(r.png, cv2.IMREAD_UNCHANGED)
+            assert img is not None and img.shape[1] * PREVIEW_SCALE == cam.width_px, (sid, tid)
+        # the background process gives what the same closed loop gives in this process
+        here = {r.target_id: r for r in simulate_sheet(day.sheet, mini_build / sid, tmp_path / f"here_{sid}",
+                                                       render=False)}
+        for tid in ids:
+            assert loop[tid].miss_px == here[tid].miss_px and loop[tid].inside_block == here[tid].inside_block
+        cache = json.loads((Path(day.workspace) / "mscam" / "closed_loop.json").read_text())
+        assert sorted(r["target_id"] for r in cache["results"]) == sorted(ids)
