@@ -17,7 +17,7 @@ run, their ratio (goal <= 1.2), and the stage times.
 rover's (``truth/rover_true.yaml``), so that the median dz of the two runs separates the scene's
 survey errors (the planning config's mast/camera offsets) from the pipeline's own height bias.
 
-    .venv/bin/python benchmarks/bench_terrain.py [--true-rover] [sample|dunes ...]
+    .venv/bin/python benchmarks/bench_terrain.py [--true-rover] [--settings FILE] [sample|dunes ...]
 """
 
 from __future__ import annotations
@@ -158,13 +158,14 @@ def transform(T_known, T_true, p_site_true):
     return transform_points(T_known, transform_points(invert_T(T_true), p_site_true))
 
 
-def main(scene_name: str = "sample", station_id: str = "A", true_rover: bool = False) -> dict:
+def main(scene_name: str = "sample", station_id: str = "A", true_rover: bool = False,
+         settings_file: Path | None = None) -> dict:
     build = ensure_scene(scene_name, log=lambda m: None)
     sdir = build / station_id
     with tempfile.TemporaryDirectory() as tmp:
         ws = Path(tmp) / "ws"
         rover = str(sdir / "truth" / "rover_true.yaml") if true_rover else None
-        request = make_request(sdir, until="dem", rover=rover)
+        request = make_request(sdir, until="dem", rover=rover, settings_file=settings_file)
         ctx = open_day(request, ws)  # validates, writes nothing
         c0 = time.process_time()
         base = sgbm_only_s(ctx)
@@ -191,9 +192,11 @@ def main(scene_name: str = "sample", station_id: str = "A", true_rover: bool = F
 if __name__ == "__main__":
     args = sys.argv[1:]
     true_rover = "--true-rover" in args
-    for name in [a for a in args if not a.startswith("--")] or ["sample", "dunes"]:
-        main(name)
+    settings = Path(args[args.index("--settings") + 1]) if "--settings" in args else None  # a settings YAML
+    names = [a for k, a in enumerate(args) if not a.startswith("--") and (k == 0 or args[k - 1] != "--settings")]
+    for name in names or ["sample", "dunes"]:
+        main(name, settings_file=settings)
         print()
         if true_rover:
-            main(name, true_rover=True)
+            main(name, true_rover=True, settings_file=settings)
             print()

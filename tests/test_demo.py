@@ -17,11 +17,16 @@ from .conftest import MINI_SETTINGS
 
 
 def test_the_demo_runs_both_days_and_every_commands_closed_loop(mini_build, mini_runs, tmp_path):
-    # the days as the reference runs left them (hard-linked copies: every stage is fresh, as on a second demo)
-    for sid in ("A", "B"):
-        copy_archive(mini_runs["root"] / sid, tmp_path / "demo" / f"ws_{sid}")
+    # A as its reference run left it (a hard-linked copy: every stage fresh, as on a second demo); B from scratch
+    copy_archive(mini_runs["root"] / "A", tmp_path / "demo" / "ws_A")
     res = demo(tmp_path / "demo", build=mini_build, settings_file=MINI_SETTINGS)
     assert [s["status"] for s in res["stations"]["A"][0].run_log["stages"]] == ["fresh"] * 7
+    # B's terrain was built in the background while A ran; B's day found it fresh and went on from the pick
+    status_b = {s["stage"]: s["status"] for s in res["stations"]["B"][0].run_log["stages"]}
+    assert [status_b[s] for s in ("stereo", "cloud", "dem")] == ["fresh"] * 3
+    assert all(status_b[s] == "ran" for s in ("pick", "displacement", "aim", "sheet", "report")), status_b
+    ref = {c["target_id"]: c["mast"] for c in mini_runs["B"].sheet["commands"]}
+    assert {c["target_id"]: c["mast"] for c in res["stations"]["B"][0].sheet["commands"]} == ref
     b = res["stations"]["B"]
     assert b[0].sheet["commands"] and any(c["flow"] == "cross_station" for c in b[0].sheet["commands"])
     cam = RoverModel.load(mini_build / "A" / "rover.yaml").mscam

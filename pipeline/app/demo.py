@@ -14,7 +14,7 @@ from pipeline.atomic import atomic_write_text
 from stages.simulator.closed_loop import LoopResult, simulate_sheet
 from stages.simulator.sample import ensure_sample
 
-from .day import make_request, run_day
+from .day import make_request, run_day, run_stages
 
 
 #: the demo's true-MSCam pictures at 1/4 size (512 px), pixel-aligned with the report's plain previews
@@ -35,27 +35,42 @@ def closed_loop_cached(sheet: dict, station_dir: Path, out_dir: Path) -> dict[st
     return {r.target_id: r for r in res}
 
 
+def terrain_only(station: Path, ws: Path, settings_file: Path | None) -> float:
+    """A station's terrain stages (stereo, cloud, dem) into its workspace; seconds taken.  The day run later
+    on the same workspace finds them fresh by their keys and goes on from the pick."""
+    t0 = time.perf_counter()
+    run_stages(make_request(station, settings_file=settings_file, until="dem"), ws)
+    return time.perf_counter() - t0
+
+
 def demo(out_dir: Path, progress_factory=None, log=lambda m: None, build: Path | None = None,
          settings_file: Path | None = None) -> dict:
     """Runs both sample stations (or the stations A and B of ``build``, with ``settings_file``); returns
     {station: (DailyResult, closed-loop results)} and the seconds taken.
 
-    Each station's closed loop (the true MSCam frames) renders in a second process while the next station's
-    day runs here: the day's one-core stretches (the displacement, the DEM, aim, report) leave a core free.
+    Three things at once where the work allows, each in its own process: B's terrain (it needs nothing of A)
+    is built while A's day runs; each station's closed loop (the true MSCam frames) renders while the next
+    work goes on.  The days' one-core stretches (the cloud and DEM, the displacement, aim, the report) leave
+    a core free for them.  A's results are printed as soon as they exist.
     """
     t0 = time.perf_counter()
     build = ensure_sample(log=log) if build is None else Path(build)
-    prev = None
+    ws = {sid: Path(out_dir) / f"ws_{sid}" for sid in ("A", "B")}
     days, loops = {}, {}
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as loop:
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as bg:
+        terrain_b = bg.submit(terrain_only, build / "B", ws["B"], settings_file)
+        log("station B: its terrain builds in the background while A's day runs")
+        prev = None
         for sid in ("A", "B"):
-            ws = Path(out_dir) / f"ws_{sid}"
-            res = run_day(make_request(build / sid, settings_file=settings_file, previous=prev), ws, progress_factory=progress_factory, log=log)
+            if sid == "B":
+                log(f"station B: terrain ready ({terrain_b.result():.0f} s in the background)")
+            res = run_day(make_request(build / sid, settings_file=settings_file, previous=prev), ws[sid],
+                          progress_factory=progress_factory, log=log)
             n_cmd, n_ref = len(res.sheet["commands"]), len(res.sheet["refused"])
             log(f"station {sid}: {n_cmd} commands, {n_ref} refused; sheet {res.sheet_path}, report "
-                f"{ws}/stages/report/report.md ({time.perf_counter() - t0:.0f} s); rendering its true MSCam frames "
-                "in the background")
-            days[sid], loops[sid] = res, loop.submit(closed_loop_cached, res.sheet, build / sid, ws / "mscam")
-            prev = ws
+                f"{ws[sid]}/stages/report/report.md ({time.perf_counter() - t0:.0f} s); its true MSCam frames "
+                "render in the background")
+            days[sid], loops[sid] = res, bg.submit(closed_loop_cached, res.sheet, build / sid, ws[sid] / "mscam")
+            prev = ws[sid]
         out = {sid: (days[sid], loops[sid].result()) for sid in days}
     return {"stations": out, "seconds": time.perf_counter() - t0}
