@@ -111,19 +111,19 @@ def report_workers() -> int:
 _JOBS: dict = {}
 
 
-def _draw(job: tuple[str, str]) -> tuple[str, bytes]:
+def _draw(job: tuple[str, str]) -> bytes:
     """One picture of the report, as PNG bytes: ("map", layer), ("figure", target id) or ("view", target id)."""
     kind, key = job
     j = _JOBS
     if kind == "map":
-        return key, _png_bytes(draw_site_map(j["scene"], j["terrain"], key))
+        return _png_bytes(draw_site_map(j["scene"], j["terrain"], key))
     c, img = j["commands"][key], j["renders"][key]
     if kind == "figure":
-        return key, _png_bytes(draw_mscam_figure(j["model"], c, img))
-    return key, _cv_png(mscam_preview(j["model"], j["terrain"], j["T"], c, render=img))
+        return _png_bytes(draw_mscam_figure(j["model"], c, img))
+    return _cv_png(mscam_preview(j["model"], j["terrain"], j["T"], c, render=img))
 
 
-def _draw_all(jobs: list[tuple[str, str]], workers: int) -> list[tuple[str, bytes]]:
+def _draw_all(jobs: list[tuple[str, str]], workers: int) -> list[bytes]:
     if workers <= 1 or len(jobs) < 2:
         return [_draw(j) for j in jobs]
     ctx = multiprocessing.get_context("fork")
@@ -150,7 +150,7 @@ def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverM
         drawn = _draw_all(jobs, report_workers() if workers is None else workers)
     finally:
         _JOBS.clear()
-    pictures = dict(zip(jobs, (data for _, data in drawn)))
+    pictures = dict(zip(jobs, drawn))
     files = {layer: _write(out / name, pictures[("map", layer)]) for layer, name in maps}
     previews = {tid: (_write(out / f"mscam_{tid}_figure.png", pictures[("figure", tid)]),
                       _write(out / f"mscam_{tid}.png", pictures[("view", tid)])) for tid in commands}
