@@ -61,6 +61,33 @@ class TerrainProducts:
     def sigma_at(self, n, e) -> np.ndarray:
         return self._bilinear(self.sigma_z, n, e)
 
+    def surface_at(self, n: float, e: float) -> "SurfacePoint":
+        """The DEM's height up (m) and sigma_z (m) at site (N, E) for a target on it: from the *measured*
+        nodes of the bilinear stencil where it has any (their bilinear weights renormalised), from all four
+        (filled) nodes only where none of them is measured.
+
+        Filled nodes are interpolated from the widest fit: behind a rock's crest as the navcams saw it,
+        they are the ground behind the rock, centimetres below the crest the measured nodes hold, and a
+        plain bilinear height there mixes the two.  NaN where the stencil has no measured node and a
+        node without height (the caller may snap to the nearest node with one).
+        """
+        g = self.grid
+        fi, fj = g.ij_of(n, e)
+        i0, j0 = int(np.floor(fi)), int(np.floor(fj))
+        if not (0 <= i0 < g.n_north - 1 and 0 <= j0 < g.n_east - 1):
+            return SurfacePoint(float("nan"), float("nan"), 0.0, False)
+        a, b = fi - i0, fj - j0
+        w = np.array([[(1 - a) * (1 - b), (1 - a) * b], [a * (1 - b), a * b]])
+        h = self.dem[i0:i0 + 2, j0:j0 + 2].astype(float)
+        s = self.sigma_z[i0:i0 + 2, j0:j0 + 2].astype(float)
+        m = self.measured[i0:i0 + 2, j0:j0 + 2]
+        wm = float(w[m].sum())
+        if wm > 1e-9:
+            return SurfacePoint(float(w[m] @ h[m] / wm), float(w[m] @ s[m] / wm), wm, False)
+        if np.isfinite(h).all():
+            return SurfacePoint(float((w * h).sum()), float((w * s).sum()), 0.0, True)
+        return SurfacePoint(float("nan"), float("nan"), 0.0, False)
+
     def dom_at(self, n, e) -> np.ndarray:
         """DOM reflectance (0-1) at site (N, E), bilinear; NaN where any of the 4 nodes is nodata."""
         return self._bilinear(self.dom, n, e)
@@ -235,6 +262,17 @@ class TerrainProducts:
         """Whether the terrain leaves the line of sight free (see :meth:`line_of_sight`), and why not."""
         los = self.line_of_sight(origin_site, target_site, target_sigma_m, k_sigma)
         return los.clear, los.describe()
+
+
+@dataclass
+class SurfacePoint:
+    """The DEM at a target (see :meth:`TerrainProducts.surface_at`): height up (m), its sigma (m), the share
+    of the bilinear weight on measured nodes, and whether the height came from filled nodes only."""
+
+    height_m: float
+    sigma_z_m: float
+    measured_weight: float
+    from_filled: bool
 
 
 @dataclass

@@ -183,3 +183,40 @@ def test_a_rock_crest_seen_from_one_side_is_pickable_a_filled_shadow_is_not():
     with pytest.raises(TargetRefused) as e:
         _pick(_terrain(dem, sig, filled), 0.03, 0.0)
     assert e.value.check == "pick" and "too little measured terrain" in e.value.reason
+
+
+def _crest_with_filled_shadow():
+    """A rock's crest as the navcams saw it: measured nodes up to site N = 0 on the crest line (up 0.40 + 0.1 E,
+    sigma 5 mm), and beyond it (N > 0, the shadow behind the crest) filled nodes interpolated from the ground
+    behind the rock, 6 cm lower, with a filled node's large sigma."""
+    n_nodes = 201
+    g = GridSpec(-2.0, -2.0, C, n_nodes, n_nodes)
+    nn, ee = np.meshgrid(g.north, g.east, indexing="ij")
+    beyond = nn > 1e-9
+    dem = np.where(beyond, 0.34, 0.40 + 0.1 * ee)
+    sig = np.where(beyond, 0.04, 0.005)
+    return TerrainProducts(g, dem.astype(np.float32), sig.astype(np.float32), beyond.astype(np.uint8),
+                           np.full(dem.shape, 0.5, np.float32), None)
+
+
+def test_a_crest_pick_takes_the_measured_nodes_not_the_filled_shadow():
+    """Half a cell past the crest, the bilinear stencil holds two measured crest nodes and two filled ones
+    6 cm lower: the pick's height is the crest's (the measured nodes' bilinear, renormalised), with their sigma;
+    the plain bilinear of all four would be 3 cm low.  Where the stencil holds filled nodes only, forced, the
+    filled height is taken and said so."""
+    t = _crest_with_filled_shadow()
+    n, e = 0.01, 0.005
+    assert float(t.height_at(n, e)[0]) < 0.375  # what the plain bilinear gives: the crest mixed with the shadow
+    pt = _pick(t, n, e)
+    h = -pt.site_ned_m[2]
+    assert 0.4005 - 1e-5 < h < 0.4005 + 1e-5 and pt.detail["height_from"] == "measured nodes"
+    assert 0.0049 < pt.detail["sigma_z_m"] < 0.0051 and 0.3 <= pt.detail["measured_fraction"] < 0.7
+    # the surface itself: half the bilinear weight on measured nodes
+    s = t.surface_at(n, e)
+    assert 0.49 < s.measured_weight < 0.51 and not s.from_filled
+    # three cells past the crest, no measured node in the stencil nor the footprint: refused; forced, the fill
+    with pytest.raises(TargetRefused):
+        _pick(t, 0.05, e)
+    pt = _pick(t, 0.05, e, force=True)
+    assert 0.34 - 1e-5 < -pt.site_ned_m[2] < 0.34 + 1e-5 and pt.detail["height_from"] == "filled nodes"
+    assert 0.039 < pt.detail["sigma_z_m"] < 0.041

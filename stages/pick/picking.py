@@ -1,6 +1,8 @@
 """Turn a target as picked (SPEC §8) into a 3-D point in ``site`` with its uncertainty.
 
-By site coordinates or DOM pixel: the height comes from the DEM (bilinear),
+By site coordinates or DOM pixel: the height comes from the DEM (bilinear over
+the measured nodes around the target where there are any, so that the filled ground
+behind a rock's crest does not pull the crest down: ``TerrainProducts.surface_at``),
 and the pick is decided from the DEM's *measured support* around the target,
 not from a per-cell flag: within the target's footprint (``pick.footprint_m``, or
 ``resolution_factor`` x the DEM's resolution there if larger: the fit kernel of the
@@ -43,10 +45,12 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     """
     radius = max(ps.footprint_m, ps.resolution_factor * terrain.resolution_at(n, e))
     sup = terrain.support(n, e, radius)
-    h = float(terrain.height_at(n, e)[0])
-    sz = float(terrain.sigma_at(n, e)[0])
+    at = terrain.surface_at(n, e)
+    h, sz = at.height_m, at.sigma_z_m
     det: dict = {"measured_cells": sup.measured, "footprint_cells": sup.cells, "support_radius_m": radius,
                  "nearest_measured_m": sup.nearest_m}
+    if np.isfinite(h):
+        det["height_from"] = "filled nodes" if at.from_filled else "measured nodes"
     where = f"site N {n:.2f} E {e:.2f}"
     if not np.isfinite(h):
         g = terrain.grid
