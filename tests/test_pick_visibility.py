@@ -220,3 +220,21 @@ def test_a_crest_pick_takes_the_measured_nodes_not_the_filled_shadow():
     pt = _pick(t, 0.05, e, force=True)
     assert 0.34 - 1e-5 < -pt.site_ned_m[2] < 0.34 + 1e-5 and pt.detail["height_from"] == "filled nodes"
     assert 0.039 < pt.detail["sigma_z_m"] < 0.041
+
+
+def test_a_spot_without_height_snaps_to_the_measured_crest_not_the_nearer_fill():
+    """Past the crest: one row of filled nodes (6 cm low), then no data.  A target whose stencil has no height
+    snaps to the nearest *measured* node (the crest, 3 cm away), not to the filled row 1 cm away."""
+    t = _crest_with_filled_shadow()
+    dem = t.dem.copy()
+    dem[t.grid.north > 0.03] = np.nan
+    t2 = TerrainProducts(t.grid, dem, t.sigma_z, t.filled, t.dom, None)
+    pt = _pick(t2, 0.03, 0.0)
+    assert 0.40 - 1e-5 < -pt.site_ned_m[2] < 0.40 + 1e-5 and pt.detail["height_from"] == "measured node"
+    assert 0.029 < pt.detail["snapped_m"] < 0.031 and 0.0049 < pt.detail["sigma_z_m"] < 0.0051
+    # without a measured node within snap_m (all filled down to N -0.1), the nearest filled one, forced
+    filled = (t.grid.north[:, None] > -0.1) & np.ones((1, t.grid.n_east), bool)
+    far = TerrainProducts(t.grid, dem, t.sigma_z, filled.astype(np.uint8), t.dom, None)
+    pt = _pick(far, 0.03, 0.0, force=True)
+    assert pt.detail["height_from"] == "filled node" and 0.009 < pt.detail["snapped_m"] < 0.011
+    assert 0.34 - 1e-5 < -pt.site_ned_m[2] < 0.34 + 1e-5

@@ -40,8 +40,10 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
               given_down_m: float | None = None) -> tuple[np.ndarray, float, dict]:
     """Height from the DEM at (n, e), judged by the measured support within the footprint.
 
-    A spot without a DEM height (a rock crest on an occlusion edge, say) takes the nearest
-    node with a height within ``snap_m``, and says so.
+    The height: :meth:`TerrainProducts.surface_at` (the measured nodes of the bilinear stencil where it has
+    any).  A spot without a DEM height (a rock crest on an occlusion edge, say) takes the nearest measured
+    node within ``snap_m`` (the nearest filled one only where no measured node is that close: beyond a
+    crest the filled nodes are the ground behind the rock), and says so.
     """
     radius = max(ps.footprint_m, ps.resolution_factor * terrain.resolution_at(n, e))
     sup = terrain.support(n, e, radius)
@@ -61,11 +63,15 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
         win = terrain.dem[a0:i0 + r + 2, b0:j0 + r + 2]
         if win.size and np.isfinite(win).any():
             ii, jj = np.mgrid[a0:a0 + win.shape[0], b0:b0 + win.shape[1]]
-            d = np.where(np.isfinite(win), np.hypot(ii - fi, jj - fj) * g.cell_m, np.inf)
-            k = int(np.argmin(d))
-            if d.flat[k] <= ps.snap_m:
-                h, sz = float(win.flat[k]), float(terrain.sigma_z[ii.flat[k], jj.flat[k]])
-                det["snapped_m"] = float(d.flat[k])
+            dist = np.hypot(ii - fi, jj - fj) * g.cell_m
+            for ok in (terrain.measured[a0:a0 + win.shape[0], b0:b0 + win.shape[1]], np.isfinite(win)):
+                d = np.where(ok, dist, np.inf)
+                k = int(np.argmin(d))
+                if d.flat[k] <= ps.snap_m:
+                    h, sz = float(win.flat[k]), float(terrain.sigma_z[ii.flat[k], jj.flat[k]])
+                    det.update(snapped_m=float(d.flat[k]),
+                               height_from="measured node" if terrain.measured[ii.flat[k], jj.flat[k]] else "filled node")
+                    break
     if not np.isfinite(h):
         if force and given_down_m is not None:
             # forced: keep the coordinates as given; the visibility check still judges the line of sight
