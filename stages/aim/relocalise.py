@@ -49,8 +49,8 @@ def relocalise(terrain_new: TerrainProducts, p_site: np.ndarray, sigma_m: float,
     Rdem = T_site_rover_dem[:3, :3]
     cov_d = Rdem @ J @ cov6 @ J.T @ Rdem.T  # in the new DEM's frame (attached to the new rover)
     sig_h = float(np.sqrt(sigma_m**2 + 0.5 * (cov_d[0, 0] + cov_d[1, 1])))
-    h_new = float(terrain_new.height_at(p_dem[0], p_dem[1])[0])
-    sz_new = float(terrain_new.sigma_at(p_dem[0], p_dem[1])[0])
+    at = terrain_new.surface_at(p_dem[0], p_dem[1])  # as a pick: measured nodes first (a rock's crest)
+    h_new, sz_new = at.height_m, at.sigma_z_m
     det = {"previous_down_m": float(p_dem[2])}
     var_prev = sigma_m**2 + cov_d[2, 2]
     if np.isfinite(h_new):
