@@ -1,6 +1,8 @@
 """Turn a target as picked (SPEC §8) into a 3-D point in ``site`` with its uncertainty.
 
-By site coordinates or DOM pixel: the height comes from the DEM (bilinear),
+By site coordinates or DOM pixel: the height comes from the DEM (bilinear over
+the measured nodes around the target where there are any, so that the filled ground
+behind a rock's crest does not pull the crest down: ``TerrainProducts.surface_at``),
 and the pick is decided from the DEM's *measured support* around the target,
 not from a per-cell flag: within the target's footprint (``pick.footprint_m``, or
 ``resolution_factor`` x the DEM's resolution there if larger: the fit kernel of the
@@ -38,15 +40,19 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
               given_down_m: float | None = None) -> tuple[np.ndarray, float, dict]:
     """Height from the DEM at (n, e), judged by the measured support within the footprint.
 
-    A spot without a DEM height (a rock crest on an occlusion edge, say) takes the nearest
-    node with a height within ``snap_m``, and says so.
+    The height: :meth:`TerrainProducts.surface_at` (the measured nodes of the bilinear stencil where it has
+    any).  A spot without a DEM height (a rock crest on an occlusion edge, say) takes the nearest measured
+    node within ``snap_m`` (the nearest filled one only where no measured node is that close: beyond a
+    crest the filled nodes are the ground behind the rock), and says so.
     """
     radius = max(ps.footprint_m, ps.resolution_factor * terrain.resolution_at(n, e))
     sup = terrain.support(n, e, radius)
-    h = float(terrain.height_at(n, e)[0])
-    sz = float(terrain.sigma_at(n, e)[0])
+    at = terrain.surface_at(n, e)
+    h, sz = at.height_m, at.sigma_z_m
     det: dict = {"measured_cells": sup.measured, "footprint_cells": sup.cells, "support_radius_m": radius,
                  "nearest_measured_m": sup.nearest_m}
+    if np.isfinite(h):
+        det["height_from"] = "filled nodes" if at.from_filled else "measured nodes"
     where = f"site N {n:.2f} E {e:.2f}"
     if not np.isfinite(h):
         g = terrain.grid
@@ -57,11 +63,15 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
         win = terrain.dem[a0:i0 + r + 2, b0:j0 + r + 2]
         if win.size and np.isfinite(win).any():
             ii, jj = np.mgrid[a0:a0 + win.shape[0], b0:b0 + win.shape[1]]
-            d = np.where(np.isfinite(win), np.hypot(ii - fi, jj - fj) * g.cell_m, np.inf)
-            k = int(np.argmin(d))
-            if d.flat[k] <= ps.snap_m:
-                h, sz = float(win.flat[k]), float(terrain.sigma_z[ii.flat[k], jj.flat[k]])
-                det["snapped_m"] = float(d.flat[k])
+            dist = np.hypot(ii - fi, jj - fj) * g.cell_m
+            for ok in (terrain.measured[a0:a0 + win.shape[0], b0:b0 + win.shape[1]], np.isfinite(win)):
+                d = np.where(ok, dist, np.inf)
+                k = int(np.argmin(d))
+                if d.flat[k] <= ps.snap_m:
+                    h, sz = float(win.flat[k]), float(terrain.sigma_z[ii.flat[k], jj.flat[k]])
+                    det.update(snapped_m=float(d.flat[k]),
+                               height_from="measured node" if terrain.measured[ii.flat[k], jj.flat[k]] else "filled node")
+                    break
     if not np.isfinite(h):
         if force and given_down_m is not None:
             # forced: keep the coordinates as given; the visibility check still judges the line of sight
