@@ -17,7 +17,11 @@ refused with the reason, and the attempt written.
 Builds are cached under sample_data/build_handoff/ (keyed by the case and the
 simulator's sources); the terrain stages are reused while fresh.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...] [--build-only]
+    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...] [--build-only] [--stale-builds]
+
+``--stale-builds`` reuses cached stations whose build key no longer matches (the
+simulator's sources changed since): to try a pipeline change without re-rendering;
+its figures are not acceptance figures (each reuse is printed).
 """
 
 from __future__ import annotations
@@ -122,10 +126,17 @@ def _digest(*parts) -> str:
     return h.hexdigest()[:16]
 
 
+STALE_OK = False  # --stale-builds: reuse a cached build whose key differs (diagnosis only, never acceptance figures)
+
+
 def _build(sc: Scenario, out: Path, only: str, key: str) -> dict:
     """Build one station of a scenario into ``out`` unless a build with the same key is there."""
     stamp = out / f".built-{only}.json"
     if stamp.exists() and json.loads(stamp.read_text()).get("key") == key:
+        return json.loads(stamp.read_text())["stats"]
+    if STALE_OK and stamp.exists():
+        print(f"  STALE build reused: {out.name}/{only} (built with key {json.loads(stamp.read_text()).get('key')}, "
+              f"the current simulator and case give {key}): not an acceptance figure", file=sys.stderr)
         return json.loads(stamp.read_text())["stats"]
     if (out / only).exists():
         shutil.rmtree(out / only)
@@ -144,6 +155,7 @@ class CaseRun:
     sheet_b: dict | None
     refused_b: list
     seconds: dict = field(default_factory=dict)
+    refused_a: str | None = None  # A's pick refused the far target (no advice, no B run): why
 
 
 def run_case(case: Case, cache: Path = CACHE, log=print, build_only: bool = False) -> CaseRun | None:
@@ -167,7 +179,11 @@ def run_case(case: Case, cache: Path = CACHE, log=print, build_only: bool = Fals
         # the advice for the pose B reports on arrival: A's DEM, A's pairs, the target as A picked it
         tel = stats["telemetry"]["B"]
         T_b = T_site_rover_from_pose(tel["position_ned_m"], tel["heading_deg"], tel["pitch_deg"], tel["roll_deg"])
-        tgt = load_picks(root / "wsA").get("far_target").p_site
+        picked = load_picks(root / "wsA").get("far_target")
+        if picked is None:
+            why = [r.reason for r in load_picks(root / "wsA").refused if r.target_id == "far_target"]
+            return CaseRun(case, root, [], None, None, [], secs, refused_a=why[0] if why else "not picked")
+        tgt = picked.p_site
         adv = prescribe_pairs(model, TerrainProducts.load(root / "wsA"), st_a.T_site_rover(),
                               [(p.yaw_deg, p.pitch_deg) for p in st_a.navcam.pairs], T_b, tgt)
         pairs = [PairDef(yaw_deg=a.yaw_deg, pitch_deg=a.pitch_deg) for a in adv]
@@ -232,10 +248,16 @@ def main(names: list[str] | None = None) -> dict:
     rows, nees = [], []
     hdr = (f"{'case':<13}{'terrain':<14}{'trav m':>7}{'odo %':>7}{'odo deg':>8}{'pairs':>6}{'inl':>6}{'err %':>7}"
            f"{'sig %':>7}{'err deg':>9}{'sig deg':>8}{'x odo':>7}{'NEES':>7}{'loop':>8}  gates")
-    lines = []
+    lines, refused_a = [], []
     for c in cases:
         t0 = time.perf_counter()
         run = run_case(c)
+        if run.refused_a is not None:
+            print((hdr + "\n" if not lines else "") + f"{c.name:<13}{c.terrain:<14}A's pick refused the far target: "
+                  f"{run.refused_a}", flush=True)
+            lines.append("")
+            refused_a.append(c.name)
+            continue
         e = errors(run)
         r = run.result
         loop = closed_loop(run)
@@ -270,6 +292,8 @@ def main(names: list[str] | None = None) -> dict:
     n_in = sum(1 for lp in loops if lp and all(t.inside_block and t.visible for t in lp))
     print(f"closed loop on the truth: the handed-over target inside its ROI block and visible in {n_in} of {len(loops)} "
           f"cases (misses {', '.join(f'{t.miss_px:.0f}' for lp in loops for t in lp)} px from the aim point)")
+    if refused_a:
+        print(f"no hand-off (A's pick refused the far target, so no advice and no B run): {', '.join(refused_a)}")
     for x in rows:
         r = x["run"].result
         if x["run"].case.b_pairs != "advice":
@@ -280,6 +304,7 @@ def main(names: list[str] | None = None) -> dict:
 
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    STALE_OK = "--stale-builds" in sys.argv
     if "--build-only" in sys.argv:
         for c in CASES + [NO_SHARED]:
             if not args or c.name in args:
