@@ -36,6 +36,7 @@ class Features:
 
 
 _EXTRACTORS: dict = {}
+FLANN_SEED = 20261213  # OpenCV RNG seed for the FLANN kd-trees of ``match(approximate=True)``
 
 
 def _options(max_features: int, first_octave: int, peak_threshold: float | None):
@@ -94,12 +95,16 @@ def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True, a
     """Descriptor matches (M, 2) of indices into f1, f2 without any window: ratio test, optional mutual check.
 
     ``approximate`` uses FLANN kd-trees (about 5x faster on 8000 x 8000 keypoints, a few
-    per cent of the true nearest neighbours missed); ``with_distance`` also returns the
+    per cent of the true nearest neighbours missed); their random trees are drawn from this
+    thread's OpenCV RNG, seeded here (``FLANN_SEED``) so that the same features give the same
+    matches whatever ran before in the process; ``with_distance`` also returns the
     descriptor distance of each match.
     """
     empty = (np.zeros((0, 2), int), np.zeros(0)) if with_distance else np.zeros((0, 2), int)
     if len(f1) < 2 or len(f2) < 2:
         return empty
+    if approximate:
+        cv2.setRNGSeed(FLANN_SEED)  # the kd-trees' random splits: reproducible, not the process's history
     m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64}) if approximate else cv2.BFMatcher(cv2.NORM_L2)
     knn = m.knnMatch(f1.descriptors, f2.descriptors, k=2)
     rows = [(a.queryIdx, a.trainIdx, a.distance) for a, *rest in (k for k in knn if len(k) == 2)

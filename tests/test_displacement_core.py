@@ -276,3 +276,22 @@ def test_advice_prescribes_a_look_back_pair(model):
     # standing where the previous station never looked (far behind it): nothing to look back at
     T_away = T_site_rover_from_pose([-30.0, 0.0, -0.3], 180.0, 0.0, 0.0)
     assert not [p for p in prescribe_pairs(model, terrain, T_prev, prev, T_away) if p.purpose == "look-back"]
+
+
+def test_approximate_matching_is_reproducible_whatever_ran_before():
+    """FLANN's kd-trees are random: seeded in ``match``, the same features give the same matches in any
+    process history (unseeded, two calls in a row differ)."""
+    import cv2
+
+    from pipeline.features import Features, match
+
+    rng = np.random.default_rng(3)
+    d1, d2 = (rng.random((3000, 128)).astype(np.float32) for _ in range(2))  # no clear neighbours: trees matter
+    f1, f2 = (Features(np.zeros((len(d), 4)), d / np.linalg.norm(d, axis=1, keepdims=True)) for d in (d1, d2))
+    first = match(f1, f2, ratio=1.0, mutual=False, approximate=True)
+    cv2.setRNGSeed(12345)  # anything else that used OpenCV's RNG in between
+    cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64}).knnMatch(d2, d1, k=2)
+    again = match(f1, f2, ratio=1.0, mutual=False, approximate=True)
+    exact = match(f1, f2, ratio=1.0, mutual=False)
+    assert len(first) == len(again) == 3000 and np.array_equal(first, again)
+    assert 0.05 < np.mean(first[:, 1] != exact[:, 1]) < 0.95  # approximate indeed: the trees decide
