@@ -19,7 +19,6 @@ os.environ.setdefault("GLOG_minloglevel", "2")  # pycolmap's glog: warnings and 
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-import pycolmap  # noqa: E402
 
 
 @dataclass
@@ -40,6 +39,8 @@ FLANN_SEED = 20261213  # OpenCV RNG seed for the FLANN kd-trees of ``match(appro
 
 
 def _options(max_features: int, first_octave: int, peak_threshold: float | None):
+    import pycolmap  # here, not at import: the geometry helpers below serve stages that never extract
+
     opt = pycolmap.FeatureExtractionOptions()
     opt.sift.max_num_features = int(max_features)
     opt.sift.first_octave = int(first_octave)
@@ -52,6 +53,8 @@ def _options(max_features: int, first_octave: int, peak_threshold: float | None)
 
 
 def _extractor(max_features: int, first_octave: int, peak_threshold: float | None):
+    import pycolmap
+
     key = (max_features, first_octave, peak_threshold)
     if key not in _EXTRACTORS:
         opt = _options(max_features, first_octave, peak_threshold)

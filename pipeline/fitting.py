@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from typing import Literal, Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from .rover_config import RoverConfig
@@ -310,6 +309,8 @@ def fit(model: RoverModel, params: Sequence[Param], observations: Sequence[Obser
     the data constrain it less than the prior.  For each such direction the
     parameter that dominates it is held at its prior value, and the rest refitted.
     """
+    from scipy.optimize import least_squares  # here: most runs never fit (a CLI start stays quick)
+
     params = list(params)
     if not observations:
         raise ValueError("no observations to fit")

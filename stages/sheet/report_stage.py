@@ -19,7 +19,6 @@ from pipeline.products import displacement_exists, load_displacement, load_picks
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Stage
 
-from .report import RefusedAt, build_scene, write_report
 
 
 def displacement_text(rec) -> str:
@@ -40,8 +39,10 @@ def displacement_text(rec) -> str:
     return "\n".join(lines)
 
 
-def refused_positions(ctx, sheet: dict) -> dict[str, RefusedAt]:
+def refused_positions(ctx, sheet: dict) -> dict:
     """Where each refused target of the sheet is, in the DEM's site frame (see the module doc)."""
+    from .report import RefusedAt  # the drawing modules (matplotlib) load when a report is made, not at start-up
+
     T_dem = ctx.station.T_site_rover()
     picks = load_picks(ctx.ws)
     targets = {t.id: t for t in ctx.targets}
@@ -86,6 +87,8 @@ class ReportStage(Stage):
         return {"rover:mscam": chain_part(ctx.model, "mscam"), "station.yaml": ctx.station.root / "station.yaml"}
 
     def run(self, ctx, out: Path, progress):
+        from .report import build_scene, write_report
+
         extra = {}
         if self.cross_station and displacement_exists(ctx.ws):
             extra["Cross-station displacement"] = displacement_text(load_displacement(ctx.ws))

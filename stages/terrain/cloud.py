@@ -12,9 +12,12 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import open3d as o3d
+
+if TYPE_CHECKING:
+    import open3d as o3d
 
 PLY_COMMENT = ("mastaim stereo cloud; axes x east, y north, z up (m) of site frame {frame}; "
                "sigma_z: expected height error (m); grey as red = green = blue")
@@ -40,6 +43,8 @@ class Cloud:
         return Cloud(self.xyz[m], self.grey[m], self.sigma_z[m])
 
     def tensor(self) -> o3d.t.geometry.PointCloud:
+        import open3d as o3d
+
         pc = o3d.t.geometry.PointCloud(o3d.core.Tensor(np.ascontiguousarray(self.xyz)))
         pc.point.colors = o3d.core.Tensor(np.ascontiguousarray(np.repeat(self.grey[:, None], 3, axis=1)))
         pc.point.sigma_z = o3d.core.Tensor(np.ascontiguousarray(self.sigma_z[:, None]))
@@ -55,6 +60,8 @@ class Cloud:
 
 def voxel_mean(cloud: Cloud, voxel_m: float) -> Cloud:
     """open3d voxel means of positions, grey and sigma_z (``voxel_down_sample(reduction="mean")``)."""
+    import open3d as o3d  # here, not at import: a CLI start stays quick
+
     pc = cloud.tensor()
     pc.point.colors = pc.point.colors.to(o3d.core.float32)  # averaged, then rounded
     return Cloud.of_tensor(pc.voxel_down_sample(voxel_m, reduction="mean"))
@@ -68,6 +75,8 @@ def remove_outliers(v: Cloud, neighbors: int, std_ratio: float, sigma_bands: tup
     ``sigma_bands`` (edges in expected sigma, i.e. in range) SOR runs per band, each
     band seeing its neighbours in a 20 % margin beyond its edges.
     """
+    import open3d as o3d
+
     if neighbors <= 0:
         return v, {"points_in": len(v), "points_out": len(v)}
     s = v.sigma_z
@@ -103,6 +112,8 @@ def write_ply(path: str | Path, cloud: Cloud, frame: str = "site") -> None:
     open3d writes its own header comment; the file's header then gets ours (axes, units,
     frame) in its place, the body copied in the kernel.
     """
+    import open3d as o3d
+
     path = Path(path)
     tmp = path.with_name(f".{path.name}.o3d.ply")
     if not o3d.t.io.write_point_cloud(str(tmp), cloud.tensor(), write_ascii=False):
@@ -131,6 +142,8 @@ def write_ply(path: str | Path, cloud: Cloud, frame: str = "site") -> None:
 
 def read_ply(path: str | Path) -> Cloud:
     """Read a cloud written by :func:`write_ply` (open3d tensor I/O)."""
+    import open3d as o3d
+
     pc = o3d.t.io.read_point_cloud(str(path))
     if "sigma_z" not in pc.point or "colors" not in pc.point:
         from pipeline.errors import BadInput
