@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_write_bytes, atomic_write_text
+from pipeline.cpu import idle_cpus
 from pipeline.frames import T_site_rover_from_pose
 from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
@@ -96,14 +97,11 @@ def _cv_png(img: np.ndarray) -> bytes:
 
 
 def report_workers() -> int:
-    """Processes drawing the report's pictures (``MASTAIM_REPORT_WORKERS`` overrides): the CPUs this process
-    may use, at most 2, when they are idle; 1 (in-process) on a busy machine, where a second process only
+    """Processes drawing the report's pictures (``MASTAIM_REPORT_WORKERS`` overrides): the idle CPUs, at
+    most 2 (:func:`pipeline.cpu.idle_cpus`); 1 (in-process) on a busy machine, where a second process only
     competes for a core."""
     env = os.environ.get("MASTAIM_REPORT_WORKERS")
-    if env:
-        return max(1, int(env))
-    cpus = len(os.sched_getaffinity(0))
-    return 1 if os.getloadavg()[0] > cpus - 1.0 else max(1, min(2, cpus))
+    return max(1, int(env)) if env else idle_cpus(2)
 
 
 # What the drawing jobs read, set before the pool forks (its workers inherit it; they never cast rays: the
