@@ -8,17 +8,30 @@ import os
 def idle_cpus(at_most: int = 2) -> int:
     """The CPUs this process may use that nothing else is running on right now, at least 1, at most ``at_most``.
 
-    From ``/proc/loadavg``'s count of runnable tasks (instantaneous, this thread included), not the
-    1-minute load average, which still counts this very process's own threads of a minute ago.
+    From ``/proc/loadavg``'s count of runnable tasks now, less this process's own (a thread pool that
+    spins after its work, the caller itself), not the 1-minute load average, which still counts this
+    very process's threads of a minute ago.
     """
     try:
         with open("/proc/loadavg") as f:
             running = int(f.read().split()[3].split("/")[0])
     except (OSError, ValueError, IndexError):
-        running = int(os.getloadavg()[0]) + 1
-    return spare(len(os.sched_getaffinity(0)), running, at_most)
+        return 1
+    return spare(len(os.sched_getaffinity(0)), running - _own_running(), at_most)
 
 
-def spare(cpus: int, running: int, at_most: int) -> int:
-    """CPUs left by ``running`` runnable tasks (one of them the caller), clamped to [1, ``at_most``]."""
-    return max(1, min(at_most, cpus - max(0, running - 1)))
+def _own_running() -> int:
+    """This process's threads in the running state (R), the caller's among them."""
+    n = 0
+    for task in os.scandir("/proc/self/task"):
+        try:
+            with open(f"{task.path}/stat") as f:
+                n += f.read().rsplit(")", 1)[1].split()[0] == "R"
+        except (OSError, IndexError):
+            continue
+    return max(n, 1)
+
+
+def spare(cpus: int, others: int, at_most: int) -> int:
+    """CPUs left by ``others`` runnable tasks of other processes, clamped to [1, ``at_most``]."""
+    return max(1, min(at_most, cpus - max(0, others)))

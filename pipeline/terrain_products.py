@@ -164,13 +164,18 @@ class TerrainProducts:
         V = np.column_stack([N.ravel(), E.ravel(), z.ravel()])
         ok = np.isfinite(self.dem)
         nx = g.n_east
-        I, J = np.meshgrid(np.arange(g.n_north - 1), np.arange(nx - 1), indexing="ij")
-        a = (I * nx + J).ravel()
-        b, c = a + 1, a + nx
-        d = c + 1
-        okf = ok.ravel()
-        t1 = np.column_stack([a, b, c])[okf[a] & okf[b] & okf[c]]
-        t2 = np.column_stack([b, d, c])[okf[b] & okf[d] & okf[c]]
+        # node (i, j) is a = i*nx + j; cell (i, j) has a, b = a+1 (east), c = a+nx (north), d = c+1
+        abc = ok[:-1, :-1] & ok[:-1, 1:] & ok[1:, :-1]
+        bdc = ok[:-1, 1:] & ok[1:, 1:] & ok[1:, :-1]
+
+        def nodes(cells: np.ndarray) -> np.ndarray:
+            i, j = np.nonzero(cells)
+            return i.astype(np.int64) * nx + j
+
+        a = nodes(abc)
+        t1 = np.column_stack([a, a + 1, a + nx])
+        a = nodes(bdc)
+        t2 = np.column_stack([a + 1, a + nx + 1, a + nx])
         mesh = o3d.t.geometry.TriangleMesh()
         mesh.vertex.positions = o3d.core.Tensor(V)
         mesh.triangle.indices = o3d.core.Tensor(np.concatenate([t1, t2]).astype(np.uint32))
