@@ -20,6 +20,7 @@ import multiprocessing
 import numpy as np
 
 from pipeline.camera import PinholeCamera
+from pipeline.cpu import idle_cpus
 
 from .scene import Scene
 
@@ -165,16 +166,12 @@ def _worker_render(job: RenderJob) -> tuple[np.ndarray, float]:
 
 
 def render_workers() -> int:
-    """Worker processes for rendering (``MASTAIM_RENDER_WORKERS`` overrides): the CPUs this process may
-    use, at most 2, when they are idle; one (in-process) when the machine is already busy, where a
-    second process only adds its ~15 s set-up (terrain, ray-casting structure) and competes for a core."""
+    """Worker processes for rendering (``MASTAIM_RENDER_WORKERS`` overrides): the idle CPUs, at most 2
+    (:func:`pipeline.cpu.idle_cpus`, what runs now, not the 1-minute load average); one (in-process) when
+    the machine is already busy, where a second process only adds its ~15 s set-up (terrain, ray-casting
+    structure) and competes for a core."""
     env = os.environ.get("MASTAIM_RENDER_WORKERS")
-    if env:
-        return max(1, int(env))
-    cpus = len(os.sched_getaffinity(0))
-    if os.getloadavg()[0] > cpus - 1.0:
-        return 1
-    return max(1, min(2, cpus))
+    return max(1, int(env)) if env else idle_cpus(2)
 
 
 class RenderPool:
