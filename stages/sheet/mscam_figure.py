@@ -12,6 +12,8 @@ Artists carry ``gid``s (``block``, ``aim``, ``predicted``, ``three_sigma``,
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from matplotlib.collections import PathCollection
 from matplotlib.figure import Figure
@@ -87,8 +89,10 @@ def draw_mscam_figure(model: RoverModel, cmd: dict, render: np.ndarray) -> Figur
     return fig
 
 
-def window_number_paths(grid, size_px: float) -> list[tuple[int, Path]]:
-    """(window, glyph outline) of every window's number at its top-left corner, in MSCam pixels (v down)."""
+@lru_cache(maxsize=8)
+def window_number_paths(grid, size_px: float) -> tuple[tuple[int, Path], ...]:
+    """(window, glyph outline) of every window's number at its top-left corner, in MSCam pixels (v down);
+    the same for every figure of a camera, laid out once per process."""
     w = grid.window_px
     out = []
     for r in range(grid.n_rows):
@@ -96,7 +100,7 @@ def window_number_paths(grid, size_px: float) -> list[tuple[int, Path]]:
             k = grid.number(r, c)
             tp = TextPath((0, 0), str(k), size=size_px, prop=FONT)
             out.append((k, tp.transformed(Affine2D().scale(1, -1).translate(c * w + 0.06 * w, r * w + 0.06 * w + size_px))))
-    return out
+    return tuple(out)
 
 
 def _window_numbers(ax, grid, inside: set[int], px_per_display_px: float) -> None:
