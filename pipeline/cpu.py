@@ -10,8 +10,13 @@ def idle_cpus(at_most: int = 2) -> int:
 
     From ``/proc/loadavg``'s count of runnable tasks now, less this process's own (a thread pool that
     spins after its work, the caller itself), not the 1-minute load average, which still counts this
-    very process's threads of a minute ago.
+    very process's threads of a minute ago.  1 in a daemonic process (a Dask or pool worker), which may
+    not start processes of its own.
     """
+    import multiprocessing
+
+    if multiprocessing.current_process().daemon:
+        return 1
     try:
         with open("/proc/loadavg") as f:
             running = int(f.read().split()[3].split("/")[0])

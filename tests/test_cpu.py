@@ -13,3 +13,20 @@ def test_spare_cpus_are_those_no_other_process_runs_on():
 
 def test_idle_cpus_is_within_its_bounds():
     assert 1 <= idle_cpus(2) <= 2 and idle_cpus(1) == 1
+
+
+def _in_a_daemon(q):
+    from pipeline.cpu import idle_cpus
+
+    q.put(idle_cpus(2))
+
+
+def test_a_daemonic_worker_never_counts_on_processes_of_its_own():
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_in_a_daemon, args=(q,), daemon=True)
+    p.start()
+    assert q.get(timeout=60) == 1
+    p.join(30)
