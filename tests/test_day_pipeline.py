@@ -202,29 +202,6 @@ def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_shee
     assert not (root / "A" / "stages" / ".aim.tmp-old").exists()
 
 
-def test_a_replayed_sequence_with_each_report_beside_the_next_station_gives_the_sequential_result(mini_runs, tmp_path):
-    """A's report in a second process while B replays (B needs only A's sheet): the same reruns and commands as
-    one after the other, and A's workspace ends complete (its report fresh, its request the whole day's)."""
-    from pipeline.app.day import day_status
-    from pipeline.app.replay import _replay_chain
-
-    root = mini_runs["root"]
-    cfg = _mscam_boresight_config(
-        mini_runs["build"] / "A" / "rover.yaml", tmp_path / "recal.yaml")
-    chain = [str(root / "A"), str(root / "B")]
-    seq = _replay_chain(chain, str(tmp_path / "seq"), str(cfg), overlap=False)
-    ovl = _replay_chain(chain, str(tmp_path / "ovl"), str(cfg), overlap=True)
-    for s, o in zip(seq, ovl):
-        assert o["reran"] == s["reran"] == ["aim", "sheet", "report"] and o["rows"] == s["rows"]
-        assert "report_request" not in o
-    a = tmp_path / "ovl" / "A"
-    assert json.loads((a / "request.json").read_text())["until"] == "report"
-    _, states = day_status(a)
-    assert {st.name: st.status for st in states}["report"] == "fresh"
-    assert comparable(json.loads((a / "sheet.json").read_text())) == comparable(
-        json.loads((tmp_path / "seq" / "A" / "sheet.json").read_text()))
-
-
 # ------------------------------------------------------------------------------------------ one writer, no half runs
 def test_a_second_run_on_a_locked_workspace_exits_2_at_once(mini_runs, tmp_path):
     ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")

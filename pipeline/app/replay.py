@@ -92,14 +92,8 @@ def _link_or_copy(src, dst):
         shutil.copy2(src, dst)
 
 
-def replay_one(archive: str, out_root: str, rover: str | None = None, previous_map: dict[str, str] | None = None,
-               report_later: bool = False) -> dict:
-    """Replay one archive into ``out_root/<name>``; returns the ReplayResult as a dict (picklable for pools).
-
-    ``report_later``: the day stops after its sheet (what a next station's hand-off reads); the dict's
-    ``report_request`` (JSON) is the whole day's request, for :func:`finish_report` to run the report stage
-    (every other stage is then fresh) beside the next station's replay.
-    """
+def replay_one(archive: str, out_root: str, rover: str | None = None, previous_map: dict[str, str] | None = None) -> dict:
+    """Replay one archive into ``out_root/<name>``; returns the ReplayResult as a dict (picklable for pools)."""
     import time
 
     arch = Path(archive).resolve()
@@ -121,28 +115,12 @@ def replay_one(archive: str, out_root: str, rover: str | None = None, previous_m
     open_day(new_req, ws)  # every input validated before the copy: a bad archive writes nothing
     copy_archive(arch, ws)
     t0 = time.perf_counter()
-    later = report_later and new_req.until == "report"
-    res = run_day(new_req.model_copy(update={"until": "sheet"}) if later else new_req, ws)
+    res = run_day(new_req, ws)
     stages = res.run_log["stages"]
-    out = ReplayResult(archive=str(arch), station=res.station, workspace=str(ws), rover=new_req.rover,
-                       reran=[s["stage"] for s in stages if s["status"] == "ran"],
-                       reused=[s["stage"] for s in stages if s["status"] == "fresh"],
-                       seconds=round(time.perf_counter() - t0, 3), rows=diff_sheets(old, res.sheet)).model_dump()
-    if later:
-        out["report_request"] = new_req.model_dump_json()
-    return out
-
-
-def finish_report(request_json: str, ws: str) -> dict:
-    """The rest of a day replayed with ``report_later`` (its report): {stage: "ran" | "fresh"}, seconds."""
-    import time
-
-    from pipeline.context import DayRequest
-
-    t0 = time.perf_counter()
-    res = run_day(DayRequest.model_validate_json(request_json), ws)
-    return {"status": {s["stage"]: s["status"] for s in res.run_log["stages"]},
-            "seconds": round(time.perf_counter() - t0, 3)}
+    return ReplayResult(archive=str(arch), station=res.station, workspace=str(ws), rover=new_req.rover,
+                        reran=[s["stage"] for s in stages if s["status"] == "ran"],
+                        reused=[s["stage"] for s in stages if s["status"] == "fresh"],
+                        seconds=round(time.perf_counter() - t0, 3), rows=diff_sheets(old, res.sheet)).model_dump()
 
 
 def _chains(archives: list[Path]) -> list[list[Path]]:
@@ -168,35 +146,13 @@ def _chains(archives: list[Path]) -> list[list[Path]]:
     return chains
 
 
-def _replay_chain(chain: list[str], out_root: str, rover: str | None, overlap: bool = False) -> list[dict]:
-    """Replay a sequence in order.  ``overlap``: a station's report runs in a second process beside the next
-    station's replay (which needs only its sheet); the results wait for every report."""
+def _replay_chain(chain: list[str], out_root: str, rover: str | None) -> list[dict]:
     mapping: dict[str, str] = {}
-    out, pending = [], []
-    pool = None
-    if overlap and len(chain) > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-    try:
-        for k, a in enumerate(chain):
-            r = replay_one(a, out_root, rover, mapping, report_later=pool is not None and k < len(chain) - 1)
-            mapping[str(Path(a).resolve())] = r["workspace"]
-            if "report_request" in r:
-                pending.append((r, pool.submit(finish_report, r.pop("report_request"), r["workspace"])))
-            out.append(r)
-        for r, fut in pending:
-            done = fut.result()
-            for stage, status in done["status"].items():
-                if status == "ran" and stage not in r["reran"]:
-                    r["reran"].append(stage)
-                elif status == "fresh" and stage not in r["reran"] + r["reused"]:
-                    r["reused"].append(stage)
-            r["seconds"] = round(r["seconds"] + done["seconds"], 3)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    out = []
+    for a in chain:
+        r = replay_one(a, out_root, rover, mapping)
+        mapping[str(Path(a).resolve())] = r["workspace"]
+        out.append(r)
     return out
 
 
@@ -211,10 +167,7 @@ def replay(archives: list[Path], out_root: Path, rover: str | None = None, jobs:
         with Client(scheduler) as client:
             results = client.gather([client.submit(_replay_chain, *a, pure=False) for a in args])
     elif jobs <= 1 or len(args) == 1:
-        from pipeline.cpu import idle_cpus
-
-        # one sequence at a time here: a second core, if idle, draws each station's report beside the next
-        results = [_replay_chain(*a, overlap=idle_cpus(2) > 1) for a in args]
+        results = [_replay_chain(*a) for a in args]
     else:
         from concurrent.futures import ProcessPoolExecutor
 
