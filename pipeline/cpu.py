@@ -25,6 +25,13 @@ def idle_cpus(at_most: int = 2) -> int:
     return spare(len(os.sched_getaffinity(0)), running - _own_running(), at_most)
 
 
+def workers(env_var: str, at_most: int = 2) -> int:
+    """Worker processes for optional parallel work: ``env_var`` if set (an integer, at least 1), else
+    :func:`idle_cpus` (``at_most``)."""
+    env = os.environ.get(env_var)
+    return max(1, int(env)) if env else idle_cpus(at_most)
+
+
 def _own_running() -> int:
     """This process's threads in the running state (R), the caller's among them."""
     n = 0

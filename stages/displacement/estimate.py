@@ -215,16 +215,8 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     pB = np.array([f.p_rover[ib] for f, (_, _, ib) in zip(fB, links)]).reshape(-1, 3)
     qA = _site(T_site_A, np.array([f.p_rover[ia] for f, (_, ia, _) in zip(fA, links)]).reshape(-1, 3))
     RA = T_site_A[:3, :3]
-    covs: dict[int, tuple] = {}
-
-    def cov(f, fx: float) -> np.ndarray:
-        """The stereo covariances of every keypoint of a pair, computed once per pair (not once per link)."""
-        if id(f) not in covs:
-            covs[id(f)] = (f, f.cov_rover(kp_px, fx))
-        return covs[id(f)][1]
-
-    covB = np.array([cov(f, B.cam.fx_px)[ib] for f, (_, _, ib) in zip(fB, links)]).reshape(-1, 3, 3)
-    covA = np.array([RA @ cov(f, A.cam.fx_px)[ia] @ RA.T for f, (_, ia, _) in zip(fA, links)]).reshape(-1, 3, 3)
+    covB = np.array([f.cov_rover(kp_px, B.cam.fx_px)[ib] for f, (_, _, ib) in zip(fB, links)]).reshape(-1, 3, 3)
+    covA = np.array([RA @ f.cov_rover(kp_px, A.cam.fx_px)[ia] @ RA.T for f, (_, ia, _) in zip(fA, links)]).reshape(-1, 3, 3)
     if n_match >= 3:
         T_g, inl_g = refine_rigid_cov(T_c, pB, qA, covB, covA, s.inlier_k)
     else:

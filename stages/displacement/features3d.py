@@ -10,7 +10,7 @@ bundle adjustment.  Frames: ``p_rect = R1 (p_left - origin_left_m)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import cv2
@@ -42,11 +42,18 @@ class PairFeatures:
         d = self.p_rover - self.T_rover_cam[:3, 3]
         return d / np.linalg.norm(d, axis=1, keepdims=True)
 
+    _covs: dict = field(default_factory=dict, repr=False, compare=False)
+
     def cov_rover(self, sigma_lateral_px: float, f_px: float) -> np.ndarray:
-        """(N, 3, 3) stereo covariance of the points (rover frame): sigma_m along the ray, range sigma/f across."""
-        r = self.rays_rover
-        lat = (self.range_m * sigma_lateral_px / f_px) ** 2
-        return lat[:, None, None] * np.eye(3) + (self.sigma_m**2 - lat)[:, None, None] * (r[:, :, None] * r[:, None, :])
+        """(N, 3, 3) stereo covariance of the points (rover frame): sigma_m along the ray, range sigma/f across;
+        computed once per (sigma, f) and kept (the guided matching indexes it once per match)."""
+        key = (float(sigma_lateral_px), float(f_px))
+        if key not in self._covs:
+            r = self.rays_rover
+            lat = (self.range_m * sigma_lateral_px / f_px) ** 2
+            self._covs[key] = lat[:, None, None] * np.eye(3) + (self.sigma_m**2 - lat)[:, None, None] * (
+                r[:, :, None] * r[:, None, :])
+        return self._covs[key]
 
 
 def _u8(img: np.ndarray) -> np.ndarray:

@@ -44,11 +44,15 @@ def footprint(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndar
     return (T[:3, 3] + d[ok] * hit[ok, None])[:, :2]
 
 
+def _samples(cam, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """MSCam pixel centres (u, v) that :func:`mscam_render` samples, as (rows, cols) grids."""
+    return np.meshgrid(np.arange(step / 2 - 0.5, cam.width_px, step), np.arange(step / 2 - 0.5, cam.height_px, step))
+
+
 def mscam_rays(model: RoverModel, step: int = 4) -> np.ndarray:
     """Unit rays (MSCam optical frame) of the pixels :func:`mscam_render` samples, row-major, (H/step * W/step, 3)."""
-    cam = model.mscam
-    u, v = np.meshgrid(np.arange(step / 2 - 0.5, cam.width_px, step), np.arange(step / 2 - 0.5, cam.height_px, step))
-    return cam.unproject(np.column_stack([u.ravel(), v.ravel()]))
+    u, v = _samples(model.mscam, step)
+    return model.mscam.unproject(np.column_stack([u.ravel(), v.ravel()]))
 
 
 def mscam_render(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.ndarray, cmd: dict,
@@ -60,7 +64,7 @@ def mscam_render(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.n
     same model and step, when many commands are rendered.
     """
     cam = model.mscam
-    shape = (len(np.arange(step / 2 - 0.5, cam.height_px, step)), len(np.arange(step / 2 - 0.5, cam.width_px, step)))
+    shape = _samples(cam, step)[0].shape
     T = T_site_rover @ model.T_rover(cam.frame, cmd["mast"]["yaw_deg"], cmd["mast"]["pitch_deg"])
     d = (mscam_rays(model, step) if rays is None else rays) @ T[:3, :3].T
     t = terrain.cast(T[:3, 3], d)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import io
 import multiprocessing
-import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +24,7 @@ import cv2
 import numpy as np
 
 from pipeline.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.cpu import idle_cpus
+from pipeline.cpu import workers
 from pipeline.frames import T_site_rover_from_pose
 from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
@@ -100,8 +99,7 @@ def report_workers() -> int:
     """Processes drawing the report's pictures (``MASTAIM_REPORT_WORKERS`` overrides): the idle CPUs, at
     most 2 (:func:`pipeline.cpu.idle_cpus`); 1 (in-process) on a busy machine, where a second process only
     competes for a core."""
-    env = os.environ.get("MASTAIM_REPORT_WORKERS")
-    return max(1, int(env)) if env else idle_cpus(2)
+    return workers("MASTAIM_REPORT_WORKERS")
 
 
 # What the drawing jobs read, set before the pool forks (its workers inherit it; they never cast rays: the
