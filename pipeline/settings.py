@@ -109,7 +109,10 @@ class GridSettings(_S):
     scales_cells: tuple[float, ...] = (1.0, 2.0, 4.0)  # Gaussian widths (sigma, cells) of the local plane fits
     min_support: float = Field(1.0, gt=0)  # Gaussian-weighted points a fit needs around its node
     max_offset: float = Field(0.8, gt=0)  # the points' centroid within this many kernel sigmas of the node
-    footprint_factor: float = Field(1.5, gt=0)  # kernel sigma allowed: this x the pixel's ground footprint
+    footprint_factor: float = Field(3.5, gt=0)  # kernel sigma allowed: this x the pixel's ground footprint
+    # a fit wider than the finest whose RMS residual exceeds this x the points' own sigma straddles a step
+    # (a rock's occluding edge): refused, for measuring and for filling
+    max_misfit: float = Field(2.0, gt=0)
     fill_holes_cells: int = Field(5, ge=0)  # nodes this close to measured ones are filled (and flagged)
     fill_sigma_per_m: float = Field(0.5, ge=0)  # a filled node's sigma grows by this x its distance to data
 

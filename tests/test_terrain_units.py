@@ -107,6 +107,46 @@ def test_far_field_gridding_follows_the_footprint():
     assert 0 < err.max() < 0.003
 
 
+def _step_points(step_m: float):
+    """A 2-cm lattice of points east and west of a 12-cm gap along the north axis (|east| < 6 cm: the
+    shadow behind a rock's occluding edge); west of it the ground at height 0, east of it ``step_m``
+    higher (the rock's top).  Heights carry 2 mm of noise; the points' sigma is 5 mm."""
+    rng = np.random.default_rng(4)
+    n, e = (a.ravel() for a in np.meshgrid(np.arange(-0.5, 0.5, 0.02), np.arange(-0.5, 0.5, 0.02), indexing="ij"))
+    keep = np.abs(e) > 0.06
+    n, e = n[keep], e[keep]
+    up = np.where(e > 0, step_m, 0.0) + rng.normal(0, 0.002, n.size)
+    return n, e, up
+
+
+def test_wide_kernel_does_not_carry_a_step_over_the_gap_behind_it():
+    """In the gap beside a 30-cm step only the widest kernels reach data, from both levels; their
+    plane would put the gap at a height between the two (a spike over the ground behind the rock).
+    Such a fit leaves far more residual than the points' sigma: refused, the gap stays nodata.  The
+    same gap in one flat surface is measured by the wide kernels."""
+    from stages.terrain.grid import Viewpoint
+
+    gs = GridSettings(cell_m=0.02, half_extent_m=0.5, max_range_m=0.5)
+    view = Viewpoint((8.0, 0.0, 2.5), 500.0)  # far enough for a 5-cm pixel footprint: every kernel allowed
+    for step in (0.0, 0.3):
+        n, e, up = _step_points(step)
+        g = make_grids(n, e, up, np.full(n.size, 100, np.uint8), np.full(n.size, 0.005, np.float32), gs,
+                       np.zeros(2), view)
+        ee = np.broadcast_to(g.grid.east[None, :], g.dem.shape)
+        inner = (np.abs(g.grid.north) < 0.3)[:, None] & np.ones_like(ee, bool)
+        gap = inner & (np.abs(ee) < 0.05)
+        ok = np.isfinite(g.dem)
+        if step == 0.0:
+            meas = ok & (g.filled == 0)
+            assert meas[gap].all() and np.nanmax(g.kernel_m[gap]) >= np.float32(0.04)
+            assert 0 < np.abs(g.dem[gap]).max() < 0.01
+        else:
+            # every height held is one of the two levels (within 2 cm), none between them
+            off = np.minimum(np.abs(g.dem - 0.0), np.abs(g.dem - step))[inner & ok]
+            assert off.size > 0.8 * (inner & ~gap).sum() and 0 < off.max() < 0.02
+            assert not ok[inner & (np.abs(ee) < 0.03)].any()  # the gap's middle: nodata
+
+
 def test_cloud_ply_through_open3d_keeps_axes_and_sigma(tmp_path):
     from stages.terrain.cloud import Cloud, read_ply, voxel_mean, write_ply
 

@@ -8,7 +8,12 @@ side of it), and never wider than the pixel footprint there allows
 (``footprint_factor`` x the along-slope ground spacing of one navcam pixel,
 from the slant range and the incidence on the local plane).  So the near field
 keeps its 2-cm detail while the far field, whose pixel rows land several cells
-apart, is still measured in every cell.  Such nodes are *measured*.
+apart, is still measured in every cell.  Such nodes are *measured*.  A fit
+wider than the finest must also fit its points as one plane: where its
+weighted RMS residual exceeds ``max_misfit`` x the points' own sigma, the
+kernel straddles a step (a rock's top on one side of the node, the ground
+behind its occluding edge on the other) and its plane would carry the upper
+level over the lower; such a fit is refused, for measuring and for filling.
 
 Nodes without measured support but within ``fill_holes_cells`` of measured
 ones are *filled* from the widest scale, their sigma growing with the distance
@@ -76,6 +81,7 @@ class _Fit:
     support: np.ndarray  # Gaussian-weighted number of points
     offset: np.ndarray  # distance (m) of the weighted centroid from the node
     dom: np.ndarray
+    misfit: np.ndarray  # weighted RMS residual of the plane over the points' own sigma (~<1 on one surface)
 
 
 def _plane_fits(M: dict[str, np.ndarray], X: np.ndarray, Y: np.ndarray, s_m: float) -> _Fit:
@@ -105,10 +111,12 @@ def _plane_fits(M: dict[str, np.ndarray], X: np.ndarray, Y: np.ndarray, s_m: flo
         rss = (M["hh"] - 2 * (a * mh + b * mxh + c * myh)
                + a * a * m0 + b * b * mxx + c * c * myy + 2 * (a * b * mx + a * c * my + b * c * mxy))
         resid2 = np.maximum(rss / m0, 0.0)
-        sig = np.sqrt(M["n"] / m0 + resid2)
+        point_var = M["n"] / m0
+        sig = np.sqrt(point_var + resid2)
+        misfit = np.sqrt(resid2 / point_var)
         off = np.hypot(mx, my) / m0
         dom = M["i"] / m0
-    return _Fit(a, (b, c), sig, M["n"], off, dom)
+    return _Fit(a, (b, c), sig, M["n"], off, dom, misfit)
 
 
 def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: np.ndarray, sigma: np.ndarray,
@@ -148,6 +156,8 @@ def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: n
         M = {key: _gauss(v, s).ravel()[idx] for key, v in S.items()}
         f = _plane_fits(M, X.ravel()[idx], Y.ravel()[idx], s * c)
         good = (f.support >= gs.min_support) & (f.offset <= gs.max_offset * s * c) & np.isfinite(f.h)
+        if k > 0:  # the finest kernel is as sharp as the DEM gets: at a step it holds a height between the two
+            good &= f.misfit <= gs.max_misfit
         return f, good
 
     dem = np.full(n, np.nan)
