@@ -127,7 +127,7 @@ class PickSettings(_S):
     resolution_factor: float = Field(1.0, ge=0)
     min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the footprint's cells that have a DEM height
     max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
-    snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes the nearest height this close
+    snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes its height from measured nodes this close (or the support radius)
     given_sigma_m: float = Field(0.02, gt=0)  # forced, and no DEM height: the coordinates as given, this sigma
     navcam_snap_px: float = Field(6.0, ge=0, le=50)  # a navcam pick without disparity takes the nearest one this close
 
@@ -193,7 +193,7 @@ class DisplacementSettings(_S):
     # bundle adjustment
     sigma_px: float = Field(0.5, gt=0)
     sigma_disp_px: float = Field(0.2, gt=0)  # a keypoint's disparity, refined to sub-pixel (LK) from SGBM's
-    max_ba_points: int = Field(800, ge=10)  # a random subset of the inliers enters the adjustment
+    max_ba_points: int = Field(2000, ge=10)  # a random subset of the inliers enters the adjustment (its time grows with it)
     reject_k: float = Field(4.0, gt=0)  # points with a residual beyond this many sigmas leave the adjustment
     calibration: CalibrationSigmas = CalibrationSigmas()
     # gates

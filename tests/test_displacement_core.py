@@ -19,9 +19,10 @@ from pipeline.geotiff import GridSpec
 from pipeline.results import DisplacementResult, Gate, Pose
 from pipeline.settings import DisplacementSettings, Settings
 from pipeline.terrain_products import TerrainProducts
-from stages.displacement.bundle import BundleProblem, Obs, PairCam, Rect, _se3, nuisance_sigmas
+from stages.displacement.bundle import BundleProblem, BundleResult, Obs, PairCam, Rect, _se3, nuisance_sigmas, robust_sigmas
 from stages.aim.relocalise import relocalise
-from stages.displacement.robust import MotionPrior, ransac_4dof, refine_rigid, rigid_covariance
+from stages.displacement.estimate import _calibration_cov
+from stages.displacement.robust import MotionPrior, ransac_4dof, refine_rigid, refine_rigid_cov, rigid_covariance
 
 T_A = T_site_rover_from_pose([0.0, 0.0, -0.3], 30.0, 1.0, -2.0)
 T_B = T_site_rover_from_pose([6.0, 3.5, -0.45], 32.0, -1.5, 3.0)
@@ -152,6 +153,50 @@ def test_calibration_nuisance_widens_the_covariance(model):
     sh, sh0 = np.sqrt(with_cal.cov6[2, 2]), np.sqrt(without.cov6[2, 2])
     sp, sp0 = np.sqrt(np.trace(with_cal.cov6[3:, 3:])), np.sqrt(np.trace(without.cov6[3:, 3:]))
     assert 5e-5 < sh0 < 0.7 * sh < 0.7 * 2e-3 and 5e-4 < sp0 < 0.7 * sp < 0.7 * 0.05  # rad, m
+
+
+def test_robust_sigmas_share_one_keypoint_sigma_for_u_and_v():
+    """u residuals 0.4 px, v 0.1 px, disparity 0.2 px (all in absolute value): u and v get one sigma, the RMS of their
+    robust sigmas (1.4826 x 0.4 and x 0.1: 0.4323 px), the disparity its own (0.2965 px); the floor holds."""
+    r = np.array([[0.4, 0.1, 0.2], [-0.4, -0.1, -0.2]] * 50)
+    res = BundleResult(np.eye(4), np.zeros((1, 3)), np.eye(6), 0.0, 1.0, {}, np.zeros(1), [r[:60], r[60:]])
+    su, sv, sd = robust_sigmas(res)
+    assert su == sv and abs(su - 1.4826 * np.sqrt((0.16 + 0.01) / 2)) < 1e-9 and abs(sd - 1.4826 * 0.2) < 1e-9
+    assert robust_sigmas(res, floor=0.5) == (0.5, 0.5, 0.5)
+
+
+def test_calibration_cov_at_hand_computed_ranges():
+    """Default calibration sigmas: the chain's rotations 0.0656 deg RSS (1.145 mrad) x range, and 3 mounts' 1.2 mm."""
+    cal = DisplacementSettings().calibration
+    C = _calibration_cov(np.array([0.0, 5.0]), cal)
+    ang = np.deg2rad(np.sqrt(0.042**2 + 2 * 0.03**2 + 2 * 0.02**2))
+    assert C.shape == (2, 3, 3) and np.allclose(C[:, 0, 1], 0.0)
+    assert abs(C[0, 0, 0] - 3 * 0.0012**2) < 1e-12 and abs(C[1, 2, 2] - ((5.0 * ang) ** 2 + 3 * 0.0012**2)) < 1e-12
+    assert 0.0060 < np.sqrt(C[1, 0, 0]) < 0.0062
+
+
+def test_rigid_gate_keeps_a_second_pair_shifted_by_its_calibration():
+    """Two pairs of pairs: 100 points ahead at 3-5 m, 30 to the side at 4 m whose B ends are turned by 0.07 deg about
+    the vertical (what the chain's survey errors do at another mast angle).  With the stereo covariance alone the
+    side pair fails the 3.5-sigma gate (4.9 mm across 0.8-mm lateral sigmas) and the motion would rest on the
+    front pair; with the calibration's covariance added both pairs pass."""
+    rng = np.random.default_rng(3)
+    front = np.column_stack([rng.uniform(3, 5, 100), rng.uniform(-1, 1, 100), rng.normal(0.3, 0.05, 100)])
+    side = np.column_stack([rng.uniform(-0.5, 0.5, 30), rng.uniform(3.8, 4.2, 30), rng.normal(0.3, 0.05, 30)])
+    q = np.vstack([front, side])
+    p = q.copy()
+    p[100:] = side @ Rotation.from_euler("z", 0.07, degrees=True).as_matrix().T
+    rng_m = np.linalg.norm(q, axis=1)
+    ray = q / rng_m[:, None]
+    lat = (rng_m * 0.5 / 2384.0) ** 2
+    dep = (rng_m**2 * 0.2 / (2384.0 * 0.27)) ** 2
+    cov = lat[:, None, None] * np.eye(3) + (dep - lat)[:, None, None] * ray[:, :, None] * ray[:, None, :]
+    p += rng.multivariate_normal(np.zeros(3), np.eye(3) * 1e-8, len(p))
+    _, inl = refine_rigid_cov(np.eye(4), p, q, cov, cov, 3.5)
+    assert inl[:100].mean() > 0.95 and inl[100:].mean() < 0.2
+    cal = _calibration_cov(rng_m, DisplacementSettings().calibration)
+    _, inl = refine_rigid_cov(np.eye(4), p, q, cov + cal, cov + cal, 3.5)
+    assert inl.mean() > 0.95
 
 
 # ------------------------------------------------------------------ matching and views

@@ -238,3 +238,27 @@ def test_a_spot_without_height_snaps_to_the_measured_crest_not_the_nearer_fill()
     pt = _pick(far, 0.03, 0.0, force=True)
     assert pt.detail["height_from"] == "filled node" and 0.009 < pt.detail["snapped_m"] < 0.011
     assert 0.34 - 1e-5 < -pt.site_ned_m[2] < 0.34 + 1e-5
+
+
+def _far_field_without_data(gap_halfwidth_m, kernel_m):
+    """A DEM at 0.2 + 0.05 N m measured with ``kernel_m`` kernels, and a strip |N| <= gap_halfwidth_m without
+    any height (not filled: no fit good enough there), as between far-field pixel rows."""
+    g = GridSpec(-2.0, -2.0, C, 201, 201)
+    nn, _ = np.meshgrid(g.north, g.east, indexing="ij")
+    gap = np.abs(nn) <= gap_halfwidth_m + 1e-9
+    dem = np.where(gap, np.nan, 0.2 + 0.05 * nn)
+    kern = np.where(gap, np.nan, kernel_m)
+    return TerrainProducts(g, dem.astype(np.float32), np.full(nn.shape, 0.03, np.float32), np.zeros(nn.shape, np.uint8),
+                           np.full(nn.shape, 0.5, np.float32), None, kern.astype(np.float32))
+
+
+def test_a_far_field_spot_without_height_snaps_over_one_pixel_footprint():
+    """No height at the spot, the nearest measured node 7 cm off (past ``snap_m`` = 6 cm): among 8-cm-kernel
+    nodes (the far field) that is one pixel footprint and the pick snaps to it, saying how far; among
+    2-cm-kernel nodes the same gap is a hole and the pick is refused."""
+    pt = _pick(_far_field_without_data(0.06, 0.08), 0.01, 0.0)
+    assert 0.069 < pt.detail["snapped_m"] < 0.071 and 0.079 < pt.detail["snap_radius_m"] < 0.081
+    assert pt.detail["height_from"] == "measured node" and abs(-pt.site_ned_m[2] - 0.204) < 1e-6  # the node at N 0.08
+    with pytest.raises(TargetRefused) as e:
+        _pick(_far_field_without_data(0.06, 0.02), 0.01, 0.0)
+    assert "the DEM has no data" in e.value.reason and "nearest measured point is 0.07 m away" in e.value.reason

@@ -265,6 +265,14 @@ def bundle_adjust(T0: np.ndarray, X0: np.ndarray, cams: list[PairCam], obs: list
 
 
 def robust_sigmas(res: BundleResult, floor: float = 0.05) -> tuple[float, float, float]:
-    """Observation sigmas (u, v, disparity) px from the residuals (1.4826 x median absolute), at least ``floor``."""
+    """Observation sigmas (u, v, disparity) px from the residuals (1.4826 x median absolute), at least ``floor``.
+
+    u and v share one sigma (the RMS of their two robust sigmas): a keypoint's position error is isotropic.
+    Estimated apart, the axis the points absorb best (v: the two stations see a point along similar rows)
+    shows small residuals, takes a large weight, fits closer still on the next solve, and the pose
+    covariance grows optimistic (roll and pitch 5 sigma off on a 6 m hand-off).
+    """
     r = np.concatenate(res.obs_res)
-    return tuple(float(max(floor, 1.4826 * np.median(np.abs(r[:, k])))) for k in range(3))
+    su, sv, sd = (1.4826 * np.median(np.abs(r[:, k])) for k in range(3))
+    s_uv = float(max(floor, np.sqrt(0.5 * (su * su + sv * sv))))
+    return s_uv, s_uv, float(max(floor, sd))

@@ -40,6 +40,54 @@ def _site(T: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ T[:3, :3].T + T[:3, 3]
 
 
+def _calibration_cov(range_m: np.ndarray, cal) -> np.ndarray:
+    """(N, 3, 3) isotropic covariance (m^2) of a stereo point from the calibration the images cannot see: the
+    rotations of the mast chain (mounts, zero offsets, the pair's encoders) at the point's range, and the mounts'
+    translations."""
+    ang = np.deg2rad(np.sqrt(cal.mast_mount_deg**2 + cal.head_mount_deg**2 + cal.camera_mount_deg**2
+                             + cal.zero_offset_deg**2 + cal.joint_deg**2))
+    var = (np.asarray(range_m, float) * ang) ** 2 + 3 * cal.mount_xyz_m**2
+    return var[:, None, None] * np.eye(3)
+
+
+def _guided_links(A: StationFeatures, B: StationFeatures, pairs: list, used: list[int], T_site_A: np.ndarray,
+                  T_site_B: np.ndarray, cov6: np.ndarray, floor_px: float, kp_px: float, s: DisplacementSettings):
+    """Guided matches of every used pair of pairs in windows of ``T_site_B`` +- ``cov6``: one link (pair of pairs,
+    A keypoint, B keypoint) per keypoint over all pairs (the best descriptor distance wins), their points (B rover,
+    A site) and covariances (stereo and calibration).  Sets each pair's ``guided_matches``."""
+    cand = []  # (descriptor distance, pair index, ia, ib)
+    for k in used:
+        pu = pairs[k]
+        fa, fb = A.pair(pu.pair_from), B.pair(pu.pair_to)
+        uv, sig = predict_in_image(fa, fb, B.cam, T_site_A, T_site_B, cov6, floor_px)
+        rad = np.clip(s.guided_k * sig, s.guided_min_radius_px, s.guided_max_radius_px)
+        m, dist = match_guided(fa.feats, fb.feats, uv, rad, ratio=s.guided_ratio)
+        pu.guided_matches = len(m)
+        cand += [(d, k, ia, ib) for d, (ia, ib) in zip(dist, m)]
+    cand.sort()
+    seen_a, seen_b, links = set(), set(), []
+    for d, k, ia, ib in cand:
+        ka, kb = (pairs[k].pair_from, ia), (pairs[k].pair_to, ib)
+        if ka in seen_a or kb in seen_b:
+            continue
+        seen_a.add(ka)
+        seen_b.add(kb)
+        links.append((k, ia, ib))
+    fA = [A.pair(pairs[k].pair_from) for k, _, _ in links]
+    fB = [B.pair(pairs[k].pair_to) for k, _, _ in links]
+    pB = np.array([f.p_rover[ib] for f, (_, _, ib) in zip(fB, links)]).reshape(-1, 3)
+    qA = _site(T_site_A, np.array([f.p_rover[ia] for f, (_, ia, _) in zip(fA, links)]).reshape(-1, 3))
+    RA = T_site_A[:3, :3]
+    covB = np.array([f.cov_rover(kp_px, B.cam.fx_px)[ib] for f, (_, _, ib) in zip(fB, links)]).reshape(-1, 3, 3)
+    covA = np.array([RA @ f.cov_rover(kp_px, A.cam.fx_px)[ia] @ RA.T for f, (_, ia, _) in zip(fA, links)]).reshape(-1, 3, 3)
+    # what the calibration adds to each point (it differs between pairs: the survey errors act through the mast
+    # angles): without it, the pairs at other mast angles than the main one fail the rigid gate, and the
+    # motion's tilt rests on one cluster of points
+    covB += _calibration_cov(np.array([f.range_m[ib] for f, (_, _, ib) in zip(fB, links)]), s.calibration)
+    covA += _calibration_cov(np.array([f.range_m[ia] for f, (_, ia, _) in zip(fA, links)]), s.calibration)
+    return links, pB, qA, covB, covA
+
+
 def predict_in_image(fa: PairFeatures, fb: PairFeatures, cam_b, T_site_A: np.ndarray, T_site_B: np.ndarray,
                      cov6: np.ndarray, sigma_floor_px: float) -> tuple[np.ndarray, np.ndarray]:
     """Where A's keypoints fall in B's left image under ``T_site_B``, and the 1-sigma (largest axis) of that, px.
@@ -190,33 +238,8 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     cal = s.calibration
     kp_px = s.sigma_px * s.feature_downscale
     floor_px = float(np.hypot(2 * kp_px, B.cam.fx_px * np.deg2rad(np.hypot(cal.joint_deg, cal.camera_mount_deg)) * 2))
-    cand = []  # (descriptor distance, pair index, ia, ib)
-    for k in used:
-        pu = pairs[k]
-        fa, fb = A.pair(pu.pair_from), B.pair(pu.pair_to)
-        uv, sig = predict_in_image(fa, fb, B.cam, T_site_A, T_c, cov_c, floor_px)
-        rad = np.clip(s.guided_k * sig, s.guided_min_radius_px, s.guided_max_radius_px)
-        m, dist = match_guided(fa.feats, fb.feats, uv, rad, ratio=s.guided_ratio)
-        pu.guided_matches = len(m)
-        cand += [(d, k, ia, ib) for d, (ia, ib) in zip(dist, m)]
-    # one point per keypoint over all pairs of pairs: the best descriptor distance wins
-    cand.sort()
-    seen_a, seen_b, links = set(), set(), []
-    for d, k, ia, ib in cand:
-        ka, kb = (pairs[k].pair_from, ia), (pairs[k].pair_to, ib)
-        if ka in seen_a or kb in seen_b:
-            continue
-        seen_a.add(ka)
-        seen_b.add(kb)
-        links.append((k, ia, ib))
+    links, pB, qA, covB, covA = _guided_links(A, B, pairs, used, T_site_A, T_c, cov_c, floor_px, kp_px, s)
     n_match = len(links)
-    fA = [A.pair(pairs[k].pair_from) for k, _, _ in links]
-    fB = [B.pair(pairs[k].pair_to) for k, _, _ in links]
-    pB = np.array([f.p_rover[ib] for f, (_, _, ib) in zip(fB, links)]).reshape(-1, 3)
-    qA = _site(T_site_A, np.array([f.p_rover[ia] for f, (_, ia, _) in zip(fA, links)]).reshape(-1, 3))
-    RA = T_site_A[:3, :3]
-    covB = np.array([f.cov_rover(kp_px, B.cam.fx_px)[ib] for f, (_, _, ib) in zip(fB, links)]).reshape(-1, 3, 3)
-    covA = np.array([RA @ f.cov_rover(kp_px, A.cam.fx_px)[ia] @ RA.T for f, (_, ia, _) in zip(fA, links)]).reshape(-1, 3, 3)
     if n_match >= 3:
         T_g, inl_g = refine_rigid_cov(T_c, pB, qA, covB, covA, s.inlier_k)
     else:

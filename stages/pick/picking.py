@@ -41,9 +41,11 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     """Height from the DEM at (n, e), judged by the measured support within the footprint.
 
     The height: :meth:`TerrainProducts.surface_at` (the measured nodes of the bilinear stencil where it has
-    any).  A spot without a DEM height (a rock crest on an occlusion edge, say) takes the nearest measured
-    node within ``snap_m`` (the nearest filled one only where no measured node is that close: beyond a
-    crest the filled nodes are the ground behind the rock), and says so.
+    any).  A spot without a DEM height (a rock crest on an occlusion edge, say, or the far field, where
+    navcam pixels land cells apart) takes the nearest measured node within the snap radius (``snap_m``, or
+    the support radius if larger: a far-field pixel footprint is the sampling there, not a hole); the nearest
+    filled one only where no measured node is that close (beyond a crest the filled nodes are the ground
+    behind the rock).  The detail says so.
     """
     radius = max(ps.footprint_m, ps.resolution_factor * terrain.resolution_at(n, e))
     sup = terrain.support(n, e, radius)
@@ -56,8 +58,9 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     where = f"site N {n:.2f} E {e:.2f}"
     if not np.isfinite(h):
         g = terrain.grid
+        snap = max(ps.snap_m, radius)
         fi, fj = g.ij_of(n, e)
-        r = int(np.ceil(ps.snap_m / g.cell_m))
+        r = int(np.ceil(snap / g.cell_m))
         i0, j0 = int(np.floor(fi)), int(np.floor(fj))
         a0, b0 = max(i0 - r, 0), max(j0 - r, 0)
         win = terrain.dem[a0:i0 + r + 2, b0:j0 + r + 2]
@@ -67,9 +70,9 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
             for ok in (terrain.measured[a0:a0 + win.shape[0], b0:b0 + win.shape[1]], np.isfinite(win)):
                 d = np.where(ok, dist, np.inf)
                 k = int(np.argmin(d))
-                if d.flat[k] <= ps.snap_m:
+                if d.flat[k] <= snap:
                     h, sz = float(win.flat[k]), float(terrain.sigma_z[ii.flat[k], jj.flat[k]])
-                    det.update(snapped_m=float(d.flat[k]),
+                    det.update(snapped_m=round(float(d.flat[k]), 4), snap_radius_m=round(snap, 4),
                                height_from="measured node" if terrain.measured[ii.flat[k], jj.flat[k]] else "filled node")
                     break
     if not np.isfinite(h):
