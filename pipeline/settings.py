@@ -193,7 +193,7 @@ class DisplacementSettings(_S):
     # bundle adjustment
     sigma_px: float = Field(0.5, gt=0)
     sigma_disp_px: float = Field(0.2, gt=0)  # a keypoint's disparity, refined to sub-pixel (LK) from SGBM's
-    max_ba_points: int = Field(2000, ge=10)  # a random subset of the inliers enters the adjustment (its time grows with it)
+    max_ba_points: int = Field(800, ge=10)  # a random subset of the inliers enters the adjustment
     reject_k: float = Field(4.0, gt=0)  # points with a residual beyond this many sigmas leave the adjustment
     calibration: CalibrationSigmas = CalibrationSigmas()
     # gates
