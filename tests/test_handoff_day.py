@@ -74,3 +74,31 @@ def test_refused_attempt_is_written_and_reaches_the_sheet(mini_runs, tmp_path):
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["displacement"]["passed"] is False and doc["displacement"]["failed_gates"] == ["shared_ground_m2"]
+
+
+def test_features_computed_on_a_second_process_are_the_features_computed_here(mini_runs):
+    """``warm`` shares the pairs' features between this process and a spawned one: the same keypoints,
+    descriptors, points and refined disparities as computed in place, every pair."""
+    from pipeline.rover_model import RoverModel
+    from pipeline.workspace import Workspace
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from stages.displacement.features3d import StationFeatures, _pair_in_worker, warm
+
+    st = Station.open(mini_runs["build"] / "B")
+    model = RoverModel.load(st.rover_ref())
+    ids = [p.id for p in st.navcam.pairs]
+    here = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model)
+    shared = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model)
+    warm([(shared, p) for p in ids], workers=2)  # however the two processes split them
+    assert set(shared._cache) == set(ids)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:  # every pair on the worker
+        there = [ex.submit(_pair_in_worker, str(st.root), str(mini_runs["root"] / "B"),
+                           (model.config, model.path, model.sha256), here.options, p).result() for p in ids]
+    for p, c in zip(ids, there):
+        a, b = here.pair(p), shared._cache[p]
+        assert np.array_equal(a.feats.descriptors, c.feats.descriptors) and np.array_equal(a.rect_uvd, c.rect_uvd)
+        for x, y in ((a.feats.keypoints, b.feats.keypoints), (a.feats.descriptors, b.feats.descriptors),
+                     (a.p_rover, b.p_rover), (a.rect_uvd, b.rect_uvd), (a.sigma_m, b.sigma_m)):
+            assert x.shape == y.shape and x.size and np.array_equal(x, y)

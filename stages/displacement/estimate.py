@@ -31,7 +31,7 @@ from pipeline.results import DisplacementResult, Gate, PairUse, Pose
 from pipeline.settings import DisplacementSettings
 
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
-from .features3d import PairFeatures, StationFeatures
+from .features3d import PairFeatures, StationFeatures, warm
 from .footprints import footprints, shared_ground
 from .robust import MotionPrior, ransac_4dof, refine_rigid, refine_rigid_cov, rigid_covariance
 
@@ -145,8 +145,12 @@ def _hint(failed: list[str]) -> str:
     return "the shared ground is too small or too narrow for this accuracy; " + LOOK_BACK
 
 
-def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | None = None) -> DisplacementResult:
-    """B's pose in site (A's pose defines site): the full attempt, passed or refused with every failed gate."""
+def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | None = None,
+             workers: int = 1) -> DisplacementResult:
+    """B's pose in site (A's pose defines site): the full attempt, passed or refused with every failed gate.
+
+    ``workers`` > 1: the features of the selected pairs are computed on that many processes first (the same
+    features; :func:`features3d.warm`)."""
     s = s or DisplacementSettings()
     t_all = time.perf_counter()
     secs: dict[str, float] = {}
@@ -190,6 +194,8 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
 
     # 2. coarse: descriptor matches without a window, 4-DoF RANSAC under the wide prior -----------
     t0 = time.perf_counter()
+    sel = [g for g in sg if g.guided_m2 >= s.min_shared_m2]
+    warm([(A, g.pair_from) for g in sel] + [(B, g.pair_to) for g in sel], workers)
     P, Q, SIG, LINK = [], [], [], []
     for g in sg:
         if g.guided_m2 < s.min_shared_m2:

@@ -10,8 +10,11 @@ bundle adjustment.  Frames: ``p_rect = R1 (p_left - origin_left_m)``.
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -71,6 +74,11 @@ class StationFeatures:
         self.sigma_disp_px = sigma_disp_px  # disparity sigma of a keypoint's stereo point
         self.refine_disparity, self.min_ncc = refine_disparity, min_ncc
         self._cache: dict[str, PairFeatures] = {}
+
+    @property
+    def options(self) -> tuple:
+        """The constructor's options after the model: what a worker needs to compute the same features."""
+        return (self.max_features, self.feature_downscale, self.sigma_disp_px, self.refine_disparity, self.min_ncc)
 
     @cached_property
     def cam(self):
@@ -161,3 +169,37 @@ class StationFeatures:
                           np.column_stack([ruk, disp[keep]]), sig, np.linalg.norm(p_rect, axis=1), T, r.R1)
         self._cache[pair_id] = pf
         return pf
+
+
+_IN_WORKER: dict = {}  # a worker process's StationFeatures, per (station, workspace, model, options)
+
+
+def _pair_in_worker(station_root: str, ws_root: str, model: tuple, options: tuple, pair_id: str) -> PairFeatures:
+    key = (station_root, ws_root, model[2], options)
+    if key not in _IN_WORKER:
+        _IN_WORKER[key] = StationFeatures(Station.open(Path(station_root)), Workspace(Path(ws_root)), RoverModel(*model),
+                                          *options)
+    return _IN_WORKER[key].pair(pair_id)
+
+
+def warm(jobs: list[tuple[StationFeatures, str]], workers: int) -> int:
+    """Compute the features of (station, pair id) ``jobs`` not cached yet, this process and ``workers - 1``
+    spawned ones sharing them (SIFT holds the GIL: threads would not); the same features as computed in
+    place.  The worker takes jobs from the end, this process from the front; a job the worker has not
+    started is taken back.  Returns the jobs the worker computed."""
+    todo = list(dict.fromkeys((sf, p) for sf, p in jobs if p not in sf._cache))
+    if workers < 2 or len(todo) < 3:
+        return 0
+    done = 0
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
+        futs = {job: ex.submit(_pair_in_worker, str(job[0].station.root), str(job[0].ws.root),
+                               (job[0].model.config, job[0].model.path, job[0].model.sha256), job[0].options, job[1])
+                for job in reversed(todo)}
+        for sf, p in todo:
+            f = futs[(sf, p)]
+            if f.cancel():
+                sf.pair(p)
+            else:
+                sf._cache[p] = f.result()
+                done += 1
+    return done

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipeline.cpu import workers
 from pipeline.products import save_displacement
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Digest, Stage
@@ -41,7 +42,7 @@ class DisplacementStage(Stage):
         prev = ctx.previous
         A, B = (StationFeatures(st, ws, ctx.model, s.max_features, s.feature_downscale, s.sigma_disp_px)
                 for st, ws in ((prev.station, prev.ws), (ctx.station, ctx.ws)))
-        res = estimate(A, B, s)
+        res = estimate(A, B, s, workers=workers("MASTAIM_DISPLACEMENT_WORKERS"))
         save_displacement(out, res)
         return {"passed": res.passed, "failed_gates": res.failed_gates, "inliers": res.inliers,
                 "summary": res.summary()}
