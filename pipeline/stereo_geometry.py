@@ -17,18 +17,36 @@ from .rectify import Rectification, rectify_points
 SIGMA_DISPARITY_PX = 0.25
 
 
-def pixel_rays(rect: Rectification) -> np.ndarray:
-    """Per-pixel direction (H, W, 3) in the left optical frame with unit rectified depth."""
-    w, h = rect.size
-    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+def pixel_rays(rect: Rectification, u: np.ndarray | None = None, v: np.ndarray | None = None) -> np.ndarray:
+    """Direction in the left optical frame with unit rectified depth: of every pixel (H, W, 3), or of the
+    rectified pixels (``u`` column, ``v`` row) given (N, 3)."""
+    if u is None:
+        w, h = rect.size
+        u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    else:
+        u, v = np.asarray(u).astype(np.float32), np.asarray(v).astype(np.float32)
     r = np.stack([(u - rect.cx_px) / rect.f_px, (v - rect.cy_px) / rect.f_px, np.ones_like(u)], axis=-1)
     return r @ rect.R1.astype(np.float32)  # R1^T applied to row vectors
 
 
-def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray, sigma_d_px: float, max_range_m: float,
+def _keeps_stride(n: int) -> np.ndarray:
+    """Per index 0..n-1, the thinning ratio from which :func:`triangulate` drops it (float32; NaN: never).
+
+    A pixel is kept where its index is a multiple of the stride, the largest of 2, 4, 8 that the
+    ratio reaches (1 below 2): odd indices go from ratio 2, those = 2 mod 4 from 4, = 4 mod 8 from 8."""
+    idx = np.arange(n)
+    thr = np.full(n, np.nan, np.float32)
+    thr[idx % 8 == 4] = 8
+    thr[idx % 4 == 2] = 4
+    thr[idx % 2 == 1] = 2
+    return thr
+
+
+def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray | None, sigma_d_px: float, max_range_m: float,
                 thin_near_m: tuple[float, float] = (0.0, 0.0), thin: tuple[float, float] | None = None):
     """Points in the left optical frame (N, 3) float32, their pixel (row, col) and depth sigma (m).
 
+    ``rays``: :func:`pixel_rays` of every pixel, or None to compute those of the points only (cheaper).
     Thinning where pixels are far denser than any DEM cell, either by range bands (every 4th
     row and column nearer than thin_near_m[0], every 2nd nearer than thin_near_m[1]) or by the
     surface step between neighbouring pixels, ``thin = (cell_m, samples_per_cell)``: every s-th
@@ -38,29 +56,35 @@ def triangulate(rect: Rectification, disp: np.ndarray, rays: np.ndarray, sigma_d
     fb = np.float32(rect.f_px * rect.baseline_m)
     with np.errstate(invalid="ignore", divide="ignore"):
         Z = fb / disp
-    ok = np.isfinite(Z) & (Z > 0) & (Z <= max_range_m)
+        ok = (Z > 0) & (Z <= max_range_m)  # NaN (no match) and inf compare False
     h, w = disp.shape
-    rr = np.arange(h)[:, None]
-    cc = np.arange(w)[None, :]
     if thin is not None:
         cell, per = thin
-        Zc = np.where(ok, Z, np.nan).astype(np.float32)
-        lateral = Zc / np.float32(rect.f_px)
-        for axis, idx in ((1, cc), (0, rr)):
-            dz = np.abs(np.gradient(Zc, axis=axis))
-            with np.errstate(invalid="ignore"):
-                ratio = cell / (per * np.sqrt(lateral * lateral + np.nan_to_num(dz, nan=0.0) ** 2))
-            stride = np.ones(Z.shape, np.int64)
-            for k in (2, 4, 8):
-                stride[ratio >= k] = k
-            ok &= (idx & (stride - 1)) == 0
+        Zc = np.where(ok, Z, np.float32(np.nan))
+        lat2 = Zc / np.float32(rect.f_px)
+        lat2 *= lat2
+        for axis, thr in ((1, _keeps_stride(w)[None, :]), (0, _keeps_stride(h)[:, None])):
+            # ratio = cell / (per * hypot(Z / f, |dZ|)), in place; NaN (no neighbour) counts as no change
+            q = np.gradient(Zc, axis=axis)
+            np.nan_to_num(q, copy=False, nan=0.0)
+            q *= q
+            q += lat2
+            np.sqrt(q, out=q)
+            q *= per
+            with np.errstate(divide="ignore"):
+                np.divide(cell, q, out=q)
+            ok &= ~(q >= thr)
+            del q
     elif thin_near_m[1] > 0:
+        rr = np.arange(h)[:, None]
+        cc = np.arange(w)[None, :]
         odd2 = (rr % 2 != 0) | (cc % 2 != 0)
         odd4 = (rr % 4 != 0) | (cc % 4 != 0)
         ok &= ~((Z < thin_near_m[1]) & odd2) & ~((Z < thin_near_m[0]) & odd4)
     v, u = np.nonzero(ok)
     z = Z[v, u]
-    p = rays[v, u] * z[:, None] + np.asarray(rect.origin_left_m, np.float32)
+    r = pixel_rays(rect, u, v) if rays is None else rays[v, u]
+    p = r * z[:, None] + np.asarray(rect.origin_left_m, np.float32)
     sigma = z * z * np.float32(sigma_d_px) / fb
     return p, v, u, sigma
 

@@ -11,7 +11,7 @@ import numpy as np
 from pipeline.products import disparity_px, load_disparity16, load_rect_left, load_rectification
 from pipeline.rover_parts import chain_part
 from pipeline.runner import Stage
-from pipeline.stereo_geometry import pixel_rays, triangulate
+from pipeline.stereo_geometry import triangulate
 
 from .cloud import Cloud, remove_outliers, voxel_mean, write_ply
 from .threads import workers
@@ -37,14 +37,13 @@ class CloudStage(Stage):
     def run(self, ctx, out: Path, progress):
         c = ctx.settings.terrain.cloud
         rect = load_rectification(ctx.ws)
-        rays = pixel_rays(rect)
         T_site_rover = ctx.station.T_site_rover()
         cam_frame = ctx.model.camera(ctx.station.navcam.camera_left).frame
         thin = (c.voxel_m, c.thin_samples_per_cell) if c.thin_samples_per_cell > 0 else None
 
         def pair_cloud(p):
             disp = disparity_px(load_disparity16(ctx.ws, p.id))
-            pts, v, u, s = triangulate(rect, disp, rays, c.sigma_disparity_px, c.max_range_m, thin=thin)
+            pts, v, u, s = triangulate(rect, disp, None, c.sigma_disparity_px, c.max_range_m, thin=thin)
             T = T_site_rover @ ctx.model.T_rover(cam_frame, p.yaw_deg, p.pitch_deg)
             R, t = (NED_TO_ENU @ T[:3, :3]).astype(np.float32), (NED_TO_ENU @ T[:3, 3]).astype(np.float32)
             grey = load_rect_left(ctx.ws, p.id)[v, u]

@@ -46,7 +46,8 @@ class DemStage(Stage):
         cam_frame = ctx.model.camera(ctx.station.navcam.camera_left).frame
         head = T @ np.r_[ctx.model.T_rover(cam_frame)[:3, 3], 1.0]
         view = Viewpoint((float(head[0]), float(head[1]), float(-head[2])), load_rectification(ctx.ws).f_px)
-        g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view)
+        g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view,
+                       workers=workers(ctx.settings.terrain.stereo.workers))
         progress(0.5, "gridded")
         tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame}
         nan = float("nan")

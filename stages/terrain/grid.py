@@ -27,7 +27,8 @@ the weighted RMS residual of the plane fit (roughness, rock edges)).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
@@ -119,9 +120,32 @@ def _plane_fits(M: dict[str, np.ndarray], X: np.ndarray, Y: np.ndarray, s_m: flo
     return _Fit(a, (b, c), sig, M["n"], off, dom, misfit)
 
 
+def _plane_fits_split(M: dict[str, np.ndarray], X: np.ndarray, Y: np.ndarray, s_m: float, pool) -> _Fit:
+    """:func:`_plane_fits` in two halves side by side (element-wise: the same numbers; numpy releases the GIL)."""
+    if pool is None or X.size < 100_000:
+        return _plane_fits(M, X, Y, s_m)
+    h = X.size // 2
+    parts = list(pool.map(lambda sl: _plane_fits({k: v[sl] for k, v in M.items()}, X[sl], Y[sl], s_m),
+                          (slice(0, h), slice(h, None))))
+
+    def cat(a, b):
+        return tuple(np.concatenate(ab) for ab in zip(a, b)) if isinstance(a, tuple) else np.concatenate([a, b])
+
+    return _Fit(**{f.name: cat(getattr(parts[0], f.name), getattr(parts[1], f.name)) for f in fields(_Fit)})
+
+
 def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: np.ndarray, sigma: np.ndarray,
-               gs: GridSettings, rover_ne: np.ndarray, view: Viewpoint | None = None) -> Grids:
-    """Grid points (site north, east, height up in m; grey 0-255; sigma_z in m) around the rover."""
+               gs: GridSettings, rover_ne: np.ndarray, view: Viewpoint | None = None, workers: int = 1) -> Grids:
+    """Grid points (site north, east, height up in m; grey 0-255; sigma_z in m) around the rover.
+
+    ``workers`` > 1: the Gaussian blurs of the moments and the plane fits on that many threads (the same numbers)."""
+    if workers > 1:
+        with ThreadPoolExecutor(workers) as pool:
+            return _make_grids(north, east, up, intensity, sigma, gs, rover_ne, view, pool)
+    return _make_grids(north, east, up, intensity, sigma, gs, rover_ne, view, None)
+
+
+def _make_grids(north, east, up, intensity, sigma, gs: GridSettings, rover_ne, view: Viewpoint | None, pool) -> Grids:
     g = grid_spec(gs, rover_ne)
     c = g.cell_m
     i = np.rint((north - g.north0_m) / c).astype(np.int64)
@@ -143,7 +167,7 @@ def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: n
     S = {}
     for key, v in terms.items():
         S[key] = (np.bincount(k, minlength=n) if v is None else np.bincount(k, weights=v, minlength=n)
-                  ).astype(np.float64).reshape(shape)
+                  ).astype(np.float64, copy=False).reshape(shape)
     count = S["n"]
     X = (g.north - nc)[:, None] * np.ones((1, g.n_east))
     Y = np.ones((g.n_north, 1)) * (g.east - ec)[None, :]
@@ -153,8 +177,12 @@ def make_grids(north: np.ndarray, east: np.ndarray, up: np.ndarray, intensity: n
     def fit(k: int, idx: np.ndarray) -> tuple[_Fit, np.ndarray]:
         """The plane fits of scale k at the flat node indices ``idx``, and which of them are good."""
         s = gs.scales_cells[k]
-        M = {key: _gauss(v, s).ravel()[idx] for key, v in S.items()}
-        f = _plane_fits(M, X.ravel()[idx], Y.ravel()[idx], s * c)
+
+        def blurred(key):
+            return _gauss(S[key], s).ravel()[idx]
+
+        M = dict(zip(S, pool.map(blurred, S) if pool is not None else map(blurred, S)))
+        f = _plane_fits_split(M, X.ravel()[idx], Y.ravel()[idx], s * c, pool)
         good = (f.support >= gs.min_support) & (f.offset <= gs.max_offset * s * c) & np.isfinite(f.h)
         if k > 0:  # the finest kernel is as sharp as the DEM gets: at a step it holds a height between the two
             good &= f.misfit <= gs.max_misfit

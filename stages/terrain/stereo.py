@@ -86,13 +86,25 @@ def match(matcher: cv2.StereoSGBM, left_r: np.ndarray, right_r: np.ndarray, s: S
     millimetres near and centimetres far.  The upside-down pass is biased the other way; their
     mean is not, and their disagreement flags unreliable matches.
     """
-    d = disparity(matcher, left_r, right_r)
+    d = sgbm_pass(matcher, left_r, right_r, flipped=False)
     if not s.flip_pass:
         return d
-    d2 = disparity(matcher, np.ascontiguousarray(left_r[::-1]), np.ascontiguousarray(right_r[::-1]))[::-1]
+    return combine_passes(d, sgbm_pass(matcher, left_r, right_r, flipped=True), s)
+
+
+def sgbm_pass(matcher: cv2.StereoSGBM, left_r: np.ndarray, right_r: np.ndarray, flipped: bool) -> np.ndarray:
+    """One of :func:`match`'s passes: :func:`disparity` of the pair as it is, or (``flipped``) of the
+    pair turned upside down, turned back (the two run independently: the stereo stage puts them on two cores)."""
+    if not flipped:
+        return disparity(matcher, left_r, right_r)
+    return disparity(matcher, np.ascontiguousarray(left_r[::-1]), np.ascontiguousarray(right_r[::-1]))[::-1]
+
+
+def combine_passes(d: np.ndarray, d_flipped: np.ndarray, s: StereoSettings) -> np.ndarray:
+    """The mean of the two passes where they agree within ``pass_agreement_px``, NaN elsewhere."""
     with np.errstate(invalid="ignore"):
-        agree = np.abs(d - d2) <= s.pass_agreement_px
-    return np.where(agree, 0.5 * (d + d2), np.nan).astype(np.float32)
+        agree = np.abs(d - d_flipped) <= s.pass_agreement_px
+    return np.where(agree, 0.5 * (d + d_flipped), np.nan).astype(np.float32)
 
 
 def clean_disparity(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, s: StereoSettings) -> dict:

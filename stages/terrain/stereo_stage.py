@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import cv2
@@ -19,7 +19,7 @@ from pipeline.rectify import Rectification
 from pipeline.rover_parts import stereo_part
 from pipeline.runner import Digest, Stage
 
-from .stereo import clean_disparity, match, rectification, rectify_pair, sgbm
+from .stereo import clean_disparity, combine_passes, rectification, rectify_pair, sgbm, sgbm_pass
 from .threads import workers
 
 
@@ -30,19 +30,46 @@ class _Matcher(threading.local):
         self.m = sgbm(s, s.downscale)
 
 
-def _match_pair(ctx, rect: Rectification, matcher: _Matcher, pair_id: str, out: Path) -> dict:
-    """Rectify and match one pair; writes its disparity and rectified left image into ``out``."""
+class _Pair:
+    """One pair's work, shared by its SGBM passes (two with ``flip_pass``), which run as separate tasks
+    so that an odd number of pairs still keeps both cores busy: the images are read and rectified once,
+    by the first pass to start; the last pass to finish combines, cleans and writes."""
+
+    def __init__(self, pair_id: str, passes: int):
+        self.id, self.passes = pair_id, passes
+        self.lock = threading.Lock()
+        self.images: tuple[np.ndarray, np.ndarray] | None = None
+        self.done: dict[bool, np.ndarray] = {}
+        self.sgbm_s = 0.0
+
+    def rectified(self, ctx, rect: Rectification) -> tuple[np.ndarray, np.ndarray]:
+        with self.lock:
+            if self.images is None:
+                st = ctx.station
+                self.images = rectify_pair(rect, st.read_image(self.id, "left", raw=True),
+                                           st.read_image(self.id, "right", raw=True))
+            return self.images
+
+
+def _run_pass(ctx, rect: Rectification, matcher: _Matcher, pair: _Pair, flipped: bool, out: Path) -> dict | None:
+    """One SGBM pass of ``pair``; the pair's last pass also combines, cleans and writes its disparity and
+    rectified left image into ``out`` and returns the pair's figures (None from the other pass)."""
     s = ctx.settings.terrain.stereo
-    left = ctx.station.read_image(pair_id, "left", raw=True)
-    right = ctx.station.read_image(pair_id, "right", raw=True)
-    lr, rr = rectify_pair(rect, left, right)
+    lr, rr = pair.rectified(ctx, rect)
     t0 = time.perf_counter()
-    d = match(matcher.m, lr, rr, s)
-    t_match = time.perf_counter() - t0
+    d = sgbm_pass(matcher.m, lr, rr, flipped)
+    dt = time.perf_counter() - t0
+    with pair.lock:
+        pair.done[flipped] = d
+        pair.sgbm_s += dt
+        if len(pair.done) < pair.passes:
+            return None
+    d = combine_passes(pair.done[False], pair.done[True], s) if pair.passes == 2 else pair.done[False]
     removed = clean_disparity(d, lr, rr, s)
-    save_disparity(out, pair_id, d)
-    save_rect_left(out, pair_id, lr)
-    return {"sgbm_s": t_match, "valid": float(np.isfinite(d).mean()), **removed}
+    save_disparity(out, pair.id, d)
+    save_rect_left(out, pair.id, lr)
+    pair.images, pair.done = None, {}
+    return {"sgbm_s": pair.sgbm_s, "valid": float(np.isfinite(d).mean()), **removed}
 
 
 class StereoStage(Stage):
@@ -70,19 +97,27 @@ class StereoStage(Stage):
         rect = rectification(ctx.model, nav.camera_left, nav.camera_right, s.downscale)
         matcher = _Matcher(s)
         ids = [p.id for p in nav.pairs]
-        n = max(1, min(workers(s.workers), len(ids)))
+        npass = 2 if s.flip_pass else 1
+        n = max(1, min(workers(s.workers), len(ids) * npass))
+        pairs = [_Pair(pid, npass) for pid in ids]
+        # the passes in groups of n pairs: every pair's first pass, then their second passes (each pair's
+        # images read once, by one thread, while the others read theirs)
+        order = [(p, f) for k in range(0, len(pairs), n) for f in (False, True)[:npass] for p in pairs[k:k + n]]
         threads = cv2.getNumThreads()
         if n > 1:
-            cv2.setNumThreads(1)  # one core per pair: cheaper than OpenCV splitting each pair over both
+            cv2.setNumThreads(1)  # one core per pass: cheaper than OpenCV splitting each pass over both
         try:
             with ThreadPoolExecutor(n) as ex:
-                futs = [ex.submit(_match_pair, ctx, rect, matcher, pid, out) for pid in ids]
-                res = []
-                for k, f in enumerate(futs):
-                    res.append(f.result())
-                    progress((k + 1) / len(ids), f"pair {ids[k]}")
+                futs = {ex.submit(_run_pass, ctx, rect, matcher, p, f, out): p.id for p, f in order}
+                res = {}
+                for f in as_completed(futs):
+                    r = f.result()
+                    if r is not None:
+                        res[futs[f]] = r
+                        progress(len(res) / len(ids), f"pair {futs[f]}")
         finally:
             cv2.setNumThreads(threads)
+        res = [res[pid] for pid in ids]
         save_rectification(out, rect)
         return {"sgbm_s": round(sum(r["sgbm_s"] for r in res), 3), "workers": n,
                 "valid_fraction": [round(r["valid"], 4) for r in res],
