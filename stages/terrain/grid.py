@@ -162,17 +162,19 @@ def _make_grids(north, east, up, intensity, sigma, gs: GridSettings, rover_ne, v
     h_ref = float(np.median(up[ok])) if ok.any() else 0.0
     h = up[ok].astype(np.float64) - h_ref
     w = 1.0 / np.maximum(sigma[ok].astype(np.float64), 1e-4) ** 2
-    terms = {"w": w, "x": w * x, "y": w * y, "xx": w * x * x, "xy": w * x * y, "yy": w * y * y, "h": w * h,
-             "xh": w * x * h, "yh": w * y * h, "hh": w * h * h, "n": None, "i": w * intensity[ok] / 255.0}
+    # each term made when summed (the grid stage's memory, and its cost in page faults, is its arrays)
+    terms = {"w": lambda: w, "x": lambda: w * x, "y": lambda: w * y, "xx": lambda: w * x * x, "xy": lambda: w * x * y,
+             "yy": lambda: w * y * y, "h": lambda: w * h, "xh": lambda: w * x * h, "yh": lambda: w * y * h,
+             "hh": lambda: w * h * h, "n": None, "i": lambda: w * intensity[ok] / 255.0}
     S = {}
     for key, v in terms.items():
-        S[key] = (np.bincount(k, minlength=n) if v is None else np.bincount(k, weights=v, minlength=n)
+        S[key] = (np.bincount(k, minlength=n) if v is None else np.bincount(k, weights=v(), minlength=n)
                   ).astype(np.float64, copy=False).reshape(shape)
     count = S["n"]
-    X = (g.north - nc)[:, None] * np.ones((1, g.n_east))
-    Y = np.ones((g.n_north, 1)) * (g.east - ec)[None, :]
-    nn, ee = X + nc, Y + ec
-    in_range = np.hypot(nn - rover_ne[0], ee - rover_ne[1]) <= gs.max_range_m
+    # node coordinates about the grid centre (xs north, ys east) and in site, by row and by column
+    xs, ys = g.north - nc, g.east - ec
+    ns, es = xs + nc, ys + ec
+    in_range = np.hypot((ns - rover_ne[0])[:, None], (es - rover_ne[1])[None, :]) <= gs.max_range_m
 
     def fit(k: int, idx: np.ndarray) -> tuple[_Fit, np.ndarray]:
         """The plane fits of scale k at the flat node indices ``idx``, and which of them are good."""
@@ -182,7 +184,7 @@ def _make_grids(north, east, up, intensity, sigma, gs: GridSettings, rover_ne, v
             return _gauss(S[key], s).ravel()[idx]
 
         M = dict(zip(S, pool.map(blurred, S) if pool is not None else map(blurred, S)))
-        f = _plane_fits_split(M, X.ravel()[idx], Y.ravel()[idx], s * c, pool)
+        f = _plane_fits_split(M, xs[idx // g.n_east], ys[idx % g.n_east], s * c, pool)
         good = (f.support >= gs.min_support) & (f.offset <= gs.max_offset * s * c) & np.isfinite(f.h)
         if k > 0:  # the finest kernel is as sharp as the DEM gets: at a step it holds a height between the two
             good &= f.misfit <= gs.max_misfit
@@ -209,7 +211,7 @@ def _make_grids(north, east, up, intensity, sigma, gs: GridSettings, rover_ne, v
     if view is not None and rest.size:
         # the widest kernel the pixel footprint allows: slant / f / sin(incidence on the local plane)
         hN, hE, hU = view.head_neu_m
-        dn, de, du = nn.ravel()[rest] - hN, ee.ravel()[rest] - hE, fw.h + h_ref - hU
+        dn, de, du = ns[rest // g.n_east] - hN, es[rest % g.n_east] - hE, fw.h + h_ref - hU
         slant = np.sqrt(dn * dn + de * de + du * du)
         nx, ny = -fw.slope[0], -fw.slope[1]
         with np.errstate(invalid="ignore"):
