@@ -104,7 +104,7 @@ def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Pat
     log(f"building {scenario.name} ({why}) ...")
     tmp = Path(tempfile.mkdtemp(prefix=f".{build.name}-", dir=build.parent))
     try:
-        stats = Builder(Scenario.load(scenario), log=log).build(tmp)
+        stats = _build_stations(tmp, scenario, log, Builder, Scenario)
         atomic_write_text(tmp / "manifest.json", json.dumps({
             "fingerprint": fingerprint(scenario), "seconds": round(stats["seconds"], 1),
             "render_s_median": sorted(stats["render_s"])[len(stats["render_s"]) // 2]}, indent=2))
@@ -120,3 +120,41 @@ def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Pat
         raise
     log(f"{scenario.name} built in {stats['seconds']:.0f} s: {build}")
     return build
+
+
+def _build_one(out: str, scenario: str, station: str) -> dict:
+    """One station of a scenario into ``out`` (a spawned process: it renders in-process, on its own core)."""
+    os.environ["MASTAIM_RENDER_WORKERS"] = "1"
+    from .scenario import Builder, Scenario
+
+    return Builder(Scenario.load(Path(scenario)), log=lambda m: None).build(Path(out), only={station})
+
+
+def _build_stations(out: Path, scenario: Path, log, Builder, Scenario) -> dict:
+    """All stations of ``scenario`` into ``out``: with two idle CPUs, each station on its own process.
+
+    A station comes out the same built alone (``Builder.build(only=...)`` takes the other stations'
+    random draws too), so this is the joint build's bytes.  Each process renders its own station under
+    one sun: the scene's cast-shadow map is computed once per station instead of once per render
+    worker and sun, and no process waits for the other between stations.
+    """
+    import multiprocessing
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    from pipeline.cpu import workers
+
+    sc = Scenario.load(scenario)
+    ids = [st.id for st in sc.stations]
+    if len(ids) < 2 or workers("MASTAIM_RENDER_WORKERS") < 2:
+        return Builder(sc, log=log).build(out)
+    t0 = time.perf_counter()
+    log(f"rendering stations {', '.join(ids)} side by side, one process each")
+    with ProcessPoolExecutor(min(len(ids), 2), mp_context=multiprocessing.get_context("spawn")) as ex:
+        futs = {sid: ex.submit(_build_one, str(out), str(scenario), sid) for sid in ids}
+        parts = {}
+        for sid, f in futs.items():
+            parts[sid] = f.result()
+            log(f"station {sid}: rendered ({time.perf_counter() - t0:.0f} s)")
+    return {"seconds": time.perf_counter() - t0, "render_s": [x for p in parts.values() for x in p["render_s"]],
+            "telemetry": {sid: parts[sid]["telemetry"][sid] for sid in ids}}
