@@ -40,29 +40,43 @@ class PairAdvice:
     shared_m2: float
 
 
-def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.ndarray, yaw: float, pitch: float,
+def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.ndarray, angles: list[tuple[float, float]],
                   prev_cams: list[np.ndarray], cell_m: float, max_tilt: float, max_scale: float, near_m: float,
-                  max_range_m: float, n_rays: int = 24) -> dict[tuple[int, int], float]:
-    """Cells of the previous DEM a new-station pair at (yaw, pitch) would share with a previous pair, SIFT-matchable.
+                  max_range_m: float, n_rays: int = 24) -> list[dict[tuple[int, int], float]]:
+    """Per new-station pair at (yaw, pitch) in ``angles``: the cells of the previous DEM it would share with a
+    previous pair, SIFT-matchable.
 
-    Rays on a lattice of the left navcam image meet the previous DEM; a hit counts when some previous
-    pair (``prev_cams``: T_site_cam) sees it with a view change within ``max_tilt`` / ``max_scale``
-    (pipeline.features.view_change), weighted by (near_m / farther range)^2 <= 1.
+    Rays on a lattice of the left navcam image meet the previous DEM (every pair's rays in one cast); a hit
+    counts when some previous pair (``prev_cams``: T_site_cam) sees it with a view change within
+    ``max_tilt`` / ``max_scale`` (pipeline.features.view_change), weighted by (near_m / farther range)^2 <= 1.
     """
     cam = model.camera("navcam_left")
     u, v = np.meshgrid(np.linspace(40, cam.width_px - 41, n_rays), np.linspace(40, cam.height_px - 41, n_rays))
     rays_c = cam.unproject(np.column_stack([u.ravel(), v.ravel()]))
-    T = T_site_new @ model.T_rover(cam.frame, yaw, pitch)
-    dirs = rays_c @ T[:3, :3].T
-    t = terrain.cast(T[:3, 3], dirs)
+    Ts = [T_site_new @ model.T_rover(cam.frame, yaw, pitch) for yaw, pitch in angles]
+    dirs = [rays_c @ T[:3, :3].T for T in Ts]
+    if not Ts:
+        return []
+    t_all = terrain.cast(np.concatenate([np.broadcast_to(T[:3, 3], d.shape) for T, d in zip(Ts, dirs)]),
+                         np.concatenate(dirs))
+    prev_inv = [invert_T(Tp) for Tp in prev_cams]
+    out = []
+    for k, (T, d) in enumerate(zip(Ts, dirs)):
+        t = t_all[k * len(rays_c):(k + 1) * len(rays_c)]
+        out.append(_cells_seen(cam, T, d, t, prev_inv, cell_m, max_tilt, max_scale, near_m, max_range_m))
+    return out
+
+
+def _cells_seen(cam, T: np.ndarray, dirs: np.ndarray, t: np.ndarray, prev_inv: list[np.ndarray], cell_m: float,
+                max_tilt: float, max_scale: float, near_m: float, max_range_m: float) -> dict[tuple[int, int], float]:
+    """The weighted shared cells of one new pair (pose ``T``, rays ``dirs`` meeting the DEM at ``t``)."""
     ok = np.isfinite(t) & (t <= max_range_m)
     if not ok.any():
         return {}
     hit = T[:3, 3] + dirs[ok] * t[ok, None]
     Jn = ground_affine(invert_T(T), cam.fx_px, hit)
     best = np.zeros(len(hit))
-    for Tp in prev_cams:
-        Tc = invert_T(Tp)
+    for Tc in prev_inv:
         pc = transform_points(Tc, hit)
         front = pc[:, 2] > 0.3
         seen = front.copy()
@@ -99,8 +113,8 @@ def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np
     plo, phi = model.limits_deg("pitch")
     area = ds.footprint_cell_m**2
 
-    def cells(y, p):
-        return _shared_cells(model, terrain, T_site_new, y, p, prev_cams, ds.footprint_cell_m, ds.max_tilt,
+    def cells(angles):
+        return _shared_cells(model, terrain, T_site_new, angles, prev_cams, ds.footprint_cell_m, ds.max_tilt,
                              ds.max_scale_ratio, ds.near_m, ds.footprint_max_range_m)
 
     def gain(c, have, yaw=None):
@@ -111,14 +125,14 @@ def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np
         return g * area
 
     out, have, seen = [], {}, {}
-    for y, p in panorama:
-        c = cells(y, p)
+    grid = [(float(y), float(p)) for y in np.arange(-170.0, 181.0, 10.0) for p in (-15.0, -25.0, -35.0, -45.0)
+            if lo <= y <= hi and plo <= p <= phi and (y, p) not in set(panorama)]
+    every = cells(list(panorama) + grid)  # one cast for all
+    for (y, p), c in zip(panorama, every):
         out.append(PairAdvice(float(y), float(p), "panorama", gain(c, have)))
         for k, w in c.items():
             have[k] = max(have.get(k, 0.0), w)
-    grid = [(float(y), float(p)) for y in np.arange(-170.0, 181.0, 10.0) for p in (-15.0, -25.0, -35.0, -45.0)
-            if lo <= y <= hi and plo <= p <= phi and (y, p) not in set(panorama)]
-    cand = {g: cells(*g) for g in grid}
+    cand = dict(zip(grid, every[len(panorama):]))
     for k in range(max_lookback):
         gains = {g: gain(c, have, g[0]) for g, c in cand.items()}
         g = max(gains, key=gains.get) if gains else None
