@@ -126,7 +126,7 @@ def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True, a
 
 
 def match_guided(f1: Features, f2: Features, predicted_xy: np.ndarray, radius_px: np.ndarray, ratio: float = 0.9,
-                 max_distance: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+                 max_distance: float = 0.8, ratio_window: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Matches (M, 2) and descriptor distances (M,) where each f1 keypoint looks only inside a window of f2.
 
     ``predicted_xy`` (N1, 2) is where each f1 keypoint should appear in f2's image (NaN:
@@ -140,7 +140,7 @@ def match_guided(f1: Features, f2: Features, predicted_xy: np.ndarray, radius_px
         return np.zeros((0, 2), int), np.zeros(0)
     tree = cKDTree(f2.xy)
     ok = np.flatnonzero(np.all(np.isfinite(predicted_xy), axis=1))
-    cand = tree.query_ball_point(predicted_xy[ok], radius_px[ok])
+    cand = tree.query_ball_point(predicted_xy[ok], ratio_window * radius_px[ok])
     best: dict[int, tuple[float, int]] = {}
     for ia, c in zip(ok, cand):
         if not c:
@@ -148,6 +148,8 @@ def match_guided(f1: Features, f2: Features, predicted_xy: np.ndarray, radius_px
         d = np.linalg.norm(f2.descriptors[c] - f1.descriptors[ia], axis=1)
         o = np.argsort(d)
         if d[o[0]] > max_distance or (len(c) > 1 and d[o[0]] >= ratio * d[o[1]]):
+            continue
+        if ratio_window != 1.0 and np.linalg.norm(f2.xy[c[o[0]]] - predicted_xy[ia]) > radius_px[ia]:
             continue
         ib = c[o[0]]
         if ib not in best or d[o[0]] < best[ib][0]:

@@ -189,6 +189,7 @@ class DisplacementSettings(_S):
     guided_min_radius_px: float = Field(6.0, gt=0)
     guided_max_radius_px: float = Field(120.0, gt=0)
     guided_ratio: float = Field(0.9, gt=0, le=1)
+    guided_ratio_window: float = Field(2.0, ge=1)  # the ratio test looks this many window radii wide (the best must be inside the window)
     inlier_k: float = Field(3.5, gt=0)  # 3-D residual tolerance in sigmas of the two stereo points
     # bundle adjustment
     sigma_px: float = Field(0.5, gt=0)

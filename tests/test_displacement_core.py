@@ -224,6 +224,17 @@ def test_match_guided_takes_the_match_inside_the_window():
     # a window that misses the true position finds nothing true
     m, _ = match_guided(f1, f2, xy1, np.full(200, 10.0))
     assert np.all(m[:, 1] != m[:, 0]) if len(m) else True
+    # a look-alike just outside the window (12 px off, window 10 px): alone in its window the true feature
+    # passes, but a ratio test twice as wide sees the look-alike and drops the ambiguous match
+    near = Features(np.column_stack([xy1 + shift + [12.0, 0.0], np.ones(200), np.zeros(200)]), d2.copy())
+    both = Features(np.concatenate([f2.keypoints, near.keypoints]), np.concatenate([f2.descriptors, near.descriptors]))
+    m1, _ = match_guided(f1, both, xy1 + shift, np.full(200, 10.0))
+    m2, _ = match_guided(f1, both, xy1 + shift, np.full(200, 10.0), ratio_window=2.0)
+    assert len(m1) > 190 and np.all(m1[:, 1] == m1[:, 0]) and len(m2) < 20
+    # the best of the wide window must lie inside the window itself
+    far = Features(np.column_stack([xy1 + shift + [12.0, 0.0], np.ones(200), np.zeros(200)]), d.copy())  # closer descriptors
+    m3, _ = match_guided(f1, far, xy1 + shift, np.full(200, 10.0), ratio_window=2.0)
+    assert len(m3) == 0
 
 
 def _cam_looking_at(eye, target):

@@ -61,7 +61,7 @@ def _guided_links(A: StationFeatures, B: StationFeatures, pairs: list, used: lis
         fa, fb = A.pair(pu.pair_from), B.pair(pu.pair_to)
         uv, sig = predict_in_image(fa, fb, B.cam, T_site_A, T_site_B, cov6, floor_px)
         rad = np.clip(s.guided_k * sig, s.guided_min_radius_px, s.guided_max_radius_px)
-        m, dist = match_guided(fa.feats, fb.feats, uv, rad, ratio=s.guided_ratio)
+        m, dist = match_guided(fa.feats, fb.feats, uv, rad, ratio=s.guided_ratio, ratio_window=s.guided_ratio_window)
         pu.guided_matches = len(m)
         cand += [(d, k, ia, ib) for d, (ia, ib) in zip(dist, m)]
     cand.sort()
