@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -199,7 +200,10 @@ def warm(jobs: list[tuple[StationFeatures, str]], workers: int) -> int:
             f = futs[(sf, p)]
             if f.cancel():
                 sf.pair(p)
-            else:
+                continue
+            try:
                 sf._cache[p] = f.result()
                 done += 1
+            except BrokenProcessPool:  # the worker could not start (e.g. a caller's script without a main guard)
+                sf.pair(p)
     return done
