@@ -18,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -38,6 +39,28 @@ def stations(mini: bool, tmp: Path):
     return build, None, Path(__file__).resolve().parent.parent / "configs" / "rovers" / "zhurong-nominal.yaml"
 
 
+def displacement_workers(build: Path, ws: Path, settings) -> dict:
+    """B's displacement estimated again from the cold run's workspaces, its features on 1 then 2 processes."""
+    from pipeline.rover_model import RoverModel
+    from pipeline.settings import Settings
+    from pipeline.station import Station
+    from pipeline.workspace import Workspace
+    from stages.displacement.estimate import estimate
+    from stages.displacement.features3d import StationFeatures
+
+    s = Settings.load(settings).displacement
+    out: dict = {}
+    for n in (1, 2):
+        A, B = (StationFeatures(st, Workspace(ws / sid), RoverModel.load(st.rover_ref()), s.max_features,
+                                s.feature_downscale, s.sigma_disp_px)
+                for sid, st in (("A", Station.open(build / "A")), ("B", Station.open(build / "B"))))
+        t0 = time.perf_counter()
+        out[(n, "r")] = estimate(A, B, s, workers=n)
+        out[n] = time.perf_counter() - t0
+    out["same"] = bool(np.array_equal(out[(1, "r")].T_site_rover, out[(2, "r")].T_site_rover))
+    return out
+
+
 def main(mini: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
@@ -52,6 +75,7 @@ def main(mini: bool = False) -> dict:
             prev = tmp / "ws" / sid
         t_cold = time.perf_counter() - t0
         archives = [tmp / "ws" / "A", tmp / "ws" / "B"]
+        disp = displacement_workers(build, tmp / "ws", settings)
         t1 = time.perf_counter()
         same = replay(archives, tmp / "replay_same", jobs=1)
         t_same = time.perf_counter() - t1
@@ -69,6 +93,8 @@ def main(mini: bool = False) -> dict:
           f"re-ran: {[r['reran'] for r in same]}")
     print(f"replay, MSCam boresight +0.3 deg: {t_recal:.2f} s = {100 * t_recal / t_cold:.1f} % of the cold run "
           f"(goal < 10 %); re-ran: {[r['reran'] for r in recal]}")
+    print(f"displacement of B alone: features on one process {disp[1]:.1f} s, on two {disp[2]:.1f} s (ratio "
+          f"{disp[2] / disp[1]:.2f}); the same estimate: {disp['same']}")
     moved = [abs(r["d_yaw_deg"]) + abs(r["d_pitch_deg"]) for x in recal for r in x["rows"] if r["status"] == "commanded"]
     print(f"  commands moved by {min(moved):.3f}..{max(moved):.3f} deg (|d yaw| + |d pitch|)")
     return {"cold_s": t_cold, "same_ratio": t_same / t_cold, "recal_ratio": t_recal / t_cold}

@@ -1,7 +1,11 @@
 """Simulator: render time per 2048x2048 image, sample generation time, A-B SIFT matches.
 
 Builds the sample stations from ``sample_data/scenario.yaml`` into a temporary
-folder (a cold build, timed), then extracts SIFT (pipeline.features, the
+folder three ways, timed: as ``mastaim sample`` does (a process per station when
+two CPUs are idle), jointly (one render pool of two workers for both stations:
+the baseline), and as ``mastaim sample`` with the kept freed memory off
+(``MASTAIM_KEEP_FREED_MEMORY=0``, in a subprocess); the three must be the same
+bytes.  Then it extracts SIFT (pipeline.features, the
 pycolmap adapter) on every left navcam image of A and B, matches every A-B
 pair (ratio 0.8, mutual) and verifies with a RANSAC fundamental matrix
 (1.5 px).  Prints verified matches per overlapping pair and in total.
@@ -11,6 +15,9 @@ pair (ratio 0.8, mutual) and verifies with a RANSAC fundamental matrix
 
 from __future__ import annotations
 
+import filecmp
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -23,23 +30,47 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from pipeline.features import extract, match, verify_fundamental  # noqa: E402
 from pipeline.station import Station  # noqa: E402
 from stages.simulator.scenario import Builder, Scenario  # noqa: E402
-from stages.simulator.sample import SCENARIO  # noqa: E402
+from stages.simulator.sample import SCENARIO, _build_stations  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+PLAIN = ("import sys; from pathlib import Path; from stages.simulator.scenario import Builder, Scenario; "
+         "from stages.simulator.sample import _build_stations; "
+         "_build_stations(Path(sys.argv[1]), Path(sys.argv[2]), lambda m: None, Builder, Scenario)")
+
+
+def _same_tree(a: Path, b: Path) -> bool:
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    return files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file()) and \
+        all(filecmp.cmp(a / f, b / f, shallow=False) for f in files)
 
 MIN_OVERLAP_INLIERS = 30  # a pair with fewer verified matches is taken as not overlapping
 
 
 def main() -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as root:
+        tmp, joint, plain = (Path(root) / k for k in ("sample", "joint", "plain"))
+        for d in (tmp, joint, plain):
+            d.mkdir()
         t0 = time.perf_counter()
-        stats = Builder(Scenario.load(SCENARIO), log=lambda m: None).build(Path(tmp))
+        stats = _build_stations(tmp, SCENARIO, lambda m: None, Builder, Scenario)
         total = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        Builder(Scenario.load(SCENARIO), log=lambda m: None).build(joint)
+        t_joint = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", PLAIN, str(plain), str(SCENARIO)], check=True, cwd=REPO,
+                       env={**os.environ, "MASTAIM_KEEP_FREED_MEMORY": "0", "PYTHONPATH": str(REPO)})
+        t_plain = time.perf_counter() - t0
         render = np.array(stats["render_s"])
         print(f"sample generation (2 stations, {render.size} navcam images 2048x2048): {total:.1f} s (target < 180 s)")
+        print(f"  baseline, one render pool for both stations: {t_joint:.1f} s (ratio {total / t_joint:.2f}); "
+              f"kept freed memory off: {t_plain:.1f} s (ratio {total / t_plain:.2f}); the same bytes: "
+              f"{_same_tree(tmp, joint) and _same_tree(tmp, plain)}")
         print(f"render per 2048x2048 image: median {np.median(render):.2f} s, max {render.max():.2f} s")
         feats = {}
         t1 = time.perf_counter()
         for sid in ("A", "B"):
-            st = Station.open(Path(tmp) / sid)
+            st = Station.open(tmp / sid)
             for p in st.navcam.pairs:
                 feats[(sid, p.id)] = extract(st.read_image(p.id, "left"))
         t_ex = (time.perf_counter() - t1) / len(feats)
@@ -60,7 +91,8 @@ def main() -> dict:
         tot = sum(r[3] for r in over)
         best = max(r[3] for r in rows)
         print(f"verified A-B SIFT matches over overlapping pairs: {tot} (best pair {best}; target >= 500)")
-        return {"generation_s": total, "render_s_median": float(np.median(render)), "verified_total": tot,
+        return {"generation_s": total, "joint_s": t_joint, "plain_memory_s": t_plain,
+                "render_s_median": float(np.median(render)), "verified_total": tot,
                 "verified_best_pair": best}
 
 

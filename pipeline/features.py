@@ -131,8 +131,9 @@ def match_guided(f1: Features, f2: Features, predicted_xy: np.ndarray, radius_px
 
     ``predicted_xy`` (N1, 2) is where each f1 keypoint should appear in f2's image (NaN:
     nowhere), ``radius_px`` (N1,) the window radius.  Inside a window the nearest
-    descriptor wins if it beats the second nearest by ``ratio``; each f2 keypoint keeps
-    only its best f1 keypoint.
+    descriptor wins if it beats the second nearest by ``ratio`` (the second looked for within
+    ``ratio_window`` x the radius: a keypoint alone in its window beside a look-alike just outside
+    is ambiguous); each f2 keypoint keeps only its best f1 keypoint.
     """
     from scipy.spatial import cKDTree
 
@@ -149,7 +150,7 @@ def match_guided(f1: Features, f2: Features, predicted_xy: np.ndarray, radius_px
         o = np.argsort(d)
         if d[o[0]] > max_distance or (len(c) > 1 and d[o[0]] >= ratio * d[o[1]]):
             continue
-        if ratio_window != 1.0 and np.linalg.norm(f2.xy[c[o[0]]] - predicted_xy[ia]) > radius_px[ia]:
+        if np.linalg.norm(f2.xy[c[o[0]]] - predicted_xy[ia]) > radius_px[ia]:  # the best must be in the window
             continue
         ib = c[o[0]]
         if ib not in best or d[o[0]] < best[ib][0]:

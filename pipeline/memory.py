@@ -2,9 +2,9 @@
 
 The pipeline's arrays are large (a navcam image's rays, points and shading are tens to hundreds of MB
 each) and short-lived.  glibc serves every allocation above 32 MB by a fresh ``mmap`` and returns it on
-``free``, so each new array costs a page fault (and zeroing) per 4 KB page: a third of the wall time of
-rendering a synthetic image, and much of the terrain stages'.  With ``mmap`` off and a high trim
-threshold, freed blocks stay in the heap and are reused.  The resident size stays at the process's peak
+``free``, so each new array costs page faults and zeroing of every page: about a quarter of the time of
+rendering a synthetic image (``benchmarks/bench_simulator.py`` builds the sample with and without it).
+With ``mmap`` off and a high trim threshold, freed blocks stay in the heap and are reused.  The resident size stays at the process's peak
 (it never shrinks back); the results are the same bytes.  ``MASTAIM_KEEP_FREED_MEMORY=0`` turns it off.
 """
 
