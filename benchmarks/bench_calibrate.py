@@ -11,7 +11,8 @@ In one run on this machine:
   its new returned frame shows against the plan's predicted view (the registration: the pointing
   error relative to the terrain the plan sees, what a calibration can correct; the rest of the
   miss is the target's own pick error on the DEM), and whether a 1x1 block (one 256-px window)
-  holds the true target and is accepted by the 3-sigma check;
+  holds the true target and is accepted by the 3-sigma check; the misses split by target kind (soil, rock)
+  beside the plan's own target height error (truth - plan, mm: on rocks the stereo DEM sits below the top);
 - the fitted survey parameters (all commands) beside the simulator's true values, and beside the
   values the same fit finds on exact synthetic observations of the true rover (the target of the fit);
 - a replay of both workspaces with the calibrated config (which stages re-ran, what changed).
@@ -103,7 +104,12 @@ def evaluate(model: RoverModel, cmd: dict, pw: PlannedWorkspace, sim: Sim, setti
     t = Target(id=cmd["target_id"], rover_m=tuple(cmd["target"]["rover_m"]), range_m=tuple(cmd["allowed_range_m"]),
                sigma_m=cmd["target"]["sigma_m"])
     c = plan_command(model, t, None, settings, (0.0, 0.0)).model_dump(mode="json")
-    out = {"miss_px": float(np.hypot(*(true_px(sim.truth, cmd, c) - np.array(c["mscam"]["aim_px"]))))}
+    out = {"miss_px": float(np.hypot(*(true_px(sim.truth, cmd, c) - np.array(c["mscam"]["aim_px"])))),
+           "kind": sim.truth.targets.get(cmd["target_id"], {}).get("kind", "dem"),
+           # the plan's own target error, truth - plan, up (mm; NED's down reversed): the plan's point (rover
+           # frame) placed with the true pose
+           "dz_mm": float(1000 * (transform_points(sim.truth.T_site_rover, np.array(cmd["target"]["rover_m"], float))[2]
+                                  - true_target(sim.truth, cmd)[2]))}
     img, got = sim.frame(c, seed=int(hashlib.sha256(cmd["target_id"].encode()).hexdigest()[:8], 16))
     reg, _, _ = register_command(model, pw.terrain, pw.T_site_rover_dem, c, img, got)
     out["shift_px"] = float(np.hypot(*reg.shift_px)) if reg.ok else float("nan")
@@ -141,6 +147,11 @@ def truth_equivalent(base: RoverModel, truth_model: RoverModel, groups, obs_like
 def _stats(a) -> str:
     a = np.asarray([x for x in a if np.isfinite(x)])
     return f"median {np.median(a):5.2f}  max {a.max():5.2f}  rms {np.sqrt(np.mean(a * a)):5.2f}" if a.size else "-"
+
+
+def _signed(a) -> str:
+    a = np.asarray([x for x in a if np.isfinite(x)])
+    return f"median {np.median(a):+.1f}, from {a.min():+.1f} to {a.max():+.1f}" if a.size else "-"
 
 
 def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int = 0) -> dict:
@@ -219,19 +230,24 @@ def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int =
                 rows.append((i + " (no obs)", c["range_m"], b, a))
         print(f"\nheld-back commands ({folds}-fold cross-validation: each command re-planned with a config fitted "
               "without it), before = nominal, after = calibrated")
-        print(f"{'station/target':<26}{'range m':>8}{'miss px before':>15}{'after':>8}{'frame shift px before':>23}"
-              f"{'after':>8}{'1x1 before':>13}{'1x1 after':>13}")
+        print(f"{'station/target':<26}{'range m':>8}{'target dz mm':>13}{'miss px before':>15}{'after':>8}"
+              f"{'frame shift px before':>23}{'after':>8}{'1x1 before':>13}{'1x1 after':>13}")
 
         def win(d):
             return ("in" if d["win_inside"] else "OUT") + (f" {d['win_3sigma_px']:.0f}" if d["win_accepted"] else
                                                            f" [{d.get('win_reason')}]")
         for i, rng, b, a in rows:
-            print(f"{i:<26}{rng:>8.2f}{b['miss_px']:>15.2f}{a['miss_px']:>8.2f}{b['shift_px']:>23.2f}"
+            print(f"{i:<26}{rng:>8.2f}{b['dz_mm']:>+13.1f}{b['miss_px']:>15.2f}{a['miss_px']:>8.2f}{b['shift_px']:>23.2f}"
                   f"{a['shift_px']:>8.2f}{win(b):>13}{win(a):>13}")
         mb, ma = [r[2]["miss_px"] for r in rows], [r[3]["miss_px"] for r in rows]
         pb, pa = [r[2]["shift_px"] for r in rows], [r[3]["shift_px"] for r in rows]
         print(f"closed-loop miss of the true target  before: {_stats(mb)}")
         print(f"                                     after : {_stats(ma)}   (goal: median <= 3, max <= 8 px)")
+        for kind in sorted({r[2]["kind"] for r in rows}):
+            k = [r for r in rows if r[2]["kind"] == kind]
+            print(f"  {kind + ' targets (' + str(len(k)) + ')':<35}before: {_stats([r[2]['miss_px'] for r in k])}\n"
+                  f"  {'':<35}after : {_stats([r[3]['miss_px'] for r in k])}   (the plan's target height error, "
+                  f"truth - plan: {_signed([r[2]['dz_mm'] for r in k])} mm)")
         print(f"frame shift against the prediction   before: {_stats(pb)}")
         print(f"  (registration, terrain-relative)   after : {_stats(pa)}   ratio after/before (median) "
               f"{np.nanmedian(pa) / np.nanmedian(pb):.2f}")

@@ -1,11 +1,11 @@
 """Simulator: render time per 2048x2048 image, sample generation time, A-B SIFT matches.
 
 Builds the sample stations from ``sample_data/scenario.yaml`` into a temporary
-folder three ways, timed: as ``mastaim sample`` does (a process per station when
-two CPUs are idle), jointly (one render pool of two workers for both stations:
-the baseline), and as ``mastaim sample`` with the kept freed memory off
-(``MASTAIM_KEEP_FREED_MEMORY=0``, in a subprocess); the three must be the same
-bytes.  Then it extracts SIFT (pipeline.features, the
+folder three ways, timed, all on two workers (``MASTAIM_RENDER_WORKERS=2``): as
+``mastaim sample`` does (a process per station), jointly in this process (one render
+pool of two workers for both stations: the baseline), and as ``mastaim sample`` with
+the kept freed memory off (``MASTAIM_KEEP_FREED_MEMORY=0``); the two ``mastaim
+sample`` builds each in a fresh process; the three must be the same bytes.  Then it extracts SIFT (pipeline.features, the
 pycolmap adapter) on every left navcam image of A and B, matches every A-B
 pair (ratio 0.8, mutual) and verifies with a RANSAC fundamental matrix
 (1.5 px).  Prints verified matches per overlapping pair and in total.
@@ -16,6 +16,7 @@ pair (ratio 0.8, mutual) and verifies with a RANSAC fundamental matrix
 from __future__ import annotations
 
 import filecmp
+import json
 import os
 import subprocess
 import sys
@@ -33,9 +34,23 @@ from stages.simulator.scenario import Builder, Scenario  # noqa: E402
 from stages.simulator.sample import SCENARIO, _build_stations  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-PLAIN = ("import sys; from pathlib import Path; from stages.simulator.scenario import Builder, Scenario; "
+BUILD = ("import json, sys; from pathlib import Path; from stages.simulator.scenario import Builder, Scenario; "
          "from stages.simulator.sample import _build_stations; "
-         "_build_stations(Path(sys.argv[1]), Path(sys.argv[2]), lambda m: None, Builder, Scenario)")
+         "s = _build_stations(Path(sys.argv[1]), Path(sys.argv[2]), lambda m: None, Builder, Scenario); "
+         "print(json.dumps(s['render_s']))")
+
+
+def _build_process(out: Path, keep_memory: bool) -> tuple[float, list[float]]:
+    """The sample built as ``mastaim sample`` does, in a fresh process (both variants pay the same start-up):
+    (seconds, render seconds per image)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env.pop("MASTAIM_KEEP_FREED_MEMORY", None)
+    if not keep_memory:
+        env["MASTAIM_KEEP_FREED_MEMORY"] = "0"
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", BUILD, str(out), str(SCENARIO)], check=True, cwd=REPO, env=env,
+                       capture_output=True, text=True)
+    return time.perf_counter() - t0, json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def _same_tree(a: Path, b: Path) -> bool:
@@ -51,21 +66,19 @@ def main() -> dict:
         tmp, joint, plain = (Path(root) / k for k in ("sample", "joint", "plain"))
         for d in (tmp, joint, plain):
             d.mkdir()
+        # both cores for every variant, whatever else runs: the same code path in all three
+        os.environ["MASTAIM_RENDER_WORKERS"] = "2"
+        total, render = _build_process(tmp, keep_memory=True)  # one process per station
         t0 = time.perf_counter()
-        stats = _build_stations(tmp, SCENARIO, lambda m: None, Builder, Scenario)
-        total = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        Builder(Scenario.load(SCENARIO), log=lambda m: None).build(joint)
+        Builder(Scenario.load(SCENARIO), log=lambda m: None).build(joint)  # one pool of two for both
         t_joint = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", PLAIN, str(plain), str(SCENARIO)], check=True, cwd=REPO,
-                       env={**os.environ, "MASTAIM_KEEP_FREED_MEMORY": "0", "PYTHONPATH": str(REPO)})
-        t_plain = time.perf_counter() - t0
-        render = np.array(stats["render_s"])
+        t_plain, _ = _build_process(plain, keep_memory=False)
+        render = np.array(render)
+        same = _same_tree(tmp, joint) and _same_tree(tmp, plain)
         print(f"sample generation (2 stations, {render.size} navcam images 2048x2048): {total:.1f} s (target < 180 s)")
         print(f"  baseline, one render pool for both stations: {t_joint:.1f} s (ratio {total / t_joint:.2f}); "
-              f"kept freed memory off: {t_plain:.1f} s (ratio {total / t_plain:.2f}); the same bytes: "
-              f"{_same_tree(tmp, joint) and _same_tree(tmp, plain)}")
+              f"kept freed memory off: {t_plain:.1f} s (ratio {total / t_plain:.2f}); the same bytes: {same}")
+        assert same, "the three builds differ"
         print(f"render per 2048x2048 image: median {np.median(render):.2f} s, max {render.max():.2f} s")
         feats = {}
         t1 = time.perf_counter()

@@ -11,7 +11,9 @@ true navcams of a pair saw: the fraction pickable (goal >= 99 %), the fraction
 of picked heights within 3 sigma of the truth (goal >= 99 %) and the fraction
 whose line of sight over the DEM is clear.  Speed: SGBM matching alone (the
 station's pairs one after the other, same images, this run), the whole terrain
-run, their ratio (goal <= 1.2), and the stage times.
+run, their ratio (goal <= 1.2), and the stage times; and SGBM alone as the stereo
+stage schedules it (its threads, one OpenCV thread per pass, no I/O), the whole
+run against that (the cost beyond the matcher, whatever OpenCV's own threading gives).
 
 ``--true-rover``: each scene a second time with the planning rover config replaced by the rendering
 rover's (``truth/rover_true.yaml``), so that the median dz of the two runs separates the scene's
@@ -63,6 +65,39 @@ def sgbm_only_s(ctx) -> float:
         match(matcher, lr, rr, s)
         total += time.perf_counter() - t0
     return total
+
+
+def sgbm_scheduled_s(ctx) -> float:
+    """Wall seconds of the SGBM passes alone as the stereo stage schedules them: every pass of every pair
+    on the stage's threads, one OpenCV thread each, the rectified images made beforehand (no I/O, no
+    cleaning, no writing): the matcher's share of the stage, measured the way the stage runs it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import cv2
+
+    from stages.terrain.stereo import sgbm_pass
+    from stages.terrain.stereo_stage import _Matcher
+    from stages.terrain.threads import workers
+
+    s = ctx.settings.terrain.stereo
+    nav = ctx.station.navcam
+    rect = rectification(ctx.model, nav.camera_left, nav.camera_right, s.downscale)
+    imgs = [rectify_pair(rect, ctx.station.read_image(p.id, "left", raw=True), ctx.station.read_image(p.id, "right", raw=True))
+            for p in nav.pairs]
+    passes = (False, True) if s.flip_pass else (False,)
+    jobs = [(k, f) for k in range(len(imgs)) for f in passes]
+    n = max(1, min(workers(s.workers), len(jobs)))
+    matcher = _Matcher(s)
+    threads = cv2.getNumThreads()
+    if n > 1:
+        cv2.setNumThreads(1)
+    try:
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(n) as ex:
+            list(ex.map(lambda j: sgbm_pass(matcher.m, imgs[j[0]][0], imgs[j[0]][1], j[1]), jobs))
+        return time.perf_counter() - t0
+    finally:
+        cv2.setNumThreads(threads)
 
 
 def dem_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
@@ -170,6 +205,7 @@ def main(scene_name: str = "sample", station_id: str = "A", true_rover: bool = F
         c0 = time.process_time()
         base = sgbm_only_s(ctx)
         base_cpu = time.process_time() - c0
+        base_sched = sgbm_scheduled_s(ctx)
         t0, c0 = time.perf_counter(), time.process_time()
         ctx, log = run_stages(request, ws)  # the day's terrain stages: stereo -> cloud -> dem
         total, total_cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -185,7 +221,10 @@ def main(scene_name: str = "sample", station_id: str = "A", true_rover: bool = F
           f"run {total:.1f} s (stereo {stage_s['stereo']:.1f}, cloud {stage_s['cloud']:.1f}, dem {stage_s['dem']:.1f}); "
           f"ratio {ratio:.2f} (goal <= 1.2); CPU seconds: SGBM alone {base_cpu:.1f}, terrain run {total_cpu:.1f}, "
           f"ratio {total_cpu / base_cpu:.2f}; SGBM inside the stereo stage {sgbm_in:.1f} s summed over its threads")
-    res.update({"sgbm_only_s": base, "total_s": total, "ratio": ratio, "stage_s": stage_s, "cpu_ratio": total_cpu / base_cpu})
+    print(f"       SGBM alone as the stereo stage schedules it (its threads, one OpenCV thread each, no I/O): "
+          f"{base_sched:.1f} s; whole terrain run / that: {total / base_sched:.2f} (goal <= 1.2)")
+    res.update({"sgbm_only_s": base, "total_s": total, "ratio": ratio, "stage_s": stage_s, "cpu_ratio": total_cpu / base_cpu,
+                "sgbm_scheduled_s": base_sched, "ratio_scheduled": total / base_sched})
     return res
 
 

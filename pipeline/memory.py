@@ -4,8 +4,10 @@ The pipeline's arrays are large (a navcam image's rays, points and shading are t
 each) and short-lived.  glibc serves every allocation above 32 MB by a fresh ``mmap`` and returns it on
 ``free``, so each new array costs page faults and zeroing of every page: about a quarter of the time of
 rendering a synthetic image (``benchmarks/bench_simulator.py`` builds the sample with and without it).
-With ``mmap`` off and a high trim threshold, freed blocks stay in the heap and are reused.  The resident size stays at the process's peak
-(it never shrinks back); the results are the same bytes.  ``MASTAIM_KEEP_FREED_MEMORY=0`` turns it off.
+With ``mmap`` off and a high trim threshold, freed blocks stay in the main heap and are reused.  That is the
+main thread's heap: glibc's per-thread arenas still map a block larger than their 64 MB heaps afresh, so
+large arrays made on worker threads gain nothing.  The resident size stays at the process's peak (it never
+shrinks back); the results are the same bytes.  ``MASTAIM_KEEP_FREED_MEMORY=0`` turns it off.
 """
 
 from __future__ import annotations

@@ -351,3 +351,32 @@ def test_approximate_matching_is_reproducible_whatever_ran_before():
     exact = match(f1, f2, ratio=1.0, mutual=False)
     assert len(first) == len(again) == 3000 and np.array_equal(first, again)
     assert 0.05 < np.mean(first[:, 1] != exact[:, 1]) < 0.95  # approximate indeed: the trees decide
+
+
+def test_a_features_worker_never_runs_the_callers_script_again(tmp_path):
+    """The spawned features worker starts with ``__main__`` hidden: a caller's script without a main guard
+    runs once (spawned plainly, the worker would run its whole body again, a second day in its workspace)."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    log = tmp_path / "runs.txt"
+    body = (f"import sys; sys.path.insert(0, {str(root)!r})\n"
+            f"open({str(log)!r}, 'a').write('run\\n')\n"
+            "import multiprocessing, os\n"
+            "from concurrent.futures import ProcessPoolExecutor\n"
+            "from stages.displacement.features3d import _main_hidden\n"
+            "with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn')) as ex:\n"
+            "    with _main_hidden():\n"
+            "        f = ex.submit(os.getpid)\n"
+            "    assert f.result() != os.getpid()\n")
+    script = tmp_path / "unguarded.py"
+    script.write_text(body)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert log.read_text() == "run\n"
+    # the same script with the worker started plainly runs twice: the test sees the hazard
+    log.unlink()
+    script.write_text(body.replace("    with _main_hidden():\n        f = ex.submit", "    f = ex.submit"))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert log.read_text().count("run") == 2

@@ -91,7 +91,7 @@ def test_features_computed_on_a_second_process_are_the_features_computed_here(mi
     ids = [p.id for p in st.navcam.pairs]
     here = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model)
     shared = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model)
-    warm([(shared, p) for p in ids], workers=2)  # however the two processes split them
+    assert warm([(shared, p) for p in ids], workers=2) >= 1  # the worker took some (however the two split them)
     assert set(shared._cache) == set(ids)
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:  # every pair on the worker
         there = [ex.submit(_pair_in_worker, str(st.root), str(mini_runs["root"] / "B"),

@@ -27,8 +27,9 @@ def test_a_freed_large_array_is_reused_without_page_faults():
     again (about 100 000 faults of 4 KB, or 200 of 2 MB where numpy's huge-page hint applies), each page zeroed
     by the kernel; with it (``import pipeline``) the heap's pages are reused: (almost) no fault."""
     def run(mode, **env):
+        base = {k: v for k, v in __import__("os").environ.items() if k != "MASTAIM_KEEP_FREED_MEMORY"}
         out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True, check=True,
-                             env={**__import__("os").environ, **env})
+                             env={**base, **env})
         return int(out.stdout.split()[-1])
 
     plain = run("plain")

@@ -259,6 +259,10 @@ def test_a_far_field_spot_without_height_snaps_over_one_pixel_footprint():
     pt = _pick(_far_field_without_data(0.06, 0.08), 0.01, 0.0)
     assert 0.069 < pt.detail["snapped_m"] < 0.071 and 0.079 < pt.detail["snap_radius_m"] < 0.081
     assert pt.detail["height_from"] == "measured node" and abs(-pt.site_ned_m[2] - 0.204) < 1e-6  # the node at N 0.08
+    # a wider footprint (16-cm kernels): the node 11 cm off lies beyond a search window sized by snap_m alone
+    pt = _pick(_far_field_without_data(0.10, 0.16), 0.01, 0.0)
+    assert 0.109 < pt.detail["snapped_m"] < 0.111 and 0.159 < pt.detail["snap_radius_m"] < 0.161
+    assert abs(-pt.site_ned_m[2] - 0.206) < 1e-6  # the node at N 0.12
     with pytest.raises(TargetRefused) as e:
         _pick(_far_field_without_data(0.06, 0.02), 0.01, 0.0)
     assert "the DEM has no data" in e.value.reason and "nearest measured point is 0.07 m away" in e.value.reason

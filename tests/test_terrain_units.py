@@ -147,6 +147,33 @@ def test_wide_kernel_does_not_carry_a_step_over_the_gap_behind_it():
             assert not ok[inner & (np.abs(ee) < 0.03)].any()  # the gap's middle: nodata
 
 
+def test_a_step_bridged_or_refused_by_the_plane_misfit_in_sigma_units():
+    """The misfit is the fit's weighted RMS residual over the points' sigma (5 mm here), refused above
+    ``max_misfit`` = 2: a 10-cm step beside the gap still has wide kernels fitting it within 2 sigma on
+    part of the gap; a 15-cm step none.  The finest kernel is never refused by its misfit: ground rougher
+    than its points' sigma (15 mm of noise on 5-mm points) is still measured everywhere."""
+    from stages.terrain.grid import Viewpoint
+
+    gs = GridSettings(cell_m=0.02, half_extent_m=0.5, max_range_m=0.5)
+    view = Viewpoint((8.0, 0.0, 2.5), 500.0)
+
+    def measured(n, e, up):
+        g = make_grids(n, e, up, np.full(n.size, 100, np.uint8), np.full(n.size, 0.005, np.float32), gs,
+                       np.zeros(2), view)
+        ee = np.broadcast_to(g.grid.east[None, :], g.dem.shape)
+        inner = (np.abs(g.grid.north) < 0.3)[:, None] & np.ones_like(ee, bool)
+        meas = np.isfinite(g.dem) & (g.filled == 0)
+        return meas[inner & (np.abs(ee) < 0.05)].mean(), meas[inner & (np.abs(ee) < 0.3)].mean()
+
+    gap10, _ = measured(*_step_points(0.10))
+    gap15, _ = measured(*_step_points(0.15))
+    assert 0.2 < gap10 < 0.6 and gap15 == 0.0
+    rng = np.random.default_rng(5)
+    n, e = (a.ravel() for a in np.meshgrid(np.arange(-0.5, 0.5, 0.02), np.arange(-0.5, 0.5, 0.02), indexing="ij"))
+    _, rough = measured(n, e, rng.normal(0, 0.015, n.size))
+    assert rough > 0.99  # refusing the finest fits by misfit too: 7 % measured
+
+
 def test_cloud_ply_through_open3d_keeps_axes_and_sigma(tmp_path):
     from stages.terrain.cloud import Cloud, read_ply, voxel_mean, write_ply
 

@@ -11,8 +11,11 @@ bundle adjustment.  Frames: ``p_rect = R1 (p_left - origin_left_m)``.
 from __future__ import annotations
 
 import multiprocessing
+import sys
+import types
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -183,27 +186,49 @@ def _pair_in_worker(station_root: str, ws_root: str, model: tuple, options: tupl
     return _IN_WORKER[key].pair(pair_id)
 
 
+@contextmanager
+def _main_hidden():
+    """While a spawned worker starts, ``__main__`` is an empty module: the worker then imports only what its
+    jobs name, never the caller's script again (a script without a main guard would run its whole body in
+    the worker: a second day in the same workspace)."""
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        if main is not None:
+            sys.modules["__main__"] = main
+
+
 def warm(jobs: list[tuple[StationFeatures, str]], workers: int) -> int:
-    """Compute the features of (station, pair id) ``jobs`` not cached yet, this process and ``workers - 1``
-    spawned ones sharing them (SIFT holds the GIL: threads would not); the same features as computed in
-    place.  The worker takes jobs from the end, this process from the front; a job the worker has not
-    started is taken back.  Returns the jobs the worker computed."""
+    """Compute the features of (station, pair id) ``jobs`` not cached yet on this process and one spawned
+    worker (``workers`` >= 2; SIFT holds the GIL: threads would not help); the same features as computed
+    in place.  The worker takes jobs from the end, this process from the front; a job the worker has not
+    started is taken back.  A worker that cannot start or dies (a daemonic caller, no processes left, a
+    broken pool) leaves its jobs to this process.  Returns the jobs the worker computed (0: none)."""
     todo = list(dict.fromkeys((sf, p) for sf, p in jobs if p not in sf._cache))
-    if workers < 2 or len(todo) < 3:
+    if workers < 2 or len(todo) < 3 or multiprocessing.current_process().daemon:
         return 0
     done = 0
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
-        futs = {job: ex.submit(_pair_in_worker, str(job[0].station.root), str(job[0].ws.root),
-                               (job[0].model.config, job[0].model.path, job[0].model.sha256), job[0].options, job[1])
-                for job in reversed(todo)}
-        for sf, p in todo:
-            f = futs[(sf, p)]
-            if f.cancel():
-                sf.pair(p)
-                continue
-            try:
-                sf._cache[p] = f.result()
-                done += 1
-            except BrokenProcessPool:  # the worker could not start (e.g. a caller's script without a main guard)
-                sf.pair(p)
+    try:
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
+            with _main_hidden():  # the worker process starts at the first submit
+                futs = {job: ex.submit(_pair_in_worker, str(job[0].station.root), str(job[0].ws.root),
+                                       (job[0].model.config, job[0].model.path, job[0].model.sha256),
+                                       job[0].options, job[1])
+                        for job in reversed(todo)}
+            for sf, p in todo:
+                f = futs[(sf, p)]
+                if f.cancel():
+                    sf.pair(p)
+                    continue
+                try:
+                    sf._cache[p] = f.result()
+                    done += 1
+                except BrokenProcessPool:  # the worker died: its jobs are done here
+                    sf.pair(p)
+    except (OSError, BrokenProcessPool):  # the pool could not start or shut down cleanly
+        pass
+    for sf, p in todo:  # whatever the worker left undone (each a cache hit when done)
+        sf.pair(p)
     return done
