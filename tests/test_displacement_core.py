@@ -380,3 +380,54 @@ def test_a_features_worker_never_runs_the_callers_script_again(tmp_path):
     script.write_text(body.replace("    with _main_hidden():\n        f = ex.submit", "    f = ex.submit"))
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert log.read_text().count("run") == 2
+
+
+def test_guided_links_carry_the_calibration_covariance_and_the_wide_ratio_test():
+    """``_guided_links`` on two stations seeing the same 60 points (no motion): every keypoint links to its
+    twin, and each point's covariance is its stereo one plus the calibration's at its range (B and A).  One B
+    keypoint has a look-alike 1.5 window radii from the predicted pixel: the ratio test looking 2 radii wide
+    drops that link, one looking 1 radius wide keeps it."""
+    from types import SimpleNamespace
+
+    from pipeline.features import Features
+    from pipeline.rover_model import RoverModel
+    from stages.displacement.estimate import _guided_links
+    from stages.displacement.features3d import PairFeatures
+
+    model = RoverModel.load(Path(__file__).resolve().parent.parent / "configs" / "rovers" / "zhurong-nominal.yaml")
+    cam = model.camera("navcam_left")
+    T = model.T_rover(cam.frame, 0.0, -30.0)  # rover <- left optical
+    rng = np.random.default_rng(8)
+    n = 60
+    Xc = np.column_stack([rng.uniform(-1.0, 1.0, n), rng.uniform(-0.6, 0.6, n), rng.uniform(3.0, 6.0, n)])
+    p_rover = Xc @ T[:3, :3].T + T[:3, 3]
+    uv = cam.project(Xc)
+    desc = rng.normal(size=(n, 128)).astype(np.float32)
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+
+    def pf(xy, d, p):
+        k = len(xy)
+        rng_m = np.linalg.norm(p - T[:3, 3], axis=1)
+        return PairFeatures("000", Features(np.column_stack([xy, np.ones(k), np.zeros(k)]), d), p,
+                            np.zeros((k, 3)), 1e-5 * rng_m**2, rng_m, T, np.eye(3))  # windows at their 6-px floor
+
+    fa = pf(uv, desc, p_rover)
+    # B: the twins, and a look-alike of keypoint 0 at 1.5 radii (radius: guided_min_radius_px, 6 px)
+    s = DisplacementSettings()
+    decoy_xy = uv[:1] + [1.5 * s.guided_min_radius_px, 0.0]
+    fb = pf(np.vstack([uv, decoy_xy]), np.vstack([desc, desc[:1]]), np.vstack([p_rover, p_rover[:1]]))
+    A = SimpleNamespace(pair=lambda _: fa, cam=cam)
+    B = SimpleNamespace(pair=lambda _: fb, cam=cam)
+    pairs = [SimpleNamespace(pair_from="000", pair_to="000", guided_matches=0)]
+    cov6 = np.diag([1e-10] * 6)
+    links, pB, qA, covB, covA = _guided_links(A, B, pairs, [0], np.eye(4), np.eye(4), cov6, 0.5, 0.5, s)
+    got = {ia: ib for _, ia, ib in links}
+    assert len(links) == n - 1 and 0 not in got and all(got[i] == i for i in got)
+    ib = np.array([ib for _, _, ib in links])
+    cal = _calibration_cov(fb.range_m[ib], s.calibration)
+    assert np.allclose(covB, fb.cov_rover(0.5, cam.fx_px)[ib] + cal)
+    assert np.allclose(covA, fa.cov_rover(0.5, cam.fx_px)[ib] + cal) and np.all(cal[:, 0, 0] > 0)
+    # a ratio test one radius wide does not see the look-alike: keypoint 0 links to its twin
+    links1, *_ = _guided_links(A, B, pairs, [0], np.eye(4), np.eye(4), cov6, 0.5, 0.5,
+                               s.model_copy(update={"guided_ratio_window": 1.0}))
+    assert len(links1) == n and (0, 0, 0) in links1
