@@ -389,6 +389,8 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
     scenes = {s: Scene(truths[s].terrain) for s in ("A", "B")}
     settings = Settings.load(MINI_SETTINGS)
     miss, shift = {"before": [], "after": []}, {"before": [], "after": []}
+    # before: the nominal config's command is the day's own, and its returned frame the one registered already
+    shift["before"] = [float(np.hypot(*o.registration.shift_px)) for o in full.used]
     for k in range(3):
         held = ids[k::3]
         run = calibrate(wss, frs, exclude=held)
@@ -401,6 +403,10 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
             for tag, m in (("before", full.base), ("after", after)):
                 c = plan_command(m, t, None, settings).model_dump(mode="json")
                 miss[tag].append(float(np.hypot(*(_true_px(truths[sid], cmd, c) - c["mscam"]["aim_px"]))))
+                if tag == "before":
+                    assert np.allclose([c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]],
+                                       [cmd["mast"]["yaw_deg"], cmd["mast"]["pitch_deg"]], atol=1e-6)
+                    continue
                 cam, tr = truths[sid].rover.mscam, truths[sid]
                 b = c["mscam"]["block"]
                 block = cam.grid.block(b["rows"], b["cols"], b["top_left_window"])
