@@ -10,7 +10,6 @@ of one terrain on worker processes.
 
 from __future__ import annotations
 
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -20,7 +19,7 @@ import multiprocessing
 import numpy as np
 
 from pipeline.camera import PinholeCamera
-from pipeline.cpu import idle_cpus
+from pipeline.cpu import workers
 
 from .scene import Scene
 
@@ -170,8 +169,7 @@ def render_workers() -> int:
     (:func:`pipeline.cpu.idle_cpus`, what runs now, not the 1-minute load average); one (in-process) when
     the machine is already busy, where a second process only adds its ~15 s set-up (terrain, ray-casting
     structure) and competes for a core."""
-    env = os.environ.get("MASTAIM_RENDER_WORKERS")
-    return max(1, int(env)) if env else idle_cpus(2)
+    return workers("MASTAIM_RENDER_WORKERS")
 
 
 class RenderPool:
