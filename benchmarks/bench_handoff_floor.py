@@ -13,7 +13,9 @@ nuisance covers it.  Baseline in the same run: the same observations with the tr
 rover as the planning model (a floor of zero, to the adjustment's tolerance).  Beside
 it: the error of the real displacement (``wsB``'s ``displacement.json``, if there).
 
-    nice -n 10 .venv/bin/python benchmarks/bench_handoff_floor.py [case ...]
+    nice -n 10 .venv/bin/python benchmarks/bench_handoff_floor.py [case ...] [--terms]
+
+``--terms``: instead, which calibration term sets the floor's predicted sigma (each known exactly in turn).
 """
 
 from __future__ import annotations
@@ -55,8 +57,9 @@ class Floor:
 
 
 def floor(root: Path, planning: RoverModel, encoder_errors: bool, max_range_m: float = 10.0, n_max: int = 1500,
-          seed: int = 0) -> Floor:
-    """The displacement BA on exact observations through the true rover, planned with ``planning``."""
+          seed: int = 0, settings: DisplacementSettings | None = None) -> Floor:
+    """The displacement BA on exact observations through the true rover, planned with ``planning``
+    (``settings``: the adjustment's, e.g. its calibration priors; default the product's)."""
     tA, tB = StationTruth.of(root / "A"), StationTruth.of(root / "B")
     true, terr = tA.rover, tA.terrain
     sA, sB = Station.open(root / "A"), Station.open(root / "B")
@@ -66,7 +69,7 @@ def floor(root: Path, planning: RoverModel, encoder_errors: bool, max_range_m: f
     cl_p, cr_p = (planning.camera(c).scaled(rect.scale) for c in (nav.camera_left, nav.camera_right))
     cl_t, cr_t = (true.camera(c).scaled(rect.scale) for c in (nav.camera_left, nav.camera_right))
     TA, TB = tA.T_site_rover, tB.T_site_rover
-    s = DisplacementSettings()
+    s = settings or DisplacementSettings()
     rng = np.random.default_rng(seed)
     lo = np.minimum(TA[:2, 3], TB[:2, 3]) - max_range_m
     hi = np.maximum(TA[:2, 3], TB[:2, 3]) + max_range_m
@@ -186,5 +189,28 @@ def main(names: list[str] | None = None) -> list[dict]:
     return rows
 
 
+def terms(names: list[str] | None = None) -> None:
+    """What sets the floor's predicted sigma: each calibration term of the adjustment known exactly (its prior
+    sigma 0) in turn, the position sigma (% of the traverse) and heading sigma (deg) that remain; the first
+    row is the product's priors (the baseline of the same run)."""
+    cases = sorted(p.parent.name for p in CACHE.glob("*/.built-B.json") if not names or p.parent.name in names)
+    nominal = RoverModel.load("zhurong-nominal")
+    cal = DisplacementSettings().calibration
+    groups = [None, *type(cal).model_fields]
+    roots = [CACHE / c for c in cases if (CACHE / c / "wsA").exists() and (CACHE / c / "B" / "truth").exists()]
+    roots = [r for r in roots if floor(r, nominal, encoder_errors=True).n_points > 0]  # no shared ground: no floor
+    print("predicted 1-sigma of the floor (survey + encoder errors) with one calibration term known exactly:")
+    print(f"{'term known':<24}" + "".join(f"{r.name:>20}" for r in roots))
+    print(f"{'':<24}" + "".join(f"{'pos %':>11}{'head deg':>9}" for _ in roots))
+    for g in groups:
+        s = DisplacementSettings(calibration={g: 0.0}) if g else DisplacementSettings()
+        fl = [floor(r, nominal, encoder_errors=True, settings=s) for r in roots]
+        row = [(f.sig_pct, f.sig_heading_deg) for f in fl]
+        print(f"{g or 'none (the priors)':<24}" + "".join(f"{p:>11.3f}{h:>9.4f}" for p, h in row), flush=True)
+    print("(a term whose row falls well below the first sets that sigma: knowing it better -- a calibrated config, "
+          "more captures averaging it -- is what lowers the floor)")
+
+
 if __name__ == "__main__":
-    main([a for a in sys.argv[1:] if not a.startswith("--")] or None)
+    args = [a for a in sys.argv[1:] if not a.startswith("--")] or None
+    terms(args) if "--terms" in sys.argv else main(args)

@@ -77,7 +77,7 @@ def sgbm_scheduled_s(ctx) -> float:
 
     from stages.terrain.stereo import sgbm_pass
     from stages.terrain.stereo_stage import _Matcher
-    from stages.terrain.threads import workers
+    from stages.terrain.threads import pair_threads
 
     s = ctx.settings.terrain.stereo
     nav = ctx.station.navcam
@@ -86,7 +86,7 @@ def sgbm_scheduled_s(ctx) -> float:
             for p in nav.pairs]
     passes = (False, True) if s.flip_pass else (False,)
     jobs = [(k, f) for k in range(len(imgs)) for f in passes]
-    n = max(1, min(workers(s.workers), len(jobs)))
+    n = max(1, min(pair_threads(s.workers), len(jobs)))
     matcher = _Matcher(s)
     threads = cv2.getNumThreads()
     if n > 1:

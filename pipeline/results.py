@@ -308,7 +308,7 @@ class DisplacementResult(_M):
     matches: int = 0  # guided matches
     inliers: int = 0
     rms_px: float | None = None
-    observation_sigmas_px: tuple[float, float, float] | None = None  # u, v, disparity, from the residuals
+    observation_sigmas_px: tuple[float, float, float] | None = None  # u, v (a keypoint of the median scale), disparity, from the residuals
     calibration: dict[str, list[float]] = {}  # the nuisance calibration as the adjustment estimated it
     pairs: list[PairUse] = []
     gates: list[Gate] = []

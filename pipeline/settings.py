@@ -177,7 +177,7 @@ class DisplacementSettings(_S):
     near_m: float = Field(4.0, gt=0)  # pairs of pairs rank by shared ground weighted by (near_m / farther range)^2
     min_shared_m2: float = Field(1.5, ge=0)  # a pair of pairs is matched if it shares at least this much ground
     time_budget_s: float = Field(180.0, gt=0)  # matching stops taking pairs (best shared ground first) after this
-    max_features: int = Field(8000, ge=100)  # SIFT keypoints per left navcam image
+    max_features: int = Field(16000, ge=100)  # SIFT keypoints per left navcam image (2048 px: about 4 per 1000 px)
     feature_downscale: int = Field(1, ge=1, le=4)  # SIFT on the left image downsampled by this (2: 4x faster, coarser)
     # coarse: descriptor matching without a window, then 4-DoF RANSAC (IMU pitch/roll) on 3-D-3-D
     coarse_ratio: float = Field(0.8, gt=0, le=1)
@@ -195,6 +195,7 @@ class DisplacementSettings(_S):
     sigma_px: float = Field(0.5, gt=0)
     sigma_disp_px: float = Field(0.2, gt=0)  # a keypoint's disparity, refined to sub-pixel (LK) from SGBM's
     max_ba_points: int = Field(800, ge=10)  # a random subset of the inliers enters the adjustment
+    scale_weighted: bool = True  # a keypoint's u, v sigma in the adjustment grows with its SIFT scale
     reject_k: float = Field(4.0, gt=0)  # points with a residual beyond this many sigmas leave the adjustment
     calibration: CalibrationSigmas = CalibrationSigmas()
     # gates

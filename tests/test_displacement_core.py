@@ -88,7 +88,10 @@ def test_rigid_covariance_matches_the_scatter_of_fits():
 
 
 # ------------------------------------------------------------------ bundle adjustment
-def _bundle_case(model, rng, s, pairs_a, pairs_b, per_pair=60, calibration_errors=True):
+def _bundle_case(model, rng, s, pairs_a, pairs_b, per_pair=60, calibration_errors=True, uv_scales=None,
+                 weighted=True):
+    """``uv_scales``: each observation's keypoint scale drawn from these (its u, v noise that many sigma_px);
+    ``weighted``: the observations carry them (``Obs.uv_scale``)."""
     rect = Rect(np.eye(3), 2384.0, 1023.5, 1023.5, 0.27)
     frame = model.camera("navcam_left").frame
     cams = [PairCam.of("from", f"a{i}", model, frame, y, p) for i, (y, p) in enumerate(pairs_a)] + \
@@ -113,8 +116,11 @@ def _bundle_case(model, rng, s, pairs_a, pairs_b, per_pair=60, calibration_error
             X.append(P)
             for ci in (ia, na + ib):
                 noise = rng.normal(0, 1, (len(P), 3)) * [s.sigma_px, s.sigma_px, s.sigma_disp_px]
+                sc = None if uv_scales is None else rng.choice(uv_scales, len(P))
+                if sc is not None:
+                    noise[:, :2] *= sc[:, None]
                 u = probe.predict(Tc[ci], P, rect, nu[18] + nu[24 + 3 * ci], nu[21]) + noise
-                obs.append(Obs(ci, u, k0 + np.arange(len(P))))
+                obs.append(Obs(ci, u, k0 + np.arange(len(P)), sc if weighted else None))
     X = np.concatenate(X)
     _, hpr = hpr_deg_from_T_site_rover(T_B)
     att = (hpr[1] + rng.normal(0, 0.1), hpr[2] + rng.normal(0, 0.1), 0.1)
@@ -139,6 +145,35 @@ def test_bundle_adjustment_nees_within_chi2_bounds(model):
     lo, hi = chi2.ppf([0.005, 0.995], 6 * len(nees))
     assert lo < sum(nees) < hi, nees
     assert 0 < np.median(errs) < 0.02
+
+
+def test_observation_weights_divide_u_and_v_by_the_keypoint_scale():
+    """Weights (2, 2, 5) per px: a keypoint of scale 0.5 weighs 4, 4, 5; of scale 4: 0.5, 0.5, 5; none: 2, 2, 5."""
+    w = np.array([2.0, 2.0, 5.0])
+    o = Obs(0, np.zeros((2, 3)), np.array([0, 1]), np.array([0.5, 4.0]))
+    assert np.allclose(o.weights(w), [[4.0, 4.0, 5.0], [0.5, 0.5, 5.0]])
+    assert np.allclose(Obs(0, np.zeros((2, 3)), np.array([0, 1])).weights(w), [[2, 2, 5], [2, 2, 5]])
+    kept = o.select(np.array([False, True]), np.array([-1, 0]))
+    assert kept.point.tolist() == [0] and kept.uv_scale.tolist() == [4.0]
+
+
+def test_scale_weighted_adjustment_trusts_fine_keypoints(model):
+    """Keypoints of scales 1 and 4 (u, v noise 0.5 and 2 px), no calibration errors: weighted by their scales the
+    adjustment's chi2 per dof is about 1 and its position error smaller than unweighted on the same data."""
+    s = DisplacementSettings(calibration={k: 0.0 for k in type(DisplacementSettings().calibration).model_fields})
+    errs = {True: [], False: []}
+    for k in range(5):
+        for weighted in (True, False):
+            rng = np.random.default_rng(100 + k)  # the same data both ways
+            prob, X0 = _bundle_case(model, rng, s, [(0.0, -28.0)], [(175.0, -28.0)], calibration_errors=False,
+                                    uv_scales=np.array([1.0, 4.0]), weighted=weighted)
+            ba = prob.solve(X0)
+            errs[weighted].append(np.linalg.norm(ba.T_site_rover[:3, 3] - T_B[:3, 3]))
+            if weighted:
+                assert 0.7 < ba.chi2_dof < 1.3
+            else:
+                assert ba.chi2_dof > 2.0  # the coarse keypoints' noise, unexplained
+    assert 0 < np.mean(errs[True]) < 0.9 * np.mean(errs[False])
 
 
 def test_calibration_nuisance_widens_the_covariance(model):

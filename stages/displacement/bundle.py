@@ -8,7 +8,7 @@ rover frame, of the pitch joint on the yaw joint and of the navcam head on the
 pitch joint (rotation and translation each; all common to the two stations: one
 rover), the stereo disparity bias, the mast's yaw and pitch zero
 offsets (common) and each pair's yaw and pitch encoder error.  Observations: each point in the rectified left image of one pair
-of each station, as (u, v, disparity) px.  The previous station's pose defines
+of each station, as (u, v, disparity) px, u and v weighted by the keypoint's scale (``Obs.uv_scale``).  The previous station's pose defines
 the site frame.  The pose covariance is the pose block of the inverse normal
 matrix with the points eliminated (Schur complement) and the nuisance
 marginalised, scaled by the reduced chi-square when that exceeds 1.
@@ -64,6 +64,20 @@ class Obs:
     cam: int  # index into the PairCam list
     uvd: np.ndarray  # (n, 3) rectified u, v (px), disparity (px)
     point: np.ndarray  # (n,) indices of the points
+    #: (n,) each keypoint's u, v sigma relative to the adjustment's (its SIFT scale over a reference scale:
+    #: a keypoint's position error grows with its scale); None: all 1
+    uv_scale: np.ndarray | None = None
+
+    def weights(self, w: np.ndarray) -> np.ndarray:
+        """(n, 3) weights of the residual rows: ``w`` (u, v, disparity) with u, v divided by ``uv_scale``."""
+        if self.uv_scale is None:
+            return np.broadcast_to(w, self.uvd.shape)
+        return w[None, :] / np.column_stack([self.uv_scale, self.uv_scale, np.ones(len(self.uv_scale))])
+
+    def select(self, keep: np.ndarray, remap: np.ndarray) -> "Obs":
+        """The observations ``keep`` (bool, n), their points renumbered by ``remap``."""
+        return Obs(self.cam, self.uvd[keep], remap[self.point[keep]],
+                   None if self.uv_scale is None else self.uv_scale[keep])
 
 
 @dataclass
@@ -75,7 +89,7 @@ class BundleResult:
     chi2_dof: float
     nuisance: dict[str, np.ndarray]
     point_norm_res: np.ndarray  # (n,) largest normalised residual of each point
-    obs_res: list[np.ndarray]  # per observation group: (n, 3) residuals u, v, disparity (px)
+    obs_res: list[np.ndarray]  # per observation group: (n, 3) residuals u, v, disparity (px; u, v over uv_scale)
 
 
 def _se3(tw: np.ndarray) -> np.ndarray:
@@ -111,6 +125,7 @@ class BundleProblem:
         self.K = 6 + len(self.sig_nui)
         self.w = 1.0 / np.array(sigmas if sigmas is not None else (s.sigma_px, s.sigma_px, s.sigma_disp_px))
         self.head_inv = [invert_T(pc.T_rover_head) for pc in cams]
+        self.obs_w = [o.weights(self.w) for o in obs]
 
     # ------------------------------------------------------------------ parameters
     def unpack(self, x):
@@ -144,7 +159,7 @@ class BundleProblem:
         T, nu, X = self.unpack(x)
         poses = self.camera_poses(T, nu)
         out = [((self.predict(poses[o.cam], X[o.point], self.rects[self.cams[o.cam].station], nu[18] + nu[24 + 3 * o.cam],
-                              nu[21]) - o.uvd) * self.w).ravel() for o in self.obs]
+                              nu[21]) - o.uvd) * wo).ravel() for o, wo in zip(self.obs, self.obs_w)]
         if priors:
             out.append(nu / self.sig_nui)
             if self.attitude_prior is not None:
@@ -239,14 +254,15 @@ class BundleProblem:
         cov = np.linalg.pinv(Sc)[:6, :6] * max(1.0, chi2_dof)
         sol_x = x
         r = self.residuals(sol_x, priors=False).reshape(-1, 3)
-        rms_px = float(np.sqrt(np.mean((r[:, :2] / self.w[:2]) ** 2)))
         norm = np.zeros(n)
-        k0, groups = 0, []
-        for o in self.obs:
+        k0, groups, px = 0, [], []
+        for o, wo in zip(self.obs, self.obs_w):
             m = len(o.point)
             np.maximum.at(norm, o.point, np.abs(r[k0:k0 + m]).max(axis=1))
-            groups.append(r[k0:k0 + m] / self.w)
+            groups.append(r[k0:k0 + m] / self.w)  # in px of a keypoint of the reference scale
+            px.append(r[k0:k0 + m, :2] / wo[:, :2])  # in px
             k0 += m
+        rms_px = float(np.sqrt(np.mean(np.concatenate(px) ** 2)))
         nuis = {"mast_mount_deg": np.rad2deg(nu[0:3]), "mast_mount_m": nu[3:6], "head_mount_deg": np.rad2deg(nu[6:9]),
                 "head_mount_m": nu[9:12], "camera_mount_deg": np.rad2deg(nu[12:15]), "camera_mount_m": nu[15:18],
                 "disparity_bias_px": nu[18:19], "zero_offsets_deg": np.rad2deg(nu[19:21]), "disparity_scale": nu[21:22],

@@ -12,7 +12,8 @@
    prediction (the coarse covariance, the point's own stereo sigma and the
    calibration floor); 3-D inliers of the coarse estimate kept.
 4. Bundle adjustment (``bundle``) with the calibration as nuisance: the pose
-   and its covariance.
+   and its covariance; each keypoint's u, v sigma grows with its SIFT scale
+   (fine keypoints are located better; ``scale_weighted``).
 5. Gates: shared ground, coarse inliers, inliers, their spread in range and
    bearing from the new station, predicted sigmas, reprojection RMS and
    agreement with the prior.  Every attempt returns a
@@ -276,15 +277,16 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
 
     for j, i in enumerate(idx):
         k, ia, ib = links[i]
-        ca = cam_index("from", A, pairs[k].pair_from)
-        cb = cam_index("to", B, pairs[k].pair_to)
-        obs_a.setdefault(ca, ([], []))
-        obs_a[ca][0].append(A.pair(pairs[k].pair_from).rect_uvd[ia])
-        obs_a[ca][1].append(j)
-        obs_b.setdefault(cb, ([], []))
-        obs_b[cb][0].append(B.pair(pairs[k].pair_to).rect_uvd[ib])
-        obs_b[cb][1].append(j)
-    obs = [Obs(c, np.array(u), np.array(p)) for d in (obs_a, obs_b) for c, (u, p) in d.items()]
+        for d, role, st, pid, kp in ((obs_a, "from", A, pairs[k].pair_from, ia), (obs_b, "to", B, pairs[k].pair_to, ib)):
+            f = st.pair(pid)
+            u, p, sc = d.setdefault(cam_index(role, st, pid), ([], [], []))
+            u.append(f.rect_uvd[kp])
+            p.append(j)
+            sc.append(f.feats.keypoints[kp, 2])
+    # a keypoint's u, v sigma grows with its SIFT scale: relative to the median scale, within [1/2, 4]
+    ref = float(np.median([x for d in (obs_a, obs_b) for *_, sc in d.values() for x in sc])) if s.scale_weighted else 1.0
+    obs = [Obs(c, np.array(u), np.array(p), np.clip(np.array(sc) / ref, 0.5, 4.0) if s.scale_weighted else None)
+           for d in (obs_a, obs_b) for c, (u, p, sc) in d.items()]
     rects = {role: Rect(st.rect.R1, st.rect.f_px, st.rect.cx_px, st.rect.cy_px, st.rect.baseline_m,
                         np.asarray(st.rect.origin_left_m, float)) for role, st in (("from", A), ("to", B))}
     att = (pose.pitch_deg, pose.roll_deg, att_sig) if att_sig > 0 else None
@@ -303,7 +305,7 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
         keep = np.flatnonzero(~bad)
         remap = -np.ones(len(idx), int)
         remap[keep] = np.arange(len(keep))
-        obs = [Obs(o.cam, o.uvd[~bad[o.point]], remap[o.point[~bad[o.point]]]) for o in obs]
+        obs = [o.select(~bad[o.point], remap) for o in obs]
         obs = [o for o in obs if len(o.point)]
         ba = bundle_adjust(ba.T_site_rover, ba.X[keep], cams, obs, T_site_A, rects, T_mast, s, att, sig_obs)
         idx = idx[keep]

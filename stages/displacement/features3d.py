@@ -68,7 +68,7 @@ def _u8(img: np.ndarray) -> np.ndarray:
 
 
 class StationFeatures:
-    def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 8000,
+    def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 16000,
                  feature_downscale: int = 1, sigma_disp_px: float = 0.3, refine_disparity: bool = True,
                  min_ncc: float = 0.8):
         self.station, self.ws, self.model = station, ws, model

@@ -14,7 +14,7 @@ from pipeline.runner import Stage
 from pipeline.stereo_geometry import triangulate
 
 from .cloud import Cloud, remove_outliers, voxel_mean, write_ply
-from .threads import workers
+from .threads import pair_threads
 
 #: site NED -> the cloud's axes (east, north, up)
 NED_TO_ENU = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
@@ -53,7 +53,7 @@ class CloudStage(Stage):
         # per pair, side by side: triangulation, into site, voxel means (on the site's voxel grid; a
         # voxel two pairs share keeps one mean of each)
         pairs = ctx.station.navcam.pairs
-        with ThreadPoolExecutor(workers(ctx.settings.terrain.stereo.workers)) as ex:
+        with ThreadPoolExecutor(pair_threads(ctx.settings.terrain.stereo.workers)) as ex:
             parts = list(ex.map(pair_cloud, pairs))
         progress(0.6, "merge + outlier removal")
         cloud = Cloud(np.concatenate([q.xyz for _, q in parts]), np.concatenate([q.grey for _, q in parts]),

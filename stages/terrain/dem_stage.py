@@ -17,7 +17,7 @@ from pipeline.runner import Stage
 
 from .cloud import read_ply
 from .grid import Viewpoint, dom_png, hillshade, make_grids
-from .threads import workers
+from .threads import pair_threads
 
 
 def _png(path: Path, img: np.ndarray) -> None:
@@ -47,7 +47,7 @@ class DemStage(Stage):
         head = T @ np.r_[ctx.model.T_rover(cam_frame)[:3, 3], 1.0]
         view = Viewpoint((float(head[0]), float(head[1]), float(-head[2])), load_rectification(ctx.ws).f_px)
         g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view,
-                       workers=workers(ctx.settings.terrain.stereo.workers))
+                       workers=pair_threads(ctx.settings.terrain.stereo.workers))
         progress(0.5, "gridded")
         tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame}
         nan = float("nan")
@@ -56,7 +56,7 @@ class DemStage(Stage):
                   ("filled.tif", g.filled, None, "1_where_filled_no_measured_support"),
                   ("sigma_z.tif", g.sigma_z, nan, "expected_sigma_z_m"),
                   ("kernel_m.tif", g.kernel_m, nan, "fit_kernel_sigma_m_of_measured_nodes")]
-        with ThreadPoolExecutor(workers(ctx.settings.terrain.stereo.workers)) as ex:  # GDAL and the disk, side by side
+        with ThreadPoolExecutor(pair_threads(ctx.settings.terrain.stereo.workers)) as ex:  # GDAL and the disk, side by side
             jobs = [ex.submit(write_geotiff, out / f, a, g.grid, nodata=nd, tags={**tags, "value": v}) for f, a, nd, v in layers]
             jobs.append(ex.submit(lambda: _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))))
             jobs.append(ex.submit(lambda: _png(out / "dom.png", dom_png(g.dom))))

@@ -20,7 +20,7 @@ from pipeline.rover_parts import stereo_part
 from pipeline.runner import Digest, Stage
 
 from .stereo import clean_disparity, combine_passes, rectification, rectify_pair, sgbm, sgbm_pass
-from .threads import workers
+from .threads import pair_threads
 
 
 class _Matcher(threading.local):
@@ -98,7 +98,7 @@ class StereoStage(Stage):
         matcher = _Matcher(s)
         ids = [p.id for p in nav.pairs]
         npass = 2 if s.flip_pass else 1
-        n = max(1, min(workers(s.workers), len(ids) * npass))
+        n = max(1, min(pair_threads(s.workers), len(ids) * npass))
         pairs = [_Pair(pid, npass) for pid in ids]
         # the passes in groups of n pairs: every pair's first pass, then their second passes (each pair's
         # images read once, by one thread, while the others read theirs)
