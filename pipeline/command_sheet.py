@@ -12,6 +12,7 @@ every target was refused still has its sheet (``commands: []``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import subprocess
@@ -61,10 +62,21 @@ def refusal_checks() -> tuple[str, ...]:
     return tuple(schema()["$defs"]["refusal_check"]["enum"])
 
 
+#: schema_errors of recently validated sheets, by their canonical JSON's sha256 (a day validates the same sheet
+#: when the sheet stage writes it and whenever a later stage or command loads it back)
+_CHECKED: dict[bytes, tuple[str, ...]] = {}
+
+
 def schema_errors(sheet: dict) -> list[str]:
-    """Every schema violation as ``path: message`` (deepest first)."""
-    errs = sorted(_validator().iter_errors(sheet), key=lambda e: (list(e.absolute_path), e.message))
-    return [f"{'/'.join(str(p) for p in e.absolute_path) or '/'}: {e.message}" for e in errs]
+    """Every schema violation as ``path: message`` (deepest first); a sheet of the same content as one checked
+    in this process gets that check's result (JSON keeps 1 and 1.0, true and 1 apart, so the key does too)."""
+    key = hashlib.sha256(json.dumps(sheet, sort_keys=True, default=repr).encode()).digest()
+    if key not in _CHECKED:
+        errs = sorted(_validator().iter_errors(sheet), key=lambda e: (list(e.absolute_path), e.message))
+        if len(_CHECKED) >= 32:
+            _CHECKED.pop(next(iter(_CHECKED)))
+        _CHECKED[key] = tuple(f"{'/'.join(str(p) for p in e.absolute_path) or '/'}: {e.message}" for e in errs)
+    return list(_CHECKED[key])
 
 
 def rule_errors(sheet: dict) -> list[str]:

@@ -191,12 +191,20 @@ def view_change(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     SIFT matches reliably up to a tilt of about 2 and a scale change of a few (Morel & Yu, ASIFT);
     degenerate views give an infinite tilt.
     """
-    ok = np.abs(np.linalg.det(Ja)) > 1e-9
-    M = np.zeros_like(Ja)
-    M[ok] = Jb[ok] @ np.linalg.inv(Ja[ok])
-    sv = np.linalg.svd(M, compute_uv=False)
-    tilt = np.where(ok, sv[:, 0] / np.maximum(sv[:, 1], 1e-12), np.inf)
-    return tilt, np.sqrt(sv[:, 0] * sv[:, 1])
+    a, b, c, d = Ja[:, 0, 0], Ja[:, 0, 1], Ja[:, 1, 0], Ja[:, 1, 1]
+    det = a * d - b * c
+    ok = np.abs(det) > 1e-9
+    inv_det = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    # M = Jb Ja^-1 in closed form (Ja^-1 = [[d, -b], [-c, a]] / det), then its singular values in closed form:
+    # with E, F, G, H the half sums and differences of its entries, s1 = Q + R, s2 = |Q - R|
+    p, q, r, s = Jb[:, 0, 0], Jb[:, 0, 1], Jb[:, 1, 0], Jb[:, 1, 1]
+    m00, m01 = (p * d - q * c) * inv_det, (q * a - p * b) * inv_det
+    m10, m11 = (r * d - s * c) * inv_det, (s * a - r * b) * inv_det
+    Q = np.hypot(0.5 * (m00 + m11), 0.5 * (m10 - m01))
+    R = np.hypot(0.5 * (m00 - m11), 0.5 * (m10 + m01))
+    s1, s2 = Q + R, np.abs(Q - R)
+    tilt = np.where(ok, s1 / np.maximum(s2, 1e-12), np.inf)
+    return tilt, np.sqrt(s1 * s2)
 
 
 def refine_shift(ref: np.ndarray, img: np.ndarray, xy: np.ndarray, shift0: np.ndarray, half: int = 7, iters: int = 8,

@@ -43,6 +43,20 @@ def test_schema_rejects_a_broken_sheet(sheet):
         validate_sheet(sheet)
 
 
+def test_schema_check_of_a_changed_sheet_is_never_a_remembered_one(sheet):
+    """The check is remembered by content: the same sheet again passes; changed in place (an integer count
+    made a float, then a yaw made a string) it is checked again and fails."""
+    from pipeline.command_sheet import schema_errors
+
+    assert schema_errors(sheet) == [] and schema_errors(json.loads(json.dumps(sheet))) == []
+    sheet["commands"][0]["mast"]["yaw_deg"] = "12"
+    assert any("yaw_deg" in e for e in schema_errors(sheet))
+    sheet["commands"][0]["mast"]["yaw_deg"] = 12.0
+    assert schema_errors(sheet) == []
+    sheet["commands"][0]["mscam"]["roi_windows"][0] = 27.5
+    assert any("roi_windows" in e for e in schema_errors(sheet))
+
+
 def test_write_is_atomic_and_validates_first(sheet, tmp_path):
     path = tmp_path / "sheet.json"
     write_sheet(sheet, path)

@@ -298,6 +298,20 @@ def test_view_change_tilt_and_scale():
     assert 1.5 < s[0] < 3.5 and 1.2 < t[0] < 2.5
 
 
+def test_view_change_hand_computed_affines():
+    """a -> b = Jb Ja^-1: diag(2, 0.5) has tilt 4, scale 1; a 30-deg rotation times diag(3, 1) tilt 3, scale
+    sqrt(3) (singular values 3 and 1, whatever the rotation); a shear [[1, 1], [0, 1]] singular values
+    (sqrt(5) +- 1) / 2: tilt 2.618, scale 1; a degenerate Ja: tilt inf, scale 0."""
+    c, s30 = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    rot = np.array([[c, -s30], [s30, c]])
+    Ja = np.stack([np.eye(2), np.diag([2.0, 4.0]), np.eye(2), np.zeros((2, 2))])
+    Jb = np.stack([np.diag([2.0, 0.5]), rot @ np.diag([3.0, 1.0]) @ np.diag([2.0, 4.0]), [[1.0, 1.0], [0.0, 1.0]],
+                   np.eye(2)])
+    t, s = view_change(Ja, Jb)
+    assert np.allclose(t[:3], [4.0, 3.0, (np.sqrt(5) + 1) / (np.sqrt(5) - 1)]) and np.isinf(t[3])
+    assert np.allclose(s, [1.0, np.sqrt(3.0), 1.0, 0.0])
+
+
 # ------------------------------------------------------------------ the record
 def test_attempt_record_roundtrip_and_refusal():
     g = [Gate.check("inliers", 35, 40, "min"), Gate.check("sigma_heading_deg", 0.02, 0.05, "max", " deg"),
