@@ -17,7 +17,10 @@ refused with the reason, and the attempt written.
 Builds are cached under sample_data/build_handoff/ (keyed by the case and the
 simulator's sources); the terrain stages are reused while fresh.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...] [--build-only] [--stale-builds]
+    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...] [--build-only] [--stale-builds] [--compare]
+
+``--compare``: B's displacement alone, estimated again on the cached cases with the product's settings and
+with the baseline (8 000 keypoints, unweighted observations), in one run.
 
 ``--stale-builds`` reuses cached stations whose build key no longer matches (the
 simulator's sources changed since): to try a pipeline change without re-rendering;
@@ -302,10 +305,50 @@ def main(names: list[str] | None = None) -> dict:
     return {"rows": rows, "nees": nees}
 
 
+#: the displacement as it was before 2026-12-22, the baseline of ``--compare``
+BASELINE = {"max_features": 8000, "scale_weighted": False}
+
+
+def compare(names: list[str] | None = None, settings=({}, BASELINE)) -> list[dict]:
+    """B's displacement estimated again on every cached case (its wsA and wsB as the last run left them) with
+    each of ``settings`` (overrides of DisplacementSettings; the product's first, the baseline last) in one run:
+    position error (% of the traverse), heading error, inliers and seconds per case."""
+    from pipeline.settings import DisplacementSettings
+    from pipeline.workspace import Workspace
+    from stages.displacement.estimate import estimate
+    from stages.displacement.features3d import StationFeatures
+
+    cases = [c for c in CASES if (not names or c.name in names) and (CACHE / c.name / "wsB" / "stages" / "dem").exists()]
+    model = RoverModel.load("zhurong-nominal")
+    out = []
+    for over in settings:
+        s = DisplacementSettings(**over)
+        print(f"settings {over or 'of the product'}:")
+        pos, head = [], []
+        for c in cases:
+            root = CACHE / c.name
+            A, B = (StationFeatures(Station.open(root / sid), Workspace(root / f"ws{sid}"), model, s.max_features,
+                                    s.feature_downscale, s.sigma_disp_px) for sid in ("A", "B"))
+            t0 = time.perf_counter()
+            r = estimate(A, B, s, workers=2)
+            dt = time.perf_counter() - t0
+            e = errors(CaseRun(c, root, [], r, None, []))
+            pos.append(100 * e.pos_m / e.traverse_m)
+            head.append(abs(e.heading_deg))
+            print(f"  {c.name:<12} inliers {r.inliers:>4}  position {pos[-1]:6.3f} %  heading {e.heading_deg:+8.4f} deg  "
+                  f"{dt:5.1f} s  {'passed' if r.passed else 'refused: ' + ','.join(r.failed_gates)}", flush=True)
+            out.append({"settings": over, "case": c.name, "pos_pct": pos[-1], "heading_deg": e.heading_deg, "s": dt})
+        if pos:
+            print(f"  max position {max(pos):.3f} % (goal <= 0.2 %), max |heading| {max(head):.4f} deg (goal <= 0.05 deg)")
+    return out
+
+
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     STALE_OK = "--stale-builds" in sys.argv
-    if "--build-only" in sys.argv:
+    if "--compare" in sys.argv:
+        compare(args or None)
+    elif "--build-only" in sys.argv:
         for c in CASES + [NO_SHARED]:
             if not args or c.name in args:
                 t = time.perf_counter()

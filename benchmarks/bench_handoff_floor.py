@@ -198,13 +198,14 @@ def terms(names: list[str] | None = None) -> None:
     cal = DisplacementSettings().calibration
     groups = [None, *type(cal).model_fields]
     roots = [CACHE / c for c in cases if (CACHE / c / "wsA").exists() and (CACHE / c / "B" / "truth").exists()]
-    roots = [r for r in roots if floor(r, nominal, encoder_errors=True).n_points > 0]  # no shared ground: no floor
+    base = {r: floor(r, nominal, encoder_errors=True) for r in roots}  # the product's priors: the first row
+    roots = [r for r in roots if base[r].n_points > 0]  # no shared ground: no floor
     print("predicted 1-sigma of the floor (survey + encoder errors) with one calibration term known exactly:")
     print(f"{'term known':<24}" + "".join(f"{r.name:>20}" for r in roots))
     print(f"{'':<24}" + "".join(f"{'pos %':>11}{'head deg':>9}" for _ in roots))
     for g in groups:
         s = DisplacementSettings(calibration={g: 0.0}) if g else DisplacementSettings()
-        fl = [floor(r, nominal, encoder_errors=True, settings=s) for r in roots]
+        fl = [floor(r, nominal, encoder_errors=True, settings=s) if g else base[r] for r in roots]
         row = [(f.sig_pct, f.sig_heading_deg) for f in fl]
         print(f"{g or 'none (the priors)':<24}" + "".join(f"{p:>11.3f}{h:>9.4f}" for p, h in row), flush=True)
     print("(a term whose row falls well below the first sets that sigma: knowing it better -- a calibrated config, "

@@ -196,7 +196,7 @@ def view_change(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     ok = np.abs(det) > 1e-9
     inv_det = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
     # M = Jb Ja^-1 in closed form (Ja^-1 = [[d, -b], [-c, a]] / det), then its singular values in closed form:
-    # with E, F, G, H the half sums and differences of its entries, s1 = Q + R, s2 = |Q - R|
+    # Q = |((m00 + m11) / 2, (m10 - m01) / 2)|, R = |((m00 - m11) / 2, (m10 + m01) / 2)|, s1 = Q + R, s2 = |Q - R|
     p, q, r, s = Jb[:, 0, 0], Jb[:, 0, 1], Jb[:, 1, 0], Jb[:, 1, 1]
     m00, m01 = (p * d - q * c) * inv_det, (q * a - p * b) * inv_det
     m10, m11 = (r * d - s * c) * inv_det, (s * a - r * b) * inv_det

@@ -27,6 +27,7 @@ from pipeline.features import Features, extract, refine_shift
 from pipeline.products import disparity_px, load_disparity16, load_rectification
 from pipeline.rectify import rectify_pair_models, remap_pair
 from pipeline.rover_model import RoverModel
+from pipeline.settings import DisplacementSettings
 from pipeline.station import Station
 from pipeline.stereo_geometry import points_at_pixels
 from pipeline.workspace import Workspace
@@ -68,7 +69,8 @@ def _u8(img: np.ndarray) -> np.ndarray:
 
 
 class StationFeatures:
-    def __init__(self, station: Station, ws: Workspace, model: RoverModel, max_features: int = 16000,
+    def __init__(self, station: Station, ws: Workspace, model: RoverModel,
+                 max_features: int = DisplacementSettings.model_fields["max_features"].default,
                  feature_downscale: int = 1, sigma_disp_px: float = 0.3, refine_disparity: bool = True,
                  min_ncc: float = 0.8):
         self.station, self.ws, self.model = station, ws, model
