@@ -125,6 +125,10 @@ class PickSettings(_S):
     # if larger: in the far field, where navcam pixels land several cells apart, a gap of one pixel footprint
     # is the sampling, not a hole
     resolution_factor: float = Field(1.0, ge=0)
+    # ... or this many navcam pixel footprints on the ground there (slant / f / sin(incidence)), if larger: a
+    # match's 5-px SGBM block reaches 2 pixel rows either side of its centre, so the ground that close to a
+    # measured node took part in its match (at 14 m on flat ground 2 x 5.3 cm): the sampling, not a hole
+    pixel_footprint_factor: float = Field(2.0, ge=0)
     min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the footprint's cells that have a DEM height
     max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
     snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes its height from measured nodes this close (or the support radius)

@@ -30,6 +30,9 @@ class TerrainProducts:
     dom: np.ndarray
     source: Path
     kernel_m: np.ndarray | None = None  # Gaussian sigma (m) of a measured node's fit (its resolution), NaN elsewhere
+    # where the navcams looked from: their head in site (N, E, Up, m) and the matched images' focal length (px)
+    view_head_neu_m: tuple[float, float, float] | None = None
+    view_f_px: float | None = None
 
     @classmethod
     def load(cls, ws: str | Path) -> "TerrainProducts":
@@ -37,13 +40,16 @@ class TerrainProducts:
         if w.manifest("dem") is None:
             raise BadInput("the workspace has no terrain (run mastaim terrain first)", file=str(w.root))
         d = w.stage_dir("dem")
-        dem, grid, _ = read_geotiff(d / "dem.tif")
+        dem, grid, tags = read_geotiff(d / "dem.tif")
         sz, _, _ = read_geotiff(d / "sigma_z.tif")
         fl, _, _ = read_geotiff(d / "filled.tif")
         dom, _, _ = read_geotiff(d / "dom.tif")
         kern = read_geotiff(d / "kernel_m.tif")[0].astype(np.float32) if (d / "kernel_m.tif").exists() else None
+        head, f_px = None, None
+        if "navcam_head_neu_m" in tags and "navcam_f_px" in tags:
+            head, f_px = tuple(float(x) for x in tags["navcam_head_neu_m"].split(",")), float(tags["navcam_f_px"])
         return cls(grid, dem.astype(np.float32), sz.astype(np.float32), fl.astype(np.uint8), dom.astype(np.float32), d,
-                   kern)
+                   kern, head, f_px)
 
     def _bilinear(self, arr: np.ndarray, n, e) -> np.ndarray:
         i, j = self.grid.ij_of(np.atleast_1d(n), np.atleast_1d(e))
@@ -115,6 +121,37 @@ class TerrainProducts:
         d = np.where(self.measured[a0:a1, b0:b1] & np.isfinite(k), np.hypot(ii - fi, jj - fj), np.inf)
         m = int(np.argmin(d))
         return float(k.flat[m]) if np.isfinite(d.flat[m]) and d.flat[m] * g.cell_m <= search_m else g.cell_m
+
+    def pixel_footprint_at(self, n: float, e: float, plane_m: float = 0.2) -> float | None:
+        """Ground spacing (m) of one navcam pixel at site (N, E) along the line of sight: slant / f / sin(the
+        incidence on the local plane, a least-squares plane through the DEM heights within ``plane_m``;
+        clipped at 0.05 as the gridding does).  On flat ground slant^2 / (f h): the spacing of the pixel
+        rows there, so that a gap that narrow is the sampling, not a hole.  None without a recorded
+        viewpoint or DEM heights nearby."""
+        if self.view_head_neu_m is None or not self.view_f_px:
+            return None
+        g = self.grid
+        fi, fj = g.ij_of(n, e)
+        r = int(np.ceil(plane_m / g.cell_m))
+        i0, j0 = int(np.floor(fi)) - r, int(np.floor(fj)) - r
+        a0, b0 = max(i0, 0), max(j0, 0)
+        a1, b1 = min(i0 + 2 * r + 2, g.n_north), min(j0 + 2 * r + 2, g.n_east)
+        if a0 >= a1 or b0 >= b1:
+            return None
+        ii, jj = np.mgrid[a0:a1, b0:b1]
+        h = self.dem[a0:a1, b0:b1]
+        ok = np.isfinite(h) & (np.hypot(ii - fi, jj - fj) * g.cell_m <= plane_m)
+        if ok.sum() < 3:
+            return None
+        dn, de = (ii[ok] - fi) * g.cell_m, (jj[ok] - fj) * g.cell_m
+        A = np.column_stack([np.ones(dn.size), dn, de])
+        (h0, sn, se), *_ = np.linalg.lstsq(A, h[ok].astype(float), rcond=None)
+        hN, hE, hU = self.view_head_neu_m
+        v = np.array([n - hN, e - hE, h0 - hU])
+        slant = float(np.linalg.norm(v))
+        normal = np.array([-sn, -se, 1.0])
+        sin_inc = abs(float(normal @ v)) / (float(np.linalg.norm(normal)) * slant)
+        return slant / self.view_f_px / float(np.clip(sin_inc, 0.05, 1.0))
 
     def support(self, n: float, e: float, radius_m: float, search_m: float = 1.0) -> "Support":
         """Measured support of site (N, E): measured nodes within ``radius_m``, and the nearest

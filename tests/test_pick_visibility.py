@@ -266,3 +266,38 @@ def test_a_far_field_spot_without_height_snaps_over_one_pixel_footprint():
     with pytest.raises(TargetRefused) as e:
         _pick(_far_field_without_data(0.06, 0.02), 0.01, 0.0)
     assert "the DEM has no data" in e.value.reason and "nearest measured point is 0.07 m away" in e.value.reason
+
+
+def test_pixel_footprint_hand_computed():
+    """Flat DEM at up 0, navcams at up 1.6 m, f 2000 px, the spot 10 m north: slant^2 / (f h) =
+    (100 + 2.56) / 3200 = 3.205 cm.  On a plane rising away at 0.05 (up = 0.2 + 0.05 N), 13 m out from a head at
+    up 1.8: slant 13.108 m, sin(incidence) = |(-0.05, 0, 1) . (13.01, 0, -1.5995)| / (1.00125 x 13.108)
+    = 0.17144, footprint 13.108 / 2000 / 0.17144 = 3.823 cm.  No recorded viewpoint: None."""
+    g = GridSpec(-2.0, -2.0, C, 1201, 201)  # north -2 .. 22 m
+    flat = np.zeros((g.n_north, g.n_east), np.float32)
+    t = TerrainProducts(g, flat, flat + 0.01, flat.astype(np.uint8), flat + 0.5, None, None, (0.0, 0.0, 1.6), 2000.0)
+    assert 0.03204 < t.pixel_footprint_at(10.0, 0.0) < 0.03206
+    nn = g.north[:, None] + 0 * g.east[None, :]
+    slope = TerrainProducts(g, (0.2 + 0.05 * nn).astype(np.float32), flat + 0.01, flat.astype(np.uint8), flat + 0.5, None,
+                            None, (-13.0, 0.0, 1.8), 2000.0)
+    assert 0.03820 < slope.pixel_footprint_at(0.01, 0.0) < 0.03826
+    assert TerrainProducts(g, flat, flat, flat.astype(np.uint8), flat, None).pixel_footprint_at(10.0, 0.0) is None
+
+
+def test_a_gap_within_two_pixel_footprints_is_the_sampling_wider_is_a_hole():
+    """The 2-cm-kernel DEM with a strip of no data and its nearest measured node 7 cm off (refused above) seen
+    from 13 m: with f 2000 px one pixel row spans 3.82 cm of that ground, a 5-px SGBM block two rows either
+    side of its centre (7.65 cm), so the spot took part in that node's match: it snaps, the support radius is
+    the two footprints.  With f 2400 px (3.19 cm, 6.37 cm < 7 cm) it is a hole again, refused."""
+    base = _far_field_without_data(0.06, 0.02)
+
+    def seen(f_px):
+        return TerrainProducts(base.grid, base.dem, base.sigma_z, base.filled, base.dom, None, base.kernel_m,
+                               (-13.0, 0.0, 1.8), f_px)
+
+    pt = _pick(seen(2000.0), 0.01, 0.0)
+    assert 0.0381 < pt.detail["pixel_footprint_m"] < 0.0384 and 0.0763 < pt.detail["support_radius_m"] < 0.0767
+    assert 0.069 < pt.detail["snapped_m"] < 0.071 and pt.detail["height_from"] == "measured node"
+    with pytest.raises(TargetRefused) as e:
+        _pick(seen(2400.0), 0.01, 0.0)
+    assert "the DEM has no data" in e.value.reason and "within 0.06 m are measured" in e.value.reason

@@ -14,6 +14,11 @@ from typer.testing import CliRunner
 
 from pipeline.app.cli import app
 from pipeline.geotiff import read_geotiff
+from pipeline.products import load_rectification
+from pipeline.rover_model import RoverModel
+from pipeline.station import Station
+from pipeline.terrain_products import TerrainProducts
+from pipeline.workspace import Workspace
 
 runner = CliRunner()
 FAST = {"terrain": {"stereo": {"min_disparity_px": 2, "num_disparities_px": 112},
@@ -63,6 +68,14 @@ def test_terrain_outputs_and_resume_after_a_grid_change(small_station, tmp_path,
     assert (ws / "stages" / "cloud" / "cloud.ply").read_bytes()[:3] == b"ply"
     dem, grid, tags = read_geotiff(ws / "stages" / "dem" / "dem.tif")
     assert grid.cell_m == pytest.approx(0.02) and np.isfinite(dem).mean() > 0.08 and tags["frame"] == "site"
+    # the navcams' viewpoint rides along (the pick's pixel footprint): the left navcam at zero mast angles and
+    # the matched images' focal length
+    st = Station.open(small_station)
+    model = RoverModel.load(small_station / "rover.yaml")
+    head = st.T_site_rover() @ np.r_[model.T_rover(model.camera(st.navcam.camera_left).frame)[:3, 3], 1.0]
+    t = TerrainProducts.load(ws)
+    f_px = load_rectification(Workspace(ws)).f_px
+    assert np.allclose(t.view_head_neu_m, (head[0], head[1], -head[2]), atol=1e-4) and abs(t.view_f_px - f_px) < 1e-3
     stereo_manifest = (ws / "stages" / "stereo" / "manifest.json").read_bytes()
     # change the DOM/DEM cell size: only the dem stage reruns
     r = _terrain(small_station, ws, settings_file({"grid": {"cell_m": 0.04}}))

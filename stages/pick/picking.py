@@ -5,8 +5,10 @@ the measured nodes around the target where there are any, so that the filled gro
 behind a rock's crest does not pull the crest down: ``TerrainProducts.surface_at``),
 and the pick is decided from the DEM's *measured support* around the target,
 not from a per-cell flag: within the target's footprint (``pick.footprint_m``, or
-``resolution_factor`` x the DEM's resolution there if larger: the fit kernel of the
-nearest measured node, 8 cm in the far field where pixel rows land cells apart)
+``resolution_factor`` x the DEM's resolution there, or ``pixel_footprint_factor`` x the
+navcam pixel's footprint on the ground there, if larger: the fit kernel of the nearest
+measured node, 8 cm in the far field where pixel rows land cells apart; two pixel rows
+at 14 m, ~10 cm, which a match's 5-px SGBM block spans on either side of its centre)
 enough of the DEM cells that have a height must be measured (``min_measured_fraction``;
 cells without data beyond an occlusion edge, as behind a rock's crest, neither
 support the pick nor count against it) and the height
@@ -47,12 +49,16 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     filled one only where no measured node is that close (beyond a crest the filled nodes are the ground
     behind the rock).  The detail says so.
     """
-    radius = max(ps.footprint_m, ps.resolution_factor * terrain.resolution_at(n, e))
+    pixel = terrain.pixel_footprint_at(n, e)
+    radius = max(ps.footprint_m, ps.resolution_factor * terrain.resolution_at(n, e),
+                 ps.pixel_footprint_factor * pixel if pixel is not None else 0.0)
     sup = terrain.support(n, e, radius)
     at = terrain.surface_at(n, e)
     h, sz = at.height_m, at.sigma_z_m
-    det: dict = {"measured_cells": sup.measured, "footprint_cells": sup.cells, "support_radius_m": radius,
+    det: dict = {"measured_cells": sup.measured, "footprint_cells": sup.cells, "support_radius_m": round(radius, 4),
                  "nearest_measured_m": sup.nearest_m}
+    if pixel is not None:
+        det["pixel_footprint_m"] = round(pixel, 4)
     if np.isfinite(h):
         det["height_from"] = "filled nodes" if at.from_filled else "measured nodes"
     where = f"site N {n:.2f} E {e:.2f}"

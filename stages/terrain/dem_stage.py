@@ -49,7 +49,9 @@ class DemStage(Stage):
         g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view,
                        workers=pair_threads(ctx.settings.terrain.stereo.workers))
         progress(0.5, "gridded")
-        tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame}
+        # the viewpoint rides along in the tags: the pick judges a far-field gap against the pixel footprint
+        tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame,
+                "navcam_head_neu_m": ",".join(f"{x:.4f}" for x in view.head_neu_m), "navcam_f_px": f"{view.f_px:.3f}"}
         nan = float("nan")
         layers = [("dem.tif", g.dem, nan, "height_up_m"), ("dom.tif", g.dom, nan, "reflectance_0_1"),
                   ("count.tif", g.count, None, "points_per_cell"),
