@@ -210,7 +210,8 @@ def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int =
             held = [i for j, i in enumerate(ids) if j % folds == k]
             if not held:
                 continue
-            run = calibrate([ws["A"], ws["B"]], [frames["A"], frames["B"]], groups, exclude=held)
+            run = calibrate([ws["A"], ws["B"]], [frames["A"], frames["B"]], groups, exclude=held,
+                            collected=full)  # the frames registered once, fitted per fold
             cfg = tmp / f"fold{k}.yaml"
             write_config(run.config, cfg)
             after = RoverModel.load(cfg)

@@ -384,6 +384,10 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
     full = calibrate(wss, frs)
     ids = [o.observation.id for o in full.used]
     assert len(ids) >= 8
+    again = calibrate(wss, frs, collected=full)  # the same observations fitted again: the same fit
+    assert np.array_equal(again.fit.values, full.fit.values) and again.observations is full.observations
+    with pytest.raises(ValueError):  # another workspace set's observations are not reused
+        calibrate(wss[:1], frs[:1], collected=full)
     pws = {s: PlannedWorkspace.open(mini_more["ws"][s]) for s in ("A", "B")}
     truths = {s: StationTruth.of(mini_more["build"] / s) for s in ("A", "B")}
     scenes = {s: Scene(truths[s].terrain) for s in ("A", "B")}
@@ -393,7 +397,7 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
     shift["before"] = [float(np.hypot(*o.registration.shift_px)) for o in full.used]
     for k in range(3):
         held = ids[k::3]
-        run = calibrate(wss, frs, exclude=held)
+        run = calibrate(wss, frs, exclude=held, collected=full)  # the frames registered once, fitted per fold
         assert {o["id"] for o in run.config["calibration"]["observations"] if o["used"] == "validation"} == set(held)
         after = RoverModel.load(write_config(run.config, tmp_path / f"fold{k}.yaml"))
         for i in held:

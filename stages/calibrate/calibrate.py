@@ -105,13 +105,23 @@ def collect(workspaces: Sequence[Path], frames: Sequence[Path] | None = None, ga
 def calibrate(workspaces: Sequence[Path], frames: Sequence[Path] | None = None, groups: Sequence[str] = DEFAULT_GROUPS,
               lever_arms: bool = False, rot_sigma_deg: float = 0.5, offset_sigma_deg: float = 1.0,
               lever_sigma_m: float = 0.02, control_sigma_deg: float | None = None, name: str | None = None,
-              gates: Gates = Gates(), exclude: Sequence[str] = ()) -> CalibrationRun:
+              gates: Gates = Gates(), exclude: Sequence[str] = (),
+              collected: "CalibrationRun | None" = None) -> CalibrationRun:
     """Observations, fit and the new config dict (not written: :func:`write_config`).
 
     ``exclude``: observation ids (``station/target``) left out of the fit (held back for validation);
-    they are still listed, with their residuals before and after.
+    they are still listed, with their residuals before and after.  ``collected``: an earlier run on the
+    same workspaces and frames whose observations are fitted again instead of registering every frame
+    anew (the folds of a cross-validation); a run of other workspaces or frames is refused.
     """
-    base, obs = collect(workspaces, frames, gates)
+    if collected is not None:
+        same = ([Path(w).resolve() for w in collected.workspaces] == [Path(w).resolve() for w in workspaces]
+                and [Path(f).resolve() for f in collected.frames] == [Path(f).resolve() for f in (frames or [])])
+        if not same:
+            raise ValueError("collected: observations of other workspaces or frames")
+        base, obs = collected.base, collected.observations
+    else:
+        base, obs = collect(workspaces, frames, gates)
     fit_obs = [o.observation for o in obs if o.ok and o.observation.id not in set(exclude)]
     val_obs = [o.observation for o in obs if o.ok and o.observation.id in set(exclude)]
     if not fit_obs:
