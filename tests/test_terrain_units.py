@@ -192,6 +192,44 @@ def test_cloud_ply_through_open3d_keeps_axes_and_sigma(tmp_path):
     assert np.allclose(b.xyz, c.xyz) and np.array_equal(b.grey, c.grey) and np.allclose(b.sigma_z, c.sigma_z)
 
 
+def test_voxel_means_are_open3ds():
+    """The cloud's voxel means against open3d's ``voxel_down_sample(reduction="mean")`` on 200 000 points, half of
+    them sharing a voxel with another, negative coordinates and voxel edges included: the same voxels, positions
+    within 2e-6 m, the same grey (rounded mean) and sigma_z; a hand-computed voxel; an empty cloud stays empty."""
+    import open3d as o3d
+
+    from stages.terrain.cloud import Cloud, voxel_mean
+
+    rng = np.random.default_rng(8)
+    n = 200_000
+    xyz = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), rng.normal(0, 0.05, n)]).astype(np.float32)
+    xyz[: n // 2] = xyz[n // 2:] + rng.normal(0, 0.004, (n - n // 2, 3)).astype(np.float32)
+    xyz[:50] = np.round(xyz[:50] / 0.02) * 0.02  # on voxel edges
+    c = Cloud(xyz, rng.integers(0, 256, n).astype(np.uint8), rng.uniform(0.001, 0.05, n).astype(np.float32))
+    ref = Cloud.of_tensor(_o3d_voxels(o3d, c, 0.02))
+    got = voxel_mean(c, 0.02)
+
+    def by_voxel(v):
+        q = np.floor(v.xyz / np.float32(0.02)).astype(np.int64)
+        o = np.lexsort(q.T[::-1])
+        return q[o], v.xyz[o], v.grey[o], v.sigma_z[o]
+
+    (qa, xa, ga, sa), (qb, xb, gb, sb) = by_voxel(ref), by_voxel(got)
+    assert len(got) == len(ref) and np.array_equal(qa, qb)
+    assert np.abs(xa - xb).max() < 2e-6 and np.array_equal(ga, gb) and np.abs(sa - sb).max() < 1e-7
+    one = voxel_mean(Cloud(np.array([[0.001, 0.001, 0.001], [0.019, 0.005, 0.011]], np.float32),
+                           np.array([10, 21], np.uint8), np.array([0.01, 0.02], np.float32)), 0.02)
+    assert len(one) == 1 and np.allclose(one.xyz[0], [0.01, 0.003, 0.006]) and one.grey[0] == 16
+    assert np.isclose(one.sigma_z[0], 0.015)
+    assert len(voxel_mean(Cloud(np.zeros((0, 3), np.float32), np.zeros(0, np.uint8), np.zeros(0, np.float32)), 0.02)) == 0
+
+
+def _o3d_voxels(o3d, c, voxel_m):
+    pc = c.tensor()
+    pc.point.colors = pc.point.colors.to(o3d.core.float32)
+    return pc.voxel_down_sample(voxel_m, reduction="mean")
+
+
 def test_flip_pass_removes_the_top_down_path_bias():
     """A slanted surface whose disparity grows downward (the ground): one SGBM pass reads it
     low by ~0.1-0.3 px; the mean of the upright and the upside-down pass does not."""

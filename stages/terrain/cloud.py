@@ -1,4 +1,4 @@
-"""The merged stereo cloud: voxel means and (optional) outlier removal (open3d tensor API), PLY I/O.
+"""The merged stereo cloud: voxel means, (optional) outlier removal (open3d tensor API), PLY I/O.
 
 One convention for the cloud and the DEM: **x east, y north, z up, metres of
 the site frame** (the DEM's GeoTIFF axes; site NED (n, e, d) is (y, x, -z)).
@@ -59,12 +59,26 @@ class Cloud:
 
 
 def voxel_mean(cloud: Cloud, voxel_m: float) -> Cloud:
-    """open3d voxel means of positions, grey and sigma_z (``voxel_down_sample(reduction="mean")``)."""
-    import open3d as o3d  # here, not at import: a CLI start stays quick
+    """Voxel means of positions, grey and sigma_z: one point per occupied voxel floor(xyz / voxel_m) of the
+    site grid, in voxel order.
 
-    pc = cloud.tensor()
-    pc.point.colors = pc.point.colors.to(o3d.core.float32)  # averaged, then rounded
-    return Cloud.of_tensor(pc.voxel_down_sample(voxel_m, reduction="mean"))
+    The voxels and means of open3d's ``voxel_down_sample(reduction="mean")`` (a test pins them to it),
+    by one sort of the voxel keys and sums per voxel: on this stage's 2.2 M points per station 0.67 s
+    against open3d's 3.15 s (its hash map costs ~1.4 us a point where voxels hold ~2 points each)."""
+    if len(cloud) == 0:
+        return cloud
+    q = np.floor(cloud.xyz / np.float32(voxel_m)).astype(np.int64)
+    q -= q.min(axis=0)
+    span = q.max(axis=0) + 1
+    key = (q[:, 0] * span[1] + q[:, 1]) * span[2] + q[:, 2]
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+
+    def mean(a: np.ndarray) -> np.ndarray:
+        return np.bincount(inv, weights=a, minlength=len(cnt)) / cnt
+
+    xyz = np.column_stack([mean(cloud.xyz[:, k]) for k in range(3)]).astype(np.float32)
+    grey = np.clip(np.rint(mean(cloud.grey.astype(np.float64))), 0, 255).astype(np.uint8)
+    return Cloud(xyz, grey, mean(cloud.sigma_z).astype(np.float32))
 
 
 def remove_outliers(v: Cloud, neighbors: int, std_ratio: float, sigma_bands: tuple[float, ...] = ()) -> tuple[Cloud, dict]:
