@@ -273,7 +273,7 @@ def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int =
             x0 = param_values(base.config, [p])[0]
             print(f"{p.name:<44}{x0:>9.4f}{'held':>9}{'':>8}{tv:>9.4f}   (unobservable from these frames)")
         if tuple(groups) != GROUPS:
-            every = calibrate([ws["A"], ws["B"]], [frames["A"], frames["B"]], GROUPS)
+            every = calibrate([ws["A"], ws["B"]], [frames["A"], frames["B"]], GROUPS, collected=full)
             print(f"\nobservability of every survey group ({len(every.fit.params) + len(every.fit.held)} parameters, "
                   f"singular values " + ", ".join(f"{x:.3g}" for x in every.fit.singular_values) + " in prior-σ units):")
             for p, v, sg, x0 in zip(every.fit.params, every.fit.values, every.fit.sigma, every.fit.prior):

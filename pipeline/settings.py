@@ -127,7 +127,8 @@ class PickSettings(_S):
     resolution_factor: float = Field(1.0, ge=0)
     # ... or this many navcam pixel footprints on the ground there (slant / f / sin(incidence)), if larger: a
     # match's 5-px SGBM block reaches 2 pixel rows either side of its centre, so the ground that close to a
-    # measured node took part in its match (at 14 m on flat ground 2 x 5.3 cm): the sampling, not a hole
+    # measured node took part in its match (at 14 m on the sample's level ground 2 x ~5 cm): the sampling, not
+    # a hole.  Tied to stereo.block_size_px = 5 (block // 2): change the two together
     pixel_footprint_factor: float = Field(2.0, ge=0)
     min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the footprint's cells that have a DEM height
     max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target

@@ -123,11 +123,13 @@ class TerrainProducts:
         return float(k.flat[m]) if np.isfinite(d.flat[m]) and d.flat[m] * g.cell_m <= search_m else g.cell_m
 
     def pixel_footprint_at(self, n: float, e: float, plane_m: float = 0.2) -> float | None:
-        """Ground spacing (m) of one navcam pixel at site (N, E) along the line of sight: slant / f / sin(the
-        incidence on the local plane, a least-squares plane through the DEM heights within ``plane_m``;
-        clipped at 0.05 as the gridding does).  On flat ground slant^2 / (f h): the spacing of the pixel
-        rows there, so that a gap that narrow is the sampling, not a hole.  None without a recorded
-        viewpoint or DEM heights nearby."""
+        """Ground spacing (m) of one navcam pixel at site (N, E) along the line of sight: the level-ground
+        spacing there, slant^2 / (f (head up - height)), or less where the local plane (least squares through
+        the *measured* nodes within ``plane_m``) faces the navcams more squarely, slant / f / sin(incidence).
+        The spacing of the pixel rows, so that a gap that narrow is the sampling, not a hole; a slope turned
+        towards grazing or away (where occlusion shadows fall, and where a plane through noisy far-field
+        nodes is least sure) widens nothing beyond level ground.  None without a recorded viewpoint, without
+        DEM heights within ``plane_m``, or where the spot is not below the navcams."""
         if self.view_head_neu_m is None or not self.view_f_px:
             return None
         g = self.grid
@@ -139,19 +141,31 @@ class TerrainProducts:
         if a0 >= a1 or b0 >= b1:
             return None
         ii, jj = np.mgrid[a0:a1, b0:b1]
-        h = self.dem[a0:a1, b0:b1]
-        ok = np.isfinite(h) & (np.hypot(ii - fi, jj - fj) * g.cell_m <= plane_m)
-        if ok.sum() < 3:
+        dem = self.dem[a0:a1, b0:b1]
+        near = np.hypot(ii - fi, jj - fj) * g.cell_m <= plane_m
+        known = near & np.isfinite(dem)
+        if not known.any():
             return None
-        dn, de = (ii[ok] - fi) * g.cell_m, (jj[ok] - fj) * g.cell_m
-        A = np.column_stack([np.ones(dn.size), dn, de])
-        (h0, sn, se), *_ = np.linalg.lstsq(A, h[ok].astype(float), rcond=None)
         hN, hE, hU = self.view_head_neu_m
-        v = np.array([n - hN, e - hE, h0 - hU])
+        f = self.view_f_px
+        h0, normal = float(dem[known].mean()), None
+        ok = near & self.measured[a0:a1, b0:b1]
+        if ok.sum() >= 3:
+            h = dem[ok].astype(float)
+            dn, de = (ii[ok] - fi) * g.cell_m, (jj[ok] - fj) * g.cell_m
+            (c0, sn, se), _, rank, _ = np.linalg.lstsq(np.column_stack([np.ones(dn.size), dn, de]), h - h.mean(),
+                                                       rcond=None)
+            if rank == 3:
+                h0, normal = float(c0 + h.mean()), np.array([-sn, -se, 1.0])  # the plane's upward normal
+        if hU - h0 <= 0:
+            return None
+        v = np.array([n - hN, e - hE, h0 - hU])  # head -> spot, (N, E, Up)
         slant = float(np.linalg.norm(v))
-        normal = np.array([-sn, -se, 1.0])
-        sin_inc = abs(float(normal @ v)) / (float(np.linalg.norm(normal)) * slant)
-        return slant / self.view_f_px / float(np.clip(sin_inc, 0.05, 1.0))
+        level = slant * slant / (f * (hU - h0))
+        if normal is None:
+            return level
+        facing = -float(normal @ v) / (float(np.linalg.norm(normal)) * slant)  # sin(incidence), > 0 when seen
+        return min(slant / f / facing, level) if facing > 0 else level
 
     def support(self, n: float, e: float, radius_m: float, search_m: float = 1.0) -> "Support":
         """Measured support of site (N, E): measured nodes within ``radius_m``, and the nearest

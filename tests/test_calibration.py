@@ -388,6 +388,8 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
     assert np.array_equal(again.fit.values, full.fit.values) and again.observations is full.observations
     with pytest.raises(ValueError):  # another workspace set's observations are not reused
         calibrate(wss[:1], frs[:1], collected=full)
+    with pytest.raises(ValueError):  # nor those of other frames
+        calibrate(wss, frs[::-1], collected=full)
     pws = {s: PlannedWorkspace.open(mini_more["ws"][s]) for s in ("A", "B")}
     truths = {s: StationTruth.of(mini_more["build"] / s) for s in ("A", "B")}
     scenes = {s: Scene(truths[s].terrain) for s in ("A", "B")}

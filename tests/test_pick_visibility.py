@@ -270,9 +270,10 @@ def test_a_far_field_spot_without_height_snaps_over_one_pixel_footprint():
 
 def test_pixel_footprint_hand_computed():
     """Flat DEM at up 0, navcams at up 1.6 m, f 2000 px, the spot 10 m north: slant^2 / (f h) =
-    (100 + 2.56) / 3200 = 3.205 cm.  On a plane rising away at 0.05 (up = 0.2 + 0.05 N), 13 m out from a head at
+    (100 + 2.56) / 3200 = 3.205 cm (level ground: the cap is the value itself).  On a plane rising away at 0.05 (up = 0.2 + 0.05 N), 13 m out from a head at
     up 1.8: slant 13.108 m, sin(incidence) = |(-0.05, 0, 1) . (13.01, 0, -1.5995)| / (1.00125 x 13.108)
-    = 0.17144, footprint 13.108 / 2000 / 0.17144 = 3.823 cm.  No recorded viewpoint: None."""
+    = 0.17144, footprint 13.108 / 2000 / 0.17144 = 3.823 cm (under level ground's 5.37 cm).  No recorded
+    viewpoint: None."""
     g = GridSpec(-2.0, -2.0, C, 1201, 201)  # north -2 .. 22 m
     flat = np.zeros((g.n_north, g.n_east), np.float32)
     t = TerrainProducts(g, flat, flat + 0.01, flat.astype(np.uint8), flat + 0.5, None, None, (0.0, 0.0, 1.6), 2000.0)
@@ -282,6 +283,26 @@ def test_pixel_footprint_hand_computed():
                             None, (-13.0, 0.0, 1.8), 2000.0)
     assert 0.03820 < slope.pixel_footprint_at(0.01, 0.0) < 0.03826
     assert TerrainProducts(g, flat, flat, flat.astype(np.uint8), flat, None).pixel_footprint_at(10.0, 0.0) is None
+
+    def falling(rate):
+        return TerrainProducts(g, (0.2 - rate * nn).astype(np.float32), flat + 0.01, flat.astype(np.uint8), flat + 0.5,
+                               None, None, (-13.0, 0.0, 1.8), 2000.0)
+
+    # falling away at 0.1, steeper than level ground but less than the 7-degree line of sight: sin(incidence)
+    # |(0.1, 0, 1) . (13.01, 0, -1.601)| / (1.005 x 13.108) = 0.0228 would give 28.8 cm; level ground there,
+    # slant^2 / (f (1.8 - 0.199)) = 171.82 / 3202 = 5.366 cm, caps it
+    assert 0.05362 < falling(0.1).pixel_footprint_at(0.01, 0.0) < 0.05370
+    # falling away at 0.2, steeper than the line of sight (its back to the navcams): level ground, slant^2 /
+    # (f (1.8 - 0.198)) = (169.26 + 2.5664) / 3204 = 5.363 cm
+    assert 0.05359 < falling(0.2).pixel_footprint_at(0.01, 0.0) < 0.05367
+    # the plane through measured nodes only: on a steep face facing the navcams, all of it filled, the
+    # level-ground value at the mean height 0.2 m stands, (100 + 1.96) / (2000 x 1.4) = 3.641 cm (its plane
+    # would give slant / f / 0.986 = 0.51 cm)
+    face = TerrainProducts(g, (0.2 - 2.0 * (nn - 10.0)).astype(np.float32), flat + 0.01, np.ones(flat.shape, np.uint8),
+                           flat + 0.5, None, None, (0.0, 0.0, 1.6), 2000.0)
+    assert 0.03638 < face.pixel_footprint_at(10.0, 0.0) < 0.03644
+    assert TerrainProducts(g, flat * np.nan, flat, flat.astype(np.uint8), flat, None, None, (0.0, 0.0, 1.6),
+                           2000.0).pixel_footprint_at(10.0, 0.0) is None  # no heights
 
 
 def test_a_gap_within_two_pixel_footprints_is_the_sampling_wider_is_a_hole():
@@ -301,3 +322,22 @@ def test_a_gap_within_two_pixel_footprints_is_the_sampling_wider_is_a_hole():
     with pytest.raises(TargetRefused) as e:
         _pick(seen(2400.0), 0.01, 0.0)
     assert "the DEM has no data" in e.value.reason and "within 0.06 m are measured" in e.value.reason
+
+
+def test_far_field_shadows_stay_refused_with_the_pixel_footprint():
+    """Seen from 14 m (f 2375 px, head 1.8 m up): on the level DEM at 0.2 m one pixel spans 5.2 cm, the support
+    radius is 10.4 cm, and a 20-cm filled shadow among 8-cm-kernel nodes is still a hole, refused at its centre
+    (9 % measured); on the DEM rising away at 0.05 (3.6 cm, radius 7.3 cm) a 24-cm strip without data is refused
+    (nearest data 12 cm) while a 12-cm strip, two pixel rows' worth from its middle, snaps 7 cm."""
+    def seen(t):
+        return TerrainProducts(t.grid, t.dem, t.sigma_z, t.filled, t.dom, None, t.kernel_m, (-14.0, 1.0, 1.8), 2375.0)
+
+    with pytest.raises(TargetRefused) as e:  # filled shadow
+        _pick(seen(_far_field(0.0, 0.08, disc_m=0.10)), 0.0, 1.0)
+    assert "too little measured terrain" in e.value.reason and "within 0.10 m are measured (9 %)" in e.value.reason
+    nodata = _far_field_without_data(0.10, 0.08)  # a 24-cm strip without data (|N| <= 0.10, nodes 2 cm apart)
+    with pytest.raises(TargetRefused) as e:
+        _pick(seen(nodata), 0.0, 1.0)
+    assert "the DEM has no data" in e.value.reason and "nearest measured point is 0.12 m away" in e.value.reason
+    pt = _pick(seen(_far_field_without_data(0.06, 0.02)), 0.01, 1.0)  # a 12-cm strip: snapped
+    assert 0.0725 < pt.detail["support_radius_m"] < 0.0733 and 0.069 < pt.detail["snapped_m"] < 0.071

@@ -111,13 +111,15 @@ def calibrate(workspaces: Sequence[Path], frames: Sequence[Path] | None = None, 
 
     ``exclude``: observation ids (``station/target``) left out of the fit (held back for validation);
     they are still listed, with their residuals before and after.  ``collected``: an earlier run on the
-    same workspaces and frames whose observations are fitted again instead of registering every frame
-    anew (the folds of a cross-validation); a run of other workspaces or frames is refused.
+    same workspaces and frames whose observations (registered under that run's gates) are fitted again
+    instead of registering every frame anew (the folds of a cross-validation); a run of other workspaces
+    or frames is refused.
     """
     if collected is not None:
-        same = ([Path(w).resolve() for w in collected.workspaces] == [Path(w).resolve() for w in workspaces]
-                and [Path(f).resolve() for f in collected.frames] == [Path(f).resolve() for f in (frames or [])])
-        if not same:
+        def folders(wss, fs):  # the workspaces and their effective frames folders (default WS/frames)
+            return ([Path(w).resolve() for w in wss], [Path(f).resolve() for f in (fs or [Path(w) / "frames" for w in wss])])
+
+        if folders(collected.workspaces, collected.frames) != folders(workspaces, frames):
             raise ValueError("collected: observations of other workspaces or frames")
         base, obs = collected.base, collected.observations
     else:
