@@ -30,11 +30,13 @@ $(STAMP): pyproject.toml requirements.lock
 demo: setup
 	$(RUN) $(BIN)/mastaim demo
 
+# worksteal: each worker starts on its own half of the suite in file order (a module's fixtures built once, not
+# on both workers) and steals from the other when idle; on 2 cores 231 s against 257-288 s with --dist load
 test: setup
-	$(RUN) $(BIN)/python -m pytest -q -n 2 $(PYTEST_ARGS)
+	$(RUN) $(BIN)/python -m pytest -q -n 2 --dist worksteal $(PYTEST_ARGS)
 
 test-fast: setup
-	$(RUN) $(BIN)/python -m pytest -q -n 2 -m "not slow" $(PYTEST_ARGS)
+	$(RUN) $(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not slow" $(PYTEST_ARGS)
 
 test-scenarios: setup
 	$(BIN)/python -m pytest -q -m scenario $(PYTEST_ARGS)
