@@ -296,9 +296,9 @@ def test_pixel_footprint_hand_computed():
     # (f (1.8 - 0.198)) = (169.26 + 2.5664) / 3204 = 5.363 cm
     assert 0.05359 < falling(0.2).pixel_footprint_at(0.01, 0.0) < 0.05367
     # the plane through measured nodes only: on a steep face facing the navcams, all of it filled, the
-    # level-ground value at the mean height 0.2 m stands, (100 + 1.96) / (2000 x 1.4) = 3.641 cm (its plane
-    # would give slant / f / 0.986 = 0.51 cm)
-    face = TerrainProducts(g, (0.2 - 2.0 * (nn - 10.0)).astype(np.float32), flat + 0.01, np.ones(flat.shape, np.uint8),
+    # level-ground value at the mean height 0.2 m stands, (100 + 1.96) / (2000 x 1.4) = 3.641 cm (its plane,
+    # rising at 2 towards the navcams' view, would give 10.0975 / 2000 / 0.948 = 0.53 cm)
+    face = TerrainProducts(g, (0.2 + 2.0 * (nn - 10.0)).astype(np.float32), flat + 0.01, np.ones(flat.shape, np.uint8),
                            flat + 0.5, None, None, (0.0, 0.0, 1.6), 2000.0)
     assert 0.03638 < face.pixel_footprint_at(10.0, 0.0) < 0.03644
     assert TerrainProducts(g, flat * np.nan, flat, flat.astype(np.uint8), flat, None, None, (0.0, 0.0, 1.6),
