@@ -31,8 +31,7 @@ demo: setup
 	$(RUN) $(BIN)/mastaim demo
 
 # worksteal: each worker starts on its own half of the suite in file order (a module's fixtures built once, not
-# on both workers) and steals from the other when idle; on 2 cores 231 s (249 s on a clean clone, building its
-# caches) against 257-294 s with --dist load
+# on both workers) and steals from the other when idle
 test: setup
 	$(RUN) $(BIN)/python -m pytest -q -n 2 --dist worksteal $(PYTEST_ARGS)
 

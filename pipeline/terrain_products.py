@@ -103,22 +103,30 @@ class TerrainProducts:
         """Nodes with a measured (not filled) height."""
         return np.isfinite(self.dem) & (self.filled == 0)
 
-    def resolution_at(self, n: float, e: float, search_m: float = 0.2) -> float:
-        """The DEM's resolution near site (N, E): the fit kernel sigma (m) of the nearest measured node
-        within ``search_m`` (one cell without kernels or measured nodes)."""
+    def window(self, n: float, e: float, radius_m: float):
+        """The grid window around site (N, E) that holds every node within ``radius_m``: (rows, cols) slices and
+        the nodes' offsets from the spot (cells, north and east), or None where it lies off the grid."""
         g = self.grid
-        if self.kernel_m is None:
-            return g.cell_m
         fi, fj = g.ij_of(n, e)
-        r = int(np.ceil(search_m / g.cell_m))
+        r = int(np.ceil(radius_m / g.cell_m))
         i0, j0 = int(np.floor(fi)) - r, int(np.floor(fj)) - r
         a0, b0 = max(i0, 0), max(j0, 0)
         a1, b1 = min(i0 + 2 * r + 2, g.n_north), min(j0 + 2 * r + 2, g.n_east)
         if a0 >= a1 or b0 >= b1:
-            return g.cell_m
+            return None
         ii, jj = np.mgrid[a0:a1, b0:b1]
-        k = self.kernel_m[a0:a1, b0:b1]
-        d = np.where(self.measured[a0:a1, b0:b1] & np.isfinite(k), np.hypot(ii - fi, jj - fj), np.inf)
+        return (slice(a0, a1), slice(b0, b1)), ii - fi, jj - fj
+
+    def resolution_at(self, n: float, e: float, search_m: float = 0.2) -> float:
+        """The DEM's resolution near site (N, E): the fit kernel sigma (m) of the nearest measured node
+        within ``search_m`` (one cell without kernels or measured nodes)."""
+        g = self.grid
+        w = self.window(n, e, search_m) if self.kernel_m is not None else None
+        if w is None:
+            return g.cell_m
+        win, di, dj = w
+        k = self.kernel_m[win]
+        d = np.where(self.measured[win] & np.isfinite(k), np.hypot(di, dj), np.inf)
         m = int(np.argmin(d))
         return float(k.flat[m]) if np.isfinite(d.flat[m]) and d.flat[m] * g.cell_m <= search_m else g.cell_m
 
@@ -133,26 +141,22 @@ class TerrainProducts:
         if self.view_head_neu_m is None or not self.view_f_px:
             return None
         g = self.grid
-        fi, fj = g.ij_of(n, e)
-        r = int(np.ceil(plane_m / g.cell_m))
-        i0, j0 = int(np.floor(fi)) - r, int(np.floor(fj)) - r
-        a0, b0 = max(i0, 0), max(j0, 0)
-        a1, b1 = min(i0 + 2 * r + 2, g.n_north), min(j0 + 2 * r + 2, g.n_east)
-        if a0 >= a1 or b0 >= b1:
+        w = self.window(n, e, plane_m)
+        if w is None:
             return None
-        ii, jj = np.mgrid[a0:a1, b0:b1]
-        dem = self.dem[a0:a1, b0:b1]
-        near = np.hypot(ii - fi, jj - fj) * g.cell_m <= plane_m
+        win, di, dj = w
+        dem = self.dem[win]
+        near = np.hypot(di, dj) * g.cell_m <= plane_m
         known = near & np.isfinite(dem)
         if not known.any():
             return None
         hN, hE, hU = self.view_head_neu_m
         f = self.view_f_px
         h0, normal = float(dem[known].mean()), None
-        ok = near & self.measured[a0:a1, b0:b1]
+        ok = near & self.measured[win]
         if ok.sum() >= 3:
             h = dem[ok].astype(float)
-            dn, de = (ii[ok] - fi) * g.cell_m, (jj[ok] - fj) * g.cell_m
+            dn, de = di[ok] * g.cell_m, dj[ok] * g.cell_m
             (c0, sn, se), _, rank, _ = np.linalg.lstsq(np.column_stack([np.ones(dn.size), dn, de]), h - h.mean(),
                                                        rcond=None)
             if rank == 3:
@@ -171,23 +175,19 @@ class TerrainProducts:
         """Measured support of site (N, E): measured nodes within ``radius_m``, and the nearest
         measured node within ``search_m`` (its distance and place)."""
         g = self.grid
-        fi, fj = g.ij_of(n, e)
-        r = int(np.ceil(max(radius_m, search_m) / g.cell_m))
-        i0, j0 = int(np.floor(fi)) - r, int(np.floor(fj)) - r
-        a0, b0 = max(i0, 0), max(j0, 0)
-        a1, b1 = min(i0 + 2 * r + 2, g.n_north), min(j0 + 2 * r + 2, g.n_east)
-        if a0 >= a1 or b0 >= b1:
+        w = self.window(n, e, max(radius_m, search_m))
+        if w is None:
             return Support(0, 0, None, None, None)
-        ii, jj = np.mgrid[a0:a1, b0:b1]
-        d = np.hypot(ii - fi, jj - fj) * g.cell_m
-        m = self.measured[a0:a1, b0:b1]
+        win, di, dj = w
+        d = np.hypot(di, dj) * g.cell_m
+        m = self.measured[win]
         disc = d <= radius_m
-        known = np.isfinite(self.dem[a0:a1, b0:b1])
+        known = np.isfinite(self.dem[win])
         near = None
         if m.any():
             k = np.argmin(np.where(m, d, np.inf))
             if d.flat[k] <= search_m:
-                near = (float(d.flat[k]), float(g.north0_m + ii.flat[k] * g.cell_m), float(g.east0_m + jj.flat[k] * g.cell_m))
+                near = (float(d.flat[k]), float(n + di.flat[k] * g.cell_m), float(e + dj.flat[k] * g.cell_m))
         return Support(int((m & disc).sum()), int((known & disc).sum()), *(near or (None, None, None)),
                        nodata=int((~known & disc).sum()))
 

@@ -63,23 +63,19 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
         det["height_from"] = "filled nodes" if at.from_filled else "measured nodes"
     where = f"site N {n:.2f} E {e:.2f}"
     if not np.isfinite(h):
-        g = terrain.grid
         snap = max(ps.snap_m, radius)
-        fi, fj = g.ij_of(n, e)
-        r = int(np.ceil(snap / g.cell_m))
-        i0, j0 = int(np.floor(fi)), int(np.floor(fj))
-        a0, b0 = max(i0 - r, 0), max(j0 - r, 0)
-        win = terrain.dem[a0:i0 + r + 2, b0:j0 + r + 2]
-        if win.size and np.isfinite(win).any():
-            ii, jj = np.mgrid[a0:a0 + win.shape[0], b0:b0 + win.shape[1]]
-            dist = np.hypot(ii - fi, jj - fj) * g.cell_m
-            for ok in (terrain.measured[a0:a0 + win.shape[0], b0:b0 + win.shape[1]], np.isfinite(win)):
+        w = terrain.window(n, e, snap)
+        if w is not None and np.isfinite(terrain.dem[w[0]]).any():
+            sl, di, dj = w
+            dem, sig, measured = terrain.dem[sl], terrain.sigma_z[sl], terrain.measured[sl]
+            dist = np.hypot(di, dj) * terrain.grid.cell_m
+            for ok in (measured, np.isfinite(dem)):
                 d = np.where(ok, dist, np.inf)
                 k = int(np.argmin(d))
                 if d.flat[k] <= snap:
-                    h, sz = float(win.flat[k]), float(terrain.sigma_z[ii.flat[k], jj.flat[k]])
+                    h, sz = float(dem.flat[k]), float(sig.flat[k])
                     det.update(snapped_m=round(float(d.flat[k]), 4), snap_radius_m=round(snap, 4),
-                               height_from="measured node" if terrain.measured[ii.flat[k], jj.flat[k]] else "filled node")
+                               height_from="measured node" if measured.flat[k] else "filled node")
                     break
     if not np.isfinite(h):
         if force and given_down_m is not None:

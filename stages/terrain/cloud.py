@@ -63,8 +63,8 @@ def voxel_mean(cloud: Cloud, voxel_m: float) -> Cloud:
     site grid, in voxel order.
 
     The voxels and means of open3d's ``voxel_down_sample(reduction="mean")`` (a test pins them to it),
-    by one sort of the voxel keys and sums per voxel: on this stage's 2.2 M points per station 0.67 s
-    against open3d's 3.15 s (its hash map costs ~1.4 us a point where voxels hold ~2 points each)."""
+    by one sort of the voxel keys and sums per voxel instead of its hash map: ``bench_terrain.py`` prints
+    the cloud stage's seconds (2.7 -> 1.1 s on the sample, 5.3 -> 1.8 s on dunes, 2026-12-22)."""
     if len(cloud) == 0:
         return cloud
     q = np.floor(cloud.xyz / np.float32(voxel_m)).astype(np.int64)
