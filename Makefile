@@ -5,10 +5,12 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.setup-done
 PYTEST_ARGS ?=
 # uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else.
-# --compile-bytecode: with PYTHONDONTWRITEBYTECODE set (as here) nothing is ever cached, and every process of
-# the suite would compile numpy, scipy, typer, rich ... from source again (the suite took 1.5x as long).
+# Bytecode: with PYTHONDONTWRITEBYTECODE set (as here) nothing is ever cached, and every process would compile
+# numpy, scipy, typer, rich ... from source again; so the set-up compiles what the project imports
+# (.ci/compile-imports), not the whole environment.
 UV_VERSION := 0.13.14
-# the project's own modules: cached bytecode (under __pycache__, ignored by git) for the suite's subprocesses
+# the project's own modules: cached bytecode and code-key parses (under __pycache__, ignored by git) for the
+# suite's subprocesses
 RUN := env -u PYTHONDONTWRITEBYTECODE
 
 .PHONY: setup system-deps demo test test-fast test-scenarios bench lock clean
@@ -23,8 +25,9 @@ system-deps:
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@test -x $(BIN)/uv || $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
-	$(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python -r requirements.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation -e .
+	$(RUN) $(BIN)/python .ci/compile-imports
 	@touch $(STAMP)
 
 demo: setup

@@ -7,6 +7,13 @@ never from a hand-kept list.  Each module is hashed by its syntax tree with
 docstrings removed, so a comment, a docstring or a reformatting changes no key,
 while any change to what the code does changes the key of every stage that
 uses that module.
+
+Parsing costs about 10 ms a module, most of a second for a stage's closure in
+every new process; so, like Python's own bytecode, each module's result is
+kept in its ``__pycache__`` folder (``NAME.<cache tag>.codekey.json``, not
+written when ``sys.dont_write_bytecode`` is set), under the sha256 of the
+source it came from and of this module: an entry is used only for those exact
+bytes, parsed by this exact code.
 """
 
 from __future__ import annotations
@@ -14,10 +21,15 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
+import json
+import os
+import sys
 from functools import lru_cache
 from pathlib import Path
 
 PROJECT_PACKAGES = ("pipeline", "stages")
+# a cached result holds for the source bytes it came from, parsed by this very module (its own sha256)
+_PARSER = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
 
 
 def _is_project(name: str) -> bool:
@@ -48,13 +60,14 @@ def _source_file(module: str) -> Path | None:
     return None
 
 
-def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> str:
-    if node.level == 0:
-        return node.module or ""
+def _resolve(module: str, is_package: bool, level: int, name: str | None) -> str:
+    """The absolute module of ``from <level dots><name> import ...`` written in ``module``."""
+    if level == 0:
+        return name or ""
     parts = module.split(".")
     base = parts if is_package else parts[:-1]
-    base = base[: len(base) - (node.level - 1)]
-    return ".".join(base + ([node.module] if node.module else []))
+    base = base[: len(base) - (level - 1)]
+    return ".".join(base + ([name] if name else []))
 
 
 def _strip_docstrings(tree: ast.AST) -> ast.AST:
@@ -67,33 +80,80 @@ def _strip_docstrings(tree: ast.AST) -> ast.AST:
     return tree
 
 
-@lru_cache(maxsize=None)
-def _parse(path: Path, mtime_ns: int) -> tuple[str, tuple[tuple[str, tuple[str, ...]], ...]]:
-    """(digest of the docstring-free syntax tree, imports as (module, names)) of one source file."""
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+Parsed = tuple[str, tuple[tuple[str, int, tuple[str, ...]], ...]]
+
+
+def _cache_file(path: Path) -> Path:
+    return path.parent / "__pycache__" / f"{path.stem}.{sys.implementation.cache_tag}.codekey.json"
+
+
+def _read_cache(path: Path, source_sha256: str) -> Parsed | None:
+    try:
+        c = json.loads(_cache_file(path).read_text(encoding="utf-8"))
+        if c["parser"] == _PARSER and c["source_sha256"] == source_sha256:
+            return c["digest"], tuple((m, int(lv), tuple(n)) for m, lv, n in c["imports"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return None
+
+
+def _write_cache(path: Path, source_sha256: str, parsed: Parsed) -> None:
+    """Atomically (processes of a test suite share the folder); silently not at all where it cannot be written."""
+    if sys.dont_write_bytecode:
+        return
+    f = _cache_file(path)
+    tmp = f.with_name(f"{f.name}.{os.getpid()}.tmp")
+    try:
+        f.parent.mkdir(exist_ok=True)
+        tmp.write_text(json.dumps({"parser": _PARSER, "source_sha256": source_sha256, "digest": parsed[0],
+                                   "imports": parsed[1]}), encoding="utf-8")
+        os.replace(tmp, f)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+
+
+def _parse_source(source: bytes, filename: str) -> Parsed:
+    tree = ast.parse(source, filename=filename)
     imports = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            imports += [(a.name, ()) for a in node.names]
+            imports += [(a.name, -1, ()) for a in node.names]  # level -1: a plain ``import a.b``
         elif isinstance(node, ast.ImportFrom):
-            imports.append((node, tuple(a.name for a in node.names)))
+            imports.append((node.module or "", node.level, tuple(a.name for a in node.names)))
     digest = hashlib.sha256(ast.dump(_strip_docstrings(tree), annotate_fields=False).encode()).hexdigest()
     return digest, tuple(imports)
+
+
+_PARSED: dict[tuple[Path, str], Parsed] = {}  # this process's results, per (file, source sha256)
+
+
+def _parse(path: Path) -> Parsed:
+    """(digest of the docstring-free syntax tree, imports as (module, level, names)) of one source file;
+    level -1 marks ``import module``, 0.. the dots of ``from ... import names``."""
+    source = path.read_bytes()
+    key = (path, hashlib.sha256(source).hexdigest())
+    if key not in _PARSED:
+        got = _read_cache(path, key[1])
+        if got is None:
+            got = _parse_source(source, str(path))
+            _write_cache(path, key[1], got)
+        _PARSED[key] = got
+    return _PARSED[key]
 
 
 def _module_info(module: str):
     path = _source_file(module)
     if path is None:
         return None
-    digest, raw = _parse(path, path.stat().st_mtime_ns)
+    digest, raw = _parse(path)
     is_package = path.name == "__init__.py"
     deps: set[str] = set()
-    for target, names in raw:
-        if isinstance(target, ast.ImportFrom):
-            base = _resolve(module, is_package, target)
+    for name, level, names in raw:
+        if level >= 0:
+            base = _resolve(module, is_package, level, name)
             cands = [base] + [f"{base}.{n}" for n in names if n != "*"]
         else:
-            cands = [target]
+            cands = [name]
         for c in cands:
             if not c or not _is_project(c):
                 continue

@@ -150,6 +150,43 @@ def test_a_docstring_or_comment_changes_no_code_key(tmp_path):
     a, b = tmp_path / "a.py", tmp_path / "b.py"
     a.write_text('"""Doc."""\nimport os\n\n\ndef f(x):\n    """What f does."""\n    return x + 1  # one\n')
     b.write_text('import os\n\ndef f(x):\n    return x + 1\n')
-    assert _parse(a, 0)[0] == _parse(b, 0)[0]
+    assert _parse(a)[0] == _parse(b)[0]
     b.write_text('import os\n\ndef f(x):\n    return x + 2\n')
-    assert _parse(a, 0)[0] != _parse(b, 1)[0]
+    assert _parse(a)[0] != _parse(b)[0]
+
+
+def test_a_modules_parse_is_kept_beside_its_bytecode_for_those_bytes_only(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    from pipeline import codehash
+
+    monkeypatch.setattr(sys, "dont_write_bytecode", False)
+    monkeypatch.setattr(codehash, "_PARSED", {})
+    a = tmp_path / "a.py"
+    a.write_text("import os\nfrom . import b\nfrom ..c import d, e\n\n\ndef f(x):\n    return x + 1\n")
+    fresh = codehash._parse_source(a.read_bytes(), str(a))
+    assert codehash._parse(a) == fresh and fresh[1] == (("os", -1, ()), ("", 1, ("b",)), ("c", 2, ("d", "e")))
+    cache = tmp_path / "__pycache__" / f"a.{sys.implementation.cache_tag}.codekey.json"
+    entry = json.loads(cache.read_text())
+    codehash._PARSED.clear()
+    assert codehash._parse(a) == fresh  # read back from the cache: the same result
+    entry["digest"] = "f" * 64  # what the cache says is what a new process takes for those bytes ...
+    cache.write_text(json.dumps(entry))
+    codehash._PARSED.clear()
+    assert codehash._parse(a)[0] == "f" * 64
+    a.write_text("import os\n\n\ndef f(x):\n    return x + 2\n")  # ... and only for those bytes
+    assert codehash._parse(a)[0] not in ("f" * 64, fresh[0])
+    assert json.loads(cache.read_text())["source_sha256"] == codehash.hashlib.sha256(a.read_bytes()).hexdigest()
+    entry = json.loads(cache.read_text())
+    monkeypatch.setattr(codehash, "_PARSER", "another parser")  # an edited codehash parses everything again
+    codehash._PARSED.clear()
+    cache.write_text(json.dumps({**entry, "digest": "f" * 64}))
+    assert codehash._parse(a)[0] == entry["digest"]
+    cache.write_text("{not json")  # a damaged entry is parsed again
+    codehash._PARSED.clear()
+    assert codehash._parse(a)[0] == entry["digest"]
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)  # PYTHONDONTWRITEBYTECODE: nothing written
+    cache.unlink()
+    codehash._PARSED.clear()
+    assert codehash._parse(a)[0] == entry["digest"] and not cache.exists()

@@ -41,6 +41,7 @@ class Scene:
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(mesh)
         self._shadow_cache: dict[tuple, np.ndarray] = {}
+        self._down: tuple | None = None
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray, chunk: int = 1 << 22):
         """Cast rays (site NED); returns t_hit (N,) [inf on miss], triangle id (N,), unit normal (N, 3)."""
@@ -76,7 +77,12 @@ class Scene:
         return self._shadow_cache[key]
 
     def _vertical_cast(self):
-        """Rays straight down through every ground grid node: (t_hit, triangle id, top height)."""
+        """Rays straight down through every ground grid node: (t_hit, triangle id, top height), cast once."""
+        if self._down is None:
+            self._down = self._cast_down()
+        return self._down
+
+    def _cast_down(self):
         V, _ = self.terrain.ground_mesh
         top = float(-V[:, 2].min()) + 5.0
         o = V.copy()

@@ -115,30 +115,46 @@ class DetailTile:
         y = (s * (e - self.offset_m[1]) + c * (n - self.offset_m[0])) / self.texel_m
         lev = np.clip(np.log2(np.maximum(footprint_m / self.texel_m, 1e-6)), 0, len(self.levels) - 1.001)
         out = np.zeros_like(x, dtype=np.float32)
-        l0 = np.floor(lev).astype(int)
+        l0 = np.floor(lev).astype(np.uint8)  # small ints: the stable sort below is a radix sort
         frac = (lev - l0).astype(np.float32)
-        for li in range(len(self.levels)):
-            w = np.where(l0 == li, 1.0 - frac, 0.0) + np.where(l0 + 1 == li, frac, 0.0)
-            sel = np.flatnonzero(w > 0)
-            if sel.size == 0:
-                continue
-            img = self.levels[li]
-            k = 2**li
-            out[sel] += w[sel].astype(np.float32) * _bilinear_wrap(img, x[sel] / k, y[sel] / k)
+        # each sample blends its level l0 (weight 1 - frac) and l0 + 1 (weight frac), added in that order
+        order = np.argsort(l0, kind="stable")
+        edges = np.searchsorted(l0[order], np.arange(len(self.levels) + 1))
+        lower = [order[edges[li]:edges[li + 1]] for li in range(len(self.levels))]
+        for li, sel in enumerate(lower):
+            if sel.size:
+                out[sel] += (1.0 - frac[sel]) * _bilinear_wrap(self.levels[li], x[sel] / 2**li, y[sel] / 2**li)
+        for li in range(1, len(self.levels)):
+            sel = lower[li - 1]
+            sel = sel[frac[sel] > 0]
+            if sel.size:
+                out[sel] += frac[sel] * _bilinear_wrap(self.levels[li], x[sel] / 2**li, y[sel] / 2**li)
         return out
 
 
 def _bilinear_wrap(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear sample of a periodic image at pixel coordinates (x, y): pixel (0, 0) at the origin."""
     h, w = img.shape
     x0 = np.floor(x)
     y0 = np.floor(y)
     fx = (x - x0).astype(np.float32)
     fy = (y - y0).astype(np.float32)
-    xi = x0.astype(np.int64) % w
-    yi = y0.astype(np.int64) % h
-    xj = (xi + 1) % w
-    yj = (yi + 1) % h
-    return ((img[yi, xi] * (1 - fx) + img[yi, xj] * fx) * (1 - fy) + (img[yj, xi] * (1 - fx) + img[yj, xj] * fx) * fy)
+    gx = 1 - fx
+    xi, yi = x0.astype(np.int64), y0.astype(np.int64)
+    if w & (w - 1) == 0 and h & (h - 1) == 0:  # the tiles' sizes: a mask is the (floor) modulo, and cheaper
+        xi &= w - 1
+        yi &= h - 1
+        xj = (xi + 1) & (w - 1)
+        yi *= w  # flat row offsets
+        yj = (yi + w) & (h * w - 1)
+    else:
+        xi %= w
+        yi %= h
+        xj = (xi + 1) % w
+        yi *= w
+        yj = (yi + w) % (h * w)
+    flat = img.ravel()
+    return (flat[yi + xi] * gx + flat[yi + xj] * fx) * (1 - fy) + (flat[yj + xi] * gx + flat[yj + xj] * fx) * fy
 
 
 def _pyramid(tile: np.ndarray) -> list[np.ndarray]:
