@@ -31,6 +31,21 @@ def cli(*args, env=None, cwd=REPO, timeout=300):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def inproc(*args):
+    """The same command line in this process (typer's runner): what a run leaves on disk, its exit status and
+    both streams, without a new interpreter's imports (for the runs that need no process of their own)."""
+    from types import SimpleNamespace
+
+    from typer.testing import CliRunner
+
+    from pipeline.app.cli import app
+
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    if r.exception is not None and not isinstance(r.exception, SystemExit):
+        raise r.exception
+    return SimpleNamespace(returncode=r.exit_code, stdout=r.stdout, stderr=r.stderr)
+
+
 def tree_digest(root: Path) -> dict[str, str]:
     """sha256 of every file under root (relative path -> digest), plus the set of folders."""
     out = {}
@@ -103,7 +118,7 @@ def test_the_day_is_wired_in_one_place():
 # ------------------------------------------------------------------------------------------ status and keys
 def test_status_lists_every_stage_fresh_after_the_day(mini_runs):
     for sid, expect_disp in (("A", "skipped"), ("B", "fresh")):
-        r = cli("status", mini_runs["root"] / sid)
+        r = inproc("status", mini_runs["root"] / sid)
         assert r.returncode == 0, r.stderr
         rows = {ln.split("│")[1].strip(): ln.split("│")[2].strip() for ln in r.stdout.splitlines()
                 if ln.count("│") >= 3 and ln.split("│")[1].strip() in DAY}
@@ -232,7 +247,7 @@ def test_a_lock_left_by_a_killed_run_is_taken_over_with_a_warning(mini_runs, tmp
     r = cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS, "--rerun-from", "dem",
             env={"MASTAIM_FAULT": "dem:1"})
     assert r.returncode == -9 and json.loads((ws / ".lock").read_text())["pid"] > 0
-    r = cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS)
+    r = inproc("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS)
     assert r.returncode == 3 and "took over the lock" in r.stderr and "no longer running" in r.stderr
 
 
@@ -265,7 +280,7 @@ def test_a_run_that_exits_2_leaves_the_workspace_byte_identical(case, mini_runs,
     args = ["run", mini_runs["build"] / "A", "--out", ws, *extra]
     if "--settings" not in extra:
         args += ["--settings", MINI_SETTINGS]
-    r = cli(*args)
+    r = inproc(*args)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert tree_digest(ws) == before
@@ -286,7 +301,7 @@ def test_a_kill_in_any_stage_then_a_rerun_gives_the_reference_sheet(stage, mini_
     assert r.returncode == -9, r.stderr  # killed (SIGKILL) inside the stage
     assert not (ws / "stages" / stage / "manifest.json").exists()
     assert list((ws / "stages").glob(f".{stage}.tmp-*")), "the killed stage left its staging folder"
-    r = cli(*args)
+    r = inproc(*args)
     assert r.returncode == (3 if ref["refused"] else 0), r.stderr
     assert not list((ws / "stages").glob(".*.tmp-*"))
     assert comparable(json.loads((ws / "sheet.json").read_text())) == comparable(ref)
@@ -299,16 +314,16 @@ def test_a_kill_between_manifest_and_rename_is_not_a_committed_stage(mini_runs, 
     assert r.returncode == -9
     (partial,) = list((ws / "stages").glob(".aim.tmp-*"))
     assert (partial / "manifest.json").exists()  # complete but never renamed: it does not count
-    r = cli("status", ws)
+    r = inproc("status", ws)
     assert r.returncode == 0 and "aim" in r.stdout
-    r = cli(*args)
+    r = inproc(*args)
     assert r.returncode == 3 and comparable(json.loads((ws / "sheet.json").read_text())) == comparable(mini_runs["A"].sheet)
 
 
 @pytest.mark.parametrize("stage", ["stereo", "pick", "report"])
 def test_rerun_from_a_stage_recomputes_it_and_what_follows(stage, mini_runs, tmp_path):
     ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")
-    r = cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS, "--rerun-from", stage)
+    r = inproc("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS, "--rerun-from", stage)
     assert r.returncode == 3, r.stderr
     log = json.loads((ws / "run_log.json").read_text())
     ran = [s["stage"] for s in log["stages"] if s["status"] == "ran"]
@@ -323,7 +338,7 @@ def test_the_catalogue_records_a_rerun_day_once(mini_runs, tmp_path):
     before = Catalogue.of_workspace(ws)
     n = {t: len(before.history(t)) for t in before.ids()}
     before.close()
-    assert cli("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS).returncode == 3
+    assert inproc("run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS).returncode == 3
     after = Catalogue.of_workspace(ws)
     assert {t: len(after.history(t)) for t in after.ids()} == n and n
     after.close()
