@@ -57,7 +57,10 @@ def demo(out_dir: Path, progress_factory=None, log=lambda m: None, build: Path |
     build = ensure_sample(log=log) if build is None else Path(build)
     ws = {sid: Path(out_dir) / f"ws_{sid}" for sid in ("A", "B")}
     days, loops = {}, {}
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as bg:
+    spawn = multiprocessing.get_context("spawn")
+    # one process for B's terrain, one for the closed loops: the second closed loop finds the true terrain's
+    # ray-casting scene the first one built (the stations share their terrain) instead of building it again
+    with ProcessPoolExecutor(1, mp_context=spawn) as bg, ProcessPoolExecutor(1, mp_context=spawn) as loop_bg:
         terrain_b = bg.submit(terrain_only, build / "B", ws["B"], settings_file)
         log("station B: its terrain builds in the background while A's day runs")
         prev = None
@@ -70,7 +73,7 @@ def demo(out_dir: Path, progress_factory=None, log=lambda m: None, build: Path |
             log(f"station {sid}: {n_cmd} commands, {n_ref} refused; sheet {res.sheet_path}, report "
                 f"{ws[sid]}/stages/report/report.md ({time.perf_counter() - t0:.0f} s); its true MSCam frames "
                 "render in the background")
-            days[sid], loops[sid] = res, bg.submit(closed_loop_cached, res.sheet, build / sid, ws[sid] / "mscam")
+            days[sid], loops[sid] = res, loop_bg.submit(closed_loop_cached, res.sheet, build / sid, ws[sid] / "mscam")
             prev = ws[sid]
         out = {sid: (days[sid], loops[sid].result()) for sid in days}
     return {"stations": out, "seconds": time.perf_counter() - t0}

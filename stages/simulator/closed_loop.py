@@ -93,7 +93,7 @@ _SCENES: dict[str, Scene] = {}
 def truth_scene(truth: StationTruth) -> Scene:
     """The ray-casting scene of a station's true terrain, built once per terrain per process (the stations of
     one scenario share their terrain: a sequence of sheets renders on one scene)."""
-    key = truth.terrain.params.model_dump_json()
+    key = truth.scene.terrain.model_dump_json()  # the terrain's parameters: not generated again when cached
     if key not in _SCENES:
         _SCENES.clear()
         _SCENES[key] = Scene(truth.terrain)
