@@ -159,3 +159,44 @@ def test_scenes_are_the_scenario_files():
     assert scene_names()[0] == "sample" and "dunes" in scene_names()
     with pytest.raises(BadInput):
         ensure_scene("no_such_scene")
+
+
+def test_a_periodic_tiles_bilinear_lookup_by_hand():
+    """Pixel (0, 0) at the origin, the tile repeating in both directions (sizes of 2^k and others)."""
+    from stages.simulator.terrain import _bilinear_wrap
+
+    img = np.arange(16, dtype=np.float32).reshape(4, 4)  # img[row, col] = 4 row + col
+    x = np.array([0.0, 0.5, 3.5, -0.5, 0.0, 1.25, 5.0])
+    y = np.array([0.0, 0.0, 0.0, 0.0, -0.25, 2.5, -3.0])
+    # (3.5, 0): cols 3 and 0 (wrapped), half each; (0, -0.25): rows 3 and 0 with 1/4 and 3/4;
+    # (1.25, 2.5): rows 2 and 3, cols 1 and 2 -> 4 * 2.5 + 1.25; (5, -3): col 1, row 1
+    assert np.allclose(_bilinear_wrap(img, x, y), [0, 0.5, 1.5, 1.5, 12 * 0.25, 11.25, 5], atol=1e-6)
+    odd = np.arange(15, dtype=np.float32).reshape(3, 5)  # not a power of two: the modulo branch
+    assert np.allclose(_bilinear_wrap(odd, np.array([4.5, -0.5, 0.0]), np.array([0.0, 0.0, 2.5])),
+                       [2.0, 2.0, 0.5 * 10 + 0.5 * 0], atol=1e-6)
+
+
+def test_tile_sampling_is_the_per_level_trilinear_blend_to_the_bit():
+    """The grouped sampling gives the bytes of the plain form: every mip level weighted over every sample."""
+    from stages.simulator.terrain import DetailTile, _bilinear_wrap, _pyramid, _tile
+
+    rng = np.random.default_rng(4)
+    tile = DetailTile(_pyramid(_tile(rng, 64)), 0.02, np.deg2rad(31.0), (0.3, -1.1))
+    n, e = rng.uniform(-9, 9, 20000), rng.uniform(-9, 9, 20000)
+    fp = np.exp(rng.uniform(np.log(0.005), np.log(3.0), 20000))
+    fp[:50] = 0.02 * 2.0 ** rng.integers(0, 5, 50)  # exactly on a level: weight 1 there, nothing from the next
+    c, s = np.cos(tile.angle_rad), np.sin(tile.angle_rad)
+    x = (c * (e - tile.offset_m[1]) - s * (n - tile.offset_m[0])) / tile.texel_m
+    y = (s * (e - tile.offset_m[1]) + c * (n - tile.offset_m[0])) / tile.texel_m
+    lev = np.clip(np.log2(np.maximum(fp / tile.texel_m, 1e-6)), 0, len(tile.levels) - 1.001)
+    l0 = np.floor(lev).astype(int)
+    frac = (lev - l0).astype(np.float32)
+    plain = np.zeros_like(x, dtype=np.float32)
+    for li in range(len(tile.levels)):
+        w = np.where(l0 == li, 1.0 - frac, 0.0) + np.where(l0 + 1 == li, frac, 0.0)
+        sel = np.flatnonzero(w > 0)
+        if sel.size:
+            plain[sel] += w[sel].astype(np.float32) * _bilinear_wrap(tile.levels[li], x[sel] / 2**li, y[sel] / 2**li)
+    got = tile.sample(n, e, fp)
+    assert got.dtype == np.float32 and np.array_equal(got, plain)
+    assert 0.5 < np.std(got) < 1.5  # a textured tile, not zeros
