@@ -354,6 +354,14 @@ def mini_more(mini_runs, tmp_path_factory):
     return {"ws": out, "frames": {s: root / "frames" / s for s in out}, "build": mini_runs["build"], "root": root}
 
 
+@pytest.fixture(scope="module")
+def mini_calibrated(mini_more):
+    """The calibration on every returned frame of A and B (its registrations), shared by the slow tests."""
+    from stages.calibrate.calibrate import calibrate
+
+    return calibrate([mini_more["ws"]["A"], mini_more["ws"]["B"]], [mini_more["frames"]["A"], mini_more["frames"]["B"]])
+
+
 def _true_px(truth, cmd, new):
     from pipeline.frames import invert_T, transform_points
 
@@ -368,7 +376,7 @@ def _true_px(truth, cmd, new):
 
 
 @pytest.mark.slow
-def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
+def test_held_back_commands_land_nearer_after_calibration(mini_more, mini_calibrated, tmp_path):
     """Fit on the frames of A and B without a held-back third, re-plan that third: nearer the truth, both the
     true target (closed loop) and the terrain in its new frame (the registration), on every fold."""
     from pipeline.settings import Settings
@@ -381,7 +389,7 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
     from stages.simulator.truth import StationTruth
 
     wss, frs = [mini_more["ws"]["A"], mini_more["ws"]["B"]], [mini_more["frames"]["A"], mini_more["frames"]["B"]]
-    full = calibrate(wss, frs)
+    full = mini_calibrated
     ids = [o.observation.id for o in full.used]
     assert len(ids) >= 8
     again = calibrate(wss, frs, collected=full)  # the same observations fitted again: the same fit
@@ -429,11 +437,12 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, tmp_path):
 
 
 @pytest.mark.slow
-def test_replay_with_the_calibrated_config_reruns_aim_sheet_report_and_uses_its_covariance(mini_more, tmp_path):
+def test_replay_with_the_calibrated_config_reruns_aim_sheet_report_and_uses_its_covariance(mini_more, mini_calibrated,
+                                                                                         tmp_path):
     from pipeline.app.replay import replay
-    from stages.calibrate.calibrate import calibrate, write_config
+    from stages.calibrate.calibrate import write_config
 
-    run = calibrate([mini_more["ws"]["A"], mini_more["ws"]["B"]], [mini_more["frames"]["A"], mini_more["frames"]["B"]])
+    run = mini_calibrated
     cfg = write_config(run.config, tmp_path / "cal.yaml")
     res = replay([mini_more["ws"]["A"], mini_more["ws"]["B"]], tmp_path / "replay", rover=str(cfg), jobs=1)
     for r in res:
