@@ -10,8 +10,8 @@ uses that module.
 
 Parsing costs about 10 ms a module, most of a second for a stage's closure in
 every new process; so, like Python's own bytecode, each module's result is
-kept in its ``__pycache__`` folder (``NAME.<cache tag>.codekey.json``, not
-written when ``sys.dont_write_bytecode`` is set), under the sha256 of the
+kept where its bytecode is kept (``__pycache__/NAME.<cache tag>.codekey.json``
+or under ``PYTHONPYCACHEPREFIX``; not written when ``sys.dont_write_bytecode`` is set), under the sha256 of the
 source it came from and of this module: an entry is used only for those exact
 bytes, parsed by this exact code.
 """
@@ -19,6 +19,7 @@ bytes, parsed by this exact code.
 from __future__ import annotations
 
 import ast
+import contextlib
 import hashlib
 import importlib.util
 import json
@@ -83,13 +84,22 @@ def _strip_docstrings(tree: ast.AST) -> ast.AST:
 Parsed = tuple[str, tuple[tuple[str, int, tuple[str, ...]], ...]]
 
 
-def _cache_file(path: Path) -> Path:
-    return path.parent / "__pycache__" / f"{path.stem}.{sys.implementation.cache_tag}.codekey.json"
+def _cache_file(path: Path) -> Path | None:
+    """Where Python keeps the module's bytecode (``__pycache__``, or under ``PYTHONPYCACHEPREFIX``), with
+    ``.codekey.json`` for ``.pyc``; None where this Python keeps no bytecode (no cache tag)."""
+    try:
+        pyc = Path(importlib.util.cache_from_source(str(path)))
+    except NotImplementedError:
+        return None
+    return pyc.with_name(pyc.name.removesuffix(".pyc") + ".codekey.json")
 
 
 def _read_cache(path: Path, source_sha256: str) -> Parsed | None:
+    f = _cache_file(path)
+    if f is None:
+        return None
     try:
-        c = json.loads(_cache_file(path).read_text(encoding="utf-8"))
+        c = json.loads(f.read_text(encoding="utf-8"))
         if c["parser"] == _PARSER and c["source_sha256"] == source_sha256:
             return c["digest"], tuple((m, int(lv), tuple(n)) for m, lv, n in c["imports"])
     except (OSError, ValueError, KeyError, TypeError):
@@ -99,17 +109,18 @@ def _read_cache(path: Path, source_sha256: str) -> Parsed | None:
 
 def _write_cache(path: Path, source_sha256: str, parsed: Parsed) -> None:
     """Atomically (processes of a test suite share the folder); silently not at all where it cannot be written."""
-    if sys.dont_write_bytecode:
-        return
     f = _cache_file(path)
+    if sys.dont_write_bytecode or f is None:
+        return
     tmp = f.with_name(f"{f.name}.{os.getpid()}.tmp")
     try:
-        f.parent.mkdir(exist_ok=True)
+        f.parent.mkdir(parents=True, exist_ok=True)
         tmp.write_text(json.dumps({"parser": _PARSER, "source_sha256": source_sha256, "digest": parsed[0],
                                    "imports": parsed[1]}), encoding="utf-8")
         os.replace(tmp, f)
     except OSError:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # a read-only tree: as Python's own bytecode, silently nothing
+            tmp.unlink()
 
 
 def _parse_source(source: bytes, filename: str) -> Parsed:

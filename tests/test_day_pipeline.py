@@ -280,7 +280,8 @@ def test_a_run_that_exits_2_leaves_the_workspace_byte_identical(case, mini_runs,
     args = ["run", mini_runs["build"] / "A", "--out", ws, *extra]
     if "--settings" not in extra:
         args += ["--settings", MINI_SETTINGS]
-    r = inproc(*args)
+    # one case in a process of its own: what a user sees on fd 2 (warnings, logging), not only the CLI's stream
+    r = cli(*args) if case == "--previous itself" else inproc(*args)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert tree_digest(ws) == before

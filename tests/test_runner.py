@@ -168,6 +168,7 @@ def test_a_modules_parse_is_kept_beside_its_bytecode_for_those_bytes_only(tmp_pa
     fresh = codehash._parse_source(a.read_bytes(), str(a))
     assert codehash._parse(a) == fresh and fresh[1] == (("os", -1, ()), ("", 1, ("b",)), ("c", 2, ("d", "e")))
     cache = tmp_path / "__pycache__" / f"a.{sys.implementation.cache_tag}.codekey.json"
+    assert codehash._cache_file(a) == cache  # beside a.py's bytecode
     entry = json.loads(cache.read_text())
     codehash._PARSED.clear()
     assert codehash._parse(a) == fresh  # read back from the cache: the same result
@@ -190,3 +191,8 @@ def test_a_modules_parse_is_kept_beside_its_bytecode_for_those_bytes_only(tmp_pa
     cache.unlink()
     codehash._PARSED.clear()
     assert codehash._parse(a)[0] == entry["digest"] and not cache.exists()
+    monkeypatch.setattr(sys, "dont_write_bytecode", False)
+    monkeypatch.setattr(sys, "pycache_prefix", str(tmp_path / "prefix"))  # PYTHONPYCACHEPREFIX: there, as the bytecode
+    codehash._PARSED.clear()
+    assert codehash._parse(a)[0] == entry["digest"] and not cache.exists()
+    assert codehash._cache_file(a).is_file() and str(codehash._cache_file(a)).startswith(str(tmp_path / "prefix"))

@@ -185,18 +185,29 @@ def test_tile_sampling_is_the_per_level_trilinear_blend_to_the_bit():
     n, e = rng.uniform(-9, 9, 20000), rng.uniform(-9, 9, 20000)
     fp = np.exp(rng.uniform(np.log(0.005), np.log(3.0), 20000))
     fp[:50] = 0.02 * 2.0 ** rng.integers(0, 5, 50)  # exactly on a level: weight 1 there, nothing from the next
+    n, e, fp = n.astype(np.float32), e.astype(np.float32), fp.astype(np.float32)  # as the renderer passes them
     c, s = np.cos(tile.angle_rad), np.sin(tile.angle_rad)
     x = (c * (e - tile.offset_m[1]) - s * (n - tile.offset_m[0])) / tile.texel_m
     y = (s * (e - tile.offset_m[1]) + c * (n - tile.offset_m[0])) / tile.texel_m
     lev = np.clip(np.log2(np.maximum(fp / tile.texel_m, 1e-6)), 0, len(tile.levels) - 1.001)
     l0 = np.floor(lev).astype(int)
     frac = (lev - l0).astype(np.float32)
+
+    def wrap(img, x, y):  # the plain lookup: two-dimensional indices, floor modulo
+        h, w = img.shape
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
+        xi, yi = x0.astype(np.int64) % w, y0.astype(np.int64) % h
+        xj, yj = (xi + 1) % w, (yi + 1) % h
+        return (img[yi, xi] * (1 - fx) + img[yi, xj] * fx) * (1 - fy) + (img[yj, xi] * (1 - fx) + img[yj, xj] * fx) * fy
+
+    assert np.array_equal(wrap(tile.levels[0], x, y), _bilinear_wrap(tile.levels[0], x, y))
     plain = np.zeros_like(x, dtype=np.float32)
     for li in range(len(tile.levels)):
         w = np.where(l0 == li, 1.0 - frac, 0.0) + np.where(l0 + 1 == li, frac, 0.0)
         sel = np.flatnonzero(w > 0)
         if sel.size:
-            plain[sel] += w[sel].astype(np.float32) * _bilinear_wrap(tile.levels[li], x[sel] / 2**li, y[sel] / 2**li)
+            plain[sel] += w[sel].astype(np.float32) * wrap(tile.levels[li], x[sel] / 2**li, y[sel] / 2**li)
     got = tile.sample(n, e, fp)
     assert got.dtype == np.float32 and np.array_equal(got, plain)
     assert 0.5 < np.std(got) < 1.5  # a textured tile, not zeros

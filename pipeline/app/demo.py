@@ -67,6 +67,7 @@ def demo(out_dir: Path, progress_factory=None, log=lambda m: None, build: Path |
         for sid in ("A", "B"):
             if sid == "B":
                 log(f"station B: terrain ready ({terrain_b.result():.0f} s in the background)")
+                bg.shutdown()  # its process would keep its peak memory (pipeline/memory.py) for nothing
             res = run_day(make_request(build / sid, settings_file=settings_file, previous=prev), ws[sid],
                           progress_factory=progress_factory, log=log)
             n_cmd, n_ref = len(res.sheet["commands"]), len(res.sheet["refused"])
