@@ -4,10 +4,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.setup-done
 PYTEST_ARGS ?=
-# uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else.
+# uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else. The venv
+# is made without pip (ensurepip takes 4.5 s): the interpreter's own pip puts uv into it (pip >= 22.3 has
+# --python; an older one: ensurepip after all).
 # Bytecode: with PYTHONDONTWRITEBYTECODE set (as here) nothing is ever cached, and every process would compile
 # numpy, scipy, typer, rich ... from source again; so the set-up compiles what the project imports
-# (.ci/compile-imports), not the whole environment.
+# (.ci/compile-imports, on two processes), not the whole environment.
 UV_VERSION := 0.13.14
 # the project's own modules: cached bytecode and code-key parses (under __pycache__, ignored by git) for the
 # suite's subprocesses
@@ -23,11 +25,12 @@ system-deps:
 	@bash .ci/ensure-system-deps
 
 $(STAMP): pyproject.toml requirements.lock
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	@test -x $(BIN)/uv || $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION)
+	@test -x $(BIN)/python || $(PYTHON) -m venv --without-pip $(VENV)
+	@test -x $(BIN)/uv || $(PYTHON) -m pip --python $(BIN)/python install -q --disable-pip-version-check uv==$(UV_VERSION) \
+		|| { $(BIN)/python -m ensurepip -q && $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION); }
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation -e .
-	$(RUN) $(BIN)/python .ci/compile-imports
+	$(RUN) $(BIN)/python .ci/compile-imports 0 2 & pid=$$!; $(RUN) $(BIN)/python .ci/compile-imports 1 2 && wait $$pid
 	@touch $(STAMP)
 
 demo: setup
@@ -48,7 +51,7 @@ bench: setup
 	$(BIN)/python benchmarks/run_all.py
 
 lock:
-	$(BIN)/python -m pip freeze --all --exclude-editable | grep -v "^pip==" | grep -v '^uv==' | grep -v '^mastaim' > requirements.lock
+	$(BIN)/uv pip freeze --python $(BIN)/python --exclude-editable | grep -v "^pip==" | grep -v '^uv==' | grep -v '^mastaim' > requirements.lock
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
