@@ -27,7 +27,7 @@ system-deps:
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv --without-pip $(VENV)
 	@test -x $(BIN)/uv || $(PYTHON) -m pip --python $(BIN)/python install -q --disable-pip-version-check uv==$(UV_VERSION) \
-		|| { $(BIN)/python -m ensurepip -q && $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION); }
+		|| { $(BIN)/python -m ensurepip > /dev/null && $(BIN)/python -m pip install -q --disable-pip-version-check uv==$(UV_VERSION); }
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation -e .
 	$(RUN) $(BIN)/python .ci/compile-imports 0 2 & pid=$$!; $(RUN) $(BIN)/python .ci/compile-imports 1 2 && wait $$pid
