@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.setup-done
 PYTEST_ARGS ?=
 # uv installs the locked wheels in parallel (pip takes twice as long here); pinned like everything else. The venv
-# is made without pip (ensurepip takes 4.5 s): the interpreter's own pip puts uv into it (pip >= 22.3 has
+# is made without pip (ensurepip is most of `python -m venv`): the interpreter's own pip puts uv into it (pip >= 22.3 has
 # --python; an older one: ensurepip after all).
 # Bytecode: with PYTHONDONTWRITEBYTECODE set (as here) nothing is ever cached, and every process would compile
 # numpy, scipy, typer, rich ... from source again; so the set-up compiles what the project imports

@@ -8,8 +8,8 @@ docstrings removed, so a comment, a docstring or a reformatting changes no key,
 while any change to what the code does changes the key of every stage that
 uses that module.
 
-Parsing costs about 10 ms a module, most of a second for a stage's closure in
-every new process; so, like Python's own bytecode, each module's result is
+Parsing a stage's whole closure again in every new process is the slow part;
+so, like Python's own bytecode, each module's result is
 kept where its bytecode is kept (``__pycache__/NAME.<cache tag>.codekey.json``
 or under ``PYTHONPYCACHEPREFIX``; not written when ``sys.dont_write_bytecode`` is set), under the sha256 of the
 source it came from and of this module: an entry is used only for those exact

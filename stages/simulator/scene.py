@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import open3d as o3d
 
@@ -41,7 +43,6 @@ class Scene:
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(mesh)
         self._shadow_cache: dict[tuple, np.ndarray] = {}
-        self._down: tuple | None = None
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray, chunk: int = 1 << 22):
         """Cast rays (site NED); returns t_hit (N,) [inf on miss], triangle id (N,), unit normal (N, 3)."""
@@ -76,13 +77,9 @@ class Scene:
             self._shadow_cache[key] = (~np.isfinite(t)).astype(np.float32).reshape(tr.h.shape)
         return self._shadow_cache[key]
 
+    @cached_property
     def _vertical_cast(self):
         """Rays straight down through every ground grid node: (t_hit, triangle id, top height), cast once."""
-        if self._down is None:
-            self._down = self._cast_down()
-        return self._down
-
-    def _cast_down(self):
         V, _ = self.terrain.ground_mesh
         top = float(-V[:, 2].min()) + 5.0
         o = V.copy()
@@ -94,14 +91,14 @@ class Scene:
 
     def truth_dem(self) -> np.ndarray:
         """Top-surface height up (m) at every grid node (ground and rocks), by vertical rays."""
-        t, _, top = self._vertical_cast()
+        t, _, top = self._vertical_cast
         h = top - t
         return np.where(np.isfinite(h), h, np.nan).astype(np.float32).reshape(self.terrain.h.shape)
 
     def truth_albedo(self, dem: np.ndarray | None = None) -> np.ndarray:
         """Albedo of the top surface at every grid node (rock albedo where a rock is on top)."""
         alb = self.terrain.albedo_ground.copy()
-        _, pid, _ = self._vertical_cast()
+        _, pid, _ = self._vertical_cast
         rock = np.where(pid >= 0, self.rock_of_tri[np.maximum(pid, 0)], -1).reshape(alb.shape)
         alb[rock >= 0] = self.rock_albedo[rock[rock >= 0]]
         return alb
