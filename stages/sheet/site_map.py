@@ -285,10 +285,11 @@ def _draw_targets(ax, scene: MapScene, labels: _Labels) -> list:
         c = COLORS[t.kind]
         if t.footprint_ne_m is not None and len(t.footprint_ne_m) >= 3:
             kinds.add(f"footprint_{t.kind}")
-            ax.add_patch(Polygon(np.asarray(t.footprint_ne_m)[:, ::-1], closed=True, facecolor=c, alpha=0.18,
-                                 edgecolor="none"))
-            ax.add_patch(Polygon(np.asarray(t.footprint_ne_m)[:, ::-1], closed=True, fill=False, edgecolor=c, lw=1.6,
-                                 linestyle="-" if t.kind == "commanded" else "--", gid=f"footprint:{t.id}"))
+            # add_artist, not add_patch: the view limits are set, and a patch's data limits walk its every segment
+            ax.add_artist(Polygon(np.asarray(t.footprint_ne_m)[:, ::-1], closed=True, facecolor=c, alpha=0.18,
+                                  edgecolor="none"))
+            ax.add_artist(Polygon(np.asarray(t.footprint_ne_m)[:, ::-1], closed=True, fill=False, edgecolor=c, lw=1.6,
+                                  linestyle="-" if t.kind == "commanded" else "--", gid=f"footprint:{t.id}"))
         ax.plot([e], [n], marker="o" if t.kind == "commanded" else "D", markersize=7, color=c, markeredgecolor="black",
                 linestyle="none", gid=f"{t.kind}:{t.id}", zorder=6)
         labels.add(e, n, t.id + (f"\n(hand-over from {t.handover_from})" if t.kind == "handover" else ""), c)
