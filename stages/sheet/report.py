@@ -124,7 +124,9 @@ def _draw_all(jobs: list[tuple[str, str]], workers: int) -> list[bytes]:
         return [_draw(j) for j in jobs]
     ctx = multiprocessing.get_context("fork")
     with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as ex:
-        return list(ex.map(_draw, jobs))
+        # three jobs a message: the two site maps (the longest) and a figure go to one worker, the
+        # others share out the rest; fewer round trips than one job a message
+        return list(ex.map(_draw, jobs, chunksize=3))
 
 
 def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
