@@ -79,12 +79,13 @@ class RunContext:
         return (last.yaw_deg, last.pitch_deg)
 
     def terrain(self):
-        """The committed DEM products of this workspace, loaded once per version of the dem stage."""
-        from .terrain_products import TerrainProducts
+        """The committed DEM products of this workspace, loaded once per version of the dem stage (or taken
+        from :func:`pipeline.terrain_products.warm` when they were loaded ahead)."""
+        from .terrain_products import TerrainProducts, take_warm
 
         m = self.ws.manifest("dem")
         key = m.get("key") if m else None
         if key not in self._terrain:
             self._terrain.clear()
-            self._terrain[key] = TerrainProducts.load(self.ws.root)
+            self._terrain[key] = take_warm(self.ws.root) or TerrainProducts.load(self.ws.root)
         return self._terrain[key]

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -198,10 +199,16 @@ def _mscam_boresight_config(src: Path, dst: Path) -> Path:
     return dst
 
 
-def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_sheet_report(mini_runs, tmp_path):
+def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_sheet_report(mini_runs, tmp_path,
+                                                                                      monkeypatch):
+    import pipeline.terrain_products as tp
     from pipeline.app.replay import replay
 
     root = mini_runs["root"]
+    monkeypatch.setenv("MASTAIM_REPORT_WORKERS", "2")  # the report waits on its drawing processes: idle time
+    took = []
+    take = tp.take_warm
+    monkeypatch.setattr(tp, "take_warm", lambda ws: took.append((Path(ws).name, take(ws) is not None)) or take(ws))
     (a, b) = replay([root / "A", root / "B"], tmp_path / "same", jobs=1)
     assert a["reran"] == [] and b["reran"] == []
     assert all(abs(r.get("d_yaw_deg", 0)) < 1e-12 for r in a["rows"] + b["rows"])
@@ -210,11 +217,49 @@ def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_shee
     assert a["reran"] == ["aim", "sheet", "report"] and b["reran"] == ["aim", "sheet", "report"]
     moved = [r for r in a["rows"] + b["rows"] if r["status"] == "commanded"]
     assert moved and all(0.05 < abs(r["d_yaw_deg"]) + abs(r["d_pitch_deg"]) < 1.0 for r in moved)
+    # B's terrain was loaded (and its scene built) while A's report pictures were drawn
+    assert ("B", True) in took and ("A", True) not in took and not tp._WARM
     # B's hand-off came from the replayed A
     req_b = json.loads((tmp_path / "recal" / "B" / "request.json").read_text())
     assert req_b["previous"] == str((tmp_path / "recal" / "A").resolve())
     # the archives are untouched
     assert not (root / "A" / "stages" / ".aim.tmp-old").exists()
+
+
+def test_products_loaded_ahead_are_taken_only_by_a_workspace_with_the_same_dem_bytes(mini_runs, tmp_path):
+    import pipeline.terrain_products as tp
+
+    a, b = mini_runs["root"] / "A", mini_runs["root"] / "B"
+    copy = copy_ws(a, tmp_path / "A")
+    tp.warm(a)
+    held = tp._WARM[tp.dem_identity(a)]
+    assert tp.take_warm(b) is None and not tp._WARM  # another DEM: not taken, and let go
+    tp.warm(a)
+    t = tp.take_warm(copy)  # the same bytes in another workspace: taken, naming that workspace
+    assert t is not None and t is not held and t.source == copy / "stages" / "dem" and not tp._WARM
+    assert np.array_equal(t.dem, tp.TerrainProducts.load(a).dem, equal_nan=True)
+    assert tp.take_warm(copy) is None  # taken once
+    tp.warm(tmp_path / "nothing")  # no dem stage: nothing loaded, no error
+    assert not tp._WARM
+    tp.warm(a)
+    tp.drop_warm()
+    assert tp.take_warm(a) is None
+
+
+def test_idle_work_runs_in_order_once_and_a_failure_is_dropped():
+    from pipeline import idle
+
+    ran = []
+    idle.when_idle(lambda: ran.append(1))
+    idle.when_idle(lambda: 1 / 0)
+    idle.when_idle(lambda: ran.append(3))
+    idle.run_idle()
+    idle.run_idle()
+    assert ran == [1, 3]
+    idle.when_idle(lambda: ran.append(4))
+    idle.clear()
+    idle.run_idle()
+    assert ran == [1, 3]
 
 
 # ------------------------------------------------------------------------------------------ one writer, no half runs

@@ -18,12 +18,15 @@ from __future__ import annotations
 
 import os
 import shutil
+from functools import partial
 from pathlib import Path
 
 from pydantic import BaseModel
 
+from pipeline import idle
 from pipeline.command_sheet import load_sheet
 from pipeline.errors import BadInput
+from pipeline.terrain_products import drop_warm, warm
 
 from .day import make_request, open_day, recorded_request, run_day
 
@@ -147,12 +150,24 @@ def _chains(archives: list[Path]) -> list[list[Path]]:
 
 
 def _replay_chain(chain: list[str], out_root: str, rover: str | None) -> list[dict]:
+    """The archives of one chain in order.  While a station's report pictures are drawn on worker processes,
+    the next station's terrain is loaded and its ray-casting scene built (:mod:`pipeline.idle`): from the
+    archive, whose dem outputs the replay's copy shares byte for byte unless its dem stage re-runs (then the
+    prefetch is simply not taken)."""
     mapping: dict[str, str] = {}
     out = []
-    for a in chain:
-        r = replay_one(a, out_root, rover, mapping)
-        mapping[str(Path(a).resolve())] = r["workspace"]
-        out.append(r)
+    try:
+        for k, a in enumerate(chain):
+            if k + 1 < len(chain):
+                idle.when_idle(partial(warm, chain[k + 1]))
+            try:
+                r = replay_one(a, out_root, rover, mapping)
+            finally:
+                idle.clear()
+            mapping[str(Path(a).resolve())] = r["workspace"]
+            out.append(r)
+    finally:
+        drop_warm()  # nothing stays held after the chain
     return out
 
 

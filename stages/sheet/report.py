@@ -26,6 +26,7 @@ import numpy as np
 from pipeline.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.cpu import workers
 from pipeline.frames import T_site_rover_from_pose
+from pipeline.idle import run_idle
 from pipeline.rover_model import RoverModel
 from pipeline.terrain_products import TerrainProducts
 
@@ -126,7 +127,9 @@ def _draw_all(jobs: list[tuple[str, str]], workers: int) -> list[bytes]:
     with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as ex:
         # three jobs a message: the two site maps (the longest) and a figure go to one worker, the
         # others share out the rest; fewer round trips than one job a message
-        return list(ex.map(_draw, jobs, chunksize=3))
+        drawn = ex.map(_draw, jobs, chunksize=3)
+        run_idle()  # what the day queued for a wait (the replay: the next station's terrain), while they draw
+        return list(drawn)
 
 
 def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
