@@ -5,6 +5,7 @@ Prints, in one run on this machine:
 - a replay of both archived workspaces with nothing changed (goal: < 5 % of the cold run);
 - a replay after an MSCam-only change of the rover config (a boresight update): which stages
   re-ran (goal: only aim, sheet, report) and its time (goal: < 10 % of the cold run).
+Each replay runs three times (into new folders); the figure is the median, printed with the range.
 
     .venv/bin/python benchmarks/bench_day.py [--mini]
 
@@ -61,6 +62,23 @@ def displacement_workers(build: Path, ws: Path, settings) -> dict:
     return out
 
 
+def timed_replays(archives: list[Path], out: Path, rover: str | None = None, n: int = 3) -> tuple[list[dict], list[float]]:
+    """The archives replayed ``n`` times, each into a new folder: the first run's results and every run's seconds
+    (one replay is a few seconds, within the host's drift; the median of three is the figure)."""
+    first, secs = None, []
+    for k in range(n):
+        t0 = time.perf_counter()
+        res = replay(archives, out / str(k), rover=rover, jobs=1)
+        secs.append(time.perf_counter() - t0)
+        first = first or res
+        assert [r["reran"] for r in res] == [r["reran"] for r in first]  # each replay does the same work
+    return first, secs
+
+
+def _span(secs: list[float], cold: float) -> str:
+    return f"{min(secs):.2f}-{max(secs):.2f} s = {100 * min(secs) / cold:.1f}-{100 * max(secs) / cold:.1f} %"
+
+
 def main(mini: bool = False) -> dict:
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
@@ -76,23 +94,21 @@ def main(mini: bool = False) -> dict:
         t_cold = time.perf_counter() - t0
         archives = [tmp / "ws" / "A", tmp / "ws" / "B"]
         disp = displacement_workers(build, tmp / "ws", settings)
-        t1 = time.perf_counter()
-        same = replay(archives, tmp / "replay_same", jobs=1)
-        t_same = time.perf_counter() - t1
+        same, t_same_all = timed_replays(archives, tmp / "replay_same")
         cfg = yaml.safe_load(rover_file.read_text())
         cfg["frames"]["mscam_optical"]["rpy_deg"][1] += 0.3
         new_cfg = tmp / "recal.yaml"
         new_cfg.write_text(yaml.safe_dump(cfg, sort_keys=False))
-        t1 = time.perf_counter()
-        recal = replay(archives, tmp / "replay_recal", rover=str(new_cfg), jobs=1)
-        t_recal = time.perf_counter() - t1
+        recal, t_recal_all = timed_replays(archives, tmp / "replay_recal", rover=str(new_cfg))
+        t_same, t_recal = float(np.median(t_same_all)), float(np.median(t_recal_all))
     print(f"daily run on the {'mini' if mini else 'sample'} stations, cold: {t_cold:.1f} s")
     for sid, (sec, per) in cold.items():
         print(f"  {sid}: {sec:.1f} s  " + ", ".join(f"{k} {v:.1f}" for k, v in per.items()))
-    print(f"replay, nothing changed: {t_same:.2f} s = {100 * t_same / t_cold:.1f} % of the cold run (goal < 5 %); "
-          f"re-ran: {[r['reran'] for r in same]}")
+    print(f"replay, nothing changed: {t_same:.2f} s = {100 * t_same / t_cold:.1f} % of the cold run (goal < 5 %; "
+          f"median of {len(t_same_all)}: {_span(t_same_all, t_cold)}); re-ran: {[r['reran'] for r in same]}")
     print(f"replay, MSCam boresight +0.3 deg: {t_recal:.2f} s = {100 * t_recal / t_cold:.1f} % of the cold run "
-          f"(goal < 10 %); re-ran: {[r['reran'] for r in recal]}")
+          f"(goal < 10 %; median of {len(t_recal_all)}: {_span(t_recal_all, t_cold)}); re-ran: "
+          f"{[r['reran'] for r in recal]}")
     print(f"displacement of B alone: features on one process {disp[1]:.1f} s, on two {disp[2]:.1f} s (ratio "
           f"{disp[2] / disp[1]:.2f}); the same estimate: {disp['same']}")
     moved = [abs(r["d_yaw_deg"]) + abs(r["d_pitch_deg"]) for x in recal for r in x["rows"] if r["status"] == "commanded"]

@@ -80,8 +80,9 @@ class RunContext:
 
     def terrain(self):
         """The committed DEM products of this workspace, loaded once per version of the dem stage (or taken
-        from :func:`pipeline.terrain_products.warm` when they were loaded ahead)."""
-        from .terrain_products import TerrainProducts, take_warm
+        from :func:`pipeline.terrain_warm.warm` when they were loaded ahead)."""
+        from .terrain_products import TerrainProducts
+        from .terrain_warm import take_warm
 
         m = self.ws.manifest("dem")
         key = m.get("key") if m else None

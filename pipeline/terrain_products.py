@@ -10,8 +10,6 @@ sigma that grows with their distance to measured data.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -21,46 +19,6 @@ import numpy as np
 from .errors import BadInput
 from .geotiff import GridSpec, read_geotiff
 from .workspace import Workspace
-
-
-_WARM: dict[str, "TerrainProducts"] = {}  # at most one: products loaded ahead, by dem_identity
-
-
-def dem_identity(ws: str | Path) -> str | None:
-    """The committed outputs of a workspace's dem stage as one sha256 (their names, sizes and digests from its
-    manifest), or None without one: two workspaces with the same identity hold byte-identical DEM products."""
-    m = Workspace(ws).manifest("dem")
-    if m is None or "outputs" not in m:
-        return None
-    return hashlib.sha256(json.dumps(m["outputs"], sort_keys=True).encode()).hexdigest()
-
-
-def warm(ws: str | Path) -> None:
-    """Load a workspace's DEM products and build their ray-casting scene now (e.g. while waiting on other
-    processes), for :func:`take_warm` to hand to the next user of the same products.  Holds one at a time."""
-    ident = dem_identity(ws)
-    if ident is None:
-        return
-    _WARM.clear()
-    t = TerrainProducts.load(ws)
-    t.cast(np.zeros(3), np.array([[0.0, 0.0, 1.0]]))  # the scene's BVH is built at its first cast
-    _WARM[ident] = t
-
-
-def take_warm(ws: str | Path) -> "TerrainProducts | None":
-    """The products :func:`warm` loaded ahead if they are byte for byte ``ws``'s (then ``source`` names ``ws``'s
-    dem folder), else None; either way nothing stays held."""
-    ident = dem_identity(ws)
-    t = _WARM.pop(ident, None) if ident is not None else None
-    _WARM.clear()
-    if t is not None:
-        t.source = Workspace(ws).stage_dir("dem")
-    return t
-
-
-def drop_warm() -> None:
-    """Let go of products loaded ahead and never taken."""
-    _WARM.clear()
 
 
 @dataclass

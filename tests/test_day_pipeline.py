@@ -201,14 +201,20 @@ def _mscam_boresight_config(src: Path, dst: Path) -> Path:
 
 def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_sheet_report(mini_runs, tmp_path,
                                                                                       monkeypatch):
-    import pipeline.terrain_products as tp
+    import pipeline.terrain_warm as tw
     from pipeline.app.replay import replay
 
     root = mini_runs["root"]
     monkeypatch.setenv("MASTAIM_REPORT_WORKERS", "2")  # the report waits on its drawing processes: idle time
     took = []
-    take = tp.take_warm
-    monkeypatch.setattr(tp, "take_warm", lambda ws: took.append((Path(ws).name, take(ws) is not None)) or take(ws))
+    take = tw.take_warm
+
+    def spy(ws):
+        t = take(ws)
+        took.append((Path(ws).name, t is not None))
+        return t
+
+    monkeypatch.setattr(tw, "take_warm", spy)
     (a, b) = replay([root / "A", root / "B"], tmp_path / "same", jobs=1)
     assert a["reran"] == [] and b["reran"] == []
     assert all(abs(r.get("d_yaw_deg", 0)) < 1e-12 for r in a["rows"] + b["rows"])
@@ -217,8 +223,19 @@ def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_shee
     assert a["reran"] == ["aim", "sheet", "report"] and b["reran"] == ["aim", "sheet", "report"]
     moved = [r for r in a["rows"] + b["rows"] if r["status"] == "commanded"]
     assert moved and all(0.05 < abs(r["d_yaw_deg"]) + abs(r["d_pitch_deg"]) < 1.0 for r in moved)
-    # B's terrain was loaded (and its scene built) while A's report pictures were drawn
-    assert ("B", True) in took and ("A", True) not in took and not tp._WARM
+    # B's terrain was loaded (and its scene built) while A's report pictures were drawn, and B's day used it:
+    # the same sheets and pictures as a replay that loads every terrain when it needs it
+    assert took == [("A", False), ("B", True)] and tw.held_count() == 0
+    monkeypatch.setenv("MASTAIM_REPORT_WORKERS", "1")  # drawn in-process: no wait, nothing loaded ahead
+    replay([root / "A", root / "B"], tmp_path / "recal_cold", rover=str(cfg), jobs=1)
+    assert took[2:] == [("A", False), ("B", False)]
+    for sid in ("A", "B"):
+        warm_ws, cold_ws = tmp_path / "recal" / sid, tmp_path / "recal_cold" / sid
+        assert (json.loads((warm_ws / "sheet.json").read_text())["commands"]
+                == json.loads((cold_ws / "sheet.json").read_text())["commands"])
+        pics = sorted(p.name for p in (warm_ws / "stages" / "report").glob("*.png"))
+        assert pics and all((warm_ws / "stages" / "report" / n).read_bytes()
+                            == (cold_ws / "stages" / "report" / n).read_bytes() for n in pics)
     # B's hand-off came from the replayed A
     req_b = json.loads((tmp_path / "recal" / "B" / "request.json").read_text())
     assert req_b["previous"] == str((tmp_path / "recal" / "A").resolve())
@@ -227,23 +244,32 @@ def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_shee
 
 
 def test_products_loaded_ahead_are_taken_only_by_a_workspace_with_the_same_dem_bytes(mini_runs, tmp_path):
-    import pipeline.terrain_products as tp
+    import threading
+
+    import pipeline.terrain_warm as tw
+    from pipeline.terrain_products import TerrainProducts
 
     a, b = mini_runs["root"] / "A", mini_runs["root"] / "B"
     copy = copy_ws(a, tmp_path / "A")
-    tp.warm(a)
-    held = tp._WARM[tp.dem_identity(a)]
-    assert tp.take_warm(b) is None and not tp._WARM  # another DEM: not taken, and let go
-    tp.warm(a)
-    t = tp.take_warm(copy)  # the same bytes in another workspace: taken, naming that workspace
-    assert t is not None and t is not held and t.source == copy / "stages" / "dem" and not tp._WARM
-    assert np.array_equal(t.dem, tp.TerrainProducts.load(a).dem, equal_nan=True)
-    assert tp.take_warm(copy) is None  # taken once
-    tp.warm(tmp_path / "nothing")  # no dem stage: nothing loaded, no error
-    assert not tp._WARM
-    tp.warm(a)
-    tp.drop_warm()
-    assert tp.take_warm(a) is None
+    tw.warm(a)
+    assert tw.held_count() == 1
+    assert tw.take_warm(b) is None and tw.held_count() == 0  # another DEM: not taken, and let go
+    tw.warm(a)
+    t = tw.take_warm(copy)  # the same bytes in another workspace: taken, naming that workspace
+    assert t is not None and t.source == copy / "stages" / "dem" and tw.held_count() == 0
+    assert "scene" in t.__dict__  # its ray-casting scene came with it
+    assert np.array_equal(t.dem, TerrainProducts.load(a).dem, equal_nan=True)
+    assert tw.take_warm(copy) is None  # taken once
+    tw.warm(tmp_path / "nothing")  # no dem stage: nothing loaded, no error
+    assert tw.held_count() == 0
+    tw.warm(a)
+    other = []
+    th = threading.Thread(target=lambda: other.append(tw.take_warm(a)))  # another thread holds its own
+    th.start()
+    th.join()
+    assert other == [None] and tw.held_count() == 1
+    tw.drop_warm()
+    assert tw.take_warm(a) is None
 
 
 def test_idle_work_runs_in_order_once_and_a_failure_is_dropped():
@@ -260,6 +286,15 @@ def test_idle_work_runs_in_order_once_and_a_failure_is_dropped():
     idle.clear()
     idle.run_idle()
     assert ran == [1, 3]
+    idle.when_idle(lambda: ran.append(5))
+    import threading
+
+    th = threading.Thread(target=idle.run_idle)  # the queue is this thread's
+    th.start()
+    th.join()
+    assert ran == [1, 3]
+    idle.run_idle()
+    assert ran == [1, 3, 5]
 
 
 # ------------------------------------------------------------------------------------------ one writer, no half runs

@@ -26,7 +26,7 @@ from pydantic import BaseModel
 from pipeline import idle
 from pipeline.command_sheet import load_sheet
 from pipeline.errors import BadInput
-from pipeline.terrain_products import drop_warm, warm
+from pipeline.terrain_warm import drop_warm, warm
 
 from .day import make_request, open_day, recorded_request, run_day
 
@@ -150,10 +150,10 @@ def _chains(archives: list[Path]) -> list[list[Path]]:
 
 
 def _replay_chain(chain: list[str], out_root: str, rover: str | None) -> list[dict]:
-    """The archives of one chain in order.  While a station's report pictures are drawn on worker processes,
-    the next station's terrain is loaded and its ray-casting scene built (:mod:`pipeline.idle`): from the
-    archive, whose dem outputs the replay's copy shares byte for byte unless its dem stage re-runs (then the
-    prefetch is simply not taken)."""
+    """The archives of one chain in order.  While a station's report waits on its drawing processes (when it
+    has two: :func:`stages.sheet.report.report_workers`), the next station's terrain is loaded and its
+    ray-casting scene built (:mod:`pipeline.idle`, :mod:`pipeline.terrain_warm`): from the archive, whose dem
+    outputs the replay's copy shares byte for byte unless its dem stage re-runs (then it is not taken)."""
     mapping: dict[str, str] = {}
     out = []
     try:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import multiprocessing
+import threading
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,15 +104,18 @@ def report_workers() -> int:
     return workers("MASTAIM_REPORT_WORKERS")
 
 
-# What the drawing jobs read, set before the pool forks (its workers inherit it; they never cast rays: the
-# DEM renders are made in the parent, where open3d's thread pool lives).
+# What the pool's drawing jobs read, set before it forks (its workers inherit it; they never cast rays: the
+# DEM renders are made in the parent, where open3d's thread pool lives).  One pool at a time per process
+# (_POOL), so that reports drawn on two threads (a Dask worker's) never read each other's.
 _JOBS: dict = {}
+_POOL = threading.Lock()
 
 
-def _draw(job: tuple[str, str]) -> bytes:
-    """One picture of the report, as PNG bytes: ("map", layer), ("figure", target id) or ("view", target id)."""
+def _draw(job: tuple[str, str], data: dict | None = None) -> bytes:
+    """One picture of the report, as PNG bytes: ("map", layer), ("figure", target id) or ("view", target id),
+    from ``data`` (in-process) or what the pool inherited."""
     kind, key = job
-    j = _JOBS
+    j = _JOBS if data is None else data
     if kind == "map":
         return _png_bytes(draw_site_map(j["scene"], j["terrain"], key))
     c, img = j["commands"][key], j["renders"][key]
@@ -120,16 +124,21 @@ def _draw(job: tuple[str, str]) -> bytes:
     return _cv_png(mscam_preview(j["model"], j["terrain"], j["T"], c, render=img))
 
 
-def _draw_all(jobs: list[tuple[str, str]], workers: int) -> list[bytes]:
+def _draw_all(jobs: list[tuple[str, str]], workers: int, data: dict) -> list[bytes]:
     if workers <= 1 or len(jobs) < 2:
-        return [_draw(j) for j in jobs]
+        return [_draw(j, data) for j in jobs]
     ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as ex:
-        # three jobs a message: the two site maps (the longest) and a figure go to one worker, the
-        # others share out the rest; fewer round trips than one job a message
-        drawn = ex.map(_draw, jobs, chunksize=3)
-        run_idle()  # what the day queued for a wait (the replay: the next station's terrain), while they draw
-        return list(drawn)
+    with _POOL:
+        _JOBS.update(data)
+        try:
+            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as ex:
+                # three jobs a message: the queue to the workers then holds nine, enough for the time the
+                # parent's idle work (below) keeps the pool's feeder thread from the GIL
+                drawn = ex.map(_draw, jobs, chunksize=3)
+                run_idle()  # what the day queued for a wait (the replay: the next station's terrain)
+                return list(drawn)
+        finally:
+            _JOBS.clear()
 
 
 def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
@@ -144,13 +153,12 @@ def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverM
     commands = {c["target_id"]: c for c in sheet["commands"]}
     rays = mscam_rays(model) if commands else None
     renders = {tid: mscam_render(model, terrain, T_site_rover_dem, c, rays=rays) for tid, c in commands.items()}
-    _JOBS.update(scene=scene, terrain=terrain, model=model, T=T_site_rover_dem, commands=commands, renders=renders)
     maps = (("dom", "dom_targets.png"), ("hillshade", "hillshade.png"))
-    jobs = [("map", layer) for layer, _ in maps] + [(k, tid) for tid in commands for k in ("figure", "view")]
-    try:
-        drawn = _draw_all(jobs, report_workers() if workers is None else workers)
-    finally:
-        _JOBS.clear()
+    pics = [(k, tid) for tid in commands for k in ("figure", "view")]
+    # a site map (the longest jobs) at the head of each of the first two chunks of three (see _draw_all)
+    jobs = [("map", maps[0][0]), *pics[:2], ("map", maps[1][0]), *pics[2:]]
+    data = dict(scene=scene, terrain=terrain, model=model, T=T_site_rover_dem, commands=commands, renders=renders)
+    drawn = _draw_all(jobs, report_workers() if workers is None else workers, data)
     pictures = dict(zip(jobs, drawn))
     files = {layer: _write(out / name, pictures[("map", layer)]) for layer, name in maps}
     previews = {tid: (_write(out / f"mscam_{tid}_figure.png", pictures[("figure", tid)]),
