@@ -115,5 +115,8 @@ class RoiBlock:
         return (min(u - u0, u1 - u), min(v - v0, v1 - v))
 
     def contains(self, u: float, v: float) -> bool:
-        mu, mv = self.margins_px(u, v)
-        return mu >= 0 and mv >= 0
+        """Whether (u, v) falls in one of the block's windows: its pixel edges half-open like a pixel's,
+        [u_min, u_max) x [v_min, v_max), so a point on the edge it shares with the next window is the next
+        window's (as :meth:`WindowGrid.window_of_pixel` says)."""
+        u0, u1, v0, v1 = self.edges_px
+        return u0 <= u < u1 and v0 <= v < v1

@@ -139,3 +139,47 @@ def test_opencv_conversion_and_residual():
     # tangential terms are not CAHVOR terms: a residual that the conversion reports
     pin_t = PinholeCamera("p", "p", 1024, 1024, 1200.0, 1201.0, 511.0, 515.0, (-0.01, 0.02, 5e-4, -5e-4, 0.0))
     assert 1e-3 < from_opencv(pin_t).rms_px < 1.0
+
+
+def test_transformed_moves_the_centre_and_turns_every_vector():
+    from pipeline.frames import make_T, rot_z
+
+    c = simple().transformed(make_T(None, [1.0, 2.0, 3.0]), "g")
+    assert c.frame == "g" and np.allclose(c.C, [1, 2, 3])
+    # the point (0.2, 0.1, 1) of the old frame: mu = 0.1 * 0.05, p' = (0.201, 0.1005, 1): u = 70.1, v = 50.05
+    assert np.allclose(c.project([[1.2, 2.1, 4.0]]), [[70.1, 50.05]], atol=1e-12)
+    c0 = simple(O=[0.6, 0.0, 0.8], R=[0, 0.2, 0])  # O off the axis: it must turn with the rest
+    Rz = rot_z(np.pi / 2)
+    P = np.array([[0.2, 0.1, 1.0], [-0.3, 0.25, 2.0], [0.05, -0.4, 1.5]])
+    assert np.allclose(c0.transformed(make_T(Rz), "g").project(P @ Rz.T), c0.project(P), atol=1e-10)
+
+
+@pytest.mark.parametrize("lin", [1.0, -0.4])
+def test_cahvore_jacobians_with_strong_pupil_terms(lin):
+    c = CahvoreCamera(**simple().__dict__, E=[0.0, 0.5, 0.0], linearity=lin)
+    P = np.array([[1.0, 0.0, 1.0], [0.3, -0.2, 1.0], [-0.5, 0.4, 2.0]])
+    _, J = c.project(P, jacobian=True)
+    h = 1e-6
+    num = np.stack([(c.project(P + h * e) - c.project(P - h * e)) / (2 * h) for e in np.eye(3)], axis=-1)
+    assert 0 < np.abs(J - num).max() < 1e-6 * np.abs(J).max()
+
+
+def test_cahvore_refuses_a_point_beyond_its_field():
+    c = CahvoreCamera(**simple().__dict__, E=[0.0, 0.0, 0.0], linearity=1.0)
+    c.project([[1.0, 0.0, 0.2]])  # 79 deg off the axis: inside
+    with pytest.raises(ValueError, match="beyond the model's field"):
+        c.project([[1.0, 0.0, -0.2]])  # 101 deg: behind the perspective model's 90 deg
+
+
+def test_cahvore_label_type_sets_the_linearity():
+    comps = dict(C=(0, 0, 0), A=(0, 0, 1), H=(100, 0, 50), V=(0, 100, 40), O=(0, 0, 1), R=(0, 0, 0), E=(0, 0, 0))
+    lin = {t: cahvor_from_components("c", "f", (200, 200), {**comps, "T": (t,), "P": (0.3,)}, kind="CAHVORE").linearity
+           for t in (1, 2, 3)}
+    assert lin == {1: 1.0, 2: 0.0, 3: 0.3}  # perspective, fisheye, general (its parameter P)
+
+
+def test_unproject_faces_forward_left_of_the_first_pixel_centre():
+    # u = -0.25: (V - 40 A) x (H + 0.25 A) = (5025, 0, -10000), which points behind: it is flipped toward +A
+    c = simple()
+    d = c.unproject([[-0.25, 40.0]])
+    assert d[0, 2] > 0 and np.allclose(c.project(d), [[-0.25, 40.0]], atol=1e-9)

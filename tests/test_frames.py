@@ -69,3 +69,10 @@ def test_pose_round_trip_and_rejects_non_finite():
     assert np.allclose(pos, [1, 2, 3]) and np.allclose(hpr, [123.0, -4.0, 7.5])
     with pytest.raises(ValueError):
         T_site_rover_from_pose([np.nan, 0, 0], 0, 0, 0)
+
+
+def test_rpy_at_gimbal_lock_puts_everything_in_yaw():
+    # pitch +90: Ry(90) Rx(r) = Rz(-r) Ry(90), so Rz(y) Ry(90) Rx(r) is yaw y - r; pitch -90: yaw y + r
+    assert np.allclose(rpy_deg_from_matrix(rot_rpy_deg([20, 90, 50])), [0, 90, 30], atol=1e-9)
+    assert np.allclose(rpy_deg_from_matrix(rot_rpy_deg([20, -90, 50])), [0, -90, 70], atol=1e-9)
+    assert np.allclose(rpy_deg_from_matrix(rot_rpy_deg([0, 90, 30])), [0, 90, 30], atol=1e-9)
