@@ -48,3 +48,11 @@ def test_jacobian_matches_finite_differences():
 
 def test_scaled_keeps_the_pixel_centre_convention():
     assert np.allclose(CAM.scaled(2).project(_pts(5)), (CAM.project(_pts(5)) + 0.5) / 2 - 0.5)
+
+
+def test_in_image_edges_are_the_outer_pixel_edges():
+    c = PinholeCamera("s", "s_optical", 4, 3, 100.0, 100.0, 1.5, 1.0, (0, 0, 0, 0, 0))  # u in [-0.5, 3.5], v in [-0.5, 2.5]
+    uv = [[-0.5, 0], [3.5, 0], [0, -0.5], [0, 2.5], [-0.6, 0], [3.7, 0], [0, -1], [0, 2.6], [0, 3.0]]
+    assert c.in_image(uv).tolist() == [True, True, True, True, False, False, False, False, False]
+    assert c.in_image([[0.5, 0.5], [0.4, 0.5]], margin_px=1.0).tolist() == [True, False]
+    assert PinholeCamera("s", "s_optical", 5, 3, 100.0, 100.0, 2.0, 1.0, (0, 0, 0, 0, 0)).scaled(2).width_px == 2

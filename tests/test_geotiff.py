@@ -93,3 +93,10 @@ def test_terrain_products_of_the_day(mini_runs):
             assert all(v is not None for v in ds.nodatavals), p.name
             assert all(ds.descriptions) and all(ds.units), p.name
         assert cog_layout_errors(p) == [], p.name
+
+
+def test_grid_coordinates_of_a_grid_whose_north_and_east_origins_differ():
+    g = GridSpec(10.0, 0.0, 1.0, 5, 5)  # node (0, 0) at N 10, E 0
+    assert tuple(map(float, g.ij_of(10.0, 0.0))) == (0.0, 0.0)
+    assert tuple(map(float, g.ij_of(12.5, 3.0))) == (2.5, 3.0)
+    assert g.north[0] == 10.0 and g.east[0] == 0.0
