@@ -5,7 +5,8 @@ import pytest
 
 from pipeline.frames import rot_z
 from pipeline.rectify import Rectification
-from pipeline.stereo_geometry import _keeps_stride, disparity_at, pixel_rays, triangulate
+from pipeline.camera import PinholeCamera
+from pipeline.stereo_geometry import _keeps_stride, disparity_at, pixel_rays, points_at_pixels, triangulate
 
 
 def rect(f=100.0, cx=10.0, cy=5.0, B=0.5, size=(20, 12), origin=(0.1, 0.2, 0.3), R1=None):
@@ -68,3 +69,15 @@ def test_disparity_at_reads_the_3x3_median_at_the_nearest_pixel():
     step = np.tile(np.array([10.0, 10.5, 11.0] * 7)[None, :20], (12, 1))  # columns 10, 10.5, 11: spread 1.0
     assert np.isnan(disparity_at(d16(step), np.array([1.0]), np.array([5.0]))[0])  # must agree within < 1 px
     assert disparity_at(d16(step), np.array([1.0]), np.array([5.0]), max_spread_px=1.01)[0] == pytest.approx(10.5)
+
+
+@pytest.mark.parametrize("deg", [0.0, 10.0])
+def test_a_left_pixel_through_the_disparity_is_its_point_whatever_the_rectifying_rotation(deg):
+    # a distortion-free left camera equal to the rectified pinhole: pixel (12, 6) looks along (0.02, 0.01, 1);
+    # rectification only turns that ray (R1), so at Z = f B / d = 50 / 25 = 2 the point is 2 (0.02, 0.01, 1) + origin
+    cam = PinholeCamera("l", "l_optical", 20, 12, 100.0, 100.0, 10.0, 5.0, (0, 0, 0, 0, 0))
+    r = rect(R1=rot_z(np.deg2rad(deg)))
+    p, ruvd, sigma = points_at_pixels(r, cam, d16(np.full((12, 20), 25.0)), np.array([[12.0, 6.0]]))
+    assert np.allclose(p[0], [0.14, 0.22, 2.3], atol=1e-9)
+    assert ruvd[0, 2] == 25.0 and np.allclose(ruvd[0, :2], [12, 6]) == (deg == 0.0)
+    assert sigma[0] == pytest.approx(4 * 0.25 / 50)
