@@ -244,3 +244,21 @@ def test_rendering_shows_everything_a_reviewer_checks(full_sheet):
     rows = text[text.index("INPUTS"):].splitlines()[1:]
     cols = {ln.index(sha) for ln, sha in zip(rows[1:], [i["sha256"][:12] for i in s["inputs"]])}
     assert len(rows) == len(s["inputs"]) + 1 and len(cols) == 1 and rows[0].index("sha256") in cols
+
+
+def test_rules_at_their_exact_bounds(full_sheet, model):
+    """Each rule's boundary value is on the side the rule says (found by breaking the rules one token at a time)."""
+    import copy
+
+    def with_(edit):
+        s = copy.deepcopy(full_sheet)
+        edit(s["commands"][0])
+        return s
+
+    c0 = full_sheet["commands"][0]
+    r = c0["range_m"]
+    validate_sheet(with_(lambda c: c.update(allowed_range_m=[r, 8.0])), model)  # the range at the allowed minimum
+    with pytest.raises(MastaimError, match="is not ordered"):
+        validate_sheet(with_(lambda c: c.update(allowed_range_m=[r, r])), model)  # min < max, strictly
+    validate_sheet(with_(lambda c: c["mast"].update(yaw_deg=175.0)), model)  # exactly the joint limit
+    validate_sheet(with_(lambda c: c["mscam"].update(roi_windows=c["mscam"]["roi_windows"][:-1] + [64])), model)

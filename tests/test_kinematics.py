@@ -117,3 +117,12 @@ def test_rpy_of_config_enters_as_urdf(simple, write_rover):
     m = RoverModel.load(write_rover(edit=lambda c: c["frames"]["mscam"].update(rpy_deg=[1, 2, 3]), name="r.yaml"))
     R = m.T_parent_child("mscam")[:3, :3]
     assert np.allclose(R, rot_rpy_deg([1, 2, 3]))
+
+
+def test_the_batch_chain_is_the_single_chain():
+    m = RoverModel.load("zhurong-nominal")
+    yaw, pitch = np.array([30.0, -120.0, 0.0]), np.array([-20.0, 10.0, 0.0])
+    for frame in ("mscam_optical", "navcam_left_optical"):
+        Tb = m.T_rover_batch(frame, yaw, pitch)
+        for k in range(3):
+            assert np.allclose(Tb[k], m.T_rover(frame, yaw[k], pitch[k]), atol=1e-12)
