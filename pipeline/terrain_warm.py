@@ -7,13 +7,12 @@ Per thread (a Dask worker replays chains on threads of one process); at most one
 
 from __future__ import annotations
 
-import hashlib
-import json
 import threading
 from pathlib import Path
 
 import numpy as np
 
+from .runner import key_of
 from .terrain_products import TerrainProducts
 from .workspace import Workspace
 
@@ -32,7 +31,7 @@ def dem_identity(ws: str | Path) -> str | None:
     m = Workspace(ws).manifest("dem")
     if m is None or "outputs" not in m:
         return None
-    return hashlib.sha256(json.dumps(m["outputs"], sort_keys=True).encode()).hexdigest()
+    return key_of(m["outputs"])
 
 
 def warm(ws: str | Path) -> None:
