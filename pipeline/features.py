@@ -172,8 +172,10 @@ def verify_fundamental(xy1: np.ndarray, xy2: np.ndarray, threshold_px: float = 1
     return F[:3], mask.ravel().astype(bool)
 
 
-def ground_affine(T_cam_site: np.ndarray, f_px: float, X: np.ndarray) -> np.ndarray:
-    """(K, 2, 2): d(image px)/d(north, east) of level ground at site points ``X`` (K, 3) seen by a pinhole camera."""
+def ground_affine(T_cam_site: np.ndarray, f_px: float, X: np.ndarray, tangents: np.ndarray | None = None) -> np.ndarray:
+    """(K, 2, 2): d(image px)/d(north, east) of level ground at site points ``X`` (K, 3) seen by a pinhole camera;
+    with ``tangents`` (K, 3, 2: two unit site vectors per point), d(image px)/d(plane coordinates) of the plane
+    they span instead (sloped ground)."""
     R, t = T_cam_site[:3, :3], T_cam_site[:3, 3]
     Xc = X @ R.T + t
     z = np.maximum(Xc[:, 2], 1e-3)
@@ -181,7 +183,7 @@ def ground_affine(T_cam_site: np.ndarray, f_px: float, X: np.ndarray) -> np.ndar
     P[:, 0, 0] = P[:, 1, 1] = f_px / z
     P[:, 0, 2] = -f_px * Xc[:, 0] / z**2
     P[:, 1, 2] = -f_px * Xc[:, 1] / z**2
-    return P @ R[:, :2]
+    return P @ R[:, :2] if tangents is None else P @ (R[None] @ tangents)
 
 
 def view_change(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -208,13 +210,17 @@ def view_change(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def refine_shift(ref: np.ndarray, img: np.ndarray, xy: np.ndarray, shift0: np.ndarray, half: int = 7, iters: int = 8,
-                 max_step_px: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+                 max_step_px: float = 1.5, affine: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel shifts (N, 2) px: where each ``ref`` patch around ``xy`` (N, 2) sits in ``img``, and their NCC (N,).
 
     A (2 half + 1)^2 patch of ``ref`` is matched in ``img`` at ``xy + shift`` by Gauss-Newton on the
     zero-mean patch difference (Lucas-Kanade, translation only), from ``shift0`` (N, 2), bicubic
     interpolation (bilinear biases sub-pixel shifts by a few hundredths).  Used to refine stereo disparities (shift = (-disparity, vertical parallax)),
     which block matchers such as SGBM quantise towards whole pixels.
+
+    ``affine`` (N, 2, 2), optional: maps an offset in ``img`` to the offset in ``ref`` that shows the same
+    spot (a view change: the template is ``ref`` resampled through it, so that it looks as ``img`` sees it);
+    the shift stays that of the patch centres, ``xy`` in ``ref`` and ``xy + shift`` in ``img``.
     """
     ref = np.asarray(ref, np.float32)
     img = np.asarray(img, np.float32)
@@ -224,7 +230,13 @@ def refine_shift(ref: np.ndarray, img: np.ndarray, xy: np.ndarray, shift0: np.nd
     n = len(xy)
     x0 = (xy[:, 0:1] + di[None]).astype(np.float32)
     y0 = (xy[:, 1:2] + dj[None]).astype(np.float32)
-    P = cv2.remap(ref, x0, y0, cv2.INTER_CUBIC)
+    if affine is None:
+        P = cv2.remap(ref, x0, y0, cv2.INTER_CUBIC)
+    else:
+        a = np.asarray(affine, np.float64)
+        xr = xy[:, 0:1] + a[:, 0, 0:1] * di[None] + a[:, 0, 1:2] * dj[None]
+        yr = xy[:, 1:2] + a[:, 1, 0:1] * di[None] + a[:, 1, 1:2] * dj[None]
+        P = cv2.remap(ref, xr.astype(np.float32), yr.astype(np.float32), cv2.INTER_CUBIC)
     P = P - P.mean(axis=1, keepdims=True)
     s = np.array(shift0, np.float64).copy()
     start = s.copy()

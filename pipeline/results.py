@@ -307,6 +307,9 @@ class DisplacementResult(_M):
     coarse: Pose | None = None  # the robust first estimate (before guided matching)
     matches: int = 0  # guided matches
     inliers: int = 0
+    refined: int = 0  # new-station keypoints moved onto the previous station's spot (cross-station refinement)
+    refine_dropped: int = 0  # links whose patches did not correlate across the stations (left out)
+    refine_moved_px: float | None = None  # median move of the refined keypoints, rectified px
     rms_px: float | None = None
     observation_sigmas_px: tuple[float, float, float] | None = None  # u, v (a keypoint of the median scale), disparity, from the residuals
     calibration: dict[str, list[float]] = {}  # the nuisance calibration as the adjustment estimated it

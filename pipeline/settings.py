@@ -201,6 +201,11 @@ class DisplacementSettings(_S):
     sigma_disp_px: float = Field(0.2, gt=0)  # a keypoint's disparity, refined to sub-pixel (LK) from SGBM's
     max_ba_points: int = Field(800, ge=10)  # a random subset of the inliers enters the adjustment
     scale_weighted: bool = True  # a keypoint's u, v sigma in the adjustment grows with its SIFT scale
+    # the new station's keypoints moved onto the previous station's by matching its patch, resampled through the
+    # ground's affine between the two views (stages.displacement.refine); a link whose patch correlates below
+    # refine_min_ncc is dropped
+    cross_refine: bool = True
+    refine_min_ncc: float = Field(0.8, gt=0, le=1)
     reject_k: float = Field(4.0, gt=0)  # points with a residual beyond this many sigmas leave the adjustment
     calibration: CalibrationSigmas = CalibrationSigmas()
     # gates

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from pipeline.errors import TargetRefused
-from pipeline.features import Features, ground_affine, match_guided, view_change
+from pipeline.features import Features, ground_affine, match_guided, refine_shift, view_change
 from pipeline.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
 from pipeline.geotiff import GridSpec
 from pipeline.results import DisplacementResult, Gate, Pose
@@ -22,6 +22,7 @@ from pipeline.terrain_products import TerrainProducts
 from stages.displacement.bundle import BundleProblem, BundleResult, Obs, PairCam, Rect, _se3, nuisance_sigmas, robust_sigmas
 from stages.aim.relocalise import relocalise
 from stages.displacement.estimate import _calibration_cov
+from stages.displacement.refine import ground_normals, tangents_of
 from stages.displacement.robust import MotionPrior, ransac_4dof, refine_rigid, refine_rigid_cov, rigid_covariance
 
 T_A = T_site_rover_from_pose([0.0, 0.0, -0.3], 30.0, 1.0, -2.0)
@@ -310,6 +311,83 @@ def test_view_change_hand_computed_affines():
     t, s = view_change(Ja, Jb)
     assert np.allclose(t[:3], [4.0, 3.0, (np.sqrt(5) + 1) / (np.sqrt(5) - 1)]) and np.isinf(t[3])
     assert np.allclose(s, [1.0, np.sqrt(3.0), 1.0, 0.0])
+
+
+def _texture(rng, shape=(220, 220), blur_px=2.0):
+    import cv2
+
+    img = cv2.GaussianBlur(rng.normal(0.0, 1.0, shape).astype(np.float32), (0, 0), blur_px)
+    return (img - img.min()) / (img.max() - img.min()) * 200.0 + 20.0
+
+
+def test_refine_shift_through_the_view_affine_finds_the_spot_a_view_change_moved():
+    """img shows ref through a known affine (img offset d -> ref offset M d) with ref's (110.3, 104.7) at
+    img's (97.6, 118.2): started 1.9 px off (a SIFT error under view change), the patch resampled through M lands
+    on the spot to a few hundredths and correlates; without M it neither lands nor correlates as well."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    ref = _texture(rng)
+    M = np.array([[1.45, 0.25], [-0.12, 0.72]])
+    ca, cb = np.array([110.3, 104.7]), np.array([97.6, 118.2])
+    v, u = np.mgrid[0:240, 0:240].astype(np.float64)
+    xr = ca[0] + M[0, 0] * (u - cb[0]) + M[0, 1] * (v - cb[1])
+    yr = ca[1] + M[1, 0] * (u - cb[0]) + M[1, 1] * (v - cb[1])
+    img = cv2.remap(ref, xr.astype(np.float32), yr.astype(np.float32), cv2.INTER_CUBIC)
+    start = (cb + [1.5, -1.2] - ca)[None]
+    s, ncc = refine_shift(ref, img, ca[None], start, half=7, iters=14, max_step_px=4.0, affine=M[None])
+    err = float(np.hypot(*(ca + s[0] - cb)))
+    assert 0 < err < 0.05 and ncc[0] > 0.99
+    s0, ncc0 = refine_shift(ref, img, ca[None], start, half=7, iters=14, max_step_px=4.0)
+    assert ncc0[0] < ncc[0] - 0.1
+    assert not np.isfinite(s0[0, 0]) or np.hypot(*(ca + s0[0] - cb)) > 5 * err
+    # the identity affine is the plain translation
+    s1, ncc1 = refine_shift(ref, img, ca[None], start, half=7, iters=14, max_step_px=4.0, affine=np.eye(2)[None])
+    assert np.array_equal(np.isnan(s1), np.isnan(s0)) and np.allclose(np.nan_to_num(s1), np.nan_to_num(s0), atol=1e-4)
+
+
+def test_ground_affine_of_a_plane_is_the_derivative_along_its_tangents():
+    """Level tangents (north, east) give the level affine; for a sloped plane the columns are the pixel
+    motion per metre along each tangent (central differences of the projection)."""
+    X = np.array([[5.0, 1.0, 0.2], [3.0, -2.0, -0.1]])
+    T = _cam_looking_at(np.array([0.0, 0.0, -1.7]), X[0])
+    level = np.broadcast_to(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]), (2, 3, 2))
+    assert np.allclose(ground_affine(T, 2000.0, X, level), ground_affine(T, 2000.0, X))
+    t = tangents_of(np.array([[0.3, -0.2, 1.0], [-0.1, 0.4, 1.0]]))
+    J = ground_affine(T, 2000.0, X, t)
+
+    def px(P):
+        Pc = P @ T[:3, :3].T + T[:3, 3]
+        return 2000.0 * Pc[:, :2] / Pc[:, 2:3]
+
+    for k in range(2):
+        h = 1e-5
+        num = (px(X + h * t[:, :, k]) - px(X - h * t[:, :, k])) / (2 * h)
+        assert np.allclose(J[:, :, k], num, rtol=1e-6)
+
+
+def test_tangents_span_the_plane_and_ground_normals_read_the_dem_slope():
+    """tangents_of: two orthonormal vectors orthogonal to each normal (also a normal along east, where the
+    helper axis changes).  ground_normals of a DEM h = 0.1 N - 0.05 E + 2: the normal (0.1, -0.05, 1) (NED:
+    the surface D + h = 0); where the DEM has no height, the mean plane of the points, the same here."""
+    nrm = np.array([[0.0, 0.0, 1.0], [0.3, -0.2, 1.0], [0.0, 1.0, 0.0]])
+    t = tangents_of(nrm)
+    nz = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    for k in range(3):
+        assert np.allclose(t[k].T @ t[k], np.eye(2)) and np.allclose(nz[k] @ t[k], 0.0)
+
+    class Dem:
+        def height_at(self, n, e):
+            h = 0.1 * np.asarray(n) - 0.05 * np.asarray(e) + 2.0
+            return np.where(np.asarray(n) > 4.0, np.nan, h)  # no data north of 4 m
+
+    rng = np.random.default_rng(0)
+    ne = rng.uniform(-3, 6, (40, 2))
+    X = np.column_stack([ne, -(0.1 * ne[:, 0] - 0.05 * ne[:, 1] + 2.0)])
+    got = ground_normals(Dem(), X)
+    want = np.array([0.1, -0.05, 1.0]) / np.linalg.norm([0.1, -0.05, 1.0])
+    assert (ne[:, 0] > 4.0 - 0.05).any() and (ne[:, 0] < 3.9).any()
+    assert np.allclose(got, want, atol=1e-9)
 
 
 # ------------------------------------------------------------------ the record

@@ -38,6 +38,9 @@ def test_mini_displacement_against_the_truth(mini_runs):
     assert 0 < float(e6 @ np.linalg.solve(rec.cov, e6)) < chi2.ppf(0.999, 6)  # the covariance is not optimistic
     used = [p for p in rec.pairs if p.inliers]
     assert len(used) >= 2 and sum(p.inliers for p in used) == rec.inliers
+    # the cross-station refinement moved B's keypoints by a pixel or so (SIFT under the view change), most kept
+    assert rec.inliers <= rec.refined and rec.refined > rec.refine_dropped >= 0
+    assert 0.05 < rec.refine_moved_px < 3.0
 
 
 def _moved_station(src, dst, dn_m: float):

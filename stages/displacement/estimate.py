@@ -10,7 +10,11 @@
 3. Guided: every previous keypoint predicted in the new images by the coarse
    estimate; matched inside a window of ``guided_k`` sigmas of that
    prediction (the coarse covariance, the point's own stereo sigma and the
-   calibration floor); 3-D inliers of the coarse estimate kept.
+   calibration floor); 3-D inliers of the coarse estimate kept.  Then each
+   new keypoint is moved onto the previous one's spot (``refine``: SIFT finds a
+   spot again under the view change only to 1-2 px; the previous patch
+   resampled through the ground's affine and matched by Lucas-Kanade, to a few
+   tenths), and its disparity refined there; links that do not correlate leave.
 4. Bundle adjustment (``bundle``) with the calibration as nuisance: the pose
    and its covariance; each keypoint's u, v sigma grows with its SIFT scale
    (fine keypoints are located better; ``scale_weighted``).
@@ -34,6 +38,7 @@ from pipeline.settings import DisplacementSettings
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
 from .features3d import PairFeatures, StationFeatures, warm
 from .footprints import footprints, shared_ground
+from .refine import ground_normals, refine_links
 from .robust import MotionPrior, ransac_4dof, refine_rigid, refine_rigid_cov, rigid_covariance
 
 
@@ -259,6 +264,25 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
         gates.append(Gate.check("inliers", len(idx), s.min_inliers, "min"))
         return result(coarse=T_c, matches=n_match, hint="the guided matches do not agree with the coarse estimate")
 
+    # 3b. cross-station refinement: each B keypoint moved onto A's spot (A's patch through the ground's affine) ----
+    moved: dict[int, np.ndarray] = {}
+    refine_kw = {}
+    if s.cross_refine:
+        t0 = time.perf_counter()
+        X = qA[idx]
+        lk = [(pairs[links[i][0]].pair_from, links[i][1], pairs[links[i][0]].pair_to, links[i][2]) for i in idx]
+        ref = refine_links(A, B, lk, X, T_site_A, T_g, ground_normals(A.terrain, X), min_ncc=s.refine_min_ncc)
+        ok = np.all(np.isfinite(ref.uvd), axis=1)
+        moved = {int(i): ref.uvd[j] for j, i in enumerate(idx) if ok[j]}
+        refine_kw = {"refined": int(ok.sum()), "refine_dropped": int((~ok).sum()),
+                     "refine_moved_px": round(float(np.median(ref.moved_px[ok])), 3) if ok.any() else None}
+        idx = idx[ok]
+        secs["refine"] = time.perf_counter() - t0
+        if len(idx) < 6:
+            gates.append(Gate.check("inliers", len(idx), s.min_inliers, "min"))
+            return result(coarse=T_c, matches=n_match, hint="the guided matches' patches do not correlate across the "
+                                                            "stations", **refine_kw)
+
     # 4. bundle adjustment with the calibration as nuisance --------------------------------------
     t0 = time.perf_counter()
     cams: list[PairCam] = []
@@ -280,7 +304,7 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
         for d, role, st, pid, kp in ((obs_a, "from", A, pairs[k].pair_from, ia), (obs_b, "to", B, pairs[k].pair_to, ib)):
             f = st.pair(pid)
             u, p, sc = d.setdefault(cam_index(role, st, pid), ([], [], []))
-            u.append(f.rect_uvd[kp])
+            u.append(moved[int(i)] if role == "to" and int(i) in moved else f.rect_uvd[kp])
             p.append(j)
             sc.append(f.feats.keypoints[kp, 2])
     # a keypoint's u, v sigma grows with its SIFT scale: relative to the median scale, within [1/2, 4]
@@ -338,4 +362,4 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
     ]
     cal = {k: np.atleast_1d(v).ravel().round(6).tolist() for k, v in ba.nuisance.items()}
     return result(estimate=T, cov=cov, coarse=T_c, matches=n_match, inliers=len(idx), rms_px=ba.rms_px, calibration=cal,
-                  observation_sigmas_px=tuple(sig_obs) if sig_obs else None)
+                  observation_sigmas_px=tuple(sig_obs) if sig_obs else None, **refine_kw)

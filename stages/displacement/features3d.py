@@ -30,6 +30,7 @@ from pipeline.rover_model import RoverModel
 from pipeline.settings import DisplacementSettings
 from pipeline.station import Station
 from pipeline.stereo_geometry import points_at_pixels
+from pipeline.terrain_products import TerrainProducts
 from pipeline.workspace import Workspace
 
 
@@ -80,6 +81,7 @@ class StationFeatures:
         self.sigma_disp_px = sigma_disp_px  # disparity sigma of a keypoint's stereo point
         self.refine_disparity, self.min_ncc = refine_disparity, min_ncc
         self._cache: dict[str, PairFeatures] = {}
+        self._rectified: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def options(self) -> tuple:
@@ -120,13 +122,14 @@ class StationFeatures:
         cl, cr = self.model.camera(nav.camera_left), self.model.camera(nav.camera_right)
         return rectify_pair_models(cl, cr, self.model.T(cr.frame, cl.frame), self.rect.scale)
 
-    def _refined(self, pair_id: str, ru: np.ndarray, disp: np.ndarray) -> np.ndarray:
-        """Keypoint disparities refined to sub-pixel by matching a patch of the rectified left image in the right.
+    def rectified(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
+        """A pair's rectified left and right images (uint8, at the stereo stage's scale), as the stereo saw them;
+        kept for the pairs the cross-station refinement asks again."""
+        if pair_id not in self._rectified:
+            self._rectified[pair_id] = self._rectify(pair_id)
+        return self._rectified[pair_id]
 
-        SGBM's sub-pixel disparities lean toward whole pixels (by up to 0.2 px); a
-        Lucas-Kanade shift of a 15 x 15 patch from SGBM's value is unbiased to a few
-        hundredths.  Keypoints whose patch does not correlate (NCC < min_ncc) are dropped.
-        """
+    def _rectify(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
         rect = self._rectifier
         imgs = []
         for side in ("left", "right"):
@@ -134,7 +137,28 @@ class StationFeatures:
             if rect.scale > 1:
                 img = cv2.resize(img, rect.size, interpolation=cv2.INTER_AREA)
             imgs.append(img)
-        left, right = remap_pair(rect, *imgs)
+        return remap_pair(rect, *imgs)
+
+    @cached_property
+    def terrain(self) -> TerrainProducts:
+        """The station's DEM products (site frame as this station's telemetry placed them)."""
+        return TerrainProducts.load(self.ws.root)
+
+    def T_rover_rect(self, pair_id: str) -> np.ndarray:
+        """A pair's rectified left camera in ``rover`` (p_left = R1^T p_rect + origin_left_m)."""
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = self.rect.R1.T, np.asarray(self.rect.origin_left_m, float)
+        return self.T_rover_cam(pair_id) @ T
+
+    def refined_disparity(self, pair_id: str, ru: np.ndarray, disp: np.ndarray) -> np.ndarray:
+        """Disparities (N,) px at rectified left pixels ``ru`` (N, 2), refined to sub-pixel from ``disp`` (N,) by
+        matching a patch of the rectified left image in the right.
+
+        SGBM's sub-pixel disparities lean toward whole pixels (by up to 0.2 px); a
+        Lucas-Kanade shift of a 15 x 15 patch from SGBM's value is unbiased to a few
+        hundredths.  Keypoints whose patch does not correlate (NCC < min_ncc) are dropped.
+        """
+        left, right = self._rectify(pair_id) if pair_id not in self._rectified else self._rectified[pair_id]
         out = np.full(len(disp), np.nan)
         k = np.flatnonzero(np.isfinite(disp))
         if len(k) == 0:
@@ -162,7 +186,7 @@ class StationFeatures:
         _, uvd, _ = points_at_pixels(r, self.cam, load_disparity16(self.ws, pair_id), f.xy)
         ru, disp = uvd[:, :2], uvd[:, 2]
         if self.refine_disparity:
-            disp = self._refined(pair_id, ru, disp)
+            disp = self.refined_disparity(pair_id, ru, disp)
         keep = np.isfinite(disp) & (disp > 0) & np.all(np.isfinite(ru), axis=1)
         Z = r.f_px * r.baseline_m / disp[keep]
         ruk = ru[keep]
