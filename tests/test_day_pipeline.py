@@ -155,7 +155,8 @@ def test_editing_a_module_marks_its_stage_and_downstream_stale_only(mini_runs, t
            "stages/sheet/stage.py": "sheet", "stages/sheet/report_stage.py": "report"}
     expect = {rel: {st} | _downstream_of(st) for rel, st in own.items()}
     # core modules: the stages whose code imports them, and what follows them
-    expect["pipeline/terrain_products.py"] = {"pick", "aim", "sheet", "report"}
+    # (the displacement reads the previous station's DEM normals for the cross-station refinement)
+    expect["pipeline/terrain_products.py"] = {"pick", "displacement", "aim", "sheet", "report"}
     expect["pipeline/pointing/newton.py"] = {"aim", "sheet", "report"}
     expect["stages/terrain/stereo.py"] = set(DAY)  # rectification and disparities: everything
     env = {**os.environ, "PYTHONPATH": str(code)}
