@@ -56,3 +56,13 @@ def test_in_image_edges_are_the_outer_pixel_edges():
     assert c.in_image(uv).tolist() == [True, True, True, True, False, False, False, False, False]
     assert c.in_image([[0.5, 0.5], [0.4, 0.5]], margin_px=1.0).tolist() == [True, False]
     assert PinholeCamera("s", "s_optical", 5, 3, 100.0, 100.0, 2.0, 1.0, (0, 0, 0, 0, 0)).scaled(2).width_px == 2
+
+
+def test_unproject_converges_like_newton():
+    """Strong distortion (k1 -0.3, tangential 0.01) to the image corners: five Newton steps already land within
+    1e-6 px (quadratic convergence); a step with a wrong sign or a wrong Jacobian term still creeps there in
+    twenty, but not in five."""
+    cam = PinholeCamera("t", "t_optical", 2048, 2048, 2000.0, 2000.0, 1024.0, 1024.0, (-0.3, 0.08, 0.01, -0.01, 0.0))
+    uv = np.array([[0.0, 0.0], [2047.0, 0.0], [0.0, 2047.0], [2047.0, 2047.0], [1500.0, 300.0], [1024.0, 1024.0]])
+    rays = cam.unproject(uv, iterations=5)
+    assert np.abs(cam.project(rays) - uv).max() < 1e-6

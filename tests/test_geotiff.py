@@ -7,7 +7,7 @@ import pytest
 import rasterio
 from rasterio.crs import CRS
 
-from pipeline.geotiff import GridSpec, cog_layout_errors, read_geotiff, site_crs, write_geotiff
+from pipeline.geotiff import GridSpec, cog_layout_errors, default_nodata, read_geotiff, site_crs, write_geotiff
 
 GRID = GridSpec(-9.0, -11.0, 0.04, 610, 730)  # bigger than one 256-px block: overviews expected
 
@@ -100,3 +100,12 @@ def test_grid_coordinates_of_a_grid_whose_north_and_east_origins_differ():
     assert tuple(map(float, g.ij_of(10.0, 0.0))) == (0.0, 0.0)
     assert tuple(map(float, g.ij_of(12.5, 3.0))) == (2.5, 3.0)
     assert g.north[0] == 10.0 and g.east[0] == 0.0
+
+
+def test_default_nodata_per_dtype():
+    """NaN for floats; the largest value for unsigned integers (and for booleans, stored as uint8: 255); the
+    smallest for signed ones."""
+    assert np.isnan(default_nodata(np.float32)) and np.isnan(default_nodata("float64"))
+    assert default_nodata(np.uint8) == 255 and default_nodata(np.uint16) == 65535
+    assert default_nodata(bool) == 255 and isinstance(default_nodata(bool), int)
+    assert default_nodata(np.int16) == -32768 and default_nodata(np.int32) == -(2**31)
