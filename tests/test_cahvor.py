@@ -183,3 +183,27 @@ def test_unproject_faces_forward_left_of_the_first_pixel_centre():
     c = simple()
     d = c.unproject([[-0.25, 40.0]])
     assert d[0, 2] > 0 and np.allclose(c.project(d), [[-0.25, 40.0]], atol=1e-9)
+
+
+def test_cahvor_undistortion_converges_like_newton(monkeypatch):
+    """A strongly distorted CAHVOR (R = 0, -0.2, 0.05; the corners up to 65 deg off its axis): five Newton
+    steps already give the ray to 1e-9 px (quadratic convergence from k = |lambda'| / zeta); with a wrong derivative
+    term (2 r1 for 3 r1, or 4 r2 for 5 r2) five steps leave 0.04 px or more, though sixty still creep there."""
+    import pipeline.cahvor as cahvor
+
+    monkeypatch.setattr(cahvor, "NEWTON_MAX", 5)
+    cam = simple(R=[0.0, -0.2, 0.05])
+    uv = np.array([[-0.5, -0.5], [199.5, -0.5], [-0.5, 199.5], [199.5, 199.5], [150.0, 20.0], [60.0, 60.0]])
+    err = np.abs(cam.project(cam.ray_origins(uv) + cam.unproject(uv) * 7.0) - uv).max()
+    assert 0 <= err < 1e-9
+
+
+def test_image_grid_spans_the_pixel_edges():
+    """The fit grid of to_opencv runs from the first pixel's outer edge (-0.5) to the last one's (w - 0.5),
+    ``margin_px`` inside it."""
+    from pipeline.cahvor import _image_grid
+
+    g = _image_grid(100, 50, n=3)
+    assert np.allclose(np.unique(g[:, 0]), [-0.5, 49.5, 99.5]) and np.allclose(np.unique(g[:, 1]), [-0.5, 24.5, 49.5])
+    g = _image_grid(100, 50, n=2, margin_px=2.0)
+    assert np.allclose(np.unique(g[:, 0]), [1.5, 97.5]) and np.allclose(np.unique(g[:, 1]), [1.5, 47.5])
