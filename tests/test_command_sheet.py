@@ -262,3 +262,52 @@ def test_rules_at_their_exact_bounds(full_sheet, model):
         validate_sheet(with_(lambda c: c.update(allowed_range_m=[r, r])), model)  # min < max, strictly
     validate_sheet(with_(lambda c: c["mast"].update(yaw_deg=175.0)), model)  # exactly the joint limit
     validate_sheet(with_(lambda c: c["mscam"].update(roi_windows=c["mscam"]["roi_windows"][:-1] + [64])), model)
+
+
+def test_flagged_exactly_when_no_margin_is_left(full_sheet, model):
+    """A margin equal to the 3-sigma extent leaves nothing: flagged; a hair more: not flagged."""
+    import copy
+
+    s = copy.deepcopy(full_sheet)
+    e = s["commands"][0]["aiming_error"]
+    e["margin_px"] = [e["three_sigma_px"][0], e["three_sigma_px"][1] + 50.0]
+    s["commands"][0]["checks"].pop("block_3sigma", None)
+    e["flagged"] = True
+    validate_sheet(s, model)
+    e["flagged"] = False
+    with pytest.raises(MastaimError, match="flagged exactly when one is not positive"):
+        validate_sheet(s, model)
+    e["margin_px"][0] += 0.01
+    validate_sheet(s, model)
+
+
+def test_image_size_rules_of_a_camera_wider_than_tall(write_rover):
+    """A 2048 x 1536 px MSCam (8 x 6 windows of 256 px): u is judged against the width, v against the height,
+    the windows against its 48."""
+    from pipeline.rover_model import RoverModel
+
+    def wide(c):
+        c["cameras"]["mscam"].update(width_px=2048, height_px=1536, cx_px=1023.5, cy_px=767.5)
+
+    m = RoverModel.load(write_rover(edit=wide))
+    assert m.mscam.grid.n_windows == 48
+    cmds, refused = _dicts(*plan_targets(m, [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0))], None, Settings()))
+    s = build_sheet(station=None, rover=m, inputs=[], settings=Settings(), rover_pose=None, current_mast_deg=(0, 0),
+                    commands=cmds, refused=refused)
+    validate_sheet(s, m)
+    mc = s["commands"][0]["mscam"]
+    mc["predicted_target_px"] = [1800.0, 1535.0]  # u beyond the height, v inside it: inside
+    validate_sheet(s, m)
+    mc["predicted_target_px"] = [1535.0, 1600.0]  # v beyond the height (inside the width): outside
+    with pytest.raises(MastaimError, match=r"predicted_target_px: \[1535.0, 1600.0\] is outside the 2048x1536 px"):
+        validate_sheet(s, m)
+    mc["predicted_target_px"] = [1000.0, 700.0]
+    mc["block"]["edges_px"] = [1535.5, 2047.5, 1023.5, 1535.5]  # the bottom-right corner, exactly
+    validate_sheet(s, m)
+    mc["block"]["edges_px"] = [1535.5, 2047.5, 1023.5, 1791.5]
+    with pytest.raises(MastaimError, match="leaves the 2048x1536 px image"):
+        validate_sheet(s, m)
+    mc["block"]["edges_px"] = [1535.5, 2047.5, 1023.5, 1535.5]
+    mc["roi_windows"] = mc["roi_windows"][:-1] + [49]
+    with pytest.raises(MastaimError, match=r"\[49\] beyond the 48 windows"):
+        validate_sheet(s, m)
