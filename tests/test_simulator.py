@@ -211,3 +211,25 @@ def test_tile_sampling_is_the_per_level_trilinear_blend_to_the_bit():
     got = tile.sample(n, e, fp)
     assert got.dtype == np.float32 and np.array_equal(got, plain)
     assert 0.5 < np.std(got) < 1.5  # a textured tile, not zeros
+
+
+def test_supersampled_render_integrates_the_pixel(small_scene):
+    """s x s rays per pixel: the sub-pixel camera tiles each pixel (its sub-pixel centres average to the pixel's
+    centre), and the image converges with s toward the pixel's area average -- 2 x 2 is nearer 4 x 4 than one
+    ray per pixel is, and one ray per pixel is the default."""
+    from stages.simulator.render import supersampled
+
+    c2 = supersampled(CAM, 2)
+    sub = np.array([[2 * 10 + i, 2 * 7 + j] for i in (0, 1) for j in (0, 1)], float)
+    rays = c2.unproject(sub)
+    centre = CAM.unproject(np.array([[10.0, 7.0]]))[0]
+    mean = rays.mean(axis=0) / np.linalg.norm(rays.mean(axis=0))
+    assert np.degrees(np.arccos(np.clip(mean @ centre, -1, 1))) < 0.01
+    assert not np.allclose(rays, centre)  # four distinct rays
+    T = _look(np.array([0.0, 0.0, -1.6]), [4.0, 0.5, 0.0])
+    quiet = __import__("stages.simulator.render", fromlist=["Sensor"]).Sensor(read_noise_e=0.0, full_well_e=1e12)
+    img = {s: render_image(small_scene, CAM, T, LIGHT, seed=5, sensor=quiet, supersample=s).astype(float) for s in (1, 2, 4)}
+    d1, d2 = np.abs(img[1] - img[4]).mean(), np.abs(img[2] - img[4]).mean()
+    assert 0 < d2 < 0.7 * d1
+    assert np.array_equal(render_image(small_scene, CAM, T, LIGHT, seed=5),
+                          render_image(small_scene, CAM, T, LIGHT, seed=5, supersample=1))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 import multiprocessing
 
@@ -131,10 +131,25 @@ def expose(L: np.ndarray, bit_depth: int, light: Lighting, sensor: Sensor, rng: 
     return dn.astype(np.uint8 if bit_depth <= 8 else np.uint16)
 
 
+def supersampled(cam: PinholeCamera, s: int) -> PinholeCamera:
+    """The camera whose ``s`` x ``s`` pixels tile each pixel of ``cam`` (pixel centres at integers: sub-pixel
+    (i, j) of pixel (u, v) is at s u + i, s v + j, its centre at u + (i + 0.5) / s - 0.5)."""
+    k = (s - 1) / 2.0
+    return replace(cam, width_px=cam.width_px * s, height_px=cam.height_px * s, fx_px=cam.fx_px * s,
+                   fy_px=cam.fy_px * s, cx_px=cam.cx_px * s + k, cy_px=cam.cy_px * s + k)
+
+
 def render_image(scene: Scene, cam: PinholeCamera, T_site_cam: np.ndarray, light: Lighting, seed: int,
-                 sensor: Sensor | None = None) -> np.ndarray:
-    """A full-resolution image (H, W) of ``cam`` at pose ``T_site_cam``; deterministic in ``seed``."""
-    L, _ = radiance(scene, cam, T_site_cam, light)
+                 sensor: Sensor | None = None, supersample: int = 1) -> np.ndarray:
+    """A full-resolution image (H, W) of ``cam`` at pose ``T_site_cam``; deterministic in ``seed``.
+
+    ``supersample`` s > 1: the radiance of s x s rays per pixel, averaged (the pixel's area, as optics and a
+    sensor integrate it, where one ray per pixel centre aliases sub-pixel structure); s^2 times the rays."""
+    if supersample > 1:
+        L, _ = radiance(scene, supersampled(cam, supersample), T_site_cam, light)
+        L = L.reshape(cam.height_px, supersample, cam.width_px, supersample).mean(axis=(1, 3))
+    else:
+        L, _ = radiance(scene, cam, T_site_cam, light)
     return expose(L, cam.bit_depth, light, sensor or Sensor(), np.random.default_rng(seed),
                   scene.terrain.params.base_albedo)
 
@@ -147,6 +162,7 @@ class RenderJob:
     T_site_cam: np.ndarray
     light: Lighting
     seed: int
+    supersample: int = 1  # rays per pixel side (render_image)
 
 
 _WORKER: dict = {}
@@ -160,7 +176,7 @@ def _worker_init(params_json: str) -> None:
 
 def _worker_render(job: RenderJob) -> tuple[np.ndarray, float]:
     t0 = time.perf_counter()
-    img = render_image(_WORKER["scene"], job.cam, job.T_site_cam, job.light, job.seed)
+    img = render_image(_WORKER["scene"], job.cam, job.T_site_cam, job.light, job.seed, supersample=job.supersample)
     return img, time.perf_counter() - t0
 
 
@@ -193,7 +209,8 @@ class RenderPool:
             out = []
             for j in jobs:
                 t0 = time.perf_counter()
-                out.append((render_image(self.scene, j.cam, j.T_site_cam, j.light, j.seed), time.perf_counter() - t0))
+                out.append((render_image(self.scene, j.cam, j.T_site_cam, j.light, j.seed, supersample=j.supersample),
+                            time.perf_counter() - t0))
             return out
         return list(self._ex.map(_worker_render, jobs))
 

@@ -93,6 +93,9 @@ class Scenario(_S):
     imu_attitude_sigma_deg: float = Field(0.1, gt=0)
     imu_attitude_error_deg: float = 0.08
     mast_angle_error_deg: float = 0.02
+    # rays per pixel side for the navcam images: 2 averages 2 x 2 rays per pixel (the pixel's area, free of the
+    # aliasing one ray per pixel centre leaves in sub-pixel structure); 4x the rendering time
+    render_supersample: int = Field(1, ge=1, le=4)
 
     @classmethod
     def load(cls, path: str | Path) -> "Scenario":
@@ -248,7 +251,8 @@ class Builder:
                     cam = self.true_model.camera(f"navcam_{side}")
                     T_site_cam = T_true @ self.true_model.T_rover(cam.frame, yt, pt)
                     seed = int(hashlib.sha256(f"{sc.seed}/{sd.id}/{pid}/{side}".encode()).hexdigest()[:8], 16)
-                    jobs.append((root / "navcam" / f"{pid}_{side}.png", RenderJob(cam, T_site_cam, light, seed)))
+                    jobs.append((root / "navcam" / f"{pid}_{side}.png",
+                                 RenderJob(cam, T_site_cam, light, seed, sc.render_supersample)))
                 pairs.append({"id": pid, "yaw_deg": float(yaw), "pitch_deg": float(pitch), "exposure_ms": 12.0})
                 mast_truth.append({"id": pid, "yaw_deg": float(yt), "pitch_deg": float(pt)})
             for (path, _), (img, secs) in zip(jobs, pool.render([j for _, j in jobs])):
