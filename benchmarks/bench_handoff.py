@@ -14,9 +14,6 @@ its ROI block?).  Then the NEES of the 6-DoF pose error over the set against its
 shares no ground between the stations (B takes no look-back pairs): it must be
 refused with the reason, and the attempt written.
 
-The navcam images are rendered with 2 x 2 rays per pixel (``render_supersample``: the
-pixel's area, as optics integrate it; one ray per pixel centre aliases sub-pixel
-structure, which the cross-station refinement would measure instead of the ground).
 Builds are cached under sample_data/build_handoff/ (keyed by the case and the
 simulator's sources); the terrain stages are reused while fresh.
 
@@ -99,9 +96,6 @@ class Case:
             "station_a_ned_m": [-7.0, -5.0], "station_a_heading_deg": self.heading_deg,
             "drive_to_target": "far_target", "drive_stop_m": self.stop_m,
             "odometry_position_error_frac": self.odo_frac, "odometry_heading_error_deg": self.odo_deg,
-            # 2 x 2 rays per pixel: one ray per pixel aliases sub-pixel structure differently in the two stations'
-            # views, and a spot matched across them moves by 0.3 px against the truth (0.17 px with 2 x 2)
-            "render_supersample": 2,
             "stations": [{"id": "A", "sol": 100, "sun_azimuth_deg": az, "sun_elevation_deg": el},
                          {"id": "B", "sol": 101, "sun_azimuth_deg": az + 6.0, "sun_elevation_deg": el + 3.0}],
             "targets": [near, tgt]})
