@@ -93,8 +93,8 @@ class Scenario(_S):
     imu_attitude_sigma_deg: float = Field(0.1, gt=0)
     imu_attitude_error_deg: float = 0.08
     mast_angle_error_deg: float = 0.02
-    # rays per pixel side for the navcam images: 2 averages 2 x 2 rays per pixel (the pixel's area, free of the
-    # aliasing one ray per pixel centre leaves in sub-pixel structure); 4x the rendering time
+    # rays per pixel side for the navcam images: 2 averages 2 x 2 rays per pixel (the pixel's area: less of the
+    # aliasing one ray per pixel centre leaves in sub-pixel structure); 4x the rays
     render_supersample: int = Field(1, ge=1, le=4)
 
     @classmethod
