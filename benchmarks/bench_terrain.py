@@ -9,7 +9,10 @@ sigma_z; over every DEM cell: spike cells (outside the true heights of their
 goal: none within 10 m).  Over 200 random true surface points that the true MSCam sees and both
 true navcams of a pair saw: the fraction pickable (goal >= 99 %), the fraction
 of picked heights within 3 sigma of the truth (goal >= 99 %) and the fraction
-whose line of sight over the DEM is clear.  Speed: SGBM matching alone (the
+whose line of sight over the DEM is clear; their height error (median |dz|, bias,
+max) from the stereo points as the pick takes it, against the DEM's height of the
+same picks (the baseline, same run), and the same for the station's own rock and
+soil targets (a rock's truth is its top).  Speed: SGBM matching alone (the
 station's pairs one after the other, same images, this run), the whole terrain
 run, their ratio (goal <= 1.2), and the stage times; and SGBM alone as the stereo
 stage schedules it (its threads, one OpenCV thread per pass, no I/O), the whole
@@ -161,6 +164,8 @@ def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
     T_known, T_true = station.T_site_rover(), truth.T_site_rover
     picked = within = clear = 0
     refused: dict[str, int] = {}
+    dz, dz_dem = [], []  # picked height - true height (m): as configured, and from the DEM alone (baseline)
+    dem_only = ctx.settings.pick.model_copy(update={"stereo_height": False})
     for k, gp in enumerate(pts):
         p_known = transform(T_known, T_true, gp.site_ned_m)
         t = Target(id=f"p{k}", site_ned_m=tuple(float(x) for x in p_known), range_m=(1.0, 20.0))
@@ -174,6 +179,8 @@ def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
         sz = pt.detail.get("sigma_z_m", pt.sigma_m)
         dh = -pt.site_ned_m[2] - (-p_known[2])
         within += abs(dh) <= 3 * sz
+        dz.append(dh)
+        dz_dem.append(-pick(t, station, Workspace(ws), model, terrain, settings=dem_only).site_ned_m[2] + p_known[2])
         c = mscam_centre(model, T_known, pt.site_ned_m)
         clear += terrain.visibility(c, pt.site_ned_m, target_sigma_m=pt.sigma_m)[0]
     n = len(pts)
@@ -184,7 +191,46 @@ def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
           f"line of sight over the DEM clear {100 * out['los_clear']:.1f} %")
     for why, cnt in sorted(refused.items(), key=lambda kv: -kv[1]):
         print(f"  refused x{cnt}: {why}")
+    out["height"] = _height_rows("surface points", np.array(dz), np.array(dz_dem))
+    out["targets"] = target_table(sdir, ws, ctx, dem_only)
     return out
+
+
+def _height_rows(what: str, dz: np.ndarray, dz_dem: np.ndarray) -> dict:
+    """Print the picked heights' error (mm) as configured against the DEM-only baseline of the same picks."""
+    def row(x):
+        return (f"median |dz| {1000 * np.median(np.abs(x)):5.1f}  median dz {1000 * np.median(x):+5.1f}  "
+                f"max |dz| {1000 * np.max(np.abs(x)):5.1f} mm") if len(x) else "none"
+    ratio = np.median(np.abs(dz)) / np.median(np.abs(dz_dem)) if len(dz) else float("nan")
+    print(f"  {what} ({len(dz)}): height from the stereo points {row(dz)}")
+    print(f"  {' ' * len(what)}       baseline, DEM height: {' ' * 6}{row(dz_dem)}   ratio of median |dz| {ratio:.2f}")
+    return {"n": int(len(dz)), "median_abs_mm": 1000 * float(np.median(np.abs(dz))) if len(dz) else None,
+            "median_abs_dem_mm": 1000 * float(np.median(np.abs(dz_dem))) if len(dz) else None, "ratio": float(ratio)}
+
+
+def target_table(sdir: Path, ws: Path, ctx, dem_only) -> dict:
+    """The station's own targets (a rock's truth is its top) picked at their true site point: height error by kind."""
+    truth = StationTruth.of(sdir)
+    station, model = ctx.station, ctx.model
+    terrain = TerrainProducts.load(ws)
+    T_known, T_true = station.T_site_rover(), truth.T_site_rover
+    res = {}
+    for kind in ("rock", "soil"):
+        dz, dz_dem = [], []
+        for tid, t in truth.targets.items():
+            if t["kind"] != kind or t["station"] != station.id:
+                continue
+            p_known = transform(T_known, T_true, np.array(t["site_ned_m"], float))
+            tg = Target(id=tid, site_ned_m=tuple(float(x) for x in p_known), range_m=(1.0, 20.0))
+            try:
+                h = -pick(tg, station, Workspace(ws), model, terrain, settings=ctx.settings.pick).site_ned_m[2]
+                h_dem = -pick(tg, station, Workspace(ws), model, terrain, settings=dem_only).site_ned_m[2]
+            except TargetRefused:
+                continue
+            dz.append(h + p_known[2])
+            dz_dem.append(h_dem + p_known[2])
+        res[kind] = _height_rows(f"{kind} targets", np.array(dz), np.array(dz_dem))
+    return res
 
 
 def transform(T_known, T_true, p_site_true):

@@ -135,6 +135,12 @@ class PickSettings(_S):
     snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes its height from measured nodes this close (or the support radius)
     given_sigma_m: float = Field(0.02, gt=0)  # forced, and no DEM height: the coordinates as given, this sigma
     navcam_snap_px: float = Field(6.0, ge=0, le=50)  # a navcam pick without disparity takes the nearest one this close
+    # the height of a spot picked on the DEM from the stereo points within this radius of it (or one navcam pixel
+    # footprint there, if larger), their median, where at least stereo_min_points are: the DEM's fit kernel rounds a
+    # rock's top off (stages/pick/stereo_height.py); false: the DEM's height
+    stereo_height: bool = True
+    stereo_radius_m: float = Field(0.01, gt=0)
+    stereo_min_points: int = Field(8, ge=1)
 
 
 class TerrainSettings(_S):

@@ -16,7 +16,10 @@ sigma there must be small (``max_sigma_z_m``).  A single filled cell between
 measured ones is pickable (its interpolation sigma grows with the distance to
 the data); a true hole (an occlusion shadow, a gap wider than the footprint) is
 refused, the refusal giving the support found and the nearest measured point.
-``force`` accepts any spot with a DEM height.  By navcam pixel: through that
+``force`` accepts any spot with a DEM height.  The height of an accepted spot is then taken
+from the stereo points themselves where enough lie within ``stereo_radius_m`` (or the nearest
+``stereo_min_points`` within the support radius): their median (``stereo_height.py``; the DEM's
+fit kernel rounds a rock's top off by a centimetre or two).  By navcam pixel: through that
 pair's disparity (stereo stage), the point itself.  The location sigma combines
 the DEM's sigma_z with half a cell.
 """
@@ -37,9 +40,11 @@ from pipeline.targets import Target
 from pipeline.terrain_products import TerrainProducts
 from pipeline.workspace import Workspace
 
+from .stereo_height import stereo_height
+
 
 def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: bool, ps: PickSettings,
-              given_down_m: float | None = None) -> tuple[np.ndarray, float, dict]:
+              given_down_m: float | None = None, stereo=None) -> tuple[np.ndarray, float, dict]:
     """Height from the DEM at (n, e), judged by the measured support within the footprint.
 
     The height: :meth:`TerrainProducts.surface_at` (the measured nodes of the bilinear stencil where it has
@@ -94,6 +99,14 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
     sigma = float(np.hypot(sz, 0.5 * terrain.grid.cell_m))
     det.update({"dem_height_m": h, "sigma_z_m": sz, "measured_fraction": round(sup.fraction, 3),
                 "filled": bool(terrain.filled_at(n, e)[0])})
+    if stereo is not None and ps.stereo_height:
+        sh = stereo(n, e, h, max(ps.stereo_radius_m, pixel if pixel is not None else 0.0), ps.stereo_min_points,
+                    radius)
+        if sh is not None:
+            h = sh.height_m
+            det.update(height_from=f"stereo points ({sh.count} within {sh.radius_m:.3f} m)",
+                       stereo_height_m=round(h, 4), stereo_points=sh.count, stereo_spread_m=round(sh.spread_m, 4),
+                       stereo_pairs=list(sh.pairs))
     return np.array([n, e, -h]), sigma, det
 
 
@@ -136,6 +149,10 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
          force: bool = False, settings: PickSettings | None = None) -> PickedTarget:
     """Resolve one target of a targets file at this station (refusals raise TargetRefused)."""
     ps = settings or PickSettings()
+
+    def stereo(n, e, h, radius, min_points, max_radius):
+        return stereo_height(ws, station, model, n, e, h, radius, min_points, max_radius)
+
     common = dict(range_m=tuple(t.range_m), block=t.block.model_dump() if t.block else None,
                   bands_nm=list(t.bands_nm) if t.bands_nm else None, note=t.note)
     if t.rover_m is not None:
@@ -144,13 +161,13 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
                             picked_by="rover_m", **common)
     if t.site_ned_m is not None:
         n, e, dn = t.site_ned_m
-        p, s, det = _from_dem(t.id, terrain, n, e, force, ps, given_down_m=dn)
+        p, s, det = _from_dem(t.id, terrain, n, e, force, ps, given_down_m=dn, stereo=stereo)
         det["given_down_m"] = dn
         return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=t.sigma_m if t.sigma_m is not None else s,
                             picked_by="site_ned_m", detail=det, **common)
     if t.dom_px is not None:
         n, e = terrain.dom_px_to_ne(*t.dom_px)
-        p, s, det = _from_dem(t.id, terrain, n, e, force, ps)
+        p, s, det = _from_dem(t.id, terrain, n, e, force, ps, stereo=stereo)
         det["dom_px"] = list(t.dom_px)
         return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=s, picked_by="dom_px", detail=det, **common)
     nv = t.navcam
