@@ -135,6 +135,9 @@ class PickSettings(_S):
     snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes its height from measured nodes this close (or the support radius)
     given_sigma_m: float = Field(0.02, gt=0)  # forced, and no DEM height: the coordinates as given, this sigma
     navcam_snap_px: float = Field(6.0, ge=0, le=50)  # a navcam pick without disparity takes the nearest one this close
+    # ... of the nearer surface where the disparities that close jump by more than this (an occlusion edge: a click on
+    # a rock's crest means the rock); the stereo stage's edge_jump_px
+    navcam_edge_jump_px: float = Field(3.0, gt=0)
     # the height of a spot picked on the DEM from the stereo points within this radius of it (or one navcam pixel
     # footprint there, if larger), their median, where at least stereo_min_points are: the DEM's fit kernel rounds a
     # rock's top off (stages/pick/stereo_height.py); false: the DEM's height

@@ -20,7 +20,8 @@ refused, the refusal giving the support found and the nearest measured point.
 from the stereo points themselves where enough lie within ``stereo_radius_m`` (or the nearest
 ``stereo_min_points`` within the support radius): their median (``stereo_height.py``; the DEM's
 fit kernel rounds a rock's top off by a centimetre or two).  By navcam pixel: through that
-pair's disparity (stereo stage), the point itself.  The location sigma combines
+pair's disparity (stereo stage), on the clicked pixel's own ray (at a rock's crest, at the
+rock's range: :func:`navcam_point`).  The location sigma combines
 the DEM's sigma_z with half a cell.
 """
 
@@ -111,14 +112,16 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
 
 
 def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, u: float, v: float,
-                 snap_px: float = 6.0):
+                 snap_px: float = 6.0, edge_jump_px: float = 3.0):
     """3-D point (site, m), its depth sigma (m) and the pixel offset used (px) of left-image pixel (u, v) of a
     pair, via its disparity.
 
-    Where the disparity has no value at (u, v) itself (a rock's outline: the stereo drops the band SGBM's
-    windows fatten around it), the nearest pixel within ``snap_px`` (full-resolution px) that has one is used,
-    the nearer surface first among equally near ones (a click on a rock means the rock, not the ground
-    behind it).  (None, None, None) when there is none.
+    The point lies on the clicked pixel's own ray.  Where the disparity has no value at (u, v) itself (a rock's
+    outline: the stereo drops the band SGBM's windows fatten around it), the range comes from the nearest pixel
+    within ``snap_px`` (full-resolution px) that has one; where the pixels within ``snap_px`` hold two surfaces
+    (their disparities apart by more than ``edge_jump_px`` somewhere: an occlusion edge), from the nearest pixel
+    of the nearer surface: a click on a rock's crest means the rock, not the ground behind it, which the MSCam,
+    looking from beside the navcams, would not see past the crest either.  (None, None, None) when there is none.
     """
     d16 = load_disparity16(ws, pair)
     if d16 is None:
@@ -137,12 +140,23 @@ def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, 
     ok = np.flatnonzero(np.all(np.isfinite(p_left), axis=1))
     if ok.size == 0:
         return None, None, None
+    if ok[0] != 0:  # the clicked pixel has no disparity of its own
+        d = np.sort(ruvd[ok, 2])
+        gaps = np.diff(d)
+        if gaps.size and gaps.max() > edge_jump_px:
+            front = d[int(np.argmax(gaps)) + 1]  # the smallest disparity of the nearer surface
+            ok = ok[ruvd[ok, 2] >= front]
     dist = np.hypot(off[ok, 0], off[ok, 1])
     near = ok[dist <= dist.min() + 1e-9]
     k = int(near[np.argmax(ruvd[near, 2])])  # the largest disparity: the nearer surface
+    # on the clicked pixel's ray (rectified u, v of offset 0) at that range
+    u0, v0, dk = ruvd[0, 0], ruvd[0, 1], ruvd[k, 2]
+    Z = rect.f_px * rect.baseline_m / dk
+    p_rect = np.array([(u0 - rect.cx_px) / rect.f_px * Z, (v0 - rect.cy_px) / rect.f_px * Z, Z])
+    p_click = p_rect @ rect.R1 + np.asarray(rect.origin_left_m, float)
     p = station.pair(pair)
     T = station.T_site_rover() @ model.T_rover(cam.frame, p.yaw_deg, p.pitch_deg)
-    return transform_points(T, p_left[k]), float(sigma[k]), float(np.hypot(*off[k]))
+    return transform_points(T, p_click), float(sigma[k]), float(np.hypot(*off[k]))
 
 
 def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain: TerrainProducts,
@@ -172,7 +186,7 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
         return PickedTarget(id=t.id, site_ned_m=tuple(p), sigma_m=s, picked_by="dom_px", detail=det, **common)
     nv = t.navcam
     station.pair(nv.pair)
-    p, s, moved = navcam_point(ws, station, model, nv.pair, nv.u, nv.v, ps.navcam_snap_px)
+    p, s, moved = navcam_point(ws, station, model, nv.pair, nv.u, nv.v, ps.navcam_snap_px, ps.navcam_edge_jump_px)
     if p is None:
         raise TargetRefused(t.id, "pick", f"no valid disparity at navcam pair {nv.pair} pixel ({nv.u}, {nv.v}) "
                                          f"nor within {ps.navcam_snap_px:g} px of it")
