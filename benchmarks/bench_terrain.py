@@ -192,7 +192,7 @@ def pick_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
     for why, cnt in sorted(refused.items(), key=lambda kv: -kv[1]):
         print(f"  refused x{cnt}: {why}")
     out["height"] = _height_rows("surface points", np.array(dz), np.array(dz_dem))
-    out["targets"] = target_table(sdir, ws, ctx, dem_only)
+    out["targets"] = target_table(truth, ws, ctx, terrain, dem_only)
     return out
 
 
@@ -208,11 +208,9 @@ def _height_rows(what: str, dz: np.ndarray, dz_dem: np.ndarray) -> dict:
             "median_abs_dem_mm": 1000 * float(np.median(np.abs(dz_dem))) if len(dz) else None, "ratio": float(ratio)}
 
 
-def target_table(sdir: Path, ws: Path, ctx, dem_only) -> dict:
+def target_table(truth: StationTruth, ws: Path, ctx, terrain: TerrainProducts, dem_only) -> dict:
     """The station's own targets (a rock's truth is its top) picked at their true site point: height error by kind."""
-    truth = StationTruth.of(sdir)
     station, model = ctx.station, ctx.model
-    terrain = TerrainProducts.load(ws)
     T_known, T_true = station.T_site_rover(), truth.T_site_rover
     res = {}
     for kind in ("rock", "soil"):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .frames import transform_points
 from .rectify import Rectification, rectify_points
 
 #: 1-sigma disparity error of SGBM matches (px) used for point sigmas (SPEC §6: 0.2-0.3 px)
@@ -27,6 +28,22 @@ def pixel_rays(rect: Rectification, u: np.ndarray | None = None, v: np.ndarray |
         u, v = np.asarray(u).astype(np.float32), np.asarray(v).astype(np.float32)
     r = np.stack([(u - rect.cx_px) / rect.f_px, (v - rect.cy_px) / rect.f_px, np.ones_like(u)], axis=-1)
     return r @ rect.R1.astype(np.float32)  # R1^T applied to row vectors
+
+
+def rect_points(rect: Rectification, u, v, d) -> np.ndarray:
+    """Points (N, 3) m in the rectified left frame of rectified pixels (``u`` column, ``v`` row) with disparity ``d``
+    px: depth Z = f B / d (NaN where d is NaN; inf where it is 0)."""
+    u, v, d = (np.asarray(x, float) for x in (u, v, d))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Z = rect.f_px * rect.baseline_m / d
+    return np.column_stack([(u - rect.cx_px) / rect.f_px * Z, (v - rect.cy_px) / rect.f_px * Z, Z])
+
+
+def T_left_rect(rect: Rectification) -> np.ndarray:
+    """4 x 4: the rectified left frame in the left optical frame (p_left = R1^T p_rect + origin_left_m)."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = np.asarray(rect.R1, float).T, np.asarray(rect.origin_left_m, float)
+    return T
 
 
 def _keeps_stride(n: int) -> np.ndarray:
@@ -120,9 +137,6 @@ def points_at_pixels(rect: Rectification, cam_left, disp16: np.ndarray, uv: np.n
     """
     ruv = rectify_points(rect, cam_left, "left", np.atleast_2d(np.asarray(uv, float)))
     d = disparity_at(disp16, ruv[:, 0], ruv[:, 1], min_valid=min_valid, max_spread_px=max_spread_px)
-    fb = rect.f_px * rect.baseline_m
-    with np.errstate(invalid="ignore", divide="ignore"):
-        Z = fb / d
-    p_rect = np.column_stack([(ruv[:, 0] - rect.cx_px) / rect.f_px * Z, (ruv[:, 1] - rect.cy_px) / rect.f_px * Z, Z])
-    p_left = p_rect @ rect.R1 + np.asarray(rect.origin_left_m, float)
-    return p_left, np.column_stack([ruv, d]), Z * Z * sigma_d_px / fb
+    p_rect = rect_points(rect, ruv[:, 0], ruv[:, 1], d)
+    Z, fb = p_rect[:, 2], rect.f_px * rect.baseline_m
+    return transform_points(T_left_rect(rect), p_rect), np.column_stack([ruv, d]), Z * Z * sigma_d_px / fb

@@ -24,12 +24,13 @@ import cv2
 import numpy as np
 
 from pipeline.features import Features, extract, refine_shift
+from pipeline.frames import transform_points
 from pipeline.products import disparity_px, load_disparity16, load_rectification
 from pipeline.rectify import rectify_pair_models, remap_pair
 from pipeline.rover_model import RoverModel
 from pipeline.settings import DisplacementSettings
 from pipeline.station import Station
-from pipeline.stereo_geometry import points_at_pixels
+from pipeline.stereo_geometry import T_left_rect, points_at_pixels, rect_points
 from pipeline.terrain_products import TerrainProducts
 from pipeline.workspace import Workspace
 
@@ -107,13 +108,10 @@ class StationFeatures:
         v, u = np.nonzero(sub > 0)
         d = disparity_px(sub[v, u]).astype(float)
         u, v = u * step + step // 2, v * step + step // 2
-        Z = r.f_px * r.baseline_m / np.maximum(d, 1e-6)
-        p_rect = np.column_stack([(u - r.cx_px) / r.f_px * Z, (v - r.cy_px) / r.f_px * Z, Z])
+        p_rect = rect_points(r, u, v, np.maximum(d, 1e-6))
         rng = np.linalg.norm(p_rect, axis=1)
         keep = (d > 0) & (rng <= max_range_m)
-        p_left = p_rect[keep] @ r.R1 + np.asarray(r.origin_left_m, float)
-        T = self.T_rover_cam(pair_id)
-        return p_left @ T[:3, :3].T + T[:3, 3], rng[keep]
+        return transform_points(self.T_rover_rect(pair_id), p_rect[keep]), rng[keep]
 
     @cached_property
     def _rectifier(self):
@@ -146,9 +144,7 @@ class StationFeatures:
 
     def T_rover_rect(self, pair_id: str) -> np.ndarray:
         """A pair's rectified left camera in ``rover`` (p_left = R1^T p_rect + origin_left_m)."""
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = self.rect.R1.T, np.asarray(self.rect.origin_left_m, float)
-        return self.T_rover_cam(pair_id) @ T
+        return self.T_rover_cam(pair_id) @ T_left_rect(self.rect)
 
     def refined_disparity(self, pair_id: str, ru: np.ndarray, disp: np.ndarray) -> np.ndarray:
         """Disparities (N,) px at rectified left pixels ``ru`` (N, 2), refined to sub-pixel from ``disp`` (N,) by
@@ -188,12 +184,11 @@ class StationFeatures:
         if self.refine_disparity:
             disp = self.refined_disparity(pair_id, ru, disp)
         keep = np.isfinite(disp) & (disp > 0) & np.all(np.isfinite(ru), axis=1)
-        Z = r.f_px * r.baseline_m / disp[keep]
         ruk = ru[keep]
-        p_rect = np.column_stack([(ruk[:, 0] - r.cx_px) / r.f_px * Z, (ruk[:, 1] - r.cy_px) / r.f_px * Z, Z])
-        p_left = p_rect @ r.R1 + np.asarray(r.origin_left_m, float)
+        p_rect = rect_points(r, ruk[:, 0], ruk[:, 1], disp[keep])
+        Z = p_rect[:, 2]
         T = self.T_rover_cam(pair_id)
-        p_rover = p_left @ T[:3, :3].T + T[:3, 3]
+        p_rover = transform_points(self.T_rover_rect(pair_id), p_rect)
         sig = Z * Z * self.sigma_disp_px / (r.f_px * r.baseline_m)
         pf = PairFeatures(pair_id, Features(f.keypoints[keep], f.descriptors[keep]), p_rover,
                           np.column_stack([ruk, disp[keep]]), sig, np.linalg.norm(p_rect, axis=1), T, r.R1)

@@ -19,9 +19,9 @@ refused, the refusal giving the support found and the nearest measured point.
 ``force`` accepts any spot with a DEM height.  The height of an accepted spot is then taken
 from the stereo points themselves where enough lie within ``stereo_radius_m`` (or the nearest
 ``stereo_min_points`` within the support radius): their median (``stereo_height.py``; the DEM's
-fit kernel rounds a rock's top off by a centimetre or two).  By navcam pixel: through that
-pair's disparity (stereo stage), on the clicked pixel's own ray (at a rock's crest, at the
-rock's range: :func:`navcam_point`).  The location sigma combines
+fit kernel rounds a rock's top off by a centimetre or more: ``benchmarks/bench_terrain.py``).
+By navcam pixel: through that pair's disparity (stereo stage), on the clicked pixel's own ray
+(at a rock's crest, at the rock's range: :func:`navcam_point`).  The location sigma combines
 the DEM's sigma_z with half a cell.
 """
 
@@ -33,7 +33,7 @@ from pipeline.errors import TargetRefused
 from pipeline.frames import transform_points
 from pipeline.products import load_disparity16, load_rectification
 from pipeline.results import PickedTarget
-from pipeline.stereo_geometry import points_at_pixels
+from pipeline.stereo_geometry import T_left_rect, points_at_pixels, rect_points
 from pipeline.rover_model import RoverModel
 from pipeline.settings import PickSettings
 from pipeline.station import Station
@@ -150,13 +150,10 @@ def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, 
     near = ok[dist <= dist.min() + 1e-9]
     k = int(near[np.argmax(ruvd[near, 2])])  # the largest disparity: the nearer surface
     # on the clicked pixel's ray (rectified u, v of offset 0) at that range
-    u0, v0, dk = ruvd[0, 0], ruvd[0, 1], ruvd[k, 2]
-    Z = rect.f_px * rect.baseline_m / dk
-    p_rect = np.array([(u0 - rect.cx_px) / rect.f_px * Z, (v0 - rect.cy_px) / rect.f_px * Z, Z])
-    p_click = p_rect @ rect.R1 + np.asarray(rect.origin_left_m, float)
+    p_rect = rect_points(rect, ruvd[:1, 0], ruvd[:1, 1], ruvd[k:k + 1, 2])[0]
     p = station.pair(pair)
-    T = station.T_site_rover() @ model.T_rover(cam.frame, p.yaw_deg, p.pitch_deg)
-    return transform_points(T, p_click), float(sigma[k]), float(np.hypot(*off[k]))
+    T = station.T_site_rover() @ model.T_rover(cam.frame, p.yaw_deg, p.pitch_deg) @ T_left_rect(rect)
+    return transform_points(T, p_rect), float(sigma[k]), float(np.hypot(*off[k]))
 
 
 def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain: TerrainProducts,

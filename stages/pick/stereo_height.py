@@ -16,9 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.frames import transform_points
 from pipeline.products import disparity_px, load_disparity16, load_rectification
 from pipeline.rover_model import RoverModel
 from pipeline.station import Station
+from pipeline.stereo_geometry import T_left_rect, rect_points
 from pipeline.workspace import Workspace
 
 #: the height band (m) around the DEM's height within which the spot's image is searched
@@ -38,10 +40,8 @@ class StereoHeight:
 
 
 def _T_site_rect(station: Station, model: RoverModel, cam_frame: str, rect, pair) -> np.ndarray:
-    """A pair's rectified left camera in ``site`` (p_left = R1^T p_rect + origin_left_m)."""
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = rect.R1.T, np.asarray(rect.origin_left_m, float)
-    return station.T_site_rover() @ model.T_rover(cam_frame, pair.yaw_deg, pair.pitch_deg) @ T
+    """A pair's rectified left camera in ``site``."""
+    return station.T_site_rover() @ model.T_rover(cam_frame, pair.yaw_deg, pair.pitch_deg) @ T_left_rect(rect)
 
 
 def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: float, e: float, height_m: float,
@@ -50,7 +50,6 @@ def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: fl
     rectified left image holds the spot (at ``height_m`` up, +- ``SEARCH_BAND_M``), and each one's pair id (M,)."""
     rect = load_rectification(ws)
     cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
-    fb = rect.f_px * rect.baseline_m
     w, h = rect.size
     X = np.array([n, e, -height_m])
     out, used = [], []
@@ -73,9 +72,7 @@ def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: fl
         vv, uu = np.nonzero(np.isfinite(d) & (d > 0))
         if vv.size == 0:
             continue
-        Z = fb / d[vv, uu]
-        pr = np.column_stack([(uu + u0 - rect.cx_px) / rect.f_px * Z, (vv + v0 - rect.cy_px) / rect.f_px * Z, Z])
-        P = pr @ T[:3, :3].T + T[:3, 3]
+        P = transform_points(T, rect_points(rect, uu + u0, vv + v0, d[vv, uu]))
         near = np.hypot(P[:, 0] - n, P[:, 1] - e) <= radius_m
         if near.any():
             out.append(P[near])
