@@ -207,10 +207,35 @@ def test_tile_sampling_is_the_per_level_trilinear_blend_to_the_bit():
         w = np.where(l0 == li, 1.0 - frac, 0.0) + np.where(l0 + 1 == li, frac, 0.0)
         sel = np.flatnonzero(w > 0)
         if sel.size:
-            plain[sel] += w[sel].astype(np.float32) * wrap(tile.levels[li], x[sel] / 2**li, y[sel] / 2**li)
+            half = 0.5 * (2**li - 1)  # a level-li texel's centre in level-0 texels, past its first
+            plain[sel] += w[sel].astype(np.float32) * wrap(tile.levels[li], (x[sel] - half) / 2**li, (y[sel] - half) / 2**li)
     got = tile.sample(n, e, fp)
     assert got.dtype == np.float32 and np.array_equal(got, plain)
     assert 0.5 < np.std(got) < 1.5  # a textured tile, not zeros
+
+
+def test_a_coarse_mip_level_keeps_each_texel_where_it_is():
+    """A texel's mark, sampled at mip level L, has its centroid on the texel, not (2^L - 1) / 2 texels off.
+
+    A 16 x 16 tile holds one bright texel; over every position in an aligned 8 x 8 block (so every phase of
+    the level-3 averaging), the centroid of the sampled image (on a 1/8-texel grid) moves by nothing at
+    levels 0-3.  Unshifted mip coordinates put it half a coarse texel less one half off: -0.5, -1.5, -3.5.
+    """
+    from stages.simulator.terrain import DetailTile, _pyramid
+
+    g = np.arange(-16.0, 32.0, 0.125)
+    X, Y = np.meshgrid(g, g)  # angle 0, no offset, 1 m texels: x = east, y = north in texels
+    for level in range(4):
+        shift = []
+        for i in range(8, 16):
+            for j in range(8, 16):
+                tile = np.zeros((32, 32), np.float32)
+                tile[i, j] = 1.0
+                t = DetailTile(_pyramid(tile), 1.0, 0.0, (0.0, 0.0))
+                img = t.sample(Y.ravel(), X.ravel(), np.full(X.size, 2.0**level, np.float32)).reshape(X.shape)
+                img = np.where((np.abs(X - j) < 12) & (np.abs(Y - i) < 12), img, 0.0)  # this copy of the periodic tile
+                shift.append([(img * X).sum() / img.sum() - j, (img * Y).sum() / img.sum() - i])
+        assert np.abs(np.mean(shift, axis=0)).max() < 1e-3, (level, np.mean(shift, axis=0))
 
 
 def test_supersampled_render_integrates_the_pixel(small_scene):

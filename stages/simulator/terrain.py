@@ -123,13 +123,25 @@ class DetailTile:
         lower = [order[edges[li]:edges[li + 1]] for li in range(len(self.levels))]
         for li, sel in enumerate(lower):
             if sel.size:
-                out[sel] += (1.0 - frac[sel]) * _bilinear_wrap(self.levels[li], x[sel] / 2**li, y[sel] / 2**li)
+                out[sel] += (1.0 - frac[sel]) * _level_sample(self.levels[li], li, x[sel], y[sel])
         for li in range(1, len(self.levels)):
             sel = lower[li - 1]
             sel = sel[frac[sel] > 0]
             if sel.size:
-                out[sel] += frac[sel] * _bilinear_wrap(self.levels[li], x[sel] / 2**li, y[sel] / 2**li)
+                out[sel] += frac[sel] * _level_sample(self.levels[li], li, x[sel], y[sel])
         return out
+
+
+def _level_sample(img: np.ndarray, level: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear sample of mip ``level`` at level-0 texel coordinates (x, y).
+
+    A level-L texel k averages level-0 texels k 2^L ... (k + 1) 2^L - 1 (see ``_pyramid``): its centre is at
+    level-0 coordinate k 2^L + (2^L - 1) / 2, not k 2^L.  Without that half-texel offset the texture would slide by
+    (2^L - 1) / 2 texels with the view's mip level, i.e. with its range, and one ground spot would lie at
+    different places in views from different ranges.
+    """
+    half = 0.5 * (2**level - 1)
+    return _bilinear_wrap(img, (x - half) / 2**level, (y - half) / 2**level)
 
 
 def _bilinear_wrap(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
