@@ -259,6 +259,14 @@ class TerrainProducts:
         its sigma combines the DEM's sigma_z there and the target's height sigma carried along
         the ray (f * target_sigma_m).  The ray is blocked where the DEM rises above it by more
         than ``k_sigma`` of that sigma and more than ``min_depth_m``.
+
+        A target whose own spot has no DEM lies in ground the navcams did not see: an occlusion
+        shadow behind a crest, say, which the MSCam, beside them on the head, may not see past
+        either.  The terrain over the line's last stretch without DEM is taken as high as the higher
+        of its ends, the last measured sample before it (the crest) and the target; where the ray
+        passes below that by the same margins, its visibility is unconfirmed and the line is not
+        clear (``unseen_*``).  (A ray rising to a target above unseen ground is judged against the
+        target's height.)
         """
         o = np.asarray(origin_site, float)
         p = np.asarray(target_site, float)
@@ -273,7 +281,17 @@ class TerrainProducts:
         known = np.isfinite(clear)
         blocked = known & (clear < -k_sigma * sig) & (clear < -min_depth_m)
         ds = L / (len(f) - 1)
-        los = LineOfSight(L, bool(not blocked.any()), float(blocked.sum() * ds), float((~known).sum() * ds))
+        unseen = _unseen_below(-q[:, 2], H, np.nan_to_num(S, nan=0.0), f * target_sigma_m, -p[2], k_sigma, min_depth_m)
+        los = LineOfSight(L, bool(not blocked.any() and not unseen.any()), float(blocked.sum() * ds),
+                          float((~known).sum() * ds))
+        if unseen.any() and not blocked.any():
+            k = int(np.argmax(unseen))
+            los.unseen_m = float(unseen.sum() * ds)
+            los.unseen_from_m = float(f[k] * L)
+            j = k
+            while j > 0 and not known[j]:
+                j -= 1
+            los.blocker = self.feature_at(q[j, 0], q[j, 1])
         if blocked.any():
             depth = np.where(blocked, -clear, -np.inf)
             k = int(np.argmax(depth))
@@ -318,6 +336,31 @@ class TerrainProducts:
         """Whether the terrain leaves the line of sight free (see :meth:`line_of_sight`), and why not."""
         los = self.line_of_sight(origin_site, target_site, target_sigma_m, k_sigma)
         return los.clear, los.describe()
+
+
+def _unseen_below(ray_up: np.ndarray, H: np.ndarray, S: np.ndarray, target_sig: np.ndarray, target_up: float,
+                  k_sigma: float, min_depth_m: float) -> np.ndarray:
+    """Samples of the stretch without DEM that reaches the target where the ray passes below its higher end.
+
+    ``ray_up``, ``H``, ``S``: the ray's height, the DEM's (NaN: no data) and its sigma at each sample (m, up);
+    ``target_sig``: the target's sigma carried along the ray; ``target_up``: the target's height.  The
+    stretch's ends are the last measured sample before it (a crest casting the shadow the target lies in)
+    and the target.  A sample counts where the ray is below the higher end by more than ``k_sigma`` sigmas
+    (of that end and the target's) and by more than ``min_depth_m``.  A gap between two measured samples
+    is not judged here: a straight ray above both its ends is above the straight line between them.
+    """
+    out = np.zeros(len(H), bool)
+    known = np.isfinite(H)
+    if known[-1]:
+        return out
+    i = len(H) - 1
+    while i > 0 and not known[i - 1]:
+        i -= 1
+    ends = ([(H[i - 1], S[i - 1])] if i > 0 else []) + [(target_up, 0.0)]
+    cap, cap_sig = max(ends)
+    depth = cap - ray_up[i:]
+    out[i:] = (depth > k_sigma * np.sqrt(cap_sig ** 2 + target_sig[i:] ** 2)) & (depth > min_depth_m)
+    return out
 
 
 @dataclass
@@ -388,11 +431,19 @@ class LineOfSight:
     max_depth_m: float = 0.0
     max_depth_sigma: float = 0.0
     blocker: Feature | None = field(default=None)
+    unseen_m: float = 0.0  # ray below the higher end of a stretch without DEM (see line_of_sight)
+    unseen_from_m: float | None = None
 
     def describe(self) -> str:
         unk = f"; {self.unknown_m:.2f} m of it over no DEM data" if self.unknown_m > 0.05 else ""
         if self.clear:
             return f"clear over {self.length_m:.2f} m{unk}"
+        if self.first_block_m is None and self.unseen_from_m is not None:
+            b = self.blocker.describe() if self.blocker is not None else "the terrain"
+            return (f"the line of sight cannot be confirmed: {self.unseen_from_m:.2f} m from the MSCam "
+                    f"({self.length_m - self.unseen_from_m:.2f} m before the target) it passes below {b} into "
+                    f"ground the navcams did not see (an occlusion shadow), over {self.unseen_m:.2f} m of its "
+                    f"{self.length_m:.2f} m")
         b = self.blocker.describe() if self.blocker is not None else "the terrain"
         return (f"the line of sight hits the terrain {self.first_block_m:.2f} m from the MSCam "
                 f"({self.length_m - self.first_block_m:.2f} m before the target): blocked over {self.blocked_m:.2f} m "

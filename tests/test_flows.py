@@ -93,10 +93,14 @@ def test_gate_prior_disagrees_with_the_images(feats):
     assert not d.passed and "prior_position_m" in d.failed_gates and d.estimate is not None
 
 
-def test_hidden_target_is_refused_by_the_pick(mini_runs):
-    """soil_hidden sits behind a 0.6-m rock the scenario put before it: the truth says the MSCam cannot see it,
-    and the pick refuses it (the navcams never saw that ground: an occlusion shadow, not a filled cell).
-    The blocker message itself is pinned on a DEM with a known rock in tests/test_pick_visibility.py."""
+def test_hidden_target_is_refused_by_its_occlusion_shadow(mini_runs):
+    """soil_hidden sits behind a 0.6-m rock the scenario put before it: the truth says the MSCam cannot see it.
+
+    The navcams, beside the MSCam on the head, see a sliver of ground near it (points within 3 cm of it, on the
+    true surface) but not the ground before it along the MSCam's line: the pick may snap, and the visibility
+    check refuses the line that passes below the rock's measured crest into that shadow.  (Had the navcams
+    seen nothing there, the pick would refuse it as an occlusion shadow.)  Both rules are pinned by hand on
+    DEMs with a known rock in tests/test_pick_visibility.py."""
     from pipeline.targets import Target
     from pipeline.terrain_products import TerrainProducts
     from stages.pick.picking import pick
@@ -111,12 +115,19 @@ def test_hidden_target_is_refused_by_the_pick(mini_runs):
     ray = p - head
     t_hit, _, _ = Scene(truth.terrain).cast(head[None], (ray / np.linalg.norm(ray))[None].astype(np.float32))
     assert 0.3 < np.linalg.norm(ray) - t_hit[0] < 1.5  # hidden: the ray meets the rock well before the target
+    refused = {r["target_id"]: r for r in mini_runs["A"].sheet["refused"]}["soil_hidden"]
+    assert refused["check"] in ("pick", "visibility") and "occlusion shadow" in refused["reason"], refused
     hidden = next(t for t in st.targets.targets if t.id == "soil_hidden")
-    with pytest.raises(TargetRefused) as e:
-        pick(Target(id="soil_hidden", site_ned_m=hidden.site_ned_m, range_m=hidden.range_m), st, ws, model,
-             TerrainProducts.load(ws.root))
-    assert e.value.check == "pick" and "occlusion shadow" in e.value.reason
-    assert {r["target_id"]: r["check"] for r in mini_runs["A"].sheet["refused"]}["soil_hidden"] == "pick"
+    terrain = TerrainProducts.load(ws.root)
+    try:
+        pt = pick(Target(id="soil_hidden", site_ned_m=hidden.site_ned_m, range_m=hidden.range_m), st, ws, model,
+                  terrain)
+    except TargetRefused as e:
+        assert refused["check"] == "pick" and e.check == "pick" and "occlusion shadow" in e.reason
+        return
+    assert refused["check"] == "visibility" and "ground the navcams did not see" in refused["reason"]
+    los = terrain.line_of_sight(head, np.asarray(pt.site_ned_m), pt.sigma_m)
+    assert not los.clear and los.unseen_m > 0.1 and los.blocker.height_m > 0.2  # below the rock's crest
 
 
 def test_every_command_lands_inside_its_block_on_the_truth(mini_runs):

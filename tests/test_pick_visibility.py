@@ -341,3 +341,48 @@ def test_far_field_shadows_stay_refused_with_the_pixel_footprint():
     assert "the DEM has no data" in e.value.reason and "nearest measured point is 0.12 m away" in e.value.reason
     pt = _pick(seen(_far_field_without_data(0.06, 0.02)), 0.01, 1.0)  # a 12-cm strip: snapped
     assert 0.0725 < pt.detail["support_radius_m"] < 0.0733 and 0.069 < pt.detail["snapped_m"] < 0.071
+
+
+def _crest_then_shadow(shadow=(5.94, 6.8), rock_h=0.25):
+    """Flat ground at 0 up with a rock bump at N 6 (``rock_h`` high, 0.3 m wide) whose back, from the crest on,
+    lies in the navcams' shadow: no DEM over ``shadow`` (N, m) across the line E = 0."""
+    t = _flat_with_rock(rock_h)
+    dem = t.dem.copy()
+    nn, ee = np.meshgrid(t.grid.north, t.grid.east, indexing="ij")
+    dem[(nn > shadow[0]) & (nn < shadow[1]) & (np.abs(ee) < 0.3)] = np.nan
+    return TerrainProducts(t.grid, dem, t.sigma_z, t.filled, t.dom, None)
+
+
+def test_a_target_in_the_shadow_behind_a_crest_is_not_confirmed():
+    """Seen from 1.9 m up at N 0, a target on the ground at N 7 in the rock's shadow (no DEM from N 5.94 on):
+    the ray passes 7 cm over the last measured node of the rock (N 5.94, 0.21 m up) and then, by hand, below
+    that height by 3 sigma (4 mm each) from N 6.27 on (1.9 (1 - N / 7) < 0.21 - 0.012), over ground the
+    navcams did not see -- not confirmed, the rock named.  With the shadow ending at N 6.8 (the target on
+    measured ground) it is clear; so is a target in a hole in flat ground, and a
+    line whose only gap lies under the mast.  A rising ray to a target above unseen ground is judged
+    against the target's height."""
+    mscam, target = np.array([0.0, 0.0, -1.9]), np.array([7.0, 0.0, 0.0])
+    t = _crest_then_shadow((5.94, 7.5))
+    los = t.line_of_sight(mscam, target, target_sigma_m=0.0)
+    assert not los.clear and los.first_block_m is None  # nothing measured is in the way
+    L = float(np.hypot(7.0, 1.9))
+    from_n = los.unseen_from_m / L * 7.0
+    assert 6.24 < from_n < 6.30  # where the ray drops below the crest's height
+    assert abs(los.unseen_m / L * 7.0 - (7.0 - from_n)) < 0.03  # ... to the target
+    why = t.visibility(mscam, target, 0.0)[1]
+    assert "cannot be confirmed" in why and "occlusion shadow" in why and "E 0.00" in why
+    assert 0.2 < los.blocker.height_m < 0.26 and abs(los.blocker.north_m - 5.94) < 0.05
+    # the target's sigma carried along the ray widens the margin: 10 cm of it clears the line
+    assert t.visibility(mscam, target, 0.10)[0]
+    # the target on measured ground past the shadow: clear
+    assert _crest_then_shadow((5.94, 6.8)).visibility(mscam, target, 0.0)[0]
+    # a target in a hole in flat ground, and a gap under the mast only
+    assert _crest_then_shadow((6.3, 7.5), rock_h=0.0).visibility(mscam, target, 0.0)[0]
+    assert _crest_then_shadow((-3.0, 0.8), rock_h=0.0).visibility(mscam, target, 0.0)[0]
+    # looking up from 0.3 m at a target 1 m up on a ledge at N 3, over ground unseen from N 2.5 on: the ray
+    # (0.88 m up at N 2.5) is below the target's height over the gap: not confirmed; over measured ground
+    # all the way, clear
+    ledge = _crest_then_shadow((2.5, 3.5), rock_h=0.0)
+    low, up = np.array([0.0, 0.0, -0.3]), np.array([3.0, 0.0, -1.0])
+    assert not ledge.visibility(low, up, 0.0)[0]
+    assert _flat_with_rock(0.0).visibility(low, up, 0.0)[0]
