@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from pipeline.app.day import make_request, run_day  # noqa: E402
 from pipeline.app.replay import replay  # noqa: E402
 from pipeline.errors import TargetRefused  # noqa: E402
-from pipeline.fitting import PixelObservation, fit, param_values, survey_params  # noqa: E402
+from pipeline.fitting import PixelObservation, fit, param_values  # noqa: E402
 from pipeline.frames import invert_T, transform_points  # noqa: E402
 from pipeline.rover_model import RoverModel  # noqa: E402
 from pipeline.settings import Settings  # noqa: E402
@@ -128,9 +128,12 @@ def evaluate(model: RoverModel, cmd: dict, pw: PlannedWorkspace, sim: Sim, setti
     return out
 
 
-def truth_equivalent(base: RoverModel, truth_model: RoverModel, groups, obs_like: list[PixelObservation]) -> dict:
-    """The values the same parameter set takes when fitted to exact observations of the true rover at the same
-    command angles and points (anchored the same way): the fit's target, for the comparison with truth."""
+def truth_equivalent(base: RoverModel, truth_model: RoverModel, params, obs_like: list[PixelObservation]) -> dict:
+    """The values the fitted parameters (``params``: those the real fit fitted; the ones it held stay held)
+    take when fitted to exact observations of the true rover at the same command angles and points
+    (anchored the same way): the fit's target, for the comparison with truth.  (Given the whole group, exact
+    observations would also fit what the frames cannot see -- the MSCam's roll about its axis went to
+    94.5 deg against 90.09 true -- and drag the others with it.)"""
     exact = []
     for o in obs_like:
         T = truth_model.T_rover(o.point_frame, o.point_yaw_deg, o.point_pitch_deg) if o.point_frame != "rover" else np.eye(4)
@@ -140,7 +143,7 @@ def truth_equivalent(base: RoverModel, truth_model: RoverModel, groups, obs_like
         uv = cam.project((Tc[:3, :3] @ X + Tc[:3, 3])[None])[0]
         exact.append(PixelObservation(o.camera, o.yaw_deg, o.pitch_deg, o.point_m, tuple(uv), 0.05, o.id,
                                       o.point_frame, o.point_yaw_deg, o.point_pitch_deg))
-    r = fit(base, survey_params(base, groups=tuple(groups)), exact, loss="linear")
+    r = fit(base, list(params), exact, loss="linear")
     return {p.name: float(v) for p, v in zip(r.params, r.values)}
 
 
@@ -259,7 +262,7 @@ def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int =
             print(f"1x1 window {tag:<6}: true target inside {ins}/{n} = {100 * ins / n:.0f} % (goal 100 %); accepted by "
                   f"the 3-sigma check {acc}/{n}")
         # ------------------------------------------------------------------ parameters beside truth
-        eq = truth_equivalent(base, sims["A"].truth.rover, groups, [o.observation for o in used])
+        eq = truth_equivalent(base, sims["A"].truth.rover, full.fit.params, [o.observation for o in used])
         print(f"\nfitted survey parameters (all {len(used)} observations) beside the simulator's truth "
               "(truth/rover_true.yaml) and the truth-equivalent (the same fit on exact observations of the true rover)")
         print(f"{'parameter':<44}{'nominal':>9}{'fitted':>9}{'σ':>8}{'truth':>9}{'truth-eq':>9}{'(fit-eq)/σ':>11}")
