@@ -291,7 +291,9 @@ class TerrainProducts:
             j = k
             while j > 0 and not known[j]:
                 j -= 1
-            los.blocker = self.feature_at(q[j, 0], q[j, 1])
+            if known[j] and H[j] >= -p[2]:  # the cap: the crest before the stretch, not the target itself
+                los.unseen_crest = (float(q[j, 0]), float(q[j, 1]), float(H[j]))
+                los.blocker = self.feature_at(q[j, 0], q[j, 1])
         if blocked.any():
             depth = np.where(blocked, -clear, -np.inf)
             k = int(np.argmax(depth))
@@ -431,19 +433,26 @@ class LineOfSight:
     max_depth_m: float = 0.0
     max_depth_sigma: float = 0.0
     blocker: Feature | None = field(default=None)
-    unseen_m: float = 0.0  # ray below the higher end of a stretch without DEM (see line_of_sight)
+    unseen_m: float = 0.0  # ray below the higher end of the target's stretch without DEM (see line_of_sight)
     unseen_from_m: float | None = None
+    unseen_crest: tuple[float, float, float] | None = None  # that end when it is the last measured sample (N, E, up)
 
     def describe(self) -> str:
         unk = f"; {self.unknown_m:.2f} m of it over no DEM data" if self.unknown_m > 0.05 else ""
         if self.clear:
             return f"clear over {self.length_m:.2f} m{unk}"
         if self.first_block_m is None and self.unseen_from_m is not None:
-            b = self.blocker.describe() if self.blocker is not None else "the terrain"
+            if self.unseen_crest is not None:
+                n, e, up = self.unseen_crest
+                b = f"the last ground the navcams measured before the target ({up:.2f} m up at site N {n:.2f} E {e:.2f}"
+                b += (f", on a {self.blocker.height_m:.2f} m high feature)" if self.blocker is not None
+                      and self.blocker.height_m >= 0.03 else ")")
+            else:
+                b = "the target's own height, rising to it"
             return (f"the line of sight cannot be confirmed: {self.unseen_from_m:.2f} m from the MSCam "
-                    f"({self.length_m - self.unseen_from_m:.2f} m before the target) it passes below {b} into "
-                    f"ground the navcams did not see (an occlusion shadow), over {self.unseen_m:.2f} m of its "
-                    f"{self.length_m:.2f} m")
+                    f"({self.length_m - self.unseen_from_m:.2f} m before the target) it passes below {b}, over "
+                    f"ground the navcams did not see around the target (an occlusion shadow), for "
+                    f"{self.unseen_m:.2f} m of its {self.length_m:.2f} m")
         b = self.blocker.describe() if self.blocker is not None else "the terrain"
         return (f"the line of sight hits the terrain {self.first_block_m:.2f} m from the MSCam "
                 f"({self.length_m - self.first_block_m:.2f} m before the target): blocked over {self.blocked_m:.2f} m "

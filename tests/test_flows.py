@@ -126,7 +126,10 @@ def test_hidden_target_is_refused_by_its_occlusion_shadow(mini_runs):
         assert refused["check"] == "pick" and e.check == "pick" and "occlusion shadow" in e.reason
         return
     assert refused["check"] == "visibility" and "ground the navcams did not see" in refused["reason"]
-    los = terrain.line_of_sight(head, np.asarray(pt.site_ned_m), pt.sigma_m)
+    # the MSCam as the plan places it (the station's own pose: the DEM's frame), at mast angles 0, 0 (aimed, the head
+    # moves by centimetres; the line passes decimetres below the crest)
+    cmd_head = transform_points(st.T_site_rover(), model.T_rover(model.mscam.frame, 0.0, 0.0)[:3, 3][None])[0]
+    los = terrain.line_of_sight(cmd_head, np.asarray(pt.site_ned_m), pt.sigma_m)
     assert not los.clear and los.unseen_m > 0.1 and los.blocker.height_m > 0.2  # below the rock's crest
 
 

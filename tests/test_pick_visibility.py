@@ -355,7 +355,7 @@ def _crest_then_shadow(shadow=(5.94, 6.8), rock_h=0.25):
 
 def test_a_target_in_the_shadow_behind_a_crest_is_not_confirmed():
     """Seen from 1.9 m up at N 0, a target on the ground at N 7 in the rock's shadow (no DEM from N 5.94 on):
-    the ray passes 7 cm over the last measured node of the rock (N 5.94, 0.21 m up) and then, by hand, below
+    the ray passes 8 cm over the last measured node of the rock (N 5.94, 0.21 m up) and then, by hand, below
     that height by 3 sigma (4 mm each) from N 6.27 on (1.9 (1 - N / 7) < 0.21 - 0.012), over ground the
     navcams did not see -- not confirmed, the rock named.  With the shadow ending at N 6.8 (the target on
     measured ground) it is clear; so is a target in a hole in flat ground, and a
@@ -370,7 +370,8 @@ def test_a_target_in_the_shadow_behind_a_crest_is_not_confirmed():
     assert 6.24 < from_n < 6.30  # where the ray drops below the crest's height
     assert abs(los.unseen_m / L * 7.0 - (7.0 - from_n)) < 0.03  # ... to the target
     why = t.visibility(mscam, target, 0.0)[1]
-    assert "cannot be confirmed" in why and "occlusion shadow" in why and "E 0.00" in why
+    assert "cannot be confirmed" in why and "occlusion shadow" in why and "0.21 m up at site N 5.94 E 0.00" in why
+    assert "on a 0.2" in why  # the rock's height above the local ground
     assert 0.2 < los.blocker.height_m < 0.26 and abs(los.blocker.north_m - 5.94) < 0.05
     # the target's sigma carried along the ray widens the margin: 10 cm of it clears the line
     assert t.visibility(mscam, target, 0.10)[0]
@@ -384,5 +385,10 @@ def test_a_target_in_the_shadow_behind_a_crest_is_not_confirmed():
     # all the way, clear
     ledge = _crest_then_shadow((2.5, 3.5), rock_h=0.0)
     low, up = np.array([0.0, 0.0, -0.3]), np.array([3.0, 0.0, -1.0])
-    assert not ledge.visibility(low, up, 0.0)[0]
+    ok, why = ledge.visibility(low, up, 0.0)
+    assert not ok and "below the target's own height" in why and "N 2." not in why
+    # no DEM anywhere on the line: judged against the target alone (a falling ray is clear)
+    empty = TerrainProducts(ledge.grid, np.full(ledge.dem.shape, np.nan, np.float32), ledge.sigma_z, ledge.filled,
+                            ledge.dom, None)
+    assert empty.visibility(mscam, target, 0.0)[0] and not empty.visibility(low, up, 0.0)[0]
     assert _flat_with_rock(0.0).visibility(low, up, 0.0)[0]

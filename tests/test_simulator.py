@@ -217,23 +217,25 @@ def test_tile_sampling_is_the_per_level_trilinear_blend_to_the_bit():
 def test_a_coarse_mip_level_keeps_each_texel_where_it_is():
     """A texel's mark, sampled at mip level L, has its centroid on the texel, not (2^L - 1) / 2 texels off.
 
-    A 16 x 16 tile holds one bright texel; over every position in an aligned 8 x 8 block (so every phase of
-    the level-3 averaging), the centroid of the sampled image (on a 1/8-texel grid) moves by nothing at
-    levels 0-3.  Unshifted mip coordinates put it half a coarse texel less one half off: -0.5, -1.5, -3.5.
+    A 64 x 64 tile (levels of 64, 32, 16 and 8 texels) holds one bright texel; over every position in an
+    aligned 8 x 8 block (so every phase of the level-3 averaging), the centroid of the sampled image (on a
+    1/8-texel grid) moves by nothing at levels 0-3.  Unshifted mip coordinates put it half a coarse texel less
+    one half off: -0.5, -1.5, -3.5.
     """
     from stages.simulator.terrain import DetailTile, _pyramid
 
-    g = np.arange(-16.0, 32.0, 0.125)
+    g = np.arange(-24.0, 40.0, 0.125)
     X, Y = np.meshgrid(g, g)  # angle 0, no offset, 1 m texels: x = east, y = north in texels
     for level in range(4):
         shift = []
         for i in range(8, 16):
             for j in range(8, 16):
-                tile = np.zeros((32, 32), np.float32)
+                tile = np.zeros((64, 64), np.float32)
                 tile[i, j] = 1.0
                 t = DetailTile(_pyramid(tile), 1.0, 0.0, (0.0, 0.0))
+                assert len(t.levels) == 4
                 img = t.sample(Y.ravel(), X.ravel(), np.full(X.size, 2.0**level, np.float32)).reshape(X.shape)
-                img = np.where((np.abs(X - j) < 12) & (np.abs(Y - i) < 12), img, 0.0)  # this copy of the periodic tile
+                img = np.where((np.abs(X - j) < 20) & (np.abs(Y - i) < 20), img, 0.0)  # this copy of the periodic tile
                 shift.append([(img * X).sum() / img.sum() - j, (img * Y).sum() / img.sum() - i])
         assert np.abs(np.mean(shift, axis=0)).max() < 1e-3, (level, np.mean(shift, axis=0))
 
