@@ -19,7 +19,7 @@ refused, the refusal giving the support found and the nearest measured point.
 ``force`` accepts any spot with a DEM height.  The height of an accepted spot is then taken
 from the stereo points themselves where enough lie within ``stereo_radius_m`` (or the nearest
 ``stereo_min_points`` within the support radius): their median (``stereo_height.py``; the DEM's
-fit kernel rounds a rock's top off by a centimetre or more: ``benchmarks/bench_terrain.py``).
+fit kernel rounds a rock's top off: ``benchmarks/bench_terrain.py`` prints both against the truth).
 By navcam pixel: through that pair's disparity (stereo stage), on the clicked pixel's own ray
 (at a rock's crest, at the rock's range: :func:`navcam_point`).  The location sigma combines
 the DEM's sigma_z with half a cell.
@@ -33,7 +33,7 @@ from pipeline.errors import TargetRefused
 from pipeline.frames import transform_points
 from pipeline.products import load_disparity16, load_rectification
 from pipeline.results import PickedTarget
-from pipeline.stereo_geometry import T_left_rect, points_at_pixels, rect_points
+from pipeline.stereo_geometry import points_at_pixels, rect_points
 from pipeline.rover_model import RoverModel
 from pipeline.settings import PickSettings
 from pipeline.station import Station
@@ -41,7 +41,7 @@ from pipeline.targets import Target
 from pipeline.terrain_products import TerrainProducts
 from pipeline.workspace import Workspace
 
-from .stereo_height import stereo_height
+from .stereo_height import T_site_rect, stereo_height
 
 
 def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: bool, ps: PickSettings,
@@ -152,7 +152,7 @@ def navcam_point(ws: Workspace, station: Station, model: RoverModel, pair: str, 
     # on the clicked pixel's ray (rectified u, v of offset 0) at that range
     p_rect = rect_points(rect, ruvd[:1, 0], ruvd[:1, 1], ruvd[k:k + 1, 2])[0]
     p = station.pair(pair)
-    T = station.T_site_rover() @ model.T_rover(cam.frame, p.yaw_deg, p.pitch_deg) @ T_left_rect(rect)
+    T = T_site_rect(station, model, cam.frame, rect, p)
     return transform_points(T, p_rect), float(sigma[k]), float(np.hypot(*off[k]))
 
 

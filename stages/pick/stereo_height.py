@@ -39,7 +39,7 @@ class StereoHeight:
     pairs: tuple[str, ...]
 
 
-def _T_site_rect(station: Station, model: RoverModel, cam_frame: str, rect, pair) -> np.ndarray:
+def T_site_rect(station: Station, model: RoverModel, cam_frame: str, rect, pair) -> np.ndarray:
     """A pair's rectified left camera in ``site``."""
     return station.T_site_rover() @ model.T_rover(cam_frame, pair.yaw_deg, pair.pitch_deg) @ T_left_rect(rect)
 
@@ -54,7 +54,7 @@ def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: fl
     X = np.array([n, e, -height_m])
     out, used = [], []
     for p in station.navcam.pairs:
-        T = _T_site_rect(station, model, cam.frame, rect, p)
+        T = T_site_rect(station, model, cam.frame, rect, p)
         x = T[:3, :3].T @ (X - T[:3, 3])
         if x[2] <= 0.1:
             continue
