@@ -21,7 +21,7 @@ Baseline in the same run: the nominal config (before).  ``--mini`` runs it on th
 few targets are joined by ``--extra N`` (default 10 there, 0 on the sample) picked on each station's
 rebuilt terrain.
 
-    .venv/bin/python benchmarks/bench_calibrate.py [--mini] [--fit GROUPS] [--extra N]
+    .venv/bin/python benchmarks/bench_calibrate.py [--mini] [--fit GROUPS] [--extra N] [--settings FILE]
     .venv/bin/python benchmarks/bench_calibrate.py --build-time   # the sample's build cost, 21 vs 7 targets
 """
 
@@ -157,10 +157,11 @@ def _signed(a) -> str:
     return f"median {np.median(a):+.1f}, from {a.min():+.1f} to {a.max():+.1f}" if a.size else "-"
 
 
-def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int = 0) -> dict:
+def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int = 0, settings_path: Path | None = None) -> dict:
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         build, settings_file = stations(mini, tmp)
+        settings_file = settings_path or settings_file  # --settings FILE: the daily runs and the re-plans with it
         settings = Settings.load(settings_file)
         t0 = time.perf_counter()
         prev, ws = None, {}
@@ -341,4 +342,5 @@ if __name__ == "__main__":
     if "--fit" in sys.argv:
         g = parse_groups(sys.argv[sys.argv.index("--fit") + 1])
     n_extra = int(sys.argv[sys.argv.index("--extra") + 1]) if "--extra" in sys.argv else (10 if "--mini" in sys.argv else 0)
-    main(mini="--mini" in sys.argv, groups=g, extra=n_extra)
+    sf = Path(sys.argv[sys.argv.index("--settings") + 1]) if "--settings" in sys.argv else None
+    main(mini="--mini" in sys.argv, groups=g, extra=n_extra, settings_path=sf)

@@ -144,6 +144,11 @@ class PickSettings(_S):
     stereo_height: bool = True
     stereo_radius_m: float = Field(0.01, gt=0)
     stereo_min_points: int = Field(8, ge=1)
+    # ... and where fewer than that lie within the radius because the spot is at a crest (its image on the near side
+    # of the band the stereo stage drops around an occlusion edge, disparities jumping by navcam_edge_jump_px, at most
+    # this many rows below the band: one SGBM block, stereo.block_size_px), the height of the crest's ray over it
+    # (stages/pick/stereo_height.py); 0: the nearest stereo_min_points' median there too
+    crest_reach_px: float = Field(5.0, ge=0)
 
 
 class TerrainSettings(_S):

@@ -68,6 +68,112 @@ def test_no_stereo_no_height():
     assert sh.stereo_height(None, None, None, 0.0, 0.0, 0.0, 0.01, 8) is None
 
 
+# --- a spot at a crest: the crest's ray (stages/pick/stereo_height.py: crest_band_row, crest_height) ----------
+
+def _column(far=30.0, near=36.0, band=(20, 24), h=60):
+    """A rectified disparity column: ``far`` above a dropped band of rows ``band`` (inclusive), ``near`` below."""
+    col = np.full(h, np.nan)
+    col[:band[0]], col[band[1] + 1:] = far, near
+    return col
+
+
+def test_the_crest_band_a_spot_lies_at():
+    col = _column()  # band 20..24: its middle row 22 is where the far surface gives way to the near one
+    assert sh.crest_band_row(col, 23.0, 3.0, 5.0) == 22.0  # in the band's near half
+    assert sh.crest_band_row(col, 22.0, 3.0, 5.0) == 22.0  # on its middle row
+    assert sh.crest_band_row(col, 29.0, 3.0, 5.0) == 22.0  # 5 rows below its last row: still within reach
+    assert sh.crest_band_row(col, 29.5, 3.0, 5.0) is None  # beyond the reach
+    assert sh.crest_band_row(col, 21.9, 3.0, 5.0) is None  # the far half: the ground behind, not the crest
+    assert sh.crest_band_row(col, 10.0, 3.0, 5.0) is None  # on the far surface, no band below it counts
+    assert sh.crest_band_row(_column(far=34.0), 23.0, 3.0, 5.0) is None  # a 2-px step: no occlusion edge
+    assert sh.crest_band_row(_column(far=36.0, near=30.0), 23.0, 3.0, 5.0) is None  # the near surface above
+    top = _column(band=(0, 24))
+    top[-1] = 30.0  # (a far value at the column's other end must not stand in for the row above row 0)
+    assert sh.crest_band_row(top, 23.0, 3.0, 5.0) is None  # nothing matched above the band
+    assert sh.crest_band_row(_column(band=(20, 21)), 24.0, 3.0, 5.0) == 20.5  # a short band, half rows
+    assert sh.crest_band_row(_column(), -1.0, 3.0, 5.0) is None and sh.crest_band_row(_column(), 60.0, 3.0, 5.0) is None
+
+
+class _CrestPair:
+    id, yaw_deg, pitch_deg = "000", 0.0, -20.0
+
+
+class _Pairs:
+    """A station whose rover frame (x up, z forward) stands at the site origin facing north."""
+
+    class navcam:
+        camera_left = "navcam_left"
+        pairs = [_CrestPair]
+
+    def T_site_rover(self):
+        T = np.eye(4)
+        T[:3, :3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]  # rover x -> up, y -> east, z -> north
+        return T
+
+
+def test_a_spot_at_a_crest_takes_the_height_of_the_crests_ray(monkeypatch):
+    """Hand-built: a crest point C on the ray of rectified pixel (u0, v0) at 6 m; a band of dropped rows whose
+    middle row is v0, with the ground's disparity above and the rock's below.  A spot at C's (N, E) whose points
+    sit 12 mm lower (4.4 rows down) takes C's height; 2 cm nearer the camera along the ray's ground track, the
+    ray is 2 cm x tan(its depression) higher there."""
+    from stages.terrain.stereo import rectification
+
+    model = RoverModel.load("zhurong-nominal")
+    rect = rectification(model, "navcam_left", "navcam_right", 1)
+    w, h = rect.size
+    u0, v0 = w // 2 + 37, h // 2 + 91
+    T = sh.T_site_rect(_Pairs(), model, model.camera("navcam_left").frame, rect, _Pairs.navcam.pairs[0])
+    ray = T[:3, :3] @ np.array([(u0 - rect.cx_px) / rect.f_px, (v0 - rect.cy_px) / rect.f_px, 1.0])
+    C = T[:3, 3] + 6.0 * ray
+    d_rock = rect.f_px * rect.baseline_m / 6.0
+    d = np.full((h, w), np.nan)
+    d[:v0 - 2], d[v0 + 3:] = d_rock - 8.0, d_rock  # band v0-2 .. v0+2: middle row v0
+    d16 = np.where(np.isfinite(d), np.rint(d * 16) + 1, 0).astype(np.uint16)
+    monkeypatch.setattr(sh, "load_disparity16", lambda ws, pair: d16)
+    monkeypatch.setattr(sh, "load_rectification", lambda ws: rect)
+    up, pairs = sh.crest_height(None, _Pairs(), model, C[0], C[1], -C[2] - 0.012, 3.0, 5.0)
+    assert abs(up - (-C[2])) < 1e-5 and pairs == ("000",)  # (the ray of the spot's own column: microns off C)
+    g = -ray[:2] / np.linalg.norm(ray[:2])  # toward the camera, horizontally
+    tan_dep = ray[2] / np.linalg.norm(ray[:2])  # NED: the ray descends (down > 0)
+    assert np.tan(np.radians(15)) < tan_dep < np.tan(np.radians(30))  # the camera looks 20 deg down
+    n2, e2, ray_up = C[0] + 0.02 * g[0], C[1] + 0.02 * g[1], -C[2] + 0.02 * tan_dep
+    up2, _ = sh.crest_height(None, _Pairs(), model, n2, e2, ray_up - 0.008, 3.0, 5.0)
+    assert abs(up2 - ray_up) < 1e-5
+    # points 25 mm below the ray image the spot 9 rows below the middle row (f 2375 px, 6 m), beyond the band's
+    # last row + 5: not at the crest
+    assert sh.crest_height(None, _Pairs(), model, n2, e2, ray_up - 0.025, 3.0, 5.0) is None
+    # the spot's points as high as the crest (its image on the band's far half): no crest
+    assert sh.crest_height(None, _Pairs(), model, C[0], C[1], -C[2] + 0.03, 3.0, 5.0) is None
+
+
+def test_the_crest_replaces_only_the_nearest_points_fallback(monkeypatch):
+    # 3 points within 1 cm (too few), 5 more lower down: with a crest, its ray's height; the points' median kept
+    d = [0.002, 0.004, 0.006, 0.015, 0.02, 0.025, 0.03, 0.035]
+    z = [0.30, 0.31, 0.32, 0.20, 0.21, 0.22, 0.23, 0.24]
+    _with_points(monkeypatch, [[x, 0.0, -q] for x, q in zip(d, z)])
+    seen = []
+    monkeypatch.setattr(sh, "crest_height", lambda *a: seen.append(a[5]) or (0.333, ("002",)))
+    r = sh.stereo_height(_WS(), object(), object(), 0.0, 0.0, 0.2, 0.01, 8, 0.04, crest_jump_px=3.0)
+    assert r.height_m == 0.333 and r.crest_m == 0.333 and r.pairs == ("002",)
+    assert abs(r.points_m - np.median(z)) < 1e-12 and seen == [r.points_m]  # asked at the points' height
+    # no crest there: the nearest points' median, as before; and without crest_jump_px it is never asked
+    monkeypatch.setattr(sh, "crest_height", lambda *a: None)
+    r = sh.stereo_height(_WS(), object(), object(), 0.0, 0.0, 0.2, 0.01, 8, 0.04, crest_jump_px=3.0)
+    assert abs(r.height_m - np.median(z)) < 1e-12 and r.crest_m is None
+    monkeypatch.setattr(sh, "crest_height", lambda *a: pytest.fail("asked"))
+    assert sh.stereo_height(_WS(), object(), object(), 0.0, 0.0, 0.2, 0.01, 8, 0.04).crest_m is None
+    # enough points within the radius: the crest is not asked either
+    assert sh.stereo_height(_WS(), object(), object(), 0.0, 0.0, 0.2, 0.01, 3, 0.04, crest_jump_px=3.0).count == 3
+    # fewer than min_points within the whole support: the crest, asked at the height given (the DEM's), or none
+    _with_points(monkeypatch, [[0.02, 0.0, -0.21], [0.03, 0.0, -0.23]])
+    seen.clear()
+    monkeypatch.setattr(sh, "crest_height", lambda *a: seen.append(a[5]) or (0.29, ("004",)))
+    r = sh.stereo_height(_WS(), object(), object(), 0.0, 0.0, 0.25, 0.01, 8, 0.04, crest_jump_px=3.0)
+    assert r.height_m == 0.29 and r.count == 2 and seen == [0.25] and abs(r.points_m - 0.22) < 1e-12
+    monkeypatch.setattr(sh, "crest_height", lambda *a: None)
+    assert sh.stereo_height(_WS(), object(), object(), 0.0, 0.0, 0.25, 0.01, 8, 0.04, crest_jump_px=3.0) is None
+
+
 def _target_errors(build, root, sid):
     """(kind, height error as picked, as the DEM alone gives it) for the truth targets of station ``sid``, m."""
     st = Station.open(build / sid)
@@ -96,7 +202,11 @@ def test_rock_tops_nearer_the_truth_than_the_dem(mini_runs):
     rock = np.array([(a, b) for k, a, b, *_ in rows if k == "rock"])  # picked - true height (m): stereo, DEM alone
     soil = np.array([(a, s) for k, a, _, _, s in rows if k == "soil"])  # ... and the pick's sigma
     assert len(rock) >= 3 and len(soil) >= 2
-    assert all(f.startswith("stereo points") for _, _, _, f, _ in rows)
+    assert all(f.startswith(("stereo points", "the crest's ray")) for _, _, _, f, _ in rows)
+    # a top on the navcams' skyline (no points of its own): the crest's ray, nearer than the points below it
+    # were (12.6 mm low on the mini's B rock before the rule), and not above the top by more than the rounding
+    crest = np.array([a for k, a, _, f, _ in rows if f.startswith("the crest's ray")])
+    assert len(crest) >= 1 and np.all(np.abs(crest) < 0.006)
     # a rock's top: the DEM's kernel rounds it off by a centimetre or more; the stereo points come nearer on
     # every rock, and are never high (what is left is the stereo's own rounding at the crest)
     assert np.all(np.abs(rock[:, 0]) <= np.abs(rock[:, 1]) + 0.0005) and np.all(rock[:, 0] < 0.005)

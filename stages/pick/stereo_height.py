@@ -7,7 +7,17 @@ itself: every pair whose rectified left image sees the spot gives the points of 
 disparities near the spot's image, triangulated (``pipeline.stereo_geometry``) and taken
 into ``site`` through the mast at the pair's capture angles and the station pose; those
 within ``radius_m`` horizontally of (N, E) give the height, their median (robust to the odd
-wrong match at an occlusion edge).  Frames: ``site`` NED (m); heights are up (m).
+wrong match at an occlusion edge).
+
+A spot at a crest has no points of its own: where a rock's top is the navcams' skyline, the
+stereo stage drops the band around the occlusion edge (SGBM's windows carry the ground behind
+onto the rock's first rows), and the nearest points lie lower down the rock's near face.  Then
+(fewer than ``min_points`` within ``radius_m``, and in some pair the spot's image lies on the
+near side of such a band, within ``reach_px`` rows below it) the height is that of the crest's
+own ray where it passes over the spot: the ray through the band's middle row (between the last
+far match above and the first near one below), which grazes the rock's outline.  Nothing in
+front of the outline rises above that ray, and a top seen on the skyline lies on it.
+Frames: ``site`` NED (m); heights are up (m); rows are rectified pixels of the matched images.
 """
 
 from __future__ import annotations
@@ -30,13 +40,82 @@ SEARCH_BAND_M = 0.05
 @dataclass(frozen=True)
 class StereoHeight:
     """Height up (m) at a spot from ``count`` stereo points of ``pairs`` within ``radius_m``; their spread
-    (1.4826 x median absolute deviation, m)."""
+    (1.4826 x median absolute deviation, m).  ``crest_m``: where the spot lies at a crest, the height of the
+    crest's ray over it (then ``height_m``) and ``points_m`` the points' median it replaced; ``pairs`` are then
+    the pairs whose crest gave it."""
 
     height_m: float
     count: int
     radius_m: float
     spread_m: float
     pairs: tuple[str, ...]
+    crest_m: float | None = None
+    points_m: float | None = None
+
+
+def crest_band_row(col: np.ndarray, v: float, jump_px: float, reach_px: float) -> float | None:
+    """The middle row of the crest band a spot imaged at row ``v`` lies at, in one column ``col`` (H,) of a
+    rectified disparity (px, NaN where dropped): a run of dropped rows between a far match above and a near one
+    below (disparity larger by more than ``jump_px``), with ``v`` on its near half, at most ``reach_px`` rows
+    below its last row.  None where there is none."""
+    h = col.shape[0]
+    ok = np.isfinite(col)
+    if not 0 <= v < h:
+        return None
+    # the nearest dropped row at or above the spot's row, at most reach_px above it ...
+    top = max(int(np.ceil(v - reach_px)), 1)
+    b = next((r for r in range(int(np.floor(v)), top - 1, -1) if not ok[r]), None)
+    if b is None:
+        return None
+    while b + 1 < h and not ok[b + 1]:  # ... and its run (the spot may lie inside it)
+        b += 1
+    a = b
+    while a > 0 and not ok[a - 1]:
+        a -= 1
+    if a == 0 or b + 1 >= h:
+        return None
+    mid = 0.5 * (a + b)
+    if col[b + 1] - col[a - 1] > jump_px and mid <= v <= b + reach_px:
+        return mid
+    return None
+
+
+def crest_height(ws: Workspace, station: Station, model: RoverModel, n: float, e: float, height_m: float,
+                 jump_px: float, reach_px: float) -> tuple[float, tuple[str, ...]] | None:
+    """Height up (m) of the crest's ray over (n, e), the median over the pairs whose left image has the spot
+    (at ``height_m`` up) at a crest (:func:`crest_band_row`), and those pairs; None where none has."""
+    rect = load_rectification(ws)
+    cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
+    w, h = rect.size
+    X = np.array([n, e, -height_m])
+    ups, used = [], []
+    for p in station.navcam.pairs:
+        T = T_site_rect(station, model, cam.frame, rect, p)
+        R, t = T[:3, :3], T[:3, 3]
+        x = R.T @ (X - t)
+        if x[2] <= 0.1:
+            continue
+        u = rect.f_px * x[0] / x[2] + rect.cx_px
+        v = rect.f_px * x[1] / x[2] + rect.cy_px
+        c = int(np.rint(u))
+        if not (0 <= c < w and 0 <= v < h):
+            continue
+        d16 = load_disparity16(ws, p.id)
+        if d16 is None:
+            continue
+        mid = crest_band_row(disparity_px(d16[:, c]).astype(float), v, jump_px, reach_px)
+        if mid is None:
+            continue
+        ray = R @ np.array([(u - rect.cx_px) / rect.f_px, (mid - rect.cy_px) / rect.f_px, 1.0])
+        horiz = ray[:2] @ ray[:2]
+        if horiz <= 0:
+            continue
+        s = (np.array([n, e]) - t[:2]) @ ray[:2] / horiz  # the ray's point nearest the spot's vertical
+        if s <= 0:
+            continue
+        ups.append(-(t[2] + s * ray[2]))
+        used.append(p.id)
+    return (float(np.median(ups)), tuple(sorted(used))) if ups else None
 
 
 def T_site_rect(station: Station, model: RoverModel, cam_frame: str, rect, pair) -> np.ndarray:
@@ -81,22 +160,35 @@ def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: fl
 
 
 def stereo_height(ws: Workspace | None, station: Station | None, model: RoverModel | None, n: float, e: float,
-                  height_m: float, radius_m: float, min_points: int, max_radius_m: float | None = None
-                  ) -> StereoHeight | None:
+                  height_m: float, radius_m: float, min_points: int, max_radius_m: float | None = None,
+                  crest_jump_px: float | None = None, crest_reach_px: float = 5.0) -> StereoHeight | None:
     """The median height up (m) of the stereo points within ``radius_m`` of (n, e); where fewer than
     ``min_points`` are that close, of the nearest ``min_points`` within ``max_radius_m`` (the pick's support
-    radius).  None where even those are too few (or the workspace has no stereo: a DEM given on its own)."""
+    radius), unless the spot lies at a crest (``crest_jump_px`` given: :func:`crest_height`), whose ray's height
+    it then takes.  None where even those points are too few (or the workspace has no stereo: a DEM given on
+    its own)."""
     if ws is None or station is None or model is None or not ws.path("stereo", "rectification.json").exists():
         return None
     reach = max(radius_m, max_radius_m or 0.0)
     P, ids = stereo_points_near(ws, station, model, n, e, height_m, reach)
     min_points = max(min_points, 1)
-    if len(P) < min_points:
-        return None
+    if len(P) < min_points:  # not even the nearest few: a crest's ray where the spot is at one (from the DEM's height)
+        crest = crest_height(ws, station, model, n, e, height_m, crest_jump_px, crest_reach_px) \
+            if crest_jump_px is not None else None
+        if crest is None:
+            return None
+        med = float(np.median(-P[:, 2])) if len(P) else None
+        return StereoHeight(crest[0], len(P), reach, float("nan"), crest[1], crest_m=crest[0], points_m=med)
     dist = np.hypot(P[:, 0] - n, P[:, 1] - e)
     near = dist <= radius_m
-    if near.sum() < min_points:
+    own = near.sum() >= min_points
+    if not own:
         near = np.argsort(dist, kind="stable")[:min_points]
     up, r = -P[near, 2], float(max(radius_m, dist[near].max()))
     med = float(np.median(up))
-    return StereoHeight(med, len(up), r, float(1.4826 * np.median(np.abs(up - med))), tuple(sorted(set(ids[near]))))
+    spread = float(1.4826 * np.median(np.abs(up - med)))
+    if not own and crest_jump_px is not None:
+        crest = crest_height(ws, station, model, n, e, med, crest_jump_px, crest_reach_px)
+        if crest is not None:
+            return StereoHeight(crest[0], len(up), r, spread, crest[1], crest_m=crest[0], points_m=med)
+    return StereoHeight(med, len(up), r, spread, tuple(sorted(set(ids[near]))))
