@@ -144,11 +144,15 @@ class PickSettings(_S):
     stereo_height: bool = True
     stereo_radius_m: float = Field(0.01, gt=0)
     stereo_min_points: int = Field(8, ge=1)
-    # ... and where fewer than that lie within the radius because the spot is at a crest (its image on the near side
-    # of the band the stereo stage drops around an occlusion edge, disparities jumping by navcam_edge_jump_px, at most
-    # this many rows below the band: one SGBM block, stereo.block_size_px), the height of the crest's ray over it
-    # (stages/pick/stereo_height.py); 0: the nearest stereo_min_points' median there too
+    # ... and where fewer than that lie within the radius and the spot is at a crest (its image on the near half of
+    # the band the stereo stage drops around an occlusion edge, disparities jumping by navcam_edge_jump_px, or at most
+    # this many rows below the band: one SGBM block, stereo.block_size_px; change the two together), the height of the
+    # crest's ray over it (stages/pick/stereo_height.py); 0: no crest (the nearest stereo_min_points' median, or the
+    # DEM's height where even those are too few)
     crest_reach_px: float = Field(5.0, ge=0)
+    # ... where the spot lies within this depth of the band's first near match (the rock's face below its top): not
+    # ground far behind a fold of the terrain, nor in a rock's occlusion shadow
+    crest_depth_m: float = Field(0.06, gt=0)
 
 
 class TerrainSettings(_S):

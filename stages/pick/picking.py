@@ -20,8 +20,9 @@ refused, the refusal giving the support found and the nearest measured point.
 from the stereo points themselves where enough lie within ``stereo_radius_m`` (or the nearest
 ``stereo_min_points`` within the support radius): their median (``stereo_height.py``; the DEM's
 fit kernel rounds a rock's top off: ``benchmarks/bench_terrain.py`` prints both against the truth);
-a spot with too few points of its own because it lies on the navcams' skyline takes the height of
-the crest's ray over it (``crest_reach_px``).
+a spot with too few points of its own that lies at a crest of the navcams' view (just behind a dropped
+occlusion band, within ``crest_depth_m`` of the rock face below it) takes the height of the crest's ray
+over it (``crest_reach_px``).
 By navcam pixel: through that pair's disparity (stereo stage), on the clicked pixel's own ray
 (at a rock's crest, at the rock's range: :func:`navcam_point`).  The location sigma combines
 the DEM's sigma_z with half a cell.
@@ -112,8 +113,8 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
             if np.isfinite(sh.spread_m):
                 det["stereo_spread_m"] = round(sh.spread_m, 4)
             if sh.crest_m is not None:
-                det["height_from"] = (f"the crest's ray over the spot (pairs {', '.join(sh.pairs)}: the spot is on "
-                                      f"the navcams' skyline; {sh.count} stereo points within {sh.radius_m:.3f} m)")
+                det["height_from"] = (f"the crest's ray over the spot (pairs {', '.join(sh.pairs)}: the spot is at a "
+                                      f"crest of their view; {sh.count} stereo points within {sh.radius_m:.3f} m)")
                 if sh.points_m is not None:
                     det["stereo_points_height_m"] = round(sh.points_m, 4)
     return np.array([n, e, -h]), sigma, det
@@ -172,7 +173,7 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
     def stereo(n, e, h, radius, min_points, max_radius):
         return stereo_height(ws, station, model, n, e, h, radius, min_points, max_radius,
                              crest_jump_px=ps.navcam_edge_jump_px if ps.crest_reach_px > 0 else None,
-                             crest_reach_px=ps.crest_reach_px)
+                             crest_reach_px=ps.crest_reach_px, crest_depth_m=ps.crest_depth_m)
 
     common = dict(range_m=tuple(t.range_m), block=t.block.model_dump() if t.block else None,
                   bands_nm=list(t.bands_nm) if t.bands_nm else None, note=t.note)

@@ -12,11 +12,15 @@ wrong match at an occlusion edge).
 A spot at a crest has no points of its own: where a rock's top is the navcams' skyline, the
 stereo stage drops the band around the occlusion edge (SGBM's windows carry the ground behind
 onto the rock's first rows), and the nearest points lie lower down the rock's near face.  Then
-(fewer than ``min_points`` within ``radius_m``, and in some pair the spot's image lies on the
-near side of such a band, within ``reach_px`` rows below it) the height is that of the crest's
-own ray where it passes over the spot: the ray through the band's middle row (between the last
-far match above and the first near one below), which grazes the rock's outline.  Nothing in
-front of the outline rises above that ray, and a top seen on the skyline lies on it.
+(fewer than ``min_points`` within ``radius_m``; in some pair the spot's image lies on the near
+half of such a band or within ``reach_px`` rows below it; and the spot lies within
+``max_depth_m`` in depth of the band's first near match, the rock's face: not ground far behind
+a fold or a rock) the height is that of the crest's own ray where it passes over the spot: the
+ray through the band's middle row (between the last far match above and the first near one
+below), which grazes the rock's outline.  Nothing in front of the outline rises above that
+ray: it bounds the spot's height from above, and meets a top that is itself the grazing point
+(a flat-topped rock seen from a few metres); a rounded top in front of its grazing point lies
+below it by a few millimetres (``benchmarks/bench_terrain.py``, ``bench_calibrate.py``).
 Frames: ``site`` NED (m); heights are up (m); rows are rectified pixels of the matched images.
 """
 
@@ -40,7 +44,7 @@ SEARCH_BAND_M = 0.05
 @dataclass(frozen=True)
 class StereoHeight:
     """Height up (m) at a spot from ``count`` stereo points of ``pairs`` within ``radius_m``; their spread
-    (1.4826 x median absolute deviation, m).  ``crest_m``: where the spot lies at a crest, the height of the
+    (1.4826 x median absolute deviation, m; NaN when fewer than the minimum were found).  ``crest_m``: where the spot lies at a crest, the height of the
     crest's ray over it (then ``height_m``) and ``points_m`` the points' median it replaced; ``pairs`` are then
     the pairs whose crest gave it."""
 
@@ -53,11 +57,11 @@ class StereoHeight:
     points_m: float | None = None
 
 
-def crest_band_row(col: np.ndarray, v: float, jump_px: float, reach_px: float) -> float | None:
+def crest_band_row(col: np.ndarray, v: float, jump_px: float, reach_px: float) -> tuple[float, float] | None:
     """The middle row of the crest band a spot imaged at row ``v`` lies at, in one column ``col`` (H,) of a
-    rectified disparity (px, NaN where dropped): a run of dropped rows between a far match above and a near one
-    below (disparity larger by more than ``jump_px``), with ``v`` on its near half, at most ``reach_px`` rows
-    below its last row.  None where there is none."""
+    rectified disparity (px, NaN where dropped), and the disparity of the band's first near match (px): a run of
+    dropped rows between a far match above and a near one below (disparity larger by more than ``jump_px``), with
+    ``v`` on its near half or at most ``reach_px`` rows below its last row.  None where there is none."""
     h = col.shape[0]
     ok = np.isfinite(col)
     if not 0 <= v < h:
@@ -75,15 +79,16 @@ def crest_band_row(col: np.ndarray, v: float, jump_px: float, reach_px: float) -
     if a == 0 or b + 1 >= h:
         return None
     mid = 0.5 * (a + b)
-    if col[b + 1] - col[a - 1] > jump_px and mid <= v <= b + reach_px:
-        return mid
+    if col[b + 1] - col[a - 1] > jump_px and mid <= v:  # (b >= v - reach_px: the search's own bound)
+        return mid, float(col[b + 1])
     return None
 
 
 def crest_height(ws: Workspace, station: Station, model: RoverModel, n: float, e: float, height_m: float,
-                 jump_px: float, reach_px: float) -> tuple[float, tuple[str, ...]] | None:
+                 jump_px: float, reach_px: float, max_depth_m: float = 0.06) -> tuple[float, tuple[str, ...]] | None:
     """Height up (m) of the crest's ray over (n, e), the median over the pairs whose left image has the spot
-    (at ``height_m`` up) at a crest (:func:`crest_band_row`), and those pairs; None where none has."""
+    (at ``height_m`` up) at a crest (:func:`crest_band_row`) whose first near match lies within ``max_depth_m``
+    in rectified depth of the ray's point over the spot, and those pairs; None where none has."""
     rect = load_rectification(ws)
     cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
     w, h = rect.size
@@ -103,16 +108,18 @@ def crest_height(ws: Workspace, station: Station, model: RoverModel, n: float, e
         d16 = load_disparity16(ws, p.id)
         if d16 is None:
             continue
-        mid = crest_band_row(disparity_px(d16[:, c]).astype(float), v, jump_px, reach_px)
-        if mid is None:
+        band = crest_band_row(disparity_px(d16[:, c]).astype(float), v, jump_px, reach_px)
+        if band is None:
             continue
+        mid, d_near = band
         ray = R @ np.array([(u - rect.cx_px) / rect.f_px, (mid - rect.cy_px) / rect.f_px, 1.0])
         horiz = ray[:2] @ ray[:2]
         if horiz <= 0:
             continue
-        s = (np.array([n, e]) - t[:2]) @ ray[:2] / horiz  # the ray's point nearest the spot's vertical
-        if s <= 0:
-            continue
+        # the ray's point nearest the spot's vertical; the ray has unit rectified depth, so s is that point's depth
+        s = (np.array([n, e]) - t[:2]) @ ray[:2] / horiz
+        if s <= 0 or abs(s - rect.f_px * rect.baseline_m / d_near) > max_depth_m:
+            continue  # the spot is not on the rock whose face the band's first near match is
         ups.append(-(t[2] + s * ray[2]))
         used.append(p.id)
     return (float(np.median(ups)), tuple(sorted(used))) if ups else None
@@ -161,19 +168,20 @@ def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: fl
 
 def stereo_height(ws: Workspace | None, station: Station | None, model: RoverModel | None, n: float, e: float,
                   height_m: float, radius_m: float, min_points: int, max_radius_m: float | None = None,
-                  crest_jump_px: float | None = None, crest_reach_px: float = 5.0) -> StereoHeight | None:
+                  crest_jump_px: float | None = None, crest_reach_px: float = 5.0, crest_depth_m: float = 0.06
+                  ) -> StereoHeight | None:
     """The median height up (m) of the stereo points within ``radius_m`` of (n, e); where fewer than
     ``min_points`` are that close, of the nearest ``min_points`` within ``max_radius_m`` (the pick's support
     radius), unless the spot lies at a crest (``crest_jump_px`` given: :func:`crest_height`), whose ray's height
-    it then takes.  None where even those points are too few (or the workspace has no stereo: a DEM given on
-    its own)."""
+    it then takes; and where even those points are too few, the crest's ray's height (from ``height_m``), or
+    None where it lies at no crest (or the workspace has no stereo: a DEM given on its own)."""
     if ws is None or station is None or model is None or not ws.path("stereo", "rectification.json").exists():
         return None
     reach = max(radius_m, max_radius_m or 0.0)
     P, ids = stereo_points_near(ws, station, model, n, e, height_m, reach)
     min_points = max(min_points, 1)
     if len(P) < min_points:  # not even the nearest few: a crest's ray where the spot is at one (from the DEM's height)
-        crest = crest_height(ws, station, model, n, e, height_m, crest_jump_px, crest_reach_px) \
+        crest = crest_height(ws, station, model, n, e, height_m, crest_jump_px, crest_reach_px, crest_depth_m) \
             if crest_jump_px is not None else None
         if crest is None:
             return None
@@ -188,7 +196,7 @@ def stereo_height(ws: Workspace | None, station: Station | None, model: RoverMod
     med = float(np.median(up))
     spread = float(1.4826 * np.median(np.abs(up - med)))
     if not own and crest_jump_px is not None:
-        crest = crest_height(ws, station, model, n, e, med, crest_jump_px, crest_reach_px)
+        crest = crest_height(ws, station, model, n, e, med, crest_jump_px, crest_reach_px, crest_depth_m)
         if crest is not None:
             return StereoHeight(crest[0], len(up), r, spread, crest[1], crest_m=crest[0], points_m=med)
     return StereoHeight(med, len(up), r, spread, tuple(sorted(set(ids[near]))))
