@@ -150,9 +150,12 @@ class PickSettings(_S):
     # crest's ray over it (stages/pick/stereo_height.py); 0: no crest (the nearest stereo_min_points' median, or the
     # DEM's height where even those are too few)
     crest_reach_px: float = Field(5.0, ge=0)
-    # ... where the spot lies within this depth of the band's first near match (the rock's face below its top): not
-    # ground far behind a fold of the terrain, nor in a rock's occlusion shadow
+    # ... where the spot lies behind the band's first near match (the rock's face below its top) by at most this depth:
+    # not ground far behind a fold of the terrain or in a rock's occlusion shadow, nor ground in front of a ridge
     crest_depth_m: float = Field(0.06, gt=0)
+    # ... and the crest's ray is at most this much above the spot's points: the centimetre the stereo loses at a rock's
+    # crest (its first rows dropped, the next ones biased), not a ridge of the ground several rows away
+    crest_raise_m: float = Field(0.012, ge=0)
 
 
 class TerrainSettings(_S):

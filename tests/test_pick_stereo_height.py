@@ -156,12 +156,12 @@ def _ray_up_over(T, rect, u, v, n, e):
 
 
 def test_a_spot_at_a_crest_takes_the_height_of_the_crests_ray(monkeypatch, crest_scene):
-    """Hand-built: the band's middle row is v0, so its ray grazes C.  A spot at C's (N, E) whose points sit 12 mm
-    lower (4.4 rows down) takes C's height; 2 cm nearer the camera along the ray's ground track, the ray is
-    2 cm x tan(its depression) higher there."""
+    """Hand-built: the band's middle row is v0, so its ray grazes C; the rock's face below the band is 2 cm nearer
+    than C.  A spot at C's (N, E) whose points sit 8 mm lower (2.9 rows down) takes C's height; 2 cm nearer the
+    camera along the ray's ground track, the ray is 2 cm x tan(its depression) higher there."""
     model, rect, T, u0, v0, ray, C = crest_scene
-    low = C + np.array([0.0, 0.0, 0.012])
-    d16 = _band_image(rect, T, low, v0, 6.0, half_width=3)
+    low = C + np.array([0.0, 0.0, 0.008])
+    d16 = _band_image(rect, T, low, v0, 5.98, half_width=3)
     monkeypatch.setattr(sh, "load_disparity16", lambda ws, pair: d16)
     monkeypatch.setattr(sh, "load_rectification", lambda ws: rect)
     up, pairs = sh.crest_height(None, _Pairs(), model, C[0], C[1], -low[2], 3.0, 5.0)
@@ -170,47 +170,53 @@ def test_a_spot_at_a_crest_takes_the_height_of_the_crests_ray(monkeypatch, crest
     tan_dep = ray[2] / np.linalg.norm(ray[:2])  # NED: the ray descends (down > 0)
     assert np.tan(np.radians(15)) < tan_dep < np.tan(np.radians(30))  # the camera looks 20 deg down
     n2, e2, ray_up = C[0] + 0.02 * g[0], C[1] + 0.02 * g[1], -C[2] + 0.02 * tan_dep
-    d16 = _band_image(rect, T, np.array([n2, e2, -(ray_up - 0.008)]), v0, 6.0, half_width=3)
+    d16 = _band_image(rect, T, np.array([n2, e2, -(ray_up - 0.008)]), v0, 5.96, half_width=3)
     up2, _ = sh.crest_height(None, _Pairs(), model, n2, e2, ray_up - 0.008, 3.0, 5.0)
     assert abs(up2 - ray_up) < 1e-5
     # points 25 mm below the ray image the spot 9 rows below the middle row (f 2375 px, 6 m), beyond the band's
-    # last row + 5: not at the crest
-    assert sh.crest_height(None, _Pairs(), model, n2, e2, ray_up - 0.025, 3.0, 5.0) is None
+    # last row + 5: not at the crest (even with no cap on the raise)
+    assert sh.crest_height(None, _Pairs(), model, n2, e2, ray_up - 0.025, 3.0, 5.0, max_raise_m=1.0) is None
+    # 15 mm below (5.5 rows: within the reach of 7 rows here): more than the 12 mm the stereo loses at a crest
+    assert sh.crest_height(None, _Pairs(), model, n2, e2, ray_up - 0.015, 3.0, 7.0) is None
+    up3, _ = sh.crest_height(None, _Pairs(), model, n2, e2, ray_up - 0.015, 3.0, 7.0, max_raise_m=0.02)
+    assert abs(up3 - ray_up) < 1e-5
     # the spot's points as high as the crest (its image on the band's far half): no crest
     assert sh.crest_height(None, _Pairs(), model, C[0], C[1], -C[2] + 0.03, 3.0, 5.0) is None
 
 
 def test_the_crest_is_the_spots_own_column_and_its_rock(monkeypatch, crest_scene):
     model, rect, T, u0, v0, ray, C = crest_scene
-    low = C + np.array([0.0, 0.0, 0.012])
+    low = C + np.array([0.0, 0.0, 0.008])
     monkeypatch.setattr(sh, "load_rectification", lambda ws: rect)
     # the band one column aside of the spot's: no crest (the spot's own column is all rock)
     x = T[:3, :3].T @ (low - T[:3, 3])
     side = low + T[:3, 0] * (1.0 / rect.f_px) * x[2]  # one rectified column to the right
-    d16 = _band_image(rect, T, side, v0, 6.0)
+    d16 = _band_image(rect, T, side, v0, 5.98)
     monkeypatch.setattr(sh, "load_disparity16", lambda ws, pair: d16)
     assert sh.crest_height(None, _Pairs(), model, C[0], C[1], -low[2], 3.0, 5.0) is None
     # the spot's column is the nearest one to its image: a quarter pixel past a column and three quarters
     for frac in (0.25, 0.75):
         u = x[0] * rect.f_px / x[2] + rect.cx_px
         spot = low + T[:3, 0] * ((np.floor(u) + frac - u) / rect.f_px) * x[2]
-        d16 = _band_image(rect, T, spot, v0, 6.0)
+        d16 = _band_image(rect, T, spot, v0, 5.98)
         monkeypatch.setattr(sh, "load_disparity16", lambda ws, pair, d16=d16: d16)
         assert sh.crest_height(None, _Pairs(), model, spot[0], spot[1], -spot[2], 3.0, 5.0) is not None, frac
-    # the band's first near match 5 cm in front of the ray's point over the spot: the same rock; 7 cm: the spot
-    # is not on it (ground behind a fold, or the rock's shadow), no crest
-    for depth, found in ((6.05, True), (5.95, True), (6.07, False), (5.93, False)):
+    # the band's first near match 5 cm in front of the ray's point over the spot: the same rock's face below its
+    # top; 7 cm: the spot is not on it (ground behind a fold, or the rock's shadow); 1 or 3 cm behind the spot: the
+    # spot is ground in front of a ridge, no crest
+    for depth, found in ((5.95, True), (5.99, True), (5.93, False), (6.01, False), (6.03, False)):
         d16 = _band_image(rect, T, low, v0, depth)
         monkeypatch.setattr(sh, "load_disparity16", lambda ws, pair, d16=d16: d16)
         got = sh.crest_height(None, _Pairs(), model, C[0], C[1], -low[2], 3.0, 5.0, max_depth_m=0.06)
         assert (got is not None) == found, depth
-    # three pairs with their bands' middle rows at v0, v0 + 1, v0 + 3: the median of their rays' heights
-    rows = {"000": v0, "001": v0 + 1, "002": v0 + 3}
-    imgs = {pid: _band_image(rect, T, low, r, 6.0) for pid, r in rows.items()}
+    # three pairs with their bands' middle rows at v0 - 1, v0, v0 + 2: the median of their rays' heights
+    rows = {"000": v0 - 1, "001": v0, "002": v0 + 2}
+    imgs = {pid: _band_image(rect, T, low, r, 5.98) for pid, r in rows.items()}
     monkeypatch.setattr(sh, "load_disparity16", lambda ws, pair: imgs[pair])
     up, pairs = sh.crest_height(None, _Pairs(("000", "001", "002")), model, C[0], C[1], -low[2], 3.0, 5.0)
     ups = sorted(_ray_up_over(T, rect, x[0] * rect.f_px / x[2] + rect.cx_px, r, C[0], C[1]) for r in rows.values())
     assert pairs == ("000", "001", "002") and abs(up - ups[1]) < 1e-9 and ups[2] - ups[0] > 0.005
+    assert abs(up - np.mean(ups)) > 0.0005
 
 
 def test_the_crest_replaces_only_the_nearest_points_fallback(monkeypatch):
@@ -400,8 +406,9 @@ def test_the_pick_passes_the_crest_settings_and_reports_the_crest(monkeypatch):
 
     monkeypatch.setattr(pk, "stereo_height", fake)
     t = Target(id="t", site_ned_m=(0.0, 0.0, 0.0), range_m=(1.0, 10.0))
-    pt = pick(t, None, None, None, terrain, settings=PickSettings(crest_reach_px=4.0, crest_depth_m=0.05))
-    assert calls[-1] == {"crest_jump_px": 3.0, "crest_reach_px": 4.0, "crest_depth_m": 0.05}
+    pt = pick(t, None, None, None, terrain, settings=PickSettings(crest_reach_px=4.0, crest_depth_m=0.05,
+                                                                  crest_raise_m=0.01))
+    assert calls[-1] == {"crest_jump_px": 3.0, "crest_reach_px": 4.0, "crest_depth_m": 0.05, "crest_raise_m": 0.01}
     assert abs(-pt.site_ned_m[2] - 0.33) < 1e-9 and pt.detail["height_from"].startswith("the crest's ray")
     assert pt.detail["stereo_points_height_m"] == 0.31 and "stereo_spread_m" not in pt.detail  # no NaN written
     pick(t, None, None, None, terrain, settings=PickSettings(crest_reach_px=0))

@@ -21,8 +21,8 @@ from the stereo points themselves where enough lie within ``stereo_radius_m`` (o
 ``stereo_min_points`` within the support radius): their median (``stereo_height.py``; the DEM's
 fit kernel rounds a rock's top off: ``benchmarks/bench_terrain.py`` prints both against the truth);
 a spot with too few points of its own that lies at a crest of the navcams' view (just behind a dropped
-occlusion band, within ``crest_depth_m`` of the rock face below it) takes the height of the crest's ray
-over it (``crest_reach_px``).
+occlusion band, behind the rock face below it by at most ``crest_depth_m``, its points at most
+``crest_raise_m`` under the ray) takes the height of the crest's ray over it (``crest_reach_px``).
 By navcam pixel: through that pair's disparity (stereo stage), on the clicked pixel's own ray
 (at a rock's crest, at the rock's range: :func:`navcam_point`).  The location sigma combines
 the DEM's sigma_z with half a cell.
@@ -173,7 +173,8 @@ def pick(t: Target, station: Station, ws: Workspace, model: RoverModel, terrain:
     def stereo(n, e, h, radius, min_points, max_radius):
         return stereo_height(ws, station, model, n, e, h, radius, min_points, max_radius,
                              crest_jump_px=ps.navcam_edge_jump_px if ps.crest_reach_px > 0 else None,
-                             crest_reach_px=ps.crest_reach_px, crest_depth_m=ps.crest_depth_m)
+                             crest_reach_px=ps.crest_reach_px, crest_depth_m=ps.crest_depth_m,
+                             crest_raise_m=ps.crest_raise_m)
 
     common = dict(range_m=tuple(t.range_m), block=t.block.model_dump() if t.block else None,
                   bands_nm=list(t.bands_nm) if t.bands_nm else None, note=t.note)

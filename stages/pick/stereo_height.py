@@ -13,9 +13,10 @@ A spot at a crest has no points of its own: where a rock's top is the navcams' s
 stereo stage drops the band around the occlusion edge (SGBM's windows carry the ground behind
 onto the rock's first rows), and the nearest points lie lower down the rock's near face.  Then
 (fewer than ``min_points`` within ``radius_m``; in some pair the spot's image lies on the near
-half of such a band or within ``reach_px`` rows below it; and the spot lies within
-``max_depth_m`` in depth of the band's first near match, the rock's face: not ground far behind
-a fold or a rock) the height is that of the crest's own ray where it passes over the spot: the
+half of such a band or within ``reach_px`` rows below it; the spot lies behind the band's first
+near match, the rock's face, by at most ``max_depth_m`` in depth, not ground far behind a fold
+or a rock, nor ground in front of a ridge; and the ray is at most ``max_raise_m`` above the
+points: the centimetre the stereo loses at a crest, not more) the height is that of the crest's own ray where it passes over the spot: the
 ray through the band's middle row (between the last far match above and the first near one
 below), which grazes the rock's outline.  Nothing in front of the outline rises above that
 ray: it bounds the spot's height from above, and meets a top that is itself the grazing point
@@ -85,10 +86,12 @@ def crest_band_row(col: np.ndarray, v: float, jump_px: float, reach_px: float) -
 
 
 def crest_height(ws: Workspace, station: Station, model: RoverModel, n: float, e: float, height_m: float,
-                 jump_px: float, reach_px: float, max_depth_m: float = 0.06) -> tuple[float, tuple[str, ...]] | None:
+                 jump_px: float, reach_px: float, max_depth_m: float = 0.06, max_raise_m: float = 0.012
+                 ) -> tuple[float, tuple[str, ...]] | None:
     """Height up (m) of the crest's ray over (n, e), the median over the pairs whose left image has the spot
-    (at ``height_m`` up) at a crest (:func:`crest_band_row`) whose first near match lies within ``max_depth_m``
-    in rectified depth of the ray's point over the spot, and those pairs; None where none has."""
+    (at ``height_m`` up) at a crest (:func:`crest_band_row`) where the ray's point over the spot lies behind the
+    band's first near match (the rock's face below its top) by at most ``max_depth_m`` in rectified depth, and at
+    most ``max_raise_m`` above ``height_m``; and those pairs.  None where none has."""
     rect = load_rectification(ws)
     cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
     w, h = rect.size
@@ -118,9 +121,12 @@ def crest_height(ws: Workspace, station: Station, model: RoverModel, n: float, e
             continue
         # the ray's point nearest the spot's vertical; the ray has unit rectified depth, so s is that point's depth
         s = (np.array([n, e]) - t[:2]) @ ray[:2] / horiz
-        if s <= 0 or abs(s - rect.f_px * rect.baseline_m / d_near) > max_depth_m:
-            continue  # the spot is not on the rock whose face the band's first near match is
-        ups.append(-(t[2] + s * ray[2]))
+        if s <= 0 or not 0.0 < s - rect.f_px * rect.baseline_m / d_near <= max_depth_m:
+            continue  # the spot is not the top of the rock whose face the band's first near match is
+        up = -(t[2] + s * ray[2])
+        if up - height_m > max_raise_m:  # (never below it: the spot's image lies on or under the middle row)
+            continue  # more than the centimetre the stereo loses at a crest: not this spot's crest
+        ups.append(up)
         used.append(p.id)
     return (float(np.median(ups)), tuple(sorted(used))) if ups else None
 
@@ -168,8 +174,8 @@ def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: fl
 
 def stereo_height(ws: Workspace | None, station: Station | None, model: RoverModel | None, n: float, e: float,
                   height_m: float, radius_m: float, min_points: int, max_radius_m: float | None = None,
-                  crest_jump_px: float | None = None, crest_reach_px: float = 5.0, crest_depth_m: float = 0.06
-                  ) -> StereoHeight | None:
+                  crest_jump_px: float | None = None, crest_reach_px: float = 5.0, crest_depth_m: float = 0.06,
+                  crest_raise_m: float = 0.012) -> StereoHeight | None:
     """The median height up (m) of the stereo points within ``radius_m`` of (n, e); where fewer than
     ``min_points`` are that close, of the nearest ``min_points`` within ``max_radius_m`` (the pick's support
     radius), unless the spot lies at a crest (``crest_jump_px`` given: :func:`crest_height`), whose ray's height
@@ -181,7 +187,8 @@ def stereo_height(ws: Workspace | None, station: Station | None, model: RoverMod
     P, ids = stereo_points_near(ws, station, model, n, e, height_m, reach)
     min_points = max(min_points, 1)
     if len(P) < min_points:  # not even the nearest few: a crest's ray where the spot is at one (from the DEM's height)
-        crest = crest_height(ws, station, model, n, e, height_m, crest_jump_px, crest_reach_px, crest_depth_m) \
+        crest = crest_height(ws, station, model, n, e, height_m, crest_jump_px, crest_reach_px, crest_depth_m,
+                             crest_raise_m) \
             if crest_jump_px is not None else None
         if crest is None:
             return None
@@ -196,7 +203,8 @@ def stereo_height(ws: Workspace | None, station: Station | None, model: RoverMod
     med = float(np.median(up))
     spread = float(1.4826 * np.median(np.abs(up - med)))
     if not own and crest_jump_px is not None:
-        crest = crest_height(ws, station, model, n, e, med, crest_jump_px, crest_reach_px, crest_depth_m)
+        crest = crest_height(ws, station, model, n, e, med, crest_jump_px, crest_reach_px, crest_depth_m,
+                             crest_raise_m)
         if crest is not None:
             return StereoHeight(crest[0], len(up), r, spread, crest[1], crest_m=crest[0], points_m=med)
     return StereoHeight(med, len(up), r, spread, tuple(sorted(set(ids[near]))))
