@@ -22,10 +22,10 @@ few targets are joined by ``--extra N`` (default 10 there, 0 on the sample) pick
 rebuilt terrain.
 
     .venv/bin/python benchmarks/bench_calibrate.py [--mini] [--fit GROUPS] [--extra N] [--settings FILE]
+    .venv/bin/python benchmarks/bench_calibrate.py --build-time   # the sample's build cost, 21 vs 7 targets
 
 ``--settings FILE`` runs the days and the re-plans with that settings file instead of the scene's own (with
 ``--mini`` it replaces the mini's settings, 512-px stereo included: start from tests/data/mini_settings.yaml).
-    .venv/bin/python benchmarks/bench_calibrate.py --build-time   # the sample's build cost, 21 vs 7 targets
 """
 
 from __future__ import annotations

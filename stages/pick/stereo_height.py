@@ -93,18 +93,10 @@ def crest_height(ws: Workspace, station: Station, model: RoverModel, n: float, e
     band's first near match (the rock's face below its top) by at most ``max_depth_m`` in rectified depth, and at
     most ``max_raise_m`` above ``height_m``; and those pairs.  None where none has."""
     rect = load_rectification(ws)
-    cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
     w, h = rect.size
-    X = np.array([n, e, -height_m])
     ups, used = [], []
-    for p in station.navcam.pairs:
-        T = T_site_rect(station, model, cam.frame, rect, p)
+    for p, T, u, v, _ in spot_in_pairs(station, model, rect, np.array([n, e, -height_m])):
         R, t = T[:3, :3], T[:3, 3]
-        x = R.T @ (X - t)
-        if x[2] <= 0.1:
-            continue
-        u = rect.f_px * x[0] / x[2] + rect.cx_px
-        v = rect.f_px * x[1] / x[2] + rect.cy_px
         c = int(np.rint(u))
         if not (0 <= c < w and 0 <= v < h):
             continue
@@ -136,23 +128,26 @@ def T_site_rect(station: Station, model: RoverModel, cam_frame: str, rect, pair)
     return station.T_site_rover() @ model.T_rover(cam_frame, pair.yaw_deg, pair.pitch_deg) @ T_left_rect(rect)
 
 
+def spot_in_pairs(station: Station, model: RoverModel, rect, X_site: np.ndarray):
+    """Each pair whose rectified left camera has the site point ``X_site`` (NED, m) more than 0.1 m in front:
+    (pair, its ``T_site_rect``, rectified column u and row v (px), rectified depth (m))."""
+    cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
+    for p in station.navcam.pairs:
+        T = T_site_rect(station, model, cam.frame, rect, p)
+        x = T[:3, :3].T @ (X_site - T[:3, 3])
+        if x[2] > 0.1:
+            yield p, T, rect.f_px * x[0] / x[2] + rect.cx_px, rect.f_px * x[1] / x[2] + rect.cy_px, float(x[2])
+
+
 def stereo_points_near(ws: Workspace, station: Station, model: RoverModel, n: float, e: float, height_m: float,
                        radius_m: float, margin_px: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Stereo points (site NED, (M, 3) m) within ``radius_m`` horizontally of (n, e), from every pair whose
     rectified left image holds the spot (at ``height_m`` up, +- ``SEARCH_BAND_M``), and each one's pair id (M,)."""
     rect = load_rectification(ws)
-    cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
     w, h = rect.size
-    X = np.array([n, e, -height_m])
     out, used = [], []
-    for p in station.navcam.pairs:
-        T = T_site_rect(station, model, cam.frame, rect, p)
-        x = T[:3, :3].T @ (X - T[:3, 3])
-        if x[2] <= 0.1:
-            continue
-        u = rect.f_px * x[0] / x[2] + rect.cx_px
-        v = rect.f_px * x[1] / x[2] + rect.cy_px
-        half = int(np.ceil(rect.f_px * (radius_m + SEARCH_BAND_M) / x[2])) + margin_px
+    for p, T, u, v, depth in spot_in_pairs(station, model, rect, np.array([n, e, -height_m])):
+        half = int(np.ceil(rect.f_px * (radius_m + SEARCH_BAND_M) / depth)) + margin_px
         u0, u1 = max(int(np.floor(u)) - half, 0), min(int(np.ceil(u)) + half + 1, w)
         v0, v1 = max(int(np.floor(v)) - half, 0), min(int(np.ceil(v)) + half + 1, h)
         if u0 >= u1 or v0 >= v1:
