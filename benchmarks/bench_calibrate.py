@@ -45,17 +45,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from pipeline.app.day import make_request, run_day  # noqa: E402
 from pipeline.app.replay import replay  # noqa: E402
 from pipeline.errors import TargetRefused  # noqa: E402
-from pipeline.fitting import PixelObservation, fit, param_values  # noqa: E402
-from pipeline.frames import invert_T, transform_points  # noqa: E402
-from pipeline.rover_model import RoverModel  # noqa: E402
-from pipeline.settings import Settings  # noqa: E402
-from pipeline.targets import Target  # noqa: E402
+from pipeline.rover.fitting import PixelObservation, fit, param_values  # noqa: E402
+from pipeline.geometry.frames import invert_T, transform_points  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
+from pipeline.inputs.settings import Settings  # noqa: E402
+from pipeline.inputs.targets import Target  # noqa: E402
 from stages.aim.plan import plan_command  # noqa: E402
-from stages.calibrate.calibrate import DEFAULT_GROUPS, GROUPS, calibrate, parse_groups, write_config  # noqa: E402
-from stages.calibrate.observations import PlannedWorkspace, register_command, window_mask  # noqa: E402
-from stages.simulator.closed_loop import downlinked_frame, simulate_sheet  # noqa: E402
-from stages.simulator.scene import Scene  # noqa: E402
-from stages.simulator.truth import StationTruth  # noqa: E402
+from pipeline.tools.calibrate.calibrate import DEFAULT_GROUPS, GROUPS, calibrate, parse_groups, write_config  # noqa: E402
+from pipeline.tools.calibrate.observations import PlannedWorkspace, register_command, window_mask  # noqa: E402
+from pipeline.tools.simulator.closed_loop import downlinked_frame, simulate_sheet  # noqa: E402
+from pipeline.tools.simulator.scene import Scene  # noqa: E402
+from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
 from tests.targets_gen import dem_targets  # noqa: E402
 
 
@@ -64,7 +64,7 @@ def stations(mini: bool, tmp: Path):
         from tests.conftest import MINI_SETTINGS, build_mini
 
         return build_mini(tmp / "mini_build"), MINI_SETTINGS
-    from stages.simulator.sample import ensure_sample
+    from pipeline.tools.simulator.sample import ensure_sample
 
     return ensure_sample(log=lambda m: None), None
 
@@ -309,9 +309,9 @@ def main(mini: bool = False, groups=DEFAULT_GROUPS, folds: int = 3, extra: int =
 def build_time(reps: int = 2) -> dict:
     """The sample build's cost with all its targets against the seven it had before this issue: terrain layout +
     scene, and one navcam image (a build renders 22; the targets add rocks and patches, not images)."""
-    from stages.simulator.render import Lighting, render_image
-    from stages.simulator.sample import SCENARIO
-    from stages.simulator.scenario import Builder, Scenario
+    from pipeline.tools.simulator.render import Lighting, render_image
+    from pipeline.tools.simulator.sample import SCENARIO
+    from pipeline.tools.simulator.scenario import Builder, Scenario
 
     full = Scenario.load(SCENARIO)
     variants = {"7 targets": full.model_copy(update={"targets": full.targets[:7]}), f"{len(full.targets)} targets": full}

@@ -34,7 +34,7 @@ def stations(mini: bool, tmp: Path):
 
         build = build_mini(tmp / "mini_build")
         return build, MINI_SETTINGS, build / "A" / "rover.yaml"
-    from stages.simulator.sample import ensure_sample
+    from pipeline.tools.simulator.sample import ensure_sample
 
     build = ensure_sample(log=lambda m: None)
     return build, None, Path(__file__).resolve().parent.parent / "configs" / "rovers" / "zhurong-nominal.yaml"
@@ -42,10 +42,10 @@ def stations(mini: bool, tmp: Path):
 
 def displacement_workers(build: Path, ws: Path, settings) -> dict:
     """B's displacement estimated again from the cold run's workspaces, its features on 1 then 2 processes."""
-    from pipeline.rover_model import RoverModel
-    from pipeline.settings import Settings
-    from pipeline.station import Station
-    from pipeline.workspace import Workspace
+    from pipeline.rover.model import RoverModel
+    from pipeline.inputs.settings import Settings
+    from pipeline.inputs.station import Station
+    from pipeline.run.workspace import Workspace
     from stages.displacement.estimate import estimate
     from stages.displacement.features3d import StationFeatures
 

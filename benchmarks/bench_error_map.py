@@ -17,9 +17,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.rover_model import RoverModel  # noqa: E402
-from pipeline.settings import ErrorMapSettings  # noqa: E402
-from stages.error_analysis import error_maps  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
+from pipeline.inputs.settings import ErrorMapSettings  # noqa: E402
+from pipeline.tools.error_analysis import error_maps  # noqa: E402
 
 
 def main() -> dict:

@@ -44,16 +44,16 @@ from scipy.stats import chi2
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.app.day import make_request, run_day, run_stages  # noqa: E402
-from pipeline.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover  # noqa: E402
-from pipeline.products import displacement_exists, load_displacement, load_picks  # noqa: E402
-from pipeline.results import DisplacementResult  # noqa: E402
-from pipeline.rover_model import RoverModel  # noqa: E402
-from pipeline.station import Station  # noqa: E402
-from pipeline.terrain_products import TerrainProducts  # noqa: E402
+from pipeline.geometry.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover  # noqa: E402
+from pipeline.products.artifacts import displacement_exists, load_displacement, load_picks  # noqa: E402
+from pipeline.products.results import DisplacementResult  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
+from pipeline.inputs.station import Station  # noqa: E402
+from pipeline.products.terrain import TerrainProducts  # noqa: E402
 from stages.aim.advice import prescribe_pairs  # noqa: E402
-from stages.simulator.closed_loop import simulate_sheet  # noqa: E402
-from stages.simulator.scenario import Builder, PairDef, Scenario  # noqa: E402
-from stages.simulator.truth import StationTruth  # noqa: E402
+from pipeline.tools.simulator.closed_loop import simulate_sheet  # noqa: E402
+from pipeline.tools.simulator.scenario import Builder, PairDef, Scenario  # noqa: E402
+from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 CACHE = REPO / "sample_data" / "build_handoff"
@@ -313,8 +313,8 @@ def compare(names: list[str] | None = None, settings=({}, BASELINE)) -> list[dic
     """B's displacement estimated again on every cached case (its wsA and wsB as the last run left them) with
     each of ``settings`` (overrides of DisplacementSettings; the product's first, the baseline last) in one run:
     position error (% of the traverse), heading error, inliers and seconds per case."""
-    from pipeline.settings import DisplacementSettings
-    from pipeline.workspace import Workspace
+    from pipeline.inputs.settings import DisplacementSettings
+    from pipeline.run.workspace import Workspace
     from stages.displacement.estimate import estimate
     from stages.displacement.features3d import StationFeatures
 

@@ -24,7 +24,7 @@ import yaml  # noqa: E402
 from pydantic import ValidationError  # noqa: E402
 
 from pipeline.errors import BadInput  # noqa: E402
-from pipeline.rover_config import RoverConfig, load_rover_config  # noqa: E402
+from pipeline.rover.config import RoverConfig, load_rover_config  # noqa: E402
 
 NOMINAL = Path(__file__).resolve().parent.parent / "configs" / "rovers" / "zhurong-nominal.yaml"
 

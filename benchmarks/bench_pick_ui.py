@@ -34,7 +34,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from pipeline.app.server.session import Session  # noqa: E402
-from pipeline.targets import Target  # noqa: E402
+from pipeline.inputs.targets import Target  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -45,7 +45,7 @@ WS = REPO / "out" / "bench_pick_ui" / "A"
 def sample_workspace() -> Path:
     """Station A of the sample, its day run into out/bench_pick_ui/A (fresh stages are reused on later runs)."""
     from pipeline.app.day import make_request, run_day
-    from stages.simulator.sample import ensure_sample
+    from pipeline.tools.simulator.sample import ensure_sample
 
     build = ensure_sample(log=lambda m: print(f"  sample: {m}"))
     t0 = time.perf_counter()

@@ -27,18 +27,18 @@ from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.command_sheet import build_sheet  # noqa: E402
-from pipeline.geotiff import GridSpec, cog_layout_errors, read_geotiff, write_geotiff  # noqa: E402
-from pipeline.rover_model import RoverModel  # noqa: E402
-from pipeline.settings import Settings  # noqa: E402
-from pipeline.spice import write_sheet_kernels  # noqa: E402
+from pipeline.products.sheet import build_sheet  # noqa: E402
+from pipeline.formats.geotiff import GridSpec, cog_layout_errors, read_geotiff, write_geotiff  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
+from pipeline.inputs.settings import Settings  # noqa: E402
+from pipeline.formats.spice import write_sheet_kernels  # noqa: E402
 
 FRAMES = ("mscam_optical", "navcam_left_optical", "navcam_right_optical")
 
 
 def _sheet(model, n: int, seed: int = 0) -> dict:
     """A sheet of n commands at random states inside the joint limits (only the mast states matter here)."""
-    from pipeline.targets import Target
+    from pipeline.inputs.targets import Target
     from stages.aim.plan import plan_targets
 
     rng = np.random.default_rng(seed)

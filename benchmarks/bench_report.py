@@ -38,8 +38,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from pipeline.app.day import make_request, open_day, recorded_request, run_day  # noqa: E402
-from pipeline.products import load_sheet  # noqa: E402
-from pipeline.terrain_products import TerrainProducts  # noqa: E402
+from pipeline.products.artifacts import load_sheet  # noqa: E402
+from pipeline.products.terrain import TerrainProducts  # noqa: E402
 from stages.sheet.mscam_figure import draw_mscam_figure  # noqa: E402
 from stages.sheet.mscam_view import footprint, mscam_preview, mscam_render  # noqa: E402
 from stages.sheet.report import _cv_png, _png_bytes, build_scene, write_report  # noqa: E402
@@ -51,7 +51,7 @@ BASELINE_COMMIT = "8872896"  # main before the annotated report
 
 
 def workspaces() -> dict[str, Path]:
-    from stages.simulator.sample import ensure_sample
+    from pipeline.tools.simulator.sample import ensure_sample
 
     build = ensure_sample(log=lambda m: print(f"  sample: {m}"))
     t0 = time.perf_counter()

@@ -5,7 +5,7 @@ folder three ways, timed, all on two workers (``MASTAIM_RENDER_WORKERS=2``): as
 ``mastaim sample`` does (a process per station), jointly in this process (one render
 pool of two workers for both stations: the baseline), and as ``mastaim sample`` with
 the kept freed memory off (``MASTAIM_KEEP_FREED_MEMORY=0``); the two ``mastaim
-sample`` builds each in a fresh process; the three must be the same bytes.  Then it extracts SIFT (pipeline.features, the
+sample`` builds each in a fresh process; the three must be the same bytes.  Then it extracts SIFT (pipeline.formats.features, the
 pycolmap adapter) on every left navcam image of A and B, matches every A-B
 pair (ratio 0.8, mutual) and verifies with a RANSAC fundamental matrix
 (1.5 px).  Prints verified matches per overlapping pair and in total.
@@ -28,14 +28,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.features import extract, match, verify_fundamental  # noqa: E402
-from pipeline.station import Station  # noqa: E402
-from stages.simulator.scenario import Builder, Scenario  # noqa: E402
-from stages.simulator.sample import SCENARIO, _build_stations  # noqa: E402
+from pipeline.formats.features import extract, match, verify_fundamental  # noqa: E402
+from pipeline.inputs.station import Station  # noqa: E402
+from pipeline.tools.simulator.scenario import Builder, Scenario  # noqa: E402
+from pipeline.tools.simulator.sample import SCENARIO, _build_stations  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-BUILD = ("import json, sys; from pathlib import Path; from stages.simulator.scenario import Builder, Scenario; "
-         "from stages.simulator.sample import _build_stations; "
+BUILD = ("import json, sys; from pathlib import Path; from pipeline.tools.simulator.scenario import Builder, Scenario; "
+         "from pipeline.tools.simulator.sample import _build_stations; "
          "s = _build_stations(Path(sys.argv[1]), Path(sys.argv[2]), lambda m: None, Builder, Scenario); "
          "print(json.dumps(s['render_s']))")
 

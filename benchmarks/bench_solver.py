@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.errors import TargetRefused  # noqa: E402
-from pipeline.rover_model import RoverModel  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.pointing.naive import naive_angles_rad  # noqa: E402
 from pipeline.pointing.paper import paper_solve  # noqa: E402
 from pipeline.pointing.solve import aim_target, solve_batch  # noqa: E402

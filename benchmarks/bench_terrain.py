@@ -38,16 +38,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.app.day import make_request, open_day, run_stages  # noqa: E402
 from pipeline.errors import TargetRefused  # noqa: E402
-from pipeline.geotiff import read_geotiff  # noqa: E402
-from pipeline.products import load_rectification  # noqa: E402
-from pipeline.targets import Target  # noqa: E402
-from pipeline.terrain_products import TerrainProducts  # noqa: E402
-from pipeline.workspace import Workspace  # noqa: E402
+from pipeline.formats.geotiff import read_geotiff  # noqa: E402
+from pipeline.products.artifacts import load_rectification  # noqa: E402
+from pipeline.inputs.targets import Target  # noqa: E402
+from pipeline.products.terrain import TerrainProducts  # noqa: E402
+from pipeline.run.workspace import Workspace  # noqa: E402
 from stages.pick.picking import pick  # noqa: E402
-from stages.simulator.dem_check import BINS_M, envelope_error, ground_points, mscam_centre, seen_nodes, truth_on_grid  # noqa: E402
-from stages.simulator.sample import ensure_scene  # noqa: E402
-from stages.simulator.scene import Scene  # noqa: E402
-from stages.simulator.truth import StationTruth  # noqa: E402
+from pipeline.tools.simulator.dem_check import BINS_M, envelope_error, ground_points, mscam_centre, seen_nodes, truth_on_grid  # noqa: E402
+from pipeline.tools.simulator.sample import ensure_scene  # noqa: E402
+from pipeline.tools.simulator.scene import Scene  # noqa: E402
+from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
 from stages.terrain.stereo import match, rectification, rectify_pair, sgbm  # noqa: E402
 
 N_POINTS = 200
@@ -232,7 +232,7 @@ def target_table(truth: StationTruth, ws: Path, ctx, terrain: TerrainProducts, d
 
 
 def transform(T_known, T_true, p_site_true):
-    from pipeline.frames import invert_T, transform_points
+    from pipeline.geometry.frames import invert_T, transform_points
 
     return transform_points(T_known, transform_points(invert_T(T_true), p_site_true))
 

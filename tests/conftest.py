@@ -8,7 +8,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline.rover_model import RoverModel
+from pipeline.rover.model import RoverModel
+from pipeline.run.memory import keep_freed_memory
+
+keep_freed_memory()  # as the CLI's main does (pipeline/run/memory.py): the suite's large arrays reuse freed memory
 
 REPO = Path(__file__).resolve().parent.parent
 #: ``../shared`` beside the checkout (real rover labels in ``real/``); this machine's /work/shared otherwise.
@@ -63,7 +66,7 @@ def nominal_dict() -> dict:
 @pytest.fixture(scope="session")
 def sample_build() -> Path:
     """The embedded sample stations (built once, cached under sample_data/build)."""
-    from stages.simulator.sample import ensure_sample
+    from pipeline.tools.simulator.sample import ensure_sample
 
     return ensure_sample(log=lambda m: None)
 
@@ -118,7 +121,7 @@ MINI_SETTINGS = DATA / "mini_settings.yaml"
 def _mini_fingerprint() -> str:
     import hashlib
 
-    from stages.simulator.sample import fingerprint
+    from pipeline.tools.simulator.sample import fingerprint
 
     h = hashlib.sha256(fingerprint(DATA / "mini_scenario.yaml").encode())
     h.update((DATA / "mini_rover.yaml").read_bytes())
@@ -129,7 +132,7 @@ def build_mini(dest: Path) -> Path:
     """Build the mini scenario (two small stations) into ``dest``; each station carries its rover config."""
     import shutil
 
-    from stages.simulator.scenario import Builder, Scenario
+    from pipeline.tools.simulator.scenario import Builder, Scenario
 
     raw = yaml.safe_load((DATA / "mini_scenario.yaml").read_text())
     raw["rover_config"] = str(DATA / "mini_rover.yaml")

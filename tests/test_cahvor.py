@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cahvor import CahvorCamera, CahvoreCamera, cahvor_from_components, from_opencv, to_opencv
-from pipeline.camera import PinholeCamera
+from pipeline.cameras.cahvor import CahvorCamera, CahvoreCamera, cahvor_from_components, from_opencv, to_opencv
+from pipeline.cameras.pinhole import PinholeCamera
 from tests.conftest import SHARED
 
 MER = SHARED / "real/mer_navcam_sol767_cahvor.json"
@@ -142,7 +142,7 @@ def test_opencv_conversion_and_residual():
 
 
 def test_transformed_moves_the_centre_and_turns_every_vector():
-    from pipeline.frames import make_T, rot_z
+    from pipeline.geometry.frames import make_T, rot_z
 
     c = simple().transformed(make_T(None, [1.0, 2.0, 3.0]), "g")
     assert c.frame == "g" and np.allclose(c.C, [1, 2, 3])
@@ -189,7 +189,7 @@ def test_cahvor_undistortion_converges_like_newton(monkeypatch):
     """A strongly distorted CAHVOR (R = 0, -0.2, 0.05; the corners up to 65 deg off its axis): five Newton
     steps already give the ray to 1e-9 px (quadratic convergence from k = |lambda'| / zeta); with a wrong derivative
     term (2 r1 for 3 r1, or 4 r2 for 5 r2) five steps leave 0.04 px or more, though sixty still creep there."""
-    import pipeline.cahvor as cahvor
+    import pipeline.cameras.cahvor as cahvor
 
     monkeypatch.setattr(cahvor, "NEWTON_MAX", 5)
     cam = simple(R=[0.0, -0.2, 0.05])
@@ -201,7 +201,7 @@ def test_cahvor_undistortion_converges_like_newton(monkeypatch):
 def test_image_grid_spans_the_pixel_edges():
     """The fit grid of to_opencv runs from the first pixel's outer edge (-0.5) to the last one's (w - 0.5),
     ``margin_px`` inside it."""
-    from pipeline.cahvor import _image_grid
+    from pipeline.cameras.cahvor import _image_grid
 
     g = _image_grid(100, 50, n=3)
     assert np.allclose(np.unique(g[:, 0]), [-0.5, 49.5, 99.5]) and np.allclose(np.unique(g[:, 1]), [-0.5, 24.5, 49.5])

@@ -22,14 +22,14 @@ import yaml
 from typer.testing import CliRunner
 
 from pipeline.app.cli import app
-from pipeline.calibration_frames import load_frames, read_frame
+from pipeline.products.returned_frames import load_frames, read_frame
 from pipeline.errors import BadInput
-from pipeline.fitting import PixelObservation, fit, param_values, survey_params, with_values
-from pipeline.rover_model import RoverModel
-from stages.calibrate.register import register
+from pipeline.rover.fitting import PixelObservation, fit, param_values, survey_params, with_values
+from pipeline.rover.model import RoverModel
+from pipeline.tools.calibrate.register import register
 
-from .conftest import MINI_SETTINGS
-from .targets_gen import dem_targets
+from tests.conftest import MINI_SETTINGS
+from tests.targets_gen import dem_targets
 
 runner = CliRunner()
 
@@ -190,8 +190,8 @@ def test_a_bad_calibration_block_is_refused_at_load(model, tmp_path, edit, field
 
 def test_three_sigma_comes_from_the_fitted_covariance_and_a_1x1_block_is_checked(model, tmp_path):
     from pipeline.errors import TargetRefused
-    from pipeline.settings import Settings
-    from pipeline.targets import Target
+    from pipeline.inputs.settings import Settings
+    from pipeline.inputs.targets import Target
     from stages.aim.plan import plan_command
 
     f = tmp_path / "cal.yaml"
@@ -231,8 +231,8 @@ def test_three_sigma_comes_from_the_fitted_covariance_and_a_1x1_block_is_checked
 @pytest.fixture(scope="module")
 def mini_frames(mini_runs, tmp_path_factory):
     """A copy of the mini station A's workspace and its returned frames (rendered at the true rover)."""
-    from pipeline.command_sheet import load_sheet
-    from stages.simulator.closed_loop import simulate_sheet
+    from pipeline.products.sheet import load_sheet
+    from pipeline.tools.simulator.closed_loop import simulate_sheet
 
     root = tmp_path_factory.mktemp("cal_mini")
     ws = copy_ws(mini_runs["root"] / "A", root / "A")
@@ -256,7 +256,7 @@ def test_simulate_writes_returned_frames_of_the_downlinked_windows(mini_frames):
 
 
 def test_a_flat_frame_is_refused_as_an_observation_with_its_reason(mini_frames, tmp_path):
-    from stages.calibrate.observations import PlannedWorkspace, frame_observations
+    from pipeline.tools.calibrate.observations import PlannedWorkspace, frame_observations
 
     f = shutil.copytree(mini_frames["frames"], tmp_path / "frames")
     idx = load_frames(f)
@@ -278,7 +278,7 @@ def test_a_flat_frame_is_refused_as_an_observation_with_its_reason(mini_frames, 
 
 
 def test_frames_that_do_not_belong_to_the_sheet_are_bad_input(mini_frames, tmp_path):
-    from stages.calibrate.observations import PlannedWorkspace, frame_observations
+    from pipeline.tools.calibrate.observations import PlannedWorkspace, frame_observations
 
     pw = PlannedWorkspace.open(mini_frames["ws"])
     f = shutil.copytree(mini_frames["frames"], tmp_path / "frames")
@@ -334,8 +334,8 @@ def test_calibrate_cli_writes_a_valid_config_that_loads_and_never_overwrites(min
 def mini_more(mini_runs, tmp_path_factory):
     """The mini stations A then B, each with 8 more targets picked on its DEM, and their returned frames."""
     from pipeline.app.day import make_request, run_day
-    from stages.calibrate.observations import PlannedWorkspace
-    from stages.simulator.closed_loop import simulate_sheet
+    from pipeline.tools.calibrate.observations import PlannedWorkspace
+    from pipeline.tools.simulator.closed_loop import simulate_sheet
 
     root = tmp_path_factory.mktemp("cal_more")
     prev, out = None, {}
@@ -357,13 +357,13 @@ def mini_more(mini_runs, tmp_path_factory):
 @pytest.fixture(scope="module")
 def mini_calibrated(mini_more):
     """The calibration on every returned frame of A and B (its registrations), shared by the slow tests."""
-    from stages.calibrate.calibrate import calibrate
+    from pipeline.tools.calibrate.calibrate import calibrate
 
     return calibrate([mini_more["ws"]["A"], mini_more["ws"]["B"]], [mini_more["frames"]["A"], mini_more["frames"]["B"]])
 
 
 def _true_px(truth, cmd, new):
-    from pipeline.frames import invert_T, transform_points
+    from pipeline.geometry.frames import invert_T, transform_points
 
     if cmd["target_id"] in truth.targets:
         p = np.array(truth.targets[cmd["target_id"]]["site_ned_m"], float)
@@ -379,14 +379,14 @@ def _true_px(truth, cmd, new):
 def test_held_back_commands_land_nearer_after_calibration(mini_more, mini_calibrated, tmp_path):
     """Fit on the frames of A and B without a held-back third, re-plan that third: nearer the truth, both the
     true target (closed loop) and the terrain in its new frame (the registration), on every fold."""
-    from pipeline.settings import Settings
-    from pipeline.targets import Target
+    from pipeline.inputs.settings import Settings
+    from pipeline.inputs.targets import Target
     from stages.aim.plan import plan_command
-    from stages.calibrate.calibrate import calibrate, write_config
-    from stages.calibrate.observations import PlannedWorkspace, register_command, window_mask
-    from stages.simulator.closed_loop import downlinked_frame
-    from stages.simulator.scene import Scene
-    from stages.simulator.truth import StationTruth
+    from pipeline.tools.calibrate.calibrate import calibrate, write_config
+    from pipeline.tools.calibrate.observations import PlannedWorkspace, register_command, window_mask
+    from pipeline.tools.simulator.closed_loop import downlinked_frame
+    from pipeline.tools.simulator.scene import Scene
+    from pipeline.tools.simulator.truth import StationTruth
 
     wss, frs = [mini_more["ws"]["A"], mini_more["ws"]["B"]], [mini_more["frames"]["A"], mini_more["frames"]["B"]]
     full = mini_calibrated
@@ -440,7 +440,7 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, mini_calibr
 def test_replay_with_the_calibrated_config_reruns_aim_sheet_report_and_uses_its_covariance(mini_more, mini_calibrated,
                                                                                          tmp_path):
     from pipeline.app.replay import replay
-    from stages.calibrate.calibrate import write_config
+    from pipeline.tools.calibrate.calibrate import write_config
 
     run = mini_calibrated
     cfg = write_config(run.config, tmp_path / "cal.yaml")

@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 
-from pipeline.camera import PinholeCamera
+from pipeline.cameras.pinhole import PinholeCamera
 
 CAM = PinholeCamera("t", "t_optical", 2048, 2048, 2383.9, 2390.0, 1020.0, 1030.0, (-0.045, 0.018, 0.001, -0.002, 0.003))
 

@@ -19,7 +19,7 @@ def test_aim_json_is_a_valid_sheet(tmp_path):
     r = _run("aim", "--target-rover", -0.3, 0.8, 4.0, "--json", "--out", out)
     assert r.exit_code == 0, r.output
     sheet = json.loads(r.stdout)
-    from pipeline.command_sheet import validate_sheet
+    from pipeline.products.sheet import validate_sheet
 
     validate_sheet(sheet)
     assert json.loads(out.read_text())["commands"][0]["mast"] == sheet["commands"][0]["mast"]
@@ -47,7 +47,7 @@ def test_aim_block_and_window():
     (["--target-rover", 1.4, -0.3, 1.8], "min_range"),
 ])
 def test_refusal_only_day_writes_a_valid_sheet_and_exits_3(tmp_path, args, needle):
-    from pipeline.command_sheet import load_sheet
+    from pipeline.products.sheet import load_sheet
 
     out = tmp_path / "s.json"
     r = _run("aim", *args, "--out", out)

@@ -5,10 +5,10 @@ import json
 import pytest
 import yaml
 
-from pipeline.command_sheet import build_sheet, load_sheet, render_text, validate_sheet, write_sheet
+from pipeline.products.sheet import build_sheet, load_sheet, render_text, validate_sheet, write_sheet
 from pipeline.errors import BadInput, MastaimError
-from pipeline.settings import Settings
-from pipeline.targets import Target
+from pipeline.inputs.settings import Settings
+from pipeline.inputs.targets import Target
 from stages.aim.plan import plan_targets
 
 
@@ -46,7 +46,7 @@ def test_schema_rejects_a_broken_sheet(sheet):
 def test_schema_check_of_a_changed_sheet_is_never_a_remembered_one(sheet):
     """The check is remembered by content: the same sheet again passes; changed in place (an integer count
     made a float, then a yaw made a string) it is checked again and fails."""
-    from pipeline.command_sheet import schema_errors
+    from pipeline.products.sheet import schema_errors
 
     assert schema_errors(sheet) == [] and schema_errors(json.loads(json.dumps(sheet))) == []
     sheet["commands"][0]["mast"]["yaw_deg"] = "12"
@@ -86,11 +86,11 @@ def test_rendering_lists_commands_and_refusals(sheet):
 @pytest.fixture
 def full_sheet(model):
     """Two commands and a refusal, targets in site coordinates with a telemetry pose."""
-    from pipeline.targets import RoverPose
+    from pipeline.inputs.targets import RoverPose
 
     pose = RoverPose(position_ned_m=(10.0, -2.0, 0.1), heading_deg=30.0, pitch_deg=1.5, roll_deg=-1.0)
     T = pose.T_site_rover()
-    from pipeline.frames import transform_points
+    from pipeline.geometry.frames import transform_points
 
     ts = [Target(id=i, site_ned_m=tuple(transform_points(T, p)), range_m=(1.5, 8.0))
           for i, p in (("a", [-0.3, 0.5, 3.0]), ("b", [-0.3, -1.0, 5.0]), ("far", [-0.3, 0.5, 14.0]))]
@@ -174,7 +174,7 @@ def test_rover_checks_before_writing(full_sheet, model, write_rover, tmp_path):
     def small(c):
         c["cameras"]["mscam"].update(width_px=1024, height_px=1024, cx_px=511.5, cy_px=511.5)
 
-    small_model = __import__("pipeline.rover_model", fromlist=["RoverModel"]).RoverModel.load(write_rover(edit=small))
+    small_model = __import__("pipeline.rover.model", fromlist=["RoverModel"]).RoverModel.load(write_rover(edit=small))
     cmds, refused = _dicts(*plan_targets(small_model, [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0))], None, Settings()))
     s2 = build_sheet(station=None, rover=small_model, inputs=[], settings=Settings(), rover_pose=None,
                      current_mast_deg=(0, 0), commands=cmds, refused=refused)
@@ -189,7 +189,7 @@ def test_refusal_checks_cover_what_the_code_raises():
     """Every check name the planning code can refuse with is one the schema enumerates."""
     import re
 
-    from pipeline.command_sheet import refusal_checks
+    from pipeline.products.sheet import refusal_checks
     from tests.conftest import REPO
 
     names = set(refusal_checks())
@@ -284,7 +284,7 @@ def test_flagged_exactly_when_no_margin_is_left(full_sheet, model):
 def test_image_size_rules_of_a_camera_wider_than_tall(write_rover):
     """A 2048 x 1536 px MSCam (8 x 6 windows of 256 px): u is judged against the width, v against the height,
     the windows against its 48."""
-    from pipeline.rover_model import RoverModel
+    from pipeline.rover.model import RoverModel
 
     def wide(c):
         c["cameras"]["mscam"].update(width_px=2048, height_px=1536, cx_px=1023.5, cy_px=767.5)

@@ -1,6 +1,6 @@
 """How many CPUs the optional second processes may use: hand-computed cases."""
 
-from pipeline.cpu import idle_cpus, spare
+from pipeline.run.cpu import idle_cpus, spare
 
 
 def test_spare_cpus_are_those_no_other_process_runs_on():
@@ -16,7 +16,7 @@ def test_idle_cpus_is_within_its_bounds():
 
 
 def _in_a_daemon(q):
-    from pipeline.cpu import idle_cpus
+    from pipeline.run.cpu import idle_cpus
 
     q.put(idle_cpus(2))
 

@@ -70,45 +70,7 @@ def comparable(sheet: dict) -> dict:
     return s
 
 
-# ------------------------------------------------------------------------------------------ layout
-def _imports(path: Path) -> set[str]:
-    import ast
-
-    mods = set()
-    tree = ast.parse(path.read_text())
-    pkg = ".".join(path.relative_to(REPO).with_suffix("").parts)
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            mods |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = pkg.split(".")[: -node.level] if path.name != "__init__.py" else pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
-                mods.add(".".join(base + ([node.module] if node.module else [])))
-            else:
-                mods.add(node.module or "")
-    return mods
-
-
-def test_import_rules_app_over_stages_over_core():
-    bad = []
-    for f in sorted((REPO / "pipeline").rglob("*.py")):
-        rel = f.relative_to(REPO)
-        in_app = rel.parts[1] == "app"
-        for m in _imports(f):
-            if not in_app and (m == "stages" or m.startswith("stages.") or m.startswith("pipeline.app")):
-                bad.append(f"{rel} (core) imports {m}")
-    for f in sorted((REPO / "stages").rglob("*.py")):
-        rel = f.relative_to(REPO)
-        own = rel.parts[1] if len(rel.parts) > 2 else None
-        for m in _imports(f):
-            parts = m.split(".")
-            if m.startswith("pipeline.app"):
-                bad.append(f"{rel} imports {m} (the app is above the stages)")
-            if parts[0] == "stages" and len(parts) > 1 and parts[1] != own:
-                bad.append(f"{rel} (stage {own}) imports another stage: {m}")
-    assert not bad, "\n".join(bad)
-
-
+# ------------------------------------------------------------------------------------------ layout (the layer contracts: tests/test_layering.py)
 def test_the_day_is_wired_in_one_place():
     """Only pipeline/app/day.py lists the stage classes; the CLI never does."""
     hits = [str(f.relative_to(REPO)) for f in (REPO / "pipeline").rglob("*.py")
@@ -156,7 +118,7 @@ def test_editing_a_module_marks_its_stage_and_downstream_stale_only(mini_runs, t
     expect = {rel: {st} | _downstream_of(st) for rel, st in own.items()}
     # core modules: the stages whose code imports them, and what follows them
     # (the displacement reads the previous station's DEM normals for the cross-station refinement)
-    expect["pipeline/terrain_products.py"] = {"pick", "displacement", "aim", "sheet", "report"}
+    expect["pipeline/products/terrain.py"] = {"pick", "displacement", "aim", "sheet", "report"}
     expect["pipeline/pointing/newton.py"] = {"aim", "sheet", "report"}
     expect["stages/terrain/stereo.py"] = set(DAY)  # rectification and disparities: everything
     env = {**os.environ, "PYTHONPATH": str(code)}
@@ -202,7 +164,7 @@ def _mscam_boresight_config(src: Path, dst: Path) -> Path:
 
 def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_sheet_report(mini_runs, tmp_path,
                                                                                       monkeypatch):
-    import pipeline.terrain_warm as tw
+    import pipeline.products.terrain_warm as tw
     from pipeline.app.replay import replay
 
     root = mini_runs["root"]
@@ -247,8 +209,8 @@ def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_shee
 def test_products_loaded_ahead_are_taken_only_by_a_workspace_with_the_same_dem_bytes(mini_runs, tmp_path):
     import threading
 
-    import pipeline.terrain_warm as tw
-    from pipeline.terrain_products import TerrainProducts
+    import pipeline.products.terrain_warm as tw
+    from pipeline.products.terrain import TerrainProducts
 
     a, b = mini_runs["root"] / "A", mini_runs["root"] / "B"
     copy = copy_ws(a, tmp_path / "A")
@@ -274,7 +236,7 @@ def test_products_loaded_ahead_are_taken_only_by_a_workspace_with_the_same_dem_b
 
 
 def test_idle_work_runs_in_order_once_and_a_failure_is_dropped():
-    from pipeline import idle
+    from pipeline.run import idle
 
     ran = []
     idle.when_idle(lambda: ran.append(1))
@@ -414,7 +376,7 @@ def test_rerun_from_a_stage_recomputes_it_and_what_follows(stage, mini_runs, tmp
 
 
 def test_the_catalogue_records_a_rerun_day_once(mini_runs, tmp_path):
-    from pipeline.catalogue import Catalogue
+    from pipeline.inputs.catalogue import Catalogue
 
     ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")
     before = Catalogue.of_workspace(ws)
@@ -429,7 +391,7 @@ def test_the_catalogue_records_a_rerun_day_once(mini_runs, tmp_path):
 def test_every_coordinate_of_a_mini_sheet_is_in_its_stated_frame(mini_runs):
     import numpy as np
 
-    from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
+    from pipeline.geometry.frames import T_site_rover_from_pose, invert_T, transform_points
 
     for sid in ("A", "B"):
         sheet = mini_runs[sid].sheet

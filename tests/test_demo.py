@@ -10,10 +10,10 @@ import cv2
 
 from pipeline.app.demo import PREVIEW_SCALE, demo
 from pipeline.app.replay import copy_archive
-from pipeline.rover_model import RoverModel
-from stages.simulator.closed_loop import simulate_sheet
+from pipeline.rover.model import RoverModel
+from pipeline.tools.simulator.closed_loop import simulate_sheet
 
-from .conftest import MINI_SETTINGS
+from tests.conftest import MINI_SETTINGS
 
 
 def test_the_demo_runs_both_days_and_every_commands_closed_loop(mini_build, mini_runs, tmp_path):

@@ -13,12 +13,12 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from pipeline.errors import TargetRefused
-from pipeline.features import Features, ground_affine, match_guided, refine_shift, view_change
-from pipeline.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
-from pipeline.geotiff import GridSpec
-from pipeline.results import DisplacementResult, Gate, Pose
-from pipeline.settings import DisplacementSettings, Settings
-from pipeline.terrain_products import TerrainProducts
+from pipeline.formats.features import Features, ground_affine, match_guided, refine_shift, view_change
+from pipeline.geometry.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
+from pipeline.formats.geotiff import GridSpec
+from pipeline.products.results import DisplacementResult, Gate, Pose
+from pipeline.inputs.settings import DisplacementSettings, Settings
+from pipeline.products.terrain import TerrainProducts
 from stages.displacement.bundle import BundleProblem, BundleResult, Obs, PairCam, Rect, _se3, nuisance_sigmas, robust_sigmas
 from stages.aim.relocalise import relocalise
 from stages.displacement.estimate import _calibration_cov
@@ -466,7 +466,7 @@ def test_approximate_matching_is_reproducible_whatever_ran_before():
     process history (unseeded, two calls in a row differ)."""
     import cv2
 
-    from pipeline.features import Features, match
+    from pipeline.formats.features import Features, match
 
     rng = np.random.default_rng(3)
     d1, d2 = (rng.random((3000, 128)).astype(np.float32) for _ in range(2))  # no clear neighbours: trees matter
@@ -516,8 +516,8 @@ def test_guided_links_carry_the_calibration_covariance_and_the_wide_ratio_test()
     drops that link, one looking 1 radius wide keeps it."""
     from types import SimpleNamespace
 
-    from pipeline.features import Features
-    from pipeline.rover_model import RoverModel
+    from pipeline.formats.features import Features
+    from pipeline.rover.model import RoverModel
     from stages.displacement.estimate import _guided_links
     from stages.displacement.features3d import PairFeatures
 

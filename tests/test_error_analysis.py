@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from pipeline.settings import ErrorMapSettings
+from pipeline.inputs.settings import ErrorMapSettings
 from pipeline.pointing.solve import aim_target
 from pipeline.pointing.uncertainty import predict_aiming_error
-from stages.error_analysis import error_maps
+from pipeline.tools.error_analysis import error_maps
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_figures_and_grid_data_for_people(small_maps, tmp_path):
 
     from PIL import Image
 
-    from stages.error_analysis.plots import _figure, map_title, read_grid_csv, write_error_maps
+    from pipeline.tools.error_analysis.plots import _figure, map_title, read_grid_csv, write_error_maps
 
     files = write_error_maps(small_maps, tmp_path)
     assert len(files["png"]) == len(files["svg"]) == 3

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from pipeline.errors import TargetRefused
-from pipeline.frames import hpr_deg_from_T_site_rover, transform_points
-from pipeline.rover_model import RoverModel
-from pipeline.station import Station
-from pipeline.workspace import Workspace
+from pipeline.geometry.frames import hpr_deg_from_T_site_rover, transform_points
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.station import Station
+from pipeline.run.workspace import Workspace
 from stages.displacement.estimate import estimate
 from stages.displacement.features3d import StationFeatures
-from stages.simulator.closed_loop import simulate_sheet
-from stages.simulator.truth import StationTruth
+from pipeline.tools.simulator.closed_loop import simulate_sheet
+from pipeline.tools.simulator.truth import StationTruth
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,7 @@ def test_displacement_beats_telemetry_and_meets_targets(mini_runs, feats):
 def test_attempt_is_written_when_refused(feats, tmp_path):
     import json
 
-    from pipeline.products import DISPLACEMENT, load_displacement, save_displacement
+    from pipeline.products.artifacts import DISPLACEMENT, load_displacement, save_displacement
 
     A, B = feats
     r = estimate(A, _with_prior(B, dn=80.0, sigma=1.0))
@@ -101,10 +101,10 @@ def test_hidden_target_is_refused_by_its_occlusion_shadow(mini_runs):
     check refuses the line that passes below the rock's measured crest into that shadow.  (Had the navcams
     seen nothing there, the pick would refuse it as an occlusion shadow.)  Both rules are pinned by hand on
     DEMs with a known rock in tests/test_pick_visibility.py."""
-    from pipeline.targets import Target
-    from pipeline.terrain_products import TerrainProducts
+    from pipeline.inputs.targets import Target
+    from pipeline.products.terrain import TerrainProducts
     from stages.pick.picking import pick
-    from stages.simulator.scene import Scene
+    from pipeline.tools.simulator.scene import Scene
 
     st = Station.open(mini_runs["build"] / "A")
     ws = Workspace(mini_runs["root"] / "A")
@@ -134,7 +134,7 @@ def test_hidden_target_is_refused_by_its_occlusion_shadow(mini_runs):
 
 
 def test_every_command_lands_inside_its_block_on_the_truth(mini_runs):
-    from pipeline.command_sheet import load_sheet
+    from pipeline.products.sheet import load_sheet
 
     # the end-to-end daily run: sheets on disk valid against the schema, then simulated on the truth
     a = load_sheet(mini_runs["root"] / "A" / "sheet.json")
@@ -152,7 +152,7 @@ def test_every_command_lands_inside_its_block_on_the_truth(mini_runs):
 
 
 def test_catalogue_keeps_the_target_history(mini_runs):
-    from pipeline.catalogue import Catalogue
+    from pipeline.inputs.catalogue import Catalogue
 
     cat = Catalogue.of_workspace(mini_runs["root"] / "B")
     rec = cat.target("soil_far")
@@ -161,7 +161,7 @@ def test_catalogue_keeps_the_target_history(mini_runs):
 
 
 def test_run_report_has_its_pictures(mini_runs):
-    from pipeline.products import report_path
+    from pipeline.products.artifacts import report_path
 
     md = report_path(mini_runs["root"] / "B")
     text = md.read_text()
@@ -194,7 +194,7 @@ def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(mini_runs, tmp_
 
 
 def test_every_coordinate_of_a_sheet_is_in_its_one_stated_frame(mini_runs):
-    from pipeline.frames import T_site_rover_from_pose, invert_T, transform_points
+    from pipeline.geometry.frames import T_site_rover_from_pose, invert_T, transform_points
 
     for sid in ("A", "B"):
         sheet = mini_runs[sid].sheet

@@ -7,7 +7,7 @@ import pytest
 import rasterio
 from rasterio.crs import CRS
 
-from pipeline.geotiff import GridSpec, cog_layout_errors, default_nodata, read_geotiff, site_crs, write_geotiff
+from pipeline.formats.geotiff import GridSpec, cog_layout_errors, default_nodata, read_geotiff, site_crs, write_geotiff
 
 GRID = GridSpec(-9.0, -11.0, 0.04, 610, 730)  # bigger than one 256-px block: overviews expected
 

@@ -163,7 +163,7 @@ def _finite(v) -> bool:
 
 def _valid(doc, model_obj, model_cls, path: Path) -> None:
     """An accepted document: its values unchanged, finite, and the model re-validates from its own dump."""
-    from pipeline.strict_io import validate_model
+    from pipeline.files.strict_io import validate_model
 
     dumped = json.loads(model_obj.model_dump_json())
     if doc is not None:
@@ -201,10 +201,10 @@ def _tally(outcomes: Counter) -> None:
 
 
 def test_mutated_rover_configs(tmp_path_factory):
-    from pipeline.rover_config import RoverConfig, load_rover_config
-    from pipeline.rover_model import RoverModel
-    from pipeline.settings import Settings
-    from pipeline.targets import Target
+    from pipeline.rover.config import RoverConfig, load_rover_config
+    from pipeline.rover.model import RoverModel
+    from pipeline.inputs.settings import Settings
+    from pipeline.inputs.targets import Target
     from stages.aim.plan import plan_command
 
     path = tmp_path_factory.getbasetemp() / "hyp_rover.yaml"
@@ -255,7 +255,7 @@ def _open_day(st_root: Path, targets: Path | None = None):
 
 @pytest.mark.parametrize("which", ["station.yaml", "navcam.yaml"])
 def test_mutated_stations(which, station_copy, mini_build):
-    from pipeline.station import NavcamIndex, StationInfo
+    from pipeline.inputs.station import NavcamIndex, StationInfo
 
     base = yaml.safe_load((mini_build / "A" / which).read_text())
     model_cls = StationInfo if which == "station.yaml" else NavcamIndex
@@ -289,9 +289,9 @@ def test_mutated_stations(which, station_copy, mini_build):
 
 
 def test_mutated_targets_files(station_copy, mini_build, tmp_path_factory):
-    from pipeline.settings import Settings
-    from pipeline.station import check_targets
-    from pipeline.targets import TargetsFile, load_targets
+    from pipeline.inputs.settings import Settings
+    from pipeline.inputs.station import check_targets
+    from pipeline.inputs.targets import TargetsFile, load_targets
     from stages.aim.plan import plan_targets
 
     base = yaml.safe_load((mini_build / "A" / "targets.yaml").read_text())

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from pipeline.frames import rot_rpy_deg
-from pipeline.rover_model import RoverModel
+from pipeline.formats.spice import fk_kernel
+from pipeline.geometry.frames import rot_rpy_deg
+from pipeline.rover.model import RoverModel
 
 
 @pytest.fixture
@@ -78,7 +79,7 @@ def test_urdf_export_loads_in_pytransform3d(model):
 def test_spice_fk_matrices_are_parent_from_frame(model):
     import re
 
-    text = model.to_spice_fk()
+    text = fk_kernel(model)
     assert text.startswith("KPL/FK")
     m = re.search(r"FRAME_ZHURONG_MSCAM_OPT +=\s*(-?\d+)", text)
     fid = m.group(1)

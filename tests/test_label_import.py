@@ -8,11 +8,11 @@ import pvl
 import pytest
 import yaml
 
-from pipeline.cahvor import cahvor_from_components
-from pipeline.label_import import import_labels
-from pipeline.pds3 import read_label
-from pipeline.rover_model import RoverModel
-from pipeline.station import Station
+from pipeline.cameras.cahvor import cahvor_from_components
+from pipeline.tools.labels.archive import import_labels
+from pipeline.formats.pds3 import read_label
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.station import Station
 from tests.conftest import SHARED
 
 SOL = SHARED / "real/msl_navcam/sol0026"
@@ -57,7 +57,7 @@ def test_index_of_real_frames(tmp_path):
     assert f["rover_position_ned_m"] == [-1.90435, 33.2072, 1.32141]
     # the pose is the label's: the camera axis through our T_site_rover changes azimuth (site - rover frame) as the
     # label's own derived azimuths do (INSTRUMENT_AZIMUTH of SITE_ and ROVER_DERIVED_GEOMETRY_PARMS)
-    from pipeline.frames import R_FRD_ROVER, T_site_rover_from_pose
+    from pipeline.geometry.frames import R_FRD_ROVER, T_site_rover_from_pose
 
     lab = pvl.load(str(lbl))
     d_az = lab["SITE_DERIVED_GEOMETRY_PARMS"]["INSTRUMENT_AZIMUTH"].value - \

@@ -1,4 +1,4 @@
-"""Mast-control error from label records (``pipeline.mast_control``), on hand-computed records: the wrap at
+"""Mast-control error from label records (``pipeline.tools.labels.mast_control``), on hand-computed records: the wrap at
 +-180 deg, rms / max |e| / mean / std, the azimuth split by move direction (and its threshold), what is left
 once that bias is removed, the strings apart, and the YAML the error model reads back."""
 
@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline import mast_control
-from pipeline.mast_control import control_errors, load_sigma_deg, write_control_errors
+from pipeline.tools.labels import mast_control
+from pipeline.tools.labels.mast_control import control_errors, load_sigma_deg, write_control_errors
 
 
 @dataclass
 class Rec:
-    """The fields ``control_errors`` reads from a :class:`pipeline.pds3.LabelRecord` (angles given in degrees)."""
+    """The fields ``control_errors`` reads from a :class:`pipeline.formats.pds3.LabelRecord` (angles given in degrees)."""
 
     instrument_id: str
     sol: int

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import BadInput
-from pipeline.pds3 import parse_label, read_label
+from pipeline.formats.pds3 import parse_label, read_label
 from tests.conftest import SHARED
 
 REAL = SHARED / "real/msl_navcam"

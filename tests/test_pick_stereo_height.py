@@ -8,16 +8,16 @@ import numpy as np
 import pytest
 
 from pipeline.errors import TargetRefused
-from pipeline.frames import invert_T, transform_points
-from pipeline.rover_model import RoverModel
-from pipeline.settings import PickSettings
-from pipeline.station import Station
-from pipeline.targets import Target
-from pipeline.terrain_products import TerrainProducts
-from pipeline.workspace import Workspace
+from pipeline.geometry.frames import invert_T, transform_points
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import PickSettings
+from pipeline.inputs.station import Station
+from pipeline.inputs.targets import Target
+from pipeline.products.terrain import TerrainProducts
+from pipeline.run.workspace import Workspace
 from stages.pick import stereo_height as sh
 from stages.pick.picking import pick
-from stages.simulator.truth import StationTruth
+from pipeline.tools.simulator.truth import StationTruth
 
 
 class _WS:
@@ -324,7 +324,7 @@ def _crest(monkeypatch, crest_rect, d_above, d_below, band=(-1, 3)):
     """A rectified disparity image (uint16 store) with ``d_above`` above a NaN band of rows around the clicked
     pixel's row, ``d_below`` below it; returns the click (original pixel) and its rectified row."""
     import stages.pick.picking as pk
-    from pipeline.rectify import rectify_points
+    from pipeline.stereo.rectify import rectify_points
 
     model, rect = crest_rect
     cam = model.camera("navcam_left").scaled(rect.scale)
@@ -391,8 +391,8 @@ def test_one_surface_snaps_to_the_nearest_and_a_valid_click_keeps_its_own(monkey
 
 def test_the_pick_passes_the_crest_settings_and_reports_the_crest(monkeypatch):
     import stages.pick.picking as pk
-    from pipeline.geotiff import GridSpec
-    from pipeline.terrain_products import TerrainProducts
+    from pipeline.formats.geotiff import GridSpec
+    from pipeline.products.terrain import TerrainProducts
 
     dem = np.full((201, 201), 0.3, np.float32)
     g = GridSpec(-2.0, -2.0, 0.02, 201, 201)

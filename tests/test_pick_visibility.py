@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from pipeline.errors import TargetRefused
-from pipeline.geotiff import GridSpec
-from pipeline.settings import GridSettings, PickSettings
-from pipeline.targets import Target
-from pipeline.terrain_products import TerrainProducts
+from pipeline.formats.geotiff import GridSpec
+from pipeline.inputs.settings import GridSettings, PickSettings
+from pipeline.inputs.targets import Target
+from pipeline.products.terrain import TerrainProducts
 from stages.pick.picking import pick
 from stages.terrain.grid import make_grids
 

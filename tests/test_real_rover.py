@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import label_fit as lf
+from pipeline.tools.labels import fit as lf
 from pipeline.errors import BadInput, FrameError
-from pipeline.pds3 import read_label
-from pipeline.rover_model import RoverModel
+from pipeline.formats.pds3 import read_label
+from pipeline.rover.model import RoverModel
 from tests.conftest import SHARED
 
 REAL = SHARED / "real/msl_navcam"
@@ -100,7 +100,7 @@ def test_mast_joint_mapping_is_checked(write_rover):
 
 
 def test_mast_control_error_file_and_table():
-    from pipeline.mast_control import control_errors, load_sigma_deg
+    from pipeline.tools.labels.mast_control import control_errors, load_sigma_deg
 
     s = load_sigma_deg()
     assert 0.1 < s["azimuth"] < 0.5 and 0.1 < s["elevation"] < 0.5  # measured, against the paper's 0.2 deg

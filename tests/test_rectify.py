@@ -6,8 +6,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.cahvor import CahvoreCamera, cahvor_from_components
-from pipeline.rectify import rectify_points, stereo_rectify
+from pipeline.cameras.cahvor import CahvoreCamera, cahvor_from_components
+from pipeline.stereo.rectify import rectify_points, stereo_rectify
 from tests.conftest import SHARED
 
 MER = SHARED / "real/mer_navcam_sol767_cahvor.json"
@@ -102,7 +102,7 @@ def test_cahvore_pair_residual_is_reported():
 
 
 def test_the_stereo_stage_rectifies_pinholes_like_opencv_and_cahvor_from_the_models(model):
-    from pipeline.rectify import rectify_pair_models
+    from pipeline.stereo.rectify import rectify_pair_models
 
     a, b = model.camera("navcam_left"), model.camera("navcam_right")
     T = model.T(b.frame, a.frame)

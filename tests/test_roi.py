@@ -3,7 +3,7 @@
 import pytest
 
 from pipeline.errors import BadInput
-from pipeline.roi import WindowGrid
+from pipeline.geometry.roi import WindowGrid
 
 G = WindowGrid(2048, 2048, 256)
 

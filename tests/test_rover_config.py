@@ -3,7 +3,7 @@
 import pytest
 
 from pipeline.errors import BadInput
-from pipeline.rover_model import RoverModel
+from pipeline.rover.model import RoverModel
 
 
 def _load_err(path) -> str:

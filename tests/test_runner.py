@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.lock import WorkspaceLock
-from pipeline.runner import Runner, Stage
-from pipeline.workspace import Workspace
+from pipeline.run.lock import WorkspaceLock
+from pipeline.run.runner import Runner, Stage
+from pipeline.run.workspace import Workspace
 
 
 class Ctx:
@@ -139,13 +139,13 @@ def test_the_code_key_is_computed_from_the_stage_module_and_what_it_imports():
     from stages.terrain.stereo_stage import StereoStage
 
     stereo, cloud = StereoStage().code(), CloudStage().code()
-    assert {"stages.terrain.stereo_stage", "stages.terrain.stereo", "pipeline.runner", "pipeline.rover_model"} <= set(stereo)
+    assert {"stages.terrain.stereo_stage", "stages.terrain.stereo", "pipeline.run.runner", "pipeline.rover.model"} <= set(stereo)
     assert "stages.terrain.cloud_stage" not in stereo and "stages.terrain.cloud" in cloud
     assert all(len(d) == 64 for d in cloud.values())
 
 
 def test_a_docstring_or_comment_changes_no_code_key(tmp_path):
-    from pipeline.codehash import _parse
+    from pipeline.run.codehash import _parse
 
     a, b = tmp_path / "a.py", tmp_path / "b.py"
     a.write_text('"""Doc."""\nimport os\n\n\ndef f(x):\n    """What f does."""\n    return x + 1  # one\n')
@@ -159,7 +159,7 @@ def test_a_modules_parse_is_kept_beside_its_bytecode_for_those_bytes_only(tmp_pa
     import json
     import sys
 
-    from pipeline import codehash
+    from pipeline.run import codehash
 
     monkeypatch.setattr(sys, "dont_write_bytecode", False)
     monkeypatch.setattr(codehash, "_PARSED", {})

@@ -28,10 +28,10 @@ from typer.testing import CliRunner
 from pipeline.app.cli import app as cli_app
 from pipeline.app.server.api import STATIC, create_app
 from pipeline.app.server.session import Session
-from pipeline.geotiff import read_geotiff
-from pipeline.lock import WorkspaceLock
-from pipeline.settings import PickSettings
-from pipeline.terrain_products import TerrainProducts
+from pipeline.formats.geotiff import read_geotiff
+from pipeline.run.lock import WorkspaceLock
+from pipeline.inputs.settings import PickSettings
+from pipeline.products.terrain import TerrainProducts
 from tests.test_day_pipeline import copy_ws, tree_digest
 
 

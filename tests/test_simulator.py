@@ -4,13 +4,13 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.camera import PinholeCamera
-from pipeline.frames import invert_T, make_T, transform_points
-from pipeline.rover_model import RoverModel
-from stages.simulator.placement import place_rover
-from stages.simulator.render import Lighting, radiance, render_image
-from stages.simulator.scene import Scene
-from stages.simulator.terrain import PatchSpec, SyntheticTerrain, TerrainParams
+from pipeline.cameras.pinhole import PinholeCamera
+from pipeline.geometry.frames import invert_T, make_T, transform_points
+from pipeline.rover.model import RoverModel
+from pipeline.tools.simulator.placement import place_rover
+from pipeline.tools.simulator.render import Lighting, radiance, render_image
+from pipeline.tools.simulator.scene import Scene
+from pipeline.tools.simulator.terrain import PatchSpec, SyntheticTerrain, TerrainParams
 
 SMALL = TerrainParams(seed=3, north_range_m=(-2.0, 14.0), east_range_m=(-8.0, 8.0), n_craters=2)
 CAM = PinholeCamera("test", "test_optical", 320, 240, 300.0, 300.0, 159.5, 119.5, (-0.05, 0.01, 0.0005, -0.0005, 0.0))
@@ -52,7 +52,7 @@ def test_same_seed_byte_identical_images(small_scene):
 def test_pixel_rays_project_back_to_their_pixels(small_scene):
     T = _look(np.array([0.0, 0.0, -1.6]), [4.0, 0.5, 0.0])
     _, t = radiance(small_scene, CAM, T, LIGHT)
-    from stages.simulator.render import _pixel_rays
+    from pipeline.tools.simulator.render import _pixel_rays
 
     rays = _pixel_rays(CAM)
     hit = np.isfinite(t.ravel())
@@ -100,7 +100,7 @@ def test_stereo_disparity_agrees_with_truth_depth(small_scene):
         T[side] = T_site_rover @ model.T_rover(half[side].frame, 0.0, -28.0)
         imgs[side] = render_image(small_scene, half[side], T[side], LIGHT, seed=1).astype(np.float32)
     _, t = radiance(small_scene, half["left"], T["left"], LIGHT)
-    from stages.simulator.render import _pixel_rays
+    from pipeline.tools.simulator.render import _pixel_rays
 
     rng = np.random.default_rng(0)
     errs = []
@@ -152,7 +152,7 @@ def test_far_field_to_the_horizon_and_a_featureless_sky(small_scene):
 
 def test_scenes_are_the_scenario_files():
     from pipeline.errors import BadInput
-    from stages.simulator.sample import BUILD, SAMPLE_DIR, ensure_scene, scene_names, scene_paths
+    from pipeline.tools.simulator.sample import BUILD, SAMPLE_DIR, ensure_scene, scene_names, scene_paths
 
     assert scene_paths("sample") == (SAMPLE_DIR / "scenario.yaml", BUILD)
     assert scene_paths("dunes") == (SAMPLE_DIR / "dunes.yaml", SAMPLE_DIR / "build_dunes")
@@ -163,7 +163,7 @@ def test_scenes_are_the_scenario_files():
 
 def test_a_periodic_tiles_bilinear_lookup_by_hand():
     """Pixel (0, 0) at the origin, the tile repeating in both directions (sizes of 2^k and others)."""
-    from stages.simulator.terrain import _bilinear_wrap
+    from pipeline.tools.simulator.terrain import _bilinear_wrap
 
     img = np.arange(16, dtype=np.float32).reshape(4, 4)  # img[row, col] = 4 row + col
     x = np.array([0.0, 0.5, 3.5, -0.5, 0.0, 1.25, 5.0])
@@ -178,7 +178,7 @@ def test_a_periodic_tiles_bilinear_lookup_by_hand():
 
 def test_tile_sampling_is_the_per_level_trilinear_blend_to_the_bit():
     """The grouped sampling gives the bytes of the plain form: every mip level weighted over every sample."""
-    from stages.simulator.terrain import DetailTile, _bilinear_wrap, _pyramid, _tile
+    from pipeline.tools.simulator.terrain import DetailTile, _bilinear_wrap, _pyramid, _tile
 
     rng = np.random.default_rng(4)
     tile = DetailTile(_pyramid(_tile(rng, 64)), 0.02, np.deg2rad(31.0), (0.3, -1.1))
@@ -222,7 +222,7 @@ def test_a_coarse_mip_level_keeps_each_texel_where_it_is():
     1/8-texel grid) moves by nothing at levels 0-3.  Unshifted mip coordinates put it half a coarse texel less
     one half off: -0.5, -1.5, -3.5.
     """
-    from stages.simulator.terrain import DetailTile, _pyramid
+    from pipeline.tools.simulator.terrain import DetailTile, _pyramid
 
     g = np.arange(-24.0, 40.0, 0.125)
     X, Y = np.meshgrid(g, g)  # angle 0, no offset, 1 m texels: x = east, y = north in texels
@@ -244,7 +244,7 @@ def test_supersampled_render_integrates_the_pixel(small_scene):
     """s x s rays per pixel: the sub-pixel camera tiles each pixel (its sub-pixel centres average to the pixel's
     centre), and the image converges with s toward the pixel's area average -- 2 x 2 is nearer 4 x 4 than one
     ray per pixel is, and one ray per pixel is the default."""
-    from stages.simulator.render import supersampled
+    from pipeline.tools.simulator.render import supersampled
 
     c2 = supersampled(CAM, 2)
     sub = np.array([[2 * 10 + i, 2 * 7 + j] for i in (0, 1) for j in (0, 1)], float)
@@ -254,7 +254,7 @@ def test_supersampled_render_integrates_the_pixel(small_scene):
     assert np.degrees(np.arccos(np.clip(mean @ centre, -1, 1))) < 0.01
     assert not np.allclose(rays, centre)  # four distinct rays
     T = _look(np.array([0.0, 0.0, -1.6]), [4.0, 0.5, 0.0])
-    quiet = __import__("stages.simulator.render", fromlist=["Sensor"]).Sensor(read_noise_e=0.0, full_well_e=1e12)
+    quiet = __import__("pipeline.tools.simulator.render", fromlist=["Sensor"]).Sensor(read_noise_e=0.0, full_well_e=1e12)
     img = {s: render_image(small_scene, CAM, T, LIGHT, seed=5, sensor=quiet, supersample=s).astype(float) for s in (1, 2, 4)}
     d1, d2 = np.abs(img[1] - img[4]).mean(), np.abs(img[2] - img[4]).mean()
     assert 0 < d2 < 0.7 * d1

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from pipeline.errors import TargetRefused
-from pipeline.rover_model import RoverModel
+from pipeline.rover.model import RoverModel
 from pipeline.pointing.naive import naive_angles_rad
 from pipeline.pointing.paper import paper_solve
 from pipeline.pointing.solve import aim_target, solve_batch
@@ -116,7 +116,7 @@ def test_refuse_nearer_than_min_range(model, aim_px):
 
 
 def test_refuse_no_convergence(model, aim_px):
-    from pipeline.settings import SolverSettings
+    from pipeline.inputs.settings import SolverSettings
 
     with pytest.raises(TargetRefused) as e:
         aim_target(model, [-0.3, 2.0, 6.0], aim_px, settings=SolverSettings(tol_px=1e-3, max_iter=1))

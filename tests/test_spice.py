@@ -11,13 +11,13 @@ import spiceypy as sp
 from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
-from pipeline.command_sheet import build_sheet, write_sheet
+from pipeline.products.sheet import build_sheet, write_sheet
 from pipeline.errors import BadInput
-from pipeline.rover_model import RoverModel
-from pipeline.settings import Settings
-from pipeline.spice import SpiceNaming, fk_kernel, furnished, rover_spice, write_sheet_kernels
-from pipeline.station import Station
-from pipeline.targets import Target, load_targets
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import Settings
+from pipeline.formats.spice import SpiceNaming, fk_kernel, furnished, rover_spice, write_sheet_kernels
+from pipeline.inputs.station import Station
+from pipeline.inputs.targets import Target, load_targets
 from stages.aim.plan import plan_targets
 
 CAMERA_FRAMES = ("mscam_optical", "navcam_left_optical", "navcam_right_optical")
@@ -72,7 +72,7 @@ def _worst(model, k, sheet, frames=CAMERA_FRAMES, rs=None):
     pose = sheet["rover_pose"]
     T_sr = None
     if pose is not None:
-        from pipeline.frames import T_site_rover_from_pose
+        from pipeline.geometry.frames import T_site_rover_from_pose
 
         T_sr = T_site_rover_from_pose(pose["position_ned_m"], pose["heading_deg"], pose["pitch_deg"], pose["roll_deg"])
     index = json.loads(k.index.read_text())
@@ -205,7 +205,7 @@ def test_cli_writes_the_kernels_of_a_sheet(model, sheet_a, tmp_path):
 
 def test_day_sheets_reproduce_the_fk(mini_runs, tmp_path):
     """The daily-run sheets of mini stations A and B (B with the cross-station hand-off, pose from the displacement)."""
-    from pipeline.command_sheet import load_sheet
+    from pipeline.products.sheet import load_sheet
 
     for sid in ("A", "B"):
         sheet = load_sheet(mini_runs["root"] / sid / "sheet.json")

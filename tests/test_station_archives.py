@@ -9,8 +9,8 @@ import yaml
 from typer.testing import CliRunner
 
 from pipeline.app.cli import app
-from pipeline.station import Station
-from stages.simulator.truth import StationTruth
+from pipeline.inputs.station import Station
+from pipeline.tools.simulator.truth import StationTruth
 
 runner = CliRunner()
 

@@ -1,4 +1,4 @@
-"""The one strict loading path (pipeline/strict_io.py) and the physical ranges (pipeline/physical.py)."""
+"""The one strict loading path (pipeline/files/strict_io.py) and the physical ranges (pipeline/inputs/physical.py)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import typing
 import pytest
 from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 
-from pipeline import physical
+from pipeline.inputs import physical
 from pipeline.errors import BadInput
-from pipeline.strict_io import MAX_BYTES, load_model, read_data
+from pipeline.files.strict_io import MAX_BYTES, load_model, read_data
 
 
 class Cam(BaseModel):
@@ -138,8 +138,8 @@ def test_load_model_returns_the_digest_of_the_bytes_read(tmp_path):
 
 
 def test_scenario_and_settings_go_through_the_strict_path(tmp_path):
-    from pipeline.settings import Settings
-    from stages.simulator.scenario import Scenario
+    from pipeline.inputs.settings import Settings
+    from pipeline.tools.simulator.scenario import Scenario
 
     p = tmp_path / "s.yaml"
     p.write_text("solver: {tol_px: true}\n")
@@ -198,8 +198,8 @@ def test_safe_ids(ok, value):
 
 def test_the_rover_body_box_refuses_the_origin_and_passes_the_ground_in_front(model):
     from pipeline.errors import TargetRefused
-    from pipeline.settings import Settings
-    from pipeline.targets import Target
+    from pipeline.inputs.settings import Settings
+    from pipeline.inputs.targets import Target
     from stages.aim.plan import plan_command
 
     assert model.config.body is not None and model.config.body.contains([0, 0, 0])
@@ -215,7 +215,7 @@ def test_the_rover_body_box_refuses_the_origin_and_passes_the_ground_in_front(mo
 
 
 def test_a_workspace_manifest_that_is_a_device_is_no_manifest(tmp_path):
-    from pipeline.workspace import Workspace
+    from pipeline.run.workspace import Workspace
 
     (tmp_path / "stages" / "dem").mkdir(parents=True)
     os.symlink("/dev/zero", tmp_path / "stages" / "dem" / "manifest.json")

@@ -13,12 +13,12 @@ import yaml
 from typer.testing import CliRunner
 
 from pipeline.app.cli import app
-from pipeline.geotiff import read_geotiff
-from pipeline.products import load_rectification
-from pipeline.rover_model import RoverModel
-from pipeline.station import Station
-from pipeline.terrain_products import TerrainProducts
-from pipeline.workspace import Workspace
+from pipeline.formats.geotiff import read_geotiff
+from pipeline.products.artifacts import load_rectification
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.station import Station
+from pipeline.products.terrain import TerrainProducts
+from pipeline.run.workspace import Workspace
 
 runner = CliRunner()
 FAST = {"terrain": {"stereo": {"min_disparity_px": 2, "num_disparities_px": 112},

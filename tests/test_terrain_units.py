@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from pipeline.geotiff import GridSpec, read_geotiff, write_geotiff
-from pipeline.settings import GridSettings
+from pipeline.formats.geotiff import GridSpec, read_geotiff, write_geotiff
+from pipeline.inputs.settings import GridSettings
 from stages.terrain.grid import make_grids
-from pipeline.rectify import rectify_points
-from pipeline.stereo_geometry import pixel_rays, triangulate
+from pipeline.stereo.rectify import rectify_points
+from pipeline.stereo.points import pixel_rays, triangulate
 from stages.terrain.stereo import rectification
 
 
@@ -235,7 +235,7 @@ def test_flip_pass_removes_the_top_down_path_bias():
     low by ~0.1-0.3 px; the mean of the upright and the upside-down pass does not."""
     import cv2
 
-    from pipeline.settings import StereoSettings
+    from pipeline.inputs.settings import StereoSettings
     from stages.terrain.stereo import disparity, match, sgbm
 
     rng = np.random.default_rng(5)
@@ -274,7 +274,7 @@ def test_geotiff_round_trip_and_georeference(tmp_path):
 
 @pytest.mark.parametrize("deep", [False, True])
 def test_workspace_commit_replaces_atomically(tmp_path, deep):
-    from pipeline.workspace import Workspace
+    from pipeline.run.workspace import Workspace
 
     ws = Workspace(tmp_path)
     with ws.staging("s") as t:
@@ -291,7 +291,7 @@ def test_workspace_commit_replaces_atomically(tmp_path, deep):
 def test_clean_disparity_drops_sky_borders_and_occlusion_edges():
     """Featureless windows (the sky), windows at the images' edges and the band SGBM fattens
     around a near object (left of it, beyond the left-right check's hole; right of it, at the jump)."""
-    from pipeline.settings import StereoSettings
+    from pipeline.inputs.settings import StereoSettings
     from stages.terrain.stereo import clean_disparity
 
     rng = np.random.default_rng(4)

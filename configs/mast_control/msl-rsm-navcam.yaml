@@ -2,9 +2,9 @@ name: msl-rsm-navcam
 description: Remote Sensing Mast control error, measured (encoders at exposure) minus requested angles, from MSL Navcam flight
   labels; a measured alternative to the paper's 0.2 deg 1-sigma per axis.
 provenance:
-  source: 1561 labels under msl_navcam/ (read with pipeline.pds3)
+  source: 1561 labels under msl_navcam/ (read with pipeline.formats.pds3)
   data_set: MSL-M-NAVCAM-2-EDR-V1.0 (Maki 2013)
-  written_by: pipeline.mast_control.write_control_errors
+  written_by: pipeline.tools.labels.mast_control.write_control_errors
   date_utc: '2026-12-13T18:45:00Z'
   definition: 'error = wrap(ANGLE-MEASURED - ANGLE-REQUESTED), degrees. sigma_deg: the rms of the raw error (what an uncalibrated
     planner sees); bias_deg: its systematic part (elevation mean, azimuth mean per move direction); random_sigma_deg: what

@@ -1,6 +1,6 @@
 # msl-curiosity: Curiosity's Remote Sensing Mast (RSM) and left Navcams, fitted to flight labels.
 #
-# Written by `python -m pipeline.label_fit` from the PDS3 labels of
+# Written by `python -m pipeline.tools.labels.fit` from the PDS3 labels of
 # MSL-M-NAVCAM-2-EDR-V1.0 (1561 NAV_LEFT_A/B frames, 44 sols); see `provenance`.
 # Frames: our root `rover` (X up, Y right, Z forward); `rover_nav` is MSL's
 # ROVER_NAV_FRAME (X forward, Y right, Z down) at the rover origin; the labels'
@@ -94,7 +94,7 @@ cameras:
       dc_m_per_degc: [-5.138383525606266e-06, 1.1464086011522913e-09, 6.917409424402683e-07]
 mast: {pan_joint: azimuth, tilt_joint: elevation}
 provenance:
-  fitted_by: pipeline.label_fit.fit_msl (pipeline.fitting.fit, soft-L1 robust least squares)
+  fitted_by: pipeline.tools.labels.fit.fit_msl (pipeline.rover.fitting.fit, soft-L1 robust least squares)
   date_utc: '2026-12-13T18:44:51Z'
   data_set: MSL-M-NAVCAM-2-EDR-V1.0 (Maki 2013), labels of ../shared/real/msl_navcam
   observations: camera pose per label (C, A, H' of the label CAHVOR in ROVER_NAV_FRAME) at AZIMUTH-MEASURED/ELEVATION-MEASURED

@@ -17,8 +17,10 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from pipeline.run.memory import keep_freed_memory
 from pipeline import __version__
 from pipeline.errors import BadInput, MastaimError
+from pipeline.formats.spice import fk_kernel
 
 from .render import (commands_table, err, log_line, out, print_refusals, progress, replay_tables, stages_table,
                      status_table)
@@ -53,7 +55,7 @@ def cli_errors(fn):
 
     A write the system refused (full disk, size limit, read-only, permissions) is exit 2 naming the path.
     """
-    from pipeline.outputs import OUTPUT_ERRNOS, OUTPUT_MESSAGES
+    from pipeline.files.outputs import OUTPUT_ERRNOS, OUTPUT_MESSAGES
 
     def fail(code: int, text: str, label: str = "error"):
         err.print(f"[bold red]{label}[/]: {escape(_one_line(text))}", highlight=False, soft_wrap=True)
@@ -83,7 +85,7 @@ def cli_errors(fn):
 
 
 def _check_out_file(path: Path | None, *archives, option: str = "--out", sibling_txt: bool = False) -> None:
-    from pipeline.outputs import check_out_file
+    from pipeline.files.outputs import check_out_file
 
     if path is not None:
         if sibling_txt and path.suffix.lower() == ".txt":
@@ -94,7 +96,7 @@ def _check_out_file(path: Path | None, *archives, option: str = "--out", sibling
 
 
 def _check_out_dir(path: Path, *archives, option: str = "--out") -> None:
-    from pipeline.outputs import check_out_dir
+    from pipeline.files.outputs import check_out_dir
 
     check_out_dir(path, option, archives=[a for a in archives if a[1] is not None])
 
@@ -154,7 +156,7 @@ def aim(
     out_file: Optional[Path] = typer.Option(None, "--out", help="write the sheet here (JSON, plus .txt beside it)"),
 ):
     """Solve mast yaw/pitch for targets given in rover or site coordinates -> command sheet."""
-    from pipeline.command_sheet import sheet_rover, validate_sheet, write_sheet
+    from pipeline.products.sheet import sheet_rover, validate_sheet, write_sheet
 
     from .adhoc import AimRequest, aim_sheet
 
@@ -231,7 +233,7 @@ def status(
     """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
     from .day import day_status
 
-    from pipeline.products import displacement_exists, load_displacement
+    from pipeline.products.artifacts import displacement_exists, load_displacement
 
     ctx, states = day_status(ws)
     disp = load_displacement(ctx.ws) if ctx.previous is not None and displacement_exists(ctx.ws) else None
@@ -285,7 +287,7 @@ def pick(
     json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
 ):
     """Pick targets on the rebuilt terrain into the workspace catalogue (3-D point and sigma)."""
-    from pipeline.targets import load_targets
+    from pipeline.inputs.targets import load_targets
 
     from .adhoc import cli_target, pick_into_catalogue
 
@@ -387,7 +389,7 @@ def demo(out_dir: Path = typer.Option(Path("out/demo"), "--out", help="folder fo
 @cli_errors
 def sample(force: bool = typer.Option(False, help="rebuild even if the cache is fresh")):
     """Build (or check) the embedded sample stations A and B from sample_data/scenario.yaml."""
-    from stages.simulator.sample import BUILD, ensure_sample, sample_status
+    from pipeline.tools.simulator.sample import BUILD, ensure_sample, sample_status
 
     ok, why = sample_status()
     if ok and not force:
@@ -409,10 +411,10 @@ def simulate(
     json_out: bool = typer.Option(False, "--json", help="print the results as JSON"),
 ):
     """Render what the MSCam sees for each command on the station's truth; report miss and block."""
-    from pipeline.command_sheet import load_sheet
-    from stages.simulator.closed_loop import simulate_sheet
+    from pipeline.products.sheet import load_sheet
+    from pipeline.tools.simulator.closed_loop import simulate_sheet
 
-    from stages.simulator.truth import StationTruth
+    from pipeline.tools.simulator.truth import StationTruth
 
     sheet = load_sheet(sheet_file)
     StationTruth.of(station)  # a foreign or broken truth/ is exit 2 before anything is written
@@ -461,7 +463,7 @@ def calibrate(
     json_out: bool = typer.Option(False, "--json", help="print the calibration block as JSON"),
 ):
     """Fit the survey parameters to where the targets really landed in the returned frames -> a new rover config."""
-    from stages.calibrate.calibrate import calibrate as run_calibrate, check_out, parse_groups, write_config
+    from pipeline.tools.calibrate.calibrate import calibrate as run_calibrate, check_out, parse_groups, write_config
 
     from .render import calibration_tables
 
@@ -501,11 +503,11 @@ def error_map(
     """Monte Carlo aiming-error maps (PNG + SVG, like the paper's Figs. 7-8), grid values (NPZ, CSV), 3σ figures (JSON)."""
     from rich.progress import Progress
 
-    from pipeline.atomic import atomic_write_text
-    from pipeline.rover_model import RoverModel
-    from pipeline.settings import ErrorMapSettings
-    from stages.error_analysis import error_maps
-    from stages.error_analysis.plots import write_error_maps
+    from pipeline.files.atomic import atomic_write_text
+    from pipeline.rover.model import RoverModel
+    from pipeline.inputs.settings import ErrorMapSettings
+    from pipeline.tools.error_analysis import error_maps
+    from pipeline.tools.error_analysis.plots import write_error_maps
 
     if joint_sigma_deg < 0 or target_sigma_m < 0 or samples < 16 or step_m <= 0:
         raise BadInput("sigmas must be >= 0, samples >= 16 and step > 0", field="error-map options")
@@ -552,8 +554,8 @@ def rover_cmd(
     json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
 ):
     """Validate a rover config, show its frames and export URDF / SPICE FK."""
-    from pipeline.atomic import atomic_write_text
-    from pipeline.rover_model import RoverModel
+    from pipeline.files.atomic import atomic_write_text
+    from pipeline.rover.model import RoverModel
 
     if config is not None and rover is not None and config != rover:
         raise BadInput(f"two rover configs given ({config!r} and --rover {rover!r}); give one", field="--rover")
@@ -567,7 +569,7 @@ def rover_cmd(
         if urdf:
             atomic_write_text(urdf, model.to_urdf())
         if spice:
-            atomic_write_text(spice, model.to_spice_fk())
+            atomic_write_text(spice, fk_kernel(model))
         _print_json("mastaim.rover/1", {"name": model.name, "file": str(model.path), "sha256": model.sha256,
                                         "frames": frames, "cameras": sorted(model.config.cameras),
                                         "urdf": str(urdf) if urdf else None, "spice_fk": str(spice) if spice else None})
@@ -586,7 +588,7 @@ def rover_cmd(
         atomic_write_text(urdf, model.to_urdf())
         out.print(f"URDF: {urdf}")
     if spice:
-        atomic_write_text(spice, model.to_spice_fk())
+        atomic_write_text(spice, fk_kernel(model))
         out.print(f"SPICE FK: {spice}")
 
 
@@ -602,9 +604,9 @@ def spice_cmd(
     json_out: bool = typer.Option(False, "--json", help="print the kernel index JSON on stdout"),
 ):
     """SPICE kernels of a sheet: pxform/spkpos reproduce every commanded camera pose."""
-    from pipeline.command_sheet import load_sheet
-    from pipeline.rover_model import RoverModel
-    from pipeline.spice import SpiceNaming, write_sheet_kernels
+    from pipeline.products.sheet import load_sheet
+    from pipeline.rover.model import RoverModel
+    from pipeline.formats.spice import SpiceNaming, write_sheet_kernels
 
     sheet = load_sheet(sheet_file)
     names = {}
@@ -639,7 +641,7 @@ def import_labels_cmd(
     camera_model: str = typer.Option("pinhole", help="cameras of the archives: pinhole (fitted) or cahvor (the labels')"),
 ):
     """Index real frames from their PDS3 labels; stereo pairs become station archives."""
-    from pipeline.label_import import import_labels
+    from pipeline.tools.labels.archive import import_labels
 
     _check_out_dir(out_dir, ("label folder", labels))
     r = import_labels(labels, out_dir, rover, camera_model)
@@ -648,6 +650,7 @@ def import_labels_cmd(
 
 
 def main():  # pragma: no cover - console entry point
+    keep_freed_memory()  # glibc keeps freed large blocks for reuse (pipeline/run/memory.py); before the first array
     app()
 
 

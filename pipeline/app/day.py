@@ -17,22 +17,22 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from pipeline.atomic import atomic_write_bytes
-from pipeline.catalogue import Catalogue
-from pipeline.context import DayRequest, PreviousStation, RunContext
+from pipeline.files.atomic import atomic_write_bytes
+from pipeline.inputs.catalogue import Catalogue
+from pipeline.products.context import DayRequest, PreviousStation, RunContext
 from pipeline.errors import BadInput
-from pipeline.lock import WorkspaceLock
-from pipeline.command_sheet import load_sheet as read_sheet
-from pipeline.outputs import check_out_dir
-from pipeline.products import load_aim, load_picks, load_sheet, picks_exist, sheet_exists, sheet_path
-from pipeline.results import DailyResult
-from pipeline.rover_model import RoverModel
-from pipeline.runner import Runner, Stage, StageState
-from pipeline.settings import Settings
-from pipeline.station import Station, check_navcam, check_targets
-from pipeline.strict_io import load_model, short
-from pipeline.targets import load_targets
-from pipeline.workspace import Workspace
+from pipeline.run.lock import WorkspaceLock
+from pipeline.products.sheet import load_sheet as read_sheet
+from pipeline.files.outputs import check_out_dir
+from pipeline.products.artifacts import load_aim, load_picks, load_sheet, picks_exist, sheet_exists, sheet_path
+from pipeline.products.results import DailyResult
+from pipeline.rover.model import RoverModel
+from pipeline.run.runner import Runner, Stage, StageState
+from pipeline.inputs.settings import Settings
+from pipeline.inputs.station import Station, check_navcam, check_targets
+from pipeline.files.strict_io import load_model, short
+from pipeline.inputs.targets import load_targets
+from pipeline.run.workspace import Workspace
 from stages.aim.stage import AimStage
 from stages.displacement.stage import DisplacementStage
 from stages.pick.stage import PickStage

@@ -10,9 +10,10 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from pipeline.atomic import atomic_write_text
-from stages.simulator.closed_loop import LoopResult, simulate_sheet
-from stages.simulator.sample import ensure_sample
+from pipeline.run.memory import keep_freed_memory
+from pipeline.files.atomic import atomic_write_text
+from pipeline.tools.simulator.closed_loop import LoopResult, simulate_sheet
+from pipeline.tools.simulator.sample import ensure_sample
 
 from .day import make_request, run_day, run_stages
 
@@ -60,14 +61,15 @@ def demo(out_dir: Path, progress_factory=None, log=lambda m: None, build: Path |
     spawn = multiprocessing.get_context("spawn")
     # one process for B's terrain, one for the closed loops: the second closed loop finds the true terrain's
     # ray-casting scene the first one built (the stations share their terrain) instead of building it again
-    with ProcessPoolExecutor(1, mp_context=spawn) as bg, ProcessPoolExecutor(1, mp_context=spawn) as loop_bg:
+    with ProcessPoolExecutor(1, mp_context=spawn, initializer=keep_freed_memory) as bg, \
+            ProcessPoolExecutor(1, mp_context=spawn, initializer=keep_freed_memory) as loop_bg:
         terrain_b = bg.submit(terrain_only, build / "B", ws["B"], settings_file)
         log("station B: its terrain builds in the background while A's day runs")
         prev = None
         for sid in ("A", "B"):
             if sid == "B":
                 log(f"station B: terrain ready ({terrain_b.result():.0f} s in the background)")
-                bg.shutdown()  # its process would keep its peak memory (pipeline/memory.py) for nothing
+                bg.shutdown()  # its process would keep its peak memory (pipeline/run/memory.py) for nothing
             res = run_day(make_request(build / sid, settings_file=settings_file, previous=prev), ws[sid],
                           progress_factory=progress_factory, log=log)
             n_cmd, n_ref = len(res.sheet["commands"]), len(res.sheet["refused"])

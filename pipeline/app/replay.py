@@ -23,10 +23,10 @@ from pathlib import Path
 
 from pydantic import BaseModel
 
-from pipeline import idle
-from pipeline.command_sheet import load_sheet
+from pipeline.run import idle
+from pipeline.products.sheet import load_sheet
 from pipeline.errors import BadInput
-from pipeline.terrain_warm import drop_warm, warm
+from pipeline.products.terrain_warm import drop_warm, warm
 
 from .day import make_request, open_day, recorded_request, run_day
 
@@ -152,7 +152,7 @@ def _chains(archives: list[Path]) -> list[list[Path]]:
 def _replay_chain(chain: list[str], out_root: str, rover: str | None) -> list[dict]:
     """The archives of one chain in order.  While a station's report waits on its drawing processes (when it
     has two: :func:`stages.sheet.report.report_workers`), the next station's terrain is loaded and its
-    ray-casting scene built (:mod:`pipeline.idle`, :mod:`pipeline.terrain_warm`): from the archive, whose dem
+    ray-casting scene built (:mod:`pipeline.run.idle`, :mod:`pipeline.products.terrain_warm`): from the archive, whose dem
     outputs the replay's copy shares byte for byte unless its dem stage re-runs (then it is not taken)."""
     mapping: dict[str, str] = {}
     out = []

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.rover_model import RoverModel
+from pipeline.rover.model import RoverModel
 
 
 def _axis_signs(model: RoverModel) -> tuple[float, float]:

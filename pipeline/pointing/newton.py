@@ -1,8 +1,8 @@
 """Production mast solver: Newton on the 2-D pixel residual with the exact Jacobian.
 
 Residual r(q) = project(p_cam(q)) - aim, q = (yaw, pitch) in radians; the
-Jacobian is d(u,v)/d(p_cam) . d(p_cam)/dq, both analytic (pipeline.camera,
-pipeline.kinematics).  Fully vectorised over targets: each row is an
+Jacobian is d(u,v)/d(p_cam) . d(p_cam)/dq, both analytic (pipeline.cameras,
+pipeline.geometry.kinematics).  Fully vectorised over targets: each row is an
 independent 2x2 Newton problem, solved in closed form.
 """
 
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.camera import PinholeCamera
-from pipeline.kinematics import KinematicChain
+from pipeline.cameras.pinhole import PinholeCamera
+from pipeline.geometry.kinematics import KinematicChain
 
 
 @dataclass

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.frames import transform_points
-from pipeline.rover_model import RoverModel
+from pipeline.geometry.frames import transform_points
+from pipeline.rover.model import RoverModel
 
 
 @dataclass

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.roi import RoiBlock
+from pipeline.geometry.roi import RoiBlock
 
 from .solve import AimSolution
 

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.features import ground_affine, view_change
-from pipeline.frames import hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
-from pipeline.rover_model import RoverModel
-from pipeline.settings import DisplacementSettings
-from pipeline.terrain_products import TerrainProducts
+from pipeline.formats.features import ground_affine, view_change
+from pipeline.geometry.frames import hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import DisplacementSettings
+from pipeline.products.terrain import TerrainProducts
 from pipeline.pointing.solve import aim_target
 
 PANORAMA = ((80.0, -28.0), (40.0, -28.0), (0.0, -28.0), (-40.0, -28.0), (-80.0, -28.0))
@@ -48,7 +48,7 @@ def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.nd
 
     Rays on a lattice of the left navcam image meet the previous DEM (every pair's rays in one cast); a hit
     counts when some previous pair (``prev_cams``: T_site_cam) sees it with a view change within
-    ``max_tilt`` / ``max_scale`` (pipeline.features.view_change), weighted by (near_m / farther range)^2 <= 1.
+    ``max_tilt`` / ``max_scale`` (pipeline.formats.features.view_change), weighted by (near_m / farther range)^2 <= 1.
     """
     cam = model.camera("navcam_left")
     u, v = np.meshgrid(np.linspace(40, cam.width_px - 41, n_rays), np.linspace(40, cam.height_px - 41, n_rays))

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.results import Command, PickedTarget
-from pipeline.rover_model import RoverModel
-from pipeline.settings import Settings
-from pipeline.targets import BlockSpec, Target
-from pipeline.terrain_products import TerrainProducts
+from pipeline.products.results import Command, PickedTarget
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import Settings
+from pipeline.inputs.targets import BlockSpec, Target
+from pipeline.products.terrain import TerrainProducts
 
 from .plan import plan_command
 from .relocalise import Relocalised, relocalise

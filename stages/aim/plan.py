@@ -1,7 +1,7 @@
 """Plan commands for targets: resolve coordinates, choose the block, solve, check, predict error.
 
-Each target ends either as a :class:`~pipeline.results.Command` (SPEC §9) or a
-:class:`~pipeline.results.Refusal`; nothing in between.
+Each target ends either as a :class:`~pipeline.products.results.Command` (SPEC §9) or a
+:class:`~pipeline.products.results.Refusal`; nothing in between.
 
 The predicted 3-sigma (SPEC §5, §13): the paper's flat joint error for an
 uncalibrated rover config; for a config written by ``mastaim calibrate`` the
@@ -17,13 +17,13 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import BadInput, MastaimError, TargetRefused
-from pipeline.fitting import Param, pixel_jacobian
-from pipeline.frames import invert_T, transform_points
-from pipeline.results import (AimingErrorInfo, BlockInfo, Checks, Command, MastAngles, MscamInfo, Refusal, SolverInfo,
+from pipeline.rover.fitting import Param, pixel_jacobian
+from pipeline.geometry.frames import invert_T, transform_points
+from pipeline.products.results import (AimingErrorInfo, BlockInfo, Checks, Command, MastAngles, MscamInfo, Refusal, SolverInfo,
                               TargetInfo)
-from pipeline.rover_model import RoverModel
-from pipeline.settings import Settings
-from pipeline.targets import Target
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import Settings
+from pipeline.inputs.targets import Target
 
 from pipeline.pointing.solve import aim_target
 from pipeline.pointing.uncertainty import predict_aiming_error

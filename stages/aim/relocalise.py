@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.frames import invert_T, skew, transform_points
-from pipeline.terrain_products import TerrainProducts
+from pipeline.geometry.frames import invert_T, skew, transform_points
+from pipeline.products.terrain import TerrainProducts
 
 
 @dataclass

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.frames import invert_T, transform_points
-from pipeline.products import load_displacement, load_picks, save_aim, sheet_path
-from pipeline.results import AimResult, PickedTarget, Refusal, SuggestedPose
-from pipeline.rover_parts import body_part, calibration_part, chain_part
-from pipeline.runner import Digest, Stage
+from pipeline.geometry.frames import invert_T, transform_points
+from pipeline.products.artifacts import load_displacement, load_picks, save_aim, sheet_path
+from pipeline.products.results import AimResult, PickedTarget, Refusal, SuggestedPose
+from pipeline.rover.parts import body_part, calibration_part, chain_part
+from pipeline.run.runner import Digest, Stage
 
 from .advice import advice_text, suggest_station
 from .handoff import handoff_command

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.frames import transform_points
-from pipeline.rover_model import RoverModel
-from pipeline.terrain_products import TerrainProducts
+from pipeline.geometry.frames import transform_points
+from pipeline.rover.model import RoverModel
+from pipeline.products.terrain import TerrainProducts
 
 
 def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, target_sigma_m: float = 0.0):

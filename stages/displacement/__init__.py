@@ -1,1 +1,4 @@
-"""Cross-station displacement (SPEC §7): the rover's motion between two stations from shared features."""
+"""Cross-station displacement (SPEC §7): the rover's motion between two stations from shared features.
+
+May import: the core only (never another stage, a tool or the app).
+"""

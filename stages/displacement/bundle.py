@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.frames import hpr_deg_from_T_site_rover, invert_T, make_T
-from pipeline.settings import DisplacementSettings
+from pipeline.geometry.frames import hpr_deg_from_T_site_rover, invert_T, make_T
+from pipeline.inputs.settings import DisplacementSettings
 
 
 @dataclass

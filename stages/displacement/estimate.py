@@ -21,7 +21,7 @@
 5. Gates: shared ground, coarse inliers, inliers, their spread in range and
    bearing from the new station, predicted sigmas, reprojection RMS and
    agreement with the prior.  Every attempt returns a
-   :class:`~pipeline.results.DisplacementResult`, passed or not.
+   :class:`~pipeline.products.results.DisplacementResult`, passed or not.
 """
 
 from __future__ import annotations
@@ -30,10 +30,10 @@ import time
 
 import numpy as np
 
-from pipeline.features import match, match_guided
-from pipeline.frames import hpr_deg_from_T_site_rover
-from pipeline.results import DisplacementResult, Gate, PairUse, Pose
-from pipeline.settings import DisplacementSettings
+from pipeline.formats.features import match, match_guided
+from pipeline.geometry.frames import hpr_deg_from_T_site_rover
+from pipeline.products.results import DisplacementResult, Gate, PairUse, Pose
+from pipeline.inputs.settings import DisplacementSettings
 
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
 from .features3d import PairFeatures, StationFeatures, warm

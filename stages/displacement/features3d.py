@@ -1,7 +1,7 @@
 """SIFT keypoints of a station's left navcam images with their 3-D points from its own stereo.
 
 For every keypoint, the pair's disparity (stereo stage) gives the point in the
-left optical frame (``pipeline.stereo_geometry.points_at_pixels``) and, through
+left optical frame (``pipeline.stereo.points.points_at_pixels``) and, through
 the mast angles, in the ``rover`` frame; its disparity is refined to sub-pixel
 by matching a patch of the rectified left image in the right one (SGBM leans
 toward whole pixels); the rectified pixel and disparity are kept for the
@@ -23,16 +23,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.features import Features, extract, refine_shift
-from pipeline.frames import transform_points
-from pipeline.products import disparity_px, load_disparity16, load_rectification
-from pipeline.rectify import rectify_pair_models, remap_pair
-from pipeline.rover_model import RoverModel
-from pipeline.settings import DisplacementSettings
-from pipeline.station import Station
-from pipeline.stereo_geometry import T_left_rect, points_at_pixels, rect_points
-from pipeline.terrain_products import TerrainProducts
-from pipeline.workspace import Workspace
+from pipeline.run.memory import keep_freed_memory
+from pipeline.formats.features import Features, extract, refine_shift
+from pipeline.geometry.frames import transform_points
+from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
+from pipeline.stereo.rectify import rectify_pair_models, remap_pair
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import DisplacementSettings
+from pipeline.inputs.station import Station
+from pipeline.stereo.points import T_left_rect, points_at_pixels, rect_points
+from pipeline.products.terrain import TerrainProducts
+from pipeline.run.workspace import Workspace
 
 
 @dataclass
@@ -232,7 +233,8 @@ def warm(jobs: list[tuple[StationFeatures, str]], workers: int) -> int:
         return 0
     done = 0
     try:
-        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=keep_freed_memory) as ex:
             with _main_hidden():  # the worker process starts at the first submit
                 futs = {job: ex.submit(_pair_in_worker, str(job[0].station.root), str(job[0].ws.root),
                                        (job[0].model.config, job[0].model.path, job[0].model.sha256),

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.features import ground_affine, view_change
-from pipeline.settings import DisplacementSettings
+from pipeline.formats.features import ground_affine, view_change
+from pipeline.inputs.settings import DisplacementSettings
 
 from .features3d import StationFeatures
 

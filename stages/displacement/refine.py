@@ -8,7 +8,7 @@ position its own stereo measured -- is resampled as the new station sees it
 (the affine of the local ground plane -- the previous station's DEM normal there --
 between the two rectified left cameras at the current pose estimate) and matched
 in the new station's rectified left image by Lucas-Kanade (translation only,
-``pipeline.features.refine_shift``); the new keypoint's disparity is then refined
+``pipeline.formats.features.refine_shift``); the new keypoint's disparity is then refined
 again at the moved pixel.  A link whose patch does not correlate keeps nothing:
 it is dropped.  Frames: site NED; rectified pixels as ``features3d`` keeps them.
 """
@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.features import ground_affine, refine_shift
-from pipeline.frames import invert_T
+from pipeline.formats.features import ground_affine, refine_shift
+from pipeline.geometry.frames import invert_T
 
 from .features3d import StationFeatures
 

@@ -1,7 +1,7 @@
 """The displacement stage (cross-station days): station B's pose in the site frame from features shared with A.
 
 Every attempt is recorded, passed or not (``displacement.json``, a
-:class:`~pipeline.results.DisplacementResult`): the estimate where there is
+:class:`~pipeline.products.results.DisplacementResult`): the estimate where there is
 one, every gate with its value and threshold, the pairs considered and used.
 A refused attempt is a committed stage too: a rerun refuses again without
 recomputing while its inputs are unchanged.
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.cpu import workers
-from pipeline.products import save_displacement
-from pipeline.rover_parts import chain_part
-from pipeline.runner import Digest, Stage
+from pipeline.run.cpu import workers
+from pipeline.products.artifacts import save_displacement
+from pipeline.rover.parts import chain_part
+from pipeline.run.runner import Digest, Stage
 
 from .estimate import estimate
 from .features3d import StationFeatures

@@ -33,16 +33,16 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.frames import transform_points
-from pipeline.products import load_disparity16, load_rectification
-from pipeline.results import PickedTarget
-from pipeline.stereo_geometry import points_at_pixels, rect_points
-from pipeline.rover_model import RoverModel
-from pipeline.settings import PickSettings
-from pipeline.station import Station
-from pipeline.targets import Target
-from pipeline.terrain_products import TerrainProducts
-from pipeline.workspace import Workspace
+from pipeline.geometry.frames import transform_points
+from pipeline.products.artifacts import load_disparity16, load_rectification
+from pipeline.products.results import PickedTarget
+from pipeline.stereo.points import points_at_pixels, rect_points
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import PickSettings
+from pipeline.inputs.station import Station
+from pipeline.inputs.targets import Target
+from pipeline.products.terrain import TerrainProducts
+from pipeline.run.workspace import Workspace
 
 from .stereo_height import T_site_rect, stereo_height
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.errors import TargetRefused
-from pipeline.products import save_picks
-from pipeline.results import PickResult, Refusal
-from pipeline.rover_parts import chain_part
-from pipeline.runner import Digest, Stage
+from pipeline.products.artifacts import save_picks
+from pipeline.products.results import PickResult, Refusal
+from pipeline.rover.parts import chain_part
+from pipeline.run.runner import Digest, Stage
 
 from .picking import pick
 

@@ -4,7 +4,7 @@ The DEM smooths what is smaller than its fit kernel: a rock's top, a few centime
 and at the edge of the navcams' view of it, comes out low (each node a fit over points down
 the rock's flanks).  The full-resolution points the stereo stage measured lie on the surface
 itself: every pair whose rectified left image sees the spot gives the points of its valid
-disparities near the spot's image, triangulated (``pipeline.stereo_geometry``) and taken
+disparities near the spot's image, triangulated (``pipeline.stereo.points``) and taken
 into ``site`` through the mast at the pair's capture angles and the station pose; those
 within ``radius_m`` horizontally of (N, E) give the height, their median (robust to the odd
 wrong match at an occlusion edge).
@@ -31,12 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.frames import transform_points
-from pipeline.products import disparity_px, load_disparity16, load_rectification
-from pipeline.rover_model import RoverModel
-from pipeline.station import Station
-from pipeline.stereo_geometry import T_left_rect, rect_points
-from pipeline.workspace import Workspace
+from pipeline.geometry.frames import transform_points
+from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.station import Station
+from pipeline.stereo.points import T_left_rect, rect_points
+from pipeline.run.workspace import Workspace
 
 #: the height band (m) around the DEM's height within which the spot's image is searched
 SEARCH_BAND_M = 0.05

@@ -24,7 +24,7 @@ from matplotlib.path import Path
 from matplotlib.textpath import TextPath
 from matplotlib.transforms import Affine2D
 
-from pipeline.rover_model import RoverModel
+from pipeline.rover.model import RoverModel
 
 from .grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb
 

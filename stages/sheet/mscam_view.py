@@ -12,8 +12,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.rover_model import RoverModel
-from pipeline.terrain_products import TerrainProducts
+from pipeline.rover.model import RoverModel
+from pipeline.products.terrain import TerrainProducts
 
 from .grey_raster import grey_rgb
 

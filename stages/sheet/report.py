@@ -24,12 +24,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.cpu import workers
-from pipeline.frames import T_site_rover_from_pose
-from pipeline.idle import run_idle
-from pipeline.rover_model import RoverModel
-from pipeline.terrain_products import TerrainProducts
+from pipeline.run.memory import keep_freed_memory
+from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
+from pipeline.run.cpu import workers
+from pipeline.geometry.frames import T_site_rover_from_pose
+from pipeline.run.idle import run_idle
+from pipeline.rover.model import RoverModel
+from pipeline.products.terrain import TerrainProducts
 
 from .mscam_figure import draw_mscam_figure
 from .mscam_view import footprint, mscam_preview, mscam_rays, mscam_render
@@ -99,7 +100,7 @@ def _cv_png(img: np.ndarray) -> bytes:
 
 def report_workers() -> int:
     """Processes drawing the report's pictures (``MASTAIM_REPORT_WORKERS`` overrides): the idle CPUs, at
-    most 2 (:func:`pipeline.cpu.idle_cpus`); 1 (in-process) on a busy machine, where a second process only
+    most 2 (:func:`pipeline.run.cpu.idle_cpus`); 1 (in-process) on a busy machine, where a second process only
     competes for a core."""
     return workers("MASTAIM_REPORT_WORKERS")
 
@@ -131,7 +132,7 @@ def _draw_all(jobs: list[tuple[str, str]], workers: int, data: dict) -> list[byt
     with _POOL:
         _JOBS.update(data)
         try:
-            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as ex:
+            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx, initializer=keep_freed_memory) as ex:
                 # three jobs a message: the queue to the workers then holds nine, enough for the time the
                 # parent's idle work (below) keeps the pool's feeder thread from the GIL
                 drawn = ex.map(_draw, jobs, chunksize=3)

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.frames import invert_T, transform_points
-from pipeline.products import displacement_exists, load_displacement, load_picks, load_sheet
-from pipeline.rover_parts import chain_part
-from pipeline.runner import Stage
+from pipeline.geometry.frames import invert_T, transform_points
+from pipeline.products.artifacts import displacement_exists, load_displacement, load_picks, load_sheet
+from pipeline.rover.parts import chain_part
+from pipeline.run.runner import Stage
 
 
 

@@ -24,7 +24,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
-from pipeline.terrain_products import TerrainProducts
+from pipeline.products.terrain import TerrainProducts
 
 from .grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb, stretch01
 

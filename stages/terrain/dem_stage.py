@@ -10,10 +10,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.atomic import atomic_write_bytes
-from pipeline.geotiff import write_geotiff
-from pipeline.products import load_rectification
-from pipeline.runner import Stage
+from pipeline.files.atomic import atomic_write_bytes
+from pipeline.formats.geotiff import write_geotiff
+from pipeline.products.artifacts import load_rectification
+from pipeline.run.runner import Stage
 
 from .cloud import read_ply
 from .grid import Viewpoint, dom_png, hillshade, make_grids

@@ -33,8 +33,8 @@ from dataclasses import dataclass, fields
 import cv2
 import numpy as np
 
-from pipeline.geotiff import GridSpec
-from pipeline.settings import GridSettings
+from pipeline.formats.geotiff import GridSpec
+from pipeline.inputs.settings import GridSettings
 
 
 @dataclass

@@ -1,7 +1,7 @@
-"""Stereo matching of one navcam pair: rectified images (``pipeline.rectify``, any camera model) and SGBM.
+"""Stereo matching of one navcam pair: rectified images (``pipeline.stereo.rectify``, any camera model) and SGBM.
 
 Disparity d = u_left - u_right in rectified pixels (the geometry that turns it
-into points is ``pipeline.stereo_geometry``).
+into points is ``pipeline.stereo.points``).
 """
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.rectify import Rectification, rectify_pair_models
-from pipeline.rover_model import RoverModel
-from pipeline.settings import StereoSettings
+from pipeline.stereo.rectify import Rectification, rectify_pair_models
+from pipeline.rover.model import RoverModel
+from pipeline.inputs.settings import StereoSettings
 
 
 def rectification(model: RoverModel, left: str, right: str, downscale: int = 1) -> Rectification:

@@ -28,7 +28,7 @@ from typing import Callable
 
 from tests.conftest import DATA, MINI_SETTINGS
 
-from .sandbox import Sandbox
+from tests.bad_inputs.sandbox import Sandbox
 
 MINI_ROVER = DATA / "mini_rover.yaml"
 AIM_T = ["--target-rover", "-0.3", "0.8", "4.0"]

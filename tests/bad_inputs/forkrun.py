@@ -31,9 +31,9 @@ def _preload() -> None:
     import pipeline.app.cli  # noqa: F401
     import pipeline.app.day  # noqa: F401
     import pipeline.app.replay  # noqa: F401
-    import pipeline.command_sheet  # noqa: F401
-    import stages.simulator.closed_loop  # noqa: F401
-    import stages.simulator.truth  # noqa: F401
+    import pipeline.products.sheet  # noqa: F401
+    import pipeline.tools.simulator.closed_loop  # noqa: F401
+    import pipeline.tools.simulator.truth  # noqa: F401
 
 
 def _child(case: dict, out_path: str, err_path: str) -> None:

@@ -20,8 +20,8 @@ import pytest
 
 from tests.conftest import REPO
 
-from .cases import CASES, by_id, counts, verbs
-from .sandbox import Sandbox, fingerprint
+from tests.bad_inputs.cases import CASES, by_id, counts, verbs
+from tests.bad_inputs.sandbox import Sandbox, fingerprint
 
 CHUNK = 25
 _IDS = [c.id for c in CASES]

@@ -5,6 +5,9 @@ sheet) on the workspace; ``api`` is its HTTP API (FastAPI, OpenAPI at
 ``/openapi.json``); ``static/`` is the page (plain JavaScript, no third-party
 code, nothing fetched from the network); ``day_targets`` is the targets file
 the page writes inside the workspace.
+
+May import: anything below ``pipeline.app`` (stages, tools, the core); the rest of the app only through
+:mod:`pipeline.app.day`.
 """
 
 from __future__ import annotations

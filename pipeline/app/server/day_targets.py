@@ -18,8 +18,8 @@ from pathlib import Path
 
 import yaml
 
-from pipeline.atomic import atomic_write_text
-from pipeline.targets import Target, TargetsFile, load_targets
+from pipeline.files.atomic import atomic_write_text
+from pipeline.inputs.targets import Target, TargetsFile, load_targets
 
 FILE_NAME = "day_targets.yaml"
 HEADER = ("# The day's targets as the mastaim picking page left them (SPEC §8 targets file).\n"

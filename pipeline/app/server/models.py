@@ -13,7 +13,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.results import Command, PickedTarget, Refusal, Vec2, Vec3
+from pipeline.products.results import Command, PickedTarget, Refusal, Vec2, Vec3
 
 
 class _M(BaseModel):

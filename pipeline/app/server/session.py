@@ -1,6 +1,6 @@
 """The workspace behind the picking page: every answer of the HTTP API, without HTTP.
 
-A click becomes a :class:`~pipeline.targets.Target` (``dom_px``, ``navcam`` or
+A click becomes a :class:`~pipeline.inputs.targets.Target` (``dom_px``, ``navcam`` or
 ``site_ned_m``, as in a targets file) and goes through the code the day uses:
 ``stages.pick.picking.pick`` (what ``mastaim pick`` runs) resolves it on the
 committed terrain; ``stages.aim.plan.plan_command`` with the DEM visibility
@@ -25,16 +25,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.catalogue import Catalogue
-from pipeline.context import RunContext
+from pipeline.inputs.catalogue import Catalogue
+from pipeline.products.context import RunContext
 from pipeline.errors import BadInput, TargetRefused
-from pipeline.frames import invert_T, transform_points
-from pipeline.lock import LOCK_NAME, WorkspaceLock
+from pipeline.geometry.frames import invert_T, transform_points
+from pipeline.run.lock import LOCK_NAME, WorkspaceLock
 from pipeline.pointing.solve import aim_target
-from pipeline.products import aim_exists, load_aim, load_picks, load_sheet, picks_exist, sheet_exists
-from pipeline.results import Command, PickedTarget, Refusal
-from pipeline.targets import Target
-from pipeline.terrain_products import TerrainProducts
+from pipeline.products.artifacts import aim_exists, load_aim, load_picks, load_sheet, picks_exist, sheet_exists
+from pipeline.products.results import Command, PickedTarget, Refusal
+from pipeline.inputs.targets import Target
+from pipeline.products.terrain import TerrainProducts
 from stages.aim.advice import advice_text, suggest_station
 from stages.aim.plan import plan_command
 from stages.aim.visibility import dem_visibility

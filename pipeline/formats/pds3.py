@@ -1,0 +1,318 @@
+"""PDS3 image labels (SPEC §12): camera model, mast articulation, rover pose, times.
+
+Labels are parsed with ``pvl`` (a real ODL parser, never regular expressions)
+into a compact :class:`LabelRecord`.  ``pvl`` takes ~0.2 s per label, so
+:func:`read_label` caches each record as JSON keyed by the sha256 of the
+label's bytes, outside the tracked tree (``$MASTAIM_CACHE`` or
+``$XDG_CACHE_HOME/mastaim``, default ``~/.cache/mastaim``): a label is parsed
+once, and an edited label is a new key.
+
+Units as in the label: camera-model C in metres, H and V in pixels; RSM angles
+in radians (the ``*_rad`` fields); temperatures in degC.  Frames are the
+label's own: the camera model is in ``model.reference_frame`` (MSL:
+``ROVER_NAV_FRAME`` at ``model.reference_index``), the rover pose maps
+ROVER_NAV_FRAME into SITE_FRAME.  Every problem raises :class:`BadInput`
+(exit 2) naming the label and the keyword.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.files.atomic import atomic_write_text
+from pipeline.errors import BadInput
+
+CACHE_VERSION = 1
+CAMERA_GROUP = "GEOMETRIC_CAMERA_MODEL_PARMS"
+RSM_GROUP = "RSM_ARTICULATION_STATE_PARMS"
+ROVER_GROUP = "ROVER_COORD_SYSTEM_PARMS"
+RSM_FRAME_GROUP = "RSM_COORD_SYSTEM_PARMS"
+MODEL_COMPONENTS = {"CAHV": "CAHV", "CAHVOR": "CAHVOR", "CAHVORE": "CAHVORE"}
+RSM_ANGLES = ("AZIMUTH-MEASURED", "ELEVATION-MEASURED", "AZIMUTH-REQUESTED", "ELEVATION-REQUESTED",
+              "AZIMUTH-INITIAL", "ELEVATION-INITIAL", "AZIMUTH-FINAL", "ELEVATION-FINAL")
+
+
+@dataclass(frozen=True)
+class CameraModelRecord:
+    """A label's camera model: ``kind`` (CAHV/CAHVOR/CAHVORE) and its components in ``reference_frame``."""
+
+    kind: str
+    components: dict[str, tuple[float, ...]]  # "C","A","H","V","O","R","E" -> vector; "T"/"P" -> scalar (CAHVORE)
+    reference_frame: str
+    reference_index: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class FramePose:
+    """``p_reference = R(quaternion_wxyz) @ p_frame + offset_m`` for one coordinate system of a label."""
+
+    frame: str
+    reference_frame: str
+    offset_m: tuple[float, float, float]
+    quaternion_wxyz: tuple[float, float, float, float]
+
+    def T_reference_frame(self) -> np.ndarray:
+        from scipy.spatial.transform import Rotation
+
+        w, x, y, z = self.quaternion_wxyz
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
+        T[:3, 3] = self.offset_m
+        return T
+
+
+@dataclass(frozen=True)
+class LabelRecord:
+    """What mastaim reads from one PDS3 image label."""
+
+    path: str
+    sha256: str
+    product_id: str
+    instrument_id: str  # e.g. NAV_LEFT_A
+    frame_id: str  # LEFT / RIGHT
+    sol: int
+    start_time_utc: str
+    sclk_start: str
+    lmst: str | None
+    motion_counter: tuple[int, ...]
+    motion_counter_names: tuple[str, ...]
+    model: CameraModelRecord
+    rsm_rad: dict[str, float]  # AZIMUTH-MEASURED, ... (radians, the label's values)
+    rsm_mode: str | None
+    rover_pose: FramePose  # ROVER_NAV_FRAME in SITE_FRAME
+    rsm_head_pose: FramePose | None  # RSM_HEAD_FRAME in ROVER_NAV_FRAME
+    temperatures_degc: dict[str, float]
+    lines: int
+    line_samples: int
+    image_file: str | None
+
+    @property
+    def string(self) -> str:
+        """Camera string from the instrument id (``NAV_LEFT_B`` -> ``B``)."""
+        return self.instrument_id.rsplit("_", 1)[-1]
+
+    @property
+    def ccd_temperature_degc(self) -> float | None:
+        """Temperature of this camera's CCD (``B_LEFT_NAV_CCD`` for NAV_LEFT_B), when the label has it."""
+        parts = self.instrument_id.split("_")  # NAV, LEFT, B
+        if len(parts) != 3:
+            return None
+        return self.temperatures_degc.get(f"{parts[2]}_{parts[1]}_{parts[0]}_CCD")
+
+    def angle_deg(self, name: str) -> float:
+        return float(np.rad2deg(self.rsm_rad[name]))
+
+
+# ----------------------------------------------------------------- parsing
+def _err(path, key, why) -> BadInput:
+    return BadInput(why, file=str(path), field=key)
+
+
+def _num(v, path, key) -> float:
+    val = getattr(v, "value", v)  # pvl Quantity
+    if isinstance(val, bool) or not isinstance(val, (int, float)):
+        raise _err(path, key, f"value {val!r} is not a number")
+    val = float(val)
+    if not np.isfinite(val):
+        raise _err(path, key, f"value {val!r} is not finite")
+    return val
+
+
+def _vec(v, n, path, key) -> tuple[float, ...]:
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise _err(path, key, f"expected {n} numbers, got {v!r}")
+    return tuple(_num(x, path, key) for x in v)
+
+
+def _group(lab, name, path):
+    g = lab.get(name)
+    if g is None:
+        raise _err(path, name, f"label has no {name} group")
+    return g
+
+
+def _key(g, key, path, group):
+    if key not in g:
+        raise _err(path, f"{group}.{key}", "keyword missing")
+    return g[key]
+
+
+def _pose(g, group, path) -> FramePose:
+    return FramePose(
+        str(_key(g, "COORDINATE_SYSTEM_NAME", path, group)),
+        str(_key(g, "REFERENCE_COORD_SYSTEM_NAME", path, group)),
+        _vec(_key(g, "ORIGIN_OFFSET_VECTOR", path, group), 3, path, f"{group}.ORIGIN_OFFSET_VECTOR"),
+        _vec(_key(g, "ORIGIN_ROTATION_QUATERNION", path, group), 4, path, f"{group}.ORIGIN_ROTATION_QUATERNION"),
+    )
+
+
+def _camera_model(g, path) -> CameraModelRecord:
+    grp = CAMERA_GROUP
+    kind = str(_key(g, "MODEL_TYPE", path, grp))
+    if kind not in MODEL_COMPONENTS:
+        raise _err(path, f"{grp}.MODEL_TYPE", f"unknown camera model type {kind!r}; expected one of {sorted(MODEL_COMPONENTS)}")
+    ids = _key(g, "MODEL_COMPONENT_ID", path, grp)
+    ids = [str(i) for i in (ids if isinstance(ids, (list, tuple)) else [ids])]
+    comps: dict[str, tuple[float, ...]] = {}
+    for i, cid in enumerate(ids, start=1):
+        key = f"MODEL_COMPONENT_{i}"
+        raw = _key(g, key, path, grp)
+        if isinstance(raw, (list, tuple)):
+            comps[cid] = _vec(raw, len(raw), path, f"{grp}.{key}")
+        else:
+            comps[cid] = (_num(raw, path, f"{grp}.{key}"),)
+    need = {"CAHV": "CAHV", "CAHVOR": "CAHVOR", "CAHVORE": "CAHVORE"}[kind]
+    for c in need:
+        if c not in comps:
+            raise _err(path, f"{grp}.MODEL_COMPONENT_ID", f"{kind} model has no component {c!r} (has {ids})")
+        if len(comps[c]) != 3:
+            raise _err(path, f"{grp}.MODEL_COMPONENT_{ids.index(c) + 1}", f"component {c} has {len(comps[c])} values, expected 3")
+    idx = g.get("REFERENCE_COORD_SYSTEM_INDEX", ())
+    idx = tuple(int(x) for x in (idx if isinstance(idx, (list, tuple)) else [idx]))
+    return CameraModelRecord(kind, comps, str(_key(g, "REFERENCE_COORD_SYSTEM_NAME", path, grp)), idx)
+
+
+def parse_label(path: str | Path, text: str | None = None) -> LabelRecord:
+    """Parse one PDS3 label with ``pvl`` (no cache); BadInput on any problem."""
+    import pvl
+
+    path = Path(path)
+    if text is None:
+        try:
+            raw = path.read_bytes()
+        except OSError as exc:
+            raise _err(path, None, f"cannot read label: {exc.strerror}") from None
+        text = raw.decode("latin-1")
+    # a label ends with an END statement; without it the file was cut short
+    tail = text.rstrip().rsplit("\n", 1)[-1].strip()
+    if tail != "END":
+        raise _err(path, "END", f"label is truncated: it ends with {tail[:40]!r}, expected the END statement")
+    try:
+        lab = pvl.loads(text)
+    except Exception as exc:  # pvl raises LexerError/ParseError, or StopIteration on a cut-off group
+        raise _err(path, None, f"not a valid PDS3 label ({type(exc).__name__}: {str(exc)[:80]})") from None
+    sha = hashlib.sha256(text.encode("latin-1")).hexdigest()
+
+    cam = _camera_model(_group(lab, CAMERA_GROUP, path), path)
+    rsm = _group(lab, RSM_GROUP, path)
+    names = [str(n) for n in _key(rsm, "ARTICULATION_DEVICE_ANGLE_NAME", path, RSM_GROUP)]
+    vals = _key(rsm, "ARTICULATION_DEVICE_ANGLE", path, RSM_GROUP)
+    if len(vals) != len(names):
+        raise _err(path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE", f"{len(vals)} angles for {len(names)} names")
+    rsm_rad = {}
+    for n, v in zip(names, vals):
+        units = getattr(v, "units", "rad")
+        if units not in ("rad", None):
+            raise _err(path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE", f"angle {n} in {units!r}, expected rad")
+        rsm_rad[n] = _num(v, path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE")
+    for n in ("AZIMUTH-MEASURED", "ELEVATION-MEASURED"):
+        if n not in rsm_rad:
+            raise _err(path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE_NAME", f"no {n} angle (has {names})")
+    rover = _pose(_group(lab, ROVER_GROUP, path), ROVER_GROUP, path)
+    head = _pose(lab[RSM_FRAME_GROUP], RSM_FRAME_GROUP, path) if RSM_FRAME_GROUP in lab else None
+
+    temps: dict[str, float] = {}
+    ist = lab.get("INSTRUMENT_STATE_PARMS")
+    if ist is not None and "INSTRUMENT_TEMPERATURE" in ist:
+        for n, v in zip(ist.get("INSTRUMENT_TEMPERATURE_NAME", []), ist["INSTRUMENT_TEMPERATURE"]):
+            temps[str(n)] = _num(v, path, "INSTRUMENT_STATE_PARMS.INSTRUMENT_TEMPERATURE")
+    img = lab.get("IMAGE")
+    if img is None:
+        raise _err(path, "IMAGE", "label has no IMAGE object")
+    ptr = lab.get("^IMAGE")
+    image_file = str(ptr[0]) if isinstance(ptr, (list, tuple)) else (str(ptr) if isinstance(ptr, str) else None)
+    mc = _key(lab, "ROVER_MOTION_COUNTER", path, "")
+    mcn = lab.get("ROVER_MOTION_COUNTER_NAME", [])
+    start = _key(lab, "START_TIME", path, "")
+    return LabelRecord(
+        path=str(path),
+        sha256=sha,
+        product_id=str(_key(lab, "PRODUCT_ID", path, "")),
+        instrument_id=str(_key(lab, "INSTRUMENT_ID", path, "")),
+        frame_id=str(lab.get("FRAME_ID", "")),
+        sol=int(_num(_key(lab, "PLANET_DAY_NUMBER", path, ""), path, "PLANET_DAY_NUMBER")),
+        start_time_utc=start.isoformat() if hasattr(start, "isoformat") else str(start),
+        sclk_start=str(lab.get("SPACECRAFT_CLOCK_START_COUNT", "")),
+        lmst=str(lab["MSL:LOCAL_MEAN_SOLAR_TIME"]) if "MSL:LOCAL_MEAN_SOLAR_TIME" in lab else None,
+        motion_counter=tuple(int(x) for x in mc),
+        motion_counter_names=tuple(str(x) for x in mcn),
+        model=cam,
+        rsm_rad=rsm_rad,
+        rsm_mode=str(rsm["ARTICULATION_DEVICE_MODE"]) if "ARTICULATION_DEVICE_MODE" in rsm else None,
+        rover_pose=rover,
+        rsm_head_pose=head,
+        temperatures_degc=temps,
+        lines=int(_num(_key(img, "LINES", path, "IMAGE"), path, "IMAGE.LINES")),
+        line_samples=int(_num(_key(img, "LINE_SAMPLES", path, "IMAGE"), path, "IMAGE.LINE_SAMPLES")),
+        image_file=image_file,
+    )
+
+
+# ------------------------------------------------------------------- cache
+def cache_dir() -> Path:
+    """Where parsed labels are cached (outside the tracked tree)."""
+    base = os.environ.get("MASTAIM_CACHE")
+    if base:
+        return Path(base) / "pds3"
+    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(xdg) / "mastaim" / "pds3"
+
+
+def _record_from_json(d: dict) -> LabelRecord:
+    m = d["model"]
+    d = dict(d)
+    d["model"] = CameraModelRecord(m["kind"], {k: tuple(v) for k, v in m["components"].items()}, m["reference_frame"],
+                                   tuple(m["reference_index"]))
+    d["rover_pose"] = FramePose(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rover_pose"].items()})
+    if d["rsm_head_pose"] is not None:
+        d["rsm_head_pose"] = FramePose(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["rsm_head_pose"].items()})
+    d["motion_counter"] = tuple(d["motion_counter"])
+    d["motion_counter_names"] = tuple(d["motion_counter_names"])
+    return LabelRecord(**d)
+
+
+def read_label(path: str | Path, use_cache: bool = True) -> LabelRecord:
+    """A label's record, from the cache when its bytes were parsed before."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise _err(path, None, f"cannot read label: {exc.strerror}") from None
+    sha = hashlib.sha256(raw).hexdigest()
+    cf = cache_dir() / f"v{CACHE_VERSION}" / sha[:2] / f"{sha}.json"
+    if use_cache and cf.is_file():
+        try:
+            d = json.loads(cf.read_text())
+            d["path"] = str(path)
+            return _record_from_json(d)
+        except (ValueError, KeyError, TypeError):
+            pass  # a damaged cache entry is re-parsed
+    rec = parse_label(path, raw.decode("latin-1"))
+    if use_cache:
+        try:
+            cf.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(cf, json.dumps(dataclasses.asdict(rec)))
+        except OSError:
+            pass  # a read-only cache only costs time
+    return rec
+
+
+def find_labels(root: str | Path) -> list[Path]:
+    """Every ``*.LBL`` under ``root`` (sorted)."""
+    root = Path(root)
+    if root.is_file():
+        return [root]
+    if not root.is_dir():
+        raise BadInput("label folder not found", file=str(root))
+    return sorted(p for p in root.rglob("*") if p.suffix.upper() == ".LBL")
+
+
+def read_labels(root: str | Path, use_cache: bool = True) -> list[LabelRecord]:
+    return [read_label(p, use_cache) for p in find_labels(root)]

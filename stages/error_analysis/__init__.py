@@ -1,5 +1,0 @@
-"""Monte Carlo aiming-error maps over the ground plane (SPEC §5, the paper's Figs. 7-8)."""
-
-from .montecarlo import ErrorMaps, error_maps
-
-__all__ = ["ErrorMaps", "error_maps"]
