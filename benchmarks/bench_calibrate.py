@@ -30,12 +30,11 @@ rebuilt terrain.
 
 from __future__ import annotations
 
+import hashlib
 import sys
 import tempfile
 import time
 from pathlib import Path
-
-import hashlib
 
 import numpy as np
 import yaml
@@ -45,17 +44,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from pipeline.app.day import make_request, run_day  # noqa: E402
 from pipeline.app.replay import replay  # noqa: E402
 from pipeline.errors import TargetRefused  # noqa: E402
-from pipeline.rover.fitting import PixelObservation, fit, param_values  # noqa: E402
 from pipeline.geometry.frames import invert_T, transform_points  # noqa: E402
-from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.inputs.settings import Settings  # noqa: E402
 from pipeline.inputs.targets import Target  # noqa: E402
-from stages.aim.plan import plan_command  # noqa: E402
+from pipeline.rover.fitting import PixelObservation, fit, param_values  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.tools.calibrate.calibrate import DEFAULT_GROUPS, GROUPS, calibrate, parse_groups, write_config  # noqa: E402
 from pipeline.tools.calibrate.observations import PlannedWorkspace, register_command, window_mask  # noqa: E402
 from pipeline.tools.simulator.closed_loop import downlinked_frame, simulate_sheet  # noqa: E402
 from pipeline.tools.simulator.scene import Scene  # noqa: E402
 from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
+from stages.aim.plan import plan_command  # noqa: E402
 from tests.targets_gen import dem_targets  # noqa: E402
 
 

@@ -42,9 +42,9 @@ def stations(mini: bool, tmp: Path):
 
 def displacement_workers(build: Path, ws: Path, settings) -> dict:
     """B's displacement estimated again from the cold run's workspaces, its features on 1 then 2 processes."""
-    from pipeline.rover.model import RoverModel
     from pipeline.inputs.settings import Settings
     from pipeline.inputs.station import Station
+    from pipeline.rover.model import RoverModel
     from pipeline.run.workspace import Workspace
     from stages.displacement.estimate import estimate
     from stages.displacement.features3d import StationFeatures

@@ -17,8 +17,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.inputs.settings import ErrorMapSettings  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.tools.error_analysis import error_maps  # noqa: E402
 
 

@@ -23,10 +23,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.app.day import make_request, run_day  # noqa: E402
 from pipeline.geometry.frames import hpr_deg_from_T_site_rover, invert_T, transform_points  # noqa: E402
-from pipeline.products.artifacts import load_displacement  # noqa: E402
 from pipeline.inputs.station import Station  # noqa: E402
-from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.pointing.naive import naive_angles_rad  # noqa: E402
+from pipeline.products.artifacts import load_displacement  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.tools.simulator.closed_loop import simulate_sheet  # noqa: E402
 from pipeline.tools.simulator.sample import ensure_sample  # noqa: E402
 from pipeline.tools.simulator.truth import StationTruth  # noqa: E402

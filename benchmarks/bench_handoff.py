@@ -45,15 +45,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.app.day import make_request, run_day, run_stages  # noqa: E402
 from pipeline.geometry.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover  # noqa: E402
+from pipeline.inputs.station import Station  # noqa: E402
 from pipeline.products.artifacts import displacement_exists, load_displacement, load_picks  # noqa: E402
 from pipeline.products.results import DisplacementResult  # noqa: E402
-from pipeline.rover.model import RoverModel  # noqa: E402
-from pipeline.inputs.station import Station  # noqa: E402
 from pipeline.products.terrain import TerrainProducts  # noqa: E402
-from stages.aim.advice import prescribe_pairs  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.tools.simulator.closed_loop import simulate_sheet  # noqa: E402
 from pipeline.tools.simulator.scenario import Builder, PairDef, Scenario  # noqa: E402
 from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
+from stages.aim.advice import prescribe_pairs  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 CACHE = REPO / "sample_data" / "build_handoff"

@@ -27,11 +27,11 @@ from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.products.sheet import build_sheet  # noqa: E402
 from pipeline.formats.geotiff import GridSpec, cog_layout_errors, read_geotiff, write_geotiff  # noqa: E402
-from pipeline.rover.model import RoverModel  # noqa: E402
-from pipeline.inputs.settings import Settings  # noqa: E402
 from pipeline.formats.spice import write_sheet_kernels  # noqa: E402
+from pipeline.inputs.settings import Settings  # noqa: E402
+from pipeline.products.sheet import build_sheet  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
 
 FRAMES = ("mscam_optical", "navcam_left_optical", "navcam_right_optical")
 

@@ -15,16 +15,15 @@ import sys
 import time
 from pathlib import Path
 
-
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from pipeline.tools.labels import fit as lf  # noqa: E402
 from pipeline.cameras.cahvor import to_opencv  # noqa: E402
-from pipeline.rover.fitting import fit  # noqa: E402
-from pipeline.tools.labels.mast_control import control_errors  # noqa: E402
 from pipeline.formats.pds3 import read_labels  # noqa: E402
+from pipeline.rover.fitting import fit  # noqa: E402
 from pipeline.rover.model import RoverModel  # noqa: E402
+from pipeline.tools.labels import fit as lf  # noqa: E402
+from pipeline.tools.labels.mast_control import control_errors  # noqa: E402
 
 LABELS = REPO.parent.parent / "shared" / "real" / "msl_navcam"
 if not LABELS.is_dir():

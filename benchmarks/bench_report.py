@@ -25,8 +25,8 @@ shared, so wall seconds grow with the load; CPU seconds less so.
 from __future__ import annotations
 
 import argparse
-import os
 import importlib
+import os
 import statistics
 import subprocess
 import sys

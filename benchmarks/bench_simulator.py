@@ -30,8 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.formats.features import extract, match, verify_fundamental  # noqa: E402
 from pipeline.inputs.station import Station  # noqa: E402
-from pipeline.tools.simulator.scenario import Builder, Scenario  # noqa: E402
 from pipeline.tools.simulator.sample import SCENARIO, _build_stations  # noqa: E402
+from pipeline.tools.simulator.scenario import Builder, Scenario  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 BUILD = ("import json, sys; from pathlib import Path; from pipeline.tools.simulator.scenario import Builder, Scenario; "

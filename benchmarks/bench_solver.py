@@ -20,10 +20,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.errors import TargetRefused  # noqa: E402
-from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.pointing.naive import naive_angles_rad  # noqa: E402
 from pipeline.pointing.paper import paper_solve  # noqa: E402
 from pipeline.pointing.solve import aim_target, solve_batch  # noqa: E402
+from pipeline.rover.model import RoverModel  # noqa: E402
 from tests.targets_gen import ground_targets  # noqa: E402
 
 

@@ -39,15 +39,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from pipeline.app.day import make_request, open_day, run_stages  # noqa: E402
 from pipeline.errors import TargetRefused  # noqa: E402
 from pipeline.formats.geotiff import read_geotiff  # noqa: E402
-from pipeline.products.artifacts import load_rectification  # noqa: E402
 from pipeline.inputs.targets import Target  # noqa: E402
+from pipeline.products.artifacts import load_rectification  # noqa: E402
 from pipeline.products.terrain import TerrainProducts  # noqa: E402
 from pipeline.run.workspace import Workspace  # noqa: E402
-from stages.pick.picking import pick  # noqa: E402
-from pipeline.tools.simulator.dem_check import BINS_M, envelope_error, ground_points, mscam_centre, seen_nodes, truth_on_grid  # noqa: E402
+from pipeline.tools.simulator.dem_check import (  # noqa: E402
+    BINS_M,
+    envelope_error,
+    ground_points,
+    mscam_centre,
+    seen_nodes,
+    truth_on_grid,
+)
 from pipeline.tools.simulator.sample import ensure_scene  # noqa: E402
 from pipeline.tools.simulator.scene import Scene  # noqa: E402
 from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
+from stages.pick.picking import pick  # noqa: E402
 from stages.terrain.stereo import match, rectification, rectify_pair, sgbm  # noqa: E402
 
 N_POINTS = 200

@@ -22,12 +22,11 @@ import yaml
 from typer.testing import CliRunner
 
 from pipeline.app.cli import app
-from pipeline.products.returned_frames import load_frames, read_frame
 from pipeline.errors import BadInput
+from pipeline.products.returned_frames import load_frames, read_frame
 from pipeline.rover.fitting import PixelObservation, fit, param_values, survey_params, with_values
 from pipeline.rover.model import RoverModel
 from pipeline.tools.calibrate.register import register
-
 from tests.conftest import MINI_SETTINGS
 from tests.targets_gen import dem_targets
 
@@ -381,12 +380,12 @@ def test_held_back_commands_land_nearer_after_calibration(mini_more, mini_calibr
     true target (closed loop) and the terrain in its new frame (the registration), on every fold."""
     from pipeline.inputs.settings import Settings
     from pipeline.inputs.targets import Target
-    from stages.aim.plan import plan_command
     from pipeline.tools.calibrate.calibrate import calibrate, write_config
     from pipeline.tools.calibrate.observations import PlannedWorkspace, register_command, window_mask
     from pipeline.tools.simulator.closed_loop import downlinked_frame
     from pipeline.tools.simulator.scene import Scene
     from pipeline.tools.simulator.truth import StationTruth
+    from stages.aim.plan import plan_command
 
     wss, frs = [mini_more["ws"]["A"], mini_more["ws"]["B"]], [mini_more["frames"]["A"], mini_more["frames"]["B"]]
     full = mini_calibrated

@@ -5,10 +5,10 @@ import json
 import pytest
 import yaml
 
-from pipeline.products.sheet import build_sheet, load_sheet, render_text, validate_sheet, write_sheet
 from pipeline.errors import BadInput, MastaimError
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.targets import Target
+from pipeline.products.sheet import build_sheet, load_sheet, render_text, validate_sheet, write_sheet
 from stages.aim.plan import plan_targets
 
 

@@ -12,7 +12,6 @@ from pipeline.app.demo import PREVIEW_SCALE, demo
 from pipeline.app.replay import copy_archive
 from pipeline.rover.model import RoverModel
 from pipeline.tools.simulator.closed_loop import simulate_sheet
-
 from tests.conftest import MINI_SETTINGS
 
 

@@ -14,13 +14,28 @@ from scipy.stats import chi2
 
 from pipeline.errors import TargetRefused
 from pipeline.formats.features import Features, ground_affine, match_guided, refine_shift, view_change
-from pipeline.geometry.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
 from pipeline.formats.geotiff import GridSpec
-from pipeline.products.results import DisplacementResult, Gate, Pose
+from pipeline.geometry.frames import (
+    T_site_rover_from_pose,
+    hpr_deg_from_T_site_rover,
+    invert_T,
+    make_T,
+    transform_points,
+)
 from pipeline.inputs.settings import DisplacementSettings, Settings
+from pipeline.products.results import DisplacementResult, Gate, Pose
 from pipeline.products.terrain import TerrainProducts
-from stages.displacement.bundle import BundleProblem, BundleResult, Obs, PairCam, Rect, _se3, nuisance_sigmas, robust_sigmas
 from stages.aim.relocalise import relocalise
+from stages.displacement.bundle import (
+    BundleProblem,
+    BundleResult,
+    Obs,
+    PairCam,
+    Rect,
+    _se3,
+    nuisance_sigmas,
+    robust_sigmas,
+)
 from stages.displacement.estimate import _calibration_cov
 from stages.displacement.refine import ground_normals, tangents_of
 from stages.displacement.robust import MotionPrior, ransac_4dof, refine_rigid, refine_rigid_cov, rigid_covariance

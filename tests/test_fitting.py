@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from pipeline.rover.fitting import (Param, PixelObservation, PoseObservation, fit, param_values, survey_params, with_values)
+from pipeline.rover.fitting import (
+    Param,
+    PixelObservation,
+    PoseObservation,
+    fit,
+    param_values,
+    survey_params,
+    with_values,
+)
 from pipeline.rover.model import RoverModel
 
 PARAMS = [Param("mast_yaw", "rpy_deg", 1, 0.5), Param("mast_yaw", "rpy_deg", 2, 0.5), Param("mast_pitch", "rpy_deg", 0, 0.5),

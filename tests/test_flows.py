@@ -9,13 +9,13 @@ import pytest
 
 from pipeline.errors import TargetRefused
 from pipeline.geometry.frames import hpr_deg_from_T_site_rover, transform_points
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.station import Station
+from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
-from stages.displacement.estimate import estimate
-from stages.displacement.features3d import StationFeatures
 from pipeline.tools.simulator.closed_loop import simulate_sheet
 from pipeline.tools.simulator.truth import StationTruth
+from stages.displacement.estimate import estimate
+from stages.displacement.features3d import StationFeatures
 
 
 @pytest.fixture(scope="module")
@@ -103,8 +103,8 @@ def test_hidden_target_is_refused_by_its_occlusion_shadow(mini_runs):
     DEMs with a known rock in tests/test_pick_visibility.py."""
     from pipeline.inputs.targets import Target
     from pipeline.products.terrain import TerrainProducts
-    from stages.pick.picking import pick
     from pipeline.tools.simulator.scene import Scene
+    from stages.pick.picking import pick
 
     st = Station.open(mini_runs["build"] / "A")
     ws = Workspace(mini_runs["root"] / "A")

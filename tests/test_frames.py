@@ -4,8 +4,17 @@ import numpy as np
 import pytest
 
 from pipeline.geometry.frames import (
-    R_FRD_ROVER, T_site_rover_from_pose, hpr_deg_from_T_site_rover, invert_T, make_T, rot_rpy_deg,
-    rot_x, rot_y, rot_z, rpy_deg_from_matrix, transform_points,
+    R_FRD_ROVER,
+    T_site_rover_from_pose,
+    hpr_deg_from_T_site_rover,
+    invert_T,
+    make_T,
+    rot_rpy_deg,
+    rot_x,
+    rot_y,
+    rot_z,
+    rpy_deg_from_matrix,
+    transform_points,
 )
 
 

@@ -13,8 +13,8 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from pipeline.geometry.frames import hpr_deg_from_T_site_rover
-from pipeline.products.artifacts import load_displacement
 from pipeline.inputs.station import Station
+from pipeline.products.artifacts import load_displacement
 from pipeline.tools.simulator.truth import StationTruth
 from tests.conftest import MINI_SETTINGS
 
@@ -82,11 +82,11 @@ def test_refused_attempt_is_written_and_reaches_the_sheet(mini_runs, tmp_path):
 def test_features_computed_on_a_second_process_are_the_features_computed_here(mini_runs):
     """``warm`` shares the pairs' features between this process and a spawned one: the same keypoints,
     descriptors, points and refined disparities as computed in place, every pair."""
-    from pipeline.rover.model import RoverModel
-    from pipeline.run.workspace import Workspace
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from pipeline.rover.model import RoverModel
+    from pipeline.run.workspace import Workspace
     from stages.displacement.features3d import StationFeatures, _pair_in_worker, warm
 
     st = Station.open(mini_runs["build"] / "B")

@@ -201,10 +201,10 @@ def _tally(outcomes: Counter) -> None:
 
 
 def test_mutated_rover_configs(tmp_path_factory):
-    from pipeline.rover.config import RoverConfig, load_rover_config
-    from pipeline.rover.model import RoverModel
     from pipeline.inputs.settings import Settings
     from pipeline.inputs.targets import Target
+    from pipeline.rover.config import RoverConfig, load_rover_config
+    from pipeline.rover.model import RoverModel
     from stages.aim.plan import plan_command
 
     path = tmp_path_factory.getbasetemp() / "hyp_rover.yaml"

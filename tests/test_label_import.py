@@ -9,10 +9,10 @@ import pytest
 import yaml
 
 from pipeline.cameras.cahvor import cahvor_from_components
-from pipeline.tools.labels.archive import import_labels
 from pipeline.formats.pds3 import read_label
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.station import Station
+from pipeline.rover.model import RoverModel
+from pipeline.tools.labels.archive import import_labels
 from tests.conftest import SHARED
 
 SOL = SHARED / "real/msl_navcam/sol0026"

@@ -9,15 +9,15 @@ import pytest
 
 from pipeline.errors import TargetRefused
 from pipeline.geometry.frames import invert_T, transform_points
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import PickSettings
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
+from pipeline.tools.simulator.truth import StationTruth
 from stages.pick import stereo_height as sh
 from stages.pick.picking import pick
-from pipeline.tools.simulator.truth import StationTruth
 
 
 class _WS:

@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.tools.labels import fit as lf
 from pipeline.errors import BadInput, FrameError
 from pipeline.formats.pds3 import read_label
 from pipeline.rover.model import RoverModel
+from pipeline.tools.labels import fit as lf
 from tests.conftest import SHARED
 
 REAL = SHARED / "real/msl_navcam"

@@ -17,17 +17,17 @@ import pytest
 from matplotlib.textpath import TextPath
 
 from pipeline.app.day import open_day, recorded_request
-from pipeline.products.sheet import schema_errors
 from pipeline.geometry.frames import T_site_rover_from_pose, invert_T, make_T, transform_points
 from pipeline.products.artifacts import load_sheet, report_path
 from pipeline.products.results import Refusal, SuggestedPose
+from pipeline.products.sheet import schema_errors
+from pipeline.tools.simulator.truth import StationTruth
 from stages.sheet.grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb
 from stages.sheet.mscam_figure import FONT, draw_mscam_figure
 from stages.sheet.mscam_view import NUMBER_FONT, NUMBER_OFFSET_PX, NUMBER_SCALE, mscam_preview, mscam_render
 from stages.sheet.report import build_scene, write_report
 from stages.sheet.report_stage import refused_positions
 from stages.sheet.site_map import COLORS, draw_site_map
-from pipeline.tools.simulator.truth import StationTruth
 
 
 def _day(ws: Path):

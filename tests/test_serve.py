@@ -21,17 +21,17 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from scipy.interpolate import RegularGridInterpolator
 from fastapi.testclient import TestClient
+from scipy.interpolate import RegularGridInterpolator
 from typer.testing import CliRunner
 
 from pipeline.app.cli import app as cli_app
 from pipeline.app.server.api import STATIC, create_app
 from pipeline.app.server.session import Session
 from pipeline.formats.geotiff import read_geotiff
-from pipeline.run.lock import WorkspaceLock
 from pipeline.inputs.settings import PickSettings
 from pipeline.products.terrain import TerrainProducts
+from pipeline.run.lock import WorkspaceLock
 from tests.test_day_pipeline import copy_ws, tree_digest
 
 

@@ -2,13 +2,14 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.errors import TargetRefused
-from pipeline.rover.model import RoverModel
 from pipeline.pointing.naive import naive_angles_rad
 from pipeline.pointing.paper import paper_solve
 from pipeline.pointing.solve import aim_target, solve_batch
+from pipeline.rover.model import RoverModel
 from tests.targets_gen import ground_targets
 
 

@@ -11,13 +11,13 @@ import spiceypy as sp
 from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
-from pipeline.products.sheet import build_sheet, write_sheet
 from pipeline.errors import BadInput
-from pipeline.rover.model import RoverModel
-from pipeline.inputs.settings import Settings
 from pipeline.formats.spice import SpiceNaming, fk_kernel, furnished, rover_spice, write_sheet_kernels
+from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target, load_targets
+from pipeline.products.sheet import build_sheet, write_sheet
+from pipeline.rover.model import RoverModel
 from stages.aim.plan import plan_targets
 
 CAMERA_FRAMES = ("mscam_optical", "navcam_left_optical", "navcam_right_optical")

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from pipeline.geometry.frames import rot_z
-from pipeline.stereo.rectify import Rectification
 from pipeline.cameras.pinhole import PinholeCamera
+from pipeline.geometry.frames import rot_z
 from pipeline.stereo.points import _keeps_stride, disparity_at, pixel_rays, points_at_pixels, triangulate
+from pipeline.stereo.rectify import Rectification
 
 
 def rect(f=100.0, cx=10.0, cy=5.0, B=0.5, size=(20, 12), origin=(0.1, 0.2, 0.3), R1=None):

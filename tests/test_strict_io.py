@@ -11,9 +11,9 @@ import typing
 import pytest
 from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 
-from pipeline.inputs import physical
 from pipeline.errors import BadInput
 from pipeline.files.strict_io import MAX_BYTES, load_model, read_data
+from pipeline.inputs import physical
 
 
 class Cam(BaseModel):

@@ -14,10 +14,10 @@ from typer.testing import CliRunner
 
 from pipeline.app.cli import app
 from pipeline.formats.geotiff import read_geotiff
-from pipeline.products.artifacts import load_rectification
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.station import Station
+from pipeline.products.artifacts import load_rectification
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
 
 runner = CliRunner()

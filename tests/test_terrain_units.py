@@ -5,9 +5,9 @@ import pytest
 
 from pipeline.formats.geotiff import GridSpec, read_geotiff, write_geotiff
 from pipeline.inputs.settings import GridSettings
-from stages.terrain.grid import make_grids
-from pipeline.stereo.rectify import rectify_points
 from pipeline.stereo.points import pixel_rays, triangulate
+from pipeline.stereo.rectify import rectify_points
+from stages.terrain.grid import make_grids
 from stages.terrain.stereo import rectification
 
 

@@ -15,17 +15,17 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from pipeline.inputs.catalogue import Catalogue
-from pipeline.products.sheet import build_sheet
 from pipeline.errors import BadInput, TargetRefused
-from pipeline.run.lock import WorkspaceLock
-from pipeline.products.provenance import sheet_inputs
-from pipeline.products.results import PickedTarget, Refusal
-from pipeline.rover.model import RoverModel
+from pipeline.files.strict_io import short
+from pipeline.inputs.catalogue import Catalogue
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station, check_targets
-from pipeline.files.strict_io import short
 from pipeline.inputs.targets import RoverPose, Target, load_targets
+from pipeline.products.provenance import sheet_inputs
+from pipeline.products.results import PickedTarget, Refusal
+from pipeline.products.sheet import build_sheet
+from pipeline.rover.model import RoverModel
+from pipeline.run.lock import WorkspaceLock
 from stages.aim.plan import plan_targets
 from stages.pick.picking import pick
 

@@ -17,13 +17,22 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from pipeline.run.memory import keep_freed_memory
 from pipeline import __version__
 from pipeline.errors import BadInput, MastaimError
 from pipeline.formats.spice import fk_kernel
+from pipeline.run.memory import keep_freed_memory
 
-from .render import (commands_table, err, log_line, out, print_refusals, progress, replay_tables, stages_table,
-                     status_table)
+from .render import (
+    commands_table,
+    err,
+    log_line,
+    out,
+    print_refusals,
+    progress,
+    replay_tables,
+    stages_table,
+    status_table,
+)
 
 app = typer.Typer(add_completion=True, no_args_is_help=True,
                   help="mastaim: Mars rover mast pointing for the multispectral camera.")
@@ -231,9 +240,9 @@ def status(
     json_out: bool = typer.Option(False, "--json", help="print the result as JSON on stdout (machine-readable, with a schema id)"),
 ):
     """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
-    from .day import day_status
-
     from pipeline.products.artifacts import displacement_exists, load_displacement
+
+    from .day import day_status
 
     ctx, states = day_status(ws)
     disp = load_displacement(ctx.ws) if ctx.previous is not None and displacement_exists(ctx.ws) else None
@@ -413,7 +422,6 @@ def simulate(
     """Render what the MSCam sees for each command on the station's truth; report miss and block."""
     from pipeline.products.sheet import load_sheet
     from pipeline.tools.simulator.closed_loop import simulate_sheet
-
     from pipeline.tools.simulator.truth import StationTruth
 
     sheet = load_sheet(sheet_file)
@@ -463,7 +471,8 @@ def calibrate(
     json_out: bool = typer.Option(False, "--json", help="print the calibration block as JSON"),
 ):
     """Fit the survey parameters to where the targets really landed in the returned frames -> a new rover config."""
-    from pipeline.tools.calibrate.calibrate import calibrate as run_calibrate, check_out, parse_groups, write_config
+    from pipeline.tools.calibrate.calibrate import calibrate as run_calibrate
+    from pipeline.tools.calibrate.calibrate import check_out, parse_groups, write_config
 
     from .render import calibration_tables
 
@@ -504,8 +513,8 @@ def error_map(
     from rich.progress import Progress
 
     from pipeline.files.atomic import atomic_write_text
-    from pipeline.rover.model import RoverModel
     from pipeline.inputs.settings import ErrorMapSettings
+    from pipeline.rover.model import RoverModel
     from pipeline.tools.error_analysis import error_maps
     from pipeline.tools.error_analysis.plots import write_error_maps
 
@@ -604,9 +613,9 @@ def spice_cmd(
     json_out: bool = typer.Option(False, "--json", help="print the kernel index JSON on stdout"),
 ):
     """SPICE kernels of a sheet: pxform/spkpos reproduce every commanded camera pose."""
+    from pipeline.formats.spice import SpiceNaming, write_sheet_kernels
     from pipeline.products.sheet import load_sheet
     from pipeline.rover.model import RoverModel
-    from pipeline.formats.spice import SpiceNaming, write_sheet_kernels
 
     sheet = load_sheet(sheet_file)
     names = {}

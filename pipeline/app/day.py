@@ -17,21 +17,21 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from pipeline.files.atomic import atomic_write_bytes
-from pipeline.inputs.catalogue import Catalogue
-from pipeline.products.context import DayRequest, PreviousStation, RunContext
 from pipeline.errors import BadInput
-from pipeline.run.lock import WorkspaceLock
-from pipeline.products.sheet import load_sheet as read_sheet
+from pipeline.files.atomic import atomic_write_bytes
 from pipeline.files.outputs import check_out_dir
-from pipeline.products.artifacts import load_aim, load_picks, load_sheet, picks_exist, sheet_exists, sheet_path
-from pipeline.products.results import DailyResult
-from pipeline.rover.model import RoverModel
-from pipeline.run.runner import Runner, Stage, StageState
+from pipeline.files.strict_io import load_model, short
+from pipeline.inputs.catalogue import Catalogue
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station, check_navcam, check_targets
-from pipeline.files.strict_io import load_model, short
 from pipeline.inputs.targets import load_targets
+from pipeline.products.artifacts import load_aim, load_picks, load_sheet, picks_exist, sheet_exists, sheet_path
+from pipeline.products.context import DayRequest, PreviousStation, RunContext
+from pipeline.products.results import DailyResult
+from pipeline.products.sheet import load_sheet as read_sheet
+from pipeline.rover.model import RoverModel
+from pipeline.run.lock import WorkspaceLock
+from pipeline.run.runner import Runner, Stage, StageState
 from pipeline.run.workspace import Workspace
 from stages.aim.stage import AimStage
 from stages.displacement.stage import DisplacementStage

@@ -10,13 +10,12 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from pipeline.run.memory import keep_freed_memory
 from pipeline.files.atomic import atomic_write_text
+from pipeline.run.memory import keep_freed_memory
 from pipeline.tools.simulator.closed_loop import LoopResult, simulate_sheet
 from pipeline.tools.simulator.sample import ensure_sample
 
 from .day import make_request, run_day, run_stages
-
 
 #: the demo's true-MSCam pictures at 1/4 size (512 px), pixel-aligned with the report's plain previews
 #: (``mscam_ID.png``, the same scale): the plan and the truth side by side; the miss and the block are exact anyway

@@ -23,10 +23,10 @@ from pathlib import Path
 
 from pydantic import BaseModel
 
-from pipeline.run import idle
-from pipeline.products.sheet import load_sheet
 from pipeline.errors import BadInput
+from pipeline.products.sheet import load_sheet
 from pipeline.products.terrain_warm import drop_warm, warm
+from pipeline.run import idle
 
 from .day import make_request, open_day, recorded_request, run_day
 

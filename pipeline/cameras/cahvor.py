@@ -33,7 +33,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from pipeline.cameras.model import CameraModel
-
 from pipeline.cameras.pinhole import PinholeCamera
 from pipeline.geometry.roi import WindowGrid
 

@@ -20,8 +20,8 @@ import rasterio
 from rasterio.crs import CRS
 from rasterio.transform import Affine
 
-from pipeline.files.atomic import atomic_path
 from pipeline.errors import BadInput
+from pipeline.files.atomic import atomic_path
 
 BLOCK_PX = 256
 SITE_FRAME_DEFINITION = ("local site frame (SPEC §2): X north, Y east, Z down (NED), metres, origin a chosen surface "

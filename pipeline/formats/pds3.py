@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.files.atomic import atomic_write_text
 from pipeline.errors import BadInput
+from pipeline.files.atomic import atomic_write_text
 
 CACHE_VERSION = 1
 CAMERA_GROUP = "GEOMETRIC_CAMERA_MODEL_PARMS"

@@ -45,8 +45,8 @@ from scipy.spatial.transform import Rotation
 from spiceypy.utils.exceptions import SpiceyError
 
 from pipeline import __version__
-from pipeline.files.atomic import atomic_path, atomic_write_text
 from pipeline.errors import BadInput, MastaimError
+from pipeline.files.atomic import atomic_path, atomic_write_text
 from pipeline.geometry.frames import T_site_rover_from_pose, invert_T
 from pipeline.rover.config import ROOT_FRAME
 

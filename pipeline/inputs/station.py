@@ -25,9 +25,9 @@ from pydantic import BaseModel, ConfigDict, StringConstraints, field_validator
 
 from pipeline.errors import BadInput
 from pipeline.files.hashing import file_sha256
-from pipeline.inputs.physical import ID_PATTERN, AngleDeg, ExposureMs, Id, Label, Name, Sol, Stamp, Text
 from pipeline.files.strict_io import load_model
 from pipeline.inputs.config_dir import CONFIG_DIR
+from pipeline.inputs.physical import ID_PATTERN, AngleDeg, ExposureMs, Id, Label, Name, Sol, Stamp, Text
 from pipeline.inputs.targets import RoverPose, Target, TargetsFile, load_targets
 
 if TYPE_CHECKING:

@@ -13,10 +13,23 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, field_validator, model_validator
 
 from pipeline.errors import BadInput
-from pipeline.geometry.frames import T_site_rover_from_pose
-from pipeline.inputs.physical import (AngleDeg, Id, PixelPx, RangeM, SigmaDeg, SigmaM, SiteM, TargetRoverM, Text, TiltDeg,
-                       WavelengthNm, WindowNumber, Windows)
 from pipeline.files.strict_io import load_model
+from pipeline.geometry.frames import T_site_rover_from_pose
+from pipeline.inputs.physical import (
+    AngleDeg,
+    Id,
+    PixelPx,
+    RangeM,
+    SigmaDeg,
+    SigmaM,
+    SiteM,
+    TargetRoverM,
+    Text,
+    TiltDeg,
+    WavelengthNm,
+    WindowNumber,
+    Windows,
+)
 
 PICK_KEYS = ("rover_m", "site_ned_m", "dom_px", "navcam")
 

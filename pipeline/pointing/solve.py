@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import SolverSettings
+from pipeline.rover.model import RoverModel
 
 from .naive import naive_angles_rad
 from .newton import newton_solve

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import BadInput
-from pipeline.stereo.points import disparity16, disparity_px  # noqa: F401  (the stored form's codec)
 from pipeline.products.results import AimResult, DisplacementResult, PickResult
 from pipeline.run.workspace import Workspace
+from pipeline.stereo.points import disparity16, disparity_px  # noqa: F401  (the stored form's codec)
 
 PICKS = ("pick", "picks.json")
 AIM = ("aim", "aim.json")

@@ -16,11 +16,11 @@ from pydantic import BaseModel, ConfigDict
 
 from pipeline.geometry.frames import T_site_rover_from_pose
 from pipeline.inputs.physical import Id, Name
-from pipeline.products.results import PickResult
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target
+from pipeline.products.results import PickResult
+from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
 
 

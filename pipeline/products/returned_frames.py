@@ -24,10 +24,10 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.errors import BadInput
-from pipeline.inputs.station import png_header
+from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.files.strict_io import read_data, validation_error_to_bad_input
+from pipeline.inputs.station import png_header
 
 SCHEMA = "mastaim.returned_frames/1"
 INDEX = "frames.yaml"

@@ -24,8 +24,8 @@ import jsonschema
 from jsonschema import Draft202012Validator
 
 from pipeline import __version__
-from pipeline.files.atomic import atomic_write_text
 from pipeline.errors import BadInput, MastaimError
+from pipeline.files.atomic import atomic_write_text
 
 SCHEMA_ID = "mastaim.command_sheet/1"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schema.json"
@@ -215,8 +215,8 @@ def load_sheet(path: str | Path) -> dict:
     and field unless it passes its schema and rules and its target ids are safe ids (they name files)."""
     import re
 
-    from pipeline.inputs.physical import ID_PATTERN
     from pipeline.files.strict_io import read_data
+    from pipeline.inputs.physical import ID_PATTERN
 
     if Path(path).suffix.lower() != ".json":
         raise BadInput("a command sheet is a .json file", file=str(path))

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.run.runner import key_of
 from pipeline.products.terrain import TerrainProducts
+from pipeline.run.runner import key_of
 from pipeline.run.workspace import Workspace
 
 _LOCAL = threading.local()

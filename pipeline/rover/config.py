@@ -15,11 +15,30 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from pipeline.errors import BadInput
-from pipeline.inputs.physical import (ID_PATTERN, AngleDeg, BitDepth, DistortionCoef, FocalPx, Id, ImagePx, JplPx, Linearity, Name,
-                       PerDegc, PrincipalPx, RangeM, TemperatureDegc, Text, Vec3Angle, Vec3Part, Vec3Unit,
-                       WavelengthNm, Windows)
 from pipeline.files.strict_io import load_model
 from pipeline.inputs.config_dir import CONFIG_DIR  # noqa: F401  (its users read it here too)
+from pipeline.inputs.physical import (
+    ID_PATTERN,
+    AngleDeg,
+    BitDepth,
+    DistortionCoef,
+    FocalPx,
+    Id,
+    ImagePx,
+    JplPx,
+    Linearity,
+    Name,
+    PerDegc,
+    PrincipalPx,
+    RangeM,
+    TemperatureDegc,
+    Text,
+    Vec3Angle,
+    Vec3Part,
+    Vec3Unit,
+    WavelengthNm,
+    Windows,
+)
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 

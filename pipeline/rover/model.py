@@ -14,9 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.cameras.model import CameraModel
-
 from pipeline.cameras.factory import camera_from_spec
+from pipeline.cameras.model import CameraModel
 from pipeline.errors import FrameError
 from pipeline.geometry.frames import invert_T, make_T, rot_axis_angle, rot_rpy_deg, rpy_deg_from_matrix, skew
 from pipeline.geometry.kinematics import KinematicChain, Segment

@@ -20,10 +20,10 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
-from pipeline.run import faults
-from pipeline.run.codehash import module_closure
 from pipeline.errors import BadInput, MastaimError
 from pipeline.files.hashing import file_sha256
+from pipeline.run import faults
+from pipeline.run.codehash import module_closure
 from pipeline.run.workspace import Workspace
 
 

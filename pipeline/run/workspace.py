@@ -22,10 +22,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from pipeline.files.atomic import atomic_write_text
 from pipeline.errors import BadInput, MastaimError
-from pipeline.files.outputs import WriteFailed, write_problem
+from pipeline.files.atomic import atomic_write_text
 from pipeline.files.hashing import file_sha256 as sha256_file
+from pipeline.files.outputs import WriteFailed, write_problem
 from pipeline.files.strict_io import read_data
 
 #: Size cap of a workspace's own JSON files read back (manifests, requests).

@@ -22,10 +22,10 @@ import numpy as np
 from pipeline.errors import TargetRefused
 from pipeline.formats.features import ground_affine, view_change
 from pipeline.geometry.frames import hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import DisplacementSettings
-from pipeline.products.terrain import TerrainProducts
 from pipeline.pointing.solve import aim_target
+from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 
 PANORAMA = ((80.0, -28.0), (40.0, -28.0), (0.0, -28.0), (-40.0, -28.0), (-80.0, -28.0))
 

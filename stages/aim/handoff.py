@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.products.results import Command, PickedTarget
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.targets import BlockSpec, Target
+from pipeline.products.results import Command, PickedTarget
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 
 from .plan import plan_command
 from .relocalise import Relocalised, relocalise

@@ -17,16 +17,24 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.errors import BadInput, MastaimError, TargetRefused
-from pipeline.rover.fitting import Param, pixel_jacobian
 from pipeline.geometry.frames import invert_T, transform_points
-from pipeline.products.results import (AimingErrorInfo, BlockInfo, Checks, Command, MastAngles, MscamInfo, Refusal, SolverInfo,
-                              TargetInfo)
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.targets import Target
-
 from pipeline.pointing.solve import aim_target
 from pipeline.pointing.uncertainty import predict_aiming_error
+from pipeline.products.results import (
+    AimingErrorInfo,
+    BlockInfo,
+    Checks,
+    Command,
+    MastAngles,
+    MscamInfo,
+    Refusal,
+    SolverInfo,
+    TargetInfo,
+)
+from pipeline.rover.fitting import Param, pixel_jacobian
+from pipeline.rover.model import RoverModel
 
 
 def resolve_target(t: Target, T_site_rover: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:

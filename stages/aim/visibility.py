@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.geometry.frames import transform_points
-from pipeline.rover.model import RoverModel
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 
 
 def dem_visibility(model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, target_sigma_m: float = 0.0):

@@ -32,8 +32,8 @@ import numpy as np
 
 from pipeline.formats.features import match, match_guided
 from pipeline.geometry.frames import hpr_deg_from_T_site_rover
-from pipeline.products.results import DisplacementResult, Gate, PairUse, Pose
 from pipeline.inputs.settings import DisplacementSettings
+from pipeline.products.results import DisplacementResult, Gate, PairUse, Pose
 
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
 from .features3d import PairFeatures, StationFeatures, warm

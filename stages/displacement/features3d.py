@@ -23,17 +23,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.run.memory import keep_freed_memory
 from pipeline.formats.features import Features, extract, refine_shift
 from pipeline.geometry.frames import transform_points
-from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
-from pipeline.stereo.rectify import rectify_pair_models, remap_pair
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.inputs.station import Station
-from pipeline.stereo.points import T_left_rect, points_at_pixels, rect_points
+from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
+from pipeline.run.memory import keep_freed_memory
 from pipeline.run.workspace import Workspace
+from pipeline.stereo.points import T_left_rect, points_at_pixels, rect_points
+from pipeline.stereo.rectify import rectify_pair_models, remap_pair
 
 
 @dataclass

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.geometry.frames import R_FRD_ROVER, make_T, rot_y, rot_x, skew
+from pipeline.geometry.frames import R_FRD_ROVER, make_T, rot_x, rot_y, skew
 
 
 @dataclass

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.run.cpu import workers
 from pipeline.products.artifacts import save_displacement
 from pipeline.rover.parts import chain_part
+from pipeline.run.cpu import workers
 from pipeline.run.runner import Digest, Stage
 
 from .estimate import estimate

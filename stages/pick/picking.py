@@ -34,15 +34,15 @@ import numpy as np
 
 from pipeline.errors import TargetRefused
 from pipeline.geometry.frames import transform_points
-from pipeline.products.artifacts import load_disparity16, load_rectification
-from pipeline.products.results import PickedTarget
-from pipeline.stereo.points import points_at_pixels, rect_points
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import PickSettings
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target
+from pipeline.products.artifacts import load_disparity16, load_rectification
+from pipeline.products.results import PickedTarget
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
+from pipeline.stereo.points import points_at_pixels, rect_points
 
 from .stereo_height import T_site_rect, stereo_height
 

@@ -32,11 +32,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.geometry.frames import transform_points
+from pipeline.inputs.station import Station
 from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
 from pipeline.rover.model import RoverModel
-from pipeline.inputs.station import Station
-from pipeline.stereo.points import T_left_rect, rect_points
 from pipeline.run.workspace import Workspace
+from pipeline.stereo.points import T_left_rect, rect_points
 
 #: the height band (m) around the DEM's height within which the spot's image is searched
 SEARCH_BAND_M = 0.05

@@ -12,8 +12,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.rover.model import RoverModel
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 
 from .grey_raster import grey_rgb
 

@@ -24,18 +24,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.run.memory import keep_freed_memory
 from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.run.cpu import workers
 from pipeline.geometry.frames import T_site_rover_from_pose
-from pipeline.run.idle import run_idle
-from pipeline.rover.model import RoverModel
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
+from pipeline.run.cpu import workers
+from pipeline.run.idle import run_idle
+from pipeline.run.memory import keep_freed_memory
 
 from .mscam_figure import draw_mscam_figure
 from .mscam_view import footprint, mscam_preview, mscam_rays, mscam_render
 from .site_map import DriveSpot, MapScene, MapTarget, draw_site_map
-
 
 
 @dataclass

@@ -20,7 +20,6 @@ from pipeline.rover.parts import chain_part
 from pipeline.run.runner import Stage
 
 
-
 def displacement_text(rec) -> str:
     """The displacement attempt for the report: estimate, gates with values and limits, pairs."""
     lines = [f"Station {rec.from_station} -> {rec.to_station}: "

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.products.sheet import build_sheet, write_sheet
 from pipeline.geometry.frames import T_site_rover_from_pose
 from pipeline.products.artifacts import displacement_exists, load_aim, load_displacement, sheet_path
 from pipeline.products.provenance import sheet_inputs
+from pipeline.products.sheet import build_sheet, write_sheet
 from pipeline.run.runner import Stage
 
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.stereo.rectify import Rectification, rectify_pair_models
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import StereoSettings
+from pipeline.rover.model import RoverModel
+from pipeline.stereo.rectify import Rectification, rectify_pair_models
 
 
 def rectification(model: RoverModel, left: str, right: str, downscale: int = 1) -> Rectification:

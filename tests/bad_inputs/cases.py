@@ -26,9 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from tests.conftest import DATA, MINI_SETTINGS
-
 from tests.bad_inputs.sandbox import Sandbox
+from tests.conftest import DATA, MINI_SETTINGS
 
 MINI_ROVER = DATA / "mini_rover.yaml"
 AIM_T = ["--target-rover", "-0.3", "0.8", "4.0"]

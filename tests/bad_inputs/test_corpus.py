@@ -18,10 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO
-
 from tests.bad_inputs.cases import CASES, by_id, counts, verbs
 from tests.bad_inputs.sandbox import Sandbox, fingerprint
+from tests.conftest import REPO
 
 CHUNK = 25
 _IDS = [c.id for c in CASES]

@@ -20,8 +20,8 @@ from fastapi.staticfiles import StaticFiles
 
 from pipeline import __version__
 from pipeline.errors import BadInput, MastaimError
-from pipeline.run.lock import WorkspaceLocked
 from pipeline.inputs.targets import Target
+from pipeline.run.lock import WorkspaceLocked
 
 from .models import AimOutcome, ApiError, PickOutcome, Saved, SheetBuilt, TargetState, WorkspaceInfo
 from .session import Conflict, NotFound, Session, Unprocessable

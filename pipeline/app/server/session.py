@@ -25,16 +25,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.inputs.catalogue import Catalogue
-from pipeline.products.context import RunContext
 from pipeline.errors import BadInput, TargetRefused
 from pipeline.geometry.frames import invert_T, transform_points
-from pipeline.run.lock import LOCK_NAME, WorkspaceLock
+from pipeline.inputs.catalogue import Catalogue
+from pipeline.inputs.targets import Target
 from pipeline.pointing.solve import aim_target
 from pipeline.products.artifacts import aim_exists, load_aim, load_picks, load_sheet, picks_exist, sheet_exists
+from pipeline.products.context import RunContext
 from pipeline.products.results import Command, PickedTarget, Refusal
-from pipeline.inputs.targets import Target
 from pipeline.products.terrain import TerrainProducts
+from pipeline.run.lock import LOCK_NAME, WorkspaceLock
 from stages.aim.advice import advice_text, suggest_station
 from stages.aim.plan import plan_command
 from stages.aim.visibility import dem_visibility
@@ -42,8 +42,20 @@ from stages.pick.picking import pick
 from stages.sheet.mscam_view import footprint, mscam_preview
 
 from . import day_targets
-from .models import (Advice, AimOutcome, CommandSummary, Grid, NavcamImage, PickOutcome, RoverInfo, Saved, SheetBuilt,
-                     TargetState, Visibility, WorkspaceInfo)
+from .models import (
+    Advice,
+    AimOutcome,
+    CommandSummary,
+    Grid,
+    NavcamImage,
+    PickOutcome,
+    RoverInfo,
+    Saved,
+    SheetBuilt,
+    TargetState,
+    Visibility,
+    WorkspaceInfo,
+)
 
 #: Ids the page may give a target: they name files of the report (``mscam_<id>.png``).
 TARGET_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")

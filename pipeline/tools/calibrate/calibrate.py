@@ -25,10 +25,10 @@ from typing import Sequence
 import numpy as np
 import yaml
 
-from pipeline.files.atomic import atomic_write_text
 from pipeline.errors import BadInput
-from pipeline.rover.fitting import FitResult, Param, fit, residuals, survey_params
+from pipeline.files.atomic import atomic_write_text
 from pipeline.rover.config import RoverConfig, check_tree
+from pipeline.rover.fitting import FitResult, Param, fit, residuals, survey_params
 from pipeline.rover.model import RoverModel
 
 from .observations import FrameObservation, PlannedWorkspace, frame_observations

@@ -24,15 +24,15 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from pipeline.products.returned_frames import load_frames, read_frame
-from pipeline.products.context import DayRequest
 from pipeline.errors import BadInput
-from pipeline.rover.fitting import PixelObservation
 from pipeline.geometry.frames import invert_T, transform_points
-from pipeline.products.artifacts import load_sheet, sheet_exists
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.station import Station
+from pipeline.products.artifacts import load_sheet, sheet_exists
+from pipeline.products.context import DayRequest
+from pipeline.products.returned_frames import load_frames, read_frame
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.fitting import PixelObservation
+from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
 
 from .register import Gates, Registration, block_samples, comparison_scale, predicted_view, register

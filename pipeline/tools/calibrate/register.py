@@ -32,9 +32,9 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from pipeline.rover.model import RoverModel
 from pipeline.geometry.roi import RoiBlock
 from pipeline.products.terrain import TerrainProducts
+from pipeline.rover.model import RoverModel
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import norm, qmc
 
-from pipeline.rover.model import RoverModel
 from pipeline.inputs.settings import ErrorMapSettings, SolverSettings
 from pipeline.pointing.solve import solve_batch
+from pipeline.rover.model import RoverModel
 
 
 @dataclass

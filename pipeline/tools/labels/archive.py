@@ -29,11 +29,11 @@ import cv2
 import numpy as np
 import yaml
 
-from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.cameras.cahvor import cahvor_from_components, to_opencv
 from pipeline.errors import BadInput
-from pipeline.geometry.frames import hpr_deg_from_T_site_rover, rpy_deg_from_matrix
+from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.formats.pds3 import LabelRecord, read_labels
+from pipeline.geometry.frames import hpr_deg_from_T_site_rover, rpy_deg_from_matrix
 from pipeline.rover.model import RoverModel
 
 

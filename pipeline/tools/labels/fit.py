@@ -29,10 +29,10 @@ import numpy as np
 import yaml
 
 from pipeline.cameras.cahvor import CahvorCamera, cahvor_from_components
-from pipeline.rover.fitting import FitResult, Param, PoseObservation, fit, param_values
-from pipeline.geometry.frames import make_T
 from pipeline.formats.pds3 import LabelRecord, read_labels
+from pipeline.geometry.frames import make_T
 from pipeline.rover.config import RoverConfig
+from pipeline.rover.fitting import FitResult, Param, PoseObservation, fit, param_values
 from pipeline.rover.model import RoverModel
 
 #: the labels' cameras -> (config camera name, config frame name)

@@ -14,19 +14,18 @@ input of ``mastaim calibrate``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-
 import dataclasses
 import hashlib
+from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from pipeline.files.atomic import atomic_write_bytes
-from pipeline.products.returned_frames import FrameEntry, write_frames
 from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.geometry.roi import RoiBlock
+from pipeline.products.returned_frames import FrameEntry, write_frames
 
 from .render import render_image
 from .scene import Scene

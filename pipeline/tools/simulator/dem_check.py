@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.formats.geotiff import GridSpec, read_geotiff
+from pipeline.geometry.frames import invert_T, transform_points
 
 from .scene import Scene
 from .truth import StationTruth

@@ -10,11 +10,11 @@ of one terrain on worker processes.
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from functools import lru_cache
-import multiprocessing
 
 import numpy as np
 

@@ -19,8 +19,8 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from pipeline.run.memory import keep_freed_memory
 from pipeline.files.atomic import atomic_write_text
+from pipeline.run.memory import keep_freed_memory
 
 REPO = Path(__file__).resolve().parents[3]
 SAMPLE_DIR = REPO / "sample_data"

@@ -21,13 +21,13 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.errors import BadInput
-from pipeline.geometry.frames import T_site_rover_from_pose, invert_T, transform_points
+from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
+from pipeline.files.strict_io import load_model
 from pipeline.formats.geotiff import GridSpec, write_geotiff
+from pipeline.geometry.frames import T_site_rover_from_pose, invert_T, transform_points
 from pipeline.rover.config import RoverConfig, load_rover_config
 from pipeline.rover.model import RoverModel
-from pipeline.files.strict_io import load_model
 
 from .placement import perturb_rover_config, place_rover
 from .render import Lighting, RenderJob, RenderPool

@@ -17,11 +17,11 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from pipeline.errors import BadInput
+from pipeline.files.strict_io import load_model
 from pipeline.geometry.frames import T_site_rover_from_pose
 from pipeline.inputs.physical import AngleDeg, Id, SiteM, TiltDeg
 from pipeline.rover.config import RoverConfig, check_tree
 from pipeline.rover.model import RoverModel
-from pipeline.files.strict_io import load_model
 
 from .render import Lighting
 from .terrain import SyntheticTerrain, TerrainParams
