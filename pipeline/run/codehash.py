@@ -32,13 +32,19 @@ PROJECT_PACKAGES = ("pipeline", "stages")
 # a cached result holds for the source bytes it came from, parsed by this very module (its own sha256)
 _PARSER = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
 
+#: The packages whose modules count, as ((top-level name, its folder), ...); None: the project's, found by import.
+Roots = tuple[tuple[str, Path], ...] | None
 
-def _is_project(name: str) -> bool:
-    return name.split(".")[0] in PROJECT_PACKAGES
+
+def _is_project(name: str, roots: Roots = None) -> bool:
+    tops = PROJECT_PACKAGES if roots is None else tuple(t for t, _ in roots)
+    return name.split(".")[0] in tops
 
 
 @lru_cache(maxsize=None)
-def _package_root(top: str) -> Path | None:
+def _package_root(top: str, roots: Roots = None) -> Path | None:
+    if roots is not None:
+        return dict(roots).get(top)
     spec = importlib.util.find_spec(top)  # imports only the (light) top-level package
     if spec is None or not spec.submodule_search_locations:
         return None
@@ -46,12 +52,12 @@ def _package_root(top: str) -> Path | None:
 
 
 @lru_cache(maxsize=None)
-def _source_file(module: str) -> Path | None:
+def _source_file(module: str, roots: Roots = None) -> Path | None:
     """The .py file of a project module (a package's __init__.py), found without importing it."""
     parts = module.split(".")
-    if parts[0] not in PROJECT_PACKAGES:
+    if not _is_project(module, roots):
         return None
-    root = _package_root(parts[0])
+    root = _package_root(parts[0], roots)
     if root is None:
         return None
     base = root.joinpath(*parts[1:])
@@ -152,8 +158,8 @@ def _parse(path: Path) -> Parsed:
     return _PARSED[key]
 
 
-def _module_info(module: str):
-    path = _source_file(module)
+def _module_info(module: str, roots: Roots = None):
+    path = _source_file(module, roots)
     if path is None:
         return None
     digest, raw = _parse(path)
@@ -166,27 +172,33 @@ def _module_info(module: str):
         else:
             cands = [name]
         for c in cands:
-            if not c or not _is_project(c):
+            if not c or not _is_project(c, roots):
                 continue
             # importing a.b.c also runs a and a.b
             parts = c.split(".")
             for k in range(1, len(parts) + 1):
                 sub = ".".join(parts[:k])
-                if _source_file(sub) is not None:
+                if _source_file(sub, roots) is not None:
                     deps.add(sub)
     deps.discard(module)
     return digest, deps
 
 
-def module_closure(root: str) -> dict[str, str]:
-    """{module: digest} for ``root`` and every project module it imports, transitively."""
+def module_closure(root: str, packages: dict[str, Path] | None = None) -> dict[str, str]:
+    """{module: digest} for ``root`` and every project module it imports, transitively.
+
+    ``packages``: {top-level package: its folder} whose modules count (default: the project's ``pipeline`` and
+    ``stages``, found by import); every import form counts: ``import a.b [as c]``, ``from a import b`` (b a module
+    or a name in a), ``from . import b``, ``from .. import b``, ``from .b import c``."""
+    roots: Roots = None if packages is None else tuple(sorted((k, Path(v)) for k, v in packages.items()))
     out: dict[str, str] = {}
-    todo = [root]
+    parts = root.split(".")
+    todo = [".".join(parts[:k]) for k in range(1, len(parts))] + [root]  # importing a.b.c also runs a and a.b
     while todo:
         m = todo.pop()
         if m in out:
             continue
-        info = _module_info(m)
+        info = _module_info(m, roots)
         if info is None:
             continue
         out[m] = info[0]
