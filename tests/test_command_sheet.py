@@ -311,3 +311,24 @@ def test_image_size_rules_of_a_camera_wider_than_tall(write_rover):
     mc["roi_windows"] = mc["roi_windows"][:-1] + [49]
     with pytest.raises(MastaimError, match=r"\[49\] beyond the 48 windows"):
         validate_sheet(s, m)
+
+
+def test_day_without_targets_has_terrain_report_and_an_empty_sheet(mini_build, mini_runs, tmp_path):
+    """A station archive with no targets.yaml: the day is valid (terrain, report, a sheet with nothing in it)."""
+    import shutil
+
+    from pipeline.app.day import make_request, run_day
+    from tests.conftest import MINI_SETTINGS
+
+    st = tmp_path / "A"
+    shutil.copytree(mini_build / "A", st)
+    (st / "targets.yaml").unlink()
+    ws = tmp_path / "ws"
+    shutil.copytree(mini_runs["root"] / "A", ws)
+    res = run_day(make_request(st, settings_file=MINI_SETTINGS), ws)
+    assert res.sheet["commands"] == [] and res.sheet["refused"] == []
+    assert [s["stage"] for s in res.run_log["stages"]][-2:] == ["sheet", "report"]
+    assert (ws / "stages" / "dem" / "dem.tif").is_file()
+    assert load_sheet(res.sheet_path)["commands"] == []
+    assert "(none: there were no targets)" in res.sheet_path.with_suffix(".txt").read_text()
+    assert "None: there were no targets." in (ws / "stages" / "report" / "report.md").read_text()

@@ -7,7 +7,8 @@ ids, ordered allowed ranges, the flag against the margin, ranges inside them)
 and the rover it was planned for (joint limits, image size, window grid).  The
 JSON and its text rendering are each replaced atomically.  Failed targets
 appear under ``refused`` with their reason and get no command; a day on which
-every target was refused still has its sheet (``commands: []``).
+every target was refused still has its sheet (``commands: []``), and so does a
+day with nothing to aim (a station without targets: both lists empty).
 """
 
 from __future__ import annotations
@@ -276,7 +277,7 @@ def render_text(sheet: dict) -> str:
             f"{m['three_sigma_deg']:>9.3f}{m['margin_px'][0]:>13.1f}{m['margin_px'][1]:>13.1f}  "
             f"{'3SIGMA-OUT' if m['flagged'] else 'ok'}")
     if not sheet["commands"]:
-        lines.append("  (none: every target was refused)")
+        lines.append("  (none: every target was refused)" if sheet["refused"] else "  (none: there were no targets)")
     for c in sheet["commands"]:
         t, ms, e, sv = c["target"], c["mscam"], c["aiming_error"], c["solver"]
         b = ms["block"]

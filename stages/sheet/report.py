@@ -185,7 +185,7 @@ def _head(sheet: dict) -> list[str]:
 def _commands(sheet: dict) -> list[str]:
     lines = ["", "## Commands", ""]
     if not sheet["commands"]:
-        return lines + ["None: every target was refused."]
+        return lines + ["None: every target was refused." if sheet["refused"] else "None: there were no targets."]
     lines += ["| target | flow | yaw deg | pitch deg | range m | windows | 3σ deg | margin u, v px |",
               "|---|---|---|---|---|---|---|---|"]
     for c in sheet["commands"]:
