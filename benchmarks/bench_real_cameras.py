@@ -25,10 +25,8 @@ from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.tools.labels import fit as lf  # noqa: E402
 from pipeline.tools.labels.mast_control import control_errors  # noqa: E402
 
-LABELS = REPO.parent.parent / "shared" / "real" / "msl_navcam"
-if not LABELS.is_dir():
-    LABELS = next((p for p in (Path(__file__).resolve().parents[2] / "shared" / "real" / "msl_navcam",
-                               Path("/work/shared/real/msl_navcam")) if p.is_dir()), Path("/work/shared/real/msl_navcam"))
+#: the flight labels, in ``../shared`` beside the checkout (never copied into the repo, never a machine path)
+LABELS = REPO.parent / "shared" / "real" / "msl_navcam"
 
 
 def row(name, a: lf.PoseAgreement):
@@ -38,6 +36,10 @@ def row(name, a: lf.PoseAgreement):
 
 
 def main() -> int:
+    if not LABELS.is_dir():
+        print(f"bench_real_cameras: no flight labels at {LABELS} (../shared/real/msl_navcam beside the checkout)",
+              file=sys.stderr)
+        return 2
     t0 = time.time()
     recs = read_labels(LABELS)
     model = RoverModel.load("msl-curiosity")

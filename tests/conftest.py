@@ -14,8 +14,8 @@ from pipeline.run.memory import keep_freed_memory
 keep_freed_memory()  # as the CLI's main does (pipeline/run/memory.py): the suite's large arrays reuse freed memory
 
 REPO = Path(__file__).resolve().parent.parent
-#: ``../shared`` beside the checkout (real rover labels in ``real/``); this machine's /work/shared otherwise.
-SHARED = next((p for p in (REPO.parent / "shared", Path("/work/shared")) if (p / "real").is_dir()), REPO.parent / "shared")
+#: ``../shared`` beside the checkout (real rover labels in ``real/``); tests that need it skip without it.
+SHARED = REPO.parent / "shared"
 NOMINAL = REPO / "configs" / "rovers" / "zhurong-nominal.yaml"
 
 #: A hand-checkable rover: no misalignment, round offsets (see test_kinematics.py).
