@@ -344,12 +344,30 @@ def cahvor_from_components(name: str, frame: str, size_px: tuple[int, int], comp
     base = dict(name=name, frame=frame, width_px=int(w), height_px=int(h), C=comps["C"], A=comps["A"], H=comps["H"],
                 V=comps["V"], O=comps.get("O", comps["A"]), R=comps.get("R", (0.0, 0.0, 0.0)))
     if kind == "CAHVORE":
-        lin = linearity
-        if lin is None:  # labels give the type T (1 perspective, 2 fisheye, 3 general) and parameter P
-            t = int(comps.get("T", (1,))[0])
-            lin = {1: 1.0, 2: 0.0}.get(t, float(comps.get("P", (1.0,))[0]))
+        lin = linearity if linearity is not None else label_linearity(comps)[0]
         return CahvoreCamera(**base, E=comps["E"], linearity=lin)
     return CahvorCamera(**base)
+
+
+#: CAHVORE linearity when a label gives no type T / parameter P (MSL labels list C..E only).  0.37 is the
+#: general-type parameter of the MER Hazcam labels (T = 3, P = 0.37); with it the MSL rear Hazcam B label's
+#: horizontal field is 125.4 deg, the instrument's 124 deg (with L = 1 it would be 98 deg, with L = 0 133 deg)
+NO_TYPE_LINEARITY = 0.37
+
+
+def label_linearity(comps: dict) -> tuple[float, str]:
+    """(linearity, where it came from) of a label's CAHVORE components: type T 1 perspective (L = 1), 2 fisheye
+    (L = 0), 3 general (L = P); without T, :data:`NO_TYPE_LINEARITY` (stated as assumed)."""
+    if "T" not in comps:
+        return NO_TYPE_LINEARITY, f"assumed {NO_TYPE_LINEARITY} (the label has no T/P components; MER/MSL Hazcam value)"
+    t = int(round(float(comps["T"][0])))
+    if t == 1:
+        return 1.0, "T = 1 (perspective)"
+    if t == 2:
+        return 0.0, "T = 2 (fisheye)"
+    if t == 3 and "P" in comps:
+        return float(comps["P"][0]), f"T = 3 (general), P = {float(comps['P'][0])}"
+    raise ValueError(f"CAHVORE type T = {comps['T'][0]} (with P {comps.get('P')}): expected 1, 2, or 3 with P")
 
 
 # --------------------------------------------------------- OpenCV conversion

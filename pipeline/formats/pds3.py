@@ -1,5 +1,13 @@
 """PDS3 image labels (SPEC §12): camera model, mast articulation, rover pose, times.
 
+Mission conventions read: MSL (``GEOMETRIC_CAMERA_MODEL_PARMS``,
+``RSM_ARTICULATION_STATE_PARMS``, ``ROVER_COORD_SYSTEM_PARMS``) and MER
+(``GEOMETRIC_CAMERA_MODEL``, ``PMA_ARTICULATION_STATE``,
+``ROVER_COORDINATE_SYSTEM``); the mast's device is in ``mast_device`` (RSM or
+PMA) and its angles in ``rsm_rad`` either way.  Camera models CAHV, CAHVOR and
+CAHVORE; a CAHVORE label without the T/P components (MSL) has no linearity of
+its own (see :func:`pipeline.cameras.cahvor.cahvor_from_components`).
+
 Labels are parsed with ``pvl`` (a real ODL parser, never regular expressions)
 into a compact :class:`LabelRecord`.  ``pvl`` takes ~0.2 s per label, so
 :func:`read_label` caches each record as JSON keyed by the sha256 of the
@@ -34,6 +42,11 @@ CAMERA_GROUP = "GEOMETRIC_CAMERA_MODEL_PARMS"
 RSM_GROUP = "RSM_ARTICULATION_STATE_PARMS"
 ROVER_GROUP = "ROVER_COORD_SYSTEM_PARMS"
 RSM_FRAME_GROUP = "RSM_COORD_SYSTEM_PARMS"
+#: group names per convention, MSL first (the one error messages name), then MER
+CAMERA_GROUPS = (CAMERA_GROUP, "GEOMETRIC_CAMERA_MODEL")
+MAST_GROUPS = {RSM_GROUP: "RSM", "PMA_ARTICULATION_STATE": "PMA"}
+ROVER_GROUPS = (ROVER_GROUP, "ROVER_COORDINATE_SYSTEM")
+HEAD_GROUPS = (RSM_FRAME_GROUP, "PMA_COORDINATE_SYSTEM")
 MODEL_COMPONENTS = {"CAHV": "CAHV", "CAHVOR": "CAHVOR", "CAHVORE": "CAHVORE"}
 RSM_ANGLES = ("AZIMUTH-MEASURED", "ELEVATION-MEASURED", "AZIMUTH-REQUESTED", "ELEVATION-REQUESTED",
               "AZIMUTH-INITIAL", "ELEVATION-INITIAL", "AZIMUTH-FINAL", "ELEVATION-FINAL")
@@ -92,6 +105,8 @@ class LabelRecord:
     lines: int
     line_samples: int
     image_file: str | None
+    mast_device: str = "RSM"  # the articulation group the mast angles came from: RSM (MSL) or PMA (MER)
+    instrument_host: str = ""  # INSTRUMENT_HOST_ID: MSL, MER1 (Opportunity), MER2 (Spirit)
 
     @property
     def string(self) -> str:
@@ -138,6 +153,15 @@ def _group(lab, name, path):
     return g
 
 
+def _first_group(lab, names, path):
+    """(name, group) of the first of ``names`` the label has; BadInput naming them all when none."""
+    for n in names:
+        if n in lab:
+            return n, lab[n]
+    alt = " (or " + ", ".join(names[1:]) + ")" if len(names) > 1 else ""
+    raise _err(path, names[0], f"label has no {names[0]}{alt} group")
+
+
 def _key(g, key, path, group):
     if key not in g:
         raise _err(path, f"{group}.{key}", "keyword missing")
@@ -153,8 +177,7 @@ def _pose(g, group, path) -> FramePose:
     )
 
 
-def _camera_model(g, path) -> CameraModelRecord:
-    grp = CAMERA_GROUP
+def _camera_model(g, path, grp: str = CAMERA_GROUP) -> CameraModelRecord:
     kind = str(_key(g, "MODEL_TYPE", path, grp))
     if kind not in MODEL_COMPONENTS:
         raise _err(path, f"{grp}.MODEL_TYPE", f"unknown camera model type {kind!r}; expected one of {sorted(MODEL_COMPONENTS)}")
@@ -174,6 +197,11 @@ def _camera_model(g, path) -> CameraModelRecord:
             raise _err(path, f"{grp}.MODEL_COMPONENT_ID", f"{kind} model has no component {c!r} (has {ids})")
         if len(comps[c]) != 3:
             raise _err(path, f"{grp}.MODEL_COMPONENT_{ids.index(c) + 1}", f"component {c} has {len(comps[c])} values, expected 3")
+    if kind == "CAHVORE" and "T" in comps:
+        t = comps["T"][0]
+        if t not in (1.0, 2.0, 3.0) or (t == 3.0 and "P" not in comps):
+            raise _err(path, f"{grp}.MODEL_COMPONENT_{ids.index('T') + 1}",
+                       f"CAHVORE type T = {t}: expected 1 (perspective), 2 (fisheye) or 3 (general, with P)")
     idx = g.get("REFERENCE_COORD_SYSTEM_INDEX", ())
     idx = tuple(int(x) for x in (idx if isinstance(idx, (list, tuple)) else [idx]))
     return CameraModelRecord(kind, comps, str(_key(g, "REFERENCE_COORD_SYSTEM_NAME", path, grp)), idx)
@@ -200,23 +228,26 @@ def parse_label(path: str | Path, text: str | None = None) -> LabelRecord:
         raise _err(path, None, f"not a valid PDS3 label ({type(exc).__name__}: {str(exc)[:80]})") from None
     sha = hashlib.sha256(text.encode("latin-1")).hexdigest()
 
-    cam = _camera_model(_group(lab, CAMERA_GROUP, path), path)
-    rsm = _group(lab, RSM_GROUP, path)
-    names = [str(n) for n in _key(rsm, "ARTICULATION_DEVICE_ANGLE_NAME", path, RSM_GROUP)]
-    vals = _key(rsm, "ARTICULATION_DEVICE_ANGLE", path, RSM_GROUP)
+    cgrp, cg = _first_group(lab, CAMERA_GROUPS, path)
+    cam = _camera_model(cg, path, cgrp)
+    mgrp, rsm = _first_group(lab, tuple(MAST_GROUPS), path)
+    names = [str(n) for n in _key(rsm, "ARTICULATION_DEVICE_ANGLE_NAME", path, mgrp)]
+    vals = _key(rsm, "ARTICULATION_DEVICE_ANGLE", path, mgrp)
     if len(vals) != len(names):
-        raise _err(path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE", f"{len(vals)} angles for {len(names)} names")
+        raise _err(path, f"{mgrp}.ARTICULATION_DEVICE_ANGLE", f"{len(vals)} angles for {len(names)} names")
     rsm_rad = {}
     for n, v in zip(names, vals):
         units = getattr(v, "units", "rad")
         if units not in ("rad", None):
-            raise _err(path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE", f"angle {n} in {units!r}, expected rad")
-        rsm_rad[n] = _num(v, path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE")
+            raise _err(path, f"{mgrp}.ARTICULATION_DEVICE_ANGLE", f"angle {n} in {units!r}, expected rad")
+        rsm_rad[n] = _num(v, path, f"{mgrp}.ARTICULATION_DEVICE_ANGLE")
     for n in ("AZIMUTH-MEASURED", "ELEVATION-MEASURED"):
         if n not in rsm_rad:
-            raise _err(path, f"{RSM_GROUP}.ARTICULATION_DEVICE_ANGLE_NAME", f"no {n} angle (has {names})")
-    rover = _pose(_group(lab, ROVER_GROUP, path), ROVER_GROUP, path)
-    head = _pose(lab[RSM_FRAME_GROUP], RSM_FRAME_GROUP, path) if RSM_FRAME_GROUP in lab else None
+            raise _err(path, f"{mgrp}.ARTICULATION_DEVICE_ANGLE_NAME", f"no {n} angle (has {names})")
+    rgrp, rg = _first_group(lab, ROVER_GROUPS, path)
+    rover = _pose(rg, rgrp, path)
+    hgrp = next((g for g in HEAD_GROUPS if g in lab), None)
+    head = _pose(lab[hgrp], hgrp, path) if hgrp else None
 
     temps: dict[str, float] = {}
     ist = lab.get("INSTRUMENT_STATE_PARMS")
@@ -252,6 +283,8 @@ def parse_label(path: str | Path, text: str | None = None) -> LabelRecord:
         lines=int(_num(_key(img, "LINES", path, "IMAGE"), path, "IMAGE.LINES")),
         line_samples=int(_num(_key(img, "LINE_SAMPLES", path, "IMAGE"), path, "IMAGE.LINE_SAMPLES")),
         image_file=image_file,
+        mast_device=MAST_GROUPS[mgrp],
+        instrument_host=str(lab.get("INSTRUMENT_HOST_ID", "")),
     )
 
 
