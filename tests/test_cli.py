@@ -110,3 +110,12 @@ def test_rover_export(tmp_path):
     r = _run("rover", "zhurong-nominal", "--urdf", tmp_path / "r.urdf", "--spice", tmp_path / "r.tf")
     assert r.exit_code == 0, r.output
     assert "<robot" in (tmp_path / "r.urdf").read_text() and "KPL/FK" in (tmp_path / "r.tf").read_text()
+
+
+def test_rover_without_an_aim_camera_names_the_file_and_field(tmp_path, write_rover):
+    """A config whose cameras hold no mscam and no mast.aim_camera: exit 2 naming the config and mast.aim_camera."""
+    p = write_rover(edit=lambda c: c["cameras"].update(navcam_x=c["cameras"].pop("mscam")))
+    r = _run("aim", "--rover", p, "--target-rover", -0.3, 0.8, 4.0)
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, r.output
+    assert lines[0].startswith(f"error: {p}: mast.aim_camera: ") and "navcam_x" in lines[0]

@@ -183,7 +183,9 @@ class RoverModel:
         """The aim camera (``mast.aim_camera``; ``mscam`` by default)."""
         name = self.config.aim_camera
         if name is None:
-            raise FrameError(f"rover {self.name!r} has no aim camera (set mast.aim_camera)")
+            raise FrameError(f"rover {self.name!r} has no aim camera: name one of its cameras "
+                             f"({', '.join(self.config.cameras)}) or give it an 'mscam'",
+                             file=str(self.path) if self.path else None, field="mast.aim_camera")
         return self.camera(name)
 
     # ------------------------------------------------------------ export
