@@ -119,3 +119,26 @@ def test_rover_without_an_aim_camera_names_the_file_and_field(tmp_path, write_ro
     lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert r.exit_code == 2 and len(lines) == 1, r.output
     assert lines[0].startswith(f"error: {p}: mast.aim_camera: ") and "navcam_x" in lines[0]
+
+
+def test_aim_defaults_to_the_science_range_of_every_verb(tmp_path):
+    """No --range-m: a 40 m target is refused by science_range (not commanded against [1.5, 1e6]); a near one
+    is commanded with the same default range a targets file, pick and the picking page give."""
+    import inspect
+
+    from pipeline.app.cli import pick
+    from pipeline.inputs.catalogue import Catalogue
+    from pipeline.inputs.targets import SCIENCE_RANGE_M, Target
+
+    out = tmp_path / "s.json"
+    r = _run("aim", "--target-rover", -0.3, 0.8, 40.0, "--out", out)
+    assert r.exit_code == 3, r.output
+    sheet = json.loads(out.read_text())
+    assert sheet["commands"] == [] and sheet["refused"][0]["check"] == "science_range"
+    r = _run("aim", "--target-rover", -0.3, 0.8, 4.0, "--json")
+    assert r.exit_code == 0, r.output
+    assert tuple(json.loads(r.stdout)["commands"][0]["allowed_range_m"]) == SCIENCE_RANGE_M == (1.5, 15.0)
+    assert Target(id="t", rover_m=(0, 0, 4)).range_m == SCIENCE_RANGE_M
+    pick_default = inspect.signature(pick).parameters["range_m"].default.default
+    assert pick_default is None or tuple(pick_default) == SCIENCE_RANGE_M
+    assert tuple(inspect.signature(Catalogue.add).parameters["range_m"].default) == SCIENCE_RANGE_M

@@ -54,7 +54,10 @@ _TARGET_OPTIONS = {"id": "--id", "rover_m": "--target-rover", "site_ned_m": "--t
 
 
 def cli_target(**kw) -> Target:
-    """A target given on the command line; a bad value is exit 2 naming the option."""
+    """A target given on the command line; a bad value is exit 2 naming the option.  ``range_m=None``: the
+    science range every verb defaults to (:data:`~pipeline.inputs.targets.SCIENCE_RANGE_M`)."""
+    if kw.get("range_m", 0) is None:
+        kw.pop("range_m")
     try:
         return Target(**kw)
     except ValidationError as exc:
@@ -104,8 +107,7 @@ def aim_sheet(req: AimRequest) -> dict:
         check_targets(targets, targets_file, model, station)
     else:
         kw = {"rover_m": req.target_rover} if req.target_rover is not None else {"site_ned_m": req.target_site}
-        lo, hi = req.range_m if req.range_m is not None else (model.mscam.min_range_m, 1e6)
-        targets = [cli_target(id=req.target_id, range_m=(lo, hi), **kw)]
+        targets = [cli_target(id=req.target_id, range_m=req.range_m, **kw)]
     if req.pose_ned is not None or req.hpr is not None:
         if req.pose_ned is None or req.hpr is None:
             raise BadInput("--pose-ned and --hpr go together", field="--pose-ned/--hpr")

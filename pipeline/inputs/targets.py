@@ -33,6 +33,12 @@ from pipeline.inputs.physical import (
 
 PICK_KEYS = ("rover_m", "site_ned_m", "dom_px", "navcam")
 
+#: The MSCam's science range (m): the allowed MSCam-target distance of a target that states none, in a targets
+#: file, on the command line (``mastaim aim``, ``mastaim pick``) and on the picking page alike.  1.5 m is the
+#: camera's near focus, 15 m the reach of the day's terrain (``terrain.grid.max_range_m``): beyond it the DEM
+#: holds no height to place a target and the MSCam footprint outgrows a rock.  The one home of this default.
+SCIENCE_RANGE_M: tuple[float, float] = (1.5, 15.0)
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -75,7 +81,7 @@ class Target(_Strict):
     site_ned_m: tuple[SiteM, SiteM, SiteM] | None = None
     dom_px: tuple[PixelPx, PixelPx] | None = None
     navcam: NavcamPick | None = None
-    range_m: tuple[RangeM, RangeM] = (1.5, 15.0)
+    range_m: tuple[RangeM, RangeM] = SCIENCE_RANGE_M
     block: BlockSpec | None = None
     bands_nm: tuple[WavelengthNm, ...] | None = None
     sigma_m: SigmaM | None = None
