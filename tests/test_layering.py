@@ -13,7 +13,8 @@ from pathlib import Path
 
 from tests.conftest import REPO
 
-CORE = ["errors", "files", "run", "geometry", "cameras", "stereo", "inputs", "rover", "formats", "pointing", "products"]
+CORE = ["errors", "files", "run", "geometry", "cameras", "stereo", "inputs", "rover", "formats", "pointing", "products",
+        "traverse"]
 # what each core package may import (besides itself and the version string of ``pipeline``)
 CORE_ALLOWED = {
     "errors": set(),
@@ -26,7 +27,8 @@ CORE_ALLOWED = {
     "rover": {"errors", "files", "run", "geometry", "cameras", "inputs"},
     "formats": {"errors", "files", "geometry", "rover"},
     "pointing": {"errors", "geometry", "cameras", "inputs", "rover"},
-    "products": set(CORE) - {"products"},
+    "products": set(CORE) - {"products", "traverse"},
+    "traverse": set(CORE) - {"traverse"},  # the whole core (below products, and products)
 }
 
 
@@ -141,6 +143,7 @@ def test_the_contracts_catch_an_upward_import(tmp_path):
     assert not allowed("stages.aim", "stages.pick") and allowed("stages.aim", "pointing")
     assert not allowed("tools.simulator", "app") and not allowed("tools.simulator", "stages.terrain")
     assert not allowed("products", "stages.aim") and allowed("app", "stages.aim")
+    assert not allowed("products", "traverse") and allowed("traverse", "products")
 
 
 def test_no_import_cycle_between_modules():

@@ -1,0 +1,98 @@
+"""The pose graph of a traverse, solved with GTSAM (the one module that imports it).
+
+Unknowns: every station's ``T_site_rover`` (``gtsam.Pose3``).  Factors: a prior on the first station (its
+telemetry defines the site frame), and a ``BetweenFactorPose3`` per edge (each drive's odometry, each
+registration between two stations that share ground, consecutive or not).  Levenberg-Marquardt, then the
+marginal covariance of every station.
+
+Conventions.  GTSAM's Pose3 tangent is ``xi = [omega, v]`` (rotation first, then translation), a *right*
+perturbation in the body frame: ``T = T_est * Exp(xi)``, so to first order ``R = R_est exp(omega)`` and
+``t = t_est + R_est v``.  The project's covariances (:data:`~pipeline.traverse.uncertain.COV_ORDER`) are a
+*left* perturbation in the outer frame's axes: ``R = exp(d) R_est``, ``t = t_est + d_t``.  Hence
+``d = R_est omega`` and ``d_t = R_est v``: ``cov_project = A cov_gtsam A^T`` with ``A = blockdiag(R_est, R_est)``,
+and the inverse map for the noise models of the factors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Between:
+    """A measured ``T_i_j`` (station j's rover in station i's rover frame) with its covariance (project order,
+    in i's rover axes)."""
+
+    i: str
+    j: str
+    T_i_j: np.ndarray
+    cov6: np.ndarray
+
+
+@dataclass
+class Solved:
+    poses: dict[str, np.ndarray]  # T_site_rover per station
+    covs: dict[str, np.ndarray]  # 6x6, project order, site axes
+    error_before: float
+    error_after: float
+    iterations: int
+
+
+def _A(R: np.ndarray) -> np.ndarray:
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = R
+    return A
+
+
+def to_gtsam_cov(T: np.ndarray, cov6: np.ndarray) -> np.ndarray:
+    """Project covariance of pose ``T`` -> GTSAM tangent covariance at ``T``."""
+    A = _A(T[:3, :3].T)
+    return A @ cov6 @ A.T
+
+
+def from_gtsam_cov(T: np.ndarray, cov_xi: np.ndarray) -> np.ndarray:
+    """GTSAM tangent covariance at ``T`` -> project covariance of ``T``."""
+    A = _A(T[:3, :3])
+    return A @ cov_xi @ A.T
+
+
+def _pose3(T: np.ndarray) -> gtsam.Pose3:
+    return gtsam.Pose3(np.asarray(T, float))
+
+
+def _noise(T: np.ndarray, cov6: np.ndarray, floor: float = 1e-10):
+    c = to_gtsam_cov(T, cov6)
+    c = 0.5 * (c + c.T) + floor * np.eye(6)  # an exact constraint as a very stiff one
+    return gtsam.noiseModel.Gaussian.Covariance(c)
+
+
+def solve(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edges: list[Between],
+          initial: dict[str, np.ndarray], max_iterations: int = 100) -> Solved:
+    """Every station's pose in site and its marginal covariance (project order).
+
+    ``order``: the stations (the first carries the prior ``T_site_first`` +- ``cov_first``); ``initial``: a
+    starting pose per station (e.g. the odometry chain)."""
+    key = {sid: k for k, sid in enumerate(order)}
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.PriorFactorPose3(key[order[0]], _pose3(T_site_first), _noise(T_site_first, cov_first)))
+    for e in edges:
+        graph.add(gtsam.BetweenFactorPose3(key[e.i], key[e.j], _pose3(e.T_i_j), _noise(e.T_i_j, e.cov6)))
+    values = gtsam.Values()
+    for sid in order:
+        values.insert(key[sid], _pose3(initial[sid]))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-14)
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    result = opt.optimize()
+    marg = gtsam.Marginals(graph, result)
+    poses, covs = {}, {}
+    for sid in order:
+        T = result.atPose3(key[sid]).matrix()
+        poses[sid] = T
+        covs[sid] = from_gtsam_cov(T, marg.marginalCovariance(key[sid]))
+    return Solved(poses, covs, float(graph.error(values)), float(graph.error(result)), int(opt.iterations()))
