@@ -1,6 +1,7 @@
 """The staged runner: freshness, reruns from a stage, atomic commits, crash safety (fast fake stages)."""
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -196,3 +197,61 @@ def test_a_modules_parse_is_kept_beside_its_bytecode_for_those_bytes_only(tmp_pa
     codehash._PARSED.clear()
     assert codehash._parse(a)[0] == entry["digest"] and not cache.exists()
     assert codehash._cache_file(a).is_file() and str(codehash._cache_file(a)).startswith(str(tmp_path / "prefix"))
+
+
+def _dead_run_leftovers(ws: Workspace) -> tuple[list[Path], list[Path]]:
+    """What a run killed at various moments leaves (made with the writers' own naming), and what must stay."""
+    import tempfile
+
+    ws.stages_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".dem.tmp-", dir=ws.stages_dir))  # killed inside a stage
+    (staging / "sub").mkdir()
+    (staging / "sub" / "dem.tif").write_bytes(b"x" * 10)
+    fd, in_staging = tempfile.mkstemp(prefix=".filled.tif.", suffix=".tmp", dir=staging)
+    os.close(fd)
+    trash = ws.stages_dir / ".aim.tmp-old-4242"  # killed between the two renames of a commit
+    trash.mkdir()
+    (trash / "manifest.json").write_text("{}")
+    temps = [staging, trash]
+    for folder, name in ((ws.root, "sheet.json"), (ws.root, "request.json"), (ws.stages_dir, "x")):
+        fd, t = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)  # killed inside an atomic write
+        os.close(fd)
+        temps.append(Path(t))
+    keep = [ws.root / "catalogue.sqlite-journal", ws.root / ".notes", ws.stages_dir / ".hidden",
+            ws.root / "frames" / ".f.png.ab12cd34.tmp", ws.root / "sheet.json.tmp"]
+    for k in keep:
+        k.parent.mkdir(parents=True, exist_ok=True)
+        k.write_text("not a temporary of a run")
+    return temps, keep
+
+
+def test_taking_the_lock_removes_every_temporary_of_dead_runs_and_nothing_else(tmp_path):
+    ws = Workspace(tmp_path / "ws")
+    temps, keep = _dead_run_leftovers(ws)
+    assert sorted(ws.dead_temporaries()) == sorted(temps)
+    with WorkspaceLock(ws.root):
+        assert not any(t.exists() for t in temps)
+        assert all(k.read_text() == "not a temporary of a run" for k in keep)
+        assert ws.dead_temporaries() == []
+
+
+def test_a_live_writers_temporaries_are_never_removed(tmp_path):
+    """Only the holder of the lock removes temporaries, and a live writer holds it while its temporaries exist."""
+    from pipeline.run.lock import WorkspaceLocked
+
+    ws = Workspace(tmp_path / "ws")
+    with WorkspaceLock(ws.root):
+        with ws.staging("dem") as live:
+            (live / "dem.tif").write_bytes(b"x")
+            with pytest.raises(WorkspaceLocked):
+                WorkspaceLock(ws.root).acquire()  # a second writer: refused before it touches anything
+            assert (live / "dem.tif").exists()
+            assert ws.dead_temporaries() == [live]  # it is one by name; only the lock says whose it is
+    assert not live.exists()  # removed by its own writer on the way out
+
+
+def test_a_run_removes_the_temporaries_of_dead_runs(setup):
+    ctx, ws, runner = setup
+    temps, keep = _dead_run_leftovers(ws)  # appeared while we hold the lock: as if left before we took it
+    runner.run(runner.lock)
+    assert ctx.calls == ["a", "b", "c"] and not any(t.exists() for t in temps) and all(k.exists() for k in keep)

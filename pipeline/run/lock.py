@@ -5,6 +5,10 @@ holder dies, however it dies.  The holder writes its pid, host and start time
 into the file; a clean release empties the file again.  A second writer fails
 at once with exit 2 naming the holder; a file left non-empty by a dead process
 is taken over with a warning.  Readers (``status``) take no lock.
+
+Taking the lock removes the temporaries of dead runs (staging folders, atomic-write
+temp files: :meth:`pipeline.run.workspace.Workspace.clean_dead_temporaries`): every
+writer holds the lock while its temporaries exist, so none of them is a live one.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from pipeline.errors import BadInput
+from pipeline.run.workspace import Workspace
 
 LOCK_NAME = ".lock"
 
@@ -80,6 +85,7 @@ class WorkspaceLock:
         os.write(fd, (json.dumps(me) + "\n").encode())
         os.fsync(fd)
         self._fd = fd
+        Workspace(self.root).clean_dead_temporaries()
         return self
 
     def release(self) -> None:

@@ -5,12 +5,20 @@ WS/
   request.json            what was asked: station, settings (the run's inputs)
   run_log.json            per-stage status and timings of the last run
   stages/<name>/          a stage's outputs plus manifest.json, committed together
-  stages/.<name>.tmp-*/   a stage being written (never read; removed on the next run)
+  stages/.<name>.tmp-*/   a stage being written (never read; removed by the next holder of the lock)
+  .<file>.<random>.tmp    a file being written atomically (pipeline.files.atomic; removed likewise)
 ```
 A stage is done only when its folder exists with a manifest: outputs are
 written into a temporary folder, the manifest is written last inside it, and
 the folder is renamed into place.  A crash or kill at any moment leaves either
 the previous complete folder or no folder, never a partial one that counts.
+
+The temporaries a killed run leaves (staging folders, a replaced stage's old
+folder, atomic-write temp files in ``WS/`` or ``WS/stages/``) are removed by
+:meth:`Workspace.clean_dead_temporaries`, which the workspace lock calls as it
+is taken (:mod:`pipeline.run.lock`).  That is safe: every writer of those two
+folders (a run, a pick, the page's saves) holds the lock for as long as its
+temporaries exist, so once the lock is ours no live process owns one.
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -30,6 +39,10 @@ from pipeline.files.strict_io import read_data
 
 #: Size cap of a workspace's own JSON files read back (manifests, requests).
 ARTIFACT_MAX_BYTES = 64 * 1024 * 1024
+#: a stage's staging folder (``.<stage>.tmp-<mkdtemp>``) or the old folder a commit replaces (``.<stage>.tmp-old-<pid>``)
+STAGING = re.compile(r"^\.[^/]+\.tmp-[^/]+$")
+#: an atomic write's temporary file (pipeline.files.atomic: ``.<file name>.<mkstemp random>.tmp``)
+ATOMIC_TEMP = re.compile(r"^\.[^/]+\.[A-Za-z0-9_]{8}\.tmp$")
 
 
 class Workspace:
@@ -57,11 +70,32 @@ class Workspace:
             return None
         return m if isinstance(m, dict) else None
 
-    def clean_partials(self) -> None:
-        """Remove folders of stages that were being written when a run died."""
-        if self.stages_dir.exists():
-            for p in self.stages_dir.glob(".*.tmp-*"):
+    def dead_temporaries(self) -> list[Path]:
+        """The temporaries left in ``WS/`` and ``WS/stages/`` by runs that died (only valid under the lock)."""
+        out = []
+        for folder in (self.root, self.stages_dir):
+            if not folder.is_dir():
+                continue
+            for p in sorted(folder.iterdir()):
+                if (folder == self.stages_dir and STAGING.match(p.name) and p.is_dir() and not p.is_symlink()) \
+                        or (ATOMIC_TEMP.match(p.name) and (p.is_file() or p.is_symlink())):
+                    out.append(p)
+        return out
+
+    def clean_dead_temporaries(self) -> list[Path]:
+        """Remove the temporaries of dead runs (call holding the workspace lock); returns what was removed."""
+        gone = self.dead_temporaries()
+        for p in gone:
+            if p.is_dir() and not p.is_symlink():
                 shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
+        return gone
+
+    def clean_partials(self) -> None:
+        """Remove what runs that died were writing (see :meth:`clean_dead_temporaries`)."""
+        self.clean_dead_temporaries()
 
     @contextlib.contextmanager
     def staging(self, name: str):
