@@ -88,3 +88,35 @@ def test_fit_works_for_a_rover_with_other_joint_names():
            for a, e in [(10, 60), (100, 80), (200, 70), (300, 90), (150, 65)]]
     r = fit(m, ps, obs)
     assert np.allclose(r.values - param_values(m.config, ps), [0.1, -0.2], atol=1e-6)
+
+
+def test_the_covariance_matches_a_monte_carlo_of_the_fit(model):
+    """30 fits of the same 40 views with fresh pixel noise of 0.15 px declared as 0.5 px: the spread of the
+    estimates is what the fit's σ says (scaled by its variance factor, expected (0.15/0.5)^2 = 0.09); an
+    unscaled covariance claims 3.3x that spread (measured spread/σ 0.79..1.06 per parameter, ~1 s)."""
+    ps = [PARAMS[i] for i in (0, 1, 3, 4, 5)]  # well seen by the data: the prior does not shape their spread
+    mt = RoverModel(with_values(model.config, ps, param_values(model.config, ps) + DELTA[[0, 1, 3, 4, 5]]))
+    truth = param_values(mt.config, ps)
+    rng = np.random.default_rng(3)
+    views = []
+    for _ in range(40):
+        y, p, uv = rng.uniform(-150, 150), rng.uniform(-60, 20), rng.uniform(100, 1900, 2)
+        T = mt.T_rover(mt.mscam.frame, y, p)
+        views.append((y, p, tuple(T[:3, :3] @ (mt.mscam.unproject(uv[None])[0] * rng.uniform(3, 15)) + T[:3, 3]), uv))
+    est, cov, vf = [], [], []
+    for k in range(30):
+        noise = np.random.default_rng(100 + k)
+        r = fit(model, ps, [PixelObservation("mscam", y, p, P, tuple(uv + noise.normal(0, 0.15, 2)), 0.5)
+                            for y, p, P, uv in views])
+        assert not r.held
+        est.append(r.values)
+        cov.append(r.covariance)
+        vf.append(r.variance_factor)
+    est, cov = np.array(est), np.array(cov)
+    assert 0.06 < np.mean(vf) < 0.12  # measured 0.085
+    ratio = np.sqrt(np.diagonal(cov, axis1=1, axis2=2).mean(0)) / est.std(0, ddof=1)
+    assert np.all((0.6 < ratio) & (ratio < 1.6)), ratio
+    # the truth, whitened by each fit's own covariance: chi-square with 5 degrees of freedom on average
+    d = est - truth
+    chi2 = np.einsum("ki,kij,kj->k", d, np.linalg.inv(cov), d)
+    assert 0.5 * 5 < chi2.mean() < 1.6 * 5, chi2.mean()
