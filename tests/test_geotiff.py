@@ -1,13 +1,27 @@
-"""GeoTIFF products: a local engineering CRS in metres, band descriptions/units/nodata, COG layout."""
+"""GeoTIFF products: a local engineering CRS in metres (a Mars projection when the station gives its
+areographic location), band descriptions/units/nodata, COG layout; opened with rasterio and its CLI."""
 
 from __future__ import annotations
 
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
 import numpy as np
 import pytest
 import rasterio
+import yaml
 from rasterio.crs import CRS
+from rasterio.warp import transform, transform_bounds
 
+from pipeline.errors import BadInput
 from pipeline.formats.geotiff import GridSpec, cog_layout_errors, default_nodata, read_geotiff, site_crs, write_geotiff
+from pipeline.inputs.station import Station
 
 GRID = GridSpec(-9.0, -11.0, 0.04, 610, 730)  # bigger than one 256-px block: overviews expected
 
@@ -109,3 +123,110 @@ def test_default_nodata_per_dtype():
     assert default_nodata(np.uint8) == 255 and default_nodata(np.uint16) == 65535
     assert default_nodata(bool) == 255 and isinstance(default_nodata(bool), int)
     assert default_nodata(np.int16) == -32768 and default_nodata(np.int32) == -(2**31)
+
+
+# ------------------------------------------------------------------ the field's tools on the day's GeoTIFFs
+RIO = Path(sys.executable).parent / "rio"
+MARS_R_M = 3396190.0  # IAU 2015 Mars sphere
+LAT0, LON0 = 18.85, 77.52  # a made-up site origin (planetocentric, east)
+UNITS = {"dem.tif": "m", "sigma_z.tif": "m", "kernel_m.tif": "m", "dom.tif": "1", "count.tif": "1", "filled.tif": "1"}
+
+
+def _rio(*args, env=None) -> dict:
+    r = subprocess.run([str(RIO), *args], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, **(env or {})})
+    assert r.returncode == 0 and "Traceback" not in r.stderr, (args, r.stderr[-800:])
+    return json.loads(r.stdout)
+
+
+def _located_day(mini_runs, tmp_path) -> Path:
+    """Station A of the mini day with an areographic location, its workspace rerun from the cloud to the dem."""
+    from pipeline.app.day import make_request, run_day
+
+    from .conftest import MINI_SETTINGS
+
+    st = shutil.copytree(mini_runs["build"] / "A", tmp_path / "A")
+    info = yaml.safe_load((st / "station.yaml").read_text())
+    info["location"] = {"latitude_deg": LAT0, "longitude_deg": LON0}
+    (st / "station.yaml").write_text(yaml.safe_dump(info, sort_keys=False))
+    ws = shutil.copytree(mini_runs["root"] / "A", tmp_path / "ws", ignore=shutil.ignore_patterns(".lock"))
+    run_day(make_request(st, settings_file=MINI_SETTINGS, until="dem"), ws)
+    return ws / "stages" / "dem"
+
+
+def test_the_days_geotiffs_declare_units_per_band_and_nodata(mini_runs):
+    """kernel_m.tif is in metres (it declared "1"); every layer states nodata; `rio bounds --projected`
+    reads the site metres of each file."""
+    d = mini_runs["root"] / "A" / "stages" / "dem"
+    for name, unit in UNITS.items():
+        with rasterio.open(d / name) as ds:
+            assert ds.units == (unit,), (name, ds.units)
+            dt = np.dtype(ds.dtypes[0])
+            assert ds.nodata is not None and (np.isnan(ds.nodata) if dt.kind == "f" else
+                                              ds.nodata == np.iinfo(dt).max), (name, ds.nodata)
+            b = tuple(ds.bounds)
+        got = _rio("bounds", "--projected", "--bbox", str(d / name))
+        assert np.allclose(got, b, atol=1e-6), (name, got, b)
+
+
+def test_quicklooks_mark_nodata_with_an_alpha_channel(mini_runs):
+    """dom.png and hillshade.png: grey + alpha, transparent exactly where the GeoTIFF has no data, so the
+    darkest ground (grey 1, or a hillshade's full shadow 0) stays ground."""
+    d = mini_runs["root"] / "A" / "stages" / "dem"
+    for png, tif in (("dom.png", "dom.tif"), ("hillshade.png", "dem.tif")):
+        img = cv2.imread(str(d / png), cv2.IMREAD_UNCHANGED)
+        with rasterio.open(d / tif) as ds:
+            valid = np.isfinite(ds.read(1))  # north-up, as the PNG
+        assert img.ndim == 3 and img.shape[2] == 4, (png, img.shape)
+        assert np.array_equal(img[..., 3] == 255, valid) and np.array_equal(img[..., 3] == 0, ~valid), png
+        assert 0 < valid.mean() < 1, png
+
+
+def test_a_located_station_places_every_geotiff_on_mars(mini_runs, tmp_path):
+    """With station.yaml's location the CRS is a transverse Mercator on the IAU 2015 Mars sphere centred at
+    the site-frame origin: site (N, E) = (0, 0) is (LAT0, LON0) and 100 m east/north is the sphere's arc;
+    `rio info` and `rio bounds` (PROJ_IGNORE_CELESTIAL_BODY=YES: PROJ refuses Mars -> EPSG:4326 otherwise)
+    give the same lon/lat."""
+    d = _located_day(mini_runs, tmp_path)
+    for name, unit in UNITS.items():
+        with rasterio.open(d / name) as ds:
+            assert ds.crs.is_projected and "Mars (2015) - Sphere" in ds.crs.to_wkt(), name
+            assert ds.units == (unit,) and ds.tags()["site_frame"]
+            lon, lat = transform(ds.crs, "IAU_2015:49900", [0.0, 100.0, 0.0], [0.0, 0.0, 100.0])
+            bounds = tuple(ds.bounds)
+            geo = transform_bounds(ds.crs, "IAU_2015:49900", *ds.bounds)
+        assert abs(lon[0] - LON0) < 1e-9 and abs(lat[0] - LAT0) < 1e-9, name
+        dlon = math.degrees(100.0 / (MARS_R_M * math.cos(math.radians(LAT0))))
+        dlat = math.degrees(100.0 / MARS_R_M)
+        assert abs(lon[1] - LON0 - dlon) < 1e-6 * dlon, (name, lon[1] - LON0, dlon)
+        assert abs(lat[2] - LAT0 - dlat) < 1e-6 * dlat, (name, lat[2] - LAT0, dlat)
+        env = {"PROJ_IGNORE_CELESTIAL_BODY": "YES"}
+        info = _rio("info", str(d / name), env=env)
+        assert info["units"] == [unit] and np.allclose(info["bounds"], bounds)
+        lon_c, lat_c = transform(info["crs"], "IAU_2015:49900", [(bounds[0] + bounds[2]) / 2],
+                                 [(bounds[1] + bounds[3]) / 2])
+        assert abs(info["lnglat"][0] - lon_c[0]) < 1e-9 and abs(info["lnglat"][1] - lat_c[0]) < 1e-9
+        assert np.allclose(_rio("bounds", "--bbox", str(d / name), env=env), geo, atol=1e-9), name
+
+
+@pytest.mark.skipif(shutil.which("gdalinfo") is None, reason="GDAL's command-line tools are not installed")
+def test_gdalinfo_reads_every_geotiff(mini_runs):
+    d = mini_runs["root"] / "A" / "stages" / "dem"
+    for name in UNITS:
+        r = subprocess.run(["gdalinfo", "-json", str(d / name)], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("loc, field", [({"latitude_deg": 95.0, "longitude_deg": 10.0}, "location.latitude_deg"),
+                                        ({"latitude_deg": 10.0, "longitude_deg": 400.0}, "location.longitude_deg"),
+                                        ({"latitude_deg": 10.0}, "location.longitude_deg"),
+                                        ({"latitude_deg": 10.0, "longitude_deg": 1.0, "height_m": 2}, "location")])
+def test_station_location_is_checked(mini_build, tmp_path, loc, field):
+    st = shutil.copytree(mini_build / "A", tmp_path / "A")
+    info = yaml.safe_load((st / "station.yaml").read_text())
+    info["location"] = loc
+    (st / "station.yaml").write_text(yaml.safe_dump(info, sort_keys=False))
+    with pytest.raises(BadInput) as e:
+        Station.open(st)
+    assert e.value.file and e.value.file.endswith("station.yaml") and (e.value.field or "").startswith(field), \
+        (e.value.field, str(e.value))

@@ -1,9 +1,12 @@
-"""SPICE: the FK loads under the NAIF rules; a sheet's CK/SCLK/SPK reproduce the rover FK at every command."""
+"""SPICE: the FK loads under the NAIF rules; a sheet's CK/SCLK/SPK reproduce the rover FK at every command; the
+kernel folder travels (relative meta-kernel, leapseconds shipped) and the epochs follow the plan."""
 
 from __future__ import annotations
 
+import copy
 import json
 import re
+import shutil
 
 import numpy as np
 import pytest
@@ -12,7 +15,16 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from pipeline.errors import BadInput
-from pipeline.formats.spice import SpiceNaming, fk_kernel, furnished, rover_spice, write_sheet_kernels
+from pipeline.files.hashing import file_sha256
+from pipeline.formats.spice import (
+    SpiceNaming,
+    fk_kernel,
+    furnished,
+    furnished_meta,
+    meta_kernel_paths,
+    rover_spice,
+    write_sheet_kernels,
+)
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target, load_targets
@@ -77,8 +89,7 @@ def _worst(model, k, sheet, frames=CAMERA_FRAMES, rs=None):
         T_sr = T_site_rover_from_pose(pose["position_ned_m"], pose["heading_deg"], pose["pitch_deg"], pose["roll_deg"])
     index = json.loads(k.index.read_text())
     worst_a = worst_p = 0.0
-    sp.furnsh(str(k.meta))
-    try:
+    with furnished_meta(k.meta):
         for c, e in zip(sheet["commands"], index["commands"]):
             assert c["target_id"] == e["target_id"]
             y, p = c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]
@@ -91,8 +102,6 @@ def _worst(model, k, sheet, frames=CAMERA_FRAMES, rs=None):
                     worst_a = max(worst_a, _angle_deg(np.array(sp.pxform(ref, rs.name(f), e["et_tdb_s"])), Tr[:3, :3]))
                     pos, _ = sp.spkpos(rs.name(f), e["et_tdb_s"], ref, "NONE", obs)
                     worst_p = max(worst_p, float(np.linalg.norm(np.array(pos) * 1000.0 - Tr[:3, 3])))
-    finally:
-        sp.unload(str(k.meta))
     return worst_a, worst_p
 
 
@@ -213,3 +222,70 @@ def test_day_sheets_reproduce_the_fk(mini_runs, tmp_path):
         k = write_sheet_kernels(sheet, model, tmp_path / sid)
         a, p = _worst(model, k, sheet)
         assert a <= DEG_TOL and p <= M_TOL, (sid, a, p)
+
+
+# ------------------------------------------------------------------ kernels that travel, epochs of the plan
+def _with_station(sheet: dict, tmp_path, start_utc: str) -> dict:
+    """The sheet as if planned from a station.yaml whose start_utc is ``start_utc``."""
+    f = tmp_path / "station" / "station.yaml"
+    f.parent.mkdir(parents=True, exist_ok=True)
+    f.write_text(f"id: A\nstart_utc: '{start_utc}'\n")
+    s = copy.deepcopy(sheet)
+    s["inputs"].append({"role": "station:station.yaml", "path": str(f), "sha256": file_sha256(f)})
+    return s
+
+
+def _ck_intervals(ck, frame_id: int) -> list[tuple[float, float]]:
+    cov = sp.ckcov(str(ck), frame_id, False, "INTERVAL", 0.0, "TDB")
+    return [sp.wnfetd(cov, i) for i in range(sp.wncard(cov))]
+
+
+def test_a_copied_kernel_folder_loads_and_converts_utc(model, sheet_a, tmp_path, monkeypatch):
+    """The meta-kernel names its kernels relative to its folder and loads the shipped LSK: the folder copied
+    elsewhere (the original removed) loads with a plain furnsh from the folder, and et2utc works."""
+    s = _with_station(sheet_a, tmp_path, "2026-03-01T10:30:00Z")
+    k = write_sheet_kernels(s, model, tmp_path / "made")
+    assert str(tmp_path) not in k.meta.read_text() and "$KERNELS/naif0012.tls" in k.meta.read_text()
+    moved = shutil.copytree(tmp_path / "made", tmp_path / "elsewhere" / "kernels")
+    shutil.rmtree(tmp_path / "made")
+    monkeypatch.chdir(moved)
+    sp.furnsh(k.meta.name)
+    try:
+        assert sp.et2utc(sp.str2et("2026-03-01T10:30:00"), "ISOC", 0) == "2026-03-01T10:30:00"
+        rs = k.rover
+        c0 = s["commands"][0]
+        R = model.T_rover("mscam_optical", c0["mast"]["yaw_deg"], c0["mast"]["pitch_deg"])[:3, :3]
+        M = np.array(sp.pxform(rs.name("rover"), rs.name("mscam_optical"), k.epochs[0].et_s))
+        assert _angle_deg(M, R) <= DEG_TOL
+    finally:
+        sp.kclear()
+    monkeypatch.chdir(tmp_path)
+    assert [p.parent for p in meta_kernel_paths(moved / k.meta.name)] == [moved] * len(k.kernels)
+    assert _worst(model, k.__class__(**{**k.__dict__, "meta": moved / k.meta.name,
+                                        "index": moved / k.index.name}), s) <= (DEG_TOL, M_TOL)
+
+
+def test_the_ck_epochs_are_the_planned_time(model, sheet_a, tmp_path):
+    """Command k holds on [plan + 60 k, + 30] s: the plan is the station's start_utc (UTC -> TDB through the
+    LSK: 69.184 s in 2026), or the epoch given; a station time that is not UTC falls back to created_utc."""
+    s = _with_station(sheet_a, tmp_path, "2026-03-01T10:30:00Z")
+    k = write_sheet_kernels(s, model, tmp_path / "k")
+    # 2026-03-01T10:30 UTC is 9556 d - 1.5 h of UTC days past J2000 (12:00), TDB - UTC = 37 + 32.184 s (+-1.7 ms)
+    et_plan = (9556 * 86400 - 5400) + 69.184
+    with furnished([k.lsk]):
+        assert abs(sp.str2et("2026-03-01T10:30:00") - et_plan) < 2e-3
+    with furnished([k.sclk]):
+        iv = _ck_intervals(k.ck, k.rover.frames[k.rover.joint_frames()[0]].frame_id)
+    assert len(iv) == len(s["commands"])
+    for i, (a, b) in enumerate(iv):
+        assert abs(a - (et_plan + 60 * i)) < 2e-3 and abs(b - a - 30.0) < 1e-4, (i, a, b)
+    idx = json.loads(k.index.read_text())
+    assert idx["timeline"]["epoch_source"] == "station.yaml start_utc"
+    assert idx["commands"][1]["utc"] == "2026-03-01T10:31:00.000Z"
+    given = write_sheet_kernels(s, model, tmp_path / "g", epoch_utc="2027-01-02T03:04:05Z")
+    assert given.epochs[0].utc == "2027-01-02T03:04:05.000Z"
+    assert json.loads(given.index.read_text())["timeline"]["epoch_source"] == "given epoch"
+    lmst = write_sheet_kernels(_with_station(sheet_a, tmp_path / "l", "sol 41 10:30 LMST"), model, tmp_path / "l")
+    assert lmst.epochs[0].utc == s["created_utc"].replace("Z", ".000Z")
+    with pytest.raises(BadInput, match="not a UTC time"):
+        write_sheet_kernels(s, model, tmp_path / "b", epoch_utc="tomorrow")

@@ -5,7 +5,11 @@ j along site east (ascending); node (i, j) is at north = north0 + i*cell,
 east = east0 + j*cell.  On disk the raster is north-up (row 0 = northmost) with
 x = east and y = north in metres of the local ``site`` frame; node centres are
 pixel centres.  The CRS is a local engineering CRS named after the site frame
-(metre units, east/north axes); no planetary CRS is implied.  Every file is a
+(metre units, east/north axes) unless the site's areographic location is known:
+then it is a transverse Mercator projection on the IAU 2015 Mars sphere
+(IAU_2015:49900, planetocentric, east longitude) with its natural origin at the
+site-frame origin and no false easting/northing, so raster x/y stay site east/north
+metres and GDAL, rasterio and QGIS place the raster on Mars.  Every file is a
 COG (tiled, internal overviews, IFDs before the data) with band descriptions,
 units and nodata, and the site-frame definition in its tags.
 """
@@ -29,9 +33,33 @@ SITE_FRAME_DEFINITION = ("local site frame (SPEC §2): X north, Y east, Z down (
 _UNIT_SUFFIX = {"_m": "m", "_deg": "deg", "_px": "px", "_m2": "m2", "_s": "s"}
 
 
-def site_crs(frame: str = "site") -> CRS:
-    """Local engineering CRS of the site frame: 2-D Cartesian, east then north, metres (WKT LOCAL_CS)."""
+#: The IAU 2015 Mars sphere (IAU_2015:49900): planetocentric latitude, east longitude, radius 3396190 m.
+MARS_2015_SPHERE = "IAU_2015:49900"
+
+
+def site_crs(frame: str = "site", location_deg: tuple[float, float] | None = None) -> CRS:
+    """CRS of the site frame's east/north metres.
+
+    Without ``location_deg`` a local engineering CRS (WKT LOCAL_CS: 2-D Cartesian,
+    east then north, metres); with ``location_deg`` = (planetocentric latitude,
+    east longitude) of the site-frame origin in degrees (IAU Mars 2015), a
+    transverse Mercator on the IAU 2015 Mars sphere centred there (scale 1, no
+    false origin), whose base geographic CRS is IAU_2015:49900.
+    """
     name = str(frame).replace('"', "'")
+    if location_deg is not None:
+        lat, lon = (float(v) for v in location_deg)
+        base = CRS.from_string(MARS_2015_SPHERE).to_wkt(version="WKT2_2019")
+        return CRS.from_wkt(
+            f'PROJCRS["{name} (mastaim site frame; transverse Mercator at {lat:.6f} N {lon:.6f} E, Mars 2015 sphere)",'
+            f'{base.replace("GEOGCRS[", "BASEGEOGCRS[", 1)},'
+            'CONVERSION["site-frame origin",METHOD["Transverse Mercator",ID["EPSG",9807]],'
+            f'PARAMETER["Latitude of natural origin",{lat!r},ANGLEUNIT["degree",0.0174532925199433]],'
+            f'PARAMETER["Longitude of natural origin",{lon!r},ANGLEUNIT["degree",0.0174532925199433]],'
+            'PARAMETER["Scale factor at natural origin",1,SCALEUNIT["unity",1]],'
+            'PARAMETER["False easting",0,LENGTHUNIT["metre",1]],PARAMETER["False northing",0,LENGTHUNIT["metre",1]]],'
+            'CS[Cartesian,2],AXIS["easting (E)",east,ORDER[1],LENGTHUNIT["metre",1]],'
+            'AXIS["northing (N)",north,ORDER[2],LENGTHUNIT["metre",1]]]')
     return CRS.from_wkt(f'LOCAL_CS["{name}",LOCAL_DATUM["{name} origin (mastaim site frame)",32767],'
                         'UNIT["metre",1,AUTHORITY["EPSG","9001"]],AXIS["Easting",EAST],AXIS["Northing",NORTH]]')
 
@@ -91,13 +119,16 @@ class GridSpec:
 
 
 def write_geotiff(path: str | Path, data: np.ndarray, grid: GridSpec, *, nodata: float | None = None,
-                  frame: str = "site", tags: dict | None = None, description=None, units=None) -> Path:
+                  frame: str = "site", tags: dict | None = None, description=None, units=None,
+                  location_deg: tuple[float, float] | None = None) -> Path:
     """Write one band (or (bands, n_north, n_east)) atomically as a Cloud-Optimized GeoTIFF.
 
     ``frame`` names the site frame (the CRS; ``tags['site_frame']`` wins over the
     default ``site``); ``nodata`` defaults to :func:`default_nodata` of the dtype;
     ``description`` and ``units`` (one, or one per band) default to ``tags['value']``
-    and the unit its suffix names (``_m`` -> m, ...).
+    and the unit its suffix names (``_m`` -> m, ...); ``location_deg`` (planetocentric
+    latitude, east longitude of the site-frame origin, IAU Mars 2015) makes the CRS
+    a Mars projection (:func:`site_crs`).
     """
     arr = np.asarray(data)
     if arr.ndim == 2:
@@ -113,7 +144,7 @@ def write_geotiff(path: str | Path, data: np.ndarray, grid: GridSpec, *, nodata:
     unit = _per_band(units, n, "units")
     unit = [u if u is not None else _unit_of(d) for u, d in zip(unit, desc)]
     profile = dict(driver="COG", width=grid.n_east, height=grid.n_north, count=n, dtype=arr.dtype.name,
-                   crs=site_crs(site), transform=grid.transform(), nodata=nodata, compress="deflate", level=1,
+                   crs=site_crs(site, location_deg), transform=grid.transform(), nodata=nodata, compress="deflate", level=1,
                    blocksize=BLOCK_PX, predictor="YES",
                    overview_resampling="average" if arr.dtype.kind == "f" else "nearest")
     with atomic_path(path) as tmp:
@@ -125,6 +156,9 @@ def write_geotiff(path: str | Path, data: np.ndarray, grid: GridSpec, *, nodata:
                 ds.set_band_unit(b + 1, unit[b])
             ds.update_tags(**{"frame": frame, "site_frame": site, "site_frame_definition": SITE_FRAME_DEFINITION,
                               "x_axis": "east_m", "y_axis": "north_m", **tags})
+            if location_deg is not None:
+                ds.update_tags(site_origin_areographic_deg=f"{float(location_deg[0])!r} N {float(location_deg[1])!r} E "
+                                                           "(planetocentric, IAU Mars 2015)")
     return Path(path)
 
 

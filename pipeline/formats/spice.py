@@ -23,9 +23,17 @@ the site frame ``frame_base_id - 900``; all configurable (:class:`SpiceNaming`).
 
 Time: a sheet has no uplink time, so its commands are placed on a stated
 timeline: command k holds from ``et0 + k step_s`` for ``hold_s`` seconds, with
-``et0`` the sheet's ``created_utc`` read as TDB seconds past J2000 (no
-leapseconds kernel is involved).  The SCLK counts TDB seconds past J2000 in
-1/65536 s ticks.  The epochs of every command are in the kernel index JSON.
+``et0`` the plan's epoch in UTC converted to TDB through the leapseconds kernel
+shipped here (NAIF's generic ``naif0012.tls``, written next to the kernels): an
+epoch given by the caller, else the station's ``start_utc`` when it is a UTC
+time, else the sheet's ``created_utc`` (the index JSON names the source).  The
+SCLK counts TDB seconds past J2000 in 1/65536 s ticks.  The epochs of every
+command are in the kernel index JSON.
+
+The meta-kernel names its kernels as ``$KERNELS/<file>`` with ``PATH_VALUES =
+( '.' )``: the folder travels (copy it anywhere; SPICE resolves the relative
+path against the current directory, so furnsh it from the folder, set
+PATH_VALUES to the folder's path, or use :func:`furnished_meta`).
 
 SPICE lengths are kilometres; everything at this module's API is in metres.
 """
@@ -316,18 +324,42 @@ def sclk_kernel(naif_id: int) -> str:
     return _check_lines("\n".join(out), "SCLK")
 
 
+#: NAIF's generic leapseconds kernel (public text), shipped as package data.
+LSK = Path(__file__).parent / "data" / "naif0012.tls"
+MK_SYMBOL = "KERNELS"
+
+
 def meta_kernel(paths: list[Path]) -> str:
-    """A meta-kernel loading ``paths`` (absolute; kernel-pool strings hold 80 characters, so longer ones
-    are continued with '+')."""
-    out = ["KPL/MK", "", "   mastaim: the kernels of one command sheet.", "", "\\begindata", "", "   KERNELS_TO_LOAD = ("]
+    """A meta-kernel loading ``paths`` (files of one folder) as ``$KERNELS/<name>``, ``KERNELS`` = ``.``: relative
+    to the current directory, so the folder can be copied (kernel-pool strings hold 80 characters, so longer
+    names are continued with '+')."""
+    if len({Path(p).resolve().parent for p in paths}) > 1:
+        raise ValueError("the kernels of a meta-kernel must share one folder")
+    out = ["KPL/MK", ""]
+    out += _wrap("mastaim: the kernels of one command sheet, named relative to this folder.  SPICE resolves "
+                 "PATH_VALUES against the current directory: furnsh this file from its folder, or replace '.' "
+                 "below by the folder's path (absolute, or relative to where you load it).")
+    out += ["", "\\begindata", "", "   PATH_VALUES  = ( '.' )", f"   PATH_SYMBOLS = ( '{MK_SYMBOL}' )", "",
+            "   KERNELS_TO_LOAD = ("]
     for p in paths:
-        s = str(Path(p).resolve())
+        s = f"${MK_SYMBOL}/{Path(p).name}"
         chunks = [s[i:i + 72] for i in range(0, len(s), 72)]
         for c in chunks[:-1]:
             out.append(f"      '{c}+'")
         out.append(f"      '{chunks[-1]}'")
     out += ["   )", "", "\\begintext", ""]
     return _check_lines("\n".join(out), "meta-kernel")
+
+
+def meta_kernel_paths(meta: str | Path) -> list[Path]:
+    """The kernels a meta-kernel written by :func:`meta_kernel` loads, resolved against its own folder."""
+    meta = Path(meta)
+    body = "".join(re.findall(r"\\begindata(.*?)(?:\\begintext|$)", meta.read_text(), re.DOTALL))
+    m = re.search(r"KERNELS_TO_LOAD\s*=\s*\((.*?)\)", body, re.DOTALL)
+    if m is None:
+        raise BadInput("no KERNELS_TO_LOAD in the meta-kernel", file=str(meta))
+    names = "".join(s[:-1] if s.endswith("+") else s + "\n" for s in re.findall(r"'([^']*)'", m.group(1))).split()
+    return [meta.parent / n.replace(f"${MK_SYMBOL}/", "", 1) for n in names]
 
 
 # ----------------------------------------------------------- kernel pool
@@ -346,6 +378,11 @@ def furnished(paths):
         for p in reversed(loaded):
             with contextlib.suppress(SpiceyError):
                 sp.unload(p)
+
+
+def furnished_meta(meta: str | Path):
+    """Load the kernels of a mastaim meta-kernel from wherever its folder now is (see :func:`furnished`)."""
+    return furnished(meta_kernel_paths(meta))
 
 
 def _short(exc: SpiceyError) -> str:
@@ -373,16 +410,75 @@ class CommandEpoch:
     def calendar_tdb(self) -> str:
         return sp.etcal(self.et_s)
 
+    @property
+    def utc(self) -> str:
+        """The start of the hold in UTC (ISO, ms)."""
+        with furnished([LSK]):
+            return sp.et2utc(self.start_et_s, "ISOC", 3) + "Z"
 
-def command_epochs(sheet: dict, step_s: float = 60.0, hold_s: float = 30.0) -> list[CommandEpoch]:
-    """Command k holds on ``[et0 + k step_s, et0 + k step_s + hold_s]``, et0 = created_utc read as TDB."""
+
+@dataclass(frozen=True)
+class PlanEpoch:
+    """When the plan puts its first command: a UTC time, where it came from, and TDB seconds past J2000."""
+
+    utc: str
+    source: str
+    et_s: float
+
+
+def _utc_et(utc: str) -> float | None:
+    """TDB seconds past J2000 of a UTC time (ISO or SPICE calendar, optional trailing Z); None if it is none."""
+    text = str(utc).strip()
+    text = text[:-1] if text.endswith("Z") else text
+    if not re.match(r"^\d{4}-", text):  # "sol 41 10:30 LMST" and the like are not UTC
+        return None
+    with furnished([LSK]):
+        try:
+            return float(sp.str2et(text))
+        except SpiceyError:
+            return None
+
+
+def _station_start_utc(sheet: dict) -> str | None:
+    """``start_utc`` of the station.yaml the sheet was planned from, if it is still that file (same sha256)."""
+    from pipeline.files.strict_io import read_data
+
+    for inp in sheet.get("inputs") or []:
+        if inp.get("role") == "station:station.yaml" and inp.get("path"):
+            f = Path(inp["path"])
+            try:
+                raw, sha = read_data(f)
+                if sha == inp.get("sha256") and isinstance(raw, dict) and isinstance(raw.get("start_utc"), str):
+                    return raw["start_utc"]
+            except (OSError, BadInput):
+                return None
+    return None
+
+
+def plan_epoch(sheet: dict, epoch_utc: str | None = None) -> PlanEpoch:
+    """The first command's epoch: ``epoch_utc`` if given, else the station's ``start_utc`` when it is a UTC time,
+    else the sheet's ``created_utc``.  BadInput for an epoch that is not a UTC time or lies before J2000."""
+    if epoch_utc is not None:
+        cands = [(epoch_utc, "given epoch", "epoch")]
+    else:
+        st = _station_start_utc(sheet)
+        cands = [(st, "station.yaml start_utc", None)] if st and _utc_et(st) is not None else []
+        cands.append((sheet["created_utc"], "sheet created_utc (the station gives no UTC start time)", "created_utc"))
+    utc, source, field_ = cands[0]
+    et0 = _utc_et(utc)
+    if et0 is None:
+        raise BadInput(f"{utc!r} is not a UTC time (expected e.g. 2026-03-01T10:30:00Z)", field=field_)
+    if et0 < 0:
+        raise BadInput(f"{utc!r} is before J2000 (the SCLK starts there)", field=field_)
+    return PlanEpoch(str(utc), source, et0)
+
+
+def command_epochs(sheet: dict, step_s: float = 60.0, hold_s: float = 30.0,
+                   epoch: PlanEpoch | None = None) -> list[CommandEpoch]:
+    """Command k holds on ``[et0 + k step_s, et0 + k step_s + hold_s]``, et0 the plan's epoch (:func:`plan_epoch`)."""
     if not 0 < hold_s < step_s:
         raise BadInput(f"hold {hold_s} s / step {step_s} s: expected 0 < hold < step", field="hold_s")
-    et0, err = sp.tparse(sheet["created_utc"].rstrip("Z"))
-    if err:
-        raise BadInput(f"created_utc {sheet['created_utc']!r}: {err}", field="created_utc")
-    if et0 < 0:
-        raise BadInput(f"created_utc {sheet['created_utc']!r} is before J2000 (the SCLK starts there)", field="created_utc")
+    et0 = (epoch or plan_epoch(sheet)).et_s
     return [CommandEpoch(c["target_id"], float(c["mast"]["yaw_deg"]), float(c["mast"]["pitch_deg"]),
                          et0 + k * step_s, et0 + k * step_s + hold_s) for k, c in enumerate(sheet["commands"])]
 
@@ -437,10 +533,11 @@ class SheetKernels:
     epochs: list[CommandEpoch]
     rover: RoverSpice
     check: KernelCheck
+    lsk: Path | None = None
 
     @property
     def kernels(self) -> list[Path]:
-        return [p for p in (self.fk, self.site_fk, self.sclk, self.ck, self.spk) if p is not None]
+        return [p for p in (self.lsk, self.fk, self.site_fk, self.sclk, self.ck, self.spk) if p is not None]
 
 
 def _new_daf(path: Path, opener, ifname: str, comments: list[str]):
@@ -518,8 +615,10 @@ def _sha256(path: Path) -> str:
 
 def write_sheet_kernels(sheet: dict, model, out_dir: str | Path, naming: SpiceNaming | None = None,
                         stem: str | None = None, step_s: float = 60.0, hold_s: float = 30.0,
-                        sheet_path: str | Path | None = None) -> SheetKernels:
-    """FK, site FK, SCLK, CK (ckw02), SPK (type 8) and a meta-kernel for every command of ``sheet``.
+                        sheet_path: str | Path | None = None, epoch_utc: str | None = None) -> SheetKernels:
+    """LSK, FK, site FK, SCLK, CK (ckw02), SPK (type 8) and a meta-kernel for every command of ``sheet``.
+
+    The first command is at ``epoch_utc`` (UTC), by default the station's planned start (:func:`plan_epoch`).
 
     The kernels are loaded back and checked against the model's FK for every
     frame at every command; a disagreement above 1e-9 deg / 1e-9 m is a bug (exit 1).
@@ -533,16 +632,19 @@ def write_sheet_kernels(sheet: dict, model, out_dir: str | Path, naming: SpiceNa
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = stem or (f"{sheet['station']}_" if sheet.get("station") else "") + rs.prefix.lower()
-    epochs = command_epochs(sheet, step_s, hold_s)
+    epoch = plan_epoch(sheet, epoch_utc)
+    epochs = command_epochs(sheet, step_s, hold_s, epoch)
     T_sr = sheet_pose_T(sheet)
     comments = [f"mastaim {__version__} kernels of a command sheet ({sheet['schema']})",
                 f"station {sheet.get('station')}, created {sheet['created_utc']}, rover {model.name} sha256 {model.sha256}",
-                f"{len(epochs)} commands; command k holds on [et0 + {step_s} k, + {hold_s}] s TDB, et0 = {epochs[0].start_et_s}",
+                f"{len(epochs)} commands; command k holds on [et0 + {step_s} k, + {hold_s}] s TDB, et0 = {epochs[0].start_et_s}"
+                f" ({epoch.utc} UTC, {epoch.source})",
                 "lengths in km (SPICE); see the index JSON for the epochs of each target"]
+    lsk = atomic_write_text(out / LSK.name, LSK.read_text())
     fk = atomic_write_text(out / f"{stem}.tf", fk_kernel(model, naming))
     site_fk = atomic_write_text(out / f"{stem}_site.tf", site_fk_kernel(rs)) if T_sr is not None else None
     sclk = atomic_write_text(out / f"{stem}.tsc", sclk_kernel(rs.naif_id))
-    texts = [p for p in (fk, site_fk, sclk) if p is not None]
+    texts = [p for p in (lsk, fk, site_fk, sclk) if p is not None]
     ck, spk = out / f"{stem}.bc", out / f"{stem}.bsp"
     with furnished(texts):
         with atomic_path(ck) as tmp:
@@ -566,12 +668,14 @@ def write_sheet_kernels(sheet: dict, model, out_dir: str | Path, naming: SpiceNa
         "frames": {k: {"name": f.name, "id": f.frame_id, "class": "CK" if f.ck else "TK",
                        "relative": "J2000 (placeholder)" if k == SITE else f.relative, "body_id": f.body_id}
                    for k, f in rs.frames.items() if k != SITE or T_sr is not None},
-        "timeline": {"et0_tdb_s": epochs[0].start_et_s, "step_s": step_s, "hold_s": hold_s,
-                     "note": "created_utc read as TDB seconds past J2000; SCLK = TDB seconds past J2000"},
+        "timeline": {"et0_tdb_s": epochs[0].start_et_s, "epoch_utc": epoch.utc, "epoch_source": epoch.source,
+                     "step_s": step_s, "hold_s": hold_s,
+                     "note": f"et0 = the epoch (UTC) in TDB seconds past J2000 (leapseconds: {LSK.name}); "
+                             "SCLK = TDB seconds past J2000"},
         "commands": [{"target_id": e.target_id, "yaw_deg": e.yaw_deg, "pitch_deg": e.pitch_deg,
                       "start_et_tdb_s": e.start_et_s, "stop_et_tdb_s": e.stop_et_s, "et_tdb_s": e.et_s,
-                      "calendar_tdb": e.calendar_tdb} for e in epochs],
+                      "calendar_tdb": e.calendar_tdb, "utc": e.utc} for e in epochs],
         "check": check.as_dict(),
     }
     idx = atomic_write_text(out / f"{stem}.json", json.dumps(index, indent=2) + "\n")
-    return SheetKernels(out, fk, site_fk, sclk, ck, spk, meta, idx, epochs, rs, check)
+    return SheetKernels(out, fk, site_fk, sclk, ck, spk, meta, idx, epochs, rs, check, lsk)

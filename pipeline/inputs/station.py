@@ -2,7 +2,8 @@
 
 ```
 <station>/
-  station.yaml   id, sol, site frame, rover pose with 1-sigma, rover config name, timestamps
+  station.yaml   id, sol, site frame, rover pose with 1-sigma, rover config name, timestamps,
+                 optional location: the site-frame origin's planetocentric latitude/east longitude (IAU Mars 2015)
   navcam/        NNN_left.png, NNN_right.png (8 or 16 bit grey)
   navcam.yaml    per pair: id, mast yaw_deg/pitch_deg at capture, exposure
   targets.yaml   optional: targets picked at this station
@@ -21,7 +22,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, StringConstraints, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
 
 from pipeline.errors import BadInput
 from pipeline.files.hashing import file_sha256
@@ -38,6 +39,14 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class AreographicLocation(_Strict):
+    """Where the site-frame origin lies on Mars: planetocentric latitude (deg, north positive) and east
+    longitude (deg, -180..360) in the IAU Mars 2015 frame (the GeoTIFFs' CRS is then placed on Mars)."""
+
+    latitude_deg: Annotated[float, Field(ge=-90.0, le=90.0, allow_inf_nan=False, description="-90..90 deg")]
+    longitude_deg: Annotated[float, Field(ge=-180.0, le=360.0, allow_inf_nan=False, description="-180..360 deg east")]
+
+
 class StationInfo(_Strict):
     id: Id
     sol: Sol
@@ -46,6 +55,7 @@ class StationInfo(_Strict):
     rover_pose: RoverPose
     start_utc: Stamp | None = None
     end_utc: Stamp | None = None
+    location: AreographicLocation | None = None
     note: Text | None = None
 
 

@@ -25,6 +25,13 @@ def _png(path: Path, img: np.ndarray) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
+def with_alpha(grey: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """A grey 8-bit image as BGRA, opaque where ``valid`` and fully transparent elsewhere (nodata)."""
+    img = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGRA)
+    img[..., 3] = np.where(valid, 255, 0).astype(np.uint8)
+    return img
+
+
 class DemStage(Stage):
     """DEM/DOM GeoTIFFs of the station on a site-frame grid, and their quicklooks."""
 
@@ -52,16 +59,22 @@ class DemStage(Stage):
         # the viewpoint rides along in the tags: the pick judges a far-field gap against the pixel footprint
         tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame,
                 "navcam_head_neu_m": ",".join(f"{x:.4f}" for x in view.head_neu_m), "navcam_f_px": f"{view.f_px:.3f}"}
+        loc = ctx.station.info.location
+        loc_deg = (loc.latitude_deg, loc.longitude_deg) if loc is not None else None
         nan = float("nan")
-        layers = [("dem.tif", g.dem, nan, "height_up_m"), ("dom.tif", g.dom, nan, "reflectance_0_1"),
-                  ("count.tif", g.count, None, "points_per_cell"),
-                  ("filled.tif", g.filled, None, "1_where_filled_no_measured_support"),
-                  ("sigma_z.tif", g.sigma_z, nan, "expected_sigma_z_m"),
-                  ("kernel_m.tif", g.kernel_m, nan, "fit_kernel_sigma_m_of_measured_nodes")]
+        # (file, grid, nodata, description, unit per band: UDUNITS names, "1" for dimensionless)
+        layers = [("dem.tif", g.dem, nan, "height_up_m", "m"), ("dom.tif", g.dom, nan, "reflectance_0_1", "1"),
+                  ("count.tif", g.count, None, "points_per_cell", "1"),
+                  ("filled.tif", g.filled, None, "1_where_filled_no_measured_support", "1"),
+                  ("sigma_z.tif", g.sigma_z, nan, "expected_sigma_z_m", "m"),
+                  ("kernel_m.tif", g.kernel_m, nan, "fit_kernel_sigma_m_of_measured_nodes", "m")]
         with ThreadPoolExecutor(pair_threads(ctx.settings.terrain.stereo.workers)) as ex:  # GDAL and the disk, side by side
-            jobs = [ex.submit(write_geotiff, out / f, a, g.grid, nodata=nd, tags={**tags, "value": v}) for f, a, nd, v in layers]
-            jobs.append(ex.submit(lambda: _png(out / "hillshade.png", hillshade(g.dem, g.grid.cell_m))))
-            jobs.append(ex.submit(lambda: _png(out / "dom.png", dom_png(g.dom))))
+            jobs = [ex.submit(write_geotiff, out / f, a, g.grid, nodata=nd, tags={**tags, "value": v}, units=u,
+                              location_deg=loc_deg) for f, a, nd, v, u in layers]
+            # quicklooks: grey + alpha (alpha 0 where the DEM/DOM has no data; any grey level is ground)
+            jobs.append(ex.submit(lambda: _png(out / "hillshade.png", with_alpha(hillshade(g.dem, g.grid.cell_m),
+                                                                                 np.isfinite(g.dem)[::-1]))))
+            jobs.append(ex.submit(lambda: _png(out / "dom.png", with_alpha(dom_png(g.dom), np.isfinite(g.dom)[::-1]))))
             for j in jobs:
                 j.result()
         progress(1.0, "written")
