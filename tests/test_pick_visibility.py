@@ -61,8 +61,8 @@ def test_gridded_gaps_pickable_shadow_refused_with_support_and_nearest_point():
     with pytest.raises(TargetRefused) as e:
         _pick(terrain, 0.0, 0.0)
     msg = e.value.reason
-    assert e.value.check == "pick" and "0 of the" in msg and "within 0.04 m are measured" in msg
-    near = float(msg.split("nearest measured point is ")[1].split(" m")[0])
+    assert e.value.check == "pick" and "the DEM has no measured ground within 0.04 m of the spot" in msg
+    near = float(msg.split("the nearest measured ground is ")[1].split(" m")[0])
     assert 0.08 <= near <= 0.12
     # forced, the filled height is taken, with its large sigma
     pt = _pick(terrain, 0.0, 0.0, force=True)
@@ -157,10 +157,10 @@ def test_far_field_gap_of_one_pixel_row_pickable_shadow_refused():
     assert abs(-pt.site_ned_m[2] - 0.2) < 1e-6
     with pytest.raises(TargetRefused) as e:  # near field: the 4-cm footprint, 0 measured
         _pick(_far_field(0.03, 0.02), 0.0, 0.0)
-    assert "within 0.04 m are measured" in e.value.reason
+    assert "DEM cells with a height within 0.04 m of the spot are measured ground" in e.value.reason
     with pytest.raises(TargetRefused) as e:  # a 20-cm shadow in the far field
         _pick(_far_field(0.0, 0.08, disc_m=0.10), 0.0, 1.0)
-    assert "0 of the" in e.value.reason and "within 0.08 m are measured" in e.value.reason
+    assert "the DEM has no measured ground within 0.08 m of the spot" in e.value.reason
 
 
 def test_a_rock_crest_seen_from_one_side_is_pickable_a_filled_shadow_is_not():
@@ -182,7 +182,7 @@ def test_a_rock_crest_seen_from_one_side_is_pickable_a_filled_shadow_is_not():
     filled[beyond, :] = 1
     with pytest.raises(TargetRefused) as e:
         _pick(_terrain(dem, sig, filled), 0.03, 0.0)
-    assert e.value.check == "pick" and "too little measured terrain" in e.value.reason
+    assert e.value.check == "pick" and "too little measured ground" in e.value.reason
 
 
 def _crest_with_filled_shadow():
@@ -265,7 +265,10 @@ def test_a_far_field_spot_without_height_snaps_over_one_pixel_footprint():
     assert abs(-pt.site_ned_m[2] - 0.206) < 1e-6  # the node at N 0.12
     with pytest.raises(TargetRefused) as e:
         _pick(_far_field_without_data(0.06, 0.02), 0.01, 0.0)
-    assert "the DEM has no data" in e.value.reason and "nearest measured point is 0.07 m away" in e.value.reason
+    msg = e.value.reason
+    assert "the DEM has no height" in msg and "inside the DEM's area but the navcams did not see it" in msg
+    assert "the nearest measured ground is 0.07 m away, at site N 0.08 E 0.00" in msg
+    assert "move the pick to the measured ground at site N 0.08 E 0.00, or run with --force" in msg
 
 
 def test_pixel_footprint_hand_computed():
@@ -321,7 +324,7 @@ def test_a_gap_within_two_pixel_footprints_is_the_sampling_wider_is_a_hole():
     assert 0.069 < pt.detail["snapped_m"] < 0.071 and pt.detail["height_from"] == "measured node"
     with pytest.raises(TargetRefused) as e:
         _pick(seen(2400.0), 0.01, 0.0)
-    assert "the DEM has no data" in e.value.reason and "within 0.06 m are measured" in e.value.reason
+    assert "the DEM has no height" in e.value.reason and "no measured ground within 0.06 m of the spot" in e.value.reason
 
 
 def test_far_field_shadows_stay_refused_with_the_pixel_footprint():
@@ -334,11 +337,12 @@ def test_far_field_shadows_stay_refused_with_the_pixel_footprint():
 
     with pytest.raises(TargetRefused) as e:  # filled shadow
         _pick(seen(_far_field(0.0, 0.08, disc_m=0.10)), 0.0, 1.0)
-    assert "too little measured terrain" in e.value.reason and "within 0.10 m are measured (9 %)" in e.value.reason
+    assert "too little measured ground" in e.value.reason and "within 0.10 m of the spot are measured ground (9 %" \
+        in e.value.reason
     nodata = _far_field_without_data(0.10, 0.08)  # a 24-cm strip without data (|N| <= 0.10, nodes 2 cm apart)
     with pytest.raises(TargetRefused) as e:
         _pick(seen(nodata), 0.0, 1.0)
-    assert "the DEM has no data" in e.value.reason and "nearest measured point is 0.12 m away" in e.value.reason
+    assert "the DEM has no height" in e.value.reason and "nearest measured ground is 0.12 m away" in e.value.reason
     pt = _pick(seen(_far_field_without_data(0.06, 0.02)), 0.01, 1.0)  # a 12-cm strip: snapped
     assert 0.0725 < pt.detail["support_radius_m"] < 0.0733 and 0.069 < pt.detail["snapped_m"] < 0.071
 
@@ -392,3 +396,42 @@ def test_a_target_in_the_shadow_behind_a_crest_is_not_confirmed():
                             ledge.dom, None)
     assert empty.visibility(mscam, target, 0.0)[0] and not empty.visibility(low, up, 0.0)[0]
     assert _flat_with_rock(0.0).visibility(low, up, 0.0)[0]
+
+
+def test_refusals_say_plainly_what_the_dem_has_and_what_to_do():
+    """Hand-made cases of the pick's refusals: a spot off the DEM's grid is outside the DEM (with its extent),
+    not 'hidden'; a spot inside it in a shadow without data says there is no measured ground there, how far
+    the nearest is and where, and the way out (move there; --force keeps a given height, so it is named for a
+    site_ned_m target only, not for a DOM pixel); a filled hole offers --force."""
+    dem = np.full((201, 201), 0.3)  # site N, E in [-2, 2]
+    sig = np.full(dem.shape, 0.005)
+    with pytest.raises(TargetRefused) as e:
+        _pick(_terrain(dem, sig, np.zeros(dem.shape)), 2.5, 0.0)
+    msg = e.value.reason
+    assert "site N 2.50 E 0.00 is outside the DEM, which covers site N -2.01 to 2.01 and E -2.01 to 2.01 m" in msg
+    assert "hidden" not in msg and "did not see" not in msg
+    shadow = dem.copy()
+    shadow[95:106, 95:106] = np.nan  # a 22-cm square without data around site (0, 0)
+    t = _terrain(shadow, sig, np.zeros(dem.shape))
+    with pytest.raises(TargetRefused) as e:
+        _pick(t, 0.0, 0.0)
+    msg = e.value.reason
+    assert msg.startswith("the DEM has no height at site N 0.00 E 0.00: the spot is inside the DEM's area but the "
+                          "navcams did not see it"), msg
+    assert "the DEM has no measured ground within 0.04 m of the spot (13 DEM cells there have no data)" in msg
+    assert "0 of the 0" not in msg
+    assert "the nearest measured ground is 0.12 m away, at site N -0.12 E 0.00" in msg, msg
+    assert msg.endswith("(move the pick to the measured ground at site N -0.12 E 0.00, or run with --force to take "
+                        "the DEM's height here anyway)"), msg
+    with pytest.raises(TargetRefused) as e:  # a DOM pixel there: --force cannot help (no height to take)
+        pick(Target(id="t", dom_px=(100.0, 100.0), range_m=(1.0, 10.0)), None, None, None, t, settings=PickSettings())
+    assert "--force" not in e.value.reason and e.value.reason.endswith("(move the pick to the measured ground at "
+                                                                       "site N -0.12 E 0.00)"), e.value.reason
+    filled = np.zeros(dem.shape)
+    filled[90:111, 90:111] = 1
+    with pytest.raises(TargetRefused) as e:
+        _pick(_terrain(dem, sig, filled), 0.0, 0.0)
+    msg = e.value.reason
+    assert "too little measured ground around site N 0.00 E 0.00" in msg and "a pick needs 30 % measured" in msg
+    assert "the DEM has no measured ground within 0.04 m of the spot (13 cells there have only a height filled in" \
+        in msg and "or run with --force" in msg, msg

@@ -47,6 +47,43 @@ from pipeline.stereo.points import points_at_pixels, rect_points
 from .stereo_height import T_site_rect, stereo_height
 
 
+def _support_text(sup, radius_m: float) -> str:
+    """The measured support around a spot, said plainly: measured ground or none, and the nearest measured ground."""
+    r = f"{radius_m:.2f} m"
+    nodata = f"{sup.nodata} DEM cells there have no data" if sup.nodata else ""
+    if sup.measured == 0:
+        why = ("" if not sup.cells else f"{sup.cells} cells there have only a height filled in across a gap"
+               if sup.cells > 1 else "1 cell there has only a height filled in across a gap")
+        why = "; ".join(w for w in (why, nodata) if w)
+        text = f"the DEM has no measured ground within {r} of the spot" + (f" ({why})" if why else "")
+    else:
+        more = f"; {nodata}" if nodata else ""
+        text = (f"{sup.measured} of the {sup.cells} DEM cells with a height within {r} of the spot are measured "
+                f"ground ({100 * sup.fraction:.0f} %{more})")
+    if sup.nearest_m is None:
+        return f"{text}; no measured ground within 1 m"
+    return (f"{text}; the nearest measured ground is {sup.nearest_m:.2f} m away, at site N {sup.nearest_n:.2f} "
+            f"E {sup.nearest_e:.2f}")
+
+
+def _what_to_do(sup, force_helps: bool) -> str:
+    """The way out of a pick refusal: move the pick to the nearest measured ground, or ``--force``."""
+    move = (f"move the pick to the measured ground at site N {sup.nearest_n:.2f} E {sup.nearest_e:.2f}"
+            if sup.nearest_m is not None else "pick a spot the navcams measured")
+    force = "run with --force to take the DEM's height here anyway" if force_helps else ""
+    return " (" + (f"{move}, or {force}" if force else move) + ")"
+
+
+def _off_the_dem(terrain: TerrainProducts, n: float, e: float) -> str | None:
+    """Why a spot has no DEM height when it lies outside the DEM's grid (None inside it)."""
+    g, half = terrain.grid, terrain.grid.cell_m / 2
+    n0, n1, e0, e1 = g.north[0] - half, g.north[-1] + half, g.east[0] - half, g.east[-1] + half
+    if n0 <= n <= n1 and e0 <= e <= e1:
+        return None
+    return (f"site N {n:.2f} E {e:.2f} is outside the DEM, which covers site N {n0:.2f} to {n1:.2f} and "
+            f"E {e0:.2f} to {e1:.2f} m (the navcams' panorama around the rover: settings terrain.grid)")
+
+
 def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: bool, ps: PickSettings,
               given_down_m: float | None = None, stereo=None) -> tuple[np.ndarray, float, dict]:
     """Height from the DEM at (n, e), judged by the measured support within the footprint.
@@ -91,15 +128,22 @@ def _from_dem(tid: str, terrain: TerrainProducts, n: float, e: float, force: boo
             # forced: keep the coordinates as given; the visibility check still judges the line of sight
             return (np.array([n, e, given_down_m]), ps.given_sigma_m,
                     {**det, "height": "as given (no DEM data)", "forced": True})
-        raise TargetRefused(tid, "pick", f"the DEM has no data at {where}: the navcams did not see it (hidden "
-                                         f"behind something, or outside the panorama); {sup.describe(radius)}")
+        off = _off_the_dem(terrain, n, e)
+        if off is not None:
+            raise TargetRefused(tid, "pick", f"{off}; there is no ground to take its height from")
+        # --force helps a site_ned_m target only: it then keeps the height as given
+        raise TargetRefused(tid, "pick", f"the DEM has no height at {where}: the spot is inside the DEM's area but the "
+                                         f"navcams did not see it (hidden behind something nearer, or between their "
+                                         f"views); {_support_text(sup, radius)}"
+                                         f"{_what_to_do(sup, given_down_m is not None)}")
     if not force and sup.fraction < ps.min_measured_fraction:
-        raise TargetRefused(tid, "pick", f"too little measured terrain around {where} (a hole or an occlusion shadow): "
-                                         f"{sup.describe(radius)}; needs {100 * ps.min_measured_fraction:.0f} % "
-                                         "(pick again, or force)")
+        raise TargetRefused(tid, "pick", f"too little measured ground around {where} (a hole or an occlusion shadow): "
+                                         f"{_support_text(sup, radius)}; a pick needs "
+                                         f"{100 * ps.min_measured_fraction:.0f} % measured{_what_to_do(sup, True)}")
     if not force and not sz <= ps.max_sigma_z_m:
         raise TargetRefused(tid, "pick", f"the DEM height at {where} is too uncertain: sigma_z {sz:.3f} m > "
-                                         f"{ps.max_sigma_z_m:.3f} m; {sup.describe(radius)} (pick again, or force)")
+                                         f"{ps.max_sigma_z_m:.3f} m; {_support_text(sup, radius)}"
+                                         f"{_what_to_do(sup, True)}")
     sigma = float(np.hypot(sz, 0.5 * terrain.grid.cell_m))
     det.update({"dem_height_m": h, "sigma_z_m": sz, "measured_fraction": round(sup.fraction, 3),
                 "filled": bool(terrain.filled_at(n, e)[0])})
