@@ -126,7 +126,7 @@ def test_aim_defaults_to_the_science_range_of_every_verb(tmp_path):
     is commanded with the same default range a targets file, pick and the picking page give."""
     import inspect
 
-    from pipeline.app.cli import pick
+    from pipeline.app.cli.pick import pick
     from pipeline.inputs.catalogue import Catalogue
     from pipeline.inputs.targets import SCIENCE_RANGE_M, Target
 
@@ -139,6 +139,38 @@ def test_aim_defaults_to_the_science_range_of_every_verb(tmp_path):
     assert r.exit_code == 0, r.output
     assert tuple(json.loads(r.stdout)["commands"][0]["allowed_range_m"]) == SCIENCE_RANGE_M == (1.5, 15.0)
     assert Target(id="t", rover_m=(0, 0, 4)).range_m == SCIENCE_RANGE_M
-    pick_default = inspect.signature(pick).parameters["range_m"].default.default
+    pick_default = inspect.signature(pick).parameters["range_m"].default
     assert pick_default is None or tuple(pick_default) == SCIENCE_RANGE_M
     assert tuple(inspect.signature(Catalogue.add).parameters["range_m"].default) == SCIENCE_RANGE_M
+
+
+def test_valid_input_never_fails_the_sheet_schema(tmp_path, write_rover):
+    """Input that passes validation makes a sheet (exit 0) or a refusal (exit 3), never exit 1: each of these
+    failed the sheet's own schema before (a mast tilt over 90 deg, a 3000-character note, a pose source of a long
+    path, a 3-sigma beyond any block, an aim camera not called mscam)."""
+    out = tmp_path / "s.json"
+    r = _run("aim", "--target-rover", -0.3, 0.8, 4.0, "--current", 0, 120, "--out", out)
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.read_text())["current_mast_deg"]["pitch_deg"] == 120.0
+    deep = tmp_path / ("d" * 200) / ("e" * 200)
+    deep.mkdir(parents=True)
+    tf = deep / "targets.yaml"
+    tf.write_text(json.dumps({"rover_pose": {"position_ned_m": [0, 0, 0], "heading_deg": 0},
+                              "targets": [{"id": "a", "site_ned_m": [4.0, 0.8, -0.3], "note": "n" * 3000}]}))
+    r = _run("aim", "--targets", tf, "--out", out, "--overwrite")
+    assert r.exit_code == 0, r.output
+    sheet = json.loads(out.read_text())
+    assert sheet["rover_pose"]["source"] == f"rover_pose of {tf}" and len(sheet["commands"][0]["target"]["note"]) == 3000
+    r = _run("aim", "--target-rover", -0.3, 0.8, 4.0, "--target-sigma-m", 100, "--out", out, "--overwrite")
+    assert r.exit_code == 3, r.output
+    refusal = json.loads(out.read_text())["refused"][0]
+    assert refusal["check"] == "block_3sigma" and "beyond any block" in refusal["reason"]
+
+    def rename(c):
+        c["cameras"]["pancam"] = c["cameras"].pop("mscam")
+        c["cameras"]["pancam"]["bands_nm"] = [450.0, 650.0]
+        c["mast"] = {"aim_camera": "pancam"}
+
+    r = _run("aim", "--rover", write_rover(edit=rename), "--target-rover", -0.3, 0.8, 4.0, "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["commands"][0]["mscam"]["bands_nm"] == [450.0, 650.0]

@@ -114,10 +114,10 @@ MUTATIONS = {
     "yaw NaN": lambda s: _set(s, ["commands", 0, "mast", "yaw_deg"], float("nan")),
     "yaw inf": lambda s: _set(s, ["commands", 0, "mast", "yaw_deg"], float("inf")),
     "yaw 1e6": lambda s: _set(s, ["commands", 0, "mast", "yaw_deg"], 1e6),
-    "pitch 95": lambda s: _set(s, ["commands", 0, "mast", "pitch_deg"], 95.0),
-    "window 65": lambda s: _set(s, ["commands", 0, "mscam", "roi_windows", 0], 65),
+    "pitch 400": lambda s: _set(s, ["commands", 0, "mast", "pitch_deg"], 400.0),
+    "window 65537": lambda s: _set(s, ["commands", 0, "mscam", "roi_windows", 0], 65537),
     "top-left window 0": lambda s: _set(s, ["commands", 0, "mscam", "block", "top_left_window"], 0),
-    "aim_px outside the image": lambda s: _set(s, ["commands", 0, "mscam", "aim_px"], [2100.0, 1023.5]),
+    "aim_px outside any image": lambda s: _set(s, ["commands", 0, "mscam", "aim_px"], [65600.0, 1023.5]),
     "predicted px negative": lambda s: _set(s, ["commands", 0, "mscam", "predicted_target_px"], [-3.0, 10.0]),
     "range NaN": lambda s: _set(s, ["commands", 0, "range_m"], float("nan")),
     "duplicate target_id": lambda s: _set(s, ["commands", 1, "target_id"], "a"),
@@ -132,7 +132,6 @@ MUTATIONS = {
     "sigma inf": lambda s: _set(s, ["commands", 0, "target", "sigma_m"], float("inf")),
     "residual NaN": lambda s: _set(s, ["commands", 0, "solver", "residual_px"], float("nan")),
     "unknown key": lambda s: _set(s, ["commands", 0, "mast"], {**s["commands"][0]["mast"], "roll_deg": 0.0}),
-    "empty day": lambda s: (s.update(commands=[], refused=[])),
 }
 
 
@@ -167,6 +166,11 @@ def test_rover_checks_before_writing(full_sheet, model, write_rover, tmp_path):
     validate_sheet(s)
     with pytest.raises(MastaimError, match="outside the joint limits"):
         validate_sheet(s, model)
+    s = copy.deepcopy(full_sheet)
+    s["commands"][0]["mast"]["pitch_deg"] = 95.0  # a joint angle to the schema, beyond this rover's tilt limits
+    validate_sheet(s)
+    with pytest.raises(MastaimError, match=r"pitch 95.0 deg is outside the joint limits"):
+        validate_sheet(s, model)
     with pytest.raises(MastaimError, match="joint limits"):
         write_sheet(s, tmp_path / "s.json")  # the rover the sheet names is loaded and checked
     assert not (tmp_path / "s.json").exists()
@@ -179,7 +183,7 @@ def test_rover_checks_before_writing(full_sheet, model, write_rover, tmp_path):
     s2 = build_sheet(station=None, rover=small_model, inputs=[], settings=Settings(), rover_pose=None,
                      current_mast_deg=(0, 0), commands=cmds, refused=refused)
     validate_sheet(s2, small_model)
-    s2["commands"][0]["mscam"]["predicted_target_px"] = [1500.0, 500.0]  # inside 2048, outside this rover's 1024
+    s2["commands"][0]["mscam"]["predicted_target_px"] = [1500.0, 500.0]  # outside this rover's 1024
     validate_sheet(s2)
     with pytest.raises(MastaimError, match="outside the 1024x1024 px MSCam image"):
         validate_sheet(s2, small_model)
@@ -332,3 +336,70 @@ def test_day_without_targets_has_terrain_report_and_an_empty_sheet(mini_build, m
     assert load_sheet(res.sheet_path)["commands"] == []
     assert "(none: there were no targets)" in res.sheet_path.with_suffix(".txt").read_text()
     assert "None: there were no targets." in (ws / "stages" / "report" / "report.md").read_text()
+
+
+def _bounded_fields(node, path=()):
+    """(path, bounds) of every bounded number, string and array of the schema."""
+    if isinstance(node, dict):
+        b = {k: node[k] for k in ("minimum", "maximum", "exclusiveMinimum", "maxLength", "maxItems") if k in node}
+        if node.get("minItems") == node.get("maxItems") is not None:  # a fixed-size vector
+            b.pop("maxItems")
+        if b:
+            yield "/".join(path), b
+        for k, v in node.items():
+            yield from _bounded_fields(v, (*path, k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _bounded_fields(v, (*path, str(i)))
+
+
+def test_every_bounded_field_of_the_schema_agrees_with_its_input_bound():
+    """Input that passes validation makes a sheet that passes the schema: each bounded field of the schema has
+    the range of the input type it comes from (pipeline/inputs/physical.py), or is computed and refused by a
+    check beyond its bound (the 3-sigma) or bounded by construction (a margin inside the image)."""
+    from pipeline.inputs import physical as ph
+    from pipeline.products.sheet import schema
+
+    b = ph.bounds_of
+    img = b(ph.ImagePx)[1]
+    site = b(ph.SiteM)[1] + b(ph.TargetRoverM)[1]  # a pose plus a rover-frame offset
+    cmd, ae = "$defs/command/properties", "$defs/command/properties/aiming_error/properties"
+    pose = "properties/rover_pose/oneOf/1/properties"
+    from_input = {
+        "$defs/site_m": (-site, site), "$defs/rover_m": b(ph.TargetRoverM), "$defs/yaw_deg": b(ph.AngleDeg),
+        "$defs/pitch_deg": b(ph.AngleDeg), "$defs/pixel": (-0.5, img - 0.5), "$defs/window": b(ph.WindowNumber),
+        f"{cmd}/target/properties/sigma_m": b(ph.SigmaM), f"{cmd}/range_m": (None, b(ph.RangeM)[1]),
+        f"{cmd}/allowed_range_m/items": b(ph.RangeM),
+        f"{cmd}/mscam/properties/block/properties/rows": b(ph.Windows),
+        f"{cmd}/mscam/properties/block/properties/cols": b(ph.Windows),
+        f"{cmd}/mscam/properties/bands_nm/oneOf/0/items": b(ph.WavelengthNm),
+        f"{cmd}/solver/properties/iterations": (0, b(ph.Iterations)[1]),
+        f"{cmd}/solver/properties/residual_px": (0, b(ph.SolverTolPx)[1]),
+        f"{ae}/margin_px/items": (0, img), f"{ae}/joint_sigma_deg": b(ph.JointSigmaDeg),
+        f"{ae}/target_sigma_m": b(ph.SigmaM), "$defs/suggested_pose/properties/heading_deg": b(ph.AngleDeg),
+        "$defs/suggested_pose/properties/range_m": (None, b(ph.RangeM)[1]),
+        f"{pose}/heading_deg": b(ph.AngleDeg), f"{pose}/pitch_deg": b(ph.TiltDeg), f"{pose}/roll_deg": b(ph.TiltDeg),
+    }
+    lengths = {"$defs/text": ph.TEXT_MAX_CHARS,
+               f"{cmd}/mscam/properties/roi_windows": b(ph.Windows)[1] ** 2,
+               f"{cmd}/mscam/properties/bands_nm/oneOf/0": 64}
+    at_least = {"$defs/target_id": 64, "properties/station/oneOf/0": 64,  # ids: at most 64 characters
+                f"{pose}/source": 4096 + len("rover_pose of ")}  # a path: at most 4096
+    computed = {f"{ae}/three_sigma_deg", f"{ae}/three_sigma_px/items", f"{ae}/survey_sigma_px/oneOf/0/items",
+                f"{ae}/margin_deg", "$defs/refusal/properties/reason", "$defs/suggested_pose/properties/drive_m",
+                "$defs/suggested_pose/properties/slope_deg", "$defs/suggested_pose/properties/roughness_m",
+                f"{cmd}/solver/properties/alternatives_deg", "properties/software/properties/version"}
+    seen = set()
+    for path, bounds in _bounded_fields(schema()):
+        seen.add(path)
+        if path in from_input:
+            lo, hi = from_input[path]
+            assert bounds.get("maximum") == hi, (path, bounds, hi)
+            assert lo is None or bounds.get("minimum") == lo, (path, bounds, lo)
+        elif path in lengths:
+            assert bounds.get("maxLength", bounds.get("maxItems")) == lengths[path], (path, bounds)
+        elif path in at_least:
+            assert bounds["maxLength"] >= at_least[path], (path, bounds)
+        else:
+            assert path in computed, f"bounded field {path} {bounds} is mapped to no input bound"
+    assert not (set(from_input) | set(lengths) | set(at_least) | computed) - seen

@@ -18,6 +18,7 @@ from pydantic import ValidationError
 from pipeline.errors import BadInput, TargetRefused
 from pipeline.files.strict_io import short
 from pipeline.inputs.catalogue import Catalogue
+from pipeline.inputs.physical import AngleDeg, JointSigmaDeg, SigmaM, bounds_of
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station, check_targets
 from pipeline.inputs.targets import RoverPose, Target, load_targets
@@ -77,12 +78,12 @@ def _finite_option(values, option: str, lo: float, hi: float) -> None:
 def aim_sheet(req: AimRequest) -> dict:
     """The sheet for the targets of ``req`` (validated inputs; refusals listed, no commands for them)."""
     settings = Settings.load(req.settings_file)
-    for opt, key, value in (("--joint-sigma-deg", "joint_sigma_deg", req.joint_sigma_deg),
-                            ("--target-sigma-m", "target_sigma_m", req.target_sigma_m)):
+    for opt, key, value, kind in (("--joint-sigma-deg", "joint_sigma_deg", req.joint_sigma_deg, JointSigmaDeg),
+                                  ("--target-sigma-m", "target_sigma_m", req.target_sigma_m, SigmaM)):
         if value is not None:
-            _finite_option([value], opt, 0.0, 180.0 if key.endswith("_deg") else 100.0)
+            _finite_option([value], opt, *bounds_of(kind))
             setattr(settings.errors, key, float(value))
-    _finite_option(req.current, "--current", -360.0, 360.0)
+    _finite_option(req.current, "--current", *bounds_of(AngleDeg))
     station = Station.open(req.station) if req.station is not None else None
     model = RoverModel.load(req.rover or (station.rover_ref() if station else "zhurong-nominal"))
     pose, pose_source, current = None, None, req.current

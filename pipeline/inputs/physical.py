@@ -20,9 +20,11 @@ type                   range                        used for
 ``SiteM``              [-1e6, 1e6] m                site-frame positions (position_ned_m,
                                                     site_ned_m: a site frame is local)
 ``TargetRoverM``       [-1e4, 1e4] m                targets in the rover frame
-``RangeM``             [0, 1e6] m                   allowed MSCam-target distances, min_range_m
+``RangeM``             [0, 1000] m                  allowed MSCam-target distances, min_range_m
 ``SigmaM``             [0, 100] m                   1-sigma position errors
 ``SigmaDeg``           [0, 180] deg                 1-sigma angle errors
+``JointSigmaDeg``      [0, 10] deg                  1-sigma mast joint/control error of the aiming
+                                                    error prediction (settings, ``--joint-sigma-deg``)
 ``FocalPx``            [1, 1e6] px                  fx_px, fy_px
 ``ImagePx``            1 .. 65536 px (integer)      width_px, height_px, window_px
 ``PrincipalPx``        [-1e5, 1e5] px               cx_px, cy_px (then inside the image)
@@ -32,12 +34,22 @@ type                   range                        used for
                                                     its norm is checked where it is used)
 ``DistortionCoef``     [-1e3, 1e3]                  k1 k2 p1 p2 k3, CAHVOR r, CAHVORE e
 ``ExposureMs``         (0, 1e6] ms                  navcam exposure
-``WavelengthNm``       [10, 1e5] nm                 bands_nm
+``WavelengthNm``       [10, 1e5] nm                 bands_nm (``Bands``: at most 64, each once)
 ``TemperatureDegc``    [-273.15, 200] degC          thermal model temperatures
 ``Windows``            1 .. 64 (integer)            ROI block rows/cols in windows
 ``WindowNumber``       1 .. 65536 (integer)         a window number
 ``Sol``                0 .. 100000 (integer)        sol number
+``SolverTolPx``        (0, 1] px                    the mast solver's convergence tolerance
+``Iterations``         1 .. 10000 (integer)         the mast solver's iteration caps
+``Text``               at most 4000 characters      notes, descriptions
 =====================  ===========================  =========================================
+
+Every number a command sheet carries that comes from an input is bounded in its
+schema (``pipeline/products/schemas/command_sheet.schema.json``) by the same
+range as here, so input that passes validation always makes a sheet that passes
+its schema (``tests/test_command_sheet.py`` checks every bounded field of the schema
+against the type here).  A target's site coordinates in the sheet are a pose
+(``SiteM``) plus a rover-frame offset (``TargetRoverM``): the schema's bound is their sum.
 
 Ids of stations, navcam pairs and targets match :data:`ID_PATTERN` (letters,
 digits, ``_ - .``, starting with a letter or digit, at most 64 characters), so
@@ -50,10 +62,11 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import Field, StringConstraints
+from pydantic import AfterValidator, Field, StringConstraints
 
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
 NAME_PATTERN = r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$"
+TEXT_MAX_CHARS = 4000
 
 
 def _float(lo: float, hi: float, *, lo_open: bool = False, unit: str = "") -> type:
@@ -70,9 +83,10 @@ TiltDeg = _float(-90.0, 90.0, unit="deg")
 PartM = _float(-20.0, 20.0, unit="m")
 SiteM = _float(-1e6, 1e6, unit="m")
 TargetRoverM = _float(-1e4, 1e4, unit="m")
-RangeM = _float(0.0, 1e6, unit="m")
+RangeM = _float(0.0, 1000.0, unit="m")
 SigmaM = _float(0.0, 100.0, unit="m")
 SigmaDeg = _float(0.0, 180.0, unit="deg")
+JointSigmaDeg = _float(0.0, 10.0, unit="deg")
 FocalPx = _float(1.0, 1e6, unit="px")
 ImagePx = _int(1, 65536)
 PrincipalPx = _float(-1e5, 1e5, unit="px")
@@ -89,13 +103,35 @@ Windows = _int(1, 64)
 WindowNumber = _int(1, 65536)
 Sol = _int(0, 100_000)
 BitDepth = _int(1, 16)
+SolverTolPx = _float(0.0, 1.0, lo_open=True, unit="px")
+Iterations = _int(1, 10_000)
 
 Id = Annotated[str, StringConstraints(pattern=ID_PATTERN)]
 Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN)]
-Text = Annotated[str, StringConstraints(max_length=4000)]
+Text = Annotated[str, StringConstraints(max_length=TEXT_MAX_CHARS)]
 Label = Annotated[str, StringConstraints(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f\x7f]+$")]
 Stamp = Annotated[str, StringConstraints(max_length=64)]
 
 Vec3Part = tuple[PartM, PartM, PartM]
 Vec3Angle = tuple[AngleDeg, AngleDeg, AngleDeg]
 Vec3Unit = tuple[UnitComp, UnitComp, UnitComp]
+
+
+def _each_once(v: tuple) -> tuple:
+    dup = sorted({x for x in v if v.count(x) > 1})
+    if dup:
+        raise ValueError(f"bands {dup} are given more than once")
+    return v
+
+
+#: A list of bands (nm): at most 64, each given once (as a command sheet states them)
+Bands = Annotated[tuple[WavelengthNm, ...], Field(max_length=64), AfterValidator(_each_once)]
+
+
+def bounds_of(t) -> tuple[float, float]:
+    """(lowest, highest) value of a bounded type of this module (open bounds as their limit)."""
+    lo = hi = None
+    for m in t.__metadata__[0].metadata:
+        lo = next((getattr(m, k) for k in ("ge", "gt") if getattr(m, k, None) is not None), lo)
+        hi = next((getattr(m, k) for k in ("le", "lt") if getattr(m, k, None) is not None), hi)
+    return lo, hi

@@ -13,6 +13,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.files.strict_io import load_model
+from pipeline.inputs.physical import Iterations, JointSigmaDeg, SigmaM, SolverTolPx
 
 
 class _S(BaseModel):
@@ -22,11 +23,11 @@ class _S(BaseModel):
 class SolverSettings(_S):
     """Mast solver tolerances (pixels on the MSCam image)."""
 
-    tol_px: float = Field(1e-3, gt=0)
-    max_iter: int = Field(20, ge=1)
+    tol_px: SolverTolPx = 1e-3  # a command's residual is at most this (and a sheet holds at most 1 px)
+    max_iter: Iterations = 20
     max_step_deg: float = Field(20.0, gt=0)
     paper_eps_px: float = Field(1e-2, gt=0)
-    paper_max_iter: int = Field(200, ge=1)
+    paper_max_iter: Iterations = 200
 
 
 class ErrorModel(_S):
@@ -40,15 +41,15 @@ class ErrorModel(_S):
     """
 
     #: 1-sigma error of each mast axis (the paper's 0.2 deg), for an uncalibrated config
-    joint_sigma_deg: float = Field(0.2, ge=0)
+    joint_sigma_deg: JointSigmaDeg = 0.2
     #: 1-sigma mast control error per axis with a calibrated config: what is left of the commanded angle
     #: once the fitted zero offsets absorb the systematic part; Curiosity's mast measures 0.022-0.043 deg
     #: (random part of measured - requested, configs/mast_control/msl-rsm-navcam.yaml)
-    control_sigma_deg: float = Field(0.03, ge=0)
+    control_sigma_deg: JointSigmaDeg = 0.03
     #: 1-sigma location error per axis of a target that carries no sigma_m of its own;
     #: 2 cm is the navcam stereo error at about 7 m (z^2 sd / (f B), sd = 0.25 px).
     #: The paper's error analysis uses 0.1 m (``mastaim error-map`` default).
-    target_sigma_m: float = Field(0.02, ge=0)
+    target_sigma_m: SigmaM = 0.02
 
 
 class ErrorMapSettings(_S):

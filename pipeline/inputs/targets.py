@@ -17,6 +17,7 @@ from pipeline.files.strict_io import load_model
 from pipeline.geometry.frames import T_site_rover_from_pose
 from pipeline.inputs.physical import (
     AngleDeg,
+    Bands,
     Id,
     PixelPx,
     RangeM,
@@ -26,7 +27,6 @@ from pipeline.inputs.physical import (
     TargetRoverM,
     Text,
     TiltDeg,
-    WavelengthNm,
     WindowNumber,
     Windows,
 )
@@ -83,7 +83,7 @@ class Target(_Strict):
     navcam: NavcamPick | None = None
     range_m: tuple[RangeM, RangeM] = SCIENCE_RANGE_M
     block: BlockSpec | None = None
-    bands_nm: tuple[WavelengthNm, ...] | None = None
+    bands_nm: Bands | None = None
     sigma_m: SigmaM | None = None
     note: Text | None = None
 

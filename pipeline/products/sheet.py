@@ -58,6 +58,13 @@ def _validator():
     return FiniteValidator(schema())
 
 
+def aiming_error_limits() -> tuple[float, float]:
+    """The largest predicted 3-sigma aiming error a command can state: (deg, px along u or v).  A prediction
+    beyond them says the pixel is unknown (a huge target sigma at close range): the planner refuses it."""
+    e = schema()["$defs"]["command"]["properties"]["aiming_error"]["properties"]
+    return float(e["three_sigma_deg"]["maximum"]), float(e["three_sigma_px"]["items"]["maximum"])
+
+
 def refusal_checks() -> tuple[str, ...]:
     """The enumerated names a refusal's ``check`` may take."""
     return tuple(schema()["$defs"]["refusal_check"]["enum"])

@@ -22,6 +22,7 @@ from pipeline.inputs.settings import Settings
 from pipeline.inputs.targets import Target
 from pipeline.pointing.solve import aim_target
 from pipeline.pointing.uncertainty import predict_aiming_error
+from pipeline.products.sheet import aiming_error_limits
 from pipeline.products.results import (
     AimingErrorInfo,
     BlockInfo,
@@ -91,6 +92,13 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
     sigma = float(np.sqrt(np.trace(cov) / 3.0))
     joint_sigma, J_params, params_cov = _error_inputs(model, settings, p_rover, sol)
     err = predict_aiming_error(sol, block, cam.fx_px, cam.fy_px, joint_sigma, cov, J_params, params_cov)
+    deg_max, px_max = aiming_error_limits()
+    if not (err.three_sigma_deg <= deg_max and max(err.three_sigma_px) <= px_max):
+        raise TargetRefused(t.id, "block_3sigma",
+                            f"the predicted 3-sigma aiming error ({err.three_sigma_deg:.0f} deg; "
+                            f"{err.three_sigma_px[0]:.3g}, {err.three_sigma_px[1]:.3g} px) is beyond any block (at most "
+                            f"{deg_max:g} deg, {px_max:g} px): target sigma {sigma:.3f} m at {sol.range_m:.2f} m"
+                            f"{'' if J_params is not None else f', joint {joint_sigma} deg'}; locate the target better")
     requested = block_override is not None or t.block is not None
     if requested and not err.inside_block_3sigma:
         su, sv = err.three_sigma_px
@@ -114,7 +122,7 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
         mscam=MscamInfo(aim_px=sol.aim_px, predicted_target_px=sol.predicted_px, roi_windows=block.windows,
                         block=BlockInfo(rows=block.rows, cols=block.cols, top_left_window=block.top_left,
                                         edges_px=block.edges_px),
-                        bands_nm=list(t.bands_nm) if t.bands_nm else (list(model.config.cameras["mscam"].bands_nm or []) or None)),
+                        bands_nm=list(t.bands_nm) if t.bands_nm else (list(model.config.cameras[model.config.aim_camera].bands_nm or []) or None)),
         solver=SolverInfo(method=sol.method, iterations=sol.iterations, residual_px=sol.residual_px,
                           alternatives_deg=[tuple(a) for a in sol.alternatives]),
         aiming_error=AimingErrorInfo(**err_d),

@@ -402,6 +402,12 @@ add("types_ranges", "aim", "target_band_zero", _targets_edit("aim", _t("bands_nm
 add("types_ranges", "run", "target_site_1e300", _targets_edit("run", _t("site_ned_m", [1e300, 0.0, 0.0], 1),
                                                               ["targets[1] (id 'soil_mid').site_ned_m[0]", "1e+300"]))
 
+# bounds the command sheet cannot hold are refused at the input (they passed it, then failed the sheet's schema: exit 1)
+add("types_ranges", "aim", "target_range_20km", _targets_edit("aim", _t("range_m", [1.5, 20000.0]),
+                                                              ["targets[0] (id 'rock_near').range_m[1]", "20000"]))
+add("types_ranges", "run", "target_bands_twice", _targets_edit("run", _t("bands_nm", [550.0, 550.0]),
+                                                               ["targets[0] (id 'rock_near').bands_nm", "550"]))
+
 
 def _settings_edit(verb: str, text: str, needles):
     def fn(sb: Sandbox) -> Spec:
@@ -417,6 +423,11 @@ def _settings_edit(verb: str, text: str, needles):
 add("types_ranges", "run", "settings_tol_bool", _settings_edit("run", "solver: {tol_px: true}\n", ["solver.tol_px", "True"]))
 add("types_ranges", "terrain", "settings_disparities_17",
     _settings_edit("terrain", "terrain: {stereo: {num_disparities_px: 17}}\n", ["terrain.stereo.num_disparities_px", "17"]))
+add("types_ranges", "aim", "settings_joint_sigma_20", _settings_edit("aim", "errors: {joint_sigma_deg: 20}\n",
+                                                                     ["errors.joint_sigma_deg", "20"]))
+add("types_ranges", "aim", "settings_tol_5px", _settings_edit("aim", "solver: {tol_px: 5}\n", ["solver.tol_px", "5"]))
+add("types_ranges", "aim", "settings_target_sigma_1km", _settings_edit("aim", "errors: {target_sigma_m: 1000}\n",
+                                                                       ["errors.target_sigma_m", "1000"]))
 add("types_ranges", "aim", "settings_max_iter_float", _settings_edit("aim", "solver: {max_iter: 2.5}\n",
                                                                      ["solver.max_iter", "2.5"]))
 
@@ -831,6 +842,10 @@ add("cli_options", "aim", "window_99", _opt("aim", lambda sb: ["aim", *AIM_T, "-
 add("cli_options", "aim", "current_nan", _opt("aim", lambda sb: ["aim", *AIM_T, "--current", "nan", "0"], ["--current"]))
 add("cli_options", "aim", "joint_sigma_negative", _opt("aim", lambda sb: ["aim", *AIM_T, "--joint-sigma-deg", "-1"],
                                                        ["--joint-sigma-deg"]))
+add("cli_options", "aim", "joint_sigma_20", _opt("aim", lambda sb: ["aim", *AIM_T, "--joint-sigma-deg", "20"],
+                                                 ["--joint-sigma-deg", "20", "[0, 10]"]))
+add("cli_options", "aim", "range_20km", _opt("aim", lambda sb: ["aim", *AIM_T, "--range-m", "1.5", "20000"],
+                                             ["--range-m", "20000"]))
 add("cli_options", "aim", "hpr_1e30", _opt("aim", lambda sb: ["aim", "--target-site", "1", "2", "0", "--pose-ned", "0", "0",
                                                               "0", "--hpr", "1e30", "0", "0"], ["--hpr", "heading_deg"]))
 add("cli_options", "aim", "out_txt", _opt("aim", lambda sb: ["aim", *AIM_T, "--out", sb.root / "s.txt"], ["--out", ".json"]))
