@@ -24,7 +24,8 @@ from pipeline.products.sheet import schema_errors
 from pipeline.tools.simulator.truth import StationTruth
 from stages.sheet.grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb
 from stages.sheet.mscam_figure import FONT, draw_mscam_figure
-from stages.sheet.mscam_view import NUMBER_FONT, NUMBER_OFFSET_PX, NUMBER_SCALE, mscam_preview, mscam_render
+from stages.sheet.mscam_view import (LABEL_FONT, LABEL_OFFSET_PX, LABEL_SCALE, NUMBER_FONT, NUMBER_OFFSET_PX, NUMBER_SCALE,
+                                     mscam_preview, mscam_render, outlined_text)
 from stages.sheet.report import build_scene, write_report
 from stages.sheet.report_stage import refused_positions
 from stages.sheet.site_map import COLORS, draw_site_map
@@ -272,8 +273,7 @@ def _read_number(corner: np.ndarray, bare: np.ndarray, colour) -> int:
     picture gives the closest pixels."""
     def drawn(k):
         a = bare.astype(np.uint8).copy()
-        for c, t in (((0, 0, 0), 3), (colour, 1)):
-            cv2.putText(a, str(k), NUMBER_OFFSET_PX, NUMBER_FONT, NUMBER_SCALE, c, t, cv2.LINE_8)
+        outlined_text(a, str(k), NUMBER_OFFSET_PX, NUMBER_FONT, NUMBER_SCALE, colour)
         return a.astype(int)
     return 1 + int(np.argmin([np.abs(drawn(k) - corner).sum() for k in range(1, 65)]))
 
@@ -304,6 +304,26 @@ def test_the_plain_preview_carries_the_window_numbers(mini_runs, day_a):
                 (c["target_id"], k, green)
         # elsewhere in the window (below the number) the picture is the render, untouched
         assert np.array_equal(png[w // 2: w - 2, w // 2: w - 2], bare[w // 2: w - 2, w // 2: w - 2])
+
+
+def test_the_plain_preview_names_its_target_once_with_a_hugging_outline(mini_runs, day_a):
+    """The target's name (bottom left, yellow) is drawn once, its black outline within 2 px of the glyphs on
+    either side: a second, thicker copy of the text drifted right by about a pixel per glyph ("rock_rigell")."""
+    ctx, sheet, _ = day_a
+    for c in sheet["commands"]:
+        png = cv2.imread(str(report_path(mini_runs["root"] / "A").parent / f"mscam_{c['target_id']}.png")).astype(int)
+        img = mscam_render(ctx.model, ctx.terrain(), ctx.station.T_site_rover(), c)
+        bare = cv2.cvtColor(grey_rgb(img, period_px=8), cv2.COLOR_RGB2BGR).astype(int)
+        (w, h), _ = cv2.getTextSize(c["target_id"], LABEL_FONT, LABEL_SCALE, 1)
+        y = png.shape[0] - LABEL_OFFSET_PX[1]
+        sl = (slice(y - h - 6, y + 8), slice(0, LABEL_OFFSET_PX[0] + w + 40))
+        box, was = png[sl], bare[sl]
+        yellow = (box[..., 2] > 170) & (box[..., 1] > 170) & (box[..., 0] < 110)  # BGR
+        dark = (box.max(axis=2) < 60) & (np.abs(box - was).max(axis=2) > 30)
+        cy, cd = np.nonzero(yellow.any(axis=0))[0], np.nonzero(dark.any(axis=0))[0]
+        assert yellow.sum() > 5 * len(c["target_id"]) and len(cd), c["target_id"]
+        assert 0 <= cy[0] - cd[0] <= 2 and 0 <= cd[-1] - cy[-1] <= 2, (c["target_id"], cy[[0, -1]], cd[[0, -1]])
+        assert abs(cy[0] - LABEL_OFFSET_PX[0]) <= 2 and abs(cy[-1] - (LABEL_OFFSET_PX[0] + w)) <= 3, c["target_id"]
 
 
 # ------------------------------------------------------------------------------------------ the advised pose

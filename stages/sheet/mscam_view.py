@@ -19,6 +19,30 @@ from .grey_raster import grey_rgb
 
 NUMBER_FONT, NUMBER_SCALE = cv2.FONT_HERSHEY_SIMPLEX, 0.4
 NUMBER_OFFSET_PX = (4, 14)  # baseline-left of a window's number from the window's top-left corner (preview px)
+LABEL_FONT, LABEL_SCALE = cv2.FONT_HERSHEY_SIMPLEX, 0.6
+LABEL_OFFSET_PX = (8, 10)  # baseline-left of the target's name from the bottom-left corner (preview px)
+
+
+def outlined_text(img: np.ndarray, text: str, org: tuple[int, int], font: int, scale: float, colour,
+                  line_type: int = cv2.LINE_8) -> None:
+    """Draw ``text`` (1 px strokes) on the BGR ``img`` in place, with a 1-px black outline around the same glyphs.
+
+    The outline is the glyphs' mask dilated by one pixel, not the text drawn again with thicker strokes:
+    OpenCV's Hershey fonts advance each glyph by the stroke thickness, so a thick copy drifts off the thin one.
+    """
+    (w, h), base = cv2.getTextSize(text, font, scale, 1)
+    x0, y0 = max(org[0] - 3, 0), max(org[1] - h - 3, 0)  # the text's box with room for the outline and AA
+    x1, y1 = min(org[0] + w + 4, img.shape[1]), min(org[1] + base + 4, img.shape[0])
+    if x0 >= x1 or y0 >= y1:
+        return
+    sub = img[y0:y1, x0:x1]
+    mask = np.zeros(sub.shape[:2], np.uint8)
+    cv2.putText(mask, text, (org[0] - x0, org[1] - y0), font, scale, 255, 1, line_type)
+    a = mask.astype(np.float32)[..., None] / 255.0
+    ring = cv2.dilate(mask, np.ones((3, 3), np.uint8)).astype(np.float32)[..., None] / 255.0
+    out = sub.astype(np.float32) * (1.0 - ring)  # the outline: black
+    out = out * (1.0 - a) + np.asarray(colour, np.float32) * a
+    sub[...] = np.round(out).astype(img.dtype)
 
 
 def to_dom_px(terrain: TerrainProducts, ne: np.ndarray) -> np.ndarray:
@@ -92,15 +116,13 @@ def mscam_preview(model: RoverModel, terrain: TerrainProducts, T_site_rover: np.
         for c in range(cam.grid.n_cols):
             k = cam.grid.number(r, c)
             org = (c * w + NUMBER_OFFSET_PX[0], r * w + NUMBER_OFFSET_PX[1])
-            cv2.putText(rgb, str(k), org, NUMBER_FONT, NUMBER_SCALE, (0, 0, 0), 3, cv2.LINE_8)
-            cv2.putText(rgb, str(k), org, NUMBER_FONT, NUMBER_SCALE, (0, 230, 0) if k in inside else (255, 255, 255),
-                        1, cv2.LINE_8)
+            outlined_text(rgb, str(k), org, NUMBER_FONT, NUMBER_SCALE, (0, 230, 0) if k in inside else (255, 255, 255))
     u0, u1, v0, v1 = (np.array(cmd["mscam"]["block"]["edges_px"]) + 0.5) / step
     cv2.rectangle(rgb, (int(u0), int(v0)), (int(u1) - 1, int(v1) - 1), (0, 220, 0), 2)
     a = np.array(cmd["mscam"]["aim_px"]) / step
     cv2.drawMarker(rgb, (int(a[0]), int(a[1])), (255, 255, 0), cv2.MARKER_CROSS, 16, 1)
     p = np.array(cmd["mscam"]["predicted_target_px"]) / step
     cv2.drawMarker(rgb, (int(p[0]), int(p[1])), (40, 40, 255), cv2.MARKER_TILTED_CROSS, 12, 1)
-    cv2.putText(rgb, cmd["target_id"], (8, rgb.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(rgb, cmd["target_id"], (8, rgb.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 1, cv2.LINE_AA)
+    outlined_text(rgb, cmd["target_id"], (LABEL_OFFSET_PX[0], rgb.shape[0] - LABEL_OFFSET_PX[1]), LABEL_FONT,
+                  LABEL_SCALE, (0, 255, 255), cv2.LINE_AA)
     return rgb
