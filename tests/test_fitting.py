@@ -106,8 +106,13 @@ def test_the_covariance_matches_a_monte_carlo_of_the_fit(model):
     est, cov, vf = [], [], []
     for k in range(30):
         noise = np.random.default_rng(100 + k)
-        r = fit(model, ps, [PixelObservation("mscam", y, p, P, tuple(uv + noise.normal(0, 0.15, 2)), 0.5)
-                            for y, p, P, uv in views])
+        obs = [PixelObservation("mscam", y, p, P, tuple(uv + noise.normal(0, 0.15, 2)), 0.5) for y, p, P, uv in views]
+        r = fit(model, ps, obs)
+        if k == 0:  # a floor of 1 on the variance factor: the declared sigmas are trusted as a lower bound
+            floored = fit(model, ps, obs, variance_floor=1.0)
+            assert floored.variance_factor == 1.0 and 0.05 < r.variance_factor < 0.15
+            assert np.allclose(floored.covariance, r.covariance / r.variance_factor, rtol=1e-6)
+            assert fit(model, ps, obs, variance_floor=0.01).variance_factor == r.variance_factor  # below: no effect
         assert not r.held
         est.append(r.values)
         cov.append(r.covariance)
