@@ -95,3 +95,18 @@ def test_both_limits_of_both_joints(case, model):
     b = solve_batch(model, np.array([_target_at(model, yi, pi_, aim), _target_at(model, yo, po, aim)]), aim)
     assert b.converged.all() and b.within_limits.tolist() == [True, False]
     assert np.abs(b.yaw_deg[0] - yi) < 1e-3 and np.abs(b.pitch_deg[0] - pi_) < 1e-3
+
+
+def test_a_pitch_range_past_vertical_on_one_side_only_tries_the_flipped_branch(write_rover):
+    """Pitch limits [-130, 80], yaw [-30, 30]: a target behind the rover is reachable only over the top
+    (yaw 0, pitch -120), the flipped branch of (yaw 180, pitch -60); one limit past 90 deg is enough to try it."""
+    def edit(c):
+        c["frames"]["mast_yaw"]["joint"].update(limits_deg=[-30, 30])
+        c["frames"]["mast_pitch"]["joint"].update(limits_deg=[-130, 80])
+
+    from pipeline.rover.model import RoverModel
+
+    m = RoverModel.load(write_rover(edit=edit))
+    aim = m.mscam.grid.block(2, 3).centre_px
+    s = aim_target(m, _target_at(m, 0.0, -120.0, aim), aim)
+    assert abs(s.yaw_deg) < 1e-3 and abs(s.pitch_deg + 120.0) < 1e-3 and s.residual_px < 1e-3
