@@ -403,3 +403,54 @@ def test_every_bounded_field_of_the_schema_agrees_with_its_input_bound():
         else:
             assert path in computed, f"bounded field {path} {bounds} is mapped to no input bound"
     assert not (set(from_input) | set(lengths) | set(at_least) | computed) - seen
+
+
+def test_a_command_no_terrain_check_passed_says_unchecked_everywhere(mini_build, tmp_path):
+    """aim --station plans without terrain: the JSON lists pick and visibility under unchecked for every command, the
+    text table, its detail blocks and the CLI table say UNCHECKED; a sheet that hides it fails its rules/schema."""
+    import copy
+
+    from typer.testing import CliRunner
+
+    from pipeline.app.cli import app
+    from pipeline.products.sheet import rule_errors, schema_errors, unchecked_warning
+
+    out = tmp_path / "A.json"
+    r = CliRunner().invoke(app, ["aim", "--station", str(mini_build / "A"), "--out", str(out)])
+    assert r.exit_code == 3, r.output  # rock_nav (navcam) and soil_far refused
+    sheet = load_sheet(out)
+    assert {c["target_id"] for c in sheet["commands"]} >= {"soil_hidden"}
+    assert all(c["unchecked"] == ["pick", "visibility"] for c in sheet["commands"])
+    txt = out.with_suffix(".txt").read_text()
+    rows = [ln for ln in txt.splitlines() if ln.split()[:1] in ([c["target_id"]] for c in sheet["commands"])]
+    table = [ln for ln in rows if "same_station" in ln and "(" not in ln]
+    assert len(table) == len(sheet["commands"]) and all("UNCHECKED: pick,visibility" in ln for ln in table)
+    assert sum("UNCHECKED" in ln and "picked by" in ln for ln in rows) == len(sheet["commands"])
+    assert txt.count("WARNING") == 1 and "soil_hidden (pick+visibility)" in unchecked_warning(sheet)
+    cli_rows = [ln for ln in r.stdout.splitlines() if "soil_hidden" in ln]
+    assert cli_rows and "UNCHECKED pick,visibility" in cli_rows[0]
+    hidden = copy.deepcopy(sheet)
+    hidden["commands"][0]["unchecked"] = []
+    assert any("unchecked" in e for e in rule_errors(hidden))
+    del hidden["commands"][0]["unchecked"]
+    assert any("'unchecked' is a required property" in e for e in schema_errors(hidden))
+
+
+def test_aim_on_the_workspace_terrain_refuses_what_the_day_refuses(mini_runs):
+    """aim with the station's workspace runs the day's pick and visibility checks: the same commands (to the bit),
+    the same refusals (soil_hidden occluded), nothing unchecked."""
+    from pipeline.app.adhoc import AimRequest, aim_sheet
+    from pipeline.products.sheet import unchecked_warning
+
+    day = mini_runs["A"].sheet
+    s = aim_sheet(AimRequest(workspace=mini_runs["root"] / "A"))
+    validate_sheet(s)
+    assert [(r["target_id"], r["check"]) for r in s["refused"]] == [(r["target_id"], r["check"]) for r in day["refused"]]
+    assert ("soil_hidden", "visibility") in [(r["target_id"], r["check"]) for r in s["refused"]]
+    assert [(c["target_id"], c["mast"], c["unchecked"]) for c in s["commands"]] == \
+        [(c["target_id"], c["mast"], []) for c in day["commands"]]
+    assert unchecked_warning(s) is None and unchecked_warning(day) is None
+    with pytest.raises(BadInput, match="--pose-ned/--hpr"):
+        aim_sheet(AimRequest(workspace=mini_runs["root"] / "A", pose_ned=(0, 0, 0), hpr=(0, 0, 0)))
+    with pytest.raises(BadInput, match="--station"):
+        aim_sheet(AimRequest(workspace=mini_runs["root"] / "A", station=mini_runs["build"] / "B"))

@@ -1,8 +1,12 @@
 """Work outside a daily run: aim targets given by coordinates, pick targets into a workspace catalogue.
 
-``aim_sheet`` is ``mastaim aim``: no terrain, targets in ``rover`` or ``site``
-coordinates (or a targets file, or a station archive's pose and targets) ->
-a validated command sheet, written even when every target is refused.
+``aim_sheet`` is ``mastaim aim``: targets in ``rover`` or ``site`` coordinates
+(or a targets file, or a station archive's pose and targets) -> a validated
+command sheet, written even when every target is refused.  Without terrain no
+pick and no visibility check can run: every command then lists them under
+``unchecked`` and every rendering says UNCHECKED.  Given the station's
+workspace (``workspace``: a day with committed terrain) it runs the day's pick
+and visibility checks on that terrain, so it refuses what the day refuses.
 ``pick_into_catalogue`` is ``mastaim pick``: the pick stage's code on a
 workspace's committed terrain, results into its catalogue.
 """
@@ -48,6 +52,8 @@ class AimRequest:
     settings_file: Path | None = None
     joint_sigma_deg: float | None = None
     target_sigma_m: float | None = None
+    #: the station's workspace (its committed terrain): the day's pick and visibility checks run on it
+    workspace: Path | None = None
 
 
 _TARGET_OPTIONS = {"id": "--id", "rover_m": "--target-rover", "site_ned_m": "--target-site", "range_m": "--range-m",
@@ -77,15 +83,20 @@ def _finite_option(values, option: str, lo: float, hi: float) -> None:
 
 def aim_sheet(req: AimRequest) -> dict:
     """The sheet for the targets of ``req`` (validated inputs; refusals listed, no commands for them)."""
-    settings = Settings.load(req.settings_file)
+    day = _workspace_day(req) if req.workspace is not None else None
+    settings = Settings.load(req.settings_file) if (req.settings_file is not None or day is None) else \
+        day.settings.model_copy(deep=True)
     for opt, key, value, kind in (("--joint-sigma-deg", "joint_sigma_deg", req.joint_sigma_deg, JointSigmaDeg),
                                   ("--target-sigma-m", "target_sigma_m", req.target_sigma_m, SigmaM)):
         if value is not None:
             _finite_option([value], opt, *bounds_of(kind))
             setattr(settings.errors, key, float(value))
     _finite_option(req.current, "--current", *bounds_of(AngleDeg))
-    station = Station.open(req.station) if req.station is not None else None
-    model = RoverModel.load(req.rover or (station.rover_ref() if station else "zhurong-nominal"))
+    if day is not None:
+        station, model = day.station, day.model
+    else:
+        station = Station.open(req.station) if req.station is not None else None
+        model = RoverModel.load(req.rover or (station.rover_ref() if station else "zhurong-nominal"))
     pose, pose_source, current = None, None, req.current
     targets_file = req.targets_file
     if station is not None:
@@ -103,6 +114,10 @@ def aim_sheet(req: AimRequest) -> dict:
     if targets_file is not None:
         tf, _ = load_targets(targets_file)
         targets = list(tf.targets)
+        if tf.rover_pose is not None and day is not None:
+            raise BadInput("states a rover_pose, but the workspace's terrain is in the station's telemetry frame "
+                           "(drop --workspace to aim in that pose without terrain)", file=str(targets_file),
+                           field="rover_pose")
         if tf.rover_pose is not None:
             pose, pose_source = tf.rover_pose, f"rover_pose of {targets_file}"
         check_targets(targets, targets_file, model, station)
@@ -134,7 +149,10 @@ def aim_sheet(req: AimRequest) -> dict:
         block_override = model.mscam.grid.block(rows, cols, req.window)
     current = tuple(current) if current is not None else (0.0, 0.0)
     T = pose.T_site_rover() if pose is not None else None
-    commands, refused = plan_targets(model, targets, T, settings, current, block_override)
+    if day is not None:
+        commands, refused = _plan_on_terrain(day, targets, settings, current, block_override)
+    else:
+        commands, refused = plan_targets(model, targets, T, settings, current, block_override)
     pose_d = None
     if pose is not None:
         pose_d = {"position_ned_m": list(pose.position_ned_m), "heading_deg": pose.heading_deg,
@@ -142,7 +160,44 @@ def aim_sheet(req: AimRequest) -> dict:
     return build_sheet(station=station.id if station else None, rover=model,
                        inputs=sheet_inputs(model, station, targets_file), settings=settings, rover_pose=pose_d,
                        current_mast_deg=current, commands=[c.model_dump(mode="json") for c in commands],
-                       refused=[r.model_dump(mode="json") for r in refused])
+                       refused=[r.model_dump(mode="json") for r in refused], picked_on_terrain=day is not None)
+
+
+def _workspace_day(req: AimRequest):
+    """The day context of ``req.workspace`` (its committed terrain), after refusing options that contradict it."""
+    from pipeline.app.day import open_day, recorded_request
+
+    for given, opt in ((req.rover, "--rover"), (req.pose_ned or req.hpr, "--pose-ned/--hpr")):
+        if given is not None:
+            raise BadInput("cannot be given with --workspace: the workspace's terrain fixes the rover and its pose",
+                           field=opt)
+    ctx = open_day(recorded_request(req.workspace, "--workspace"), req.workspace, out_option=None)
+    if req.station is not None and Station.open(req.station).root.resolve() != ctx.station.root.resolve():
+        raise BadInput(f"is not the station of workspace {req.workspace} ({ctx.station.root})", file=str(req.station),
+                       field="--station")
+    if ctx.ws.manifest("dem") is None:
+        raise BadInput("the workspace has no terrain yet (run mastaim terrain STATION --out WS first)",
+                       file=str(req.workspace), field="--workspace")
+    return ctx
+
+
+def _plan_on_terrain(ctx, targets: list[Target], settings: Settings, current, block_override):
+    """The day's pick and aim for each target on the workspace's committed terrain (the aim stage's calls)."""
+    from stages.aim.plan import plan_command
+    from stages.aim.visibility import dem_visibility
+
+    terrain = ctx.terrain()
+    T = ctx.station.T_site_rover()
+    commands, refused = [], []
+    for t in targets:
+        try:
+            pt = pick(t, ctx.station, ctx.ws, ctx.model, terrain, force=ctx.request.force, settings=settings.pick)
+            commands.append(plan_command(ctx.model, pt.as_target(), T, settings, current, block_override=block_override,
+                                         visibility=dem_visibility(ctx.model, terrain, T, pt.sigma_m),
+                                         picked_by=pt.picked_by))
+        except TargetRefused as exc:
+            refused.append(Refusal.of(exc))
+    return commands, refused
 
 
 def pick_into_catalogue(ws_root: Path, targets: list[Target] | None, force: bool = False,

@@ -20,14 +20,16 @@ err = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 
 def commands_table(sheet: dict) -> Table:
     t = Table(title=f"commands ({sheet['rover']['name']}, station {sheet['station'] or '-'})", show_lines=False)
-    for col in ("target", "flow", "yaw_deg", "pitch_deg", "range_m", "windows", "pred px", "3σ deg", "margin px", "iter"):
-        t.add_column(col, justify="right" if col not in ("target", "flow", "windows") else "left")
+    for col in ("target", "flow", "yaw_deg", "pitch_deg", "range_m", "windows", "pred px", "3σ deg", "margin px", "iter",
+                "checked"):
+        t.add_column(col, justify="right" if col not in ("target", "flow", "windows", "checked") else "left")
     for c in sheet["commands"]:
         e = c["aiming_error"]
         t.add_row(escape(c["target_id"]), c["flow"], f"{c['mast']['yaw_deg']:.4f}", f"{c['mast']['pitch_deg']:.4f}",
                   f"{c['range_m']:.2f}", ",".join(map(str, c["mscam"]["roi_windows"])),
                   "{:.1f}, {:.1f}".format(*c["mscam"]["predicted_target_px"]), f"{e['three_sigma_deg']:.3f}",
-                  f"{min(e['margin_px']):.0f}" + (" [red]FLAG[/]" if e["flagged"] else ""), str(c["solver"]["iterations"]))
+                  f"{min(e['margin_px']):.0f}" + (" [red]FLAG[/]" if e["flagged"] else ""), str(c["solver"]["iterations"]),
+                  f"[red]UNCHECKED[/] {','.join(c['unchecked'])}" if c["unchecked"] else "all")
     return t
 
 

@@ -106,6 +106,9 @@ def rule_errors(sheet: dict) -> list[str]:
         if e["flagged"] != (min(slack) <= 0):
             out.append(f"{at}/aiming_error/flagged: {e['flagged']} but the margin left after the 3-sigma extent is "
                        f"{slack[0]:.1f}, {slack[1]:.1f} px (flagged exactly when one is not positive)")
+        if ("visibility" in c["unchecked"]) != (c["checks"]["visibility"] == "not_checked"):
+            out.append(f"{at}/unchecked: {c['unchecked']} but checks/visibility is {c['checks']['visibility']!r} (visibility "
+                       "is listed unchecked exactly when it was not checked)")
         bc = c["checks"].get("block_3sigma")
         if bc is not None and (bc == "flagged") != e["flagged"]:
             out.append(f"{at}/checks/block_3sigma: {bc!r} but aiming_error/flagged is {e['flagged']}")
@@ -165,9 +168,38 @@ def software_version() -> dict:
     return {"name": "mastaim", "version": __version__, "git_commit": commit}
 
 
+#: The day's checks a command planned without the station's terrain has not passed (they did not run)
+TERRAIN_CHECKS = ("pick", "visibility")
+
+
+def unchecked_of(command: dict, picked_on_terrain: bool) -> list[str]:
+    """The terrain checks a command did not pass because they did not run (its sheet entry's ``unchecked``)."""
+    out = [] if picked_on_terrain else ["pick"]
+    if command["checks"]["visibility"] != "passed":
+        out.append("visibility")
+    return out
+
+
+def unchecked_commands(sheet: dict) -> dict[str, list[str]]:
+    """``{target_id: [unchecked checks]}`` of the sheet's commands that did not pass every check."""
+    return {c["target_id"]: c["unchecked"] for c in sheet["commands"] if c["unchecked"]}
+
+
+def unchecked_warning(sheet: dict) -> str | None:
+    """One line for ``simulate``/``spice``/``aim``: the commands no terrain check has passed, or None."""
+    u = unchecked_commands(sheet)
+    if not u:
+        return None
+    names = ", ".join(f"{k} ({'+'.join(v)})" for k, v in u.items())
+    return (f"{len(u)} of {len(sheet['commands'])} commands UNCHECKED: {names}: no check over the station's terrain "
+            "ran (the target's place on the DEM, the line of sight); the day (mastaim run) refuses what it cannot see")
+
+
 def build_sheet(*, station: str | None, rover, inputs: list[dict], settings, rover_pose: dict | None,
-                current_mast_deg, commands: list[dict], refused: list[dict]) -> dict:
-    """Assemble a sheet dict (not yet validated)."""
+                current_mast_deg, commands: list[dict], refused: list[dict], picked_on_terrain: bool = False) -> dict:
+    """Assemble a sheet dict (not yet validated).  ``picked_on_terrain``: every command's target went through the
+    pick stage on the station's DEM (the day); otherwise (default) each command lists ``pick`` as unchecked."""
+    commands = [{**c, "unchecked": unchecked_of(c, picked_on_terrain)} for c in commands]
     return {
         "schema": SCHEMA_ID,
         "software": software_version(),
@@ -273,16 +305,21 @@ def render_text(sheet: dict) -> str:
         lines.append(f"pose source  : {p['source']}")
     lines += [f"mast before  : yaw {sheet['current_mast_deg']['yaw_deg']:.3f} deg, "
               f"pitch {sheet['current_mast_deg']['pitch_deg']:.3f} deg", ""]
+    warning = unchecked_warning(sheet)
+    if warning:
+        lines += _wrap_field("WARNING      : ", warning) + [""]
     head = (f"{'target':<14}{'flow':<14}{'yaw_deg':>10}{'pitch_deg':>11}{'range_m':>9}  {'windows':<22}"
-            f"{'3sig_deg':>9}{'margin_u_px':>13}{'margin_v_px':>13}  flag")
+            f"{'3sig_deg':>9}{'margin_u_px':>13}{'margin_v_px':>13}  {'checked':<28}flag")
     lines += [f"COMMANDS ({len(sheet['commands'])})", head]
     for c in sheet["commands"]:
         m = c["aiming_error"]
+        flags = (["3SIGMA-OUT"] if m["flagged"] else []) + (["UNCHECKED"] if c["unchecked"] else [])
+        checked = f"UNCHECKED: {','.join(c['unchecked'])}" if c["unchecked"] else "all"
         lines.append(
             f"{c['target_id']:<14}{c['flow']:<14}{c['mast']['yaw_deg']:>10.4f}{c['mast']['pitch_deg']:>11.4f}"
             f"{c['range_m']:>9.3f}  {','.join(map(str, c['mscam']['roi_windows'])):<22}"
-            f"{m['three_sigma_deg']:>9.3f}{m['margin_px'][0]:>13.1f}{m['margin_px'][1]:>13.1f}  "
-            f"{'3SIGMA-OUT' if m['flagged'] else 'ok'}")
+            f"{m['three_sigma_deg']:>9.3f}{m['margin_px'][0]:>13.1f}{m['margin_px'][1]:>13.1f}  {checked:<28}"
+            f"{' '.join(flags) or 'ok'}")
     if not sheet["commands"]:
         lines.append("  (none: every target was refused)" if sheet["refused"] else "  (none: there were no targets)")
     for c in sheet["commands"]:
@@ -291,7 +328,10 @@ def render_text(sheet: dict) -> str:
         slack = [mg - s3 for mg, s3 in zip(e["margin_px"], e["three_sigma_px"])]
         checks = ", ".join(f"{k} {v}" for k, v in c["checks"].items() if k != "visibility_note")
         lines += ["", f"{c['target_id']}  ({c['flow']}, picked by {t['picked_by']})"
-                  + (f"  - {t['note']}" if t.get("note") else "")]
+                  + ("  UNCHECKED" if c["unchecked"] else "") + (f"  - {t['note']}" if t.get("note") else "")]
+        if c["unchecked"]:
+            lines += _wrap_field("  UNCHECKED     : ", f"{', '.join(c['unchecked'])}: not run (no station terrain); "
+                                 "no check has passed them")
         lines += [
             f"  mast (uplink) : yaw {c['mast']['yaw_deg']:.6f} deg   pitch {c['mast']['pitch_deg']:.6f} deg",
             f"  target site   : {_xyz(t['site_ned_m'], 'NED')} m",

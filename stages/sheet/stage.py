@@ -60,6 +60,7 @@ class SheetStage(Stage):
         # the aim stage states drive spots through the pose the DEM was built with; the sheet in its own frame
         refused = [r.in_frame(T, ctx.station.T_site_rover()).model_dump(mode="json") for r in aim.refused]
         sheet = build_sheet(station=ctx.station.id, rover=ctx.model, inputs=self._inputs(ctx), settings=ctx.settings,
-                            rover_pose=pose, current_mast_deg=ctx.current_mast_deg, commands=commands, refused=refused)
+                            rover_pose=pose, current_mast_deg=ctx.current_mast_deg, commands=commands, refused=refused,
+                            picked_on_terrain=True)  # every command's target went through the pick stage
         write_sheet(sheet, out / "sheet.json")
         return {"commands": len(commands), "refused": len(refused)}
