@@ -228,10 +228,11 @@ def _dead_run_leftovers(ws: Workspace) -> tuple[list[Path], list[Path]]:
 def test_taking_the_lock_removes_every_temporary_of_dead_runs_and_nothing_else(tmp_path):
     ws = Workspace(tmp_path / "ws")
     temps, keep = _dead_run_leftovers(ws)
+    (ws.root / ".user.tmp-1").mkdir()  # named like a staging folder but not in stages/: not a run's
     assert sorted(ws.dead_temporaries()) == sorted(temps)
     with WorkspaceLock(ws.root):
         assert not any(t.exists() for t in temps)
-        assert all(k.read_text() == "not a temporary of a run" for k in keep)
+        assert all(k.read_text() == "not a temporary of a run" for k in keep) and (ws.root / ".user.tmp-1").is_dir()
         assert ws.dead_temporaries() == []
 
 
