@@ -110,3 +110,68 @@ def test_mast_control_error_file_and_table():
     r = recs[0]
     d = np.rad2deg(r.rsm_rad["ELEVATION-MEASURED"] - r.rsm_rad["ELEVATION-REQUESTED"])
     assert abs(e.elevation.max_abs_deg) >= abs(d) - 1e-12 and abs(d) > 0.1
+
+
+# ------------------------------------------------ right Navcam, full frames, the 4x4 summing convention
+RIGHT_B = SHARED / "real/labels_more/NRB_701384494RAD_F0933408NCAM00200M1.LBL"
+
+
+def test_right_b_model_predicts_its_labelled_pose(msl):
+    r = read_label(RIGHT_B)
+    assert r.instrument_id == "NAV_RIGHT_B" and r.lines == 1024
+    a = lf.agreement(msl, [r])  # the 1024-px label against the config's 256-px camera upscaled(4)
+    assert 0 <= a.centre_max_m < 1e-3 and 0 <= a.pointing_max_deg < 0.01 and a.reprojection_max_px < 0.01
+    # a stereo pair at any mast angle: the Navcam B baseline (42.4 cm) along the pair's x, fixed on the head
+    T = [msl.T("navcam_right_b", "navcam_left_b", az, el) for az, el in ((0.0, 90.0), (166.9, 41.0), (300.0, 120.0))]
+    assert all(np.allclose(T[0], t, atol=1e-12) for t in T)
+    assert 0.420 < np.linalg.norm(T[0][:3, 3]) < 0.426 and abs(T[0][0, 3]) > 0.99 * np.linalg.norm(T[0][:3, 3])
+    # the fit is not an identity: a mount 1 mm off along x would fail the band above
+    import yaml
+
+    from pipeline.rover.config import RoverConfig
+    from pipeline.rover.model import RoverModel as RM
+
+    d = yaml.safe_load(msl.path.read_text())
+    d["frames"]["navcam_right_b"]["xyz_m"][0] += 1e-3
+    assert 9e-4 < lf.agreement(RM(RoverConfig.model_validate(d)), [r]).centre_max_m < 1.1e-3
+
+
+def test_summing_convention_hand_case_and_image():
+    """4x4 summing: summed pixel i averages full pixels 4i..4i+3, so x_full = 4 x_summed + 1.5 (pixel centres)."""
+    from pipeline.cameras.cahvor import CahvorCamera
+
+    full = CahvorCamera("t", "f", 1024, 1024, np.zeros(3), [0, 0, 1], [1200, 0, 511.5], [0, 1200, 400], [0, 0, 1],
+                       [0, 0, 0])
+    s = full.scaled(4)
+    # H_s = H / 4 + (0.5 / 4 - 0.5) A = (300, 0, 127.875 - 0.375) = (300, 0, 127.5); V_s = (0, 300, 99.625)
+    assert np.allclose(s.H, [300, 0, 127.5]) and np.allclose(s.V, [0, 300, 99.625]) and s.width_px == 256
+    # P = (0.1, -0.05, 1): full (631.5, 340.0); summed ((631.5 + 0.5) / 4 - 0.5, (340 + 0.5) / 4 - 0.5) = (157.5, 84.625)
+    assert np.allclose(full.project([[0.1, -0.05, 1.0]]), [[631.5, 340.0]])
+    assert np.allclose(s.project([[0.1, -0.05, 1.0]]), [[157.5, 84.625]])
+    up = s.upscaled(4)
+    assert np.allclose(up.H, full.H) and np.allclose(up.V, full.V) and up.width_px == 1024
+    # and the images: a ramp summed 4x4 (the block mean, as cv2.INTER_AREA does) has, at summed pixel x,
+    # the full frame's value at 4 x + 1.5
+    import cv2
+
+    ramp = np.tile(np.arange(1024, dtype=np.float32), (1024, 1))
+    summed = cv2.resize(ramp, (256, 256), interpolation=cv2.INTER_AREA)
+    assert np.allclose(summed[0], 4 * np.arange(256) + 1.5)
+
+
+def test_flight_labels_of_both_sizes_agree_on_the_convention(msl):
+    """The 1024-px left labels scaled 4x4 match the 256-px config to 0.01 px; a corner convention is 0.375 px off."""
+    from dataclasses import replace
+
+    names = ["sol0038/NLA_400871510EDR_F0040404NCAM00409M1.LBL", "sol0060/NLA_402815867EDR_F0050104NCAM00451M1.LBL",
+             "sol0688/NLB_458573648EDR_F0390426NCAM00385M1.LBL", "sol0987/NLB_485117380EDR_F0480412NCAM00385M1.LBL"]
+    for n in names:
+        r = read_label(REAL / n)
+        cname, frame = lf.STRINGS[r.instrument_id]
+        c = lf.label_camera(r).transformed(np.linalg.inv(lf.label_pose(r)), frame)
+        cfg = msl.camera(cname, r.ccd_temperature_degc)
+        centre = c.scaled(4)
+        corner = replace(c, width_px=256, height_px=256, H=c.H / 4, V=c.V / 4)
+        assert abs(centre.hc - cfg.hc) < 0.01 and abs(centre.vc - cfg.vc) < 0.01, n
+        assert 0.36 < corner.hc - cfg.hc < 0.39 and 0.36 < corner.vc - cfg.vc < 0.39, n
+        assert lf.agreement(msl, [r]).reprojection_rms_px < 0.02

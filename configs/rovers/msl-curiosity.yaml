@@ -30,6 +30,13 @@
 # -29..+4 degC and its centre ~5 um/degC; `thermal` gives C, H and V linear in
 # the CCD temperature (the label's B_LEFT_NAV_CCD):
 # RoverModel.camera(name, temperature_degc=T).
+# Right Navcams (navcam_right_b; no right-A label in the data): fixed below
+# rsm_elevation, their mount the right label's pose carried through the fitted
+# chain at its measured angles (add_right_cameras; provenance.right_cameras);
+# intrinsics the label's, summed 4x4; no thermal model (one label, one temperature).
+# Full frames (1024 px): RoverModel.camera(name).upscaled(4); the summing
+# convention is pixel centres: x_full = 4 x_summed + 1.5 (CahvorCamera.upscaled),
+# which the 1024-px flight labels confirm to 0.01 px (a corner convention would be 0.375 px off).
 # The aim camera is unset: Curiosity carries no MSCam in this config.
 name: msl-curiosity
 frames:
@@ -63,6 +70,10 @@ frames:
     parent: rsm_elevation
     xyz_m: [0.1149672979611269, -0.2, -0.03194173473165352]
     rpy_deg: [89.33991048712417, 0.02589196525192755, 89.96765139425476]
+  navcam_right_b:
+    parent: rsm_elevation
+    xyz_m: [0.1154440917683155, 0.2232259955877971, -0.03216968931291175]
+    rpy_deg: [88.7060368244715, 0.28830560325110627, 90.00357008648635]
 cameras:
   navcam_left_a:
     model: cahvor
@@ -92,6 +103,17 @@ cameras:
       dv_px_per_degc: [0.00023418689146833608, -0.0001750562370437222, -0.0073300297321102085]
       range_degc: [-29.4955, 4.36337]
       dc_m_per_degc: [-5.138383525606266e-06, 1.1464086011522913e-09, 6.917409424402683e-07]
+  navcam_right_b:
+    model: cahvor
+    frame: navcam_right_b
+    width_px: 256
+    height_px: 256
+    c_m: [0.0, 0.0, 0.0]
+    a: [0.0, 0.0, 1.0]
+    h_px: [305.0810688483961, -4.6558415377715185e-15, 126.976161028552]
+    v_px: [0.009486465446685757, 304.98581153599235, 128.94211427263448]
+    o: [-0.0006203821040183483, 0.0036788986755800384, 0.9999930403910718]
+    r: [1.33978e-05, 0.00183708, -0.0057961]
 mast: {pan_joint: azimuth, tilt_joint: elevation}
 provenance:
   fitted_by: pipeline.tools.labels.fit.fit_msl (pipeline.rover.fitting.fit, soft-L1 robust least squares)
@@ -152,3 +174,11 @@ provenance:
     0.01138259892523031, 0.0062688558113265964, 0.0025134703271832226, 5.079691519382527e-05]
   thermal: 'string B: H, V linear in the label''s CCD temperature (INSTRUMENT_TEMPERATURE B_LEFT_NAV_CCD), least squares over
     the fit labels; the centre''s drift (dc_m_per_degc) regressed on the fitted chain''s centre residuals of the fit labels'
+  right_cameras:
+    navcam_right_b:
+      labels: [NRB_701384494RAD_F0933408NCAM00200M1]
+      ccd_temperatures_degc: [-16.0221]
+      mount_spread_m: 0.0
+      mount_spread_deg: 5.508882304545857e-15
+      note: mount = the label pose through the fitted chain at AZIMUTH/ELEVATION-MEASURED; intrinsics the label CAHVOR summed
+        4x4 (CahvorCamera.scaled); no thermal model (one temperature)

@@ -192,6 +192,19 @@ class CahvorCamera(CameraModel):
         return replace(self, width_px=self.width_px // s, height_px=self.height_px // s, H=self.H / s + k * self.A,
                        V=self.V / s + k * self.A, grid=None)
 
+    def upscaled(self, s: int) -> "CahvorCamera":
+        """The full-frame camera of which this is the ``s`` x ``s``-summed frame (the inverse of :meth:`scaled`).
+
+        Summing convention (pixel centres, (0, 0) the centre of the top-left pixel): summed pixel i is the
+        mean of full-frame pixels s i .. s i + s - 1, so its centre is the full frame's x = s i + (s - 1) / 2,
+        i.e. x_full = s x_summed + (s - 1) / 2 (4x4: x_full = 4 x + 1.5) and H_full = s (H - (0.5 / s - 0.5) A).
+        """
+        if s == 1:
+            return self
+        k = 0.5 / s - 0.5
+        return replace(self, width_px=self.width_px * s, height_px=self.height_px * s, H=s * (self.H - k * self.A),
+                       V=s * (self.V - k * self.A), grid=None)
+
     def transformed(self, T_new_frame: np.ndarray, frame: str) -> "CahvorCamera":
         """The same camera expressed in another frame: vectors rotated, C moved (``T_new_frame`` maps ``frame`` -> new)."""
         R, t = T_new_frame[:3, :3], T_new_frame[:3, 3]

@@ -37,6 +37,9 @@ from pipeline.rover.model import RoverModel
 
 #: the labels' cameras -> (config camera name, config frame name)
 STRINGS = {"NAV_LEFT_A": ("navcam_left_a", "navcam_left_a"), "NAV_LEFT_B": ("navcam_left_b", "navcam_left_b")}
+#: the right Navcams: fixed below the tilt joint from their labels through the fitted chain (:func:`fit_right_cameras`)
+RIGHT_STRINGS = {"NAV_RIGHT_A": ("navcam_right_a", "navcam_right_a"), "NAV_RIGHT_B": ("navcam_right_b", "navcam_right_b")}
+CAMERAS = {**STRINGS, **RIGHT_STRINGS}
 SIZE_PX = 256  # the frames' size in this data set (4x4 summed); 1024-px frames scale by 4
 
 
@@ -99,7 +102,7 @@ def pose_observations(recs: Sequence[LabelRecord], angles: str = "MEASURED", sig
     """One pose observation per label, at the label's ``AZIMUTH-<angles>`` / ``ELEVATION-<angles>`` (degrees)."""
     out = []
     for r in recs:
-        _, frame = STRINGS[r.instrument_id]
+        _, frame = CAMERAS[r.instrument_id]
         out.append(PoseObservation(frame, "rover_nav", r.angle_deg(f"AZIMUTH-{angles}"), r.angle_deg(f"ELEVATION-{angles}"),
                                    label_pose(r), sigma_m, sigma_deg, r.product_id))
     return out
@@ -216,6 +219,68 @@ def fit_msl(recs: Sequence[LabelRecord]) -> tuple[dict, FitResult, list[LabelRec
     return d, res, fit_r, val_r
 
 
+# ------------------------------------------------------- the right Navcams
+@dataclass(frozen=True)
+class RightCamera:
+    """A right Navcam fixed below the tilt joint from its labels: the mount ``T_tilt_cam`` (mean over the labels,
+    their spread in ``spread_m`` / ``spread_deg``) and its intrinsic CAHVOR (256-px summed frame)."""
+
+    instrument_id: str
+    T_tilt_cam: np.ndarray
+    string: StringModel
+    labels: tuple[str, ...]
+    temperatures_degc: tuple[float | None, ...]
+    spread_m: float
+    spread_deg: float
+
+
+def fit_right_cameras(model: RoverModel, recs: Sequence[LabelRecord]) -> dict[str, RightCamera]:
+    """Each right string's mount below the fitted chain's tilt frame: the label pose carried through
+    ``model.T(tilt, rover_nav)`` at the label's measured angles, averaged over its labels (rotation mean)."""
+    from scipy.spatial.transform import Rotation
+
+    out = {}
+    tilt = model.tilt_frame
+    for inst, (cname, frame) in RIGHT_STRINGS.items():
+        rs = [r for r in recs if r.instrument_id == inst]
+        if not rs:
+            continue
+        Ts = [model.T(tilt, "rover_nav", r.angle_deg("AZIMUTH-MEASURED"), r.angle_deg("ELEVATION-MEASURED"))
+              @ label_pose(r) for r in rs]
+        rot = Rotation.from_matrix(np.array([T[:3, :3] for T in Ts]))
+        Rm = rot.mean()
+        t = np.mean([T[:3, 3] for T in Ts], 0)
+        spread_m = max(float(np.linalg.norm(T[:3, 3] - t)) for T in Ts)
+        spread_deg = float(np.degrees((rot * Rm.inv()).magnitude().max()))
+        out[inst] = RightCamera(inst, make_T(Rm.as_matrix(), t), string_model(rs, cname, frame, thermal=False),
+                                tuple(r.product_id for r in rs), tuple(r.ccd_temperature_degc for r in rs),
+                                spread_m, spread_deg)
+    return out
+
+
+def add_right_cameras(d: dict, recs: Sequence[LabelRecord]) -> dict:
+    """The config dict ``d`` (the fitted chain) with the right Navcams of ``recs`` added below its tilt frame."""
+    from pipeline.geometry.frames import rpy_deg_from_matrix
+
+    model = RoverModel(RoverConfig.model_validate(d))
+    rights = fit_right_cameras(model, recs)
+    d = dict(d, frames=dict(d["frames"]), cameras=dict(d["cameras"]), provenance=dict(d.get("provenance") or {}))
+    prov = {}
+    for inst, rc in rights.items():
+        cname, frame = RIGHT_STRINGS[inst]
+        d["frames"][frame] = {"parent": model.tilt_frame, "xyz_m": [float(x) for x in rc.T_tilt_cam[:3, 3]],
+                              "rpy_deg": [float(x) for x in rpy_deg_from_matrix(rc.T_tilt_cam[:3, :3])]}
+        d["cameras"][cname] = {"model": "cahvor", "frame": frame, "width_px": SIZE_PX, "height_px": SIZE_PX,
+                               **{k: v for k, v in rc.string.camera.as_dict().items() if k != "model"}}
+        prov[cname] = {"labels": list(rc.labels), "ccd_temperatures_degc": list(rc.temperatures_degc),
+                       "mount_spread_m": rc.spread_m, "mount_spread_deg": rc.spread_deg,
+                       "note": "mount = the label pose through the fitted chain at AZIMUTH/ELEVATION-MEASURED; "
+                               "intrinsics the label CAHVOR summed 4x4 (CahvorCamera.scaled); no thermal model "
+                               "(one temperature)"}
+    d["provenance"]["right_cameras"] = prov
+    return d
+
+
 HEADER = """\
 # msl-curiosity: Curiosity's Remote Sensing Mast (RSM) and left Navcams, fitted to flight labels.
 #
@@ -249,6 +314,13 @@ HEADER = """\
 # -29..+4 degC and its centre ~5 um/degC; `thermal` gives C, H and V linear in
 # the CCD temperature (the label's B_LEFT_NAV_CCD):
 # RoverModel.camera(name, temperature_degc=T).
+# Right Navcams (navcam_right_b; no right-A label in the data): fixed below
+# rsm_elevation, their mount the right label's pose carried through the fitted
+# chain at its measured angles (add_right_cameras; provenance.right_cameras);
+# intrinsics the label's, summed 4x4; no thermal model (one label, one temperature).
+# Full frames (1024 px): RoverModel.camera(name).upscaled(4); the summing
+# convention is pixel centres: x_full = 4 x_summed + 1.5 (CahvorCamera.upscaled),
+# which the 1024-px flight labels confirm to 0.01 px (a corner convention would be 0.375 px off).
 # The aim camera is unset: Curiosity carries no MSCam in this config.
 """
 
@@ -262,9 +334,21 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="fit configs/rovers/msl-curiosity.yaml to MSL Navcam labels")
     ap.add_argument("labels", type=Path)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--right", type=Path, action="append", default=[],
+                    help="right-Navcam labels (file or folder) to add below the fitted chain")
+    ap.add_argument("--chain", type=Path, help="keep this config's fitted chain (no refit): only add --right cameras")
     a = ap.parse_args(argv)
+    rights = [r for p in a.right for r in read_labels(p) if r.instrument_id in RIGHT_STRINGS]
+    if a.chain:
+        d = yaml.safe_load(a.chain.read_text())
+        d = add_right_cameras(d, rights)
+        write_config(d, a.out)
+        print(f"wrote {a.out}: right cameras {sorted(d['provenance']['right_cameras'])} on the chain of {a.chain}")
+        return 0
     recs = read_labels(a.labels)
     d, res, _, _ = fit_msl(recs)
+    if rights:
+        d = add_right_cameras(d, rights)
     write_config(d, a.out)
     print(f"wrote {a.out}: fit {res.after.as_dict()}, validation {res.validation_after.as_dict()}, held {[p.name for p in res.held]}")
     return 0
@@ -295,7 +379,8 @@ def _rms(a) -> float:
 
 def agreement(model: RoverModel, recs: Sequence[LabelRecord], angles: str = "MEASURED", thermal: bool = True,
               ranges_m: Sequence[float] = (2.0, 5.0, 10.0, 20.0), grid: int = 7) -> PoseAgreement:
-    """How well ``model`` reproduces each label's camera (256-px frames for the reprojection).
+    """How well ``model`` reproduces each label's camera (reprojection in summed 256-px pixels; a 1024-px label
+    is compared with the config camera :meth:`~pipeline.cameras.cahvor.CahvorCamera.upscaled` to its frame).
 
     Reprojection: points on the label camera's rays through a ``grid``² grid of pixels at ``ranges_m``,
     projected by the config camera at the label's angles (and CCD temperature when ``thermal``).
@@ -305,23 +390,26 @@ def agreement(model: RoverModel, recs: Sequence[LabelRecord], angles: str = "MEA
     u = np.linspace(0.0, SIZE_PX - 1.0, grid)
     uv = np.array([(a, b) for a in u for b in u])
     for r in recs:
-        cname, frame = STRINGS[r.instrument_id]
+        cname, frame = CAMERAS[r.instrument_id]
         az, el = r.angle_deg(f"AZIMUTH-{angles}"), r.angle_deg(f"ELEVATION-{angles}")
         T_ref_cam = model.T(ref, frame, az, el)
         lab = label_camera(r)
         cam = model.camera(cname, r.ccd_temperature_degc if thermal else None)
+        if r.lines != SIZE_PX and r.lines % SIZE_PX == 0:  # a full frame: the config's summed camera upscaled
+            cam = cam.upscaled(r.lines // SIZE_PX)
         C_cfg = T_ref_cam[:3, :3] @ cam.centre_m + T_ref_cam[:3, 3]
         A_cfg = T_ref_cam[:3, :3] @ cam.axis
         dc.append(np.linalg.norm(C_cfg - lab.C))
         da.append(np.degrees(np.arccos(np.clip(A_cfg @ lab.A, -1.0, 1.0))))
-        if r.lines != SIZE_PX:
+        if r.lines != cam.height_px:
             continue
-        rays = lab.unproject(uv)
+        rays = lab.unproject(uv * (r.lines / SIZE_PX) + 0.5 * (r.lines / SIZE_PX - 1))
         P = np.concatenate([lab.C + rays * d for d in ranges_m])
         T_cam_ref = np.linalg.inv(T_ref_cam)
         pc = P @ T_cam_ref[:3, :3].T + T_cam_ref[:3, 3]
-        e = np.linalg.norm(cam.project(pc) - np.tile(uv, (len(ranges_m), 1)), axis=1)
-        dr.append(e)
+        e = np.linalg.norm(cam.project(pc) - np.tile(uv * (r.lines / SIZE_PX) + 0.5 * (r.lines / SIZE_PX - 1),
+                                                      (len(ranges_m), 1)), axis=1)
+        dr.append(e * (SIZE_PX / r.lines))  # in summed (256-px) pixels for every frame size
     dr = np.concatenate(dr) if dr else np.zeros(0)
     return PoseAgreement(len(recs), _rms(dc), float(np.max(dc)), _rms(da), float(np.max(da)), _rms(dr),
                          float(dr.max()) if dr.size else float("nan"))
