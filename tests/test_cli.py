@@ -174,3 +174,32 @@ def test_valid_input_never_fails_the_sheet_schema(tmp_path, write_rover):
     r = _run("aim", "--rover", write_rover(edit=rename), "--target-rover", -0.3, 0.8, 4.0, "--json")
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["commands"][0]["mscam"]["bands_nm"] == [450.0, 650.0]
+
+
+def test_pick_refuses_a_reused_id_unless_replace(mini_runs, tmp_path):
+    """pick WS --site N E --id mine1 twice at different spots: the second is exit 2 naming the id (nothing added);
+    with replace the station's earlier observation is replaced; the same pick again is recorded once."""
+    import shutil
+
+    from pipeline.app.adhoc import cli_target, pick_into_catalogue
+    from pipeline.inputs.catalogue import Catalogue
+
+    ws = tmp_path / "ws"
+    shutil.copytree(mini_runs["root"] / "A", ws)
+    n, e = mini_runs["A"].sheet["commands"][0]["target"]["site_ned_m"][:2]
+    r = _run("pick", ws, "--site", n, e, "--id", "mine1")
+    assert r.exit_code == 0, r.output
+    r = _run("pick", ws, "--site", n + 0.3, e, "--id", "mine1")
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1, r.output
+    assert "--id" in lines[0] and "'mine1' was already picked at station A" in lines[0] and "--replace" in lines[0]
+    cat = Catalogue.of_workspace(ws)
+    assert len(cat.history("mine1")) == 1
+    cat.close()
+    assert _run("pick", ws, "--site", n, e, "--id", "mine1").exit_code == 0  # the same pick again: recorded once
+    picked, refused, _ = pick_into_catalogue(ws, [cli_target(id="mine1", site_ned_m=(n + 0.3, e, 0.0))], replace=True)
+    assert [p.id for p in picked] == ["mine1"] and not refused
+    cat = Catalogue.of_workspace(ws)
+    (h,) = cat.history("mine1")
+    cat.close()
+    assert abs(h["site_ned_m"][0] - (n + 0.3)) < 1e-9

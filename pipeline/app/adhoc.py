@@ -201,8 +201,13 @@ def _plan_on_terrain(ctx, targets: list[Target], settings: Settings, current, bl
 
 
 def pick_into_catalogue(ws_root: Path, targets: list[Target] | None, force: bool = False,
-                        log=lambda m: None, targets_file: Path | None = None) -> tuple[list[PickedTarget], list[Refusal], Path]:
-    """Pick ``targets`` (default: the station's targets.yaml) on the workspace's terrain into its catalogue."""
+                        log=lambda m: None, targets_file: Path | None = None,
+                        replace: bool = False) -> tuple[list[PickedTarget], list[Refusal], Path]:
+    """Pick ``targets`` (default: the station's targets.yaml) on the workspace's terrain into its catalogue.
+
+    A target id that already has a different observation at this station is bad input (exit 2, nothing added)
+    unless ``replace`` (``--replace``): then this station's earlier observations of it are dropped first.  The
+    same observation again (the same pick re-run) is recorded once, as before."""
     from pipeline.app.day import open_day, recorded_request
 
     request = recorded_request(ws_root, "WORKSPACE")
@@ -220,17 +225,33 @@ def pick_into_catalogue(ws_root: Path, targets: list[Target] | None, force: bool
     picked, refused = [], []
     terrain = ctx.terrain()
     with WorkspaceLock(ctx.ws.root, warn=log):
+        for t in targets:
+            try:
+                picked.append(pick(t, ctx.station, ctx.ws, ctx.model, terrain, force=force, settings=ctx.settings.pick))
+            except TargetRefused as exc:
+                refused.append(Refusal.of(exc))
         cat = Catalogue.of_workspace(ctx.ws.root)
         try:
-            for t in targets:
-                try:
-                    pt = pick(t, ctx.station, ctx.ws, ctx.model, terrain, force=force, settings=ctx.settings.pick)
-                except TargetRefused as exc:
-                    refused.append(Refusal.of(exc))
-                    continue
+            if not replace:
+                for pt in picked:
+                    _refuse_reused_id(cat, pt, ctx.station.id, targets_file)
+            for pt in picked:
+                if replace:
+                    cat.drop(pt.id, ctx.station.id)
                 cat.add(pt.id, ctx.station.id, pt.site_ned_m, pt.sigma_m, pt.picked_by, pt.range_m, pt.block,
                         pt.bands_nm, pt.note, pt.detail)
-                picked.append(pt)
         finally:
             cat.close()
     return picked, refused, ctx.ws.root / "catalogue.sqlite"
+
+
+def _refuse_reused_id(cat: Catalogue, pt: PickedTarget, station: str, targets_file: Path | None) -> None:
+    """BadInput when the catalogue holds an observation of ``pt.id`` at ``station`` other than this very pick."""
+    same = (pt.picked_by, *(float(x) for x in pt.site_ned_m), float(pt.sigma_m))
+    for h in cat.history(pt.id):
+        if h["station"] == station and (h["picked_by"], *h["site_ned_m"], h["sigma_m"]) != same:
+            n, e, d = h["site_ned_m"]
+            raise BadInput(f"target id {pt.id!r} was already picked at station {station} (N {n:.3f} E {e:.3f} D {d:.3f} m, "
+                           f"{h['picked_by']}, {h['created_utc']}); give --replace to pick it again, or another --id",
+                           file=str(targets_file) if targets_file else str(cat.path),
+                           field=f"targets (id {pt.id!r}).id" if targets_file else "--id")

@@ -69,6 +69,12 @@ class Catalogue:
                          datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")))
         self.db.commit()
 
+    def drop(self, target_id: str, station: str) -> int:
+        """Remove the observations of ``target_id`` made at ``station`` (a pick replaced); how many there were."""
+        n = self.db.execute("DELETE FROM observations WHERE target_id = ? AND station = ?", (target_id, station)).rowcount
+        self.db.commit()
+        return n
+
     def target(self, target_id: str) -> dict | None:
         r = self.db.execute("SELECT id, first_station, range_min_m, range_max_m, block_json, bands_json, note FROM targets "
                             "WHERE id = ?", (target_id,)).fetchone()
