@@ -10,8 +10,14 @@ import pytest
 
 from pipeline.errors import BadInput
 from pipeline.geometry.frames import make_T, rot_z
-from pipeline.traverse.model import (CataloguedTarget, FrameLink, SiteFrame, StationRecord, Traverse,
-                                     UncertainPose)
+from pipeline.traverse.model import (
+    CataloguedTarget,
+    FrameLink,
+    SiteFrame,
+    StationRecord,
+    Traverse,
+    UncertainPose,
+)
 from pipeline.traverse.uncertain import compose, invert, relative, transform_point
 
 
@@ -56,7 +62,7 @@ def test_compose_and_invert_match_monte_carlo():
     mc = _cov_of(np.linalg.inv(_sample(T1, C1, rng, 20000)), Ti)
     assert 0 < np.abs(mc - Ci).max() < 0.05 * np.abs(Ci).max()
     # relative to an exact pose: the covariance rotated into its axes (hand: 90 deg about down swaps N and E)
-    Tr, Cr = relative(make_T(rot_z(np.pi / 2)), np.eye(4), np.diag([0, 0, 0, 1.0, 4.0, 9.0]))
+    _, Cr = relative(make_T(rot_z(np.pi / 2)), np.eye(4), np.diag([0, 0, 0, 1.0, 4.0, 9.0]))
     assert np.allclose(np.diag(Cr)[3:], [4.0, 1.0, 9.0])
 
 

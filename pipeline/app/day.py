@@ -88,7 +88,7 @@ def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | 
         raise BadInput(f"station {prev_station.id!r} has no pick of {unknown[0]!r} to hand over (picked: "
                        f"{', '.join(picked) or 'none'})", field="--target")
     keys = {n: (w.manifest(n) or {}).get("key", "missing") for n in DAY_STAGES}
-    return PreviousStation(w, prev_station, sheet, picks, todo, keys)
+    return PreviousStation.posed(w, prev_station, sheet, picks, todo, keys)  # its corrected pose, not its telemetry
 
 
 def _present(p: Path) -> bool:

@@ -8,13 +8,18 @@ stages never re-validate and never read anything the context does not name.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from pipeline.geometry.frames import T_site_rover_from_pose
+from pipeline.geometry.frames import (
+    T_site_rover_from_pose,
+    hpr_deg_from_T_site_rover,
+    invert_T,
+    transform_points,
+)
 from pipeline.inputs.physical import Id, Name
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station
@@ -41,7 +46,13 @@ class DayRequest(BaseModel):
 
 @dataclass
 class PreviousStation:
-    """The station a cross-station day hands targets over from."""
+    """The station a cross-station day hands targets over from, posed where the traverse puts it.
+
+    ``station`` carries the previous station's corrected pose (the traverse graph's, else the one its sheet
+    states: its own displacement's, or its telemetry for the first station), never its telemetry alone; and
+    ``picks`` are moved into that frame (a station's picks are made in its telemetry frame).  The new station's
+    displacement is then relative to the corrected pose, and a chain of stations stays in one site frame.
+    ``telemetry`` keeps the station as its archive states it."""
 
     ws: Workspace
     station: Station
@@ -49,12 +60,41 @@ class PreviousStation:
     picks: PickResult
     handoff: list[str]
     stage_keys: dict[str, str]  # keys of its committed stages (pick, stereo, dem, ...)
+    telemetry: Station | None = None  # as its archive states it (None: ``station`` is not re-posed)
+    cov6: np.ndarray | None = None  # the corrected pose's covariance ([rad, m], left, site axes), if known
+    pose_source: str = "telemetry"
+
+    @classmethod
+    def posed(cls, ws: Workspace, station: Station, sheet: dict, picks: PickResult, handoff: list[str],
+              stage_keys: dict[str, str], T_site_rover: np.ndarray | None = None, cov6: np.ndarray | None = None,
+              source: str | None = None) -> PreviousStation:
+        """The previous station at ``T_site_rover`` (the traverse graph's pose; None: the pose its sheet states)."""
+        if T_site_rover is None:
+            p = sheet["rover_pose"]
+            T_site_rover = T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
+            source = source or f"sheet ({p.get('source', 'telemetry')})"
+        T_corr_tel = T_site_rover @ invert_T(station.T_site_rover())
+        pos, hpr = hpr_deg_from_T_site_rover(T_site_rover)
+        tel = station.info.rover_pose
+        sig = {}
+        if cov6 is not None:
+            c = np.asarray(cov6, float)
+            sig = {"position_sigma_m": float(np.sqrt(np.trace(c[3:, 3:]) / 3)),
+                   "heading_sigma_deg": float(np.rad2deg(np.sqrt(c[2, 2]))),
+                   "attitude_sigma_deg": float(np.rad2deg(np.sqrt(max(c[0, 0], c[1, 1]))))}
+        pose = tel.model_copy(update={"position_ned_m": tuple(float(v) for v in pos), "heading_deg": float(hpr[0]),
+                                      "pitch_deg": float(hpr[1]), "roll_deg": float(hpr[2]), **sig})
+        at = replace(station, info=station.info.model_copy(update={"rover_pose": pose}))
+        moved = picks.model_copy(update={"picked": [
+            pt.model_copy(update={"site_ned_m": tuple(float(v) for v in transform_points(T_corr_tel, pt.p_site))})
+            for pt in picks.picked]})
+        return cls(ws, at, sheet, moved, handoff, stage_keys, telemetry=station,
+                   cov6=None if cov6 is None else np.asarray(cov6, float), pose_source=source or "traverse")
 
     @property
     def T_site_rover(self) -> np.ndarray:
-        """The pose its sheet states (telemetry, or corrected by its own displacement)."""
-        p = self.sheet["rover_pose"]
-        return T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
+        """The corrected pose (the one ``station`` carries; see the class)."""
+        return self.station.T_site_rover()
 
 
 @dataclass

@@ -65,7 +65,7 @@ class UncertainPose(_T):
     _C_ok = field_validator("cov6")(classmethod(lambda cls, v: _square(v, 6, "cov6")))
 
     @classmethod
-    def of(cls, frame: str, T: np.ndarray, cov6: np.ndarray) -> "UncertainPose":
+    def of(cls, frame: str, T: np.ndarray, cov6: np.ndarray) -> UncertainPose:
         c = np.asarray(cov6, float)
         return cls(frame=frame, T=np.asarray(T, float).tolist(), cov6=(0.5 * (c + c.T)).tolist())
 
@@ -195,7 +195,7 @@ class Traverse(_T):
         return atomic_write_text(Path(folder) / TRAVERSE_FILE, self.model_dump_json(indent=1) + "\n")
 
     @classmethod
-    def load(cls, folder: str | Path, option: str | None = None) -> "Traverse":
+    def load(cls, folder: str | Path, option: str | None = None) -> Traverse:
         """Read ``folder/traverse.json`` strictly (BadInput naming the file and field on any problem)."""
         path = Path(folder) / TRAVERSE_FILE
         if not path.is_file():
@@ -212,7 +212,7 @@ class Traverse(_T):
         for what, vals in (("frames", names), ("stations", ids)):
             dup = {v for v in vals if vals.count(v) > 1}
             if dup:
-                raise BadInput(f"{what} named twice: {sorted(dup)[0]!r}", file=where, field=what)
+                raise BadInput(f"{what} named twice: {min(dup)!r}", file=where, field=what)
         for i, s in enumerate(self.stations):
             for fld, fr in (("frame", s.frame), ("telemetry.frame", s.telemetry.frame),
                             ("pose.frame", s.pose.frame if s.pose else s.frame)):

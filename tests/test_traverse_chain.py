@@ -1,0 +1,150 @@
+"""The chain-of-three site-frame error (issue 30): a station's displacement is relative to the previous
+station's corrected pose, never to its telemetry.
+
+On the code before the fix, station C of the mini chain (A -> B 3.2 m -> C 3.0 m) was placed in the frame of B's
+telemetry: its sheet pose was off the truth by 0.25 m and 1.43 deg (B's odometry error); with the fix 5 mm and
+0.01 deg.  A, B, C are built by the traverse simulator (pipeline/tools/simulator/traverse.py) into a cache.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pipeline.geometry.frames import (
+    T_site_rover_from_pose,
+    hpr_deg_from_T_site_rover,
+    invert_T,
+    transform_points,
+)
+from tests.conftest import DATA, MINI_SETTINGS, REPO, _once_per_session, _repo_tag
+
+CHAIN = DATA / "mini_traverse.yaml"
+
+
+def _fingerprint() -> str:
+    from pipeline.run.codehash import code_key, module_closure
+
+    h = hashlib.sha256(CHAIN.read_bytes() + (DATA / "mini_rover.yaml").read_bytes())
+    h.update(code_key(module_closure("pipeline.tools.simulator.traverse")).encode())
+    return h.hexdigest()
+
+
+def build_chain(dest: Path) -> Path:
+    """Build the mini chain's stations A, B, C into ``dest`` (each carrying the mini rover config)."""
+    from pipeline.tools.simulator.traverse import TraverseScenario, build_traverse
+
+    raw = yaml.safe_load(CHAIN.read_text())
+    raw["rover_config"] = str(DATA / "mini_rover.yaml")
+    build_traverse(TraverseScenario.model_validate(raw), dest)
+    for sid in ("A", "B", "C"):
+        shutil.copy(DATA / "mini_rover.yaml", dest / sid / "rover.yaml")
+        st = yaml.safe_load((dest / sid / "station.yaml").read_text())
+        st["rover_config"] = "rover.yaml"
+        (dest / sid / "station.yaml").write_text(yaml.safe_dump(st, sort_keys=False))
+    return dest
+
+
+@pytest.fixture(scope="module")
+def chain_build() -> Path:
+    cache = REPO / "sample_data" / "build_mini_traverse"
+    fp = _fingerprint()
+    with open(cache.parent / ".build_mini_traverse.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        m = cache / "manifest.json"
+        if m.exists() and json.loads(m.read_text()).get("fingerprint") == fp:
+            return cache
+        tmp = Path(tempfile.mkdtemp(prefix=".build_mini_traverse-", dir=cache.parent))
+        build_chain(tmp)
+        (tmp / "manifest.json").write_text(json.dumps({"fingerprint": fp}))
+        if cache.exists():
+            shutil.rmtree(cache)
+        os.replace(tmp, cache)
+    return cache
+
+
+@pytest.fixture(scope="module")
+def chain_runs(chain_build, tmp_path_factory):
+    """The days of A, B (previous A), C (previous B); kept between sessions (the stage keys decide reuse)."""
+    from pipeline.app.day import make_request, run_day
+
+    root = tmp_path_factory.getbasetemp().parent / f"chain_runs-{_repo_tag()}"
+    root.mkdir(parents=True, exist_ok=True)
+
+    def run():
+        out, prev = {}, None
+        for sid in ("A", "B", "C"):
+            out[sid] = run_day(make_request(chain_build / sid, settings_file=MINI_SETTINGS, previous=prev), root / sid)
+            prev = root / sid
+        return out
+
+    with open(root / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return _once_per_session(root, run)
+
+
+def _truth(build: Path, sid: str) -> np.ndarray:
+    t = yaml.safe_load((build / sid / "truth" / "pose.yaml").read_text())
+    return T_site_rover_from_pose(t["position_ned_m"], t["heading_deg"], t["pitch_deg"], t["roll_deg"])
+
+
+@pytest.mark.slow
+def test_the_third_station_is_placed_in_the_site_frame_not_in_the_previous_telemetry(chain_build, chain_runs):
+    # the chain is one that shows the error: B's telemetry is off by decimetres and more than a degree
+    tel = yaml.safe_load((chain_build / "B" / "station.yaml").read_text())["rover_pose"]
+    T_tel_b = T_site_rover_from_pose(tel["position_ned_m"], tel["heading_deg"], tel["pitch_deg"], tel["roll_deg"])
+    tb = _truth(chain_build, "B")
+    assert np.linalg.norm(T_tel_b[:3, 3] - tb[:3, 3]) > 0.15
+    c = chain_runs["C"].sheet
+    assert c["rover_pose"]["source"] == "displacement from station B"
+    p = c["rover_pose"]
+    tc = _truth(chain_build, "C")
+    pos_err = float(np.linalg.norm(np.array(p["position_ned_m"]) - tc[:3, 3]))
+    head_err = float(abs(p["heading_deg"] - hpr_deg_from_T_site_rover(tc)[1][0]))
+    assert 0 < pos_err < 0.03, pos_err  # before the fix: 0.25 m
+    assert 0 < head_err < 0.1, head_err  # before the fix: 1.43 deg
+
+
+@pytest.mark.slow
+def test_the_target_handed_from_the_second_station_is_aimed_at_its_true_place(chain_build, chain_runs):
+    """B's far rock, handed to C: its point in C's rover frame as commanded against the truth."""
+    cmd = next(x for x in chain_runs["C"].sheet["commands"] if x["target_id"] == "rock_bc")
+    truth = {t["id"]: t for t in yaml.safe_load((chain_build / "B" / "truth" / "targets.yaml").read_text())["targets"]}
+    p_true_c = transform_points(invert_T(_truth(chain_build, "C")), np.array(truth["rock_bc"]["site_ned_m"]))
+    err = float(np.linalg.norm(np.array(cmd["target"]["rover_m"]) - p_true_c))
+    assert 0 < err < 0.06, err  # before the fix: the C pose error (0.25 m, 1.4 deg at 3 m) moved it
+
+
+@pytest.mark.slow
+def test_the_previous_station_is_posed_at_its_corrected_pose_with_its_picks(chain_build, chain_runs):
+    """Hand check on the chain's B: its sheet states its displacement pose; as a previous station B carries that
+    pose (not its telemetry) and its picks move by T_corrected inv(T_telemetry)."""
+    from pipeline.inputs.station import Station
+    from pipeline.products.artifacts import load_picks, sheet_path
+    from pipeline.products.context import PreviousStation
+    from pipeline.products.sheet import load_sheet
+    from pipeline.run.workspace import Workspace
+
+    w = Workspace(chain_runs["B"].workspace)
+    st = Station.open(chain_build / "B")
+    sheet = load_sheet(sheet_path(w))
+    assert sheet["rover_pose"]["source"].startswith("displacement")
+    prev = PreviousStation.posed(w, st, sheet, load_picks(w), [], {})
+    p = sheet["rover_pose"]
+    T_sheet = T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
+    assert np.allclose(prev.T_site_rover, T_sheet, atol=1e-9)
+    assert np.allclose(prev.station.T_site_rover(), T_sheet, atol=1e-9)
+    assert not np.allclose(prev.telemetry.T_site_rover(), T_sheet, atol=1e-3)
+    M = T_sheet @ invert_T(st.T_site_rover())
+    for a, b in zip(load_picks(w).picked, prev.picks.picked):
+        assert np.allclose(b.p_site, transform_points(M, a.p_site), atol=1e-9)
+        assert 0 < np.linalg.norm(b.p_site - a.p_site)
