@@ -74,6 +74,8 @@ class PreviousStation:
             T_site_rover = T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
             source = source or f"sheet ({p.get('source', 'telemetry')})"
         T_corr_tel = T_site_rover @ invert_T(station.T_site_rover())
+        if cov6 is None and np.allclose(T_corr_tel, np.eye(4), rtol=0, atol=1e-12):  # a first station: as it is
+            return cls(ws, station, sheet, picks, handoff, stage_keys, telemetry=station, pose_source=source)
         pos, hpr = hpr_deg_from_T_site_rover(T_site_rover)
         tel = station.info.rover_pose
         sig = {}
