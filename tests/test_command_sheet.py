@@ -388,7 +388,8 @@ def test_every_bounded_field_of_the_schema_agrees_with_its_input_bound():
     computed = {f"{ae}/three_sigma_deg", f"{ae}/three_sigma_px/items", f"{ae}/survey_sigma_px/oneOf/0/items",
                 f"{ae}/margin_deg", "$defs/refusal/properties/reason", "$defs/suggested_pose/properties/drive_m",
                 "$defs/suggested_pose/properties/slope_deg", "$defs/suggested_pose/properties/roughness_m",
-                f"{cmd}/solver/properties/alternatives_deg", "properties/software/properties/version"}
+                f"{cmd}/solver/properties/alternatives_deg", "properties/software/properties/version",
+                f"{cmd}/unchecked"}
     seen = set()
     for path, bounds in _bounded_fields(schema()):
         seen.add(path)
