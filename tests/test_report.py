@@ -24,19 +24,32 @@ from pipeline.products.sheet import schema_errors
 from pipeline.tools.simulator.truth import StationTruth
 from stages.sheet.grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb
 from stages.sheet.mscam_figure import FONT, draw_mscam_figure
-from stages.sheet.mscam_view import (LABEL_FONT, LABEL_OFFSET_PX, LABEL_SCALE, NUMBER_FONT, NUMBER_OFFSET_PX, NUMBER_SCALE,
-                                     mscam_preview, mscam_render, outlined_text)
-from stages.sheet.report import build_scene, write_report
+from stages.sheet.mscam_view import (
+    LABEL_FONT,
+    LABEL_OFFSET_PX,
+    LABEL_SCALE,
+    NUMBER_FONT,
+    NUMBER_OFFSET_PX,
+    NUMBER_SCALE,
+    mscam_preview,
+    mscam_render,
+    outlined_text,
+)
+from stages.sheet.report import build_scene, earlier_stations, write_report
 from stages.sheet.report_stage import refused_positions
 from stages.sheet.site_map import COLORS, draw_site_map
 
 
 def _day(ws: Path):
     """(context, sheet, scene) of a workspace, as the report stage builds them."""
+    from pipeline.products.artifacts import displacement_exists, load_displacement
+
     ctx = open_day(recorded_request(ws), ws)
     sheet = load_sheet(ctx.ws)
-    scene = build_scene(sheet, ctx.model, ctx.terrain(), ctx.station.T_site_rover(), ctx.station.info.site_frame,
-                        refused_positions(ctx, sheet), ctx.previous.station.id if ctx.previous else None)
+    rec = load_displacement(ctx.ws) if ctx.previous is not None and displacement_exists(ctx.ws) else None
+    T = ctx.station.T_site_rover()
+    scene = build_scene(sheet, ctx.model, ctx.terrain(), T, ctx.station.info.site_frame, refused_positions(ctx, sheet),
+                        ctx.previous.station.id if ctx.previous else None, earlier_stations(ctx.previous, rec, T))
     return ctx, sheet, scene
 
 
@@ -128,6 +141,101 @@ def test_the_maps_draw_the_rover_every_command_with_its_footprint_and_every_refu
         assert [d.target_id for d in scene.drive_spots] == [r["target_id"]] and not scene.no_drive_spot
         assert any(k.startswith(f"drive:{r['target_id']}") for k in art)
         assert "scalebar" in art and "north" in art
+
+
+def _label_boxes(fig) -> tuple[list, list]:
+    """(label Annotations, their text boxes in display px after a draw): every annotation of the map with text."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Annotation, Text
+
+    canvas = fig.canvas if hasattr(fig.canvas, "get_renderer") else FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    labels = [t for t in fig.axes[0].texts if isinstance(t, Annotation) and t.get_text()]
+    return labels, [Text.get_window_extent(t, r) for t in labels]  # the text alone, not its leader line
+
+
+def _overlaps(boxes) -> list[tuple[int, int, float]]:
+    out = []
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            a, b = boxes[i], boxes[j]
+            w, h = min(a.x1, b.x1) - max(a.x0, b.x0), min(a.y1, b.y1) - max(a.y0, b.y0)
+            if w > 0 and h > 0:
+                out.append((i, j, float(w * h)))
+    return out
+
+
+@pytest.mark.parametrize("which", ["a", "b", "crowded"])
+def test_map_labels_never_overlap_and_moved_ones_have_leader_lines(day_a, day_b, which):
+    """The text boxes of the map's labels (after a draw, as matplotlib lays them out) overlap neither each other
+    nor any marker; a crowd of targets a few cm apart (as rock_vega / rock_sirius on the sample) gets its labels
+    spread out, each moved one tied to its marker by a leader line."""
+    import copy
+
+    from matplotlib.transforms import Bbox
+
+    from stages.sheet.site_map import MapTarget
+
+    ctx, _, scene = day_b if which == "b" else day_a
+    if which == "crowded":
+        scene = copy.deepcopy(scene)
+        n0, e0 = next(t.ne_m for t in scene.targets if t.kind == "commanded")
+        for k, (dn, de) in enumerate([(0.03, 0.0), (-0.03, 0.02), (0.0, 0.05), (0.06, -0.04), (-0.05, -0.05),
+                                      (0.02, 0.08)]):
+            scene.targets.append(MapTarget(id=f"rock_crowd_{k}", kind="commanded" if k % 2 else "refused",
+                                           ne_m=(n0 + dn, e0 + de), check="pick"))
+    for layer in ("dom", "hillshade"):
+        fig = draw_site_map(scene, ctx.terrain(), layer)
+        labels, boxes = _label_boxes(fig)
+        drawn = [t for t in scene.targets if t.ne_m is not None]
+        assert len(labels) == len(drawn) + 1 + len(scene.drive_spots) + len(scene.earlier)  # + the rover
+        assert _overlaps(boxes) == [], (which, layer, [(labels[i].get_text(), labels[j].get_text(), a)
+                                                       for i, j, a in _overlaps(boxes)])
+        ax = fig.axes[0]
+        k = fig.dpi / 72.0
+        for t in labels:
+            x, y = ax.transData.transform(t.xy)
+            marker = Bbox.from_extents(x - 6 * k, y - 6 * k, x + 6 * k, y + 6 * k)
+            assert _overlaps([marker, *boxes]) == [] or all(i != 0 for i, _, _ in _overlaps([marker, *boxes])), \
+                (which, t.get_text())
+        moved = [t for t in labels if t.arrow_patch is not None]
+        for t in labels:  # a label without a leader sits at its marker's corner (8 pt, 6 pt off)
+            if t.arrow_patch is None:
+                assert tuple(map(abs, t.xyann)) == (8, 6), t.get_text()
+        if which == "crowded":
+            assert len(moved) >= 3, [t.get_text() for t in moved]
+
+
+def test_station_bs_map_shows_station_a_and_the_traverse(mini_runs, day_a, day_b):
+    """B's maps draw station A (a hollow rover marker, labelled) where B's measured displacement puts it in B's DEM
+    frame, and the traverse from it to B's rover; A's own maps draw no earlier station."""
+    from pipeline.products.artifacts import load_displacement
+
+    ctx, _, scene = day_b
+    assert [s.station for s in scene.earlier] == ["A"] and not day_a[2].earlier
+    rec = load_displacement(ctx.ws)
+    T_a = ctx.station.T_site_rover() @ invert_T(rec.T_site_rover) @ ctx.previous.T_site_rover  # A in B's DEM frame
+    a = scene.earlier[0]
+    assert np.hypot(a.ne_m[0] - T_a[0, 3], a.ne_m[1] - T_a[1, 3]) < 1e-9 and rec.passed
+    assert a.note == "through the measured displacement"
+    # A's telemetry position (the simulator's site frame is shared): the displacement moves it by centimetres
+    tel = mini_runs["A"].sheet["rover_pose"]["position_ned_m"]
+    assert 0 < np.hypot(a.ne_m[0] - tel[0], a.ne_m[1] - tel[1]) < 0.3
+    for layer, name in (("dom", "dom_targets.png"), ("hillshade", "hillshade.png")):
+        fig = draw_site_map(scene, ctx.terrain(), layer)
+        art = _artists(fig)
+        (e,), (n,) = art["station:A"].get_data()
+        assert (n, e) == pytest.approx(a.ne_m, abs=1e-9)
+        tn, te = art["traverse"].get_ydata(), art["traverse"].get_xdata()
+        assert (tn[0], te[0]) == pytest.approx(a.ne_m) and (tn[-1], te[-1]) == pytest.approx(tuple(scene.rover_ne))
+        x0, x1 = fig.axes[0].get_xlim()
+        y0, y1 = fig.axes[0].get_ylim()
+        assert x0 < e < x1 and y0 < n < y1  # the map's extent takes station A in
+        assert any(t.get_text() == "station A (earlier)" for t in fig.axes[0].texts)
+        png = _png(report_path(mini_runs["root"] / "B").parent / name)  # the day's picture has it too
+        r, c = _px(fig, e + 0.5 * (scene.rover_ne[1] - e), n + 0.5 * (scene.rover_ne[0] - n))
+        assert any(_near(png[r + dr, c + dc], COLORS["rover"], 60) for dr in range(-2, 3) for dc in range(-2, 3))
 
 
 def test_a_hand_over_is_drawn_where_the_target_is_on_this_stations_dem(mini_runs, day_b):

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.geometry.frames import T_site_rover_from_pose
+from pipeline.geometry.frames import T_site_rover_from_pose, invert_T
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
 from pipeline.run.cpu import workers
@@ -34,7 +34,7 @@ from pipeline.run.memory import keep_freed_memory
 
 from .mscam_figure import draw_mscam_figure
 from .mscam_view import footprint, mscam_preview, mscam_rays, mscam_render
-from .site_map import DriveSpot, MapScene, MapTarget, draw_site_map
+from .site_map import DriveSpot, EarlierStation, MapScene, MapTarget, draw_site_map
 
 
 @dataclass
@@ -50,12 +50,31 @@ def _site(T: np.ndarray, rover_m) -> np.ndarray:
     return T[:3, :3] @ np.asarray(rover_m, float) + T[:3, 3]
 
 
+def earlier_stations(previous, displacement, T_site_rover_dem: np.ndarray) -> list[EarlierStation]:
+    """The previous station of a cross-station day in this DEM's frame: its pose in the chain's site frame
+    (``previous.T_site_rover``) carried through this station's measured displacement when it passed (the DEM's
+    telemetry pose T_dem against the corrected pose T_corr: T_dem T_corr^-1), else as the odometry has it
+    (the telemetry frames taken as one site frame).  [] without a previous station."""
+    if previous is None:
+        return []
+    if displacement is not None and displacement.passed and displacement.estimate is not None:
+        M, note = T_site_rover_dem @ invert_T(displacement.T_site_rover), "through the measured displacement"
+    else:
+        M, note = np.eye(4), "through the odometry"
+    T = M @ previous.T_site_rover
+    f = T[:3, 2]  # rover Z (forward) in site NED
+    return [EarlierStation(previous.station.id, (float(T[0, 3]), float(T[1, 3])),
+                           float(np.degrees(np.arctan2(f[1], f[0]))), note)]
+
+
 def build_scene(sheet: dict, model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, site_frame: str,
-                refused_at: dict[str, RefusedAt], handover_from: str | None = None) -> MapScene:
+                refused_at: dict[str, RefusedAt], handover_from: str | None = None,
+                earlier: list[EarlierStation] | None = None) -> MapScene:
     """What the maps draw, in the DEM's frame: commands from their ``rover_m``, refusals where ``refused_at``
     puts them, drive spots from each refusal's ``suggested_pose`` (its ``rover_m``; the heading turned from
-    the sheet's site frame into the DEM's)."""
-    scene = MapScene(station=str(sheet["station"]), site_frame=site_frame, T_site_rover=T_site_rover_dem)
+    the sheet's site frame into the DEM's), and the ``earlier`` stations (:func:`earlier_stations`)."""
+    scene = MapScene(station=str(sheet["station"]), site_frame=site_frame, T_site_rover=T_site_rover_dem,
+                     earlier=list(earlier or []))
     for c in sheet["commands"]:
         p = _site(T_site_rover_dem, c["target"]["rover_m"])
         hand = c["flow"] == "cross_station"

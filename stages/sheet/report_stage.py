@@ -86,13 +86,15 @@ class ReportStage(Stage):
         return {"rover:mscam": chain_part(ctx.model, "mscam"), "station.yaml": ctx.station.root / "station.yaml"}
 
     def run(self, ctx, out: Path, progress):
-        from .report import build_scene, write_report
+        from .report import build_scene, earlier_stations, write_report
 
         extra = {}
-        if self.cross_station and displacement_exists(ctx.ws):
-            extra["Cross-station displacement"] = displacement_text(load_displacement(ctx.ws))
+        rec = load_displacement(ctx.ws) if self.cross_station and displacement_exists(ctx.ws) else None
+        if rec is not None:
+            extra["Cross-station displacement"] = displacement_text(rec)
         sheet, terrain, T_dem = load_sheet(ctx.ws), ctx.terrain(), ctx.station.T_site_rover()
         scene = build_scene(sheet, ctx.model, terrain, T_dem, ctx.station.info.site_frame, refused_positions(ctx, sheet),
-                            handover_from=ctx.previous.station.id if ctx.previous is not None else None)
+                            handover_from=ctx.previous.station.id if ctx.previous is not None else None,
+                            earlier=earlier_stations(ctx.previous, rec, T_dem))
         md = write_report(out, terrain, sheet, ctx.model, T_dem, scene, extra)
         return {"markdown": md.name, "pictures": 2 + 2 * len(sheet["commands"])}

@@ -5,9 +5,11 @@ DEM was built in (the station's telemetry pose).  Drawn: a scale bar, a north
 arrow, a legend, the rover (origin and heading), each commanded target with its
 ROI footprint (hand-overs from the previous station in their own colour), each
 refused target with its check, and the advised drive spot of an out-of-range
-target (star, heading arrow, dashed drive line).  Nodata is striped pale blue
+target (star, heading arrow, dashed drive line), and the stations visited before this one with the traverse
+from them to this station (dash-dotted).  Nodata is striped pale blue
 (:mod:`.grey_raster`), never a grey.  Artists carry ``gid``s (``rover``,
-``commanded:ID``, ``handover:ID``, ``refused:ID``, ``footprint:ID``, ``drive:ID``)
+``commanded:ID``, ``handover:ID``, ``refused:ID``, ``footprint:ID``, ``drive:ID``, ``station:ID``,
+``traverse``)
 so that tests and tools can find them.
 """
 
@@ -60,6 +62,17 @@ class DriveSpot:
 
 
 @dataclass
+class EarlierStation:
+    """A station visited before this one: its rover origin (site N, E m) and heading (deg) in the DEM's frame,
+    and how its pose was carried into that frame."""
+
+    station: str
+    ne_m: tuple[float, float]
+    heading_deg: float
+    note: str
+
+
+@dataclass
 class MapScene:
     station: str
     site_frame: str
@@ -67,6 +80,7 @@ class MapScene:
     targets: list[MapTarget] = field(default_factory=list)
     drive_spots: list[DriveSpot] = field(default_factory=list)
     no_drive_spot: list[str] = field(default_factory=list)  # out-of-range targets the advice found no spot for
+    earlier: list[EarlierStation] = field(default_factory=list)  # stations before this one, oldest first
 
     @property
     def rover_ne(self) -> np.ndarray:
@@ -88,6 +102,7 @@ def view_bounds(scene: MapScene, valid: np.ndarray, terrain: TerrainProducts, ma
     g = terrain.grid
     pts = [scene.rover_ne] + [np.array(t.ne_m) for t in scene.targets if t.ne_m is not None]
     pts += [np.array(d.ne_m) for d in scene.drive_spots]
+    pts += [np.array(s.ne_m) for s in scene.earlier]
     if valid.any():
         ii, jj = np.nonzero(valid.any(axis=1))[0], np.nonzero(valid.any(axis=0))[0]
         pts += [np.array([g.north0_m + ii[0] * g.cell_m, g.east0_m + jj[0] * g.cell_m]),
@@ -189,6 +204,7 @@ def draw_site_map(scene: MapScene, terrain: TerrainProducts, layer: Literal["dom
                      label="no data (not seen by the navcams,\nor beyond the DEM's range)")]
     arrow_m = max(1.0, 0.06 * (extent[1] - extent[0]))  # heading arrows visible at any map scale
     labels = _Labels()
+    handles += _draw_earlier(ax, scene, arrow_m, labels)
     handles += _draw_rover(ax, scene, arrow_m, labels)
     handles += _draw_targets(ax, scene, labels)
     handles += _draw_drive_spots(ax, scene, arrow_m, labels)
@@ -216,10 +232,17 @@ def draw_site_map(scene: MapScene, terrain: TerrainProducts, layer: Literal["dom
 
 
 class _Labels:
-    """Marker labels placed last, each at the first corner around its marker where it overlaps nothing yet."""
+    """Marker labels, placed last and greedily in the order added: each at the first candidate position around
+    its marker (the four corners next to it, then rings of eight directions ever farther out) where its text box,
+    measured by the renderer, overlaps no marker and no label placed before, inside the map if it can be.  A
+    label set off its marker's corner is tied to it by a leader line.  Text artists carry ``gid`` ``label:<k>``
+    (k: the order added), their marker's box ``label_anchor_box_px``."""
 
     CORNERS = ((8, 6, "left", "bottom"), (8, -6, "left", "top"), (-8, 6, "right", "bottom"), (-8, -6, "right", "top"))
+    RINGS_PT = (16, 26, 38, 52, 68, 86, 108)
     FONT_PT = 8.0
+    MARKER_HALF_PT = 7.0
+    PAD_PX = 1.5  # the text's stroke (path effect) beyond its glyph box
 
     def __init__(self):
         self.todo: list[tuple[float, float, str, str, int]] = []
@@ -227,30 +250,82 @@ class _Labels:
     def add(self, e: float, n: float, text: str, color: str, first: int = 0) -> None:
         self.todo.append((e, n, text, color, first))
 
+    @classmethod
+    def candidates(cls, first: int) -> list[tuple[float, float, str, str, bool]]:
+        """(dx_pt, dy_pt, ha, va, leader) in the order tried."""
+        out = [(*cls.CORNERS[(first + i) % 4], False) for i in range(4)]
+        for i, r in enumerate(cls.RINGS_PT):
+            for a in range(8):  # every other ring turned by half a step
+                t = np.deg2rad(45.0 * ((a + 2 * first) % 8) + 22.5 * (i % 2))
+                c, s_ = np.cos(t), np.sin(t)
+                ha = "left" if c > 0.3 else "right" if c < -0.3 else "center"
+                va = "bottom" if s_ > 0.3 else "top" if s_ < -0.3 else "center"
+                out.append((round(r * c, 2), round(r * s_, 2), ha, va, True))
+        return out
+
     def place(self, ax) -> None:
-        k = ax.figure.dpi / 72.0
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        fig = ax.figure
+        if not hasattr(fig.canvas, "get_renderer"):
+            FigureCanvasAgg(fig)
+        renderer = fig.canvas.get_renderer()
+        k = fig.dpi / 72.0
+        frame = ax.get_window_extent(renderer)
         anchors = np.array([ax.transData.transform((e, n)) for e, n, *_ in self.todo]).reshape(-1, 2)
-        boxes = [np.r_[a - 7 * k, a + 7 * k] for a in anchors]  # the markers themselves
-        for (e, n, text, color, first), a in zip(self.todo, anchors):
-            lines = text.split("\n")
-            w, h = 0.62 * self.FONT_PT * k * max(map(len, lines)), 1.25 * self.FONT_PT * k * len(lines)
-            order = [self.CORNERS[(first + i) % 4] for i in range(4)]
-            best = None
-            for dx, dy, ha, va in order:
-                x0 = a[0] + dx * k - (w if ha == "right" else 0)
-                y0 = a[1] + dy * k - (h if va == "top" else 0)
-                box = np.array([x0, y0, x0 + w, y0 + h])
-                if not any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in boxes):
-                    best = (dx, dy, ha, va, box)
+        m = self.MARKER_HALF_PT * k
+        boxes = [np.r_[a - m, a + m] for a in anchors]  # the markers themselves
+
+        def overlap(box) -> float:
+            return sum(max(0.0, min(box[2], b[2]) - max(box[0], b[0])) * max(0.0, min(box[3], b[3]) - max(box[1], b[1]))
+                       for b in boxes)
+
+        for idx, ((e, n, text, color, first), a) in enumerate(zip(self.todo, anchors)):
+            style = dict(textcoords="offset points", fontsize=self.FONT_PT, color=color, path_effects=STROKE,
+                         fontweight="bold", gid=f"label:{idx}")
+            best = None  # (rank, overlap, candidate, box)
+            for cand in self.candidates(first):
+                dx, dy, ha, va, _ = cand
+                ann = ax.annotate(text, (e, n), xytext=(dx, dy), ha=ha, va=va, **style)
+                bb = ann.get_window_extent(renderer)
+                ann.remove()
+                box = np.array([bb.x0 - self.PAD_PX, bb.y0 - self.PAD_PX, bb.x1 + self.PAD_PX, bb.y1 + self.PAD_PX])
+                inside = frame.x0 <= box[0] and box[2] <= frame.x1 and frame.y0 <= box[1] and box[3] <= frame.y1
+                ov = overlap(box)
+                rank = (ov > 0, not inside)
+                if best is None or (rank, ov) < (best[0], best[1]):
+                    best = (rank, ov, cand, box)
+                if rank == (False, False):
                     break
-            dx, dy, ha, va, box = best or (*order[0], None)
-            if box is None:
-                x0 = a[0] + dx * k - (w if ha == "right" else 0)
-                y0 = a[1] + dy * k - (h if va == "top" else 0)
-                box = np.array([x0, y0, x0 + w, y0 + h])
+            _, _, (dx, dy, ha, va, leader), box = best
+            if leader:
+                style["arrowprops"] = dict(arrowstyle="-", color=color, lw=1.0, shrinkA=1.0, shrinkB=m / k + 1.0,
+                                           path_effects=[patheffects.withStroke(linewidth=2.2, foreground="black")])
+            ann = ax.annotate(text, (e, n), xytext=(dx, dy), ha=ha, va=va, **style)
+            ann.label_anchor_box_px = boxes[idx]
             boxes.append(box)
-            ax.annotate(text, (e, n), textcoords="offset points", xytext=(dx, dy), ha=ha, va=va, fontsize=self.FONT_PT,
-                        color=color, path_effects=STROKE, fontweight="bold")
+
+
+def _draw_earlier(ax, scene: MapScene, arrow_m: float, labels: _Labels) -> list:
+    """The earlier stations (hollow rover markers with their heading) and the traverse through them to this one."""
+    if not scene.earlier:
+        return []
+    path = np.array([s.ne_m for s in scene.earlier] + [tuple(scene.rover_ne)])
+    ax.plot(path[:, 1], path[:, 0], linestyle="-.", color=COLORS["rover"], lw=1.8, path_effects=STROKE, gid="traverse",
+            zorder=4)
+    for st in scene.earlier:
+        n, e = st.ne_m
+        tip = np.array([n, e]) + 0.7 * arrow_m * _unit(st.heading_deg)
+        ax.annotate("", xy=(tip[1], tip[0]), xytext=(e, n),
+                    arrowprops=dict(arrowstyle="-|>,head_width=0.35,head_length=0.6", lw=1.8, color=COLORS["rover"],
+                                    path_effects=STROKE))
+        ax.plot([e], [n], marker="o", markersize=9, markerfacecolor="none", markeredgewidth=2.2, color=COLORS["rover"],
+                linestyle="none", path_effects=STROKE, gid=f"station:{st.station}", zorder=6)
+        labels.add(e, n, f"station {st.station} (earlier)", COLORS["rover"], first=1)
+    notes = sorted({s.note for s in scene.earlier})
+    return [Line2D([], [], marker="o", markerfacecolor="none", markeredgewidth=2, color=COLORS["rover"], markersize=8,
+                   linestyle="-.", lw=1.6, label="earlier station and the traverse to this one\n(pose " +
+                   "; ".join(notes) + ")")]
 
 
 def _draw_rover(ax, scene: MapScene, arrow_m: float, labels: _Labels) -> list:
