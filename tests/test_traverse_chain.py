@@ -148,3 +148,33 @@ def test_the_previous_station_is_posed_at_its_corrected_pose_with_its_picks(chai
     for a, b in zip(load_picks(w).picked, prev.picks.picked):
         assert np.allclose(b.p_site, transform_points(M, a.p_site), atol=1e-9)
         assert 0 < np.linalg.norm(b.p_site - a.p_site)
+
+
+@pytest.mark.slow
+def test_the_traverse_of_the_chain_is_solved_in_its_site_frames(chain_build, chain_runs, tmp_path):
+    """A, B, C as a traverse, C opening a new site frame: every station within a few cm and hundredths of a degree
+    of the truth (telemetry: decimetres, degrees), its error within 4 sigma; C at the origin of its own frame; the
+    targets where the truth has them, through the links."""
+    from pipeline.app.traverse import build_traverse
+    from pipeline.traverse.model import Traverse
+
+    build_traverse([chain_runs[s].workspace for s in "ABC"], tmp_path, new_frames=["C"])
+    tr = Traverse.load(tmp_path)
+    assert [(e.kind, e.from_station, e.to_station) for e in tr.edges] == [
+        ("odometry", "A", "B"), ("odometry", "B", "C"), ("registration", "A", "B"), ("registration", "B", "C")]
+    assert [f.name for f in tr.frames] == ["site_mini", "site_mini.2"] and tr.station("C").opens_frame
+    assert np.allclose(tr.station("C").pose.matrix[:3, 3], 0, atol=1e-9)
+    for sid in "BC":
+        T, C = tr.pose_in(sid, "site_mini")
+        tt = _truth(chain_build, sid)
+        e_pos = np.linalg.norm(T[:3, 3] - tt[:3, 3])
+        e_tel = np.linalg.norm(tr.station(sid).telemetry.matrix[:3, 3] - tt[:3, 3])
+        assert 0 < e_pos < 0.03 < 0.15 < e_tel, (sid, e_pos, e_tel)
+        d_head = np.deg2rad(hpr_deg_from_T_site_rover(T)[1][0] - hpr_deg_from_T_site_rover(tt)[1][0])
+        assert 0 < abs(d_head) < 4 * np.sqrt(C[2, 2]), (sid, d_head, np.sqrt(C[2, 2]))
+    truth = {t["id"]: t for t in yaml.safe_load((chain_build / "B" / "truth" / "targets.yaml").read_text())["targets"]}
+    p, Cp = tr.target_in("rock_bc", "site_mini")
+    assert 0 < np.linalg.norm(p[:2] - np.array(truth["rock_bc"]["site_ned_m"][:2])) < 0.05
+    q, Cq = tr.target_in("rock_bc", "site_mini.2")  # the same point in C's frame: moved by C's origin only
+    assert np.allclose(q, p - tr.pose_in("C", "site_mini")[0][:3, 3], atol=1e-9)
+    assert np.trace(Cq) > np.trace(Cp)  # the link's uncertainty adds

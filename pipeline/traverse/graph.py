@@ -36,6 +36,7 @@ class Between:
 class Solved:
     poses: dict[str, np.ndarray]  # T_site_rover per station
     covs: dict[str, np.ndarray]  # 6x6, project order, site axes
+    joint: np.ndarray  # (6n, 6n) joint covariance of all stations in ``order``, project order, site axes
     error_before: float
     error_after: float
     iterations: int
@@ -90,9 +91,12 @@ def solve(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edg
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = opt.optimize()
     marg = gtsam.Marginals(graph, result)
-    poses, covs = {}, {}
-    for sid in order:
-        T = result.atPose3(key[sid]).matrix()
-        poses[sid] = T
-        covs[sid] = from_gtsam_cov(T, marg.marginalCovariance(key[sid]))
-    return Solved(poses, covs, float(graph.error(values)), float(graph.error(result)), int(opt.iterations()))
+    poses = {sid: result.atPose3(key[sid]).matrix() for sid in order}
+    keys = gtsam.KeyVector([key[sid] for sid in order])
+    full = marg.jointMarginalCovariance(keys).fullMatrix()
+    A = np.zeros((6 * len(order), 6 * len(order)))
+    for k, sid in enumerate(order):
+        A[6 * k:6 * k + 6, 6 * k:6 * k + 6] = _A(poses[sid][:3, :3])
+    joint = A @ full @ A.T  # the blocks in the order of ``keys``
+    covs = {sid: joint[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k, sid in enumerate(order)}
+    return Solved(poses, covs, joint, float(graph.error(values)), float(graph.error(result)), int(opt.iterations()))

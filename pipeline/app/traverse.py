@@ -1,0 +1,166 @@
+"""Build (or update) a traverse from the workspaces of its stations, in order (SPEC §15).
+
+    build_traverse([WS_A, WS_B, ...], DIR, new_frames=[...])   -> DIR/traverse.json
+
+Each workspace is a station's planning day (``mastaim run``; a later one with ``--previous``).  The traverse
+takes every station's telemetry, the odometry of each drive (the change of telemetry from the previous
+station, with the sigma the new station's telemetry states), every passed displacement as a registration
+edge (relative to the previous pose it was measured against, with its covariance), solves the pose graph
+(:mod:`pipeline.traverse.graph`) and states every station's pose and every picked target in its site frame.
+A station in ``new_frames`` opens a new site frame (origin at its rover, axes north-east-down), as a flight
+team increments the site index; the stations after it, and their targets, are stated in it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import BadInput
+from pipeline.geometry.frames import invert_T, make_T
+from pipeline.inputs.station import Station
+from pipeline.products.artifacts import (
+    displacement_exists,
+    load_displacement,
+    load_picks,
+    picks_exist,
+)
+from pipeline.traverse.graph import Between, solve
+from pipeline.traverse.model import (
+    CataloguedTarget,
+    Edge,
+    FrameLink,
+    SiteFrame,
+    StationRecord,
+    Traverse,
+    UncertainPose,
+)
+from pipeline.traverse.uncertain import pose_cov, relative, transform_point
+
+#: the sigma a station without a stated one gets (a first station's telemetry defines the site frame: exact)
+FIRST_STATION_COV = np.eye(6) * 1e-12
+
+
+def _telemetry(st: Station) -> tuple[np.ndarray, np.ndarray]:
+    p = st.info.rover_pose
+    sig = [p.position_sigma_m, p.heading_sigma_deg, p.attitude_sigma_deg]
+    return p.T_site_rover(), (pose_cov(*[s or 0.0 for s in sig]) if any(sig) else FIRST_STATION_COV)
+
+
+def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = ()) -> Traverse:
+    """The traverse of the workspaces' stations (in order), solved, saved to ``out/traverse.json``."""
+    from pipeline.app.day import open_day, recorded_request
+
+    wss = [Path(w).resolve() for w in workspaces]
+    if len(wss) < 1:
+        raise BadInput("a traverse needs at least one station workspace", field="WS")
+    reqs = [recorded_request(w, "WS") for w in wss]
+    stations = [Station.open(r.station) for r in reqs]
+    ids = [s.id for s in stations]
+    for k, sid in enumerate(ids):
+        if ids.index(sid) != k:
+            raise BadInput(f"station {sid!r} is listed twice", file=str(wss[k]), field="WS")
+    for f in new_frames:
+        if f not in ids[1:]:
+            raise BadInput(f"no later station {f!r} to open a site frame at (stations: {', '.join(ids)})",
+                           field="--new-frame")
+    root = stations[0].info.site_frame
+    for k, st in enumerate(stations):
+        if st.info.site_frame != root:
+            raise BadInput(f"names site frame {st.info.site_frame!r}; the traverse's telemetry is in {root!r}",
+                           file=str(st.root / "station.yaml"), field="site_frame")
+    tel = [_telemetry(st) for st in stations]
+
+    edges: list[Between] = []
+    records: list[Edge] = []
+    for k in range(1, len(ids)):  # odometry of each drive, in the previous rover's axes
+        Z, C = relative(tel[k - 1][0], tel[k][0], tel[k][1])
+        edges.append(Between(ids[k - 1], ids[k], Z, C))
+        records.append(Edge(kind="odometry", from_station=ids[k - 1], to_station=ids[k],
+                            pose=UncertainPose.of(f"rover:{ids[k - 1]}", Z, C)))
+    index = {w: k for k, w in enumerate(wss)}
+    for k, (w, req) in enumerate(zip(wss, reqs)):  # registrations: each passed displacement
+        if req.previous is None or not displacement_exists(w):
+            continue
+        j = index.get(Path(req.previous).resolve())
+        rec = load_displacement(w)
+        if j is None or not rec.passed:
+            continue
+        prev = open_day(req, w, out_option=None).previous  # the pose it was measured against
+        Z, C = relative(prev.T_site_rover, rec.T_site_rover, rec.cov)
+        edges.append(Between(ids[j], ids[k], Z, C))
+        records.append(Edge(kind="registration", from_station=ids[j], to_station=ids[k],
+                            pose=UncertainPose.of(f"rover:{ids[j]}", Z, C),
+                            detail={"workspace": str(w), "inliers": rec.inliers, "rms_px": rec.rms_px}))
+
+    sol = solve(ids, tel[0][0], tel[0][1], edges, {sid: t[0] for sid, t in zip(ids, tel)})
+
+    # site frames: the first, then one per station in new_frames (origin at its rover, axes north-east-down)
+    frames = [SiteFrame(name=root, index=1)]
+    links: list[FrameLink] = []
+    origin = {root: None}
+    frame_of: dict[str, str] = {}
+    cur = root
+    for k, sid in enumerate(ids):
+        if sid in new_frames:
+            name = f"{root}.{len(frames) + 1}"
+            frames.append(SiteFrame(name=name, index=len(frames) + 1, parent=cur, origin_station=sid))
+            origin[name] = k
+            cur = name
+        frame_of[sid] = cur
+
+    def block(a: int, b: int) -> np.ndarray:
+        return sol.joint[6 * a:6 * a + 6, 6 * b:6 * b + 6]
+
+    def origin_T(name: str) -> np.ndarray:  # T_root_frame
+        k = origin[name]
+        return np.eye(4) if k is None else make_T(None, sol.poses[ids[k]][:3, 3])
+
+    for f in frames[1:]:  # T_parent_child = inv(T_root_parent) T_root_child; translation covariance (joint)
+        a, b = origin[f.parent], origin[f.name]
+        J = np.zeros((6, 6 * len(ids)))
+        J[3:, 6 * b + 3:6 * b + 6] = np.eye(3)
+        if a is not None:
+            J[3:, 6 * a + 3:6 * a + 6] -= np.eye(3)
+        links.append(FrameLink(parent=f.parent, child=f.name, pose=UncertainPose.of(
+            f.parent, invert_T(origin_T(f.parent)) @ origin_T(f.name), J @ sol.joint @ J.T)))
+
+    recs = []
+    for k, (sid, st, w) in enumerate(zip(ids, stations, wss)):
+        f = frame_of[sid]
+        o = origin[f]
+        T = invert_T(origin_T(f)) @ sol.poses[sid]
+        C = sol.covs[sid].copy()
+        if o is not None and o != k:  # relative to the frame's origin station: d_t - d_t(origin)
+            J = np.zeros((6, 6 * len(ids)))
+            J[:, 6 * k:6 * k + 6] = np.eye(6)
+            J[3:, 6 * o + 3:6 * o + 6] -= np.eye(3)
+            C = J @ sol.joint @ J.T
+        elif o == k:
+            C[3:, :] = 0.0
+            C[:, 3:] = 0.0
+        recs.append(StationRecord(id=sid, workspace=w, station=st.root.resolve(), frame=f, opens_frame=o == k,
+                                  telemetry=UncertainPose.of(root, *tel[k]), pose=UncertainPose.of(f, T, C),
+                                  source="graph" if len(ids) > 1 else "telemetry"))
+
+    tr = Traverse(frames=frames, links=links, stations=recs, edges=records,
+                  solver={"iterations": sol.iterations, "error_before": sol.error_before,
+                          "error_after": sol.error_after, "edges": len(edges)})
+    # targets: each station's own picks (made in its telemetry frame), moved onto its solved pose, in its frame
+    for k, (sid, w) in enumerate(zip(ids, wss)):
+        if not picks_exist(w):
+            continue
+        T_tel = tel[k][0]
+        for pt in load_picks(w).picked:
+            p_rover = invert_T(T_tel)[:3, :3] @ pt.p_site + invert_T(T_tel)[:3, 3]
+            p, Cp = transform_point(sol.poses[sid], sol.covs[sid], p_rover, np.eye(3) * pt.sigma_m**2)
+            f = frame_of[sid]
+            if f != root:  # through the link chain from the first frame
+                T_f_root, C_f_root = tr.transform_between(f, root)
+                p, Cp = transform_point(T_f_root, C_f_root, p, Cp)
+            tr.targets.append(CataloguedTarget(id=pt.id, station=sid, frame=f, site_ned_m=tuple(float(v) for v in p),
+                                               cov3=(0.5 * (Cp + Cp.T)).tolist()))
+    tr.check()
+    tr.save(out)
+    return tr
