@@ -98,3 +98,39 @@ def test_stereo_pair_becomes_a_station_archive(tmp_path):
     r2 = import_labels(d, tmp_path / "out2", camera_model="cahvor")
     m2 = RoverModel.load(tmp_path / "out2" / "stations" / r2.stereo_stations[0] / "rover.yaml")
     assert m2.camera("navcam_left").kind == "cahvor"
+
+
+def test_frames_far_from_the_chain_are_flagged_and_kept_out_of_stations(tmp_path):
+    """A frame whose camera model belongs to no mast pose (measured azimuth 2.3 deg off its model, as in a
+    slew) is flagged with how far and why, and its pair makes no station archive; the good frames pass."""
+    d = tmp_path / "labels"
+    _left(d)
+    _right_from_left(d)
+    slewed = d / "slew"
+    slewed.mkdir()
+    shutil.copy(SOL / "NLA_399802006EDR_D0030386TRAV00006M1.LBL", slewed)
+    shutil.copy(SOL / "NLA_399802006EDR_D0030386TRAV00006M_.jpg", slewed)
+    lbl = slewed / "NLA_399802006EDR_D0030386TRAV00006M1.LBL"
+    rec = read_label(lbl)
+    az = rec.rsm_rad["AZIMUTH-MEASURED"]
+    text = lbl.read_text(encoding="latin-1")
+    assert text.count(f"({az:g} <rad>,") == 1
+    lbl.write_text(text.replace(f"({az:g} <rad>,", f"({az + 0.04:g} <rad>,"), encoding="latin-1")
+    r = import_labels(d, tmp_path / "out")
+    (c,) = r.flagged
+    assert c.product_id == "NLA_399802006EDR_D0030386TRAV00006M1" and c.excluded
+    assert 10 < c.reprojection_rms_px < 20 and 2.0 < c.pointing_deg < 2.6  # 0.04 rad = 2.29 deg of azimuth
+    assert "no mast pose" in c.reason and "px rms" in c.reason
+    idx = yaml.safe_load(r.index.read_text())
+    assert [f["product_id"] for f in idx["flagged"]] == [c.product_id]
+    good = [f for f in idx["frames"] if f["product_id"] == f"{STEM}1"][0]["chain_check"]
+    assert 0 < good["reprojection_rms_px"] < 0.05 and not good["excluded"]
+    assert r.stereo_stations == ["site0003_drive00382"] and not r.excluded_pairs  # the good pair still is one
+    # the good left frame slewed too: its pair is refused, with the reason
+    left = d / f"{STEM}1.LBL"
+    t = left.read_text(encoding="latin-1")
+    left.write_text(t.replace("(3.15249 <rad>,", "(3.19249 <rad>,"), encoding="latin-1")
+    r2 = import_labels(d, tmp_path / "out2")
+    assert r2.stereo_stations == [] and len(r2.flagged) == 2
+    ((lp, rp, why),) = r2.excluded_pairs
+    assert lp == f"{STEM}1" and "no mast pose" in why

@@ -175,3 +175,29 @@ def test_flight_labels_of_both_sizes_agree_on_the_convention(msl):
         assert abs(centre.hc - cfg.hc) < 0.01 and abs(centre.vc - cfg.vc) < 0.01, n
         assert 0.36 < corner.hc - cfg.hc < 0.39 and 0.36 < corner.vc - cfg.vc < 0.39, n
         assert lf.agreement(msl, [r]).reprojection_rms_px < 0.02
+
+
+@pytest.mark.slow
+def test_the_fit_excludes_a_label_that_belongs_to_no_mast_pose():
+    """One label per sol and string, one of them with its measured azimuth 10 deg off its camera model (a frame
+    taken in a slew): the fit lists it (which, how far, why), refits without it and fits the rest to 0.1 mm (~6 s)."""
+    from dataclasses import replace
+
+    recs, seen = [], set()
+    for d in sorted(REAL.iterdir()):
+        for f in sorted(d.glob("*.LBL"))[:3]:
+            r = read_label(f)
+            if r.lines == 256 and (r.instrument_id, r.sol) not in seen:
+                seen.add((r.instrument_id, r.sol))
+                recs.append(r)
+    bad = recs[3]
+    rad = dict(bad.rsm_rad, **{"AZIMUTH-MEASURED": bad.rsm_rad["AZIMUTH-MEASURED"] + np.radians(10.0)})
+    recs[3] = replace(bad, rsm_rad=rad)
+    mf = lf.fit_msl(recs)
+    (c,) = mf.excluded
+    assert c.product_id == bad.product_id and c.excluded and 30 < c.reprojection_rms_px < 80 and 8 < c.pointing_deg < 10.5
+    assert "no mast pose" in c.reason and bad.product_id not in {r.product_id for r in mf.fit_labels + mf.validation_labels}
+    assert mf.config["provenance"]["excluded_frames"][0]["product_id"] == bad.product_id
+    assert 0 < mf.fit.after.position_rms_m < 1e-4 and 0 < mf.fit.validation_after.rotation_rms_deg < 0.002
+    # without the exclusion the same labels pull the chain: the fit's rms grows by orders of magnitude
+    assert lf.fit_msl(recs, threshold_px=1e9).fit.after.rotation_rms_deg > 20 * mf.fit.after.rotation_rms_deg

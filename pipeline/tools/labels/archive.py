@@ -9,6 +9,15 @@ north-east-down, ROVER_NAV_FRAME forward-right-down, so the pose is our
 file when there is one.  Frames are grouped into stations by the rover motion
 counter (SITE, DRIVE).
 
+Each frame of a camera the rover config has (the MSL Navcams) is checked
+against the config's fitted chain at its measured angles
+(:func:`pipeline.tools.labels.fit.check_labels`): its ``chain_check`` in
+``frames.yaml`` gives the distance (px rms in 256-px summed pixels, mm, deg);
+a frame further than ``FAR_FROM_CHAIN_PX`` belongs to no mast pose (taken in a
+slew) and is flagged (``ImportResult.flagged``, ``frames.yaml: flagged``) and
+kept out of every station archive (a pair with such a frame is listed in
+``excluded_pairs`` with the reason).
+
 Where a stereo pair exists (a LEFT and a RIGHT label of one string, exposed
 together, both with an image), ``<out>/stations/<id>/`` is a station archive
 (SPEC §8) the terrain stages accept: ``station.yaml``, ``navcam.yaml`` (pair
@@ -22,7 +31,7 @@ stage reads today; ``"cahvor"`` keeps the labels' models.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
@@ -109,6 +118,8 @@ class ImportResult:
     n_stations: int
     stereo_stations: list[str]
     index: Path
+    flagged: list = field(default_factory=list)  # LabelCheck of frames far from the chain (excluded)
+    excluded_pairs: list = field(default_factory=list)  # (left product, right product, reason)
 
 
 def _pairs(recs: list[LabelRecord]) -> list[tuple[LabelRecord, LabelRecord]]:
@@ -189,22 +200,37 @@ def import_labels(src: Path, out: Path, rover: str = "msl-curiosity", camera_mod
     """Index every label under ``src`` into ``out/frames.yaml``; stereo pairs become station archives."""
     if camera_model not in ("pinhole", "cahvor"):
         raise BadInput(f"camera model {camera_model!r}; expected pinhole or cahvor", field="--camera-model")
+    from pipeline.tools.labels.fit import FAR_FROM_CHAIN_PX, check_labels
+
     recs = read_labels(src)
     if not recs:
         raise BadInput("no PDS3 labels (*.LBL) found", file=str(src))
     entries = [frame_entry(r) for r in recs]
+    checks = {c.product_id: c for c in check_labels(RoverModel.load(rover), recs)}
+    flagged = [c for c in checks.values() if c.excluded]
     stations: dict[str, list[LabelRecord]] = {}
     for r in recs:
         stations.setdefault(station_id(r), []).append(r)
     index = {"schema": "mastaim.frame_index/1", "source": str(src), "n_frames": len(entries),
              "stations": {s: sorted(e.product_id for e in entries if e.station == s) for s in sorted(stations)},
-             "frames": [asdict(e) for e in entries]}
+             "chain_check_rule": f"frames more than {FAR_FROM_CHAIN_PX:g} px rms (256-px frame) from the rover "
+                                 f"config's fitted chain at their measured angles are flagged and kept out of stations",
+             "flagged": [c.as_dict() for c in flagged],
+             "frames": [{**asdict(e), "chain_check": checks[e.product_id].as_dict() if e.product_id in checks else None}
+                        for e in entries]}
     idx = out / "frames.yaml"
     atomic_write_text(idx, yaml.safe_dump(index, sort_keys=False, width=120))
-    stereo = []
+    stereo, excluded = [], []
+    bad = {c.product_id: c for c in flagged}
     for sid, rs in sorted(stations.items()):
-        pairs = _pairs(rs)
+        pairs = []
+        for lr, rr in _pairs(rs):
+            why = [f"{r.product_id}: {bad[r.product_id].reason}" for r in (lr, rr) if r.product_id in bad]
+            if why:
+                excluded.append((lr.product_id, rr.product_id, "; ".join(why)))
+            else:
+                pairs.append((lr, rr))
         if pairs:
             write_stereo_station(out, sid, pairs, rover, camera_model)
             stereo.append(sid)
-    return ImportResult(len(entries), len(stations), stereo, idx)
+    return ImportResult(len(entries), len(stations), stereo, idx, flagged, excluded)

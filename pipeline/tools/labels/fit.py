@@ -159,9 +159,95 @@ def msl_params(model: RoverModel, rot_sigma_deg: float = 3.0, lever_sigma_m: flo
     return ps
 
 
-def fit_msl(recs: Sequence[LabelRecord]) -> tuple[dict, FitResult, list[LabelRecord], list[LabelRecord]]:
-    """Fit the Curiosity mast to the labels (split by sol); returns (config dict, fit, fit labels, validation labels)."""
+#: a label whose camera lies further than this (rms, in 256-px summed pixels, over points 2-20 m along its rays)
+#: from where the fitted chain puts it at the label's measured angles belongs to no mast pose (a frame taken during a
+#: slew, or a model from another pose): it is excluded from the fit and flagged.  Good labels agree to 0.003-0.1 px.
+FAR_FROM_CHAIN_PX = 5.0
+
+
+@dataclass(frozen=True)
+class LabelCheck:
+    """One label against a fitted chain at its measured angles: distances, and whether it was excluded and why."""
+
+    product_id: str
+    instrument_id: str
+    sol: int
+    reprojection_rms_px: float  # 256-px summed pixels
+    centre_m: float
+    pointing_deg: float
+    excluded: bool
+    reason: str | None
+
+    def as_dict(self) -> dict:
+        return {"product_id": self.product_id, "instrument_id": self.instrument_id, "sol": self.sol,
+                "reprojection_rms_px": round(self.reprojection_rms_px, 4), "centre_mm": round(self.centre_m * 1e3, 3),
+                "pointing_deg": round(self.pointing_deg, 4), "excluded": self.excluded, "reason": self.reason}
+
+
+def check_labels(model: RoverModel, recs: Sequence[LabelRecord], threshold_px: float = FAR_FROM_CHAIN_PX,
+                 thermal: bool = True) -> list[LabelCheck]:
+    """Each label's camera against ``model``'s at the label's measured angles (:func:`agreement` of one label);
+    labels of cameras the model does not have are skipped.  ``excluded`` where the rms exceeds ``threshold_px``."""
+    out = []
+    for r in recs:
+        cam = CAMERAS.get(r.instrument_id)
+        if cam is None or cam[0] not in model.config.cameras:
+            continue
+        a = agreement(model, [r], thermal=thermal)
+        far = not a.reprojection_rms_px <= threshold_px
+        why = None
+        if far:
+            d_az = r.angle_deg("AZIMUTH-FINAL") - r.angle_deg("AZIMUTH-MEASURED") if "AZIMUTH-FINAL" in r.rsm_rad else None
+            slew = f"; the mast's final azimuth is {d_az:+.3f} deg from the measured one" if d_az is not None else ""
+            why = (f"camera model {a.reprojection_rms_px:.1f} px rms (> {threshold_px:g} px), {a.centre_rms_m * 1e3:.1f} mm, "
+                   f"{a.pointing_rms_deg:.2f} deg from the fitted chain at the measured angles: the frame belongs to no "
+                   f"mast pose (taken in a slew?){slew}")
+        out.append(LabelCheck(r.product_id, r.instrument_id, r.sol, a.reprojection_rms_px, a.centre_rms_m,
+                              a.pointing_rms_deg, far, why))
+    return out
+
+
+@dataclass(frozen=True)
+class MslFit:
+    """:func:`fit_msl`'s result: the config dict, the fit, its labels, and the labels it excluded (with why)."""
+
+    config: dict
+    fit: FitResult
+    fit_labels: list[LabelRecord]
+    validation_labels: list[LabelRecord]
+    excluded: list[LabelCheck]
+
+
+def fit_msl(recs: Sequence[LabelRecord], threshold_px: float = FAR_FROM_CHAIN_PX) -> MslFit:
+    """Fit the Curiosity mast to the labels (split by sol).
+
+    Labels further than ``threshold_px`` from the fitted chain (:func:`check_labels`) are excluded and the chain
+    refitted without them; they are listed in ``excluded`` and in the config's ``provenance.excluded_frames``.
+    """
     fit_r, val_r = split_by_sol(recs)
+    d, res = _fit_chain(fit_r, val_r)
+    checks = [c for c in check_labels(RoverModel(RoverConfig.model_validate(d)), [*fit_r, *val_r], threshold_px)
+              if c.excluded]
+    if checks:
+        bad = {c.product_id for c in checks}
+        fit_r = [r for r in fit_r if r.product_id not in bad]
+        val_r = [r for r in val_r if r.product_id not in bad]
+        d, res = _fit_chain(fit_r, val_r)
+        final = RoverModel(RoverConfig.model_validate(d))
+        recs_bad = [r for r in recs if r.product_id in bad]
+        first = {c.product_id: c for c in checks}
+        checks = [c if c.excluded else  # distances to the refitted chain; excluded by the first fit's check
+                  LabelCheck(**{**c.__dict__, "excluded": True, "reason": first[c.product_id].reason})
+                  for c in check_labels(final, recs_bad, threshold_px)]
+    d["provenance"]["excluded_frames"] = [c.as_dict() for c in checks]
+    d["provenance"]["exclusion_rule"] = (f"labels whose camera lies more than {threshold_px:g} px rms (256-px frame, "
+                                         "points 2-20 m) from the fitted chain at their measured angles are excluded "
+                                         "and the chain refitted (pipeline.tools.labels.fit.check_labels)")
+    return MslFit(d, res, fit_r, val_r, checks)
+
+
+def _fit_chain(fit_r: list[LabelRecord], val_r: list[LabelRecord]) -> tuple[dict, FitResult]:
+    """One fit of the chain and the strings' models to ``fit_r`` (validated on ``val_r``): (config dict, fit)."""
     strings = {inst: string_model([r for r in fit_r if r.instrument_id == inst and r.lines == SIZE_PX], *STRINGS[inst],
                                   thermal=inst.endswith("B")) for inst in STRINGS}
     cfg = RoverConfig.model_validate(nominal_config(strings))
@@ -216,7 +302,7 @@ def fit_msl(recs: Sequence[LabelRecord]) -> tuple[dict, FitResult, list[LabelRec
                    "least squares over the fit labels; the centre's drift (dc_m_per_degc) regressed on the fitted "
                    "chain's centre residuals of the fit labels",
     }
-    return d, res, fit_r, val_r
+    return d, res
 
 
 # ------------------------------------------------------- the right Navcams
@@ -346,11 +432,15 @@ def main(argv=None) -> int:
         print(f"wrote {a.out}: right cameras {sorted(d['provenance']['right_cameras'])} on the chain of {a.chain}")
         return 0
     recs = read_labels(a.labels)
-    d, res, _, _ = fit_msl(recs)
+    mf = fit_msl(recs)
+    d, res = mf.config, mf.fit
     if rights:
         d = add_right_cameras(d, rights)
     write_config(d, a.out)
     print(f"wrote {a.out}: fit {res.after.as_dict()}, validation {res.validation_after.as_dict()}, held {[p.name for p in res.held]}")
+    print(f"excluded {len(mf.excluded)} label(s) far from the fitted chain (> {FAR_FROM_CHAIN_PX:g} px rms):")
+    for c in mf.excluded:
+        print(f"  {c.product_id} (sol {c.sol}, {c.instrument_id}): {c.reason}")
     return 0
 
 
