@@ -169,7 +169,8 @@ def test_the_traverse_of_the_chain_is_solved_in_its_site_frames(chain_build, cha
         tt = _truth(chain_build, sid)
         e_pos = np.linalg.norm(T[:3, 3] - tt[:3, 3])
         e_tel = np.linalg.norm(tr.station(sid).telemetry.matrix[:3, 3] - tt[:3, 3])
-        assert 0 < e_pos < 0.03 < 0.15 < e_tel, (sid, e_pos, e_tel)
+        assert 0 < e_pos < 0.03, (sid, e_pos)
+        assert e_tel > 0.15, (sid, e_tel)
         d_head = np.deg2rad(hpr_deg_from_T_site_rover(T)[1][0] - hpr_deg_from_T_site_rover(tt)[1][0])
         assert 0 < abs(d_head) < 4 * np.sqrt(C[2, 2]), (sid, d_head, np.sqrt(C[2, 2]))
     truth = {t["id"]: t for t in yaml.safe_load((chain_build / "B" / "truth" / "targets.yaml").read_text())["targets"]}
@@ -178,3 +179,32 @@ def test_the_traverse_of_the_chain_is_solved_in_its_site_frames(chain_build, cha
     q, Cq = tr.target_in("rock_bc", "site_mini.2")  # the same point in C's frame: moved by C's origin only
     assert np.allclose(q, p - tr.pose_in("C", "site_mini")[0][:3, 3], atol=1e-9)
     assert np.trace(Cq) > np.trace(Cp)  # the link's uncertainty adds
+
+
+@pytest.mark.slow
+def test_a_day_in_a_traverse_takes_the_previous_pose_from_the_graph(chain_runs, tmp_path):
+    """C's day with ``traverse``: its previous station B is posed where the traverse's graph puts B (not at B's
+    telemetry, nor at B's sheet when the graph differs from it); a traverse without B's workspace is refused."""
+    from pipeline.app.day import open_day, recorded_request
+    from pipeline.app.traverse import build_traverse
+    from pipeline.errors import BadInput
+
+    ws = {s: chain_runs[s].workspace for s in "ABC"}
+    tr = build_traverse([ws["A"], ws["B"], ws["C"]], tmp_path / "abc")
+    req = recorded_request(ws["C"]).model_copy(update={"traverse": tmp_path / "abc"})
+    prev = open_day(req, ws["C"], out_option=None).previous
+    T_graph = tr.pose_in("B", "site_mini")[0]
+    assert prev.pose_source.startswith("traverse") and np.allclose(prev.T_site_rover, T_graph, atol=1e-9)
+    assert prev.cov6 is not None and prev.cov6.shape == (6, 6)
+    plain = open_day(recorded_request(ws["C"]), ws["C"], out_option=None).previous
+    assert 0 < np.linalg.norm(plain.T_site_rover[:3, 3] - T_graph[:3, 3]) < 0.01  # the graph fused B's two edges
+    assert plain.pose_key != prev.pose_key
+    bad = recorded_request(ws["C"]).model_copy(update={"traverse": tmp_path / "nowhere"})
+    with pytest.raises(BadInput, match="no traverse here"):
+        open_day(bad, ws["C"], out_option=None)
+    # a traverse that does not hold B's workspace
+    only_a = tmp_path / "a"
+    build_traverse([ws["A"]], only_a)
+    with pytest.raises(BadInput, match="holds no station of workspace") as e:
+        open_day(recorded_request(ws["C"]).model_copy(update={"traverse": only_a}), ws["C"], out_option=None)
+    assert e.value.field == "--traverse"

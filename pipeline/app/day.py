@@ -60,7 +60,8 @@ def stages_for(ctx: RunContext, until: str | None = None) -> list[Stage]:
 
 
 # ------------------------------------------------------------------------------------------ validation
-def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | None) -> PreviousStation:
+def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | None,
+              traverse: Path | None = None) -> PreviousStation:
     p = Path(path)
     field = "--previous"
     if not p.is_dir():
@@ -88,6 +89,12 @@ def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | 
         raise BadInput(f"station {prev_station.id!r} has no pick of {unknown[0]!r} to hand over (picked: "
                        f"{', '.join(picked) or 'none'})", field="--target")
     keys = {n: (w.manifest(n) or {}).get("key", "missing") for n in DAY_STAGES}
+    if traverse is not None:  # its pose from the traverse's graph, in the frame its telemetry names
+        from pipeline.traverse.model import TRAVERSE_FILE, Traverse
+
+        _, T, C = Traverse.load(traverse, "--traverse").pose_of_workspace(
+            p, prev_station.info.site_frame, file=str(Path(traverse) / TRAVERSE_FILE), option="--traverse")
+        return PreviousStation.posed(w, prev_station, sheet, picks, todo, keys, T, C, source=f"traverse {traverse}")
     return PreviousStation.posed(w, prev_station, sheet, picks, todo, keys)  # its corrected pose, not its telemetry
 
 
@@ -118,7 +125,8 @@ def open_day(request: DayRequest, ws_root: str | Path, out_option: str | None = 
     if request.block is not None:
         model.mscam.grid.block(*request.block)  # BadInput (field block) when it does not fit the window grid
     ws = Workspace(ws_root)
-    previous = _previous(request.previous, ws.root, station, request.handoff) if request.previous else None
+    previous = _previous(request.previous, ws.root, station, request.handoff, request.traverse) \
+        if request.previous else None
     return RunContext(request, ws, station, model, targets, Path(targets_path) if targets_path else None, previous)
 
 

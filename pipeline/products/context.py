@@ -39,6 +39,7 @@ class DayRequest(BaseModel):
     targets: Path | None = None  # None: the station's targets.yaml, if any
     previous: Path | None = None  # workspace of the previous station (cross-station day)
     handoff: list[Id] | None = None  # targets to hand over; None: the previous sheet's out-of-range refusals
+    traverse: Path | None = None  # a traverse folder: the previous station's pose from its graph (None: its sheet's)
     force: bool = False  # accept targets on thinly supported DEM cells
     until: Name = "report"  # last stage to run (``dem`` for ``mastaim terrain``)
     block: tuple[int, int] | None = None  # ROI block rows x cols for targets without their own (None: the rover's)
@@ -97,6 +98,13 @@ class PreviousStation:
     def T_site_rover(self) -> np.ndarray:
         """The corrected pose (the one ``station`` carries; see the class)."""
         return self.station.T_site_rover()
+
+    @property
+    def pose_key(self) -> str:
+        """A digest of the corrected pose (for the keys of the stages that use it: displacement, aim)."""
+        import hashlib
+
+        return hashlib.sha256((np.round(self.T_site_rover, 9) + 0.0).tobytes()).hexdigest()[:16]
 
 
 @dataclass

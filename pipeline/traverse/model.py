@@ -189,6 +189,20 @@ class Traverse(_T):
             raise KeyError(f"no target {tid!r} in the traverse catalogue")
         return transform_point(*self.transform_between(frame, t.frame), np.array(t.site_ned_m), np.array(t.cov3))
 
+    def pose_of_workspace(self, workspace: str | Path, frame: str, file: str | None = None,
+                          option: str | None = None) -> tuple[str, np.ndarray, np.ndarray]:
+        """(station id, ``T_frame_rover``, covariance) of the station whose workspace is ``workspace`` (the pose a
+        later day takes as its previous station's); BadInput when the traverse does not hold it."""
+        w = Path(workspace).resolve()
+        s = next((s for s in self.stations if Path(s.workspace).resolve() == w), None)
+        if s is None:
+            raise BadInput(f"holds no station of workspace {w} (its workspaces: "
+                           f"{', '.join(str(s.workspace) for s in self.stations)})", file=file, field=option)
+        if frame not in [f.name for f in self.frames]:
+            raise BadInput(f"has no site frame {frame!r} (frames: {', '.join(f.name for f in self.frames)})",
+                           file=file, field=option)
+        return (s.id, *self.pose_in(s.id, frame))
+
     # ------------------------------------------------------------------ files
     def save(self, folder: str | Path) -> Path:
         """Write ``folder/traverse.json`` atomically."""
