@@ -14,6 +14,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -345,32 +346,16 @@ def test_a_kill_in_any_stage_then_a_rerun_gives_the_reference_sheet(stage, mini_
     assert r.returncode == -9, r.stderr  # killed (SIGKILL) inside the stage
     assert not (ws / "stages" / stage / "manifest.json").exists()
     assert list((ws / "stages").glob(f".{stage}.tmp-*")), "the killed stage left its staging folder"
+    # what kills at other moments leave, named as their writers name them: a commit's old folder (killed between
+    # its two renames) and atomic writes' temp files (killed inside one); every writer holds the lock while its
+    # temporaries exist, so the rerun, once it holds the lock, removes them all
+    shutil.copytree(mini_runs["root"] / sid / "stages" / "stereo", ws / "stages" / ".stereo.tmp-old-4242")
+    for name in ("sheet.json", "run_log.json", "request.json"):
+        os.close(tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=ws)[0])
     r = inproc(*args)
     assert r.returncode == (3 if ref["refused"] else 0), r.stderr
-    assert not list((ws / "stages").glob(".*.tmp-*"))
+    assert sorted(p.name for p in ws.rglob(".*")) == [".lock"]  # no temporary of the dead run left anywhere
     assert comparable(json.loads((ws / "sheet.json").read_text())) == comparable(ref)
-
-
-def test_the_rerun_after_a_kill_removes_every_temporary_of_the_dead_run(mini_runs, tmp_path):
-    """Killed in dem (SIGKILL): its staging folder stays; so do, for kills at other moments, a commit's old folder
-    and atomic writes' temp files (made here with the writers' own names).  The rerun, holding the lock, removes
-    them all: every writer holds the lock while its temporaries exist, so none is a live writer's."""
-    import tempfile
-
-    ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")
-    args = ["run", mini_runs["build"] / "A", "--out", ws, "--settings", MINI_SETTINGS]
-    r = cli(*args, "--rerun-from", "dem", env={"MASTAIM_FAULT": "dem:1"})
-    assert r.returncode == -9, r.stderr
-    (staging,) = list((ws / "stages").glob(".dem.tmp-*"))
-    trash = ws / "stages" / ".aim.tmp-old-4242"
-    shutil.copytree(ws / "stages" / "aim", trash)
-    temps = [staging, trash] + [Path(tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=ws)[1])
-                                for name in ("sheet.json", "run_log.json", "request.json")]
-    r = inproc(*args)
-    assert r.returncode == 3, r.stderr
-    assert [str(t) for t in temps if t.exists()] == []
-    assert sorted(p.name for p in ws.rglob(".*")) == [".lock"]
-    assert comparable(json.loads((ws / "sheet.json").read_text())) == comparable(mini_runs["A"].sheet)
 
 
 def test_a_kill_between_manifest_and_rename_is_not_a_committed_stage(mini_runs, tmp_path):
