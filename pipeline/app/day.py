@@ -131,13 +131,14 @@ def open_day(request: DayRequest, ws_root: str | Path, out_option: str | None = 
 
 
 _OPTION_OF = {"station": "STATION", "rover": "--rover", "targets": "--targets", "previous": "--previous",
-              "handoff": "--target", "force": "--force", "until": "until", "settings": "--settings", "block": "--block"}
+              "handoff": "--target", "force": "--force", "until": "until", "settings": "--settings", "block": "--block",
+              "traverse": "--traverse"}
 
 
 def make_request(station: Path, *, settings_file: Path | None = None, settings: Settings | None = None,
                  rover: str | None = None, targets: Path | None = None, previous: Path | None = None,
                  handoff: list[str] | None = None, force: bool = False, until: str = "report",
-                 block: tuple[int, int] | None = None) -> DayRequest:
+                 block: tuple[int, int] | None = None, traverse: Path | None = None) -> DayRequest:
     """A request with absolute paths; the settings file is read and validated here."""
     s = settings if settings is not None else Settings.load(settings_file)
     r = str(Path(rover).resolve()) if rover and (Path(rover).suffix in (".yaml", ".yml") or Path(rover).exists()) else rover
@@ -145,7 +146,8 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
         return DayRequest(station=Path(station).resolve(), settings=s, rover=r,
                           targets=Path(targets).resolve() if targets else None,
                           previous=Path(previous).resolve() if previous else None, handoff=handoff, force=force,
-                          until=until, block=tuple(block) if block is not None else None)
+                          until=until, block=tuple(block) if block is not None else None,
+                          traverse=Path(traverse).resolve() if traverse else None)
     except ValidationError as exc:
         e = exc.errors(include_url=False)[0]
         opt = _OPTION_OF.get(str(e["loc"][0]), str(e["loc"][0]))
