@@ -455,3 +455,17 @@ def test_aim_on_the_workspace_terrain_refuses_what_the_day_refuses(mini_runs):
         aim_sheet(AimRequest(workspace=mini_runs["root"] / "A", pose_ned=(0, 0, 0), hpr=(0, 0, 0)))
     with pytest.raises(BadInput, match="--station"):
         aim_sheet(AimRequest(workspace=mini_runs["root"] / "A", station=mini_runs["build"] / "B"))
+
+
+def test_a_sheet_from_before_the_unchecked_list_reads_with_it_derived(sheet, tmp_path):
+    """Sheets written before commands listed ``unchecked`` (archives a replay or a hand-off reads) still load;
+    one planned without terrain reads as unchecked, never as checked."""
+    old = json.loads(json.dumps(sheet))
+    for c in old["commands"]:
+        del c["unchecked"]
+    p = tmp_path / "old.json"
+    p.write_text(json.dumps(old))
+    assert [c["unchecked"] for c in load_sheet(p)["commands"]] == [["pick", "visibility"]] * len(old["commands"])
+    old["commands"][0]["checks"]["visibility"] = "passed"
+    p.write_text(json.dumps(old))
+    assert load_sheet(p)["commands"][0]["unchecked"] == []

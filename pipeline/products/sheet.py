@@ -263,6 +263,7 @@ def load_sheet(path: str | Path) -> dict:
     sheet, _ = read_data(path, max_bytes=SHEET_MAX_BYTES)
     if not isinstance(sheet, dict):
         raise BadInput(f"not a valid {SCHEMA_ID} sheet: expected a JSON object", file=str(path))
+    _with_legacy_unchecked(sheet)
     errs = schema_errors(sheet) or rule_errors(sheet)
     if errs:
         where, _, msg = errs[0].partition(": ")
@@ -273,6 +274,14 @@ def load_sheet(path: str | Path) -> dict:
                 raise BadInput(f"target id {c['target_id'][:80]!r} is not a safe id (letters, digits, _ - ., at most "
                                "64)", file=str(path), field=f"{part}/{i}/target_id")
     return sheet
+
+
+def _with_legacy_unchecked(sheet: dict) -> None:
+    """A sheet written before commands listed ``unchecked``: derive it (exact for those sheets: one planned
+    without terrain had visibility not_checked and no pick; one of the day passed both)."""
+    for c in sheet.get("commands", []) if isinstance(sheet.get("commands"), list) else []:
+        if isinstance(c, dict) and "unchecked" not in c and isinstance(c.get("checks"), dict):
+            c["unchecked"] = list(TERRAIN_CHECKS) if c["checks"].get("visibility") == "not_checked" else []
 
 
 def _xyz(v, labels="XYZ") -> str:
