@@ -207,8 +207,7 @@ def _dead_run_leftovers(ws: Workspace) -> tuple[list[Path], list[Path]]:
     staging = Path(tempfile.mkdtemp(prefix=".dem.tmp-", dir=ws.stages_dir))  # killed inside a stage
     (staging / "sub").mkdir()
     (staging / "sub" / "dem.tif").write_bytes(b"x" * 10)
-    fd, in_staging = tempfile.mkstemp(prefix=".filled.tif.", suffix=".tmp", dir=staging)
-    os.close(fd)
+    os.close(tempfile.mkstemp(prefix=".filled.tif.", suffix=".tmp", dir=staging)[0])  # an atomic write inside it
     trash = ws.stages_dir / ".aim.tmp-old-4242"  # killed between the two renames of a commit
     trash.mkdir()
     (trash / "manifest.json").write_text("{}")
@@ -241,13 +240,12 @@ def test_a_live_writers_temporaries_are_never_removed(tmp_path):
     from pipeline.run.lock import WorkspaceLocked
 
     ws = Workspace(tmp_path / "ws")
-    with WorkspaceLock(ws.root):
-        with ws.staging("dem") as live:
-            (live / "dem.tif").write_bytes(b"x")
-            with pytest.raises(WorkspaceLocked):
-                WorkspaceLock(ws.root).acquire()  # a second writer: refused before it touches anything
-            assert (live / "dem.tif").exists()
-            assert ws.dead_temporaries() == [live]  # it is one by name; only the lock says whose it is
+    with WorkspaceLock(ws.root), ws.staging("dem") as live:
+        (live / "dem.tif").write_bytes(b"x")
+        with pytest.raises(WorkspaceLocked):
+            WorkspaceLock(ws.root).acquire()  # a second writer: refused before it touches anything
+        assert (live / "dem.tif").exists()
+        assert ws.dead_temporaries() == [live]  # it is one by name; only the lock says whose it is
     assert not live.exists()  # removed by its own writer on the way out
 
 
