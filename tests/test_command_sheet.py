@@ -404,6 +404,32 @@ def test_every_bounded_field_of_the_schema_agrees_with_its_input_bound():
         else:
             assert path in computed, f"bounded field {path} {bounds} is mapped to no input bound"
     assert not (set(from_input) | set(lengths) | set(at_least) | computed) - seen
+    # the inputs that feed those fields take the same types: settings, the rover config's cameras and calibration
+    from typing import Annotated
+
+    from pydantic import TypeAdapter, ValidationError
+
+    from pipeline.inputs.settings import ErrorModel, SolverSettings
+    from pipeline.inputs.targets import Target
+    from pipeline.rover.config import CalibrationSpec, CameraSpec
+
+    fields = [(ErrorModel, "joint_sigma_deg", ph.JointSigmaDeg), (ErrorModel, "control_sigma_deg", ph.JointSigmaDeg),
+              (CalibrationSpec, "control_sigma_deg", ph.JointSigmaDeg), (ErrorModel, "target_sigma_m", ph.SigmaM),
+              (SolverSettings, "tol_px", ph.SolverTolPx), (SolverSettings, "max_iter", ph.Iterations)]
+    def adapter(model_cls, name):
+        f = model_cls.model_fields[name]
+        return TypeAdapter(Annotated.__class_getitem__((f.annotation, *f.metadata)) if f.metadata else f.annotation)
+
+    for model_cls, name, kind in fields:
+        ta, hi = adapter(model_cls, name), b(kind)[1]
+        ta.validate_python(hi)
+        with pytest.raises(ValidationError):
+            ta.validate_python(hi + 1)
+    for model_cls in (Target, CameraSpec):
+        ta = adapter(model_cls, "bands_nm")
+        for bad in ([500.0, 500.0], [400.0 + i for i in range(65)], [5.0]):
+            with pytest.raises(ValidationError):
+                ta.validate_python(bad)
 
 
 def test_a_command_no_terrain_check_passed_says_unchecked_everywhere(mini_build, tmp_path):

@@ -20,11 +20,13 @@ from pipeline.inputs.config_dir import CONFIG_DIR  # noqa: F401  (its users read
 from pipeline.inputs.physical import (
     ID_PATTERN,
     AngleDeg,
+    Bands,
     BitDepth,
     DistortionCoef,
     FocalPx,
     Id,
     ImagePx,
+    JointSigmaDeg,
     JplPx,
     Linearity,
     Name,
@@ -36,7 +38,6 @@ from pipeline.inputs.physical import (
     Vec3Angle,
     Vec3Part,
     Vec3Unit,
-    WavelengthNm,
     Windows,
 )
 
@@ -153,7 +154,7 @@ class CameraSpec(_Strict):
     bit_depth: BitDepth = 8
     roi: RoiSpec | None = None
     min_range_m: RangeM = 0.0
-    bands_nm: tuple[WavelengthNm, ...] | None = None
+    bands_nm: Bands | None = None  # as a command sheet states them: at most 64, each once
     note: Text | None = None
 
     @model_validator(mode="after")
@@ -289,7 +290,7 @@ class CalibrationSpec(_Strict):
     held: list[HeldParam] = []
     covariance: list[list[Finite]]
     singular_values: list[Finite] = []
-    control_sigma_deg: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
+    control_sigma_deg: JointSigmaDeg | None = None  # a command sheet states it as its joint_sigma_deg
     residuals_px: dict[Text, Finite] = {}
     observations: list[dict] = []
     note: Text | None = None

@@ -364,6 +364,8 @@ add("types_ranges", "aim", "distortion_nan", _rover_edit("aim", _cam("distortion
 add("where_messages", "run", "zero_stereo_baseline", _rover_edit(
     "run", lambda d: d["frames"]["navcam_right_optical"].__setitem__("xyz_m", d["frames"]["navcam_left_optical"]["xyz_m"]),
     ["frames.navcam_right_optical.xyz_m", "baseline"]))
+add("types_ranges", "aim", "mscam_bands_twice", _rover_edit("aim", _cam("bands_nm", [480.0, 480.0]),
+                                                            ["cameras.mscam.bands_nm", "480"]))
 add("types_ranges", "rover", "cx_outside", _rover_edit("rover", _cam("cx_px", 5000.0), ["cameras.mscam", "cx_px 5000"]))
 add("types_ranges", "rover", "bit_depth_99", _rover_edit("rover", _cam("bit_depth", 99), ["cameras.mscam.bit_depth", "99"]))
 add("types_ranges", "aim", "body_inverted", _rover_edit(
