@@ -19,6 +19,7 @@ from pipeline.rover.parts import stereo_part
 from pipeline.run.runner import Digest, Stage
 from pipeline.stereo.rectify import Rectification
 
+from .epipolar import align_pair
 from .stereo import clean_disparity, combine_passes, rectification, rectify_pair, sgbm, sgbm_pass
 from .threads import pair_threads
 
@@ -41,13 +42,16 @@ class _Pair:
         self.images: tuple[np.ndarray, np.ndarray] | None = None
         self.done: dict[bool, np.ndarray] = {}
         self.sgbm_s = 0.0
+        self.epipolar: dict | None = None
 
     def rectified(self, ctx, rect: Rectification) -> tuple[np.ndarray, np.ndarray]:
         with self.lock:
             if self.images is None:
                 st = ctx.station
-                self.images = rectify_pair(rect, st.read_image(self.id, "left", raw=True),
-                                           st.read_image(self.id, "right", raw=True))
+                raw_right = st.read_image(self.id, "right", raw=True)
+                lr, rr = rectify_pair(rect, st.read_image(self.id, "left", raw=True), raw_right)
+                rr, al = align_pair(rect, lr, rr, raw_right)  # residual row offset measured, corrected > 0.2 px
+                self.images, self.epipolar = (lr, rr), al.as_dict()
             return self.images
 
 
@@ -69,7 +73,7 @@ def _run_pass(ctx, rect: Rectification, matcher: _Matcher, pair: _Pair, flipped:
     save_disparity(out, pair.id, d)
     save_rect_left(out, pair.id, lr)
     pair.images, pair.done = None, {}
-    return {"sgbm_s": pair.sgbm_s, "valid": float(np.isfinite(d).mean()), **removed}
+    return {"sgbm_s": pair.sgbm_s, "valid": float(np.isfinite(d).mean()), "epipolar": pair.epipolar, **removed}
 
 
 class StereoStage(Stage):
@@ -123,4 +127,5 @@ class StereoStage(Stage):
                 "valid_fraction": [round(r["valid"], 4) for r in res],
                 "removed_featureless": [r["featureless"] for r in res], "removed_border": [r["border"] for r in res],
                 "removed_edge": [r["edge"] for r in res],
-                "epipolar_rms_px": None if rect.residual is None else rect.residual.rms_px}
+                "epipolar_rms_px": None if rect.residual is None else rect.residual.rms_px,
+                "epipolar_alignment": [r["epipolar"] for r in res]}
