@@ -57,3 +57,140 @@ def test_pick_takes_the_target_options_of_aim(mini_runs, tmp_path):
 def test_rover_subject_positional_or_option_not_both():
     r = _run("rover", "zhurong-nominal", "--rover", "msl-curiosity")
     assert r.exit_code == 2 and "--rover" in r.stderr
+
+
+# ------------------------------------------------------------------------------------------ the grammar, verb by verb
+# (the convention is pipeline/app/cli/__init__.py's docstring; these checks enumerate the app's verbs, so a verb
+# added without following it fails here)
+import ast  # noqa: E402
+import re  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+import typer  # noqa: E402
+from typer.core import TyperArgument, TyperOption  # noqa: E402
+
+import pipeline.app.cli as cli_pkg  # noqa: E402
+from pipeline.app.cli.base import Command, split_commas  # noqa: E402
+from pipeline.app.day import wired_stage_names  # noqa: E402
+
+VERBS = typer.main.get_command(app).commands
+#: the verbs without --json, each with the reason the convention gives
+NO_JSON = {"serve": "serves until interrupted; its results are the HTTP API's JSON"}
+CLI_DIR = Path(cli_pkg.__file__).parent
+
+
+def _options(cmd):
+    return [p for p in cmd.params if isinstance(p, TyperOption)]
+
+
+def _is_path(p) -> bool:
+    return "Path" in str(p.type_descriptor.annotation)
+
+
+def _outputs(cmd):
+    """The options naming a file or folder the verb writes: --out, and any path option whose help begins "write"."""
+    return [p for p in _options(cmd) if _is_path(p) and ("--out" in p.opts or re.match(r"write", p.help or "", re.I))]
+
+
+def _help(verb: str) -> str:
+    r = CliRunner().invoke(app, [verb, "--help"], env={"COLUMNS": "400"}, terminal_width=400)
+    assert r.exit_code == 0, r.output
+    return r.stdout
+
+
+def test_the_convention_names_every_verb():
+    doc = cli_pkg.__doc__
+    assert len(VERBS) >= 16
+    for name, cmd in VERBS.items():
+        assert re.search(rf"\b{re.escape(name)}\b", doc.split("The grammar")[0]), f"{name} is not in the package table"
+        assert isinstance(cmd, Command), f"{name} is not registered with @verb (commas, exit codes)"
+    for verb, why in NO_JSON.items():
+        assert f"``{verb}`` is the one verb without it" in doc and verb in VERBS, why
+
+
+@pytest.mark.parametrize("verb", sorted(VERBS))
+def test_every_verb_follows_the_grammar(verb):
+    cmd, text = VERBS[verb], _help(verb)
+    names = {o for p in _options(cmd) for o in p.opts}
+    assert ("--json" in names) != (verb in NO_JSON), f"{verb}: --json on every verb that prints a result"
+    assert not re.search(r"<(float|str|int),", text), f"{verb}: a several-value option shows a type list"
+    for p in [*_options(cmd), *[a for a in cmd.params if isinstance(a, TyperArgument)]]:
+        if p.nargs > 1 and isinstance(p, TyperOption):  # coordinates and ranges: one syntax everywhere
+            words = (p.metavar or "").split()
+            assert len(words) == p.nargs and all(w.isupper() for w in words), f"{verb} {p.opts}: metavar {p.metavar}"
+            assert f"{p.metavar} (or {','.join(words)})" in (p.help or ""), f"{verb} {p.opts}: help shows the syntax"
+            assert p.metavar in text
+    for p in _outputs(cmd):
+        assert p.metavar in ("FILE", "DIR"), f"{verb} {p.opts}: an output is a FILE or a DIR"
+        if p.metavar == "DIR":
+            assert p.required, f"{verb} {p.opts}: a folder output is required"
+        else:
+            assert "--overwrite" in names or "never overwritten" in p.help, f"{verb} {p.opts}: overwrite rule"
+    for p in _options(cmd):
+        if "--rerun-from" in p.opts:
+            listed = p.help.split(": ", 1)[1].split(" (")[0].split(", ")
+            assert listed == wired_stage_names()[: len(listed)] and len(listed) >= 3, f"{verb}: {p.help}"
+            assert ", ".join(listed) in text
+
+
+def test_coordinates_comma_separated_are_the_same_values():
+    a = _run("aim", "--target-site", 14.0, 1.0, 0.3, "--pose-ned", 10, 0, 0, "--hpr", 20, 1, -1, "--json")
+    b = _run("aim", "--target-site", "14,1,0.3", "--pose-ned=10,0,0", "--hpr", "20,1,-1", "--json")
+    assert a.exit_code == b.exit_code == 0, b.output
+    assert json.loads(a.stdout)["commands"] == json.loads(b.stdout)["commands"]
+    params = typer.main.get_command(app).commands["pick"].params
+    assert split_commas(params, ["--site", "1,2", "--dom-px", "3", "4", "--id", "a,b"]) == \
+        ["--site", "1", "2", "--dom-px", "3", "4", "--id", "a,b"]  # only several-value options; a wrong count stays
+    assert split_commas(params, ["--site", "1,2,3"]) == ["--site", "1,2,3"]
+
+
+def _file_output_cases(tmp_path):
+    """Every verb with a FILE output: argv writing over an existing file (the verb must refuse it)."""
+    f = tmp_path / "exists.json"
+    y = tmp_path / "exists.yaml"
+    return {"aim": (["aim", "--target-rover", -0.3, 0.8, 4.0, "--out", f], f),
+            "rover": (["rover", "zhurong-nominal", "--urdf", tmp_path / "r.urdf"], tmp_path / "r.urdf"),
+            "calibrate": (["calibrate", tmp_path, "--out", y], y)}
+
+
+def test_no_verb_overwrites_an_existing_file_silently(tmp_path):
+    cases = _file_output_cases(tmp_path)
+    with_file_out = {v for v, cmd in VERBS.items() if any(p.metavar == "FILE" for p in _outputs(cmd))}
+    assert with_file_out == set(cases), "a verb writing a FILE needs its case here"
+    for verb, (argv, target) in cases.items():
+        target.write_text("kept\n")
+        r = _run(*argv)
+        assert r.exit_code == 2 and "exists" in r.stderr and target.read_text() == "kept\n", (verb, r.output)
+        names = {o for p in _options(VERBS[verb]) for o in p.opts}
+        if "--overwrite" in names:
+            r = _run(*argv, "--overwrite")
+            assert r.exit_code == 0 and target.read_text() != "kept\n", (verb, r.output)
+
+
+def test_handoff_to_a_station_not_run_says_how(mini_runs, tmp_path):
+    r = _run("handoff", "--from", mini_runs["root"] / "A", "--to", tmp_path / "B")
+    assert r.exit_code == 2 and "run it first" in r.stderr
+    assert f"mastaim run STATION_ARCHIVE --out {tmp_path / 'B'} --previous {mini_runs['root'] / 'A'}" in r.stderr
+
+
+def test_an_unknown_rover_lists_the_known_configs():
+    r = _run("rover", "zhurong-nominl")
+    line = r.stderr.strip()
+    assert r.exit_code == 2 and len(line.splitlines()) == 1
+    assert "zhurong-nominl" in line and "msl-curiosity" in line and "zhurong-nominal" in line
+
+
+def test_every_command_function_is_thin():
+    """Each verb's function (def through its last line) is at most 25 lines: parse, one call, render."""
+    found = {}
+    for f in sorted(CLI_DIR.glob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.FunctionDef) and any(
+                    isinstance(d, ast.Call) and getattr(d.func, "id", "") == "verb" for d in node.decorator_list):
+                d = node.decorator_list[0]
+                name = d.args[0].value if d.args else node.name
+                found[name] = (f.name, node.end_lineno - node.lineno + 1)
+    assert set(found) == set(VERBS)
+    fat = {k: v for k, v in found.items() if v[1] > 25}
+    assert not fat, fat

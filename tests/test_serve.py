@@ -338,4 +338,4 @@ def test_loopback_is_the_default_and_other_addresses_are_flagged():
     serve_cmd = next(c for c in cli_app.registered_commands if c.name == "serve" or c.callback.__name__ == "serve")
     import inspect
 
-    assert inspect.signature(serve_cmd.callback).parameters["host"].default.default == "127.0.0.1"
+    assert inspect.signature(serve_cmd.callback).parameters["host"].default == "127.0.0.1"

@@ -12,6 +12,7 @@ the workspace byte-identical.
 
 from __future__ import annotations
 
+import inspect
 import json
 from pathlib import Path
 
@@ -45,18 +46,28 @@ from stages.terrain.stereo_stage import StereoStage
 DAY_STAGES = ("stereo", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report")
 
 
-def stages_for(ctx: RunContext, until: str | None = None) -> list[Stage]:
-    """The day's stages for this context, in order; the cross-station branch is chosen here."""
-    cross = ctx.previous is not None and bool(ctx.previous.handoff)
+def _wired(cross: bool) -> list[Stage]:
+    """The day's stages in order; ``cross``: the cross-station branch (displacement, the hand-off in aim)."""
     stages: list[Stage] = [StereoStage(), CloudStage(), DemStage(), PickStage()]
     if cross:
         stages.append(DisplacementStage())
-    stages += [AimStage(cross), SheetStage(cross), ReportStage(cross)]
+    return stages + [AimStage(cross), SheetStage(cross), ReportStage(cross)]
+
+
+def stages_for(ctx: RunContext, until: str | None = None) -> list[Stage]:
+    """The day's stages for this context, in order; the cross-station branch is chosen here."""
+    stages = _wired(ctx.previous is not None and bool(ctx.previous.handoff))
     until = until or ctx.request.until
     names = [s.name for s in stages]
     if until not in names:
         raise BadInput(f"no stage {until!r}; the day's stages are {', '.join(names)}", field="until")
     return stages[: names.index(until) + 1]
+
+
+def wired_stage_names(until: str = "report") -> list[str]:
+    """The names of the day's stages up to ``until``, as wired (the cross-station branch included): for --help."""
+    names = [s.name for s in _wired(cross=True)]
+    return names[: names.index(until) + 1]
 
 
 # ------------------------------------------------------------------------------------------ validation
@@ -164,6 +175,22 @@ def recorded_request(ws_root: str | Path, option: str | None = None) -> DayReque
     if not (w.root / "request.json").exists():
         raise BadInput("not a mastaim workspace (no request.json)", file=str(w.root), field=option)
     return load_model(w.root / "request.json", DayRequest, what="a recorded request").model
+
+
+def rebased_request(recorded: DayRequest, **changes) -> DayRequest:
+    """A recorded request (``WS/request.json``) made again, with ``changes`` (e.g. ``rover``, ``targets``,
+    ``previous``, ``handoff``, ``until``): everything else as recorded (station, settings, rover, targets,
+    previous, hand-off, force, until, block), paths resolved and validated as :func:`make_request` does.
+    The one way ``mastaim handoff``, ``mastaim replay`` and the picking page rebuild a day's request."""
+    fields = {k: getattr(recorded, k) for k in DayRequest.model_fields}
+    unknown = set(changes) - set(fields)
+    if unknown:
+        raise TypeError(f"a DayRequest has no field {sorted(unknown)[0]!r}")
+    fields.update(changes)
+    made = {k for k in inspect.signature(make_request).parameters if k != "station"}
+    req = make_request(fields.pop("station"), **{k: v for k, v in fields.items() if k in made})
+    rest = {k: v for k, v in fields.items() if k not in made}  # fields make_request does not take: as recorded
+    return req.model_copy(update=rest) if rest else req
 
 
 # ------------------------------------------------------------------------------------------ running

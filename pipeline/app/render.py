@@ -1,4 +1,5 @@
-"""Rendering for people: the tables and lines the CLI prints (rich), and progress reporting.
+"""Rendering for people: the tables and lines the CLI prints (rich), the JSON documents of ``--json``,
+and progress reporting.  Functions that end a verb return its exit code (0, or 3 when a target was refused).
 
 On a terminal, long work shows a progress bar; in a log (stderr not a TTY)
 it prints plain lines: stage, what it is doing, seconds so far.
@@ -7,8 +8,10 @@ it prints plain lines: stage, what it is doing, seconds so far.
 from __future__ import annotations
 
 import contextlib
+import json
 import sys
 import time
+from pathlib import Path
 
 from rich.console import Console
 from rich.markup import escape
@@ -139,3 +142,234 @@ def calibration_tables(run) -> list[Table]:
     s.add_row("before", f"{r['fit_before_rms']:.2f}", f"{r['fit_before_median']:.2f}", "")
     s.add_row("after", f"{r['fit_after_rms']:.2f}", f"{r['fit_after_median']:.2f}", f"{r['fit_after_max']:.2f}")
     return [t, p, s]
+
+
+# ------------------------------------------------------------------------------------------ the verbs' output
+def print_json(schema: str | None, body) -> None:
+    """Machine-readable output of a verb: one JSON document on stdout carrying its schema id (``None``: the
+    document already is one, e.g. a sheet)."""
+    doc = body if schema is None else {"schema": schema, **body}
+    sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
+
+
+def sheet_outcome(sheet: dict, json_out: bool, written: Path | None) -> int:
+    """Print a sheet (table or JSON) and its refusals; 3 when any target was refused."""
+    if json_out:
+        sys.stdout.write(json.dumps(sheet, indent=2) + "\n")
+    else:
+        out.print(commands_table(sheet))
+    print_refusals(sheet["refused"])
+    if not json_out:
+        if sheet["refused"] and not sheet["commands"]:
+            out.print("every target was refused: the sheet holds no command, only the refusals")
+        if written is not None:
+            out.print(f"sheet: {written}  (+ {written.with_suffix('.txt').name})")
+    return 3 if sheet["refused"] else 0
+
+
+def day_outcome(res, json_out: bool, seconds: float) -> int:
+    """``mastaim run``: where the report is (stderr), then the sheet."""
+    err.print(f"report: {res.workspace}/stages/report/report.md  ({seconds:.1f} s)", highlight=False)
+    return sheet_outcome(res.sheet, json_out, res.sheet_path)
+
+
+def terrain_outcome(ctx, ws, run_log: dict, products: dict, json_out: bool, seconds: float) -> int:
+    if json_out:
+        print_json("mastaim.run_log/1", {"station": ctx.station.id, "workspace": str(ws), **run_log, "products": products})
+        return 0
+    out.print(stages_table(f"terrain of station {ctx.station.id} -> {ws}", run_log))
+    out.print(f"DEM: {products['dem']}  DOM: {products['dom']}  ({seconds:.1f} s)")
+    return 0
+
+
+def status_outcome(st, json_out: bool) -> int:
+    if json_out:
+        print_json("mastaim.status/1", st.as_dict())
+        return 0
+    out.print(status_table(f"workspace {st.ws} (station {st.ctx.station.id})", st.states))
+    if st.displacement is not None:
+        out.print(st.displacement.summary(), markup=False, highlight=False)
+    return 0
+
+
+def picks_outcome(picked, refused, cat, json_out: bool) -> int:
+    """``mastaim pick``: the picks (no table when nothing was picked) and the refusals; 3 when any."""
+    if json_out:
+        print_json("mastaim.picks/1", {"catalogue": str(cat), "picked": [p.model_dump(mode="json") for p in picked],
+                                       "refused": [r.model_dump(mode="json") for r in refused]})
+        return 3 if refused else 0
+    t = Table(title=f"picked -> {cat}")
+    for c in ("target", "by", "N m", "E m", "D m", "σ m", "note"):
+        t.add_column(c)
+    for pt in picked:
+        t.add_row(escape(pt.id), pt.picked_by, *(f"{v:.3f}" for v in pt.site_ned_m), f"{pt.sigma_m:.3f}",
+                  escape(pt.note or ""))
+    out.print(t)
+    print_refusals([r.model_dump() for r in refused], advice=False)
+    return 3 if refused else 0
+
+
+def replay_outcome(results: list[dict], json_out: bool) -> int:
+    if json_out:
+        sys.stdout.write(json.dumps(results, indent=2) + "\n")
+        return 0
+    for t in replay_tables(results):
+        out.print(t)
+    return 0
+
+
+def demo_doc(res: dict) -> dict:
+    """The demo's results as JSON: per station its sheet, report and each command's closed loop."""
+    stations = {}
+    for sid, (day, sim) in res["stations"].items():
+        stations[sid] = {"sheet": str(day.sheet_path), "report": f"{day.workspace}/stages/report/report.md",
+                         "mscam_frames": f"{day.workspace}/mscam/",
+                         "commands": [{"target_id": c["target_id"], "flow": c["flow"], "mast": c["mast"],
+                                       "roi_windows": c["mscam"]["roi_windows"],
+                                       "three_sigma_deg": c["aiming_error"]["three_sigma_deg"],
+                                       "closed_loop": sim[c["target_id"]].as_dict()} for c in day.sheet["commands"]],
+                         "refused": [{"target_id": r["target_id"], "check": r["check"]} for r in day.sheet["refused"]]}
+    return {"stations": stations, "seconds": round(res["seconds"], 1)}
+
+
+def demo_outcome(res: dict, json_out: bool) -> int:
+    if json_out:
+        print_json("mastaim.demo/1", demo_doc(res))
+        return 0
+    t = Table(title="mastaim demo: sample stations A then B (closed loop on the true rover and terrain)")
+    for c in ("station", "target", "flow", "yaw_deg", "pitch_deg", "windows", "3σ deg", "simulated miss px", "in block"):
+        t.add_column(c)
+    for sid, (day, sim) in res["stations"].items():
+        for c in day.sheet["commands"]:
+            r = sim[c["target_id"]]
+            t.add_row(sid, c["target_id"], c["flow"], f"{c['mast']['yaw_deg']:.3f}", f"{c['mast']['pitch_deg']:.3f}",
+                      ",".join(map(str, c["mscam"]["roi_windows"])), f"{c['aiming_error']['three_sigma_deg']:.2f}",
+                      f"{r.miss_px:.1f}", "yes" if r.inside_block and r.visible else "[red]NO[/]")
+        for r in day.sheet["refused"]:
+            t.add_row(sid, r["target_id"], f"refused: {r['check']}", "", "", "", "", "", "")
+    out.print(t)
+    for sid, (day, _) in res["stations"].items():
+        out.print(f"station {sid}: sheet {day.sheet_path}, report {day.workspace}/stages/report/report.md, "
+                  f"true MSCam frames {day.workspace}/mscam/")
+    out.print(f"demo finished in {res['seconds']:.1f} s")
+    return 0
+
+
+def sample_outcome(st, json_out: bool) -> int:
+    if json_out:
+        print_json("mastaim.sample/1", st.as_dict())
+    elif st.rebuilt:
+        out.print(f"sample stations: {st.build}/A, {st.build}/B")
+    else:
+        out.print(f"sample stations are fresh: {st.build}/A, {st.build}/B")
+    return 0
+
+
+def simulate_outcome(res: list, sheet_file, station, out_dir, frames: bool, json_out: bool) -> int:
+    """``mastaim simulate``: the closed loop per command; 3 when a target missed its block or was hidden."""
+    if json_out:
+        print_json("mastaim.closed_loop/1", {"sheet": str(sheet_file), "station": str(station),
+                                             "results": [r.as_dict() for r in res]})
+    else:
+        t = Table(title=f"closed loop on the truth of {station}")
+        for c in ("target", "true px", "miss px", "in block", "visible", "truth", "frame"):
+            t.add_column(c)
+        for r in res:
+            t.add_row(escape(r.target_id), "{:.1f}, {:.1f}".format(*r.true_px), f"{r.miss_px:.2f}",
+                      "yes" if r.inside_block else "[red]NO[/]", "yes" if r.visible else "[red]NO[/]", r.truth_source,
+                      Path(r.png).name if r.png else "-")
+        out.print(t)
+        if frames:
+            out.print(f"returned frames (downlinked windows): {out_dir / 'frames'}  (mastaim calibrate WS --frames ...)")
+    return 0 if all(r.inside_block and r.visible for r in res) else 3
+
+
+def calibration_outcome(run, path, json_out: bool) -> int:
+    if json_out:
+        sys.stdout.write(json.dumps(run.config["calibration"], indent=2) + "\n")
+    else:
+        for t in calibration_tables(run):
+            out.print(t)
+    err.print(f"calibrated config: {path}  (based on {run.base.name}; replay with mastaim replay WS... --rover {path})",
+              highlight=False)
+    return 0
+
+
+def error_map_outcome(summary: dict, out_dir, json_out: bool) -> int:
+    if json_out:
+        print_json("mastaim.error_map/1", summary)
+        return 0
+    t = Table(title="aiming error, 3σ over the grid (deg)")
+    for c in ("source", "max", "mean", "min", "paper"):
+        t.add_column(c, justify="right")
+    for k, paper in (("joint", "0.85"), ("target", "0.4"), ("combined", "1.25")):
+        s = summary["three_sigma_deg"][k]
+        if s:
+            t.add_row(k, f"{s['max']:.3f}", f"{s['mean']:.3f}", f"{s['min']:.3f}", paper)
+    out.print(t)
+    out.print(f"written: {out_dir}/error_map.json, "
+              + ", ".join(Path(p).name for k in ("png", "svg", "data") for p in summary[k]))
+    return 0
+
+
+def rover_outcome(ex, json_out: bool) -> int:
+    """``mastaim rover``: the frame tree (and the files exported)."""
+    m = ex.model
+    if json_out:
+        print_json("mastaim.rover/1", {"name": m.name, "file": str(m.path), "sha256": m.sha256, "frames": ex.frames(),
+                                       "cameras": sorted(m.config.cameras), "urdf": str(ex.urdf) if ex.urdf else None,
+                                       "spice_fk": str(ex.spice) if ex.spice else None})
+        return 0
+    t = Table(title=f"{m.name}  ({m.path})")
+    for c in ("frame", "parent", "joint", "origin in rover at 0,0 (m)"):
+        t.add_column(c)
+    for f in m.frame_names[1:]:
+        spec = m.config.frames[f]
+        j = spec.joint
+        js = "" if j is None else (f"{j.name} {list(j.limits_deg)}" if j.name else f"fixed {j.fixed_deg}°")
+        o = m.T_rover(f)[:3, 3]
+        t.add_row(f, spec.parent, js, f"{o[0]:+.3f} {o[1]:+.3f} {o[2]:+.3f}")
+    out.print(t)
+    if ex.urdf:
+        out.print(f"URDF: {ex.urdf}")
+    if ex.spice:
+        out.print(f"SPICE FK: {ex.spice}")
+    return 0
+
+
+def kernels_outcome(k, sheet_file, out_dir, json_out: bool) -> int:
+    """``mastaim spice``: each command's epoch and the check of the kernels against the rover FK."""
+    if json_out:
+        sys.stdout.write(k.index.read_text())
+        return 0
+    t = Table(title=f"SPICE kernels of {sheet_file} -> {out_dir}")
+    for c in ("target", "yaw_deg", "pitch_deg", "ET (TDB s past J2000)", "calendar (TDB)"):
+        t.add_column(c)
+    for e in k.epochs:
+        t.add_row(e.target_id, f"{e.yaw_deg:.4f}", f"{e.pitch_deg:.4f}", f"{e.et_s:.1f}", e.calendar_tdb)
+    out.print(t)
+    out.print(f"kernels: {', '.join(p.name for p in k.kernels)}; load all with furnsh('{k.meta}')")
+    out.print(f"check: pxform/spkpos vs the rover FK at every command: {k.check.max_angle_deg:.2e} deg, "
+              f"{k.check.max_position_m:.2e} m (frames {', '.join(k.rover.name(f) for f in k.check.frames)})")
+    return 0
+
+
+def labels_outcome(r, json_out: bool) -> int:
+    """``mastaim import-labels``: how many frames and stations, and the station archives made."""
+    if json_out:
+        print_json("mastaim.import_labels/1", {"n_frames": r.n_frames, "n_stations": r.n_stations, "index": str(r.index),
+                                               "stereo_stations": list(r.stereo_stations)})
+        return 0
+    out.print(f"{r.n_frames} frames at {r.n_stations} stations -> {r.index}; "
+              f"stereo station archives: {', '.join(r.stereo_stations) or 'none (no LEFT/RIGHT pair with images)'}")
+    return 0
+
+
+@contextlib.contextmanager
+def fraction_bar(label: str):
+    """An ``update(frac)`` for one long computation: a transient bar on stderr."""
+    from rich.progress import Progress
+
+    with Progress(console=err, transient=True) as prog:
+        task = prog.add_task(label, total=1.0)
+        yield lambda frac: prog.update(task, completed=frac)

@@ -28,7 +28,7 @@ from pipeline.products.sheet import load_sheet
 from pipeline.products.terrain_warm import drop_warm, warm
 from pipeline.run import idle
 
-from .day import make_request, open_day, recorded_request, run_day
+from .day import open_day, rebased_request, recorded_request, run_day
 
 
 class ReplayResult(BaseModel):
@@ -113,8 +113,7 @@ def replay_one(archive: str, out_root: str, rover: str | None = None, previous_m
     previous = req.previous
     if previous is not None and previous_map and str(previous) in previous_map:
         previous = Path(previous_map[str(previous)])
-    new_req = make_request(req.station, settings=req.settings, rover=rover or req.rover, targets=req.targets,
-                           previous=previous, handoff=req.handoff, force=req.force, until=req.until, block=req.block)
+    new_req = rebased_request(req, rover=rover or req.rover, previous=previous)
     open_day(new_req, ws)  # every input validated before the copy: a bad archive writes nothing
     copy_archive(arch, ws)
     t0 = time.perf_counter()

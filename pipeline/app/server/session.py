@@ -502,13 +502,11 @@ class Session:
 
     def build_sheet(self, log=lambda m: None) -> SheetBuilt:
         """Run the day (pick -> [displacement] -> aim -> sheet -> report; fresh stages reused) with the day's targets."""
-        from pipeline.app.day import make_request, recorded_request, run_day
+        from pipeline.app.day import rebased_request, recorded_request, run_day
 
         rec = recorded_request(self.root)
         dt = day_targets.path_of(self.root)
-        targets = dt if dt.is_file() else rec.targets
-        req = make_request(rec.station, settings=rec.settings, rover=rec.rover, targets=targets, previous=rec.previous,
-                           handoff=rec.handoff, force=rec.force)
+        req = rebased_request(rec, targets=dt if dt.is_file() else rec.targets, until="report")
         t0 = time.perf_counter()
         res = run_day(req, self.root, log=log)
         secs = time.perf_counter() - t0

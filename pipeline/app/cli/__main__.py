@@ -1,0 +1,5 @@
+"""``python -m pipeline.app.cli``: the ``mastaim`` command."""
+
+from . import main
+
+main()

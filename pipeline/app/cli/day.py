@@ -1,0 +1,102 @@
+"""The day: ``run`` (the whole day of a station), ``terrain`` (its DEM and DOM only), ``status``, ``handoff``
+(the day again with an earlier station's targets) and ``replay`` (archived days again by keys)."""
+
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from pipeline.app.day import wired_stage_names
+
+from .. import render
+from .base import parse_block, verb
+from .options import (
+    Block,
+    DayRover,
+    Json,
+    Settings,
+    StationArg,
+    Targets,
+    ThinForce,
+    out_dir_option,
+    rerun_from_option,
+    rover_option,
+)
+
+Workspace = Annotated[Path, out_dir_option("of this station's workspace (its day resumes there by keys)")]
+Previous = Annotated[Optional[Path], typer.Option(help="workspace of the previous station (cross-station hand-off)")]
+DayRerun = Annotated[Optional[str], rerun_from_option(wired_stage_names())]
+TerrainRerun = Annotated[Optional[str], rerun_from_option(wired_stage_names("dem"))]
+
+
+@verb()
+def run(station: StationArg, ws: Workspace, targets: Targets = None, previous: Previous = None,
+        settings: Settings = None, rover: DayRover = None, force: ThinForce = False, rerun_from: DayRerun = None,
+        block: Block = None, json_out: Json = False):
+    """Daily planning: stereo -> cloud -> dem -> pick -> (displacement) -> aim -> sheet -> report."""
+    from pipeline.app.day import make_request, run_day
+
+    t0 = time.perf_counter()
+    req = make_request(station, settings_file=settings, rover=rover, targets=targets, previous=previous, force=force,
+                       block=parse_block(block))
+    with render.progress() as pf:
+        res = run_day(req, ws, rerun_from=rerun_from, progress_factory=pf, log=render.log_line)
+    return render.day_outcome(res, json_out, time.perf_counter() - t0)
+
+
+@verb()
+def terrain(station: StationArg, ws: Workspace, settings: Settings = None, rover: DayRover = None,
+            rerun_from: TerrainRerun = None, json_out: Json = False):
+    """DEM and DOM from the station's navcam stereo (the stages stereo, cloud, dem of the day)."""
+    from pipeline.app.day import make_request, run_stages
+    from pipeline.app.day_verbs import terrain_products
+
+    t0 = time.perf_counter()
+    req = make_request(station, settings_file=settings, rover=rover, until="dem")
+    with render.progress() as pf:
+        ctx, log = run_stages(req, ws, rerun_from=rerun_from, progress_factory=pf, log=render.log_line)
+    return render.terrain_outcome(ctx, ws, log, terrain_products(ws), json_out, time.perf_counter() - t0)
+
+
+@verb()
+def status(ws: Annotated[Path, typer.Argument(metavar="WS", help="workspace folder")], json_out: Json = False):
+    """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
+    from pipeline.app.day_verbs import workspace_status
+
+    return render.status_outcome(workspace_status(ws), json_out)
+
+
+@verb()
+def handoff(from_ws: Annotated[Path, typer.Option("--from", metavar="WS", help="workspace of the earlier station "
+                                                  "(with its sheet)")],
+            to_ws: Annotated[Path, typer.Option("--to", metavar="WS", help="workspace of the new station (its day "
+                                                "run first: mastaim run STATION --out WS)")],
+            target: Annotated[Optional[list[str]], typer.Option(help="target id to hand over (repeatable; default: "
+                                                                "the earlier sheet's out-of-range targets)")] = None,
+            json_out: Json = False):
+    """Cross-station: the new station's day with the earlier station's targets handed over (same stages as run)."""
+    from pipeline.app.day_verbs import handoff_day
+
+    with render.progress() as pf:
+        res = handoff_day(from_ws, to_ws, target, progress_factory=pf, log=render.log_line)
+    return render.sheet_outcome(res.sheet, json_out, res.sheet_path)
+
+
+@verb()
+def replay(archives: Annotated[list[Path], typer.Argument(metavar="WS...", help="workspaces of earlier runs "
+                                                          "(request.json + sheet.json)")],
+           out_dir: Annotated[Path, out_dir_option("the replayed workspaces go into")],
+           rover: Annotated[Optional[str], rover_option("the recorded one")] = None,
+           jobs: Annotated[int, typer.Option(help="parallel sequences on the local process pool")] = 2,
+           scheduler: Annotated[Optional[str], typer.Option(help="Dask scheduler address (tcp://host:port) instead "
+                                                            "of the pool")] = None,
+           json_out: Json = False):
+    """Re-run archived stations by keys (only what the change touches) and diff the new sheets against the old."""
+    from pipeline.app.out_rules import out_dir as check_out_dir
+    from pipeline.app.replay import replay as do_replay
+
+    check_out_dir(out_dir, *[("replay archive", a) for a in archives])
+    with render.err.status(f"replaying {len(archives)} station(s) ..."):
+        results = do_replay(archives, out_dir, rover, jobs, scheduler)
+    return render.replay_outcome(results, json_out)

@@ -1,0 +1,60 @@
+"""The day's verbs beyond ``run``: ``handoff`` (the new station's day again, with the earlier station's
+targets handed over), ``status`` (the stages' states and the last displacement) and the products ``terrain``
+names.  Requests are rebuilt only by :func:`pipeline.app.day.rebased_request`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.errors import BadInput
+from pipeline.products.context import RunContext
+from pipeline.products.results import DailyResult
+from pipeline.run.runner import StageState
+
+from .day import day_status, rebased_request, recorded_request, run_day
+
+#: the terrain products ``mastaim terrain`` reports (``WS/stages/dem/<name>.tif``)
+TERRAIN_PRODUCTS = ("dem", "dom", "sigma_z", "count", "filled")
+
+
+def terrain_products(ws: Path) -> dict[str, str]:
+    return {k: str(Path(ws) / "stages" / "dem" / f"{k}.tif") for k in TERRAIN_PRODUCTS}
+
+
+def handoff_day(from_ws: Path, to_ws: Path, targets: list[str] | None = None, progress_factory=None,
+                log=lambda m: None) -> DailyResult:
+    """The day of ``to_ws``'s station re-run with ``from_ws`` as its previous station (same stages as run)."""
+    recorded_request(from_ws, "--from")
+    if not (Path(to_ws) / "request.json").is_file() and not Path(to_ws).is_file():
+        raise BadInput(f"no day of the new station here yet: run it first, e.g. mastaim run STATION_ARCHIVE --out "
+                       f"{to_ws} --previous {from_ws} (that hands the targets over too), then mastaim handoff again",
+                       file=str(to_ws), field="--to")
+    rec = recorded_request(to_ws, "--to")
+    req = rebased_request(rec, previous=Path(from_ws), handoff=list(targets) if targets else None, until="report")
+    return run_day(req, to_ws, progress_factory=progress_factory, log=log, out_option="--to")
+
+
+@dataclass
+class WorkspaceStatus:
+    ws: Path  # as given
+    ctx: RunContext
+    states: list[StageState]
+    displacement: object | None  # the last displacement attempt (passed or not), on a cross-station day
+
+    def as_dict(self) -> dict:
+        doc = {"station": self.ctx.station.id, "workspace": str(self.ws),
+               "stages": [{"stage": s.name, "status": s.status, "reason": s.reason, "key": s.key} for s in self.states]}
+        d = self.displacement
+        if d is not None:
+            doc["displacement"] = {"passed": d.passed, "failed_gates": d.failed_gates, "summary": d.summary()}
+        return doc
+
+
+def workspace_status(ws: Path) -> WorkspaceStatus:
+    from pipeline.products.artifacts import displacement_exists, load_displacement
+
+    ctx, states = day_status(ws)
+    disp = load_displacement(ctx.ws) if ctx.previous is not None and displacement_exists(ctx.ws) else None
+    return WorkspaceStatus(Path(ws), ctx, states, disp)
