@@ -158,7 +158,7 @@ def test_the_traverse_of_the_chain_is_solved_in_its_site_frames(chain_build, cha
     from pipeline.app.traverse import build_traverse
     from pipeline.traverse.model import Traverse
 
-    build_traverse([chain_runs[s].workspace for s in "ABC"], tmp_path, new_frames=["C"])
+    build_traverse([chain_runs[s].workspace for s in "ABC"], tmp_path, new_frames=["C"], loop_closures=False)
     tr = Traverse.load(tmp_path)
     assert [(e.kind, e.from_station, e.to_station) for e in tr.edges] == [
         ("odometry", "A", "B"), ("odometry", "B", "C"), ("registration", "A", "B"), ("registration", "B", "C")]
@@ -190,7 +190,7 @@ def test_a_day_in_a_traverse_takes_the_previous_pose_from_the_graph(chain_runs, 
     from pipeline.errors import BadInput
 
     ws = {s: chain_runs[s].workspace for s in "ABC"}
-    tr = build_traverse([ws["A"], ws["B"], ws["C"]], tmp_path / "abc")
+    tr = build_traverse([ws["A"], ws["B"], ws["C"]], tmp_path / "abc", loop_closures=False)
     req = recorded_request(ws["C"]).model_copy(update={"traverse": tmp_path / "abc"})
     prev = open_day(req, ws["C"], out_option=None).previous
     T_graph = tr.pose_in("B", "site_mini")[0]
@@ -204,7 +204,23 @@ def test_a_day_in_a_traverse_takes_the_previous_pose_from_the_graph(chain_runs, 
         open_day(bad, ws["C"], out_option=None)
     # a traverse that does not hold B's workspace
     only_a = tmp_path / "a"
-    build_traverse([ws["A"]], only_a)
+    build_traverse([ws["A"]], only_a, loop_closures=False)
     with pytest.raises(BadInput, match="holds no station of workspace") as e:
         open_day(recorded_request(ws["C"]).model_copy(update={"traverse": only_a}), ws["C"], out_option=None)
     assert e.value.field == "--traverse"
+
+
+@pytest.mark.slow
+def test_a_loop_back_to_earlier_ground_enters_the_graph(chain_build, chain_runs, tmp_path):
+    """C is 6.2 m from A: registered against A too (not only B), that edge tightens C's pose."""
+    from pipeline.app.traverse import build_traverse
+
+    ws = [chain_runs[s].workspace for s in "ABC"]
+    chain = build_traverse(ws, tmp_path / "chain", loop_closures=False)
+    loop = build_traverse(ws, tmp_path / "loop", loop_closures=True)
+    extra = [e for e in loop.edges if e.detail.get("loop_closure")]
+    assert [(e.from_station, e.to_station) for e in extra] == [("A", "C")]
+    sig = {n: np.sqrt(np.trace(t.pose_in("C", "site_mini")[1][3:5, 3:5])) for n, t in (("chain", chain), ("loop", loop))}
+    assert 0 < sig["loop"] < 0.9 * sig["chain"], sig
+    T, _ = loop.pose_in("C", "site_mini")
+    assert 0 < np.linalg.norm(T[:3, 3] - _truth(chain_build, "C")[:3, 3]) < 0.03

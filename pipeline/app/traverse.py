@@ -36,7 +36,7 @@ from pipeline.traverse.model import (
     Traverse,
     UncertainPose,
 )
-from pipeline.traverse.uncertain import pose_cov, relative, transform_point
+from pipeline.traverse.uncertain import compose, pose_cov, relative, transform_point
 
 #: the sigma a station without a stated one gets (a first station's telemetry defines the site frame: exact)
 FIRST_STATION_COV = np.eye(6) * 1e-12
@@ -48,8 +48,35 @@ def _telemetry(st: Station) -> tuple[np.ndarray, np.ndarray]:
     return p.T_site_rover(), (pose_cov(*[s or 0.0 for s in sig]) if any(sig) else FIRST_STATION_COV)
 
 
-def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = ()) -> Traverse:
-    """The traverse of the workspaces' stations (in order), solved, saved to ``out/traverse.json``."""
+def register(ws_from: Path, T_from: np.ndarray, ws_to: Path, T_to: np.ndarray, cov_to: np.ndarray):
+    """The displacement of station ``ws_to`` against station ``ws_from`` (any two stations, e.g. a loop back to
+    earlier ground): ``ws_from``'s station posed at ``T_from`` defines the frame, ``T_to`` +- ``cov_to`` is the
+    prior (the graph's).  Returns the :class:`~pipeline.products.results.DisplacementResult`."""
+    from pipeline.app.day import open_day, recorded_request
+    from pipeline.products.context import posed_station
+    from pipeline.run.cpu import workers
+    from pipeline.run.workspace import Workspace
+    from stages.displacement.estimate import estimate
+    from stages.displacement.features3d import StationFeatures
+
+    ctx = open_day(recorded_request(ws_to, "WS"), ws_to, out_option=None)
+    s = ctx.settings.displacement
+    st_from = posed_station(Station.open(recorded_request(ws_from, "WS").station), T_from)
+    st_to = posed_station(ctx.station, T_to, cov_to)
+    A = StationFeatures(st_from, Workspace(ws_from), ctx.model, s.max_features, s.feature_downscale, s.sigma_disp_px)
+    B = StationFeatures(st_to, ctx.ws, ctx.model, s.max_features, s.feature_downscale, s.sigma_disp_px)
+    return estimate(A, B, s, workers=workers("MASTAIM_DISPLACEMENT_WORKERS"))
+
+
+def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = (),
+                   loop_closures: bool = True, loop_radius_m: float = 8.0, register_drives: bool = True,
+                   log=lambda m: None) -> Traverse:
+    """The traverse of the workspaces' stations (in order), solved, saved to ``out/traverse.json``.
+
+    ``register_drives``: a drive whose day made no displacement is registered here (its two stations' stereo).
+    ``loop_closures``: every station is also registered against the nearest earlier, non-consecutive station
+    within ``loop_radius_m`` (under the graph of the chain) that it has no registration with; passed ones enter
+    the graph as edges (the rover back near earlier ground)."""
     from pipeline.app.day import open_day, recorded_request
 
     wss = [Path(w).resolve() for w in workspaces]
@@ -80,7 +107,8 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
         records.append(Edge(kind="odometry", from_station=ids[k - 1], to_station=ids[k],
                             pose=UncertainPose.of(f"rover:{ids[k - 1]}", Z, C)))
     index = {w: k for k, w in enumerate(wss)}
-    for k, (w, req) in enumerate(zip(wss, reqs)):  # registrations: each passed displacement
+    day_reg: dict[int, tuple[np.ndarray, np.ndarray, dict]] = {}
+    for k, (w, req) in enumerate(zip(wss, reqs)):  # registrations the days made: each passed displacement
         if req.previous is None or not displacement_exists(w):
             continue
         j = index.get(Path(req.previous).resolve())
@@ -89,12 +117,60 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
             continue
         prev = open_day(req, w, out_option=None).previous  # the pose it was measured against
         Z, C = relative(prev.T_site_rover, rec.T_site_rover, rec.cov)
-        edges.append(Between(ids[j], ids[k], Z, C))
-        records.append(Edge(kind="registration", from_station=ids[j], to_station=ids[k],
-                            pose=UncertainPose.of(f"rover:{ids[j]}", Z, C),
-                            detail={"workspace": str(w), "inliers": rec.inliers, "rms_px": rec.rms_px}))
+        if j == k - 1:
+            day_reg[k] = (Z, C, {"workspace": str(w), "inliers": rec.inliers, "rms_px": rec.rms_px})
+        else:
+            edges.append(Between(ids[j], ids[k], Z, C))
+            records.append(Edge(kind="registration", from_station=ids[j], to_station=ids[k],
+                                pose=UncertainPose.of(f"rover:{ids[j]}", Z, C),
+                                detail={"workspace": str(w), "inliers": rec.inliers, "rms_px": rec.rms_px}))
+    # each drive registered: the day's displacement, else one made here against the chain so far (its prior:
+    # the previous station's chained pose and the drive's odometry, not the drifting absolute telemetry)
+    T_chain = [tel[0][0]]
+    for k in range(1, len(ids)):
+        Zo, Co = edges[k - 1].T_i_j, edges[k - 1].cov6
+        T_prior, C_prior = compose(T_chain[-1], np.zeros((6, 6)), Zo, Co)
+        if k in day_reg:
+            Z, C, det = day_reg[k]
+        elif not register_drives:
+            T_chain.append(T_prior)
+            continue
+        else:
+            rec = register(wss[k - 1], T_chain[-1], wss[k], T_prior, C_prior)
+            log(f"drive {ids[k - 1]} -> {ids[k]}: {'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
+            if not rec.passed:
+                T_chain.append(T_prior)
+                continue
+            Z, C = relative(T_chain[-1], rec.T_site_rover, rec.cov)
+            det = {"made_by": "traverse", "inliers": rec.inliers, "rms_px": rec.rms_px}
+        edges.append(Between(ids[k - 1], ids[k], Z, C))
+        records.append(Edge(kind="registration", from_station=ids[k - 1], to_station=ids[k],
+                            pose=UncertainPose.of(f"rover:{ids[k - 1]}", Z, C), detail=det))
+        T_chain.append(T_chain[-1] @ Z)
 
-    sol = solve(ids, tel[0][0], tel[0][1], edges, {sid: t[0] for sid, t in zip(ids, tel)})
+    sol = solve(ids, tel[0][0], tel[0][1], edges, dict(zip(ids, T_chain)))
+    if loop_closures:
+        linked = {(e.i, e.j) for e in edges if e.i != e.j} | {(e.j, e.i) for e in edges}
+        found = []
+        for k in range(2, len(ids)):
+            near = [(float(np.linalg.norm(sol.poses[ids[i]][:2, 3] - sol.poses[ids[k]][:2, 3])), i)
+                    for i in range(k - 1) if (ids[i], ids[k]) not in linked]
+            near = sorted(d for d in near if d[0] <= loop_radius_m)
+            if not near:
+                continue
+            i = near[0][1]
+            rec = register(wss[i], sol.poses[ids[i]], wss[k], sol.poses[ids[k]], sol.covs[ids[k]])
+            log(f"loop closure {ids[i]} -> {ids[k]} ({near[0][0]:.1f} m): "
+                f"{'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
+            if rec.passed:
+                Z, C = relative(sol.poses[ids[i]], rec.T_site_rover, rec.cov)
+                found.append(Between(ids[i], ids[k], Z, C))
+                records.append(Edge(kind="registration", from_station=ids[i], to_station=ids[k],
+                                    pose=UncertainPose.of(f"rover:{ids[i]}", Z, C),
+                                    detail={"loop_closure": True, "inliers": rec.inliers, "rms_px": rec.rms_px}))
+        if found:
+            edges += found
+            sol = solve(ids, tel[0][0], tel[0][1], edges, sol.poses)
 
     # site frames: the first, then one per station in new_frames (origin at its rover, axes north-east-down)
     frames = [SiteFrame(name=root, index=1)]

@@ -45,6 +45,22 @@ class DayRequest(BaseModel):
     block: tuple[int, int] | None = None  # ROI block rows x cols for targets without their own (None: the rover's)
 
 
+def posed_station(station: Station, T_site_rover: np.ndarray, cov6: np.ndarray | None = None) -> Station:
+    """``station`` with its rover pose replaced by ``T_site_rover`` (and, with ``cov6`` [rad, m], its sigmas:
+    the rms position sigma, the heading and the larger tilt sigma); everything else as its archive states."""
+    pos, hpr = hpr_deg_from_T_site_rover(T_site_rover)
+    sig = {}
+    if cov6 is not None:
+        c = np.asarray(cov6, float)
+        sig = {"position_sigma_m": float(np.sqrt(np.trace(c[3:, 3:]) / 3)),
+               "heading_sigma_deg": float(np.rad2deg(np.sqrt(c[2, 2]))),
+               "attitude_sigma_deg": float(np.rad2deg(np.sqrt(max(c[0, 0], c[1, 1]))))}
+    pose = station.info.rover_pose.model_copy(update={
+        "position_ned_m": tuple(float(v) for v in pos), "heading_deg": float(hpr[0]), "pitch_deg": float(hpr[1]),
+        "roll_deg": float(hpr[2]), **sig})
+    return replace(station, info=station.info.model_copy(update={"rover_pose": pose}))
+
+
 @dataclass
 class PreviousStation:
     """The station a cross-station day hands targets over from, posed where the traverse puts it.
@@ -77,17 +93,7 @@ class PreviousStation:
         T_corr_tel = T_site_rover @ invert_T(station.T_site_rover())
         if cov6 is None and np.allclose(T_corr_tel, np.eye(4), rtol=0, atol=1e-12):  # a first station: as it is
             return cls(ws, station, sheet, picks, handoff, stage_keys, telemetry=station, pose_source=source)
-        pos, hpr = hpr_deg_from_T_site_rover(T_site_rover)
-        tel = station.info.rover_pose
-        sig = {}
-        if cov6 is not None:
-            c = np.asarray(cov6, float)
-            sig = {"position_sigma_m": float(np.sqrt(np.trace(c[3:, 3:]) / 3)),
-                   "heading_sigma_deg": float(np.rad2deg(np.sqrt(c[2, 2]))),
-                   "attitude_sigma_deg": float(np.rad2deg(np.sqrt(max(c[0, 0], c[1, 1]))))}
-        pose = tel.model_copy(update={"position_ned_m": tuple(float(v) for v in pos), "heading_deg": float(hpr[0]),
-                                      "pitch_deg": float(hpr[1]), "roll_deg": float(hpr[2]), **sig})
-        at = replace(station, info=station.info.model_copy(update={"rover_pose": pose}))
+        at = posed_station(station, T_site_rover, cov6)
         moved = picks.model_copy(update={"picked": [
             pt.model_copy(update={"site_ned_m": tuple(float(v) for v in transform_points(T_corr_tel, pt.p_site))})
             for pt in picks.picked]})
