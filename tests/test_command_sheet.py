@@ -409,13 +409,14 @@ def test_every_bounded_field_of_the_schema_agrees_with_its_input_bound():
 
     from pydantic import TypeAdapter, ValidationError
 
-    from pipeline.inputs.settings import ErrorModel, SolverSettings
+    from pipeline.inputs.settings import ErrorModel, PickSettings, SolverSettings
     from pipeline.inputs.targets import Target
     from pipeline.rover.config import CalibrationSpec, CameraSpec
 
     fields = [(ErrorModel, "joint_sigma_deg", ph.JointSigmaDeg), (ErrorModel, "control_sigma_deg", ph.JointSigmaDeg),
               (CalibrationSpec, "control_sigma_deg", ph.JointSigmaDeg), (ErrorModel, "target_sigma_m", ph.SigmaM),
-              (SolverSettings, "tol_px", ph.SolverTolPx), (SolverSettings, "max_iter", ph.Iterations)]
+              (SolverSettings, "tol_px", ph.SolverTolPx), (SolverSettings, "max_iter", ph.Iterations),
+              (PickSettings, "given_sigma_m", ph.SigmaM), (PickSettings, "max_sigma_z_m", ph.SigmaM)]
     def adapter(model_cls, name):
         f = model_cls.model_fields[name]
         return TypeAdapter(Annotated.__class_getitem__((f.annotation, *f.metadata)) if f.metadata else f.annotation)

@@ -13,7 +13,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.files.strict_io import load_model
-from pipeline.inputs.physical import Iterations, JointSigmaDeg, SigmaM, SolverTolPx
+from pipeline.inputs.physical import Iterations, JointSigmaDeg, SigmaM, SolverTolPx, bounds_of
 
 
 class _S(BaseModel):
@@ -132,9 +132,9 @@ class PickSettings(_S):
     # a hole.  Tied to stereo.block_size_px = 5 (block // 2): change the two together
     pixel_footprint_factor: float = Field(2.0, ge=0)
     min_measured_fraction: float = Field(0.3, ge=0, le=1)  # of the footprint's cells that have a DEM height
-    max_sigma_z_m: float = Field(0.10, gt=0)  # height sigma above which the DEM cannot place the target
+    max_sigma_z_m: float = Field(0.10, gt=0, le=bounds_of(SigmaM)[1])  # height sigma above which the DEM cannot place the target
     snap_m: float = Field(0.06, ge=0)  # a spot without DEM height takes its height from measured nodes this close (or the support radius)
-    given_sigma_m: float = Field(0.02, gt=0)  # forced, and no DEM height: the coordinates as given, this sigma
+    given_sigma_m: float = Field(0.02, gt=0, le=bounds_of(SigmaM)[1])  # forced, and no DEM height: the coordinates as given, this sigma
     navcam_snap_px: float = Field(6.0, ge=0, le=50)  # a navcam pick without disparity takes the nearest one this close
     # ... of the nearer surface where the disparities that close jump by more than this (an occlusion edge: a click on
     # a rock's crest means the rock); the stereo stage's edge_jump_px
