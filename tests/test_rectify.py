@@ -5,6 +5,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from pipeline.cameras.cahvor import CahvoreCamera, cahvor_from_components
 from pipeline.stereo.rectify import rectify_points, stereo_rectify
@@ -113,3 +114,41 @@ def test_the_stereo_stage_rectifies_pinholes_like_opencv_and_cahvor_from_the_mod
     cl, cr = mer_pair()
     r2 = rectify_pair_models(cl, cr, np.eye(4), 4)
     assert r2.residual.rms_px < 1e-6 and abs(r2.baseline_m - 0.2003) < 1e-3
+
+
+def test_matching_images_are_8_bit_at_the_rectifications_scale():
+    from types import SimpleNamespace
+
+    from pipeline.stereo.rectify import matching_image, to_u8
+
+    assert to_u8(np.array([[0x1234, 0xFFFF]], np.uint16)).tolist() == [[0x12, 0xFF]]  # the high byte
+    assert to_u8(np.array([[0.0, 0.5, 1.2, -0.1]])).tolist() == [[0, 128, 255, 0]]  # rint(255 x), clipped
+    img = np.array([[10, 20, 30, 50], [30, 40, 70, 90]], np.uint8)
+    half = SimpleNamespace(scale=2, size=(2, 1))
+    assert matching_image(half, img).tolist() == [[25, 60]]  # the 2 x 2 means
+    assert matching_image(SimpleNamespace(scale=1, size=(4, 2)), img) is img
+
+
+def test_rectify_pair_remaps_both_images_and_leaves_a_missing_side_out():
+    from types import SimpleNamespace
+
+    from pipeline.stereo.rectify import rectify_pair
+
+    h, w = 3, 4
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    img = (np.arange(h * w, dtype=np.uint16).reshape(h, w) * 256 * 10)  # 8-bit values 0, 10, ..., 110
+    rect = SimpleNamespace(scale=1, size=(w, h), maps_left=(u, v), maps_right=(u + 1.5, v))
+    left, right = rectify_pair(rect, img, img)
+    assert left.dtype == np.uint8 and left.tolist() == (np.arange(12).reshape(3, 4) * 10).tolist()
+    # shifted 1.5 px: bilinear between the columns, 0 beyond the image
+    assert right[:, 0].tolist() == [15, 55, 95] and right[:, 3].tolist() == [0, 0, 0]
+    assert rectify_pair(rect, img, None)[1] is None
+
+
+def test_the_rectification_of_a_rovers_pair_has_its_baseline_along_x(model):
+    from pipeline.stereo.rectify import rectification
+
+    rect = rectification(model, "navcam_left", "navcam_right", 2)
+    # the nominal navcams sit 0.27 m apart, the right one on the left camera's +x (image right)
+    assert rect.baseline_m == pytest.approx(0.27, abs=1e-12) and rect.scale == 2 and rect.size == (1024, 1024)
+    assert rect.R1[0] @ [1.0, 0.0, 0.0] > 0.999

@@ -81,3 +81,21 @@ def test_a_left_pixel_through_the_disparity_is_its_point_whatever_the_rectifying
     assert np.allclose(p[0], [0.14, 0.22, 2.3], atol=1e-9)
     assert ruvd[0, 2] == 25.0 and np.allclose(ruvd[0, :2], [12, 6]) == (deg == 0.0)
     assert sigma[0] == pytest.approx(4 * 0.25 / 50)
+
+
+def test_a_pairs_rectified_frame_in_rover_and_in_site(write_rover):
+    from pipeline.rover.model import RoverModel
+    from pipeline.stereo.points import T_base_rect
+
+    m = RoverModel.load(write_rover())  # the hand-checkable rover of test_kinematics: mscam_optical at zero angles
+    r = rect(origin=(0.1, 0.2, 0.3))  # R1 = I: p_left = p_rect + origin
+    T = T_base_rect(m, r, "mscam_optical", 0.0, 0.0)
+    # p_rect (0, 0, 2) -> p_left (0.1, 0.2, 2.3) -> rover: optical x = rover Y, y = -X, z = Z, plus (1.7, 0.1, 1.4)
+    assert np.allclose(T[:3, :3] @ [0, 0, 2.0] + T[:3, 3], [1.5, 0.2, 3.7], atol=1e-12)
+    T_site_rover = np.eye(4)
+    T_site_rover[:3, 3] = [10.0, 20.0, 30.0]
+    Ts = T_base_rect(m, r, "mscam_optical", 0.0, 0.0, T_site_rover)
+    assert np.allclose(Ts[:3, :3] @ [0, 0, 2.0] + Ts[:3, 3], [11.5, 20.2, 33.7], atol=1e-12)
+    # the mast angles are the pair's: at yaw 90 the camera sits at (1.7, -0.4, 1.1) looking at rover -Y
+    T90 = T_base_rect(m, rect(origin=(0.0, 0.0, 0.0)), "mscam_optical", 90.0, 0.0)
+    assert np.allclose(T90[:3, 3], [1.7, -0.4, 1.1], atol=1e-12) and np.allclose(T90[:3, 2], [0, -1, 0], atol=1e-12)

@@ -9,10 +9,15 @@ displacement stage its keypoints: all through these functions.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from pipeline.geometry.frames import transform_points
 from pipeline.stereo.rectify import Rectification, rectify_points
+
+if TYPE_CHECKING:
+    from pipeline.rover.model import RoverModel
 
 #: 1-sigma disparity error of SGBM matches (px) used for point sigmas (SPEC §6: 0.2-0.3 px)
 SIGMA_DISPARITY_PX = 0.25
@@ -44,6 +49,17 @@ def T_left_rect(rect: Rectification) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = np.asarray(rect.R1, float).T, np.asarray(rect.origin_left_m, float)
     return T
+
+
+def T_base_rect(model: RoverModel, rect: Rectification, cam_frame: str, yaw_deg: float, pitch_deg: float,
+                T_base_rover: np.ndarray | None = None) -> np.ndarray:
+    """4 x 4: a pair's rectified left frame in ``rover`` at its mast angles (deg), or, given ``T_base_rover``,
+    in that frame (e.g. ``site``): ``T_base_rover @ T_rover_left @ T_left_rect``.  ``model``: a
+    :class:`pipeline.rover.model.RoverModel`; ``cam_frame``: the left camera's optical frame."""
+    T = model.T_rover(cam_frame, yaw_deg, pitch_deg)
+    if T_base_rover is not None:
+        T = T_base_rover @ T
+    return T @ T_left_rect(rect)
 
 
 def _keeps_stride(n: int) -> np.ndarray:

@@ -13,18 +13,23 @@ pinhole) and ``p_rect = R1 @ (p_left - origin_left_m)``; for the right camera
 pixels are an ideal pinhole (f_px, cx_px, cy_px) shared by both images, so
 disparity d = u_left - u_right and depth Z = f B / d.  The non-central
 CAHVORE is rectified for points at infinity (its pupil motion, millimetres, is
-reported in ``residual``).
+reported in ``residual``).  :func:`rectification` rectifies a rover's camera pair from its model,
+:func:`rectify_pair` turns an original image pair into the rectified 8-bit images every stage matches on.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from pipeline.cameras.model import CameraModel
 from pipeline.geometry.frames import invert_T
+
+if TYPE_CHECKING:
+    from pipeline.rover.model import RoverModel
 
 
 @dataclass(frozen=True)
@@ -179,9 +184,37 @@ def epipolar_residual(rect: Rectification, cl: CameraModel, cr: CameraModel, T_r
     return EpipolarResidual(float(np.sqrt(np.mean(dv * dv))), float(dv.max()), len(dv))
 
 
-def remap_pair(rect: Rectification, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rectified images (same dtype) of an already downsampled pair (bilinear, 0 outside)."""
+def rectification(model: RoverModel, left: str, right: str, downscale: int = 1) -> Rectification:
+    """The rectification of the rover's camera pair ``left`` / ``right`` (camera names of ``model``, a
+    :class:`pipeline.rover.model.RoverModel`): both cameras sit on the mast head, so it does not depend on the
+    mast angles."""
+    cl, cr = model.camera(left), model.camera(right)
+    return rectify_pair_models(cl, cr, model.T(cr.frame, cl.frame), downscale)
+
+
+def to_u8(img: np.ndarray) -> np.ndarray:
+    """8-bit matching image from uint8, uint16 (the high byte) or float in [0, 1]."""
+    if img.dtype == np.uint8:
+        return img
+    if img.dtype == np.uint16:
+        return (img >> 8).astype(np.uint8)
+    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+
+
+def matching_image(rect: Rectification, img: np.ndarray) -> np.ndarray:
+    """An original image as the matchers see it, not yet rectified: 8-bit (:func:`to_u8`), downsampled to
+    ``rect.size`` (area average) when the rectification is scaled."""
+    img = to_u8(img)
+    if rect.scale > 1:
+        img = cv2.resize(img, rect.size, interpolation=cv2.INTER_AREA)
+    return img
+
+
+def rectify_pair(rect: Rectification, left: np.ndarray | None, right: np.ndarray | None):
+    """The rectified uint8 images (:func:`matching_image`, then remapped: bilinear, 0 outside) of an original
+    pair; a side given as None stays None."""
     out = []
     for img, (mx, my) in ((left, rect.maps_left), (right, rect.maps_right)):
-        out.append(cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0))
+        out.append(None if img is None else cv2.remap(matching_image(rect, img), mx, my, cv2.INTER_LINEAR,
+                                                      borderMode=cv2.BORDER_CONSTANT, borderValue=0))
     return out[0], out[1]

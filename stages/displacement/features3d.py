@@ -32,8 +32,8 @@ from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
 from pipeline.run.memory import keep_freed_memory
 from pipeline.run.workspace import Workspace
-from pipeline.stereo.points import T_left_rect, points_at_pixels, rect_points
-from pipeline.stereo.rectify import rectify_pair_models, remap_pair
+from pipeline.stereo.points import T_base_rect, points_at_pixels, rect_points
+from pipeline.stereo.rectify import matching_image, rectification, rectify_pair
 
 
 @dataclass
@@ -65,10 +65,6 @@ class PairFeatures:
             self._covs[key] = lat[:, None, None] * np.eye(3) + (self.sigma_m**2 - lat)[:, None, None] * (
                 r[:, :, None] * r[:, None, :])
         return self._covs[key]
-
-
-def _u8(img: np.ndarray) -> np.ndarray:
-    return img if img.dtype == np.uint8 else (img >> 8).astype(np.uint8)
 
 
 class StationFeatures:
@@ -118,8 +114,7 @@ class StationFeatures:
     def _rectifier(self):
         """The stereo stage's rectification with its remap tables (rebuilt from the rover model)."""
         nav = self.station.navcam
-        cl, cr = self.model.camera(nav.camera_left), self.model.camera(nav.camera_right)
-        return rectify_pair_models(cl, cr, self.model.T(cr.frame, cl.frame), self.rect.scale)
+        return rectification(self.model, nav.camera_left, nav.camera_right, self.rect.scale)
 
     def rectified(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
         """A pair's rectified left and right images (uint8, at the stereo stage's scale), as the stereo saw them;
@@ -129,14 +124,8 @@ class StationFeatures:
         return self._rectified[pair_id]
 
     def _rectify(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
-        rect = self._rectifier
-        imgs = []
-        for side in ("left", "right"):
-            img = _u8(self.station.read_image(pair_id, side, raw=True))
-            if rect.scale > 1:
-                img = cv2.resize(img, rect.size, interpolation=cv2.INTER_AREA)
-            imgs.append(img)
-        return remap_pair(rect, *imgs)
+        read = self.station.read_image
+        return rectify_pair(self._rectifier, read(pair_id, "left", raw=True), read(pair_id, "right", raw=True))
 
     @cached_property
     def terrain(self) -> TerrainProducts:
@@ -145,7 +134,8 @@ class StationFeatures:
 
     def T_rover_rect(self, pair_id: str) -> np.ndarray:
         """A pair's rectified left camera in ``rover`` (p_left = R1^T p_rect + origin_left_m)."""
-        return self.T_rover_cam(pair_id) @ T_left_rect(self.rect)
+        p = self.station.pair(pair_id)
+        return T_base_rect(self.model, self.rect, self.cam.frame, p.yaw_deg, p.pitch_deg)
 
     def refined_disparity(self, pair_id: str, ru: np.ndarray, disp: np.ndarray) -> np.ndarray:
         """Disparities (N,) px at rectified left pixels ``ru`` (N, 2), refined to sub-pixel from ``disp`` (N,) by
@@ -169,9 +159,7 @@ class StationFeatures:
         if pair_id in self._cache:
             return self._cache[pair_id]
         r = self.rect
-        img = _u8(self.station.read_image(pair_id, "left", raw=True))
-        if r.scale > 1:
-            img = cv2.resize(img, r.size, interpolation=cv2.INTER_AREA)
+        img = matching_image(r, self.station.read_image(pair_id, "left", raw=True))
         k = self.feature_downscale
         if k > 1:
             small = cv2.resize(img, (img.shape[1] // k, img.shape[0] // k), interpolation=cv2.INTER_AREA)

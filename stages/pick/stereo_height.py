@@ -36,7 +36,7 @@ from pipeline.inputs.station import Station
 from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
 from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
-from pipeline.stereo.points import T_left_rect, rect_points
+from pipeline.stereo.points import T_base_rect, rect_points
 
 #: the height band (m) around the DEM's height within which the spot's image is searched
 SEARCH_BAND_M = 0.05
@@ -124,8 +124,8 @@ def crest_height(ws: Workspace, station: Station, model: RoverModel, n: float, e
 
 
 def T_site_rect(station: Station, model: RoverModel, cam_frame: str, rect, pair) -> np.ndarray:
-    """A pair's rectified left camera in ``site``."""
-    return station.T_site_rover() @ model.T_rover(cam_frame, pair.yaw_deg, pair.pitch_deg) @ T_left_rect(rect)
+    """A pair's rectified left camera in ``site`` (``pipeline.stereo.points.T_base_rect``, the station's pose)."""
+    return T_base_rect(model, rect, cam_frame, pair.yaw_deg, pair.pitch_deg, station.T_site_rover())
 
 
 def spot_in_pairs(station: Station, model: RoverModel, rect, X_site: np.ndarray):

@@ -1,4 +1,5 @@
-"""Stereo matching of one navcam pair: rectified images (``pipeline.stereo.rectify``, any camera model) and SGBM.
+"""Stereo matching of one navcam pair: SGBM on the rectified images (``pipeline.stereo.rectify``: any camera
+model; its ``rectification`` and ``rectify_pair`` are re-exported here for the stereo stage).
 
 Disparity d = u_left - u_right in rectified pixels (the geometry that turns it
 into points is ``pipeline.stereo.points``).
@@ -10,38 +11,7 @@ import cv2
 import numpy as np
 
 from pipeline.inputs.settings import StereoSettings
-from pipeline.rover.model import RoverModel
-from pipeline.stereo.rectify import Rectification, rectify_pair_models
-
-
-def rectification(model: RoverModel, left: str, right: str, downscale: int = 1) -> Rectification:
-    """Rectifying maps for the pair from the rover model (both cameras on the mast head: independent of the angles)."""
-    cl, cr = model.camera(left), model.camera(right)
-    return rectify_pair_models(cl, cr, model.T(cr.frame, cl.frame), downscale)
-
-
-def to_u8(img: np.ndarray) -> np.ndarray:
-    """8-bit matching image from uint8, uint16 (scaled down) or float in [0, 1]."""
-    if img.dtype == np.uint8:
-        return img
-    if img.dtype == np.uint16:
-        return (img >> 8).astype(np.uint8)
-    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
-
-
-def rectify_pair(rect: Rectification, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rectified uint8 images (downsampled first when the rectification is scaled)."""
-    imgs = []
-    for img, maps in ((left, rect.maps_left), (right, rect.maps_right)):
-        if img is None:
-            imgs.append(None)
-            continue
-        img = to_u8(img)
-        if rect.scale > 1:
-            img = cv2.resize(img, rect.size, interpolation=cv2.INTER_AREA)
-        imgs.append(cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0))
-    return imgs[0], imgs[1]
-
+from pipeline.stereo.rectify import rectification, rectify_pair  # noqa: F401 (the stereo stage's names for them)
 
 MODES = {"sgbm": cv2.STEREO_SGBM_MODE_SGBM, "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY, "hh": cv2.STEREO_SGBM_MODE_HH}
 
