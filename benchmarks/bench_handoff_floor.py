@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline.formats.features import ground_affine, view_change  # noqa: E402
+from pipeline.geometry.ground import ground_affine, view_change  # noqa: E402
 from pipeline.inputs.settings import DisplacementSettings  # noqa: E402
 from pipeline.inputs.station import Station  # noqa: E402
 from pipeline.products.artifacts import displacement_exists, load_displacement, load_rectification  # noqa: E402

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from pipeline.errors import TargetRefused
-from pipeline.formats.features import Features, ground_affine, match_guided, refine_shift, view_change
+from pipeline.formats.features import Features, match_guided, refine_shift
 from pipeline.formats.geotiff import GridSpec
 from pipeline.geometry.frames import (
     T_site_rover_from_pose,
@@ -22,6 +22,7 @@ from pipeline.geometry.frames import (
     make_T,
     transform_points,
 )
+from pipeline.geometry.ground import ground_affine, view_change
 from pipeline.inputs.settings import DisplacementSettings, Settings
 from pipeline.products.results import DisplacementResult, Gate, Pose
 from pipeline.products.terrain import TerrainProducts

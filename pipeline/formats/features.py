@@ -172,43 +172,6 @@ def verify_fundamental(xy1: np.ndarray, xy2: np.ndarray, threshold_px: float = 1
     return F[:3], mask.ravel().astype(bool)
 
 
-def ground_affine(T_cam_site: np.ndarray, f_px: float, X: np.ndarray, tangents: np.ndarray | None = None) -> np.ndarray:
-    """(K, 2, 2): d(image px)/d(north, east) of level ground at site points ``X`` (K, 3) seen by a pinhole camera;
-    with ``tangents`` (K, 3, 2: two unit site vectors per point), d(image px)/d(plane coordinates) of the plane
-    they span instead (sloped ground)."""
-    R, t = T_cam_site[:3, :3], T_cam_site[:3, 3]
-    Xc = X @ R.T + t
-    z = np.maximum(Xc[:, 2], 1e-3)
-    P = np.zeros((len(X), 2, 3))
-    P[:, 0, 0] = P[:, 1, 1] = f_px / z
-    P[:, 0, 2] = -f_px * Xc[:, 0] / z**2
-    P[:, 1, 2] = -f_px * Xc[:, 1] / z**2
-    return P @ R[:, :2] if tangents is None else P @ (R[None] @ tangents)
-
-
-def view_change(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tilt (singular-value ratio >= 1) and scale (sqrt of their product) of the affine image a -> image b.
-
-    ``Ja``, ``Jb`` (K, 2, 2) map the same ground patches into each image (see ``ground_affine``).
-    SIFT matches reliably up to a tilt of about 2 and a scale change of a few (Morel & Yu, ASIFT);
-    degenerate views give an infinite tilt.
-    """
-    a, b, c, d = Ja[:, 0, 0], Ja[:, 0, 1], Ja[:, 1, 0], Ja[:, 1, 1]
-    det = a * d - b * c
-    ok = np.abs(det) > 1e-9
-    inv_det = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    # M = Jb Ja^-1 in closed form (Ja^-1 = [[d, -b], [-c, a]] / det), then its singular values in closed form:
-    # Q = |((m00 + m11) / 2, (m10 - m01) / 2)|, R = |((m00 - m11) / 2, (m10 + m01) / 2)|, s1 = Q + R, s2 = |Q - R|
-    p, q, r, s = Jb[:, 0, 0], Jb[:, 0, 1], Jb[:, 1, 0], Jb[:, 1, 1]
-    m00, m01 = (p * d - q * c) * inv_det, (q * a - p * b) * inv_det
-    m10, m11 = (r * d - s * c) * inv_det, (s * a - r * b) * inv_det
-    Q = np.hypot(0.5 * (m00 + m11), 0.5 * (m10 - m01))
-    R = np.hypot(0.5 * (m00 - m11), 0.5 * (m10 + m01))
-    s1, s2 = Q + R, np.abs(Q - R)
-    tilt = np.where(ok, s1 / np.maximum(s2, 1e-12), np.inf)
-    return tilt, np.sqrt(s1 * s2)
-
-
 def refine_shift(ref: np.ndarray, img: np.ndarray, xy: np.ndarray, shift0: np.ndarray, half: int = 7, iters: int = 8,
                  max_step_px: float = 1.5, affine: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel shifts (N, 2) px: where each ``ref`` patch around ``xy`` (N, 2) sits in ``img``, and their NCC (N,).

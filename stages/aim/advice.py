@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.formats.features import ground_affine, view_change
-from pipeline.geometry.frames import hpr_deg_from_T_site_rover, invert_T, make_T, transform_points
+from pipeline.geometry.frames import hpr_deg_from_T_site_rover, invert_T, transform_points
+from pipeline.geometry.ground import ground_views, rest_on_ground
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.pointing.solve import aim_target
 from pipeline.products.terrain import TerrainProducts
@@ -48,7 +48,8 @@ def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.nd
 
     Rays on a lattice of the left navcam image meet the previous DEM (every pair's rays in one cast); a hit
     counts when some previous pair (``prev_cams``: T_site_cam) sees it with a view change within
-    ``max_tilt`` / ``max_scale`` (pipeline.formats.features.view_change), weighted by (near_m / farther range)^2 <= 1.
+    ``max_tilt`` / ``max_scale`` (``pipeline.geometry.ground.ground_views``), weighted by
+    (near_m / farther range)^2 <= 1.
     """
     cam = model.camera("navcam_left")
     u, v = np.meshgrid(np.linspace(40, cam.width_px - 41, n_rays), np.linspace(40, cam.height_px - 41, n_rays))
@@ -74,7 +75,7 @@ def _cells_seen(cam, T: np.ndarray, dirs: np.ndarray, t: np.ndarray, prev_inv: l
     if not ok.any():
         return {}
     hit = T[:3, 3] + dirs[ok] * t[ok, None]
-    Jn = ground_affine(invert_T(T), cam.fx_px, hit)
+    T_new_site = invert_T(T)
     best = np.zeros(len(hit))
     for Tc in prev_inv:
         pc = transform_points(Tc, hit)
@@ -82,10 +83,9 @@ def _cells_seen(cam, T: np.ndarray, dirs: np.ndarray, t: np.ndarray, prev_inv: l
         seen = front.copy()
         seen[front] = cam.in_image(cam.project(pc[front]), 20.0)
         rp = np.linalg.norm(pc, axis=1)
-        tilt, scale = view_change(ground_affine(Tc, cam.fx_px, hit), Jn)
-        good = seen & (rp <= max_range_m) & (tilt <= max_tilt) & (scale <= max_scale) & (scale >= 1 / max_scale)
-        w = np.minimum(1.0, (near_m / np.maximum(rp, t[ok])) ** 2)
-        best = np.where(good, np.maximum(best, w), best)
+        v = ground_views(Tc, cam.fx_px, T_new_site, cam.fx_px, hit, near_m, range_a_m=rp, range_b_m=t[ok])
+        good = seen & (rp <= max_range_m) & v.matchable(max_tilt, max_scale)
+        best = np.where(good, np.maximum(best, v.weight), best)
     out: dict[tuple[int, int], float] = {}
     for (a, b), w in zip(np.floor(hit[best > 0, :2] / cell_m).astype(int), best[best > 0]):
         out[(int(a), int(b))] = max(out.get((int(a), int(b)), 0.0), float(w))
@@ -172,26 +172,8 @@ FOOT_Y = np.linspace(-1.5, 1.5, 7)
 FOOT_Z = np.linspace(-1.3, 1.3, 7)
 
 
-def rover_pose_on_dem(terrain: TerrainProducts, n: float, e: float, heading_deg: float):
-    """T_site_rover resting on the DEM plane fitted under the footprint, slope (deg), roughness (m); None if unknown."""
-    h = np.deg2rad(heading_deg)
-    fwd, right = np.array([np.cos(h), np.sin(h)]), np.array([-np.sin(h), np.cos(h)])
-    Y, Z = np.meshgrid(FOOT_Y, FOOT_Z)
-    ne = np.array([n, e]) + Z.ravel()[:, None] * fwd + Y.ravel()[:, None] * right
-    hh = terrain.height_at(ne[:, 0], ne[:, 1])
-    if not np.all(np.isfinite(hh)):
-        return None
-    A = np.column_stack([ne[:, 0] - n, ne[:, 1] - e, np.ones(len(hh))])
-    (a, b, c), *_ = np.linalg.lstsq(A, hh, rcond=None)
-    rough = float(np.max(np.abs(A @ [a, b, c] - hh)))
-    up = np.array([-a, -b, -1.0])
-    up /= np.linalg.norm(up)  # NED, pointing up (negative D)
-    f = np.array([fwd[0], fwd[1], 0.0])
-    f -= (f @ up) * up
-    f /= np.linalg.norm(f)
-    R = np.column_stack([up, np.cross(f, up), f])
-    slope = float(np.degrees(np.arccos(abs(up[2]))))
-    return make_T(R, np.array([n, e, -c]) + 0.3 * up), slope, rough
+#: the footprint's contact points (rover Y right, Z forward; m) the DEM plane is fitted to: a 7 x 7 grid
+FOOTPRINT_YZ_M = np.column_stack([a.ravel() for a in np.meshgrid(FOOT_Y, FOOT_Z)])
 
 
 def suggest_station(model: RoverModel, terrain: TerrainProducts, target_site: np.ndarray, range_m: tuple[float, float],
@@ -215,10 +197,10 @@ def suggest_station(model: RoverModel, terrain: TerrainProducts, target_site: np
             heading = np.rad2deg(b + np.pi)
             mast = target_site[:2] + rr * np.array([np.cos(b), np.sin(b)])
             n, e = mast - 1.0 * np.array([np.cos(b + np.pi), np.sin(b + np.pi)])
-            placed = rover_pose_on_dem(terrain, n, e, heading)
+            placed = rest_on_ground(terrain.height_at, n, e, heading, FOOTPRINT_YZ_M)  # the DEM under the footprint
             if placed is None:
                 continue
-            T, slope, rough = placed
+            T, slope, rough = placed.T_site_rover, placed.slope_deg, placed.rough_m
             if slope > max_slope_deg or rough > max_rough_m:
                 continue
             p_rover = transform_points(np.linalg.inv(T), target_site)

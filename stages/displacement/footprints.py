@@ -7,8 +7,9 @@ the footprints of the pairs on the two stations' DEMs.  A cell both see counts
 as shared ground when SIFT can match it between the two views: the affine map
 of the local ground (taken level) from one image to the other has a tilt
 (ratio of its singular values) of at most ``max_tilt`` and a scale within
-``max_scale_ratio`` -- views from opposite sides at similar ranges qualify,
-oblique views from crossing directions do not.  Guided matching (a small
+``max_scale_ratio`` (``pipeline.geometry.ground.ground_views``) -- views
+from opposite sides at similar ranges qualify, oblique views from crossing
+directions do not.  Guided matching (a small
 window around a good prediction) reaches further: ``guided_max_tilt``.  The
 shared ground is the number of such cells times the cell area.
 """
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.formats.features import ground_affine, view_change
+from pipeline.geometry.ground import ground_views
 from pipeline.inputs.settings import DisplacementSettings
 
 from .features3d import StationFeatures
@@ -67,11 +68,6 @@ def footprints(st: StationFeatures, T_site_rover: np.ndarray, s: DisplacementSet
     return out
 
 
-def view_tilt_scale(fa: Footprint, fb: Footprint, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tilt and scale of the view change from pair ``fa`` to pair ``fb`` at level ground points ``X``."""
-    return view_change(ground_affine(fa.T_cam_site, fa.f_px, X), ground_affine(fb.T_cam_site, fb.f_px, X))
-
-
 def shared_ground(fa: list[Footprint], fb: list[Footprint], s: DisplacementSettings) -> list[SharedGround]:
     """Shared ground of every (previous pair, new pair), largest first."""
     out = []
@@ -82,15 +78,8 @@ def shared_ground(fa: list[Footprint], fb: list[Footprint], s: DisplacementSetti
             if len(common) == 0:
                 out.append(SharedGround(a.pair, b.pair, 0.0, 0.0, 0.0))
                 continue
-            X = a.centres[ia]
-            tilt, scale = view_tilt_scale(a, b, X)
-            sc = (scale <= s.max_scale_ratio) & (scale >= 1.0 / s.max_scale_ratio)
-            far = np.maximum(_range(a, X), _range(b, X))
-            g = sc & (tilt <= s.guided_max_tilt)
-            out.append(SharedGround(a.pair, b.pair, float(np.sum(sc & (tilt <= s.max_tilt)) * area), float(g.sum() * area),
-                                    float(np.sum(np.minimum(1.0, (s.near_m / far[g]) ** 2)) * area)))
+            v = ground_views(a.T_cam_site, a.f_px, b.T_cam_site, b.f_px, a.centres[ia], s.near_m)
+            g = v.matchable(s.guided_max_tilt, s.max_scale_ratio)
+            out.append(SharedGround(a.pair, b.pair, float(np.sum(v.matchable(s.max_tilt, s.max_scale_ratio)) * area),
+                                    float(g.sum() * area), float(np.sum(v.weight[g]) * area)))
     return sorted(out, key=lambda g: (-g.weight_m2, -g.shared_m2))
-
-
-def _range(fp: Footprint, X: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(X @ fp.T_cam_site[:3, :3].T + fp.T_cam_site[:3, 3], axis=1)

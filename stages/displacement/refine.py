@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.formats.features import ground_affine, refine_shift
+from pipeline.formats.features import refine_shift
 from pipeline.geometry.frames import invert_T
+from pipeline.geometry.ground import ground_affine
 
 from .features3d import StationFeatures
 

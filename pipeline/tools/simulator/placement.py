@@ -6,7 +6,8 @@ import copy
 
 import numpy as np
 
-from pipeline.geometry.frames import hpr_deg_from_T_site_rover, make_T
+from pipeline.geometry.frames import hpr_deg_from_T_site_rover
+from pipeline.geometry.ground import rest_on_ground
 
 from .terrain import SyntheticTerrain
 
@@ -18,29 +19,10 @@ GROUND_X_M = -0.3
 def place_rover(terrain: SyntheticTerrain, north_m: float, east_m: float, heading_deg: float):
     """True rover pose resting on the ground: (T_site_rover, position_ned_m, [heading, pitch, roll] deg).
 
-    A plane is fitted to the ground under the six wheels; rover X (up) is its normal,
-    rover Z (forward) the heading projected onto it; the ground is at rover X = -0.3 m.
+    A plane is fitted to the true ground under the six wheels (``pipeline.geometry.ground.rest_on_ground``);
+    rover X (up) is its normal, rover Z (forward) the heading projected onto it; the ground is at rover X = -0.3 m.
     """
-    h = np.deg2rad(heading_deg)
-    fwd = np.array([np.cos(h), np.sin(h)])
-    right = np.array([-np.sin(h), np.cos(h)])
-    pts = []
-    for y, z in WHEELS_YZ:
-        ne = np.array([north_m, east_m]) + z * fwd + y * right
-        pts.append([ne[0], ne[1], terrain.height_at(ne[:1], ne[1:])[0]])
-    pts = np.array(pts)
-    A = np.column_stack([pts[:, 0] - north_m, pts[:, 1] - east_m, np.ones(len(pts))])
-    (a, b, c), *_ = np.linalg.lstsq(A, pts[:, 2], rcond=None)
-    up_neu = np.array([-a, -b, 1.0]) / np.linalg.norm([-a, -b, 1.0])  # (N, E, Up)
-    up = np.array([up_neu[0], up_neu[1], -up_neu[2]])  # NED
-    f = np.array([fwd[0], fwd[1], 0.0])
-    f = f - (f @ up) * up
-    f /= np.linalg.norm(f)
-    y_axis = np.cross(f, up)  # rover Y = Z x X
-    R = np.column_stack([up, y_axis, f])
-    ground = np.array([north_m, east_m, -c])
-    pos = ground - GROUND_X_M * up  # rover origin 0.3 m above the ground along the normal
-    T = make_T(R, pos)
+    T = rest_on_ground(terrain.height_at, north_m, east_m, heading_deg, WHEELS_YZ, GROUND_X_M).T_site_rover
     p, hpr = hpr_deg_from_T_site_rover(T)
     return T, p, hpr
 
