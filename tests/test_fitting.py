@@ -125,3 +125,24 @@ def test_the_covariance_matches_a_monte_carlo_of_the_fit(model):
     d = est - truth
     chi2 = np.einsum("ki,kij,kj->k", d, np.linalg.inv(cov), d)
     assert 0.5 * 5 < chi2.mean() < 1.6 * 5, chi2.mean()
+
+
+def test_with_values_sets_a_config_files_entries_and_keeps_the_rest_as_written():
+    from pipeline.rover.config import RoverConfig
+    from tests.conftest import SIMPLE
+
+    raw = {"name": "simple", "frames": {**SIMPLE["frames"], "mscam": {"parent": "mast_pitch", "note": "as written"}},
+           "cameras": SIMPLE["cameras"]}
+    ps = [Param("mscam", "rpy_deg", 2), Param("mast_pitch", "zero_offset_deg"), Param("mast_base", "xyz_m", 2),
+          Param("mast_base", "xyz_m", 0)]
+    out = with_values(raw, ps, [1.5, -0.25, 1.25, 0.75])
+    assert out["frames"]["mscam"] == {"parent": "mast_pitch", "note": "as written", "rpy_deg": [0.0, 0.0, 1.5]}
+    assert out["frames"]["mast_pitch"]["joint"] == {**SIMPLE["frames"]["mast_pitch"]["joint"], "zero_offset_deg": -0.25}
+    assert out["frames"]["mast_base"] == {"parent": "rover", "xyz_m": [0.75, 0.0, 1.25]}
+    assert list(out) == ["name", "frames", "cameras"] and list(out["frames"]) == list(raw["frames"])
+    assert raw["frames"]["mscam"] == {"parent": "mast_pitch", "note": "as written"}  # the input is not modified
+    assert "zero_offset_deg" not in raw["frames"]["mast_pitch"]["joint"]
+    # the same values as on the typed config
+    typed = with_values(RoverConfig.model_validate(raw), ps, [1.5, -0.25, 1.25, 0.75])
+    assert np.allclose(param_values(RoverConfig.model_validate(out), ps), param_values(typed, ps))
+    assert np.allclose(param_values(typed, ps), [1.5, -0.25, 1.25, 0.75])

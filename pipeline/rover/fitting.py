@@ -143,19 +143,26 @@ def param_values(config: RoverConfig, params: Sequence[Param]) -> np.ndarray:
     return np.array(vals, dtype=float)
 
 
-def with_values(config: RoverConfig, params: Sequence[Param], values) -> RoverConfig:
-    """A copy of ``config`` with the parameters set to ``values`` (the input is not modified)."""
-    frames = dict(config.frames)
+def with_values(config: RoverConfig | dict, params: Sequence[Param], values) -> RoverConfig | dict:
+    """A copy of ``config`` with the parameters set to ``values`` (the input is not modified).
+
+    ``config`` is a :class:`RoverConfig`, or a config as its file holds it (a dict, e.g. a YAML file's): then
+    only the entries set change, every other one stays as written (a vector the file omits starts at zeros,
+    a missing ``joint`` block is added)."""
+    raw = isinstance(config, dict)
+    frames = dict(config["frames"] if raw else config.frames)
     for p, v in zip(params, values):
         spec = frames[p.frame]
         if p.key == "zero_offset_deg":
-            spec = spec.model_copy(update={"joint": spec.joint.model_copy(update={"zero_offset_deg": float(v)})})
+            joint = (spec.get("joint") or {}) if raw else spec.joint
+            update = {"joint": {**joint, "zero_offset_deg": float(v)} if raw else
+                      joint.model_copy(update={"zero_offset_deg": float(v)})}
         else:
-            t = list(getattr(spec, p.key))
+            t = list(spec.get(p.key, (0.0, 0.0, 0.0)) if raw else getattr(spec, p.key))
             t[p.index] = float(v)
-            spec = spec.model_copy(update={p.key: tuple(t)})
-        frames[p.frame] = spec
-    return config.model_copy(update={"frames": frames})
+            update = {p.key: t if raw else tuple(t)}
+        frames[p.frame] = {**spec, **update} if raw else spec.model_copy(update=update)
+    return {**config, "frames": frames} if raw else config.model_copy(update={"frames": frames})
 
 
 # ---------------------------------------------------------- residuals

@@ -28,7 +28,7 @@ import yaml
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_text
 from pipeline.rover.config import RoverConfig, check_tree
-from pipeline.rover.fitting import FitResult, Param, fit, residuals, survey_params
+from pipeline.rover.fitting import FitResult, Param, fit, residuals, survey_params, with_values
 from pipeline.rover.model import RoverModel
 
 from .observations import FrameObservation, PlannedWorkspace, frame_observations
@@ -152,14 +152,7 @@ def calibrated_config(base: RoverModel, res: FitResult, obs: list[FrameObservati
                       validation: list) -> dict:
     """The base config (as written in its file) with the fitted values and the ``calibration`` block."""
     d = yaml.safe_load(Path(base.path).read_text()) if base.path else base.config.model_dump(mode="json", exclude_none=True)
-    for p, v in zip(res.params, res.values):
-        spec = d["frames"][p.frame]
-        if p.key == "zero_offset_deg":
-            spec.setdefault("joint", {})["zero_offset_deg"] = float(v)
-        else:
-            vec = list(spec.get(p.key, [0.0, 0.0, 0.0]))
-            vec[p.index] = float(v)
-            spec[p.key] = vec
+    d = with_values(d, res.params, res.values)
     d["name"] = name or f"{base.name}-calibrated"
     used = [o for o in obs if o.ok]
     fit_ids = {o.id for o in [u.observation for u in used]} - {v.id for v in validation}
