@@ -13,6 +13,8 @@ import sqlite3
 from datetime import datetime, timezone
 from pathlib import Path
 
+from pipeline.inputs.targets import SCIENCE_RANGE_M
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS targets (
   id TEXT PRIMARY KEY, first_station TEXT NOT NULL, range_min_m REAL NOT NULL, range_max_m REAL NOT NULL,
@@ -52,7 +54,7 @@ class Catalogue:
         self.db.commit()
         o.close()
 
-    def add(self, target_id: str, station: str, site_ned_m, sigma_m: float, picked_by: str, range_m=(1.5, 15.0),
+    def add(self, target_id: str, station: str, site_ned_m, sigma_m: float, picked_by: str, range_m=SCIENCE_RANGE_M,
             block: dict | None = None, bands=None, note: str | None = None, detail: dict | None = None) -> None:
         self.db.execute("INSERT OR IGNORE INTO targets VALUES (?,?,?,?,?,?,?)",
                         (target_id, station, float(range_m[0]), float(range_m[1]), json.dumps(block) if block else None,
