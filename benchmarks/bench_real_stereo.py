@@ -6,6 +6,9 @@ the 1024-px frames), then prints per scale (full frame, 2x downsampled): the SIF
 dy = y_left - y_right before and after stages/terrain/epipolar.py's correction (median, |dy| median and p90,
 the fitted affine model), measured again on new matches of the corrected pair; and SGBM's valid fraction
 (the project's stereo settings, flip pass included, before cleaning) on the pair as rectified and as corrected.
+Then the pair as a station archive (pipeline.tools.labels.real_pair: no label, so the mast angles are
+estimated) through the day's stereo, cloud and DEM stages (5 cm cells to 40 m), and the DEM's coverage per
+range bin inside the left camera's horizontal field (+-22.5 deg about the rover's forward axis).
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+
+import tempfile  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
@@ -62,7 +67,50 @@ def main() -> int:
             d = match(mt, lr, right, s)
             inside = lr > 0
             print(f"  SGBM ({name}): valid on {np.isfinite(d)[inside].mean():.1%} of the rectified left image")
+    dem_coverage()
     return 0
+
+
+SETTINGS = """terrain:
+  stereo: {min_disparity_px: 0, num_disparities_px: 64}
+  cloud: {max_range_m: 40.0}
+  grid: {half_extent_m: 40.0, max_range_m: 40.0, cell_m: 0.05}
+"""
+BINS_M = ((5, 10), (10, 12), (12, 15), (15, 20), (20, 25), (25, 30), (30, 40))
+
+
+def dem_coverage() -> None:
+    from pipeline.app.day import make_request, run_stages
+    from pipeline.formats.geotiff import read_geotiff
+    from pipeline.tools.labels.real_pair import import_real_pair
+
+    with tempfile.TemporaryDirectory(prefix="real_pair-") as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        r = import_real_pair(PAIR / LEFT, PAIR / RIGHT, tmp / "station", sol=1431, station_id="sol1431")
+        e = r.estimated
+        print(f"\nstation archive (no label): azimuth {e.azimuth_deg:.2f}, elevation {e.elevation_deg:.2f}, rover roll "
+              f"{e.rover_roll_deg:.2f} deg estimated (ground plane: {e.plane_inlier_fraction:.0%} of {e.n_points} "
+              f"points, rms {e.plane_rms_m:.3f} m), {time.perf_counter() - t0:.1f} s")
+        (tmp / "settings.yaml").write_text(SETTINGS)
+        t0 = time.perf_counter()
+        _, log = run_stages(make_request(tmp / "station", until="dem", settings_file=tmp / "settings.yaml"), tmp / "ws")
+        figs = {s["stage"]: s["figures"] for s in log["stages"]}
+        al = figs["stereo"]["epipolar_alignment"][0]
+        print(f"stereo, cloud, dem in {time.perf_counter() - t0:.1f} s; stereo valid {figs['stereo']['valid_fraction'][0]:.1%}"
+              f" (epipolar |dy| {al['median_abs_dy_px']:.2f} -> {al['median_abs_dy_after_px']:.2f} px, corrected "
+              f"{al['corrected']}); DEM {figs['dem']['valid_cells']} valid cells")
+        dem, g, _ = read_geotiff(tmp / "ws" / "stages" / "dem" / "dem.tif")
+        d = dem[0] if dem.ndim == 3 else dem
+        N, E = np.meshgrid(g.north, g.east, indexing="ij")
+        rng, bearing = np.hypot(N, E), np.degrees(np.arctan2(E, N))
+        valid = np.isfinite(d)
+        print("  range bin      coverage  median height (m, up, site frame: the rover origin at 0)")
+        for a, b in BINS_M:
+            ring = (rng >= a) & (rng < b) & (np.abs(bearing) < 22.5)
+            h = d[ring & valid]
+            print(f"  {a:4.0f}-{b:<4.0f} m   {(valid & ring).sum() / ring.sum():7.1%}   "
+                  f"{np.median(h) if h.size else float('nan'):+.2f}")
 
 
 if __name__ == "__main__":

@@ -134,3 +134,56 @@ def test_frames_far_from_the_chain_are_flagged_and_kept_out_of_stations(tmp_path
     assert r2.stereo_stations == [] and len(r2.flagged) == 2
     ((lp, rp, why),) = r2.excluded_pairs
     assert lp == f"{STEM}1" and "no mast pose" in why
+
+
+# ------------------------------------------------------------- a real pair without labels
+PAIR = SHARED / "real/msl_navcam_pair_sol1431"
+NLB = PAIR / "NLB_524534514EDR_F0562034NCAM00280M_.jpeg"
+NRB = PAIR / "NRB_524534514EDR_F0562034NCAM00280M_.jpeg"
+MORE = SHARED / "real/labels_more"
+
+
+def test_real_unlabelled_pair_becomes_a_station_with_estimated_mast_angles(tmp_path):
+    from pipeline.tools.labels.real_pair import import_real_pair
+
+    r = import_real_pair(NLB, NRB, tmp_path / "st", sol=1431, station_id="sol1431")
+    st = Station.open(tmp_path / "st")
+    model = RoverModel.load(st.rover_ref())
+    cl, cr = model.camera("navcam_left"), model.camera("navcam_right")
+    assert (cl.width_px, cr.width_px, r.bit_depth) == (1024, 1024, 8)
+    st.check_image("000", "left", (cl.height_px, cl.width_px))
+    # the full-frame cameras are the config's summed ones upscaled: the same baseline, on the same mast frames
+    assert abs(np.linalg.norm(model.T(cr.frame, cl.frame)[:3, 3]) - 0.4232) < 1e-3
+    e = r.estimated
+    assert e is not None and "mast angles estimated" in st.info.note and "no label" in st.info.note
+    assert abs(e.azimuth_deg - 180.0) < 3.0  # MSL's RSM looks forward at azimuth ~180 deg
+    p = st.navcam.pairs[0]
+    a = model.T_rover(cl.frame, p.yaw_deg, 90.0)[:3, :3] @ cl.axis
+    assert abs(np.degrees(np.arctan2(a[1], a[2]))) < 0.01  # the axis along the rover's forward axis
+    assert 85.0 < p.pitch_deg < 105.0 and abs(st.info.rover_pose.roll_deg) < 5.0  # near level, at the far field
+    assert e.plane_inlier_fraction > 0.3 and 0 < e.plane_rms_m < 0.05
+
+
+def test_pairs_that_do_not_match_are_refused(tmp_path):
+    from pipeline.errors import BadInput
+    from pipeline.tools.labels.real_pair import import_real_pair, read_any_image
+
+    import cv2
+
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), cv2.resize(cv2.imread(str(NRB), cv2.IMREAD_GRAYSCALE), (512, 512)))
+    colour = tmp_path / "colour.png"
+    g = cv2.imread(str(NRB), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(colour), np.dstack([g, g, np.roll(g, 1, 0)]))
+    for right, words in ((small, "right 512x512"), (colour, "colour")):
+        with pytest.raises(BadInput) as e:
+            import_real_pair(NLB, right, tmp_path / "x")
+        assert words in str(e.value) and e.value.exit_code == 2
+    # a right frame's label given as the left's
+    with pytest.raises(BadInput) as e:
+        import_real_pair(NLB, NRB, tmp_path / "y", left_label=MORE / "NRB_701384494RAD_F0933408NCAM00200M1.LBL")
+    assert "RIGHT frame" in str(e.value) and "FRAME_ID" in str(e.value)
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+    # a 16-bit PDS3 product reads as uint16 (MSB_INTEGER, 1024 x 1024, values 36..975 in this RAD product)
+    img = read_any_image(MORE / "NRB_701384494RAD_F0933408NCAM00200M1.IMG")
+    assert img.dtype == np.uint16 and img.shape == (1024, 1024) and (int(img.min()), int(img.max())) == (36, 975)

@@ -349,3 +349,50 @@ def find_labels(root: str | Path) -> list[Path]:
 
 def read_labels(root: str | Path, use_cache: bool = True) -> list[LabelRecord]:
     return [read_label(p, use_cache) for p in find_labels(root)]
+
+
+# ------------------------------------------------------------------- image data
+SAMPLE_TYPES = {"MSB_UNSIGNED_INTEGER": ">u", "UNSIGNED_INTEGER": ">u", "MSB_INTEGER": ">i", "INTEGER": ">i",
+                "LSB_UNSIGNED_INTEGER": "<u", "PC_UNSIGNED_INTEGER": "<u", "LSB_INTEGER": "<i", "PC_INTEGER": "<i"}
+
+
+def read_image_data(label_path: str | Path) -> np.ndarray:
+    """The IMAGE object of a PDS3 product (detached ``^IMAGE = ("file", record)`` or attached ``^IMAGE = record``):
+    one band of 8- or 16-bit integers, (LINES, LINE_SAMPLES), as stored (signed kept signed); BadInput otherwise."""
+    import pvl
+
+    path = Path(label_path)
+    try:
+        lab = pvl.loads(path.read_bytes().decode("latin-1"))
+    except Exception as exc:
+        raise _err(path, None, f"not a valid PDS3 label ({type(exc).__name__})") from None
+    img = lab.get("IMAGE")
+    if img is None:
+        raise _err(path, "IMAGE", "label has no IMAGE object")
+    ptr = lab.get("^IMAGE")
+    rb = int(_num(_key(lab, "RECORD_BYTES", path, ""), path, "RECORD_BYTES"))
+    if isinstance(ptr, (list, tuple)) and len(ptr) == 2:
+        data_file, rec = path.parent / str(ptr[0]), int(ptr[1])
+    elif isinstance(ptr, int):
+        data_file, rec = path, int(ptr)
+    else:
+        raise _err(path, "^IMAGE", f"pointer {ptr!r}: expected (file, record) or a record number")
+    bits = int(_num(_key(img, "SAMPLE_BITS", path, "IMAGE"), path, "IMAGE.SAMPLE_BITS"))
+    stype = str(_key(img, "SAMPLE_TYPE", path, "IMAGE"))
+    bands = int(img.get("BANDS", 1))
+    if bits not in (8, 16) or stype not in SAMPLE_TYPES or bands != 1:
+        raise _err(path, "IMAGE.SAMPLE_TYPE", f"{bands} band(s) of {bits}-bit {stype}: expected one band of 8- or "
+                                              f"16-bit integers ({', '.join(sorted(SAMPLE_TYPES))})")
+    if img.get("LINE_PREFIX_BYTES", 0) or img.get("LINE_SUFFIX_BYTES", 0):
+        raise _err(path, "IMAGE.LINE_PREFIX_BYTES", "line prefix/suffix bytes are not supported")
+    h = int(_num(_key(img, "LINES", path, "IMAGE"), path, "IMAGE.LINES"))
+    w = int(_num(_key(img, "LINE_SAMPLES", path, "IMAGE"), path, "IMAGE.LINE_SAMPLES"))
+    dt = np.dtype(f"{SAMPLE_TYPES[stype]}{bits // 8}")
+    try:
+        raw = data_file.read_bytes()
+    except OSError as exc:
+        raise _err(data_file, None, f"cannot read the image file: {exc.strerror}") from None
+    start, n = (rec - 1) * rb, h * w * dt.itemsize
+    if len(raw) < start + n:
+        raise _err(data_file, "^IMAGE", f"file has {len(raw)} bytes; the {w}x{h} image needs {start + n}")
+    return np.frombuffer(raw, dt, count=h * w, offset=start).reshape(h, w)
