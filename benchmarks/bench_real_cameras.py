@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from pipeline.cameras.cahvor import to_opencv  # noqa: E402
-from pipeline.formats.pds3 import read_labels  # noqa: E402
+from pipeline.formats.pds3 import read_label, read_labels  # noqa: E402
 from pipeline.rover.fitting import fit  # noqa: E402
 from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.tools.labels import fit as lf  # noqa: E402
@@ -57,6 +57,13 @@ def main() -> int:
                 b = lf.agreement(model, sel, thermal=False)
                 row(f"{inst} {part}, no thermal model", b)
                 print(f"  {'':<34} thermal model: reprojection x{b.reprojection_rms_px / a.reprojection_rms_px:.1f} better")
+    right = [read_label(f) for f in sorted((LABELS.parent / "labels_more").glob("NR?_*.LBL"))]
+    for r in (r for r in right if r.instrument_id in lf.RIGHT_STRINGS):
+        row(f"{r.instrument_id} {r.product_id[:13]} (its label)", lf.agreement(model, [r]))
+    checks = lf.check_labels(model, recs)
+    worst = max(checks, key=lambda c: c.reprojection_rms_px)
+    print(f"  labels far from the fitted chain (> {lf.FAR_FROM_CHAIN_PX:g} px rms): {sum(c.excluded for c in checks)} of "
+          f"{len(checks)}; the largest {worst.reprojection_rms_px:.3f} px ({worst.product_id})")
     print("\nbaseline: the same chain driven by the REQUESTED angles")
     fit_r, val_r = lf.split_by_sol(recs)
     for inst in lf.STRINGS:

@@ -133,7 +133,7 @@ def align_pair(rect: Rectification, left_r: np.ndarray, right_r: np.ndarray, rig
                threshold_px: float = THRESHOLD_PX) -> tuple[np.ndarray, EpipolarAlignment]:
     """Measure a rectified pair's vertical disparity and, above ``threshold_px``, correct it: returns the right
     rectified image (the one given when not corrected) and the alignment (before and after)."""
-    al, pl, pr = measure(left_r, right_r)
+    al, _, _ = measure(left_r, right_r)
     if not (al.n_matches >= MIN_MATCHES and al.model_rms_px > threshold_px and right_raw is not None):
         return right_r, al
     mx, my = shifted_maps(rect.maps_right, al.model_px)

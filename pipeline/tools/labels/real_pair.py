@@ -193,7 +193,7 @@ def estimate_mast(model: RoverModel, left_cam: str, cam_l, cam_r, T_r_l, left: n
     sol = least_squares(resid, [start, 0.0])
     el, roll = (float(v) for v in sol.x)
     rms = float(np.sqrt(np.mean(((P[inl] @ n) - c) ** 2)))
-    return MastEstimate(az, el, roll, int(len(P)), float(inl.mean()), rms,
+    return MastEstimate(az, el, roll, len(P), float(inl.mean()), rms,
                         "azimuth: camera axis along the rover's forward axis; elevation, rover roll: the ground plane "
                         "(RANSAC over the stereo points within 15 m) made level; rover pitch 0")
 
@@ -253,5 +253,7 @@ def import_real_pair(left: str | Path, right: str | Path, out: str | Path, rover
     atomic_write_text(out / "navcam.yaml", yaml.safe_dump(nav, sort_keys=False))
     for side, img in (("left", L), ("right", R)):
         ok, buf = cv2.imencode(".png", img)
+        if not ok:
+            raise BadInput(f"the {side} image cannot be encoded as PNG ({img.dtype}, {img.shape})", field="images")
         atomic_write_bytes(out / "navcam" / f"000_{side}.png", buf.tobytes())
     return RealPairResult(out, (L.shape[1], L.shape[0]), 8 * L.dtype.itemsize, float(az), float(el), est)
