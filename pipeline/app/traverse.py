@@ -68,6 +68,17 @@ def register(ws_from: Path, T_from: np.ndarray, ws_to: Path, T_to: np.ndarray, c
     return estimate(A, B, s, workers=workers("MASTAIM_DISPLACEMENT_WORKERS"))
 
 
+#: the displacement's gates on its predicted sigmas: a hand-off needs them, a graph edge does not (it carries its
+#: covariance); an attempt refused by these alone is still a registration of the pose graph
+SIGMA_GATES = ("sigma_heading_deg", "sigma_position_m")
+
+
+def usable(rec) -> bool:
+    """Whether a displacement attempt is a registration edge: an estimate whose only failed gates, if any, are its
+    predicted sigmas (the matches, inliers, residuals and the prior all passed)."""
+    return rec.estimate is not None and rec.cov6 is not None and all(g in SIGMA_GATES for g in rec.failed_gates)
+
+
 def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = (),
                    loop_closures: bool = True, loop_radius_m: float = 8.0, register_drives: bool = True,
                    log=lambda m: None) -> Traverse:
@@ -113,7 +124,7 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
             continue
         j = index.get(Path(req.previous).resolve())
         rec = load_displacement(w)
-        if j is None or not rec.passed:
+        if j is None or not usable(rec):
             continue
         prev = open_day(req, w, out_option=None).previous  # the pose it was measured against
         Z, C = relative(prev.T_site_rover, rec.T_site_rover, rec.cov)
@@ -137,12 +148,14 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
             continue
         else:
             rec = register(wss[k - 1], T_chain[-1], wss[k], T_prior, C_prior)
-            log(f"drive {ids[k - 1]} -> {ids[k]}: {'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
-            if not rec.passed:
+            log(f"drive {ids[k - 1]} -> {ids[k]}: {'passed' if rec.passed else 'refused: ' + (rec.reason or '')}"
+                f"{' (an edge all the same: only its sigmas over the hand-off gates)' if usable(rec) and not rec.passed else ''}")
+            if not usable(rec):
                 T_chain.append(T_prior)
                 continue
             Z, C = relative(T_chain[-1], rec.T_site_rover, rec.cov)
-            det = {"made_by": "traverse", "inliers": rec.inliers, "rms_px": rec.rms_px}
+            det = {"made_by": "traverse", "inliers": rec.inliers, "rms_px": rec.rms_px,
+                   "failed_gates": rec.failed_gates}
         edges.append(Between(ids[k - 1], ids[k], Z, C))
         records.append(Edge(kind="registration", from_station=ids[k - 1], to_station=ids[k],
                             pose=UncertainPose.of(f"rover:{ids[k - 1]}", Z, C), detail=det))
@@ -162,12 +175,13 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
             rec = register(wss[i], sol.poses[ids[i]], wss[k], sol.poses[ids[k]], sol.covs[ids[k]])
             log(f"loop closure {ids[i]} -> {ids[k]} ({near[0][0]:.1f} m): "
                 f"{'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
-            if rec.passed:
+            if usable(rec):
                 Z, C = relative(sol.poses[ids[i]], rec.T_site_rover, rec.cov)
                 found.append(Between(ids[i], ids[k], Z, C))
                 records.append(Edge(kind="registration", from_station=ids[i], to_station=ids[k],
                                     pose=UncertainPose.of(f"rover:{ids[i]}", Z, C),
-                                    detail={"loop_closure": True, "inliers": rec.inliers, "rms_px": rec.rms_px}))
+                                    detail={"loop_closure": True, "inliers": rec.inliers, "rms_px": rec.rms_px,
+                                            "failed_gates": rec.failed_gates}))
         if found:
             edges += found
             sol = solve(ids, tel[0][0], tel[0][1], edges, sol.poses)

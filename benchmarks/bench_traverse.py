@@ -1,0 +1,153 @@
+"""Traverse accuracy (issue 30): every station's pose against the truth on the simulated traverses.
+
+For each ``sample_data/traverse_*.yaml`` (or the names given): the stations are built (cached in
+``sample_data/build_traverse_NAME/``), each station's day is run on its own (``/tmp/bench_traverse/NAME/``, kept:
+the stage keys decide reuse), and the traverse is built from the workspaces twice -- the chain of registrations
+alone (``loop_closures=False``) and with the loop closures -- (pipeline/app/traverse.py, GTSAM pose graph).
+Printed per station: the distance travelled, the position error as % of it and the heading error for the
+odometry (telemetry) alone, the chain and the chain with the loop closures, and the NEES of the solved pose
+(6 dof); then the NEES over all stations against its chi-square 95 % bounds.
+
+    nice -n 10 .venv/bin/python benchmarks/bench_traverse.py [plains] [dunes]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from pipeline.app.day import make_request, run_day
+from pipeline.app.traverse import build_traverse
+from pipeline.geometry.frames import T_site_rover_from_pose, hpr_deg_from_T_site_rover
+from pipeline.tools.simulator.traverse import TraverseScenario
+from pipeline.tools.simulator.traverse import build_traverse as build_stations
+
+SETTINGS = REPO / "tests" / "data" / "mini_settings.yaml"
+OUT = Path("/tmp/bench_traverse")
+
+
+def _fingerprint(path: Path, rover: Path) -> str:
+    import hashlib
+
+    from pipeline.run.codehash import code_key, module_closure
+
+    h = hashlib.sha256(path.read_bytes() + rover.read_bytes())
+    h.update(code_key(module_closure("pipeline.tools.simulator.traverse")).encode())
+    return h.hexdigest()
+
+
+def stations(name: str) -> tuple[TraverseScenario, Path]:
+    """The traverse's station archives, built if missing or stale."""
+    import shutil
+
+    path = REPO / "sample_data" / f"traverse_{name}.yaml"
+    raw = yaml.safe_load(path.read_text())
+    rover = (REPO / raw["rover_config"]).resolve()
+    raw["rover_config"] = str(rover)
+    sc = TraverseScenario.model_validate(raw)
+    build = REPO / "sample_data" / f"build_traverse_{name}"
+    fp = _fingerprint(path, rover)
+    m = build / "manifest.json"
+    if not (m.exists() and json.loads(m.read_text()).get("fingerprint") == fp):
+        t0 = time.perf_counter()
+        if build.exists():
+            shutil.rmtree(build)
+        build_stations(sc, build, log=lambda msg: print("  " + msg, flush=True))
+        for s in sc.stations:
+            shutil.copy(rover, build / s.id / "rover.yaml")
+            st = yaml.safe_load((build / s.id / "station.yaml").read_text())
+            st["rover_config"] = "rover.yaml"
+            (build / s.id / "station.yaml").write_text(yaml.safe_dump(st, sort_keys=False))
+        m.write_text(json.dumps({"fingerprint": fp}))
+        print(f"  built {len(sc.stations)} stations in {time.perf_counter() - t0:.0f} s", flush=True)
+    return sc, build
+
+
+def _T(p: dict) -> np.ndarray:
+    return T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
+
+
+def _err(T_est: np.ndarray, T_true: np.ndarray) -> np.ndarray:
+    """[rotation (rad), translation (m)] with T_true = (exp(d) R_est, t_est + dt): the project's convention."""
+    d = Rotation.from_matrix(T_true[:3, :3] @ T_est[:3, :3].T).as_rotvec()
+    return np.r_[d, T_true[:3, 3] - T_est[:3, 3]]
+
+
+def _head(T_est, T_true) -> float:
+    return float((hpr_deg_from_T_site_rover(T_est)[1][0] - hpr_deg_from_T_site_rover(T_true)[1][0] + 180) % 360 - 180)
+
+
+def bench(name: str) -> dict:
+    print(f"\n== traverse {name}", flush=True)
+    sc, build = stations(name)
+    ids = [s.id for s in sc.stations]
+    t0 = time.perf_counter()
+    ws = []
+    for sid in ids:
+        w = OUT / name / sid
+        run_day(make_request(build / sid, settings_file=SETTINGS), w)
+        ws.append(w)
+    t_days = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    log = lambda m: print("  " + m, flush=True)
+    chain = build_traverse(ws, OUT / name / "traverse_chain", loop_closures=False, log=log)
+    t_chain = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    loop = build_traverse(ws, OUT / name / "traverse_loop", loop_closures=True, log=log)
+    t_loop = time.perf_counter() - t0
+    frame = chain.frames[0].name
+    truth = {sid: _T(yaml.safe_load((build / sid / "truth" / "pose.yaml").read_text())) for sid in ids}
+    dist, travelled = {ids[0]: 0.0}, 0.0
+    for a, b in zip(ids, ids[1:]):
+        travelled += float(np.linalg.norm(truth[b][:2, 3] - truth[a][:2, 3]))
+        dist[b] = travelled
+    print(f"  days {t_days:.0f} s, traverse (chain) {t_chain:.0f} s, with loop closures {t_loop:.0f} s; "
+          f"edges: {sum(e.kind == 'registration' for e in chain.edges)} registrations, "
+          f"{sum(bool(e.detail.get('loop_closure')) for e in loop.edges)} loop closures")
+    print(f"  {'station':>7} {'dist_m':>7} | {'odometry %':>10} {'head deg':>9} | {'chain %':>8} {'head deg':>9} "
+          f"{'NEES':>6} | {'loop %':>7} {'head deg':>9} {'NEES':>6}")
+    nees = {"chain": [], "loop": []}
+    rows = []
+    for sid in ids:
+        T_odo = chain.station(sid).telemetry.matrix
+        row = [sid, dist[sid]]
+        for T in (T_odo,):
+            row += [np.linalg.norm(T[:3, 3] - truth[sid][:3, 3]), _head(T, truth[sid])]
+        for key, tr in (("chain", chain), ("loop", loop)):
+            T, C = tr.pose_in(sid, frame)
+            e = _err(T, truth[sid])
+            n = float(e @ np.linalg.solve(C + 1e-12 * np.eye(6), e)) if sid != ids[0] else float("nan")
+            if sid != ids[0]:
+                nees[key].append(n)
+            row += [np.linalg.norm(T[:3, 3] - truth[sid][:3, 3]), _head(T, truth[sid]), n]
+        rows.append(row)
+        pct = (lambda x: 100 * x / row[1] if row[1] > 0 else 0.0)
+        print(f"  {sid:>7} {row[1]:7.1f} | {pct(row[2]):10.2f} {row[3]:+9.3f} | {pct(row[4]):8.3f} {row[5]:+9.3f} "
+              f"{row[6]:6.1f} | {pct(row[7]):7.3f} {row[8]:+9.3f} {row[9]:6.1f}")
+    for key in ("chain", "loop"):
+        k = len(nees[key])
+        lo, hi = chi2.ppf(0.025, 6 * k), chi2.ppf(0.975, 6 * k)
+        tot = sum(nees[key])
+        print(f"  NEES {key}: total {tot:.1f} over {k} stations x 6 dof; chi2 95% [{lo:.1f}, {hi:.1f}] "
+              f"{'inside' if lo <= tot <= hi else 'OUTSIDE'}")
+    end = rows[-1]
+    print(f"  end of traverse ({end[1]:.1f} m): odometry {100 * end[2] / end[1]:.2f} % {end[3]:+.3f} deg; chain "
+          f"{100 * end[4] / end[1]:.3f} % {end[5]:+.3f} deg; with loop closures {100 * end[7] / end[1]:.3f} % "
+          f"{end[8]:+.3f} deg")
+    return {"rows": rows, "nees": nees}
+
+
+if __name__ == "__main__":
+    names = sys.argv[1:] or sorted(p.stem.removeprefix("traverse_") for p in (REPO / "sample_data").glob("traverse_*.yaml"))
+    for n in names:
+        bench(n)
