@@ -121,3 +121,14 @@ def test_the_stereo_stage_measures_every_pair_and_corrects_an_offset_pair(mini_b
         both = np.isfinite(d0) & np.isfinite(d1)
         # corrected: 0.1-0.3 % of the matches move by more than 0.25 px; matched on the moved rows: 15-24 %
         assert both.mean() > 0.8 and 0 <= np.mean(np.abs(d0 - d1)[both] > 0.25) < 0.02
+
+
+def test_a_wide_pair_is_measured_on_a_summed_copy_in_full_pixels():
+    base = _texture(2400, 600, seed=2)  # 2400 px wide: measured on a 3x3 area-averaged copy
+    h, w = base.shape
+    X, Y = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    left = base.astype(np.uint8)
+    right = cv2.remap(base, X + 30.0, Y + 0.9, cv2.INTER_LINEAR).astype(np.uint8)
+    al, pl, pr = ep.measure(left, right)
+    assert al.n_matches > 100 and 0.8 < al.median_dy_px < 1.0 and 0.8 < al.model_px[0] + al.model_px[2] * 300 < 1.0
+    assert 29.0 < np.median(pl[:, 0] - pr[:, 0]) < 31.0  # disparities in full pixels too

@@ -31,6 +31,7 @@ import numpy as np
 from pipeline.stereo.rectify import Rectification, matching_image
 
 THRESHOLD_PX = 0.2
+MAX_WIDTH_PX = 1024  # wider pairs are measured on a k x k area-averaged copy (k = ceil(width / 1024))
 MIN_MATCHES = 30
 MAX_DY_PX = 8.0
 N_FEATURES = 1500
@@ -100,9 +101,21 @@ def fit_dy(pl: np.ndarray, pr: np.ndarray, clip: float = 3.0, iters: int = 5) ->
     return c, keep
 
 
+def _matches(left_r: np.ndarray, right_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`stereo_matches` in full-image pixels; a pair wider than ``MAX_WIDTH_PX`` matched on k x k
+    area-averaged copies (pixel centres: x = k x_k + (k - 1) / 2), which costs SIFT's 1/k^2 of the time."""
+    k = -(-left_r.shape[1] // MAX_WIDTH_PX)
+    if k <= 1:
+        return stereo_matches(left_r, right_r)
+    size = (left_r.shape[1] // k, left_r.shape[0] // k)
+    small = [cv2.resize(im[: size[1] * k, : size[0] * k], size, interpolation=cv2.INTER_AREA) for im in (left_r, right_r)]
+    pl, pr = stereo_matches(*small)
+    return k * pl + 0.5 * (k - 1), k * pr + 0.5 * (k - 1)
+
+
 def measure(left_r: np.ndarray, right_r: np.ndarray) -> tuple[EpipolarAlignment, np.ndarray, np.ndarray]:
     """The alignment of a rectified pair as it is (not corrected); also the matches (left, right pixels)."""
-    pl, pr = stereo_matches(left_r, right_r)
+    pl, pr = _matches(left_r, right_r)
     if len(pl) < MIN_MATCHES:
         nan = float("nan")
         return EpipolarAlignment(len(pl), nan, nan, nan, (0.0, 0.0, 0.0), nan, False, nan, nan), pl, pr
@@ -140,7 +153,7 @@ def align_pair(rect: Rectification, left_r: np.ndarray, right_r: np.ndarray, rig
     fixed = cv2.remap(matching_image(rect, right_raw), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                       borderValue=0)
     # after: measured again, on new matches of the corrected pair (all of them, unclipped)
-    ql, qr = stereo_matches(left_r, fixed)
+    ql, qr = _matches(left_r, fixed)
     after = np.abs(ql[:, 1] - qr[:, 1]) if len(ql) else np.array([np.nan])
     return fixed, EpipolarAlignment(al.n_matches, al.median_dy_px, al.median_abs_dy_px, al.p90_abs_dy_px, al.model_px,
                                     al.model_rms_px, True, float(np.median(after)), float(np.percentile(after, 90)))
