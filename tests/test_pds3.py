@@ -22,6 +22,7 @@ def cache(tmp_path, monkeypatch):
 def test_real_label_fields(cache):
     r = read_label(LBL)
     assert (r.instrument_id, r.frame_id, r.sol, r.string) == ("NAV_LEFT_A", "LEFT", 26, "A")
+    assert (r.instrument_host, r.mast_device) == ("MSL", "RSM")
     assert r.model.kind == "CAHVOR" and r.model.reference_frame == "ROVER_NAV_FRAME"
     assert r.model.components["C"] == (0.941373, 0.343536, -1.92462)
     assert r.model.components["R"] == (0.000274, -0.004951, 0.021485)

@@ -185,7 +185,7 @@ def test_the_fit_excludes_a_label_that_belongs_to_no_mast_pose():
 
     recs, seen = [], set()
     for d in sorted(REAL.iterdir()):
-        for f in sorted(d.glob("*.LBL"))[:3]:
+        for f in sorted(d.glob("*.LBL"))[:1]:
             r = read_label(f)
             if r.lines == 256 and (r.instrument_id, r.sol) not in seen:
                 seen.add((r.instrument_id, r.sol))

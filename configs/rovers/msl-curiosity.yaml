@@ -1,4 +1,4 @@
-# msl-curiosity: Curiosity's Remote Sensing Mast (RSM) and left Navcams, fitted to flight labels.
+# msl-curiosity: Curiosity's Remote Sensing Mast (RSM) and Navcams (left A, B; right B), fitted to flight labels.
 #
 # Written by `python -m pipeline.tools.labels.fit` from the PDS3 labels of
 # MSL-M-NAVCAM-2-EDR-V1.0 (1561 NAV_LEFT_A/B frames, 44 sols); see `provenance`.

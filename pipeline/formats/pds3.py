@@ -37,7 +37,7 @@ import numpy as np
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_text
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: mast_device, instrument_host (MER labels); v1 entries lack them
 CAMERA_GROUP = "GEOMETRIC_CAMERA_MODEL_PARMS"
 RSM_GROUP = "RSM_ARTICULATION_STATE_PARMS"
 ROVER_GROUP = "ROVER_COORD_SYSTEM_PARMS"
