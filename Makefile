@@ -34,7 +34,7 @@ $(STAMP): pyproject.toml requirements.lock
 	@touch $(STAMP)
 
 demo: setup
-	$(RUN) $(BIN)/mastaim demo
+	$(RUN) $(BIN)/mastaim demo --out out/demo
 
 # worksteal: each worker starts on its own half of the suite in file order (a module's fixtures built once, not
 # on both workers) and steals from the other when idle
