@@ -187,3 +187,27 @@ def test_pairs_that_do_not_match_are_refused(tmp_path):
     # a 16-bit PDS3 product reads as uint16 (MSB_INTEGER, 1024 x 1024, values 36..975 in this RAD product)
     img = read_any_image(MORE / "NRB_701384494RAD_F0933408NCAM00200M1.IMG")
     assert img.dtype == np.uint16 and img.shape == (1024, 1024) and (int(img.min()), int(img.max())) == (36, 975)
+
+
+def test_estimated_mast_angles_against_the_simulator_truth(mini_build):
+    """The estimator on the mini stations' forward pairs (yaw 0, true pose known): the camera axis's elevation above
+    the site horizontal within 5 deg, the horizon's tilt within 4 deg (the ground is rough, not level)."""
+    from pipeline.geometry.frames import T_site_rover_from_pose
+    from pipeline.tools.labels.real_pair import estimate_mast
+
+    for sid in ("A", "B"):
+        st = Station.open(mini_build / sid)
+        m = RoverModel.load(st.rover_ref())
+        nav, rp = st.navcam, st.info.rover_pose
+        cl, cr = m.camera(nav.camera_left), m.camera(nav.camera_right)
+        (p,) = [p for p in nav.pairs if p.yaw_deg == 0.0]
+        e = estimate_mast(m, nav.camera_left, cl, cr, m.T(cr.frame, cl.frame), st.read_image(p.id, "left", raw=True),
+                          st.read_image(p.id, "right", raw=True))
+        assert abs(e.azimuth_deg) < 1.0  # this rover looks forward at yaw ~0
+        true = T_site_rover_from_pose(rp.position_ned_m, rp.heading_deg, rp.pitch_deg, rp.roll_deg) @ \
+            m.T_rover(cl.frame, p.yaw_deg, p.pitch_deg)
+        est = T_site_rover_from_pose(rp.position_ned_m, rp.heading_deg, 0.0, e.rover_roll_deg) @ \
+            m.T_rover(cl.frame, e.azimuth_deg, e.elevation_deg)
+        elev = lambda T, v: np.degrees(np.arcsin(-(T[:3, :3] @ v)[2]))  # noqa: E731 - above the site horizontal
+        assert abs(elev(true, cl.axis) - elev(est, cl.axis)) < 5.0, sid
+        assert abs(elev(true, np.array([1.0, 0, 0])) - elev(est, np.array([1.0, 0, 0]))) < 4.0, sid

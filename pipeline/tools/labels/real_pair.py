@@ -19,7 +19,10 @@ labels they are estimated (:func:`estimate_mast`): azimuth the one whose camera
 axis points along the rover's forward axis (MSL's RSM: 180 deg), elevation
 and the rover's roll from the ground under the rover (the stereo points'
 dominant plane, RANSAC, taken as level); the rover's pitch is 0 (it cannot be
-told from the mast elevation with one pair).  The estimate is stated in
+told from the mast elevation with one pair).  On the simulator's forward-looking
+pairs (rough ground, rover pitched and rolled by up to 3.6 deg) the camera axis's
+elevation comes out within 3-4.5 deg of the truth, the image's horizon tilt within
+3 deg: an estimate, marked as such, for a pair that has no label.  The estimate is stated in
 ``station.yaml``'s ``note`` ("mast angles estimated: ...") and in
 :class:`RealPairResult`; the archive schema has no field for it yet.
 """
@@ -163,8 +166,12 @@ def estimate_mast(model: RoverModel, left_cam: str, cam_l, cam_r, T_r_l, left: n
     frame = model.config.cameras[left_cam].frame
     up_rover = np.array([1.0, 0.0, 0.0])  # our rover frame: X up, Y right, Z forward
 
+    # the tilt at which the camera axis is most nearly horizontal (MSL's RSM: elevation 90 deg; others: 0)
+    tilts = np.linspace(*model.limits_deg("pitch"), 181)
+    level = float(tilts[np.argmin([abs(model.T_rover(frame, 0.0, t)[:3, :3] @ cam_l.axis @ up_rover) for t in tilts])])
+
     def axis_heading(az):
-        a = model.T_rover(frame, az, 90.0)[:3, :3] @ cam_l.axis
+        a = model.T_rover(frame, az, level)[:3, :3] @ cam_l.axis
         return np.arctan2(a[1], a[2])  # angle from forward (Z) toward right (Y)
 
     lo, hi = model.limits_deg("yaw")
