@@ -194,3 +194,13 @@ def test_every_command_function_is_thin():
     assert set(found) == set(VERBS)
     fat = {k: v for k, v in found.items() if v[1] > 25}
     assert not fat, fat
+
+
+def test_a_refused_pick_prints_its_refusal_not_an_empty_table(mini_runs, tmp_path):
+    ws = tmp_path / "A"
+    shutil.copytree(mini_runs["root"] / "A", ws, ignore=shutil.ignore_patterns(".lock"))
+    r = _run("pick", ws, "--dom-px", 0, 0, "--id", "corner")
+    assert r.exit_code == 3 and "refused" in r.stderr and "corner" in r.stderr
+    assert "picked ->" not in r.stdout
+    r = _run("pick", ws, "--site", *mini_runs["A"].sheet["commands"][0]["target"]["site_ned_m"][:2], "--id", "again")
+    assert r.exit_code == 0 and "picked ->" in r.stdout

@@ -198,13 +198,14 @@ def picks_outcome(picked, refused, cat, json_out: bool) -> int:
         print_json("mastaim.picks/1", {"catalogue": str(cat), "picked": [p.model_dump(mode="json") for p in picked],
                                        "refused": [r.model_dump(mode="json") for r in refused]})
         return 3 if refused else 0
-    t = Table(title=f"picked -> {cat}")
-    for c in ("target", "by", "N m", "E m", "D m", "σ m", "note"):
-        t.add_column(c)
-    for pt in picked:
-        t.add_row(escape(pt.id), pt.picked_by, *(f"{v:.3f}" for v in pt.site_ned_m), f"{pt.sigma_m:.3f}",
-                  escape(pt.note or ""))
-    out.print(t)
+    if picked:  # a pick that was refused only is its refusal, not an empty table
+        t = Table(title=f"picked -> {cat}")
+        for c in ("target", "by", "N m", "E m", "D m", "σ m", "note"):
+            t.add_column(c)
+        for pt in picked:
+            t.add_row(escape(pt.id), pt.picked_by, *(f"{v:.3f}" for v in pt.site_ned_m), f"{pt.sigma_m:.3f}",
+                      escape(pt.note or ""))
+        out.print(t)
     print_refusals([r.model_dump() for r in refused], advice=False)
     return 3 if refused else 0
 

@@ -19,6 +19,7 @@ from .options import (
     StationArg,
     Targets,
     ThinForce,
+    WsArg,
     out_dir_option,
     rerun_from_option,
     rover_option,
@@ -60,7 +61,7 @@ def terrain(station: StationArg, ws: Workspace, settings: Settings = None, rover
 
 
 @verb()
-def status(ws: Annotated[Path, typer.Argument(metavar="WS", help="workspace folder")], json_out: Json = False):
+def status(ws: WsArg, json_out: Json = False):
     """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
     from pipeline.app.day_verbs import workspace_status
 
