@@ -1,6 +1,7 @@
 # A simulated traverse over dunes on an 8.5 deg slope (the second terrain type; the terrain of sample_data/dunes.yaml):
-# 9 stations, 59 m, up and across the slope and back down to A's and B's ground at I (3.6 m from B); the wheel slip
-# grows with the slope driven.  rock_far is catalogued at A and first in reach at I.  512-px navcams
+# 9 stations, 59 m, up and across the slope and back down to A's and B's ground at I (3.6 m from B, turned to face
+# as B did); the wheel slip grows with the slope driven.  Each station has its forward pan, two look-back pairs and,
+# where the next drive turns more than 30 deg, a pair toward it (mast yaw positive to the left).  rock_far is catalogued at A and first in reach at I.  512-px navcams
 # (tests/data/mini_rover.yaml, resolved from the repository root by benchmarks/bench_traverse.py).
 seed: 4040
 rover_config: tests/data/mini_rover.yaml
@@ -38,17 +39,17 @@ stations:
   - {id: C, sol: 202, ned_m: [0.0, 3.0], heading_deg: 344.1, sun_azimuth_deg: 246.0, sun_elevation_deg: 37.0,
      pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0]}
   - {id: D, sol: 203, ned_m: [7.0, 0.0], heading_deg: 336.8, sun_azimuth_deg: 244.0, sun_elevation_deg: 38.0,
-     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0]}
+     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0, 33.0]}
   - {id: E, sol: 204, ned_m: [11.0, -6.0], heading_deg: 303.7, sun_azimuth_deg: 242.0, sun_elevation_deg: 39.0,
-     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0]}
+     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0, 84.0]}
   - {id: F, sol: 205, ned_m: [5.0, -11.0], heading_deg: 219.8, sun_azimuth_deg: 240.0, sun_elevation_deg: 40.0,
-     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0]}
+     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0, 63.0]}
   - {id: G, sol: 206, ned_m: [-2.0, -8.0], heading_deg: 156.8, sun_azimuth_deg: 238.0, sun_elevation_deg: 41.0,
      pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0]}
   - {id: H, sol: 207, ned_m: [-8.0, -3.0], heading_deg: 140.2, sun_azimuth_deg: 236.0, sun_elevation_deg: 42.0,
-     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0]}
-  - {id: I, sol: 208, ned_m: [-10.0, 3.0], heading_deg: 108.4, sun_azimuth_deg: 234.0, sun_elevation_deg: 43.0,
-     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0]}
+     pan_yaw_deg: [40.0, 0.0, -40.0, 160.0, -160.0, 32.0]}
+  - {id: I, sol: 208, ned_m: [-10.0, 3.0], heading_deg: 336.8, sun_azimuth_deg: 234.0, sun_elevation_deg: 43.0,
+     pan_yaw_deg: [40.0, 0.0, -40.0, 48.0, 78.0]}
 targets:
   - {id: rock_a, station: A, kind: rock, range_m: 3.0, bearing_deg: 15.0, size_m: 0.4, allowed_range_m: [1.5, 6.0]}
   - {id: rock_far, station: A, kind: rock, range_m: 6.3, bearing_deg: -45.0, size_m: 0.4, allowed_range_m: [1.5, 4.5],
