@@ -204,3 +204,28 @@ def test_a_refused_pick_prints_its_refusal_not_an_empty_table(mini_runs, tmp_pat
     assert "picked ->" not in r.stdout
     r = _run("pick", ws, "--site", *mini_runs["A"].sheet["commands"][0]["target"]["site_ned_m"][:2], "--id", "again")
     assert r.exit_code == 0 and "picked ->" in r.stdout
+
+
+#: option names whose meaning differs between verbs, each with the reason (the rest: one meaning per name)
+NAME_EXCEPTIONS = {
+    "--out": "what each verb writes",
+    "--rerun-from": "the stages of the verb's part of the day",
+    "--block": "aim: every target given; run: the targets without their own block",
+    "--force": "sample: rebuild the cache (the day's verbs: accept thin DEM support)",
+    "--frames": "simulate: a flag, write them; calibrate: the folders to read",
+    "--name": "calibrate: the new config's name; spice: a frame's SPICE name",
+    "--station": "simulate needs a synthetic one (with truth/)",
+}
+
+
+def test_one_meaning_per_option_name():
+    """The same option name on two verbs has the same help up to its default (a parenthesis or a colon)."""
+    meaning = {}
+    for verb, cmd in VERBS.items():
+        for p in _options(cmd):
+            if p.name == "help" or p.opts[0] in NAME_EXCEPTIONS:
+                continue
+            core = re.split(r" \(|: ", p.help or "")[0]
+            meaning.setdefault(p.opts[0], {})[verb] = core
+    split = {o: v for o, v in meaning.items() if len(set(v.values())) > 1}
+    assert not split, split

@@ -9,6 +9,8 @@ import typer
 from .. import render
 from .base import parse_block, verb
 from .options import (
+    JOINT_SIGMA,
+    TARGET_SIGMA,
     Json,
     Overwrite,
     RangeM,
@@ -32,8 +34,8 @@ Station = Annotated[Optional[Path], typer.Option(help="station archive: rover po
 Window = Annotated[Optional[int], typer.Option(help="top-left window (1-64) of the block; default centred")]
 Block = Annotated[Optional[str], typer.Option(metavar="ROWSxCOLS", help="ROI block of windows (default: the rover's, "
                                               "2x3)")]
-JointSigma = Annotated[Optional[float], typer.Option(help="1σ joint error for the 3σ prediction (deg)")]
-TargetSigma = Annotated[Optional[float], typer.Option(help="1σ target location error (m)")]
+JointSigma = Annotated[Optional[float], typer.Option(help=JOINT_SIGMA + " (default: the settings')")]
+TargetSigma = Annotated[Optional[float], typer.Option(help=TARGET_SIGMA + " (default: the settings')")]
 SheetOut = Annotated[Optional[Path], out_file_option("the sheet here (JSON, plus .txt beside it)")]
 
 
@@ -60,8 +62,8 @@ Lateral = Annotated[Range2, coords("MIN MAX", "grid extent along rover Y (m)", "
 
 @verb("error-map")
 def error_map(rover: Annotated[str, rover_option("zhurong-nominal")] = "zhurong-nominal",
-              joint_sigma_deg: Annotated[float, typer.Option(help="1σ error of each mast axis (deg)")] = 0.2,
-              target_sigma_m: Annotated[float, typer.Option(help="1σ target location error per axis (m)")] = 0.1,
+              joint_sigma_deg: Annotated[float, typer.Option(help=JOINT_SIGMA)] = 0.2,
+              target_sigma_m: Annotated[float, typer.Option(help=TARGET_SIGMA)] = 0.1,
               samples: Annotated[int, typer.Option(help="Monte Carlo samples per grid cell")] = 1024,
               step_m: Annotated[float, typer.Option(help="grid step (m)")] = 0.25,
               forward_m: Forward = (1.5, 7.5), lateral_m: Lateral = (-2.0, 2.0),

@@ -51,4 +51,7 @@ SheetArg = Annotated[Path, typer.Argument(metavar="SHEET", help="command sheet J
 Block = Annotated[Optional[str], typer.Option("--block", metavar="ROWSxCOLS",
                                               help="ROI block of windows for targets without their own, e.g. 2x3 or "
                                               "1x1 (default: the rover's; refused where its 3σ does not fit)")]
-RangeM = Annotated[Optional[tuple[float, float]], coords("MIN MAX", "allowed MSCam-target distance (m)", "--range-m")]
+RangeM = Annotated[Optional[tuple[float, float]], coords("MIN MAX", "allowed MSCam-target distance (m; default the "
+                                                        "science range)", "--range-m")]
+JOINT_SIGMA = "1σ error of each mast axis, for the 3σ prediction (deg)"
+TARGET_SIGMA = "1σ target location error per axis (m)"

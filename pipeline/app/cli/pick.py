@@ -17,7 +17,7 @@ DomPx = Annotated[Optional[tuple[float, float]], coords("ROW COL", "target at a 
                                                         "--dom-px")]
 Navcam = Annotated[Optional[tuple[str, float, float]], coords("PAIR U V", "target at a navcam pixel (left image)",
                                                               "--target-navcam", "--navcam")]
-PickRange = Annotated[tuple[float, float], coords("MIN MAX", "allowed MSCam distance (m)", "--range-m")]
+PickRange = Annotated[tuple[float, float], coords("MIN MAX", "allowed MSCam-target distance (m)", "--range-m")]
 
 
 @verb()
