@@ -32,7 +32,9 @@ The grammar every verb follows (``tests/test_cli_conventions.py`` checks each ve
   :func:`pipeline.app.day.wired_stage_names`), ``--fit`` the survey groups; a rover is a name under
   ``configs/rovers/`` or a YAML path, and an unknown name lists the known configs.
 - **Names**: one meaning per option name across verbs (``--rover``, ``--settings``, ``--targets``,
-  ``--force``: accept thin DEM support, ``--id``, ``--block ROWSxCOLS``); workspaces are ``WS``.
+  ``--force``: accept thin DEM support, ``--id``, ``--block ROWSxCOLS``); workspaces are ``WS``.  The few
+  that differ on purpose (``sample --force`` rebuilds the cache, ``--out`` is what each verb writes, ...)
+  are listed with their reasons in the test.
 
 :func:`main` (the console entry point) sets the process's allocator first (:func:`pipeline.run.memory.
 keep_freed_memory`: glibc keeps freed large blocks for reuse); importing this package has no such effect.
