@@ -83,3 +83,24 @@ def test_gtsam_is_imported_by_the_adapter_alone():
             if any(n.split(".")[0] == "gtsam" for n in names):
                 users.append(str(f.relative_to(REPO)))
     assert users == ["pipeline/traverse/graph.py"]
+
+
+def test_the_dense_marginals_equal_gtsams(monkeypatch):
+    """When GTSAM's Cholesky refuses a badly conditioned graph, the covariance comes from the dense inverse of the
+    linearised information: on a well-conditioned loop both ways give the same joint covariance."""
+    import pipeline.traverse.graph as g
+
+    Z1, Z2 = make_T(rot_z(0.5) @ rot_x(0.2), [5.0, 1.0, 0.0]), make_T(rot_z(-0.3), [4.0, -2.0, 0.1])
+    C = np.diag([1e-4, 2e-4, 3e-4, 0.01, 0.02, 0.03])
+    edges = [Between("a", "b", Z1, C), Between("b", "c", Z2, 2 * C), Between("a", "c", Z1 @ Z2, 3 * C)]
+    args = (["a", "b", "c"], np.eye(4), np.eye(6) * 1e-6, edges, {"a": np.eye(4), "b": Z1, "c": Z1 @ Z2})
+    ref = solve(*args)
+    assert ref.marginals == "gtsam.Marginals"
+
+    def refuse(*a):
+        raise RuntimeError("Indeterminate linear system")
+
+    monkeypatch.setattr(g.gtsam, "Marginals", refuse)
+    dense = solve(*args)
+    assert dense.marginals.startswith("dense")
+    assert 0 < np.abs(ref.joint).max() and np.allclose(dense.joint, ref.joint, rtol=1e-6, atol=1e-12)

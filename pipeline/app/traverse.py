@@ -236,7 +236,7 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
 
     tr = Traverse(frames=frames, links=links, stations=recs, edges=records,
                   solver={"iterations": sol.iterations, "error_before": sol.error_before,
-                          "error_after": sol.error_after, "edges": len(edges)})
+                          "error_after": sol.error_after, "edges": len(edges), "marginals": sol.marginals})
     # targets: each station's own picks (made in its telemetry frame), moved onto its solved pose, in its frame
     for k, (sid, w) in enumerate(zip(ids, wss)):
         if not picks_exist(w):

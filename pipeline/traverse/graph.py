@@ -40,6 +40,7 @@ class Solved:
     error_before: float
     error_after: float
     iterations: int
+    marginals: str = "gtsam.Marginals"  # how the covariances were computed
 
 
 def _A(R: np.ndarray) -> np.ndarray:
@@ -90,13 +91,29 @@ def solve(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edg
     params.setAbsoluteErrorTol(1e-14)
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = opt.optimize()
-    marg = gtsam.Marginals(graph, result)
     poses = {sid: result.atPose3(key[sid]).matrix() for sid in order}
     keys = gtsam.KeyVector([key[sid] for sid in order])
-    full = marg.jointMarginalCovariance(keys).fullMatrix()
+    try:
+        full = gtsam.Marginals(graph, result).jointMarginalCovariance(keys).fullMatrix()
+        how = "gtsam.Marginals"
+    except RuntimeError:  # GTSAM's Cholesky finds the system too poorly conditioned (stiff and loose edges mixed)
+        full, how = _dense_covariance(graph, result, [key[sid] for sid in order]), "dense inverse of the information"
     A = np.zeros((6 * len(order), 6 * len(order)))
     for k, sid in enumerate(order):
         A[6 * k:6 * k + 6, 6 * k:6 * k + 6] = _A(poses[sid][:3, :3])
     joint = A @ full @ A.T  # the blocks in the order of ``keys``
     covs = {sid: joint[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k, sid in enumerate(order)}
-    return Solved(poses, covs, joint, float(graph.error(values)), float(graph.error(result)), int(opt.iterations()))
+    return Solved(poses, covs, joint, float(graph.error(values)), float(graph.error(result)), int(opt.iterations()),
+                  how)
+
+
+def _dense_covariance(graph, result, keys: list[int]) -> np.ndarray:
+    """The joint covariance (GTSAM tangent order, ``keys`` in order) as the inverse of the information matrix of
+    the graph linearised at ``result`` (dense; a traverse has at most a few hundred stations)."""
+    ordering = gtsam.Ordering()
+    for k in keys:
+        ordering.push_back(k)
+    H, _ = graph.linearize(result).hessian(ordering)
+    H = 0.5 * (H + H.T)
+    w, V = np.linalg.eigh(H)
+    return (V / w) @ V.T
