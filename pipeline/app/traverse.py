@@ -80,13 +80,14 @@ def usable(rec) -> bool:
 
 
 def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = (),
-                   loop_closures: bool = True, loop_radius_m: float = 8.0, register_drives: bool = True,
+                   loop_closures: bool = True, loop_radius_m: float = 8.0, max_loop_tries: int = 2,
+                   register_drives: bool = True,
                    log=lambda m: None) -> Traverse:
     """The traverse of the workspaces' stations (in order), solved, saved to ``out/traverse.json``.
 
     ``register_drives``: a drive whose day made no displacement is registered here (its two stations' stereo).
     ``loop_closures``: every station is also registered against the nearest earlier, non-consecutive station
-    within ``loop_radius_m`` (under the graph of the chain) that it has no registration with; passed ones enter
+    within ``loop_radius_m`` (the next nearest if that one fails, up to ``max_loop_tries``) (under the graph of the chain) that it has no registration with; passed ones enter
     the graph as edges (the rover back near earlier ground)."""
     from pipeline.app.day import open_day, recorded_request
 
@@ -171,17 +172,18 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
             near = sorted(d for d in near if d[0] <= loop_radius_m)
             if not near:
                 continue
-            i = near[0][1]
-            rec = register(wss[i], sol.poses[ids[i]], wss[k], sol.poses[ids[k]], sol.covs[ids[k]])
-            log(f"loop closure {ids[i]} -> {ids[k]} ({near[0][0]:.1f} m): "
-                f"{'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
-            if usable(rec):
-                Z, C = relative(sol.poses[ids[i]], rec.T_site_rover, rec.cov)
-                found.append(Between(ids[i], ids[k], Z, C))
-                records.append(Edge(kind="registration", from_station=ids[i], to_station=ids[k],
-                                    pose=UncertainPose.of(f"rover:{ids[i]}", Z, C),
-                                    detail={"loop_closure": True, "inliers": rec.inliers, "rms_px": rec.rms_px,
-                                            "failed_gates": rec.failed_gates}))
+            for dist_m, i in near[:max_loop_tries]:  # the nearest first, until one registers
+                rec = register(wss[i], sol.poses[ids[i]], wss[k], sol.poses[ids[k]], sol.covs[ids[k]])
+                log(f"loop closure {ids[i]} -> {ids[k]} ({dist_m:.1f} m): "
+                    f"{'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
+                if usable(rec):
+                    Z, C = relative(sol.poses[ids[i]], rec.T_site_rover, rec.cov)
+                    found.append(Between(ids[i], ids[k], Z, C))
+                    records.append(Edge(kind="registration", from_station=ids[i], to_station=ids[k],
+                                        pose=UncertainPose.of(f"rover:{ids[i]}", Z, C),
+                                        detail={"loop_closure": True, "inliers": rec.inliers, "rms_px": rec.rms_px,
+                                                "failed_gates": rec.failed_gates}))
+                    break
         if found:
             edges += found
             sol = solve(ids, tel[0][0], tel[0][1], edges, sol.poses)
