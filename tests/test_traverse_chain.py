@@ -224,3 +224,33 @@ def test_a_loop_back_to_earlier_ground_enters_the_graph(chain_build, chain_runs,
     assert 0 < sig["loop"] < 0.9 * sig["chain"], sig
     T, _ = loop.pose_in("C", "site_mini")
     assert 0 < np.linalg.norm(T[:3, 3] - _truth(chain_build, "C")[:3, 3]) < 0.03
+
+
+@pytest.mark.slow
+def test_a_traverse_refuses_bad_workspace_lists(chain_runs, tmp_path):
+    from pipeline.app.traverse import build_traverse
+    from pipeline.errors import BadInput
+
+    ws = [chain_runs[s].workspace for s in "ABC"]
+    with pytest.raises(BadInput, match="listed twice") as e:
+        build_traverse([ws[0], ws[1], ws[1]], tmp_path, loop_closures=False)
+    assert e.value.field == "WS"
+    with pytest.raises(BadInput, match="no later station 'A' to open a site frame"):
+        build_traverse(ws, tmp_path, new_frames=["A"], loop_closures=False)
+    with pytest.raises(BadInput, match="not a mastaim workspace"):
+        build_traverse([ws[0], tmp_path], tmp_path / "out", loop_closures=False)
+    assert not (tmp_path / "traverse.json").exists()
+
+
+def test_a_displacement_refused_only_for_its_sigmas_is_still_an_edge():
+    from pipeline.app.traverse import usable
+    from pipeline.products.results import DisplacementResult, Pose
+
+    p = Pose.of([0, 0, 0], [0, 0, 0])
+    base = dict(from_station="A", to_station="B", reason=None, prior=p, prior_sigma=(1, 1, 1), traverse_m=8.0)
+    cov = (np.eye(6) * 1e-4).tolist()
+    assert usable(DisplacementResult(passed=True, failed_gates=[], estimate=p, cov6=cov, **base))
+    assert usable(DisplacementResult(passed=False, failed_gates=["sigma_position_m"], estimate=p, cov6=cov, **base))
+    assert not usable(DisplacementResult(passed=False, failed_gates=["inliers", "sigma_position_m"], estimate=p,
+                                         cov6=cov, **base))
+    assert not usable(DisplacementResult(passed=False, failed_gates=["shared_ground_m2"], **base))
