@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -108,7 +109,7 @@ def bench(name: str) -> dict:
     frame = chain.frames[0].name
     truth = {sid: _T(yaml.safe_load((build / sid / "truth" / "pose.yaml").read_text())) for sid in ids}
     dist, travelled = {ids[0]: 0.0}, 0.0
-    for a, b in zip(ids, ids[1:]):
+    for a, b in pairwise(ids):
         travelled += float(np.linalg.norm(truth[b][:2, 3] - truth[a][:2, 3]))
         dist[b] = travelled
     print(f"  days {t_days:.0f} s, traverse (chain) {t_chain:.0f} s, with loop closures {t_loop:.0f} s; "
@@ -131,7 +132,11 @@ def bench(name: str) -> dict:
                 nees[key].append(n)
             row += [np.linalg.norm(T[:3, 3] - truth[sid][:3, 3]), _head(T, truth[sid]), n]
         rows.append(row)
-        pct = (lambda x: 100 * x / row[1] if row[1] > 0 else 0.0)
+        d_m = row[1]
+
+        def pct(x, d_m=d_m):
+            return 100 * x / d_m if d_m > 0 else 0.0
+
         print(f"  {sid:>7} {row[1]:7.1f} | {pct(row[2]):10.2f} {row[3]:+9.3f} | {pct(row[4]):8.3f} {row[5]:+9.3f} "
               f"{row[6]:6.1f} | {pct(row[7]):7.3f} {row[8]:+9.3f} {row[9]:6.1f}")
     for key in ("chain", "loop"):

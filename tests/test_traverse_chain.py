@@ -247,7 +247,8 @@ def test_a_displacement_refused_only_for_its_sigmas_is_still_an_edge():
     from pipeline.products.results import DisplacementResult, Pose
 
     p = Pose.of([0, 0, 0], [0, 0, 0])
-    base = dict(from_station="A", to_station="B", reason=None, prior=p, prior_sigma=(1, 1, 1), traverse_m=8.0)
+    base = {"from_station": "A", "to_station": "B", "reason": None, "prior": p, "prior_sigma": (1, 1, 1),
+            "traverse_m": 8.0}
     cov = (np.eye(6) * 1e-4).tolist()
     assert usable(DisplacementResult(passed=True, failed_gates=[], estimate=p, cov6=cov, **base))
     assert usable(DisplacementResult(passed=False, failed_gates=["sigma_position_m"], estimate=p, cov6=cov, **base))
