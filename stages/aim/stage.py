@@ -56,6 +56,7 @@ class AimStage(Stage):
         if self.cross_station:
             d["previous:sheet"] = sheet_path(ctx.previous.ws)
             d["previous:pick"] = Digest(ctx.previous.stage_keys.get("pick", "missing"))
+            d["previous:pose"] = Digest(ctx.previous.pose_key)  # its corrected pose: the sheet's or a traverse graph's
         return d
 
     def run(self, ctx, out: Path, progress):
@@ -93,8 +94,8 @@ class AimStage(Stage):
     def _handoff(self, ctx, res: AimResult, terrain, T_dem) -> None:
         prev = ctx.previous
         rec = load_displacement(ctx.ws)
-        # the previous station's picks are in its telemetry site frame; the displacement is in the
-        # frame its sheet states (its telemetry pose for a first station, else its own corrected pose)
+        # the previous station arrives at its corrected pose (its sheet's, or a traverse graph's) with its picks
+        # moved there (PreviousStation.of): both are in the frame the displacement used, so T_prev is the identity
         T_prev = prev.T_site_rover @ invert_T(prev.station.T_site_rover())
         for tid in prev.handoff:
             pt = with_run_block(prev.picks.get(tid), ctx.request.block)
