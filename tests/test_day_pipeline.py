@@ -24,7 +24,7 @@ import yaml
 
 from tests.conftest import MINI_SETTINGS, REPO
 
-DAY = ["stereo", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report"]
+DAY = ["stereo", "features", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report"]
 
 
 def cli(*args, env=None, cwd=REPO, timeout=300):
@@ -112,7 +112,8 @@ def test_editing_a_module_marks_its_stage_and_downstream_stale_only(mini_runs, t
     code = tmp_path / "code"
     for d in ("pipeline", "stages", "configs"):
         shutil.copytree(REPO / d, code / d, ignore=shutil.ignore_patterns("__pycache__"))
-    own = {"stages/terrain/stereo_stage.py": "stereo", "stages/terrain/cloud_stage.py": "cloud",
+    own = {"stages/terrain/stereo_stage.py": "stereo", "stages/features/stage.py": "features",
+           "stages/terrain/cloud_stage.py": "cloud",
            "stages/terrain/dem_stage.py": "dem", "stages/pick/stage.py": "pick",
            "stages/displacement/stage.py": "displacement", "stages/aim/stage.py": "aim",
            "stages/sheet/stage.py": "sheet", "stages/sheet/report_stage.py": "report"}
@@ -122,6 +123,10 @@ def test_editing_a_module_marks_its_stage_and_downstream_stale_only(mini_runs, t
     expect["pipeline/products/terrain.py"] = {"pick", "displacement", "aim", "sheet", "report"}
     expect["pipeline/pointing/newton.py"] = {"aim", "sheet", "report"}
     expect["stages/terrain/stereo.py"] = set(DAY)  # rectification and disparities: everything
+    # the extraction of the features (and the adapter in front of pycolmap): the features and what reads them,
+    # never the stereo or the terrain (which store their artifacts beside the features' types only)
+    expect["pipeline/products/features.py"] = {"features"} | _downstream_of("features")
+    expect["pipeline/formats/features.py"] = {"features"} | _downstream_of("features")
     env = {**os.environ, "PYTHONPATH": str(code)}
     r = subprocess.run([sys.executable, "-c", EDIT_SCRIPT, str(mini_runs["root"] / "B"), json.dumps(list(expect))],
                        cwd=code, env=env, capture_output=True, text=True, timeout=300)
@@ -133,7 +138,8 @@ def test_editing_a_module_marks_its_stage_and_downstream_stale_only(mini_runs, t
 
 
 def _downstream_of(stage: str) -> set[str]:
-    deps = {"cloud": {"stereo"}, "dem": {"cloud"}, "pick": {"stereo", "dem"}, "displacement": {"stereo", "dem"},
+    deps = {"features": {"stereo"}, "cloud": {"stereo"}, "dem": {"cloud"}, "pick": {"stereo", "dem"},
+            "displacement": {"stereo", "features", "dem"},
             "aim": {"dem", "pick", "displacement"}, "sheet": {"pick", "displacement", "aim"},
             "report": {"dem", "displacement", "sheet"}}
     out, grow = set(), {stage}

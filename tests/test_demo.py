@@ -19,7 +19,7 @@ def test_the_demo_runs_both_days_and_every_commands_closed_loop(mini_build, mini
     # A as its reference run left it (a hard-linked copy: every stage fresh, as on a second demo); B from scratch
     copy_archive(mini_runs["root"] / "A", tmp_path / "demo" / "ws_A")
     res = demo(tmp_path / "demo", build=mini_build, settings_file=MINI_SETTINGS)
-    assert [s["status"] for s in res["stations"]["A"][0].run_log["stages"]] == ["fresh"] * 7
+    assert [s["status"] for s in res["stations"]["A"][0].run_log["stages"]] == ["fresh"] * 8
     # B's terrain was built in the background while A ran; B's day found it fresh and went on from the pick
     status_b = {s["stage"]: s["status"] for s in res["stations"]["B"][0].run_log["stages"]}
     assert [status_b[s] for s in ("stereo", "cloud", "dem")] == ["fresh"] * 3

@@ -508,7 +508,7 @@ def test_a_features_worker_never_runs_the_callers_script_again(tmp_path):
             f"open({str(log)!r}, 'a').write('run\\n')\n"
             "import multiprocessing, os\n"
             "from concurrent.futures import ProcessPoolExecutor\n"
-            "from stages.displacement.features3d import _main_hidden\n"
+            "from pipeline.products.features import main_hidden as _main_hidden\n"
             "with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn')) as ex:\n"
             "    with _main_hidden():\n"
             "        f = ex.submit(os.getpid)\n"

@@ -186,7 +186,7 @@ def test_run_cli_reuses_fresh_stages_and_writes_sheet_and_report(mini_runs, tmp_
     r = CliRunner().invoke(app, ["run", str(mini_runs["build"] / "A"), "--out", str(ws), "--settings", str(MINI_SETTINGS)])
     assert r.exit_code == 3, r.output  # soil_far is refused (out of range), with its advice
     log = json.loads((ws / "run_log.json").read_text())
-    assert [s["status"] for s in log["stages"]] == ["fresh"] * 7
+    assert [s["status"] for s in log["stages"]] == ["fresh"] * 8
     sheet = json.loads((ws / "sheet.json").read_text())
     assert [c["target_id"] for c in sheet["commands"]] == [c["target_id"] for c in mini_runs["A"].sheet["commands"]]
     assert {c["target_id"] for c in sheet["commands"]} >= {"rock_near", "soil_mid", "rock_nav"}

@@ -81,24 +81,27 @@ def test_refused_attempt_is_written_and_reaches_the_sheet(mini_runs, tmp_path):
 
 def test_features_computed_on_a_second_process_are_the_features_computed_here(mini_runs):
     """``warm`` shares the pairs' features between this process and a spawned one: the same keypoints,
-    descriptors, points and refined disparities as computed in place, every pair."""
+    descriptors, points and refined disparities as computed in place, every pair (none read from the stored
+    product: ``use_stored=False``)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from pipeline.products.features import _pair_in_worker
     from pipeline.rover.model import RoverModel
     from pipeline.run.workspace import Workspace
-    from stages.displacement.features3d import StationFeatures, _pair_in_worker, warm
+    from stages.displacement.features3d import StationFeatures, warm
 
     st = Station.open(mini_runs["build"] / "B")
     model = RoverModel.load(st.rover_ref())
     ids = [p.id for p in st.navcam.pairs]
-    here = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model)
-    shared = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model)
+    here = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model, use_stored=False)
+    shared = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model, use_stored=False)
     assert warm([(shared, p) for p in ids], workers=2) >= 1  # the worker took some (however the two split them)
-    assert set(shared._cache) == set(ids)
+    assert set(shared._cache) == set(ids) and sorted(shared.extracted) == sorted(ids) and shared.loaded == []
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:  # every pair on the worker
-        there = [ex.submit(_pair_in_worker, str(st.root), str(mini_runs["root"] / "B"),
-                           (model.config, model.path, model.sha256), here.options, p).result() for p in ids]
+        there = [here.of_product(ex.submit(_pair_in_worker, str(st.root), str(mini_runs["root"] / "B"),
+                                           (model.config, model.path, model.sha256), here.options, p).result())
+                 for p in ids]
     for p, c in zip(ids, there):
         a, b = here.pair(p), shared._cache[p]
         assert np.array_equal(a.feats.descriptors, c.feats.descriptors) and np.array_equal(a.rect_uvd, c.rect_uvd)

@@ -16,6 +16,6 @@ def test_replay_with_a_new_boresight_on_a_dask_cluster_reruns_only_aim_sheet_rep
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         (res,) = replay([mini_runs["root"] / "A"], tmp_path / "out", rover=str(new_cfg),
                         scheduler=cluster.scheduler_address)
-    assert res["reran"] == ["aim", "sheet", "report"] and len(res["reused"]) == 4
+    assert res["reran"] == ["aim", "sheet", "report"] and len(res["reused"]) == 5
     rows = [r for r in res["rows"] if r["status"] == "commanded"]
     assert rows and all(0.05 < abs(r["d_yaw_deg"]) + abs(r["d_pitch_deg"]) < 1.0 for r in rows)

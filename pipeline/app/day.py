@@ -1,6 +1,6 @@
 """The planning day, wired in one place (SPEC §11).
 
-    stereo -> cloud -> dem -> pick -> [displacement] -> aim -> sheet -> report
+    stereo -> features -> cloud -> dem -> pick -> [displacement] -> aim -> sheet -> report
 
 The cross-station branch (``displacement``, and the hand-off in ``aim``) is
 chosen here, when the pipeline is wired: a day with a previous station whose
@@ -36,6 +36,7 @@ from pipeline.run.runner import Runner, Stage, StageState
 from pipeline.run.workspace import Workspace
 from stages.aim.stage import AimStage
 from stages.displacement.stage import DisplacementStage
+from stages.features.stage import FeaturesStage
 from stages.pick.stage import PickStage
 from stages.sheet.report_stage import ReportStage
 from stages.sheet.stage import SheetStage
@@ -43,12 +44,12 @@ from stages.terrain.cloud_stage import CloudStage
 from stages.terrain.dem_stage import DemStage
 from stages.terrain.stereo_stage import StereoStage
 
-DAY_STAGES = ("stereo", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report")
+DAY_STAGES = ("stereo", "features", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report")
 
 
 def _wired(cross: bool) -> list[Stage]:
     """The day's stages in order; ``cross``: the cross-station branch (displacement, the hand-off in aim)."""
-    stages: list[Stage] = [StereoStage(), CloudStage(), DemStage(), PickStage()]
+    stages: list[Stage] = [StereoStage(), FeaturesStage(), CloudStage(), DemStage(), PickStage()]
     if cross:
         stages.append(DisplacementStage())
     return stages + [AimStage(cross), SheetStage(cross), ReportStage(cross)]
@@ -256,5 +257,5 @@ def day_status(ws_root: str | Path) -> tuple[RunContext, list[StageState]]:
     if "displacement" not in [s.name for s in stages]:
         why = "not part of this day: same-station flow (no previous station" + \
               (" with out-of-range targets)" if ctx.previous is not None else ")")
-        states.insert(4, StageState("displacement", "skipped", why, ""))
+        states.insert(DAY_STAGES.index("displacement"), StageState("displacement", "skipped", why, ""))
     return ctx, states

@@ -2,7 +2,8 @@
 
 pycolmap's Python API changes between releases (4.x: ``FeatureExtractor.create``
 returning ``FeatureKeypoints``/``FeatureDescriptors``; 0.x-3.x: ``pycolmap.Sift``
-returning arrays).  Everything else in mastaim calls only :func:`extract` and
+returning arrays).  Everything else in mastaim calls only :func:`extract` (or :func:`extract_u8`, the
+descriptors as COLMAP stores them, and :func:`unit_descriptors`) and
 :func:`match` (no window) and :func:`match_guided` (a window per
 keypoint), which speak numpy: keypoints (N, 4) = x, y (px, pixel-centre
 origin as in SPEC §2), scale (px), orientation (rad); descriptors (N, 128)
@@ -67,9 +68,11 @@ def _extractor(max_features: int, first_octave: int, peak_threshold: float | Non
     return _EXTRACTORS[key]
 
 
-def extract(image: np.ndarray, max_features: int = 8000, first_octave: int = 0,
-            peak_threshold: float | None = None, mask: np.ndarray | None = None) -> Features:
-    """SIFT on a grey image (uint8, or float in [0, 1]); optional boolean mask of usable pixels."""
+def extract_u8(image: np.ndarray, max_features: int = 8000, first_octave: int = 0,
+               peak_threshold: float | None = None, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """SIFT on a grey image (uint8, or float in [0, 1]): keypoints (N, 4) as :class:`Features` holds them and
+    COLMAP's descriptors as it stores them, uint8 (N, 128) (:func:`unit_descriptors` gives the matchers' form);
+    optional boolean mask of usable pixels."""
     img = image
     if img.dtype != np.uint8:
         img = np.clip(np.rint(np.asarray(img, np.float32) * 255.0), 0, 255).astype(np.uint8)
@@ -78,19 +81,34 @@ def extract(image: np.ndarray, max_features: int = 8000, first_octave: int = 0,
     if kind == "v4":
         kps, desc = ex.extract_from_uint8_array(img)
         kp = np.array([[k.x, k.y, k.compute_scale(), k.compute_orientation()] for k in kps], dtype=np.float64).reshape(-1, 4)
-        d = np.asarray(desc.data, dtype=np.float32)
+        d = np.asarray(desc.data)
     else:  # pragma: no cover
         kp, d = ex.extract(img)
         kp = np.asarray(kp, np.float64)
-        d = np.asarray(d, np.float32)
+        d = np.asarray(d)
+    if d.dtype != np.uint8:  # pragma: no cover - a pycolmap giving float descriptors (unit length): as COLMAP stores them
+        d = np.clip(np.rint(np.asarray(d, np.float32) * 512.0), 0, 255)
+    d = np.ascontiguousarray(d, np.uint8).reshape(-1, 128)
     # COLMAP keypoints use the pixel-corner origin (0.5, 0.5 = centre of the first pixel)
     kp[:, :2] -= 0.5
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
     if mask is not None and kp.shape[0]:
         ij = np.clip(np.rint(kp[:, :2]).astype(int), 0, [mask.shape[1] - 1, mask.shape[0] - 1])
         keep = mask[ij[:, 1], ij[:, 0]]
         kp, d = kp[keep], d[keep]
-    return Features(kp, d)
+    return kp, d
+
+
+def unit_descriptors(d_u8: np.ndarray) -> np.ndarray:
+    """(N, 128) float32 unit-L2 descriptors (the matchers' form) of COLMAP's uint8 SIFT descriptors."""
+    d = np.asarray(d_u8, dtype=np.float32)
+    return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+
+
+def extract(image: np.ndarray, max_features: int = 8000, first_octave: int = 0,
+            peak_threshold: float | None = None, mask: np.ndarray | None = None) -> Features:
+    """SIFT on a grey image (uint8, or float in [0, 1]); optional boolean mask of usable pixels."""
+    kp, d = extract_u8(image, max_features, first_octave, peak_threshold, mask)
+    return Features(kp, unit_descriptors(d))
 
 
 def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True, approximate: bool = False,

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import BadInput
+from pipeline.products.keypoints import FRAME, FeatureIndex, FeatureParams, PairKeypoints
 from pipeline.products.results import AimResult, DisplacementResult, PickResult
 from pipeline.run.workspace import Workspace
 from pipeline.stereo.points import disparity16, disparity_px  # noqa: F401  (the stored form's codec)
@@ -92,6 +93,54 @@ def load_rectification(ws):
     m = _load_json(ws, ("stereo", "rectification.json"))
     return Rectification(np.array(m["R1"]), np.array(m["R2"]), m["f_px"], m["cx_px"], m["cy_px"], m["baseline_m"],
                          None, None, tuple(m["size"]), m["scale"], np.array(m["origin_left_m"]))
+
+
+# features: per pair an .npz of its keypoints, descriptors and points (pipeline.products.features), and the index
+FEATURES = ("features", "features.json")
+_FEATURE_ARRAYS = {"keypoints": (np.float64, 4), "descriptors": (np.uint8, 128), "rect_uvd": (np.float64, 3),
+                   "p_rover": (np.float64, 3), "sigma_m": (np.float64, None), "range_m": (np.float64, None)}
+
+
+def save_features(out: Path, params: FeatureParams, image_size: tuple[int, int], pairs: list[PairKeypoints]) -> Path:
+    """Each pair's features (``features_<pair>.npz``, uncompressed) and the index ``features.json``."""
+    for pk in pairs:
+        np.savez(Path(out) / f"features_{pk.pair}.npz", **{k: getattr(pk, k) for k in _FEATURE_ARRAYS})
+    index = FeatureIndex(params, (int(image_size[0]), int(image_size[1])), FRAME,
+                         {pk.pair: len(pk) for pk in pairs}, {pk.pair: int(pk.valid.sum()) for pk in pairs})
+    return _save_json(out, FEATURES[1], index.as_dict())
+
+
+def features_exist(ws) -> bool:
+    return _exists(ws, FEATURES)
+
+
+def load_features(ws) -> FeatureIndex:
+    """The index of a workspace's feature product (its parameters, image size, frame, counts per pair)."""
+    m = _load_json(ws, FEATURES)
+    f = str(_path(ws, FEATURES))
+    try:
+        return FeatureIndex(FeatureParams(**m["params"]), tuple(m["image_size"]), m["frame"],
+                            {p: int(v["keypoints"]) for p, v in m["pairs"].items()},
+                            {p: int(v["with_point"]) for p, v in m["pairs"].items()})
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise BadInput(f"not a feature index ({type(exc).__name__}: {exc})", file=f) from None
+
+
+def load_pair_features(ws, pair_id: str) -> PairKeypoints:
+    """One pair's stored features (see save_features)."""
+    p = _ws(ws).path("features", f"features_{pair_id}.npz")
+    if not features_exist(ws) or not p.is_file():
+        raise BadInput(f"the workspace's feature product has no pair {pair_id!r}", file=str(p))
+    with np.load(p, allow_pickle=False) as z:
+        arrs = {}
+        for k, (dtype, cols) in _FEATURE_ARRAYS.items():
+            a = z[k] if k in z.files else None
+            n = len(z["keypoints"]) if "keypoints" in z.files else -1
+            if a is None or a.dtype != dtype or a.shape != ((n, cols) if cols else (n,)):
+                raise BadInput(f"array {k!r} is {None if a is None else (a.dtype, a.shape)}, expected {dtype.__name__} "
+                               f"of shape ({n}{', ' + str(cols) if cols else ''})", file=str(p), field=k)
+            arrs[k] = a
+    return PairKeypoints(pair_id, **arrs)
 
 
 # pick

@@ -6,34 +6,31 @@ the mast angles, in the ``rover`` frame; its disparity is refined to sub-pixel
 by matching a patch of the rectified left image in the right one (SGBM leans
 toward whole pixels); the rectified pixel and disparity are kept for the
 bundle adjustment.  Frames: ``p_rect = R1 (p_left - origin_left_m)``.
+
+They are the station's feature product (``pipeline.products.features``, the
+day's ``features`` stage), read from its workspace where it holds one made
+with the same extraction parameters, else computed here as that stage does.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import sys
-import types
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
-from pathlib import Path
 
-import cv2
 import numpy as np
 
-from pipeline.formats.features import Features, extract, refine_shift
+from pipeline.formats.features import Features, unit_descriptors
 from pipeline.geometry.frames import transform_points
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.inputs.station import Station
-from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
+from pipeline.products.artifacts import (disparity_px, features_exist, load_disparity16, load_features,
+                                         load_pair_features)
+from pipeline.products.features import FeatureMaker, compute_pairs
+from pipeline.products.keypoints import FeatureParams, PairKeypoints
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
-from pipeline.run.memory import keep_freed_memory
 from pipeline.run.workspace import Workspace
-from pipeline.stereo.points import T_base_rect, points_at_pixels, rect_points
-from pipeline.stereo.rectify import matching_image, rectification, rectify_pair
+from pipeline.stereo.points import rect_points
 
 
 @dataclass
@@ -68,27 +65,51 @@ class PairFeatures:
 
 
 class StationFeatures:
+    """A station's features for the displacement: from its stored product (``stored``, when it was made with
+    these parameters) or computed (``FeatureMaker``); ``loaded`` / ``extracted`` name the pairs each way."""
+
     def __init__(self, station: Station, ws: Workspace, model: RoverModel,
                  max_features: int = DisplacementSettings.model_fields["max_features"].default,
                  feature_downscale: int = 1, sigma_disp_px: float = 0.3, refine_disparity: bool = True,
-                 min_ncc: float = 0.8):
+                 min_ncc: float = 0.8, use_stored: bool = True):
         self.station, self.ws, self.model = station, ws, model
-        self.rect = load_rectification(ws)
-        self.max_features = max_features
-        self.feature_downscale = feature_downscale  # SIFT on the image downsampled by this (faster; coarser keypoints)
+        self.params = FeatureParams(int(max_features), int(feature_downscale), float(sigma_disp_px),
+                                    bool(refine_disparity), float(min_ncc))
+        self.maker = FeatureMaker(station, ws, model, self.params)
+        self.rect = self.maker.rect
+        self.max_features, self.feature_downscale = max_features, feature_downscale
         self.sigma_disp_px = sigma_disp_px  # disparity sigma of a keypoint's stereo point
         self.refine_disparity, self.min_ncc = refine_disparity, min_ncc
+        self.use_stored = use_stored
         self._cache: dict[str, PairFeatures] = {}
         self._rectified: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self.loaded: list[str] = []  # pairs read from the stored product
+        self.extracted: list[str] = []  # pairs computed here
 
     @property
-    def options(self) -> tuple:
-        """The constructor's options after the model: what a worker needs to compute the same features."""
-        return (self.max_features, self.feature_downscale, self.sigma_disp_px, self.refine_disparity, self.min_ncc)
+    def options(self) -> FeatureParams:
+        """The extraction parameters: what a worker needs to compute the same features."""
+        return self.params
+
+    @cached_property
+    def stored(self) -> dict[str, int]:
+        """The pairs of the workspace's feature product ({pair: keypoints}) if it was made with these parameters
+        and at this image size, else {} (none: computed here)."""
+        if not self.use_stored or not features_exist(self.ws):
+            return {}
+        idx = load_features(self.ws)
+        if idx.params != self.params or tuple(idx.image_size) != tuple(self.rect.size):
+            return {}
+        return idx.keypoints
+
+    @property
+    def source(self) -> str:
+        """How this station's features were had: "product", "extracted", "product+extracted" or "none"."""
+        return "+".join(n for n, v in (("product", self.loaded), ("extracted", self.extracted)) if v) or "none"
 
     @cached_property
     def cam(self):
-        return self.model.camera(self.station.navcam.camera_left).scaled(self.rect.scale)
+        return self.maker.cam
 
     def T_rover_cam(self, pair_id: str) -> np.ndarray:
         """Left optical frame of a pair in ``rover`` at its recorded mast angles."""
@@ -110,22 +131,12 @@ class StationFeatures:
         keep = (d > 0) & (rng <= max_range_m)
         return transform_points(self.T_rover_rect(pair_id), p_rect[keep]), rng[keep]
 
-    @cached_property
-    def _rectifier(self):
-        """The stereo stage's rectification with its remap tables (rebuilt from the rover model)."""
-        nav = self.station.navcam
-        return rectification(self.model, nav.camera_left, nav.camera_right, self.rect.scale)
-
     def rectified(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
         """A pair's rectified left and right images (uint8, at the stereo stage's scale), as the stereo saw them;
         kept for the pairs the cross-station refinement asks again."""
         if pair_id not in self._rectified:
-            self._rectified[pair_id] = self._rectify(pair_id)
+            self._rectified[pair_id] = self.maker.rectify(pair_id)
         return self._rectified[pair_id]
-
-    def _rectify(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
-        read = self.station.read_image
-        return rectify_pair(self._rectifier, read(pair_id, "left", raw=True), read(pair_id, "right", raw=True))
 
     @cached_property
     def terrain(self) -> TerrainProducts:
@@ -134,112 +145,43 @@ class StationFeatures:
 
     def T_rover_rect(self, pair_id: str) -> np.ndarray:
         """A pair's rectified left camera in ``rover`` (p_left = R1^T p_rect + origin_left_m)."""
-        p = self.station.pair(pair_id)
-        return T_base_rect(self.model, self.rect, self.cam.frame, p.yaw_deg, p.pitch_deg)
+        return self.maker.T_rover_rect(pair_id)
 
     def refined_disparity(self, pair_id: str, ru: np.ndarray, disp: np.ndarray) -> np.ndarray:
-        """Disparities (N,) px at rectified left pixels ``ru`` (N, 2), refined to sub-pixel from ``disp`` (N,) by
-        matching a patch of the rectified left image in the right.
+        """Disparities (N,) px at rectified left pixels ``ru`` (N, 2), refined to sub-pixel from ``disp`` (N,)
+        (``FeatureMaker.refined_disparity``); NaN where the patch does not correlate."""
+        images = self._rectified[pair_id] if pair_id in self._rectified else self.maker.rectify(pair_id)
+        return self.maker.refined_disparity(images, ru, disp)
 
-        SGBM's sub-pixel disparities lean toward whole pixels (by up to 0.2 px); a
-        Lucas-Kanade shift of a 15 x 15 patch from SGBM's value is unbiased to a few
-        hundredths.  Keypoints whose patch does not correlate (NCC < min_ncc) are dropped.
-        """
-        left, right = self._rectify(pair_id) if pair_id not in self._rectified else self._rectified[pair_id]
-        out = np.full(len(disp), np.nan)
-        k = np.flatnonzero(np.isfinite(disp))
-        if len(k) == 0:
-            return out
-        s, ncc = refine_shift(left, right, ru[k], np.column_stack([-disp[k], np.zeros(len(k))]), half=7)
-        good = np.isfinite(s[:, 0]) & (ncc >= self.min_ncc) & (np.abs(s[:, 1]) < 1.0)
-        out[k[good]] = -s[good, 0]
-        return out
+    def of_product(self, pk: PairKeypoints) -> PairFeatures:
+        """The displacement's view of a pair's features: its keypoints with a 3-D point, unit descriptors."""
+        keep = pk.valid
+        return PairFeatures(pk.pair, Features(pk.keypoints[keep], unit_descriptors(pk.descriptors[keep])),
+                            pk.p_rover[keep], pk.rect_uvd[keep], pk.sigma_m[keep], pk.range_m[keep],
+                            self.T_rover_cam(pk.pair), self.rect.R1)
 
     def pair(self, pair_id: str) -> PairFeatures:
         if pair_id in self._cache:
             return self._cache[pair_id]
-        r = self.rect
-        img = matching_image(r, self.station.read_image(pair_id, "left", raw=True))
-        k = self.feature_downscale
-        if k > 1:
-            small = cv2.resize(img, (img.shape[1] // k, img.shape[0] // k), interpolation=cv2.INTER_AREA)
-            f = extract(small, max_features=self.max_features)
-            f.keypoints[:, :2] = (f.keypoints[:, :2] + 0.5) * k - 0.5  # pixel-centre convention
-            f.keypoints[:, 2] *= k
+        if pair_id in self.stored:
+            pk = load_pair_features(self.ws, pair_id)
+            self.loaded.append(pair_id)
         else:
-            f = extract(img, max_features=self.max_features)
-        _, uvd, _ = points_at_pixels(r, self.cam, load_disparity16(self.ws, pair_id), f.xy)
-        ru, disp = uvd[:, :2], uvd[:, 2]
-        if self.refine_disparity:
-            disp = self.refined_disparity(pair_id, ru, disp)
-        keep = np.isfinite(disp) & (disp > 0) & np.all(np.isfinite(ru), axis=1)
-        ruk = ru[keep]
-        p_rect = rect_points(r, ruk[:, 0], ruk[:, 1], disp[keep])
-        Z = p_rect[:, 2]
-        T = self.T_rover_cam(pair_id)
-        p_rover = transform_points(self.T_rover_rect(pair_id), p_rect)
-        sig = Z * Z * self.sigma_disp_px / (r.f_px * r.baseline_m)
-        pf = PairFeatures(pair_id, Features(f.keypoints[keep], f.descriptors[keep]), p_rover,
-                          np.column_stack([ruk, disp[keep]]), sig, np.linalg.norm(p_rect, axis=1), T, r.R1)
-        self._cache[pair_id] = pf
+            pk = self.maker.pair(pair_id, self._rectified.get(pair_id))
+            self.extracted.append(pair_id)
+        pf = self._cache[pair_id] = self.of_product(pk)
         return pf
 
 
-_IN_WORKER: dict = {}  # a worker process's StationFeatures, per (station, workspace, model, options)
-
-
-def _pair_in_worker(station_root: str, ws_root: str, model: tuple, options: tuple, pair_id: str) -> PairFeatures:
-    key = (station_root, ws_root, model[2], options)
-    if key not in _IN_WORKER:
-        _IN_WORKER[key] = StationFeatures(Station.open(Path(station_root)), Workspace(Path(ws_root)), RoverModel(*model),
-                                          *options)
-    return _IN_WORKER[key].pair(pair_id)
-
-
-@contextmanager
-def _main_hidden():
-    """While a spawned worker starts, ``__main__`` is an empty module: the worker then imports only what its
-    jobs name, never the caller's script again (a script without a main guard would run its whole body in
-    the worker: a second day in the same workspace)."""
-    main = sys.modules.get("__main__")
-    sys.modules["__main__"] = types.ModuleType("__main__")
-    try:
-        yield
-    finally:
-        if main is not None:
-            sys.modules["__main__"] = main
-
-
 def warm(jobs: list[tuple[StationFeatures, str]], workers: int) -> int:
-    """Compute the features of (station, pair id) ``jobs`` not cached yet on this process and one spawned
-    worker (``workers`` >= 2; SIFT holds the GIL: threads would not help); the same features as computed
-    in place.  The worker takes jobs from the end, this process from the front; a job the worker has not
-    started is taken back.  A worker that cannot start or dies (a daemonic caller, no processes left, a
-    broken pool) leaves its jobs to this process.  Returns the jobs the worker computed (0: none)."""
-    todo = list(dict.fromkeys((sf, p) for sf, p in jobs if p not in sf._cache))
-    if workers < 2 or len(todo) < 3 or multiprocessing.current_process().daemon:
+    """Compute the features of (station, pair id) ``jobs`` neither cached nor stored yet on this process and one
+    spawned worker (``workers`` >= 2, at least 3 such jobs; ``pipeline.products.features.compute_pairs``): the
+    same features as computed in place.  Returns the jobs the worker computed (0: none)."""
+    todo = list(dict.fromkeys((sf, p) for sf, p in jobs if p not in sf._cache and p not in sf.stored))
+    if workers < 2 or len(todo) < 3:
         return 0
-    done = 0
-    try:
-        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=keep_freed_memory) as ex:
-            with _main_hidden():  # the worker process starts at the first submit
-                futs = {job: ex.submit(_pair_in_worker, str(job[0].station.root), str(job[0].ws.root),
-                                       (job[0].model.config, job[0].model.path, job[0].model.sha256),
-                                       job[0].options, job[1])
-                        for job in reversed(todo)}
-            for sf, p in todo:
-                f = futs[(sf, p)]
-                if f.cancel():
-                    sf.pair(p)
-                    continue
-                try:
-                    sf._cache[p] = f.result()
-                    done += 1
-                except BrokenProcessPool:  # the worker died: its jobs are done here
-                    sf.pair(p)
-    except (OSError, BrokenProcessPool):  # the pool could not start or shut down cleanly
-        pass
-    for sf, p in todo:  # whatever the worker left undone (each a cache hit when done)
-        sf.pair(p)
-    return done
+    done, on_worker = compute_pairs([(sf.maker, p) for sf, p in todo], workers, min_jobs=3)
+    for sf, p in todo:
+        sf._cache[p] = sf.of_product(done[(sf.maker, p)])
+        sf.extracted.append(p)
+    return on_worker

@@ -5,6 +5,12 @@ Every attempt is recorded, passed or not (``displacement.json``, a
 one, every gate with its value and threshold, the pairs considered and used.
 A refused attempt is a committed stage too: a rerun refuses again without
 recomputing while its inputs are unchanged.
+
+The features of both stations are their ``features`` stages' products (this
+day's upstream, the previous workspace's keyed in the inputs); a previous
+workspace without that product (made before it existed) or with other
+extraction parameters has its features extracted here instead, the same
+features, only slower (the manifest's figures say which: ``features``).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from .features3d import StationFeatures
 
 class DisplacementStage(Stage):
     name = "displacement"
-    depends = ("stereo", "dem")
+    depends = ("stereo", "features", "dem")
 
     def params(self, ctx):
         return ctx.settings.displacement.model_dump(mode="json")
@@ -33,7 +39,7 @@ class DisplacementStage(Stage):
              "station.yaml": ctx.station.root / "station.yaml",
              "previous:station.yaml": prev.station.root / "station.yaml",
              "previous:navcam.yaml": prev.station.root / "navcam.yaml"}
-        for stage in ("stereo", "dem"):
+        for stage in ("stereo", "features", "dem"):
             d[f"previous:{stage}"] = Digest(prev.stage_keys.get(stage, "missing"))
         return d
 
@@ -45,4 +51,4 @@ class DisplacementStage(Stage):
         res = estimate(A, B, s, workers=workers("MASTAIM_DISPLACEMENT_WORKERS"))
         save_displacement(out, res)
         return {"passed": res.passed, "failed_gates": res.failed_gates, "inliers": res.inliers,
-                "summary": res.summary()}
+                "summary": res.summary(), "features": {"previous": A.source, "this": B.source}}
