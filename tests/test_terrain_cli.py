@@ -13,6 +13,7 @@ import yaml
 from typer.testing import CliRunner
 
 from pipeline.app.cli import app
+from pipeline.app.day import wired_stage_names
 from pipeline.formats.geotiff import read_geotiff
 from pipeline.inputs.station import Station
 from pipeline.products.artifacts import load_rectification
@@ -81,14 +82,17 @@ def test_terrain_outputs_and_resume_after_a_grid_change(small_station, tmp_path,
     r = _terrain(small_station, ws, settings_file({"grid": {"cell_m": 0.04}}))
     assert r.exit_code == 0, r.output
     log = yaml.safe_load((ws / "run_log.json").read_text())
-    assert [(s["stage"], s["status"]) for s in log["stages"]] == [("stereo", "fresh"), ("cloud", "fresh"), ("dem", "ran")]
+    terrain_stages = wired_stage_names("dem")  # stereo, (features,) cloud, dem: as the day wires them
+    assert [(s["stage"], s["status"]) for s in log["stages"]] == [(n, "ran" if n == "dem" else "fresh")
+                                                                  for n in terrain_stages]
     assert (ws / "stages" / "stereo" / "manifest.json").read_bytes() == stereo_manifest
     assert read_geotiff(ws / "stages" / "dem" / "dem.tif")[1].cell_m == pytest.approx(0.04)
     r = runner.invoke(app, ["status", str(ws)])
-    assert r.exit_code == 0 and r.output.count("fresh") == 3
+    assert r.exit_code == 0 and r.output.count("fresh") == len(terrain_stages)
     r = _terrain(small_station, ws, settings_file({"grid": {"cell_m": 0.04}}), "--rerun-from", "cloud")
     log = yaml.safe_load((ws / "run_log.json").read_text())
-    assert [s["status"] for s in log["stages"]] == ["fresh", "ran", "ran"]
+    k = terrain_stages.index("cloud")
+    assert [s["status"] for s in log["stages"]] == ["fresh"] * k + ["ran"] * (len(terrain_stages) - k)
 
 
 def test_kill_mid_stage_then_rerun_equals_clean_run(small_station, tmp_path, settings_file):
