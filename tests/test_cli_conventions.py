@@ -229,3 +229,21 @@ def test_one_meaning_per_option_name():
             meaning.setdefault(p.opts[0], {})[verb] = core
     split = {o: v for o, v in meaning.items() if len(set(v.values())) > 1}
     assert not split, split
+
+
+def test_one_request_rebuild_for_handoff_replay_and_the_page(mini_runs, tmp_path):
+    """day.rebased_request keeps everything recorded (the --block too) but what is changed; no other module
+    rebuilds a request field by field from a recorded one."""
+    from pipeline.app.day import rebased_request, recorded_request
+
+    rec = recorded_request(mini_runs["root"] / "A").model_copy(update={"block": (1, 1), "until": "dem"})
+    req = rebased_request(rec, until="report", handoff=["x"])
+    assert req.block == (1, 1) and req.until == "report" and req.handoff == ["x"]
+    assert req.model_dump(exclude={"until", "handoff"}) == rec.model_dump(exclude={"until", "handoff"})
+    with pytest.raises(TypeError):
+        rebased_request(rec, blok=(1, 1))
+    root = Path(__file__).resolve().parents[1]
+    for f in [*(root / "pipeline").rglob("*.py"), *(root / "stages").rglob("*.py")]:
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "make_request" and node.args:
+                assert not isinstance(node.args[0], ast.Attribute), f"{f}:{node.lineno}: use day.rebased_request"
