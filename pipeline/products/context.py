@@ -1,6 +1,8 @@
-"""The run context: what a daily run was asked (``DayRequest``, recorded as ``request.json``)
-and what every stage reads (``RunContext``: the validated station, rover, settings,
-targets and, on a cross-station day, the previous station).
+"""The run context: what a daily run was asked (``DayRequest``, recorded as ``request.json``),
+the station as it was built (``BuiltStation``: the validated station, the rover model, the
+workspace and the settings, with the workspace's terrain loaded once) and what every stage
+reads (``RunContext``: its built station, the targets and, on a cross-station day, the
+previous station).
 
 A context is built only after every input validated (``pipeline.app.day.open_day``);
 stages never re-validate and never read anything the context does not name.
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -23,10 +26,13 @@ from pipeline.geometry.frames import (
 from pipeline.inputs.physical import Id, Name
 from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station
-from pipeline.inputs.targets import Target
+from pipeline.inputs.targets import BlockSpec, Target
 from pipeline.products.results import PickResult
 from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
+
+if TYPE_CHECKING:
+    from pipeline.products.terrain import TerrainProducts
 
 
 class DayRequest(BaseModel):
@@ -113,8 +119,79 @@ class PreviousStation:
         return hashlib.sha256((np.round(self.T_site_rover, 9) + 0.0).tobytes()).hexdigest()[:16]
 
 
+@dataclass(frozen=True)
+class BuiltStation:
+    """A station as its workspace built it: what the aim decision, the picking page and calibration read.
+
+    ``station`` validated, ``model`` the rover it is planned with, ``ws`` the workspace holding its committed
+    products, ``settings`` the day's.  The terrain (:meth:`terrain`) is the workspace's committed DEM products,
+    loaded once per version of the dem stage; ``T_site_rover`` is the pose the DEM was built with (the station's
+    pose), ``current_mast_deg`` the mast state before the commands (the last navcam pair's yaw, pitch; deg).
+    """
+
+    station: Station
+    model: RoverModel
+    ws: Workspace
+    settings: Settings
+    _terrain: dict = field(default_factory=dict, repr=False, compare=False)  # dem key -> TerrainProducts
+
+    @property
+    def T_site_rover(self) -> np.ndarray:
+        """T_site_rover of the station (the pose its DEM was built with)."""
+        return self.station.T_site_rover()
+
+    @property
+    def current_mast_deg(self) -> tuple[float, float]:
+        """The mast state before the commands: the last navcam pair's (yaw, pitch) in deg."""
+        last = self.station.navcam.pairs[-1]
+        return (last.yaw_deg, last.pitch_deg)
+
+    @property
+    def dem_key(self) -> str | None:
+        """The key of the committed dem stage (None: none committed)."""
+        m = self.ws.manifest("dem")
+        return m.get("key") if m else None
+
+    def terrain(self) -> TerrainProducts:
+        """The committed DEM products of the workspace, loaded once per version of the dem stage (or taken
+        from :func:`pipeline.products.terrain_warm.warm` when they were loaded ahead)."""
+        from pipeline.products.terrain import TerrainProducts
+        from pipeline.products.terrain_warm import take_warm
+
+        key = self.dem_key
+        if key not in self._terrain:
+            self._terrain.clear()
+            self._terrain[key] = take_warm(self.ws.root) or TerrainProducts.load(self.ws.root)
+        return self._terrain[key]
+
+    def with_terrain_of(self, other: BuiltStation | None) -> BuiltStation:
+        """This station, with the terrain ``other`` already loaded (and its ray-casting scene) when ``other`` is
+        the same station over the same committed DEM; otherwise as it is (its terrain loaded when first asked)."""
+        key = self.dem_key
+        if other is None or other.station.root != self.station.root or key not in other._terrain:
+            return self
+        return replace(self, _terrain={key: other._terrain[key]})
+
+    def block(self, spec: BlockSpec | dict | None = None):
+        """The MSCam ROI block of ``spec`` (a target's ``block``: rows, cols, top_left_window; None: the rover's
+        default block)."""
+        grid = self.model.mscam.grid
+        if spec is None:
+            return grid.block(*self.model.mscam.default_block)
+        if isinstance(spec, dict):
+            spec = BlockSpec(**spec)
+        return grid.block(spec.rows, spec.cols, spec.top_left_window)
+
+    def aim_px(self, block: BlockSpec | dict | None = None) -> tuple[float, float]:
+        """The MSCam pixel (u, v) a target is aimed at: the centre of ``block`` (None: the default block)."""
+        return self.block(block).centre_px
+
+
 @dataclass
 class RunContext:
+    """What every stage reads: the request, the built station (``built``), the day's targets and, on a
+    cross-station day, the previous station."""
+
     request: DayRequest
     ws: Workspace
     station: Station
@@ -122,7 +199,10 @@ class RunContext:
     targets: list[Target]
     targets_path: Path | None
     previous: PreviousStation | None = None
-    _terrain: dict = field(default_factory=dict, repr=False)
+    built: BuiltStation = field(init=False, repr=False)
+
+    def __post_init__(self):
+        self.built = BuiltStation(self.station, self.model, self.ws, self.request.settings)
 
     @property
     def settings(self) -> Settings:
@@ -131,18 +211,8 @@ class RunContext:
     @property
     def current_mast_deg(self) -> tuple[float, float]:
         """The mast state before the commands: the last navcam pair's angles."""
-        last = self.station.navcam.pairs[-1]
-        return (last.yaw_deg, last.pitch_deg)
+        return self.built.current_mast_deg
 
-    def terrain(self):
-        """The committed DEM products of this workspace, loaded once per version of the dem stage (or taken
-        from :func:`pipeline.products.terrain_warm.warm` when they were loaded ahead)."""
-        from pipeline.products.terrain import TerrainProducts
-        from pipeline.products.terrain_warm import take_warm
-
-        m = self.ws.manifest("dem")
-        key = m.get("key") if m else None
-        if key not in self._terrain:
-            self._terrain.clear()
-            self._terrain[key] = take_warm(self.ws.root) or TerrainProducts.load(self.ws.root)
-        return self._terrain[key]
+    def terrain(self) -> TerrainProducts:
+        """The committed DEM products of this workspace (:meth:`BuiltStation.terrain`)."""
+        return self.built.terrain()

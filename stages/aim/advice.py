@@ -20,10 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import TargetRefused
-from pipeline.geometry.frames import hpr_deg_from_T_site_rover, invert_T, transform_points
+from pipeline.geometry.frames import (
+    hpr_deg_from_T_site_rover,
+    invert_T,
+    transform_points,
+)
 from pipeline.geometry.ground import ground_views, rest_on_ground
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.pointing.solve import aim_target
+from pipeline.products.context import BuiltStation
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
 
@@ -176,14 +181,16 @@ FOOT_Z = np.linspace(-1.3, 1.3, 7)
 FOOTPRINT_YZ_M = np.column_stack([a.ravel() for a in np.meshgrid(FOOT_Y, FOOT_Z)])
 
 
-def suggest_station(model: RoverModel, terrain: TerrainProducts, target_site: np.ndarray, range_m: tuple[float, float],
-                    current_ne: np.ndarray, aim_px, max_slope_deg: float = 15.0, max_rough_m: float = 0.25,
-                    T_site_current: np.ndarray | None = None, current_pairs=None,
-                    ds: DisplacementSettings | None = None) -> dict | None:
-    """Where to drive (dict: position_ned_m, heading_deg, drive_m, range_m, slope_deg, roughness_m), or None.
+def suggest_station(built: BuiltStation, target_site: np.ndarray, range_m: tuple[float, float],
+                    max_slope_deg: float = 15.0, max_rough_m: float = 0.25) -> dict | None:
+    """Where to drive from ``built`` to image the target at ``target_site`` (site NED, m) from inside ``range_m``
+    (dict: position_ned_m, heading_deg, drive_m, range_m, slope_deg, roughness_m; None: no such place on its DEM).
 
-    With the current station's pose and pair angles, also ``navcam_pairs``: the
-    pairs to take there (:func:`prescribe_pairs`)."""
+    The candidates are aimed with the default block's aim pixel; the dict also holds ``navcam_pairs``: the
+    pairs to take there (:func:`prescribe_pairs` from the station's pose and pair angles)."""
+    model, terrain, T_site_current = built.model, built.terrain(), built.T_site_rover
+    current_ne, aim_px = T_site_current[:2, 3], built.aim_px()
+    current_pairs = [(p.yaw_deg, p.pitch_deg) for p in built.station.navcam.pairs]
     lo, hi = max(range_m[0], model.mscam.min_range_m), range_m[1]
     want = 0.5 * (lo + hi) if hi < 50 else lo + 2.5
     height = 1.85
@@ -222,8 +229,9 @@ def suggest_station(model: RoverModel, terrain: TerrainProducts, target_site: np
                         "drive_m": drive, "range_m": sol.range_m, "slope_deg": slope, "roughness_m": rough}
         if best is not None and abs(db) >= np.deg2rad(30):
             break
-    if best is not None and T_site_current is not None and current_pairs:
-        best["navcam_pairs"] = prescribe_pairs(model, terrain, T_site_current, current_pairs, best_T, target_site, ds)
+    if best is not None and current_pairs:
+        best["navcam_pairs"] = prescribe_pairs(model, terrain, T_site_current, current_pairs, best_T, target_site,
+                                               built.settings.displacement)
     return best
 
 

@@ -5,33 +5,30 @@ allowed range; outside it the target is refused with advice on where to drive
 (the cross-station flow), and the next station hands it over.  On a
 cross-station day the previous station's out-of-range targets are re-aimed
 through the pose the displacement stage measured; if it failed its gates, they
-are refused with the failed gate as the reason.
+are refused with the failed gate as the reason.  The decision for each of the
+day's own targets is :func:`.judge.judge`, the one the picking page makes too.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from pipeline.errors import TargetRefused
 from pipeline.geometry.frames import invert_T, transform_points
-from pipeline.products.artifacts import load_displacement, load_picks, save_aim, sheet_path
-from pipeline.products.results import AimResult, PickedTarget, Refusal, SuggestedPose
+from pipeline.products.artifacts import (
+    load_displacement,
+    load_picks,
+    save_aim,
+    sheet_path,
+)
+from pipeline.products.results import AimResult, Command, Refusal
 from pipeline.rover.parts import body_part, calibration_part, chain_part
 from pipeline.run.runner import Digest, Stage
 
-from .advice import advice_text, suggest_station
 from .handoff import handoff_command
-from .plan import plan_command
-from .visibility import dem_visibility
+from .judge import judge, with_run_block
 
-
-def with_run_block(pt: PickedTarget | None, block: tuple[int, int] | None) -> PickedTarget | None:
-    """The pick with the run's ROI block (rows, cols; centred) when it has no block of its own."""
-    if pt is None or block is None or pt.block is not None:
-        return pt
-    return pt.model_copy(update={"block": {"rows": int(block[0]), "cols": int(block[1]), "top_left_window": None}})
+__all__ = ["AimStage", "with_run_block"]
 
 
 class AimStage(Stage):
@@ -60,38 +57,25 @@ class AimStage(Stage):
         return d
 
     def run(self, ctx, out: Path, progress):
-        model, st, settings = ctx.model, ctx.station, ctx.settings
-        terrain = ctx.terrain()
-        T = st.T_site_rover()
-        aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
+        built = ctx.built
         picks = load_picks(ctx.ws)
-        res = AimResult(station=st.id)
+        res = AimResult(station=built.station.id)
         refused_at_pick = {r.target_id: r for r in picks.refused}
         n = len(ctx.targets) + (len(ctx.previous.handoff) if self.cross_station else 0)
         for k, t in enumerate(ctx.targets):  # the day's targets in their order: each a command or a refusal
-            pt = with_run_block(picks.get(t.id), ctx.request.block)
+            pt = picks.get(t.id)
             if pt is None:
                 res.refused.append(refused_at_pick[t.id])
                 continue
-            try:
-                vis = dem_visibility(model, terrain, T, pt.sigma_m)  # the line of sight knows the target's sigma
-                res.commands.append(plan_command(model, pt.as_target(), T, settings, ctx.current_mast_deg, visibility=vis,
-                                                 picked_by=pt.picked_by))
-            except TargetRefused as exc:
-                advice = pose = None
-                if exc.check == "science_range":
-                    s = suggest_station(model, terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px, T_site_current=T,
-                                        current_pairs=[(p.yaw_deg, p.pitch_deg) for p in st.navcam.pairs],
-                                        ds=settings.displacement)
-                    advice, pose = advice_text(s), (SuggestedPose.of_advice(s, T) if s is not None else None)
-                res.refused.append(Refusal.of(exc, advice, suggested_pose=pose))
+            decision = judge(built, pt, ctx.request.block)  # the one aim decision (the picking page's too)
+            (res.commands if isinstance(decision, Command) else res.refused).append(decision)
             progress((k + 1) / max(n, 1), pt.id)
         if self.cross_station:
-            self._handoff(ctx, res, terrain, T)
+            self._handoff(ctx, res)
         save_aim(out, res)
         return {"commands": len(res.commands), "refused": len(res.refused), "handed_over": len(res.handed_over)}
 
-    def _handoff(self, ctx, res: AimResult, terrain, T_dem) -> None:
+    def _handoff(self, ctx, res: AimResult) -> None:
         prev = ctx.previous
         rec = load_displacement(ctx.ws)
         # the previous station arrives at its corrected pose (its sheet's, or a traverse graph's) with its picks
@@ -108,8 +92,7 @@ class AimStage(Stage):
                                            advice="no command: the cross-station displacement failed its gates"))
                 continue
             try:
-                cmd, loc = handoff_command(pt, transform_points(T_prev, pt.p_site), rec.T_site_rover, rec.cov,
-                                           ctx.model, ctx.settings, terrain, T_dem, ctx.current_mast_deg)
+                cmd, loc = handoff_command(ctx.built, pt, transform_points(T_prev, pt.p_site), rec.T_site_rover, rec.cov)
                 res.commands.append(cmd)
                 res.handed_over.append(tid)
                 res.relocalised[tid] = loc.detail

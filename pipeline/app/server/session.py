@@ -3,9 +3,9 @@
 A click becomes a :class:`~pipeline.inputs.targets.Target` (``dom_px``, ``navcam`` or
 ``site_ned_m``, as in a targets file) and goes through the code the day uses:
 ``stages.pick.picking.pick`` (what ``mastaim pick`` runs) resolves it on the
-committed terrain; ``stages.aim.plan.plan_command`` with the DEM visibility
-check judges it (what the aim stage runs); out of range, the drive advice is
-the aim stage's ``suggest_station``.  Saving adds the pick to the catalogue and
+committed terrain; ``stages.aim.judge.judgement`` decides it at the
+workspace's built station (``BuiltStation``), the decision the aim stage makes
+(the DEM visibility check, the mast solution, out of range the drive advice).  Saving adds the pick to the catalogue and
 to the day's targets file (``day_targets``) under the workspace lock; building
 the sheet runs the day (``pipeline.app.day.run_day``) with that file.  Nothing
 is written anywhere but inside the workspace.
@@ -29,15 +29,19 @@ from pipeline.errors import BadInput, TargetRefused
 from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.inputs.catalogue import Catalogue
 from pipeline.inputs.targets import Target
-from pipeline.pointing.solve import aim_target
-from pipeline.products.artifacts import aim_exists, load_aim, load_picks, load_sheet, picks_exist, sheet_exists
-from pipeline.products.context import RunContext
+from pipeline.products.artifacts import (
+    aim_exists,
+    load_aim,
+    load_picks,
+    load_sheet,
+    picks_exist,
+    sheet_exists,
+)
+from pipeline.products.context import BuiltStation, RunContext
 from pipeline.products.results import Command, PickedTarget, Refusal
 from pipeline.products.terrain import TerrainProducts
 from pipeline.run.lock import LOCK_NAME, WorkspaceLock
-from stages.aim.advice import advice_text, suggest_station
-from stages.aim.plan import plan_command
-from stages.aim.visibility import dem_visibility
+from stages.aim.judge import judgement
 from stages.pick.picking import pick
 from stages.sheet.mscam_view import footprint, mscam_preview
 
@@ -76,14 +80,21 @@ class Unprocessable(BadInput):
 
 @dataclass
 class _View:
-    """What every request reads: the validated day context and its terrain, for one version of both."""
+    """What every request reads, for one version of the request and the dem stage: the validated day context
+    (its request, targets, previous station) and the built station the page judges at (its terrain loaded)."""
 
     ctx: RunContext
-    terrain: TerrainProducts
-    T_dem: np.ndarray  # T_site_rover the DEM was built with (station telemetry)
-    visibility: object
+    built: BuiltStation
     version: tuple
-    dem_key: str | None
+
+    @property
+    def terrain(self) -> TerrainProducts:
+        return self.built.terrain()
+
+    @cached_property
+    def T_dem(self) -> np.ndarray:
+        """T_site_rover the DEM was built with (the station's pose)."""
+        return self.built.T_site_rover
 
     @cached_property
     def extent(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -121,15 +132,10 @@ class Session:
             if ctx.ws.manifest("dem") is None:
                 raise BadInput("the workspace has no terrain yet (run mastaim terrain STATION --out WS first)",
                                file=str(self.root))
-            key = ctx.ws.manifest("dem").get("key")
-            old = self._view
-            if old is not None and old.dem_key == key and old.ctx.station.root == ctx.station.root:
-                terrain = old.terrain  # same committed DEM: keep it and its ray-casting scene
-                ctx._terrain[key] = terrain
-            else:
-                terrain = ctx.terrain()
-            T = ctx.station.T_site_rover()
-            self._view = _View(ctx, terrain, T, dem_visibility(ctx.model, terrain, T), v, key)
+            # the same station over the same committed DEM: keep its terrain and ray-casting scene
+            built = ctx.built.with_terrain_of(self._view.built if self._view is not None else None)
+            built.terrain()
+            self._view = _View(ctx, built, v)
             self._thumbs.clear()
             return self._view
 
@@ -142,21 +148,21 @@ class Session:
             try:
                 self._judge(v, PickedTarget(id="warm-up", site_ned_m=tuple(p), sigma_m=0.05, picked_by="site_ned_m",
                                             range_m=(0.1, 1e3)))
-            except (TargetRefused, BadInput):
+            except BadInput:
                 pass
 
     # ------------------------------------------------------------------ workspace description
     @property
     def station_id(self) -> str:
-        return self.view().ctx.station.id
+        return self.view().built.station.id
 
     def info(self) -> WorkspaceInfo:
         v = self.view()
-        ctx, st, model = v.ctx, v.ctx.station, v.ctx.model
+        ctx, st, model = v.ctx, v.built.station, v.built.model
         g = v.terrain.grid
         cam = model.camera(st.navcam.camera_left)
         pose = st.info.rover_pose
-        yaw, pitch = ctx.current_mast_deg
+        yaw, pitch = v.built.current_mast_deg
         mast = (v.T_dem @ model.T_rover(model.mscam.frame, yaw, pitch))[:2, 3]
         grid = model.mscam.grid
         saved = day_targets.read(self.root)
@@ -215,7 +221,7 @@ class Session:
     def navcam_png(self, pair: str, max_px: int | None) -> tuple[Path | None, bytes | None]:
         """The left image of a pair: the archive's file (8-bit) or an 8-bit rendering, downscaled to ``max_px``."""
         v = self.view()
-        st = v.ctx.station
+        st = v.built.station
         if pair not in [p.id for p in st.navcam.pairs]:
             raise NotFound(f"no navcam pair {pair!r} (the station has {', '.join(p.id for p in st.navcam.pairs)})",
                            field="pair")
@@ -254,66 +260,36 @@ class Session:
                 raise BadInput(f"DOM pixel (row {r}, col {c}) is outside the DOM ({g.n_north} rows x {g.n_east} cols)",
                                field="dom_px")
         if t.navcam is not None:
-            st = v.ctx.station
+            st = v.built.station
             if t.navcam.pair not in [p.id for p in st.navcam.pairs]:
                 raise BadInput(f"no navcam pair {t.navcam.pair!r} (the station has "
                                f"{', '.join(p.id for p in st.navcam.pairs)})", field="navcam.pair")
-            cam = v.ctx.model.camera(st.navcam.camera_left)
+            cam = v.built.model.camera(st.navcam.camera_left)
             if not bool(cam.in_image(np.array([[t.navcam.u, t.navcam.v]]))[0]):
                 raise BadInput(f"pixel ({t.navcam.u}, {t.navcam.v}) is outside the {cam.width_px}x{cam.height_px} px "
                                f"left image of pair {t.navcam.pair}", field="navcam.u/v")
 
     def _pick(self, v: _View, t: Target, force: bool) -> PickedTarget:
-        c = v.ctx
-        return pick(t, c.station, c.ws, c.model, v.terrain, force=force, settings=c.settings.pick)
-
-    def _block_centre(self, v: _View, t: Target) -> tuple[float, float]:
-        grid, cam = v.ctx.model.mscam.grid, v.ctx.model.mscam
-        b = grid.block(t.block.rows, t.block.cols, t.block.top_left_window) if t.block else grid.block(*cam.default_block)
-        return b.centre_px
+        b = v.built
+        return pick(t, b.station, b.ws, b.model, b.terrain(), force=force, settings=b.settings.pick)
 
     def _judge(self, v: _View, pt: PickedTarget) -> tuple[PickOutcome, Command | None]:
-        """Range, flow, visibility of a picked target as the aim stage decides them (plan_command + advice)."""
-        c = v.ctx
-        model, T = c.model, v.T_dem
-        t = pt.as_target()
+        """Range, flow, visibility of a picked target: the aim stage's decision (``stages.aim.judge``)."""
+        j = judgement(v.built, pt, v.ctx.request.block)
         out = PickOutcome(target_id=pt.id, picked=pt, height_m=-float(pt.site_ned_m[2]), allowed_range_m=pt.range_m,
-                          dom_px=self._dom_px(v, pt.p_site), navcam_px=self._navcam_px(v, pt.p_site))
-        try:
-            cmd = plan_command(model, t, T, c.settings, c.current_mast_deg, visibility=v.visibility,
-                               picked_by=pt.picked_by)
-        except TargetRefused as exc:
-            cmd = None
-            refusal = Refusal.of(exc)
-            p_rover = transform_points(invert_T(T), pt.p_site)
-            try:
-                sol = aim_target(model, p_rover, self._block_centre(v, t), c.current_mast_deg, c.settings.solver,
-                                 target_id=pt.id)
-            except TargetRefused:
-                sol = None
-            if sol is not None:
-                out.range_m = float(sol.range_m)
-                ok, note = v.visibility(p_rover, sol.yaw_deg, sol.pitch_deg)
-                out.visibility = Visibility(clear=bool(ok), note=note)
-            if exc.check == "visibility":  # in range: the same-station flow, but the MSCam cannot see it from here
-                out.flow = "same_station"
-            if exc.check == "science_range":
-                aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
-                s = suggest_station(model, v.terrain, pt.p_site, pt.range_m, T[:2, 3], aim_px, T_site_current=T,
-                                    current_pairs=[(p.yaw_deg, p.pitch_deg) for p in v.ctx.station.navcam.pairs],
-                                    ds=v.ctx.settings.displacement)
-                text = advice_text(s)
-                out.flow = "cross_station"
-                out.advice = Advice(text=text) if s is None else Advice(
-                    text=text, position_ned_m=tuple(s["position_ned_m"]), heading_deg=s["heading_deg"],
-                    drive_m=s["drive_m"], range_m=s["range_m"])
-                refusal = Refusal.of(exc, text)
-            out.refusal = refusal
-            return out, None
-        out.range_m = float(cmd.range_m)
-        out.flow = "same_station"
-        out.visibility = Visibility(clear=True, note=cmd.checks.visibility_note or "clear")
-        return out, cmd
+                          dom_px=self._dom_px(v, pt.p_site), navcam_px=self._navcam_px(v, pt.p_site),
+                          range_m=j.range_m, flow=j.flow)
+        if j.visibility is not None:
+            out.visibility = Visibility(clear=j.visibility[0], note=j.visibility[1])
+        if isinstance(j.decision, Command):
+            return out, j.decision
+        out.refusal = j.decision
+        if j.flow == "cross_station":
+            s, text = j.advice, j.decision.advice
+            out.advice = Advice(text=text) if s is None else Advice(
+                text=text, position_ned_m=tuple(s["position_ned_m"]), heading_deg=s["heading_deg"],
+                drive_m=s["drive_m"], range_m=s["range_m"])
+        return out, None
 
     def _dom_px(self, v: _View, p_site: np.ndarray) -> tuple[float, float]:
         g = v.terrain.grid
@@ -322,7 +298,7 @@ class Session:
 
     def _navcam_px(self, v: _View, p_site: np.ndarray) -> dict[str, tuple[float, float]]:
         """(u, v) of a site point in each left image it falls into (in front, inside; occlusion not checked)."""
-        st, model = v.ctx.station, v.ctx.model
+        st, model = v.built.station, v.built.model
         cam = model.camera(st.navcam.camera_left)
         out = {}
         for p in st.navcam.pairs:
@@ -361,7 +337,7 @@ class Session:
             if cmd is None:
                 return out
             d = cmd.model_dump(mode="json")
-            fp = footprint(v.ctx.model, v.terrain, v.T_dem, d)
+            fp = footprint(v.built.model, v.terrain, v.T_dem, d)
             out.command = cmd
             out.footprint_ne_m = None if fp is None else [(float(a), float(b)) for a, b in fp]
             if preview:
@@ -377,7 +353,7 @@ class Session:
         return base64.b64decode(a.preview_png_base64)
 
     def _preview_png(self, v: _View, cmd: dict) -> bytes:
-        rgb = mscam_preview(v.ctx.model, v.terrain, v.T_dem, cmd)
+        rgb = mscam_preview(v.built.model, v.terrain, v.T_dem, cmd)
         ok, buf = cv2.imencode(".png", rgb)
         return buf.tobytes()
 
@@ -406,7 +382,7 @@ class Session:
             for c in sheet["commands"]:
                 tid = c["target_id"]
                 p = v.T_dem[:3, :3] @ np.array(c["target"]["rover_m"]) + v.T_dem[:3, 3]
-                fp = footprint(ctx.model, v.terrain, v.T_dem, c)
+                fp = footprint(v.built.model, v.terrain, v.T_dem, c)
                 e = c["aiming_error"]
                 out[tid] = TargetState(
                     id=tid, status="handed_over" if tid in handed else "commanded", flow=c["flow"],
