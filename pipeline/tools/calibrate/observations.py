@@ -28,7 +28,7 @@ from pipeline.errors import BadInput
 from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.inputs.station import Station
 from pipeline.products.artifacts import load_sheet, sheet_exists
-from pipeline.products.context import DayRequest
+from pipeline.products.context import BuiltStation, DayRequest
 from pipeline.products.returned_frames import load_frames, read_frame
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.fitting import PixelObservation
@@ -79,13 +79,11 @@ class FrameObservation:
 
 @dataclass
 class PlannedWorkspace:
-    """What a workspace planned with: its sheet, station, rover (the sheet's, checked by sha256) and terrain."""
+    """What a workspace planned with: its sheet and its built station (the station, the rover the sheet names,
+    checked by sha256, the workspace's terrain and the day's settings)."""
 
-    root: Path
     sheet: dict
-    station: Station
-    model: RoverModel
-    terrain: TerrainProducts
+    built: BuiltStation
 
     @classmethod
     def open(cls, ws_root: str | Path) -> "PlannedWorkspace":
@@ -113,12 +111,30 @@ class PlannedWorkspace:
         if model.sha256 != sheet["rover"]["sha256"]:
             raise BadInput(f"{f} changed since the sheet was planned (sha256 {str(model.sha256)[:12]}, the sheet names "
                            f"{sheet['rover']['sha256'][:12]})", file=str(w.root / "sheet.json"), field="rover.sha256")
-        return cls(w.root, sheet, Station.open(req.station), model, TerrainProducts.load(w.root))
+        built = BuiltStation(Station.open(req.station), model, w, req.settings)
+        built.terrain()  # loaded now: a workspace without terrain is refused when it is opened
+        return cls(sheet, built)
+
+    @property
+    def root(self) -> Path:
+        return self.built.ws.root
+
+    @property
+    def station(self) -> Station:
+        return self.built.station
+
+    @property
+    def model(self) -> RoverModel:
+        return self.built.model
+
+    @property
+    def terrain(self) -> TerrainProducts:
+        return self.built.terrain()
 
     @property
     def T_site_rover_dem(self) -> np.ndarray:
         """The pose the station's DEM was built with (its telemetry)."""
-        return self.station.T_site_rover()
+        return self.built.T_site_rover
 
 
 def anchor_pair(model: RoverModel, station: Station, p_rover: np.ndarray) -> tuple[str, np.ndarray] | None:
