@@ -6,8 +6,8 @@ from __future__ import annotations
 import re
 import shlex
 
-import click
 import typer
+from typer import _click as click  # the click that typer bundles (its exceptions are its own)
 
 from pipeline.app.cli import app
 from tests.conftest import REPO
