@@ -11,6 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from pipeline.files.atomic import atomic_write_text
+from pipeline.files.strict_io import read_data
 from pipeline.run.memory import keep_freed_memory
 from pipeline.tools.simulator.closed_loop import LoopResult, simulate_sheet
 from pipeline.tools.simulator.sample import ensure_sample
@@ -27,7 +28,7 @@ def closed_loop_cached(sheet: dict, station_dir: Path, out_dir: Path) -> dict[st
     key = hashlib.sha256(json.dumps([sheet["commands"], str(station_dir), PREVIEW_SCALE], sort_keys=True).encode()).hexdigest()
     cache = out_dir / "closed_loop.json"
     if cache.exists():
-        data = json.loads(cache.read_text())
+        data = read_data(cache)[0]
         if data.get("key") == key and all(Path(r["png"]).exists() for r in data["results"] if r["png"]):
             return {r["target_id"]: LoopResult(**r) for r in data["results"]}
     res = simulate_sheet(sheet, station_dir, out_dir, render=True, preview_scale=PREVIEW_SCALE)

@@ -14,13 +14,13 @@ nav frame at the image's site/drive.  The model goes into the same
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.errors import BadInput
+from pipeline.files.strict_io import read_data
 from pipeline.formats.pds3 import MODEL_COMPONENTS, CameraModelRecord
 
 IDS = {"CAHV": "CAHV", "CAHVOR": "CAHVOR", "CAHVORE": "CAHVORETP"}
@@ -53,10 +53,9 @@ def _pair(text, path, key) -> tuple[float, ...]:
 def read_raw_metadata(path: str | Path) -> RawImageMetadata:
     """Parse one ``*-metadata.json``; BadInput (exit 2) naming the file and field on any problem."""
     path = Path(path)
-    try:
-        d = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise BadInput(f"not a readable JSON file ({exc})", file=str(path)) from None
+    d = read_data(path)[0] if path.suffix.lower() == ".json" else None
+    if d is None:
+        raise BadInput("expected a *-metadata.json file", file=str(path))
     if not isinstance(d, dict):
         raise BadInput("expected a JSON object", file=str(path))
 

@@ -41,6 +41,7 @@ import yaml
 from pipeline.cameras.cahvor import cahvor_from_components, to_opencv
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
+from pipeline.files.strict_io import read_data
 from pipeline.formats.pds3 import LabelRecord, read_labels
 from pipeline.geometry.frames import hpr_deg_from_T_site_rover, rpy_deg_from_matrix
 from pipeline.rover.model import RoverModel
@@ -164,7 +165,7 @@ def write_stereo_station(out: Path, sid: str, pairs: list[tuple[LabelRecord, Lab
     model = RoverModel.load(rover)
     root = out / "stations" / sid
     lr0, rr0 = pairs[0]
-    cfg = yaml.safe_load(model.path.read_text())
+    cfg = read_data(model.path)[0]
     cfg["name"] = f"{model.name}-{sid}"
     cfg.pop("provenance", None)
     for side, rec in (("left", lr0), ("right", rr0)):

@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 from pipeline.cameras.cahvor import CahvorCamera, cahvor_from_components
+from pipeline.files.strict_io import read_data
 from pipeline.formats.pds3 import LabelRecord, read_labels
 from pipeline.geometry.frames import make_T
 from pipeline.rover.config import RoverConfig
@@ -426,7 +427,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     rights = [r for p in a.right for r in read_labels(p) if r.instrument_id in RIGHT_STRINGS]
     if a.chain:
-        d = yaml.safe_load(a.chain.read_text())
+        d = read_data(a.chain)[0]
         d = add_right_cameras(d, rights)
         write_config(d, a.out)
         print(f"wrote {a.out}: right cameras {sorted(d['provenance']['right_cameras'])} on the chain of {a.chain}")

@@ -19,6 +19,7 @@ from typing import Sequence
 import numpy as np
 import yaml
 
+from pipeline.files.strict_io import read_data
 from pipeline.formats.pds3 import LabelRecord
 
 MAST_CONTROL_DIR = Path(__file__).resolve().parents[3] / "configs" / "mast_control"
@@ -108,7 +109,7 @@ def write_control_errors(errs: Sequence[StringControlError], out: Path, source: 
 
 def load_sigma_deg(name: str = "msl-rsm-navcam", string: str | None = None) -> dict[str, float]:
     """Per-axis sigma (deg) of a measured mast-control error file; the largest over strings unless ``string``."""
-    doc = yaml.safe_load((MAST_CONTROL_DIR / f"{name}.yaml").read_text())
+    doc = read_data(MAST_CONTROL_DIR / f"{name}.yaml")[0]
     st = doc["strings"]
     if string is not None:
         return dict(st[string]["sigma_deg"])

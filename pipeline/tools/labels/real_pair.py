@@ -38,6 +38,7 @@ import yaml
 
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
+from pipeline.files.strict_io import read_data
 from pipeline.formats.pds3 import read_image_data, read_label
 from pipeline.rover.model import RoverModel
 from pipeline.stereo.rectify import rectify_pair, stereo_rectify
@@ -245,7 +246,7 @@ def import_real_pair(left: str | Path, right: str | Path, out: str | Path, rover
         az, el, roll = est.azimuth_deg, est.elevation_deg, est.rover_roll_deg
         note = (f"mast angles estimated (no label): azimuth {az:.2f} deg, elevation {el:.2f} deg, rover roll "
                 f"{roll:.2f} deg; {est.method}; plane inliers {est.plane_inlier_fraction:.0%}, rms {est.plane_rms_m:.3f} m")
-    cfg = yaml.safe_load(model.path.read_text())
+    cfg = read_data(model.path)[0]
     cfg["name"] = f"{model.name}-{station_id}"
     cfg.pop("provenance", None)
     cfg["cameras"]["navcam_left"], cfg["cameras"]["navcam_right"] = spec_l, spec_r

@@ -43,9 +43,9 @@ def scene_names() -> list[str]:
 
 
 def _rover_config_file(scenario: Path) -> Path:
-    import yaml
+    from pipeline.files.strict_io import read_data
 
-    name = (yaml.safe_load(scenario.read_text()) or {}).get("rover_config", "zhurong-nominal")
+    name = (read_data(scenario)[0] or {}).get("rover_config", "zhurong-nominal")
     return REPO / "configs" / "rovers" / f"{name}.yaml"
 
 
@@ -64,9 +64,14 @@ def sample_status(build: Path = BUILD, scenario: Path = SCENARIO) -> tuple[bool,
     m = build / "manifest.json"
     if not m.exists():
         return False, "not built"
+    from pipeline.errors import BadInput
+    from pipeline.files.strict_io import read_data
+
     try:
-        data = json.loads(m.read_text())
-    except json.JSONDecodeError:
+        data = read_data(m)[0]
+    except BadInput:
+        return False, "manifest unreadable"
+    if not isinstance(data, dict):
         return False, "manifest unreadable"
     if data.get("fingerprint") != fingerprint(scenario):
         return False, "scenario or simulator changed since the build"

@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
-from pipeline.files.strict_io import load_model
+from pipeline.files.strict_io import load_model, read_data
 from pipeline.formats.geotiff import GridSpec, write_geotiff
 from pipeline.geometry.frames import T_site_rover_from_pose, invert_T, transform_points
 from pipeline.rover.config import RoverConfig, load_rover_config
@@ -122,7 +122,7 @@ class Builder:
         self.sc = scenario
         self.log = log
         cfg, path, _ = load_rover_config(scenario.rover_config)
-        self.plan_cfg_dict = yaml.safe_load(path.read_text())
+        self.plan_cfg_dict = read_data(path)[0]
         self.plan_model = RoverModel(cfg, path)
         rng = np.random.default_rng(scenario.seed + 101)
         true_dict = perturb_rover_config(self.plan_cfg_dict, rng)

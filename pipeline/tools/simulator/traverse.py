@@ -15,11 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pydantic import Field
 
 from pipeline.files.atomic import atomic_write_text
-from pipeline.files.strict_io import load_model
+from pipeline.files.strict_io import load_model, read_data
 from pipeline.geometry.frames import (
     T_site_rover_from_pose,
     hpr_deg_from_T_site_rover,
@@ -145,9 +144,9 @@ def apply_drift(sc: TraverseScenario, out_dir: Path) -> dict[str, dict]:
     H = 0.0  # accumulated heading error, deg
     for sd in sc.stations:
         root = Path(out_dir) / sd.id
-        T_true = _T(yaml.safe_load((root / "truth" / "pose.yaml").read_text()))
+        T_true = _T(read_data(root / "truth" / "pose.yaml")[0])
         _, hpr_t = hpr_deg_from_T_site_rover(T_true)
-        info = yaml.safe_load((root / "station.yaml").read_text())
+        info = read_data(root / "station.yaml")[0]
         if prev_true is None:
             pose = info["rover_pose"]
             T_tel = _T(pose)
@@ -174,10 +173,10 @@ def apply_drift(sc: TraverseScenario, out_dir: Path) -> dict[str, dict]:
         out[sd.id] = pose
         if not truth_t:
             truth_t = {t["id"]: np.array(t["site_ned_m"]) for t in
-                       yaml.safe_load((root / "truth" / "targets.yaml").read_text())["targets"]}
+                       read_data(root / "truth" / "targets.yaml")[0]["targets"]}
         tf = root / "targets.yaml"
         if tf.exists():
-            tl = yaml.safe_load(tf.read_text())
+            tl = read_data(tf)[0]
             for e in tl["targets"]:
                 if "site_ned_m" in e:
                     p = transform_points(T_tel @ invert_T(T_true), truth_t[e["id"]])
