@@ -215,6 +215,7 @@ NAME_EXCEPTIONS = {
     "--frames": "simulate: a flag, write them; calibrate: the folders to read",
     "--name": "calibrate: the new config's name; spice: a frame's SPICE name",
     "--station": "simulate needs a synthetic one (with truth/)",
+    "--id": "import-pair: the station archive's id (the other verbs: the single target's)",
 }
 
 

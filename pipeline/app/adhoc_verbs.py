@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.errors import BadInput
-from pipeline.inputs.targets import load_targets
+from pipeline.inputs.targets import SCIENCE_RANGE_M, load_targets
 from pipeline.products.results import PickedTarget, Refusal
 
 from .adhoc import AimRequest, aim_sheet, cli_target, pick_into_catalogue
@@ -32,9 +32,10 @@ def aim_to_sheet(req: AimRequest, out: Path | None = None, overwrite: bool = Fal
 
 def pick_given(ws: Path, targets: Path | None = None, site: tuple[float, float] | None = None,
                dom_px: tuple[float, float] | None = None, navcam: tuple[str, float, float] | None = None,
-               target_id: str = "target", range_m: tuple[float, float] = (1.5, 15.0), force: bool = False,
-               log=lambda m: None) -> tuple[list[PickedTarget], list[Refusal], Path]:
-    """Pick the target given (at most one way; none: the station's targets.yaml) into the workspace catalogue."""
+               target_id: str = "target", range_m: tuple[float, float] = SCIENCE_RANGE_M, force: bool = False,
+               log=lambda m: None, replace: bool = False) -> tuple[list[PickedTarget], list[Refusal], Path]:
+    """Pick the target given (at most one way; none: the station's targets.yaml) into the workspace catalogue;
+    ``replace``: a target id this station already picked is picked again (its earlier observation dropped)."""
     given = [x for x in (site, dom_px, navcam) if x is not None]
     if len(given) > 1 or (given and targets):
         raise BadInput("give one of --targets, --target-site, --target-dom-px, --target-navcam", field="pick")
@@ -47,4 +48,4 @@ def pick_given(ws: Path, targets: Path | None = None, site: tuple[float, float] 
         tl = [cli_target(id=target_id, navcam={"pair": navcam[0], "u": navcam[1], "v": navcam[2]}, range_m=range_m)]
     elif targets is not None:
         tl = list(load_targets(targets)[0].targets)
-    return pick_into_catalogue(ws, tl, force=force, log=log, targets_file=targets)
+    return pick_into_catalogue(ws, tl, force=force, log=log, targets_file=targets, replace=replace)

@@ -62,12 +62,16 @@ def export_rover(config: str | None, rover: str | None, urdf: Path | None = None
 
 
 def sheet_kernels(sheet_file: Path, out: Path, rover: str | None = None, prefix: str | None = None,
-                  naif_id: int = -999, names: list[str] = ()):
-    """The SPICE kernels of a sheet's commands into ``out`` (``names``: FRAME=SPICE_NAME renames)."""
+                  naif_id: int = -999, names: list[str] = (), epoch_utc: str | None = None):
+    """The SPICE kernels of a sheet's commands into ``out`` (``names``: FRAME=SPICE_NAME renames; ``epoch_utc``:
+    the first command's UTC, default :func:`pipeline.formats.spice.plan_epoch`'s)."""
     from pipeline.formats.spice import SpiceNaming, write_sheet_kernels
     from pipeline.products.sheet import load_sheet
 
+    from . import render
+
     sheet = load_sheet(sheet_file)
+    render.warn_unchecked(sheet)  # kernels of commands no terrain check passed
     renames = {}
     for n in names:
         k, sep, v = n.partition("=")
@@ -76,4 +80,15 @@ def sheet_kernels(sheet_file: Path, out: Path, rover: str | None = None, prefix:
         renames[k] = v
     model = RoverModel.load(rover or sheet["rover"]["file"] or sheet["rover"]["name"])
     return write_sheet_kernels(sheet, model, out, SpiceNaming(prefix=prefix, naif_id=naif_id, names=renames),
-                               sheet_path=sheet_file)
+                               sheet_path=sheet_file, epoch_utc=epoch_utc)
+
+
+def camera_models(path: Path) -> list:
+    """``mastaim cameras``: the camera model of every PDS3 label and raw-image metadata JSON under ``path`` (one
+    file too), as :class:`~pipeline.tools.labels.cameras.ImportedCamera`."""
+    from pipeline.tools.labels.cameras import find_camera_files, import_camera
+
+    files = find_camera_files(path)
+    if not files:
+        raise BadInput("no PDS3 label (*.LBL) or raw-image *-metadata.json here", file=str(path))
+    return [import_camera(f) for f in files]

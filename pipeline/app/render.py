@@ -152,13 +152,23 @@ def print_json(schema: str | None, body) -> None:
     sys.stdout.write(json.dumps(doc, indent=2, default=str) + "\n")
 
 
+def warn_unchecked(sheet: dict) -> None:
+    """The sheet's commands no terrain check passed, one warning line on stderr (nothing when all were checked)."""
+    from pipeline.products.sheet import unchecked_warning
+
+    if (w := unchecked_warning(sheet)):
+        err.print(f"[yellow]warning[/] {escape(w)}", highlight=False, soft_wrap=True)
+
+
 def sheet_outcome(sheet: dict, json_out: bool, written: Path | None) -> int:
-    """Print a sheet (table or JSON) and its refusals; 3 when any target was refused."""
+    """Print a sheet (table or JSON), its refusals and the unchecked-commands warning; 3 when any target was
+    refused."""
     if json_out:
         sys.stdout.write(json.dumps(sheet, indent=2) + "\n")
     else:
         out.print(commands_table(sheet))
     print_refusals(sheet["refused"])
+    warn_unchecked(sheet)
     if not json_out:
         if sheet["refused"] and not sheet["commands"]:
             out.print("every target was refused: the sheet holds no command, only the refusals")
@@ -182,7 +192,61 @@ def terrain_outcome(ctx, ws, run_log: dict, products: dict, json_out: bool, seco
     return 0
 
 
+def traverse_tables(tr) -> list[Table]:
+    """A traverse: its stations (pose and 1σ in their site frame) and its edges (kind, whether they passed)."""
+    import numpy as np
+
+    from pipeline.geometry.frames import hpr_deg_from_T_site_rover
+
+    t = Table(title=f"traverse: {len(tr.stations)} station(s) in site frame(s) {', '.join(f.name for f in tr.frames)}")
+    for c in ("station", "frame", "N m", "E m", "D m", "heading deg", "σ N,E,D m", "σ heading deg", "source"):
+        t.add_column(c, justify="left" if c in ("station", "frame", "source") else "right")
+    for s in tr.stations:
+        p = s.pose or s.telemetry
+        pos, hpr = hpr_deg_from_T_site_rover(p.matrix)
+        sig = np.sqrt(np.clip(np.diag(p.cov), 0.0, None))
+        t.add_row(escape(s.id), escape(p.frame) + (" (opens it)" if s.opens_frame else ""), *(f"{v:.3f}" for v in pos),
+                  f"{hpr[0]:.3f}", ", ".join(f"{v:.3f}" for v in sig[3:]), f"{np.degrees(sig[2]):.3f}", escape(s.source))
+    e = Table(title=f"edges ({len(tr.edges)}; solver: {tr.solver.get('iterations', '-')} iterations)")
+    for c in ("kind", "from", "to", "passed", "detail"):
+        e.add_column(c)
+    for x in tr.edges:
+        gates = x.detail.get("failed_gates") or []
+        passed = "-" if x.kind == "odometry" else ("yes" if not gates else "edge (sigmas over the hand-off gates: "
+                                                   + ", ".join(gates) + ")")
+        det = ", ".join(f"{k} {x.detail[k]}" for k in ("inliers", "rms_px", "made_by") if k in x.detail)
+        t_loop = " loop closure" if x.detail.get("loop_closure") else ""
+        e.add_row(x.kind + t_loop, escape(x.from_station), escape(x.to_station), passed, escape(det))
+    return [t, e]
+
+
+def traverse_doc(tr, folder) -> dict:
+    return {"folder": str(folder), **tr.model_dump(mode="json")}
+
+
+def traverse_outcome(tr, out_dir, json_out: bool) -> int:
+    """``mastaim traverse``: the solved traverse and where it was written."""
+    if json_out:
+        print_json("mastaim.traverse/1", traverse_doc(tr, out_dir))
+        return 0
+    for t in traverse_tables(tr):
+        out.print(t)
+    out.print(f"traverse: {Path(out_dir) / 'traverse.json'}  (a later day: mastaim run ... --previous WS --traverse "
+              f"{out_dir})", markup=False, highlight=False)
+    return 0
+
+
 def status_outcome(st, json_out: bool) -> int:
+    """``mastaim status``: a workspace's stages, or (a traverse folder) its traverse."""
+    from pipeline.traverse.model import Traverse
+
+    if isinstance(st, Traverse):
+        if json_out:
+            print_json("mastaim.status/1", {"traverse": traverse_doc(st, "")})
+            return 0
+        for t in traverse_tables(st):
+            out.print(t)
+        return 0
     if json_out:
         print_json("mastaim.status/1", st.as_dict())
         return 0
@@ -349,7 +413,8 @@ def kernels_outcome(k, sheet_file, out_dir, json_out: bool) -> int:
     for e in k.epochs:
         t.add_row(e.target_id, f"{e.yaw_deg:.4f}", f"{e.pitch_deg:.4f}", f"{e.et_s:.1f}", e.calendar_tdb)
     out.print(t)
-    out.print(f"kernels: {', '.join(p.name for p in k.kernels)}; load all with furnsh('{k.meta}')")
+    out.print(f"kernels: {', '.join(p.name for p in k.kernels)}; load all from that folder: cd {k.out_dir} && "
+              f"furnsh('{k.meta.name}')", markup=False, highlight=False)
     out.print(f"check: pxform/spkpos vs the rover FK at every command: {k.check.max_angle_deg:.2e} deg, "
               f"{k.check.max_position_m:.2e} m (frames {', '.join(k.rover.name(f) for f in k.check.frames)})")
     return 0
@@ -359,10 +424,51 @@ def labels_outcome(r, json_out: bool) -> int:
     """``mastaim import-labels``: how many frames and stations, and the station archives made."""
     if json_out:
         print_json("mastaim.import_labels/1", {"n_frames": r.n_frames, "n_stations": r.n_stations, "index": str(r.index),
-                                               "stereo_stations": list(r.stereo_stations)})
+                                               "stereo_stations": list(r.stereo_stations),
+                                               "flagged": [c.as_dict() for c in r.flagged],
+                                               "excluded_pairs": [{"left": a, "right": b, "why": w}
+                                                                  for a, b, w in r.excluded_pairs]})
         return 0
     out.print(f"{r.n_frames} frames at {r.n_stations} stations -> {r.index}; "
-              f"stereo station archives: {', '.join(r.stereo_stations) or 'none (no LEFT/RIGHT pair with images)'}")
+              f"stereo station archives: {', '.join(r.stereo_stations) or 'none (no LEFT/RIGHT pair with images)'}",
+              markup=False, highlight=False)
+    for c in r.flagged:
+        out.print(f"flagged {c.product_id} (sol {c.sol}, {c.instrument_id}): {c.reason}", markup=False, highlight=False)
+    for a, b, why in r.excluded_pairs:
+        out.print(f"pair excluded {a} + {b}: {why}", markup=False, highlight=False)
+    return 0
+
+
+def cameras_outcome(cams: list, json_out: bool) -> int:
+    """``mastaim cameras``: one line per file's camera model."""
+    if json_out:
+        print_json("mastaim.cameras/1", {"cameras": [
+            {"source": c.source, "product_id": c.product_id, "rover": c.rover, "instrument": c.instrument,
+             "kind": c.kind, "size_px": [c.camera.width_px, c.camera.height_px], "reference_frame": c.reference_frame,
+             "linearity_source": c.linearity_source, "mast_az_deg": c.mast_az_deg, "mast_el_deg": c.mast_el_deg,
+             "config": c.config, "use": c.use, "summary": c.summary()} for c in cams]})
+        return 0
+    for c in cams:
+        out.print(c.summary(), markup=False, highlight=False, soft_wrap=True)
+    return 0
+
+
+def real_pair_outcome(r, json_out: bool) -> int:
+    """``mastaim import-pair``: the station archive written, its mast angles (and how they were estimated)."""
+    from dataclasses import asdict
+
+    est = asdict(r.estimated) if r.estimated is not None else None
+    if json_out:
+        print_json("mastaim.import_pair/1", {"station": str(r.root), "size_px": list(r.size_px), "bit_depth": r.bit_depth,
+                                             "azimuth_deg": r.azimuth_deg, "elevation_deg": r.elevation_deg,
+                                             "estimated": est})
+        return 0
+    out.print(f"station archive: {r.root} ({r.size_px[0]}x{r.size_px[1]} px, {r.bit_depth}-bit); mast azimuth "
+              f"{r.azimuth_deg:.2f} deg, elevation {r.elevation_deg:.2f} deg "
+              + ("(from the label)" if est is None else "(estimated, no label)"), markup=False, highlight=False)
+    if est is not None:
+        out.print("estimated: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                            for k, v in est.items()), markup=False, highlight=False, soft_wrap=True)
     return 0
 
 

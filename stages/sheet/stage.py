@@ -15,7 +15,7 @@ from pathlib import Path
 from pipeline.geometry.frames import T_site_rover_from_pose
 from pipeline.products.artifacts import displacement_exists, load_aim, load_displacement, sheet_path
 from pipeline.products.provenance import sheet_inputs
-from pipeline.products.sheet import build_sheet, write_sheet
+from pipeline.products.sheet import SCHEMA_PATH, build_sheet, write_sheet
 from pipeline.run.runner import Stage
 
 
@@ -42,8 +42,10 @@ class SheetStage(Stage):
         self.depends = ("pick", "displacement", "aim") if cross_station else ("pick", "aim")
 
     def inputs(self, ctx):
-        # the external files the sheet's provenance lists (the workspace's own products are upstream stages)
-        return {e["role"]: Path(e["path"]) for e in self._inputs(ctx) if e["role"] != "displacement"}
+        # the external files the sheet's provenance lists (the workspace's own products are upstream stages), and the
+        # sheet's JSON schema (a data file the code reads: an edit of it must make the sheet again)
+        files = {e["role"]: Path(e["path"]) for e in self._inputs(ctx) if e["role"] != "displacement"}
+        return {**files, "sheet_schema": SCHEMA_PATH}
 
     def _inputs(self, ctx) -> list[dict]:
         extra = []

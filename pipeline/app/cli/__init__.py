@@ -2,9 +2,10 @@
 one call into :mod:`pipeline.app` (or the core) and renders the result (:mod:`pipeline.app.render`).
 
     aim.py     aim, error-map                 aiming without a day
-    day.py     run, terrain, status, handoff, replay
+    day.py     run, terrain, status, handoff, replay, traverse
     pick.py    pick, serve                    on a workspace's terrain
-    rover.py   rover, spice, import-labels    configs and exports
+    rover.py   rover, spice, import-labels,   configs, exports and real data
+               cameras, import-pair
     check.py   simulate, calibrate            the plan against the world
     sample.py  sample, demo                   the embedded sample
     options.py the shared options (defined once); base.py the app, the error mapping, the parsers
@@ -22,8 +23,8 @@ The grammar every verb follows (``tests/test_cli_conventions.py`` checks each ve
   documents of their own), nothing else.  ``serve`` is the one verb without it: it prints no result, it
   serves until interrupted, and its results are its HTTP API's JSON (``/openapi.json``).
 - **``--out``**: where a verb's product is files, ``--out`` names it and is required (``run``, ``terrain``,
-  ``replay``, ``simulate``, ``calibrate``, ``error-map``, ``spice``, ``import-labels``, ``demo``; ``handoff``
-  writes into ``--to``).  Only ``aim`` (whose sheet is printed) and ``rover`` (``--urdf``, ``--spice``: the
+  ``replay``, ``traverse``, ``simulate``, ``calibrate``, ``error-map``, ``spice``, ``import-labels``,
+  ``import-pair``, ``demo``; ``handoff`` writes into ``--to``).  Only ``aim`` (whose sheet is printed) and ``rover`` (``--urdf``, ``--spice``: the
   exports) write files just when asked.  An output never lies inside an input archive.
 - **Overwriting**: an existing output *file* is refused unless ``--overwrite`` (``aim --out``, ``rover
   --urdf/--spice``); ``calibrate`` never overwrites a config.  An output *folder* belongs to its verb: a
@@ -33,7 +34,8 @@ The grammar every verb follows (``tests/test_cli_conventions.py`` checks each ve
   ``configs/rovers/`` or a YAML path, and an unknown name lists the known configs.
 - **Names**: one meaning per option name across verbs (``--rover``, ``--settings``, ``--targets``,
   ``--force``: accept thin DEM support, ``--id``, ``--block ROWSxCOLS``); workspaces are ``WS``.  The few
-  that differ on purpose (``sample --force`` rebuilds the cache, ``--out`` is what each verb writes, ...)
+  that differ on purpose (``sample --force`` rebuilds the cache, ``--out`` is what each verb writes,
+  ``import-pair --id`` names the station archive, ...)
   are listed with their reasons in the test.
 
 :func:`main` (the console entry point) sets the process's allocator first (:func:`pipeline.run.memory.

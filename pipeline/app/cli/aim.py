@@ -37,6 +37,10 @@ Block = Annotated[Optional[str], typer.Option(metavar="ROWSxCOLS", help="ROI blo
 JointSigma = Annotated[Optional[float], typer.Option(help=JOINT_SIGMA + " (default: the settings')")]
 TargetSigma = Annotated[Optional[float], typer.Option(help=TARGET_SIGMA + " (default: the settings')")]
 SheetOut = Annotated[Optional[Path], out_file_option("the sheet here (JSON, plus .txt beside it)")]
+AimWorkspace = Annotated[Optional[Path], typer.Option("--workspace", metavar="WS", help="the station's workspace: the "
+                                                      "day's pick and visibility checks on its terrain (refuses what "
+                                                      "the day refuses); without it every command is marked "
+                                                      "UNCHECKED")]
 
 
 @verb()
@@ -45,13 +49,15 @@ def aim(rover: Annotated[Optional[str], rover_option("the station's, else zhuron
         target_site: TargetSite = None, pose_ned: PoseNed = None, hpr: Hpr = None, target_id: TargetId = "target",
         range_m: RangeM = None, block: Block = None, window: Window = None, current: Current = None,
         settings: Settings = None, joint_sigma_deg: JointSigma = None, target_sigma_m: TargetSigma = None,
-        json_out: Json = False, out_file: SheetOut = None, overwrite: Overwrite = False):
+        workspace: AimWorkspace = None, json_out: Json = False, out_file: SheetOut = None,
+        overwrite: Overwrite = False):
     """Solve mast yaw/pitch for targets given in rover or site coordinates -> command sheet."""
     from ..adhoc import AimRequest
     from ..adhoc_verbs import aim_to_sheet
 
     req = AimRequest(rover, station, targets, target_rover, target_site, pose_ned, hpr, target_id, range_m,
-                     parse_block(block), window, current, settings, joint_sigma_deg, target_sigma_m)
+                     parse_block(block), window, current, settings, joint_sigma_deg, target_sigma_m,
+                     workspace=workspace)
     return render.sheet_outcome(aim_to_sheet(req, out_file, overwrite), json_out, out_file)
 
 

@@ -1,5 +1,6 @@
 """The day: ``run`` (the whole day of a station), ``terrain`` (its DEM and DOM only), ``status``, ``handoff``
-(the day again with an earlier station's targets) and ``replay`` (archived days again by keys)."""
+(the day again with an earlier station's targets), ``replay`` (archived days again by keys) and ``traverse``
+(the stations' days as one pose graph in site frames)."""
 
 import time
 from pathlib import Path
@@ -27,6 +28,9 @@ from .options import (
 
 Workspace = Annotated[Path, out_dir_option("of this station's workspace (its day resumes there by keys)")]
 Previous = Annotated[Optional[Path], typer.Option(help="workspace of the previous station (cross-station hand-off)")]
+TraverseDir = Annotated[Optional[Path], typer.Option("--traverse", metavar="DIR", help="traverse folder (mastaim "
+                                                     "traverse): the previous station posed where its graph puts it "
+                                                     "(default: its sheet's pose)")]
 DayRerun = Annotated[Optional[str], rerun_from_option(wired_stage_names())]
 TerrainRerun = Annotated[Optional[str], rerun_from_option(wired_stage_names("dem"))]
 
@@ -34,13 +38,13 @@ TerrainRerun = Annotated[Optional[str], rerun_from_option(wired_stage_names("dem
 @verb()
 def run(station: StationArg, ws: Workspace, targets: Targets = None, previous: Previous = None,
         settings: Settings = None, rover: DayRover = None, force: ThinForce = False, rerun_from: DayRerun = None,
-        block: Block = None, json_out: Json = False):
+        block: Block = None, traverse: TraverseDir = None, json_out: Json = False):
     """Daily planning: stereo -> cloud -> dem -> pick -> (displacement) -> aim -> sheet -> report."""
     from pipeline.app.day import make_request, run_day
 
     t0 = time.perf_counter()
     req = make_request(station, settings_file=settings, rover=rover, targets=targets, previous=previous, force=force,
-                       block=parse_block(block))
+                       block=parse_block(block), traverse=traverse)
     with render.progress() as pf:
         res = run_day(req, ws, rerun_from=rerun_from, progress_factory=pf, log=render.log_line)
     return render.day_outcome(res, json_out, time.perf_counter() - t0)
@@ -61,8 +65,11 @@ def terrain(station: StationArg, ws: Workspace, settings: Settings = None, rover
 
 
 @verb()
-def status(ws: WsArg, json_out: Json = False):
-    """Every stage of a workspace's day: fresh, stale or missing, and what changed."""
+def status(ws: Annotated[Path, typer.Argument(metavar="WS", help="workspace folder of a station's day, or a "
+                                             "traverse folder (its stations, poses and edges)")],
+           json_out: Json = False):
+    """Every stage of a workspace's day: fresh, stale or missing, and what changed (a traverse folder: the
+    traverse)."""
     from pipeline.app.day_verbs import workspace_status
 
     return render.status_outcome(workspace_status(ws), json_out)
@@ -75,12 +82,12 @@ def handoff(from_ws: Annotated[Path, typer.Option("--from", metavar="WS", help="
                                                 "run first: mastaim run STATION --out WS)")],
             target: Annotated[Optional[list[str]], typer.Option(help="target id to hand over (repeatable; default: "
                                                                 "the earlier sheet's out-of-range targets)")] = None,
-            json_out: Json = False):
+            traverse: TraverseDir = None, json_out: Json = False):
     """Cross-station: the new station's day with the earlier station's targets handed over (same stages as run)."""
     from pipeline.app.day_verbs import handoff_day
 
     with render.progress() as pf:
-        res = handoff_day(from_ws, to_ws, target, progress_factory=pf, log=render.log_line)
+        res = handoff_day(from_ws, to_ws, target, progress_factory=pf, log=render.log_line, traverse=traverse)
     return render.sheet_outcome(res.sheet, json_out, res.sheet_path)
 
 
@@ -101,3 +108,22 @@ def replay(archives: Annotated[list[Path], typer.Argument(metavar="WS...", help=
     with render.err.status(f"replaying {len(archives)} station(s) ..."):
         results = do_replay(archives, out_dir, rover, jobs, scheduler)
     return render.replay_outcome(results, json_out)
+
+
+@verb()
+def traverse(workspaces: Annotated[list[Path], typer.Argument(metavar="WS...", help="workspaces of the stations' "
+                                                              "days, in driving order")],
+             out_dir: Annotated[Path, out_dir_option("for traverse.json")],
+             new_frame: Annotated[Optional[list[str]], typer.Option("--new-frame", metavar="WS_OR_ID", help="a "
+                                                                    "station (its workspace or id) opening a new "
+                                                                    "site frame at its rover (repeatable)")] = None,
+             loop_closures: Annotated[bool, typer.Option("--loop-closures/--no-loop-closures", help="also register "
+                                                         "each station against nearby earlier ones (the rover "
+                                                         "back near earlier ground)")] = True,
+             json_out: Json = False):
+    """The stations' days as one traverse: odometry and registrations solved as a pose graph, in site frames."""
+    from pipeline.app.day_verbs import traverse_of
+
+    with render.err.status(f"solving the traverse of {len(workspaces)} station(s) ..."):
+        tr = traverse_of(workspaces, out_dir, new_frame or [], loop_closures, log=render.log_line)
+    return render.traverse_outcome(tr, out_dir, json_out)

@@ -17,17 +17,20 @@ DomPx = Annotated[Optional[tuple[float, float]], coords("ROW COL", "target at a 
                                                         "--dom-px")]
 Navcam = Annotated[Optional[tuple[str, float, float]], coords("PAIR U V", "target at a navcam pixel (left image)",
                                                               "--target-navcam", "--navcam")]
+Replace = Annotated[bool, typer.Option("--replace", help="pick again a target id this station already picked (its "
+                                       "earlier observation here is dropped)")]
 PickRange = Annotated[tuple[float, float], coords("MIN MAX", "allowed MSCam-target distance (m)", "--range-m")]
 
 
 @verb()
 def pick(ws: WsArg, targets: Targets = None, site: Site = None, dom_px: DomPx = None, navcam: Navcam = None,
          target_id: TargetId = "target", range_m: PickRange = SCIENCE_RANGE_M, force: ThinForce = False,
-         json_out: Json = False):
+         replace: Replace = False, json_out: Json = False):
     """Pick targets on the rebuilt terrain into the workspace catalogue (3-D point and sigma)."""
     from pipeline.app.adhoc_verbs import pick_given
 
-    picked, refused, cat = pick_given(ws, targets, site, dom_px, navcam, target_id, range_m, force, render.log_line)
+    picked, refused, cat = pick_given(ws, targets, site, dom_px, navcam, target_id, range_m, force, render.log_line,
+                                     replace=replace)
     return render.picks_outcome(picked, refused, cat, json_out)
 
 
