@@ -32,6 +32,7 @@ from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
 
 if TYPE_CHECKING:
+    from pipeline.geometry.roi import RoiBlock
     from pipeline.products.terrain import TerrainProducts
 
 
@@ -119,6 +120,16 @@ class PreviousStation:
         return hashlib.sha256((np.round(self.T_site_rover, 9) + 0.0).tobytes()).hexdigest()[:16]
 
 
+def roi_block(model: RoverModel, spec: BlockSpec | dict | None = None) -> RoiBlock:
+    """The MSCam ROI block of a target's ``block`` (rows, cols, top_left_window; None: the rover's default block)."""
+    grid = model.mscam.grid
+    if spec is None:
+        return grid.block(*model.mscam.default_block)
+    if isinstance(spec, dict):
+        spec = BlockSpec(**spec)
+    return grid.block(spec.rows, spec.cols, spec.top_left_window)
+
+
 @dataclass(frozen=True)
 class BuiltStation:
     """A station as its workspace built it: what the aim decision, the picking page and calibration read.
@@ -172,15 +183,9 @@ class BuiltStation:
             return self
         return replace(self, _terrain={key: other._terrain[key]})
 
-    def block(self, spec: BlockSpec | dict | None = None):
-        """The MSCam ROI block of ``spec`` (a target's ``block``: rows, cols, top_left_window; None: the rover's
-        default block)."""
-        grid = self.model.mscam.grid
-        if spec is None:
-            return grid.block(*self.model.mscam.default_block)
-        if isinstance(spec, dict):
-            spec = BlockSpec(**spec)
-        return grid.block(spec.rows, spec.cols, spec.top_left_window)
+    def block(self, spec: BlockSpec | dict | None = None) -> RoiBlock:
+        """The MSCam ROI block of a target's ``block`` (:func:`roi_block`)."""
+        return roi_block(self.model, spec)
 
     def aim_px(self, block: BlockSpec | dict | None = None) -> tuple[float, float]:
         """The MSCam pixel (u, v) a target is aimed at: the centre of ``block`` (None: the default block)."""

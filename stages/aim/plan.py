@@ -22,7 +22,7 @@ from pipeline.inputs.settings import Settings
 from pipeline.inputs.targets import Target
 from pipeline.pointing.solve import aim_target
 from pipeline.pointing.uncertainty import predict_aiming_error
-from pipeline.products.sheet import aiming_error_limits
+from pipeline.products.context import roi_block
 from pipeline.products.results import (
     AimingErrorInfo,
     BlockInfo,
@@ -34,6 +34,7 @@ from pipeline.products.results import (
     SolverInfo,
     TargetInfo,
 )
+from pipeline.products.sheet import aiming_error_limits
 from pipeline.rover.fitting import Param, pixel_jacobian
 from pipeline.rover.model import RoverModel
 
@@ -68,13 +69,7 @@ def plan_command(model: RoverModel, t: Target, T_site_rover: np.ndarray | None, 
         raise TargetRefused(t.id, "rover_body", f"the target at rover X Y Z {np.round(p_rover, 3).tolist()} m is inside "
                             f"the rover body box {list(body.min_m)}..{list(body.max_m)} m of {model.name!r}")
     cam = model.mscam
-    grid = cam.grid
-    if block_override is not None:
-        block = block_override
-    elif t.block is not None:
-        block = grid.block(t.block.rows, t.block.cols, t.block.top_left_window)
-    else:
-        block = grid.block(*cam.default_block)
+    block = block_override if block_override is not None else roi_block(model, t.block)
     sol = aim_target(model, p_rover, block.centre_px, current_deg, settings.solver, target_id=t.id)
     lo, hi = t.range_m
     if not lo <= sol.range_m <= hi:
