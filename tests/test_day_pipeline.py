@@ -169,6 +169,24 @@ def _mscam_boresight_config(src: Path, dst: Path) -> Path:
     return dst
 
 
+def test_a_new_yaw_limit_reruns_only_what_aims(mini_runs, tmp_path):
+    """The navcams' images were taken at the angles they record, whatever the joint limits: a new yaw limit
+    leaves stereo, cloud, dem and pick fresh and reruns aim, sheet and report (it reran the terrain before)."""
+    from pipeline.app.replay import replay
+    from pipeline.rover.model import RoverModel
+    from pipeline.rover.parts import capture_part, chain_part
+
+    cfg = yaml.safe_load((mini_runs["build"] / "A" / "rover.yaml").read_text())
+    cfg["frames"]["mast_yaw"]["joint"]["limits_deg"] = [-170.0, 170.0]
+    new = tmp_path / "limits.yaml"
+    new.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    old_m, new_m = RoverModel.load(mini_runs["build"] / "A" / "rover.yaml"), RoverModel.load(new)
+    assert capture_part(old_m, "navcam_left") == capture_part(new_m, "navcam_left")
+    assert chain_part(old_m, "navcam_left") != chain_part(new_m, "navcam_left")
+    (a,) = replay([mini_runs["root"] / "A"], tmp_path / "out", rover=str(new), jobs=1)
+    assert a["reran"] == ["aim", "sheet", "report"], a["reran"]
+
+
 def test_replay_unchanged_reuses_every_stage_and_an_mscam_change_reruns_aim_sheet_report(mini_runs, tmp_path,
                                                                                       monkeypatch):
     import pipeline.products.terrain_warm as tw

@@ -16,16 +16,31 @@ from pipeline.rover.model import RoverModel
 from pipeline.run.runner import Digest
 
 
-def spec_digest(model: RoverModel, frames: list[str], cameras: list[str]) -> Digest:
-    """sha256 of the config entries of ``frames`` and ``cameras`` (canonical JSON of the validated specs)."""
-    part = {"frames": {f: model.config.frames[f].model_dump(mode="json") for f in sorted(set(frames))},
+def spec_digest(model: RoverModel, frames: list[str], cameras: list[str], limits: bool = True) -> Digest:
+    """sha256 of the config entries of ``frames`` and ``cameras`` (canonical JSON of the validated specs);
+    ``limits=False`` leaves the joints' ``limits_deg`` out (the geometry at given angles does not use them)."""
+    def frame(f):
+        d = model.config.frames[f].model_dump(mode="json")
+        if not limits and isinstance(d.get("joint"), dict):
+            d["joint"].pop("limits_deg", None)
+        return d
+
+    part = {"frames": {f: frame(f) for f in sorted(set(frames))},
             "cameras": {c: model.config.cameras[c].model_dump(mode="json") for c in sorted(set(cameras))}}
     return Digest(hashlib.sha256(json.dumps(part, sort_keys=True).encode()).hexdigest())
 
 
 def chain_part(model: RoverModel, camera: str) -> Digest:
-    """The chain ``rover`` -> the camera's optical frame, and the camera's intrinsics."""
+    """The chain ``rover`` -> the camera's optical frame with its joints' limits, and the camera's intrinsics:
+    what aiming reads (a command must lie within the limits)."""
     return spec_digest(model, model.chain(model.camera(camera).frame), [camera])
+
+
+def capture_part(model: RoverModel, camera: str) -> Digest:
+    """The chain ``rover`` -> the camera's optical frame without the joints' limits, and its intrinsics: what
+    the stages that place recorded images read (the navcams' captures were taken at the angles they record,
+    whatever the limits say), so a new yaw limit leaves the terrain alone."""
+    return spec_digest(model, model.chain(model.camera(camera).frame), [camera], limits=False)
 
 
 def stereo_part(model: RoverModel, left: str, right: str) -> Digest:

@@ -47,7 +47,7 @@ class AimStage(Stage):
 
     def inputs(self, ctx):
         st = ctx.station
-        d = {"rover:mscam": chain_part(ctx.model, "mscam"), "rover:body": body_part(ctx.model),
+        d = {"rover:mscam": chain_part(ctx.model, ctx.model.mscam.name), "rover:body": body_part(ctx.model),
              "rover:calibration": calibration_part(ctx.model),
              "station.yaml": st.root / "station.yaml", "navcam.yaml": st.root / "navcam.yaml"}
         if self.cross_station:

@@ -7,7 +7,7 @@ from pathlib import Path
 from pipeline.errors import TargetRefused
 from pipeline.products.artifacts import save_picks
 from pipeline.products.results import PickResult, Refusal
-from pipeline.rover.parts import chain_part
+from pipeline.rover.parts import capture_part
 from pipeline.run.runner import Digest, Stage
 
 from .picking import pick
@@ -24,7 +24,7 @@ class PickStage(Stage):
 
     def inputs(self, ctx):
         st = ctx.station
-        d = {"rover:navcam_chain": chain_part(ctx.model, st.navcam.camera_left),
+        d = {"rover:navcam_chain": capture_part(ctx.model, st.navcam.camera_left),
              "station.yaml": st.root / "station.yaml", "navcam.yaml": st.root / "navcam.yaml"}
         d["targets"] = ctx.targets_path if ctx.targets_path is not None else Digest("none")
         return d

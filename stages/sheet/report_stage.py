@@ -83,7 +83,7 @@ class ReportStage(Stage):
         self.depends = ("dem", "pick", "displacement", "sheet") if cross_station else ("dem", "pick", "sheet")
 
     def inputs(self, ctx):
-        return {"rover:mscam": chain_part(ctx.model, "mscam"), "station.yaml": ctx.station.root / "station.yaml"}
+        return {"rover:mscam": chain_part(ctx.model, ctx.model.mscam.name), "station.yaml": ctx.station.root / "station.yaml"}
 
     def run(self, ctx, out: Path, progress):
         from .report import build_scene, earlier_stations, write_report

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.products.artifacts import disparity_px, load_disparity16, load_rect_left, load_rectification
-from pipeline.rover.parts import chain_part
+from pipeline.rover.parts import capture_part
 from pipeline.run.runner import Stage
 from pipeline.stereo.points import triangulate
 
@@ -31,7 +31,7 @@ class CloudStage(Stage):
 
     def inputs(self, ctx):
         st = ctx.station
-        return {"rover:navcam_chain": chain_part(ctx.model, st.navcam.camera_left),
+        return {"rover:navcam_chain": capture_part(ctx.model, st.navcam.camera_left),
                 "navcam.yaml": st.root / "navcam.yaml", "station.yaml": st.root / "station.yaml"}
 
     def run(self, ctx, out: Path, progress):
