@@ -4,11 +4,13 @@ A click becomes a :class:`~pipeline.inputs.targets.Target` (``dom_px``, ``navcam
 ``site_ned_m``, as in a targets file) and goes through the code the day uses:
 ``stages.pick.picking.pick`` (what ``mastaim pick`` runs) resolves it on the
 committed terrain; ``stages.aim.judge.judgement`` decides it at the
-workspace's built station (``BuiltStation``), the decision the aim stage makes
-(the DEM visibility check, the mast solution, out of range the drive advice).  Saving adds the pick to the catalogue and
-to the day's targets file (``day_targets``) under the workspace lock; building
-the sheet runs the day (``pipeline.app.day.run_day``) with that file.  Nothing
-is written anywhere but inside the workspace.
+workspace's built station (``BuiltStation``): the aim stage's own decision (the
+DEM visibility check with the pick's sigma, the run's ROI block, the mast
+solution; out of range, the drive advice and its suggested pose).  Saving adds
+the pick to the catalogue and to the day's targets file (``day_targets``) under
+the workspace lock; building the sheet runs the day
+(``pipeline.app.day.run_day``) with that file.  Nothing is written anywhere but
+inside the workspace.
 """
 
 from __future__ import annotations
@@ -397,7 +399,7 @@ class Session:
                     picked_by=c["target"]["picked_by"], note=c["target"].get("note"))
         for r in sheet["refused"]:
             tid = r["target_id"]
-            st = TargetState(id=tid, status="refused", refusal=Refusal.model_validate(r))
+            st = TargetState(id=tid, status="refused", refusal=Refusal.model_validate(r.model_dump()))
             pk = picks.get(tid) if picks else None
             if pk is not None:
                 st.site_ned_m, st.position_source = pk.site_ned_m, "pick at this station"
@@ -488,7 +490,7 @@ class Session:
         secs = time.perf_counter() - t0
         self.view()
         return SheetBuilt(station=res.station, seconds=round(secs, 3), commands=[c["target_id"] for c in res.commands],
-                          refused=[Refusal.model_validate(r) for r in res.refused],
+                          refused=[Refusal.model_validate(r.model_dump()) for r in res.refused],
                           stages={s["stage"]: s["status"] for s in res.run_log["stages"]},
                           sheet_json_url="/api/sheet.json", sheet_txt_url="/api/sheet.txt")
 
