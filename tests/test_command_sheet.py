@@ -24,7 +24,7 @@ def sheet(model):
     cmds, refused = _dicts(*plan_targets(model, ts, None, Settings()))
     return build_sheet(station=None, rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
                        settings=Settings(), rover_pose=None, current_mast_deg=(0, 0),
-                       commands=cmds, refused=refused)
+                       commands=cmds, refused=refused).to_json_dict()  # as its file holds it: edited by the tests
 
 
 def test_sheet_validates_and_has_the_contract_fields(sheet):
@@ -61,7 +61,7 @@ def test_write_is_atomic_and_validates_first(sheet, tmp_path):
     path = tmp_path / "sheet.json"
     write_sheet(sheet, path)
     before = path.read_bytes()
-    assert load_sheet(path)["commands"][0]["target_id"] == "a"
+    assert load_sheet(path).commands[0].target_id == "a"
     broken = json.loads(before)
     broken["commands"][0]["mast"]["yaw_deg"] = float("nan")
     with pytest.raises(MastaimError):
@@ -99,8 +99,8 @@ def full_sheet(model):
               "source": "telemetry"}
     s = build_sheet(station="X", rover=model, inputs=[{"role": "rover", "path": str(model.path), "sha256": model.sha256}],
                     settings=Settings(), rover_pose=pose_d, current_mast_deg=(0, 0), commands=cmds, refused=refused)
-    assert len(s["commands"]) == 2 and len(s["refused"]) == 1
-    return s
+    assert len(s.commands) == 2 and len(s.refused) == 1
+    return s.to_json_dict()
 
 
 def _set(sheet, path, value):
@@ -181,7 +181,7 @@ def test_rover_checks_before_writing(full_sheet, model, write_rover, tmp_path):
     small_model = __import__("pipeline.rover.model", fromlist=["RoverModel"]).RoverModel.load(write_rover(edit=small))
     cmds, refused = _dicts(*plan_targets(small_model, [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0))], None, Settings()))
     s2 = build_sheet(station=None, rover=small_model, inputs=[], settings=Settings(), rover_pose=None,
-                     current_mast_deg=(0, 0), commands=cmds, refused=refused)
+                     current_mast_deg=(0, 0), commands=cmds, refused=refused).to_json_dict()
     validate_sheet(s2, small_model)
     s2["commands"][0]["mscam"]["predicted_target_px"] = [1500.0, 500.0]  # outside this rover's 1024
     validate_sheet(s2)
@@ -216,20 +216,20 @@ def test_refusal_only_daily_run_still_has_its_sheet(mini_runs, tmp_path):
     from tests.conftest import MINI_SETTINGS
 
     shutil.copytree(mini_runs["root"] / "A", ws)  # the terrain stages stay fresh: only picking and planning rerun
-    far = next(t for t in mini_runs["A"].sheet["refused"] if t["check"] == "science_range")
+    far = next(t for t in mini_runs["A"].sheet.refused if t.check == "science_range")
     site = next(t for t in yaml.safe_load((mini_runs["build"] / "A" / "targets.yaml").read_text())["targets"]
-                if t["id"] == far["target_id"])["site_ned_m"]
+                if t["id"] == far.target_id)["site_ned_m"]
     tf = tmp_path / "targets.yaml"
     tf.write_text(yaml.safe_dump({"targets": [{"id": "too_far", "site_ned_m": site, "range_m": [1.5, 2.5]},
                                               {"id": "off_dem", "site_ned_m": [40.0, 40.0, 0.0], "range_m": [1.5, 60.0]}]}))
     res = run_day(make_request(mini_runs["build"] / "A", targets=tf, settings_file=MINI_SETTINGS), ws)
     sheet = res.sheet
     assert [s["status"] for s in res.run_log["stages"]][:3] == ["fresh"] * 3
-    assert sheet is not None and sheet["commands"] == []
-    assert {r["target_id"]: r["check"] for r in sheet["refused"]} == {"too_far": "science_range", "off_dem": "pick"}
-    assert sheet["rover_pose"]["source"] == "telemetry"
+    assert sheet is not None and sheet.commands == []
+    assert {r.target_id: r.check for r in sheet.refused} == {"too_far": "science_range", "off_dem": "pick"}
+    assert sheet.rover_pose.source == "telemetry"
     write_sheet(sheet, ws / "sheet.json")
-    assert load_sheet(ws / "sheet.json")["refused"][0]["advice"]
+    assert load_sheet(ws / "sheet.json").refused[0].advice
 
 
 def test_rendering_shows_everything_a_reviewer_checks(full_sheet):
@@ -297,7 +297,7 @@ def test_image_size_rules_of_a_camera_wider_than_tall(write_rover):
     assert m.mscam.grid.n_windows == 48
     cmds, refused = _dicts(*plan_targets(m, [Target(id="a", rover_m=(-0.3, 0.5, 3.0), range_m=(1.5, 6.0))], None, Settings()))
     s = build_sheet(station=None, rover=m, inputs=[], settings=Settings(), rover_pose=None, current_mast_deg=(0, 0),
-                    commands=cmds, refused=refused)
+                    commands=cmds, refused=refused).to_json_dict()
     validate_sheet(s, m)
     mc = s["commands"][0]["mscam"]
     mc["predicted_target_px"] = [1800.0, 1535.0]  # u beyond the height, v inside it: inside
@@ -330,10 +330,10 @@ def test_day_without_targets_has_terrain_report_and_an_empty_sheet(mini_build, m
     ws = tmp_path / "ws"
     shutil.copytree(mini_runs["root"] / "A", ws)
     res = run_day(make_request(st, settings_file=MINI_SETTINGS), ws)
-    assert res.sheet["commands"] == [] and res.sheet["refused"] == []
+    assert res.sheet.commands == [] and res.sheet.refused == []
     assert [s["stage"] for s in res.run_log["stages"]][-2:] == ["sheet", "report"]
     assert (ws / "stages" / "dem" / "dem.tif").is_file()
-    assert load_sheet(res.sheet_path)["commands"] == []
+    assert load_sheet(res.sheet_path).commands == []
     assert "(none: there were no targets)" in res.sheet_path.with_suffix(".txt").read_text()
     assert "None: there were no targets." in (ws / "stages" / "report" / "report.md").read_text()
 
@@ -447,17 +447,17 @@ def test_a_command_no_terrain_check_passed_says_unchecked_everywhere(mini_build,
     r = CliRunner().invoke(app, ["aim", "--station", str(mini_build / "A"), "--out", str(out)])
     assert r.exit_code == 3, r.output  # rock_nav (navcam) and soil_far refused
     sheet = load_sheet(out)
-    assert {c["target_id"] for c in sheet["commands"]} >= {"soil_hidden"}
-    assert all(c["unchecked"] == ["pick", "visibility"] for c in sheet["commands"])
+    assert {c.target_id for c in sheet.commands} >= {"soil_hidden"}
+    assert all(c.unchecked == ["pick", "visibility"] for c in sheet.commands)
     txt = out.with_suffix(".txt").read_text()
-    rows = [ln for ln in txt.splitlines() if ln.split()[:1] in ([c["target_id"]] for c in sheet["commands"])]
+    rows = [ln for ln in txt.splitlines() if ln.split()[:1] in ([c.target_id] for c in sheet.commands)]
     table = [ln for ln in rows if "same_station" in ln and "(" not in ln]
-    assert len(table) == len(sheet["commands"]) and all("UNCHECKED: pick,visibility" in ln for ln in table)
-    assert sum("UNCHECKED" in ln and "picked by" in ln for ln in rows) == len(sheet["commands"])
+    assert len(table) == len(sheet.commands) and all("UNCHECKED: pick,visibility" in ln for ln in table)
+    assert sum("UNCHECKED" in ln and "picked by" in ln for ln in rows) == len(sheet.commands)
     assert txt.count("WARNING") == 1 and "soil_hidden (pick+visibility)" in unchecked_warning(sheet)
     cli_rows = [ln for ln in r.stdout.splitlines() if "soil_hidden" in ln]
     assert cli_rows and "UNCHECKED pick,visibility" in cli_rows[0]
-    hidden = copy.deepcopy(sheet)
+    hidden = copy.deepcopy(sheet.to_json_dict())
     hidden["commands"][0]["unchecked"] = []
     assert any("unchecked" in e for e in rule_errors(hidden))
     del hidden["commands"][0]["unchecked"]
@@ -473,10 +473,9 @@ def test_aim_on_the_workspace_terrain_refuses_what_the_day_refuses(mini_runs):
     day = mini_runs["A"].sheet
     s = aim_sheet(AimRequest(workspace=mini_runs["root"] / "A"))
     validate_sheet(s)
-    assert [(r["target_id"], r["check"]) for r in s["refused"]] == [(r["target_id"], r["check"]) for r in day["refused"]]
-    assert ("soil_hidden", "visibility") in [(r["target_id"], r["check"]) for r in s["refused"]]
-    assert [(c["target_id"], c["mast"], c["unchecked"]) for c in s["commands"]] == \
-        [(c["target_id"], c["mast"], []) for c in day["commands"]]
+    assert [(r.target_id, r.check) for r in s.refused] == [(r.target_id, r.check) for r in day.refused]
+    assert ("soil_hidden", "visibility") in [(r.target_id, r.check) for r in s.refused]
+    assert [(c.target_id, c.mast, c.unchecked) for c in s.commands] == [(c.target_id, c.mast, []) for c in day.commands]
     assert unchecked_warning(s) is None and unchecked_warning(day) is None
     with pytest.raises(BadInput, match="--pose-ned/--hpr"):
         aim_sheet(AimRequest(workspace=mini_runs["root"] / "A", pose_ned=(0, 0, 0), hpr=(0, 0, 0)))
@@ -492,7 +491,7 @@ def test_a_sheet_from_before_the_unchecked_list_reads_with_it_derived(sheet, tmp
         del c["unchecked"]
     p = tmp_path / "old.json"
     p.write_text(json.dumps(old))
-    assert [c["unchecked"] for c in load_sheet(p)["commands"]] == [["pick", "visibility"]] * len(old["commands"])
+    assert [c.unchecked for c in load_sheet(p).commands] == [["pick", "visibility"]] * len(old["commands"])
     old["commands"][0]["checks"]["visibility"] = "passed"
     p.write_text(json.dumps(old))
-    assert load_sheet(p)["commands"][0]["unchecked"] == []
+    assert load_sheet(p).commands[0].unchecked == []

@@ -29,6 +29,7 @@ from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target, load_targets
 from pipeline.products.sheet import build_sheet, write_sheet
+from pipeline.products.sheet_model import Sheet, SheetInput
 from pipeline.rover.model import RoverModel
 from stages.aim.plan import plan_targets
 
@@ -225,13 +226,13 @@ def test_day_sheets_reproduce_the_fk(mini_runs, tmp_path):
 
 
 # ------------------------------------------------------------------ kernels that travel, epochs of the plan
-def _with_station(sheet: dict, tmp_path, start_utc: str) -> dict:
+def _with_station(sheet: Sheet, tmp_path, start_utc: str) -> Sheet:
     """The sheet as if planned from a station.yaml whose start_utc is ``start_utc``."""
     f = tmp_path / "station" / "station.yaml"
     f.parent.mkdir(parents=True, exist_ok=True)
     f.write_text(f"id: A\nstart_utc: '{start_utc}'\n")
     s = copy.deepcopy(sheet)
-    s["inputs"].append({"role": "station:station.yaml", "path": str(f), "sha256": file_sha256(f)})
+    s.inputs.append(SheetInput(role="station:station.yaml", path=str(f), sha256=file_sha256(f)))
     return s
 
 

@@ -94,7 +94,7 @@ def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | 
     sheet = read_sheet(sheet_path(w))
     picks = load_picks(w)
     todo = list(handoff) if handoff is not None else \
-        [r["target_id"] for r in sheet["refused"] if r["check"] == "science_range"]
+        [r.target_id for r in sheet.refused if r.check == "science_range"]
     picked = [p.id for p in picks.picked]
     unknown = [t for t in todo if t not in picked]
     if handoff is not None and unknown:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from pipeline.files.atomic import atomic_write_text
 from pipeline.files.strict_io import read_data
+from pipeline.products.sheet_model import Sheet
 from pipeline.run.memory import keep_freed_memory
 from pipeline.tools.simulator.closed_loop import LoopResult, simulate_sheet
 from pipeline.tools.simulator.sample import ensure_sample
@@ -23,9 +24,9 @@ from .day import make_request, run_day, run_stages
 PREVIEW_SCALE = 4
 
 
-def closed_loop_cached(sheet: dict, station_dir: Path, out_dir: Path) -> dict[str, LoopResult]:
+def closed_loop_cached(sheet: Sheet, station_dir: Path, out_dir: Path) -> dict[str, LoopResult]:
     """Closed-loop results of a sheet on the truth, reused while the sheet's commands are unchanged."""
-    key = hashlib.sha256(json.dumps([sheet["commands"], str(station_dir), PREVIEW_SCALE], sort_keys=True).encode()).hexdigest()
+    key = hashlib.sha256(json.dumps([sheet.to_json_dict()["commands"], str(station_dir), PREVIEW_SCALE], sort_keys=True).encode()).hexdigest()
     cache = out_dir / "closed_loop.json"
     if cache.exists():
         data = read_data(cache)[0]
@@ -72,7 +73,7 @@ def demo(out_dir: Path, progress_factory=None, log=lambda m: None, build: Path |
                 bg.shutdown()  # its process would keep its peak memory (pipeline/run/memory.py) for nothing
             res = run_day(make_request(build / sid, settings_file=settings_file, previous=prev), ws[sid],
                           progress_factory=progress_factory, log=log)
-            n_cmd, n_ref = len(res.sheet["commands"]), len(res.sheet["refused"])
+            n_cmd, n_ref = len(res.sheet.commands), len(res.sheet.refused)
             log(f"station {sid}: {n_cmd} commands, {n_ref} refused; sheet {res.sheet_path}, report "
                 f"{ws[sid]}/stages/report/report.md ({time.perf_counter() - t0:.0f} s); its true MSCam frames "
                 "render in the background")

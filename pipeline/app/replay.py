@@ -25,6 +25,7 @@ from pydantic import BaseModel
 
 from pipeline.errors import BadInput
 from pipeline.products.sheet import load_sheet
+from pipeline.products.sheet_model import Sheet
 from pipeline.products.terrain_warm import drop_warm, warm
 from pipeline.run import idle
 
@@ -42,29 +43,29 @@ class ReplayResult(BaseModel):
     rows: list[dict]
 
 
-def diff_sheets(old: dict, new: dict) -> list[dict]:
+def diff_sheets(old: Sheet, new: Sheet) -> list[dict]:
     """Per target: angle changes (deg), window and predicted-pixel changes, refusals that appeared or went."""
     rows = []
-    oc = {c["target_id"]: c for c in old["commands"]}
-    nc = {c["target_id"]: c for c in new.get("commands", [])}
-    orf = {r["target_id"]: r for r in old.get("refused", [])}
-    nrf = {r["target_id"]: r for r in new.get("refused", [])}
+    oc = {c.target_id: c for c in old.commands}
+    nc = {c.target_id: c for c in new.commands}
+    orf = {r.target_id: r for r in old.refused}
+    nrf = {r.target_id: r for r in new.refused}
     for tid in sorted(set(oc) | set(nc) | set(orf) | set(nrf)):
         a, b = oc.get(tid), nc.get(tid)
         row = {"target_id": tid}
         if a and b:
-            row.update(status="commanded", d_yaw_deg=b["mast"]["yaw_deg"] - a["mast"]["yaw_deg"],
-                       d_pitch_deg=b["mast"]["pitch_deg"] - a["mast"]["pitch_deg"],
-                       windows_changed=a["mscam"]["roi_windows"] != b["mscam"]["roi_windows"],
-                       d_predicted_px=[b["mscam"]["predicted_target_px"][k] - a["mscam"]["predicted_target_px"][k]
+            row.update(status="commanded", d_yaw_deg=b.mast.yaw_deg - a.mast.yaw_deg,
+                       d_pitch_deg=b.mast.pitch_deg - a.mast.pitch_deg,
+                       windows_changed=a.mscam.roi_windows != b.mscam.roi_windows,
+                       d_predicted_px=[b.mscam.predicted_target_px[k] - a.mscam.predicted_target_px[k]
                                        for k in range(2)],
-                       old=[a["mast"]["yaw_deg"], a["mast"]["pitch_deg"]], new=[b["mast"]["yaw_deg"], b["mast"]["pitch_deg"]])
+                       old=[a.mast.yaw_deg, a.mast.pitch_deg], new=[b.mast.yaw_deg, b.mast.pitch_deg])
         elif a and not b:
-            row.update(status="now refused", reason=nrf.get(tid, {}).get("reason", "missing"))
+            row.update(status="now refused", reason=nrf[tid].reason if tid in nrf else "missing")
         elif b and not a:
-            row.update(status="now commanded", new=[b["mast"]["yaw_deg"], b["mast"]["pitch_deg"]])
+            row.update(status="now commanded", new=[b.mast.yaw_deg, b.mast.pitch_deg])
         else:
-            row.update(status="refused in both", reason=nrf[tid]["check"] if tid in nrf else "")
+            row.update(status="refused in both", reason=nrf[tid].check if tid in nrf else "")
         rows.append(row)
     return rows
 

@@ -439,23 +439,23 @@ def _utc_et(utc: str) -> float | None:
             return None
 
 
-def _station_start_utc(sheet: dict) -> str | None:
+def _station_start_utc(sheet) -> str | None:
     """``start_utc`` of the station.yaml the sheet was planned from, if it is still that file (same sha256)."""
     from pipeline.files.strict_io import read_data
 
-    for inp in sheet.get("inputs") or []:
-        if inp.get("role") == "station:station.yaml" and inp.get("path"):
-            f = Path(inp["path"])
+    for inp in sheet.inputs or []:
+        if inp.role == "station:station.yaml" and inp.path:
+            f = Path(inp.path)
             try:
                 raw, sha = read_data(f)
-                if sha == inp.get("sha256") and isinstance(raw, dict) and isinstance(raw.get("start_utc"), str):
+                if sha == inp.sha256 and isinstance(raw, dict) and isinstance(raw.get("start_utc"), str):
                     return raw["start_utc"]
             except (OSError, BadInput):
                 return None
     return None
 
 
-def plan_epoch(sheet: dict, epoch_utc: str | None = None) -> PlanEpoch:
+def plan_epoch(sheet, epoch_utc: str | None = None) -> PlanEpoch:
     """The first command's epoch: ``epoch_utc`` if given, else the station's ``start_utc`` when it is a UTC time,
     else the sheet's ``created_utc``.  BadInput for an epoch that is not a UTC time or lies before J2000."""
     if epoch_utc is not None:
@@ -463,7 +463,7 @@ def plan_epoch(sheet: dict, epoch_utc: str | None = None) -> PlanEpoch:
     else:
         st = _station_start_utc(sheet)
         cands = [(st, "station.yaml start_utc", None)] if st and _utc_et(st) is not None else []
-        cands.append((sheet["created_utc"], "sheet created_utc (the station gives no UTC start time)", "created_utc"))
+        cands.append((sheet.created_utc, "sheet created_utc (the station gives no UTC start time)", "created_utc"))
     utc, source, field_ = cands[0]
     et0 = _utc_et(utc)
     if et0 is None:
@@ -473,14 +473,14 @@ def plan_epoch(sheet: dict, epoch_utc: str | None = None) -> PlanEpoch:
     return PlanEpoch(str(utc), source, et0)
 
 
-def command_epochs(sheet: dict, step_s: float = 60.0, hold_s: float = 30.0,
+def command_epochs(sheet, step_s: float = 60.0, hold_s: float = 30.0,
                    epoch: PlanEpoch | None = None) -> list[CommandEpoch]:
     """Command k holds on ``[et0 + k step_s, et0 + k step_s + hold_s]``, et0 the plan's epoch (:func:`plan_epoch`)."""
     if not 0 < hold_s < step_s:
         raise BadInput(f"hold {hold_s} s / step {step_s} s: expected 0 < hold < step", field="hold_s")
     et0 = (epoch or plan_epoch(sheet)).et_s
-    return [CommandEpoch(c["target_id"], float(c["mast"]["yaw_deg"]), float(c["mast"]["pitch_deg"]),
-                         et0 + k * step_s, et0 + k * step_s + hold_s) for k, c in enumerate(sheet["commands"])]
+    return [CommandEpoch(c.target_id, float(c.mast.yaw_deg), float(c.mast.pitch_deg),
+                         et0 + k * step_s, et0 + k * step_s + hold_s) for k, c in enumerate(sheet.commands)]
 
 
 def joint_rotation(model, frame: str, yaw_deg: float, pitch_deg: float) -> np.ndarray:
@@ -495,12 +495,12 @@ def _c_matrix(R_ref_frame: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
-def sheet_pose_T(sheet: dict) -> np.ndarray | None:
+def sheet_pose_T(sheet) -> np.ndarray | None:
     """T_site_rover of the sheet's rover pose (None if the sheet has none)."""
-    p = sheet.get("rover_pose")
+    p = sheet.rover_pose
     if p is None:
         return None
-    return T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
+    return T_site_rover_from_pose(p.position_ned_m, p.heading_deg, p.pitch_deg, p.roll_deg)
 
 
 @dataclass
@@ -613,7 +613,7 @@ def _sha256(path: Path) -> str:
         return hashlib.file_digest(fh, "sha256").hexdigest()
 
 
-def write_sheet_kernels(sheet: dict, model, out_dir: str | Path, naming: SpiceNaming | None = None,
+def write_sheet_kernels(sheet, model, out_dir: str | Path, naming: SpiceNaming | None = None,
                         stem: str | None = None, step_s: float = 60.0, hold_s: float = 30.0,
                         sheet_path: str | Path | None = None, epoch_utc: str | None = None) -> SheetKernels:
     """LSK, FK, site FK, SCLK, CK (ckw02), SPK (type 8) and a meta-kernel for every command of ``sheet``.
@@ -623,20 +623,20 @@ def write_sheet_kernels(sheet: dict, model, out_dir: str | Path, naming: SpiceNa
     The kernels are loaded back and checked against the model's FK for every
     frame at every command; a disagreement above 1e-9 deg / 1e-9 m is a bug (exit 1).
     """
-    if not sheet.get("commands"):
+    if not sheet.commands:
         raise BadInput("the sheet has no commands: no commanded mast state to write", field="commands")
-    if sheet["rover"]["sha256"] != model.sha256:
+    if sheet.rover.sha256 != model.sha256:
         raise BadInput(f"rover config {model.path} (sha256 {str(model.sha256)[:12]}) is not the one the sheet was "
-                       f"planned with (sha256 {sheet['rover']['sha256'][:12]})", field="rover")
+                       f"planned with (sha256 {sheet.rover.sha256[:12]})", field="rover")
     rs = rover_spice(model, naming)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    stem = stem or (f"{sheet['station']}_" if sheet.get("station") else "") + rs.prefix.lower()
+    stem = stem or (f"{sheet.station}_" if sheet.station else "") + rs.prefix.lower()
     epoch = plan_epoch(sheet, epoch_utc)
     epochs = command_epochs(sheet, step_s, hold_s, epoch)
     T_sr = sheet_pose_T(sheet)
-    comments = [f"mastaim {__version__} kernels of a command sheet ({sheet['schema']})",
-                f"station {sheet.get('station')}, created {sheet['created_utc']}, rover {model.name} sha256 {model.sha256}",
+    comments = [f"mastaim {__version__} kernels of a command sheet ({sheet.schema_id})",
+                f"station {sheet.station}, created {sheet.created_utc}, rover {model.name} sha256 {model.sha256}",
                 f"{len(epochs)} commands; command k holds on [et0 + {step_s} k, + {hold_s}] s TDB, et0 = {epochs[0].start_et_s}"
                 f" ({epoch.utc} UTC, {epoch.source})",
                 "lengths in km (SPICE); see the index JSON for the epochs of each target"]
@@ -660,8 +660,8 @@ def write_sheet_kernels(sheet: dict, model, out_dir: str | Path, naming: SpiceNa
                            f"{check.max_position_m:.3g} m (bug)")
     index = {
         "schema": INDEX_SCHEMA,
-        "sheet": {"path": str(sheet_path) if sheet_path else None, "station": sheet.get("station"),
-                  "created_utc": sheet["created_utc"]},
+        "sheet": {"path": str(sheet_path) if sheet_path else None, "station": sheet.station,
+                  "created_utc": sheet.created_utc},
         "rover": {"name": model.name, "sha256": model.sha256, "naif_id": rs.naif_id, "body": rs.body_name},
         "kernels": {p.name: _sha256(p) for p in kernels},
         "meta_kernel": meta.name,

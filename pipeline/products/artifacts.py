@@ -15,6 +15,7 @@ import numpy as np
 from pipeline.errors import BadInput
 from pipeline.products.keypoints import FRAME, FeatureIndex, FeatureParams, PairKeypoints
 from pipeline.products.results import AimResult, DisplacementResult, PickResult
+from pipeline.products.sheet_model import Sheet
 from pipeline.run.workspace import Workspace
 from pipeline.stereo.points import disparity16, disparity_px  # noqa: F401  (the stored form's codec)
 
@@ -191,7 +192,7 @@ def sheet_exists(ws) -> bool:
     return _exists(ws, SHEET)
 
 
-def load_sheet(ws) -> dict:
+def load_sheet(ws) -> Sheet:
     from pipeline.products.sheet import load_sheet as _load
 
     if not sheet_exists(ws):

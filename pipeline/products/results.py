@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.errors import TargetRefused
 from pipeline.geometry.frames import T_site_rover_from_pose
+from pipeline.products.sheet_model import Sheet, SheetCommand, SheetRefusal
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -220,16 +221,16 @@ class DailyResult(_M):
     station: str
     workspace: Path
     sheet_path: Path
-    sheet: dict
+    sheet: Sheet
     run_log: dict
 
     @property
-    def commands(self) -> list[dict]:
-        return self.sheet["commands"]
+    def commands(self) -> list[SheetCommand]:
+        return self.sheet.commands
 
     @property
-    def refused(self) -> list[dict]:
-        return self.sheet["refused"]
+    def refused(self) -> list[SheetRefusal]:
+        return self.sheet.refused
 
 
 # ----------------------------------------------------------------------------- displacement

@@ -1,6 +1,7 @@
 """The command sheet (SPEC §9): build, validate against the JSON Schema, write atomically, render.
 
-Schema: ``pipeline/schemas/command_sheet.schema.json`` (``mastaim.command_sheet/1``).
+Schema: ``pipeline/products/schemas/command_sheet.schema.json`` (``mastaim.command_sheet/1``); the typed
+sheet (:class:`pipeline.products.sheet_model.Sheet`) is what ``build_sheet`` makes and ``load_sheet`` returns.
 A sheet is written only after it validates: the schema (every number finite
 and bounded), the cross-field rules JSON Schema cannot state (unique target
 ids, ordered allowed ranges, the flag against the margin, ranges inside them)
@@ -23,12 +24,13 @@ from pathlib import Path
 
 import jsonschema
 from jsonschema import Draft202012Validator
+from pydantic import ValidationError
 
 from pipeline import __version__
 from pipeline.errors import BadInput, MastaimError
 from pipeline.files.atomic import atomic_write_text
+from pipeline.products.sheet_model import SCHEMA_ID, Sheet, with_legacy_unchecked
 
-SCHEMA_ID = "mastaim.command_sheet/1"
 SCHEMA_PATH = Path(__file__).resolve().parent / "schemas" / "command_sheet.schema.json"
 #: Size cap of a sheet read back (bytes): a sheet of a few hundred commands is well under it.
 SHEET_MAX_BYTES = 16 * 1024 * 1024
@@ -168,10 +170,6 @@ def software_version() -> dict:
     return {"name": "mastaim", "version": __version__, "git_commit": commit}
 
 
-#: The day's checks a command planned without the station's terrain has not passed (they did not run)
-TERRAIN_CHECKS = ("pick", "visibility")
-
-
 def unchecked_of(command: dict, picked_on_terrain: bool) -> list[str]:
     """The terrain checks a command did not pass because they did not run (its sheet entry's ``unchecked``)."""
     out = [] if picked_on_terrain else ["pick"]
@@ -180,27 +178,42 @@ def unchecked_of(command: dict, picked_on_terrain: bool) -> list[str]:
     return out
 
 
-def unchecked_commands(sheet: dict) -> dict[str, list[str]]:
+def as_sheet(sheet: Sheet | dict) -> Sheet:
+    """``sheet`` as the typed Sheet (a dict is validated into one: pydantic's ValidationError if it is no sheet)."""
+    return sheet if isinstance(sheet, Sheet) else Sheet.model_validate(sheet)
+
+
+def as_dict(sheet: Sheet | dict) -> dict:
+    """``sheet`` as the JSON object its file holds."""
+    return sheet.to_json_dict() if isinstance(sheet, Sheet) else sheet
+
+
+def unchecked_commands(sheet: Sheet) -> dict[str, list[str]]:
     """``{target_id: [unchecked checks]}`` of the sheet's commands that did not pass every check."""
-    return {c["target_id"]: c["unchecked"] for c in sheet["commands"] if c["unchecked"]}
+    return {c.target_id: list(c.unchecked) for c in as_sheet(sheet).commands if c.unchecked}
 
 
-def unchecked_warning(sheet: dict) -> str | None:
+def unchecked_warning(sheet: Sheet) -> str | None:
     """One line for ``simulate``/``spice``/``aim``: the commands no terrain check has passed, or None."""
+    sheet = as_sheet(sheet)
     u = unchecked_commands(sheet)
     if not u:
         return None
     names = ", ".join(f"{k} ({'+'.join(v)})" for k, v in u.items())
-    return (f"{len(u)} of {len(sheet['commands'])} commands UNCHECKED: {names}: no check over the station's terrain "
+    return (f"{len(u)} of {len(sheet.commands)} commands UNCHECKED: {names}: no check over the station's terrain "
             "ran (the target's place on the DEM, the line of sight); the day (mastaim run) refuses what it cannot see")
 
 
 def build_sheet(*, station: str | None, rover, inputs: list[dict], settings, rover_pose: dict | None,
-                current_mast_deg, commands: list[dict], refused: list[dict], picked_on_terrain: bool = False) -> dict:
-    """Assemble a sheet dict (not yet validated).  ``picked_on_terrain``: every command's target went through the
-    pick stage on the station's DEM (the day); otherwise (default) each command lists ``pick`` as unchecked."""
+                current_mast_deg, commands: list, refused: list, picked_on_terrain: bool = False) -> Sheet:
+    """The typed sheet (not yet validated against its schema, rules and rover: ``write_sheet`` does) of
+    ``commands`` and ``refused`` (``results.Command``/``Refusal`` or their JSON dicts).  ``picked_on_terrain``:
+    every command's target went through the pick stage on the station's DEM (the day); otherwise (default) each
+    command lists ``pick`` as unchecked."""
+    commands = [c if isinstance(c, dict) else c.model_dump(mode="json") for c in commands]
+    refused = [r if isinstance(r, dict) else r.model_dump(mode="json") for r in refused]
     commands = [{**c, "unchecked": unchecked_of(c, picked_on_terrain)} for c in commands]
-    return {
+    return Sheet.model_validate({
         "schema": SCHEMA_ID,
         "software": software_version(),
         "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
@@ -212,11 +225,12 @@ def build_sheet(*, station: str | None, rover, inputs: list[dict], settings, rov
         "current_mast_deg": {"yaw_deg": float(current_mast_deg[0]), "pitch_deg": float(current_mast_deg[1])},
         "commands": commands,
         "refused": refused,
-    }
+    })
 
 
-def validate_sheet(sheet: dict, model=None) -> None:
+def validate_sheet(sheet: Sheet | dict, model=None) -> None:
     """Raise MastaimError (exit 1) if the sheet breaks its schema or rules, or (``model``) its rover: a bug."""
+    sheet = as_dict(sheet)
     errs = schema_errors(sheet)
     if errs:
         raise MastaimError(f"command sheet fails its schema at {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""))
@@ -225,32 +239,41 @@ def validate_sheet(sheet: dict, model=None) -> None:
         raise MastaimError(f"command sheet fails a check at {errs[0]}" + (f" (+{len(errs) - 1} more)" if len(errs) > 1 else ""))
 
 
-def sheet_rover(sheet: dict):
-    """The RoverModel a sheet names (its config file); MastaimError if that file is gone."""
+def sheet_rover(sheet: Sheet | dict, sheet_file: str | Path | None = None):
+    """The RoverModel the sheet was planned for: the config file it records (a sheet of a model without a file:
+    the rover of that name), checked against the sheet's sha256.  BadInput (exit 2) naming ``sheet_file`` (the
+    sheet's own path, when it was read from one) and the field if that file is gone or changed since."""
     from pipeline.rover.model import RoverModel
 
-    f = sheet["rover"]["file"]
-    if not f or not Path(f).exists():
-        raise MastaimError(f"cannot check the sheet against its rover: config file {f!r} not found")
-    return RoverModel.load(f)
+    r = as_sheet(sheet).rover
+    where = str(sheet_file) if sheet_file is not None else None
+    if r.file is not None and not Path(r.file).is_file():
+        raise BadInput(f"the rover config the sheet was planned with ({r.file!r}) is not there", file=where,
+                       field="rover.file")
+    model = RoverModel.load(r.file if r.file is not None else r.name)
+    if model.sha256 != r.sha256:
+        raise BadInput(f"{r.file or r.name} changed since the sheet was planned (sha256 {str(model.sha256)[:12]}, "
+                       f"the sheet names {r.sha256[:12]})", file=where, field="rover.sha256")
+    return model
 
 
-def to_json(sheet: dict) -> str:
-    return json.dumps(sheet, indent=2, sort_keys=False) + "\n"
+def to_json(sheet: Sheet | dict) -> str:
+    return json.dumps(as_dict(sheet), indent=2, sort_keys=False) + "\n"
 
 
-def write_sheet(sheet: dict, path: str | Path, model=None) -> tuple[Path, Path]:
+def write_sheet(sheet: Sheet | dict, path: str | Path, model=None) -> tuple[Path, Path]:
     """Validate (schema, rules, the rover: ``model`` or the config the sheet names), then atomically write
     ``path`` (JSON) and ``path`` with suffix .txt (rendering)."""
-    validate_sheet(sheet, model if model is not None else sheet_rover(sheet))
+    d = as_dict(sheet)
+    validate_sheet(d, model if model is not None else sheet_rover(d))
     path = Path(path)
     txt = path.with_suffix(".txt")
-    atomic_write_text(txt, render_text(sheet))
-    atomic_write_text(path, to_json(sheet))
+    atomic_write_text(txt, render_text(as_sheet(sheet)))
+    atomic_write_text(path, to_json(d))
     return path, txt
 
 
-def load_sheet(path: str | Path) -> dict:
+def load_sheet(path: str | Path) -> Sheet:
     """Read a sheet through the strict loading path (pipeline/files/strict_io.py); BadInput (exit 2) naming the file
     and field unless it passes its schema and rules and its target ids are safe ids (they name files)."""
     import re
@@ -263,7 +286,8 @@ def load_sheet(path: str | Path) -> dict:
     sheet, _ = read_data(path, max_bytes=SHEET_MAX_BYTES)
     if not isinstance(sheet, dict):
         raise BadInput(f"not a valid {SCHEMA_ID} sheet: expected a JSON object", file=str(path))
-    _with_legacy_unchecked(sheet)
+    if isinstance(sheet.get("commands"), list):
+        sheet["commands"] = [with_legacy_unchecked(c) for c in sheet["commands"]]
     errs = schema_errors(sheet) or rule_errors(sheet)
     if errs:
         where, _, msg = errs[0].partition(": ")
@@ -273,15 +297,10 @@ def load_sheet(path: str | Path) -> dict:
             if not re.match(ID_PATTERN, c["target_id"]):
                 raise BadInput(f"target id {c['target_id'][:80]!r} is not a safe id (letters, digits, _ - ., at most "
                                "64)", file=str(path), field=f"{part}/{i}/target_id")
-    return sheet
-
-
-def _with_legacy_unchecked(sheet: dict) -> None:
-    """A sheet written before commands listed ``unchecked``: derive it (exact for those sheets: one planned
-    without terrain had visibility not_checked and no pick; one of the day passed both)."""
-    for c in sheet.get("commands", []) if isinstance(sheet.get("commands"), list) else []:
-        if isinstance(c, dict) and "unchecked" not in c and isinstance(c.get("checks"), dict):
-            c["unchecked"] = list(TERRAIN_CHECKS) if c["checks"].get("visibility") == "not_checked" else []
+    try:
+        return Sheet.model_validate(sheet)
+    except ValidationError as exc:  # the schema passed it: the model and the schema disagree (a bug)
+        raise MastaimError(f"{path}: a schema-valid sheet the sheet model refuses: {exc.errors()[0]}") from None
 
 
 def _xyz(v, labels="XYZ") -> str:
@@ -295,86 +314,87 @@ def _wrap_field(first: str, text: str, width: int = 110) -> list[str]:
     return textwrap.wrap(text, width, initial_indent=first, subsequent_indent=" " * len(first)) or [first]
 
 
-def render_text(sheet: dict) -> str:
+def render_text(sheet: Sheet) -> str:
     """Human-readable rendering for the uplink review: every command in full, every refusal with its advice."""
-    p = sheet["rover_pose"]
+    sheet = as_sheet(sheet)
+    p = sheet.rover_pose
     pose = "none (targets given in the rover frame)" if p is None else (
-        f"N {p['position_ned_m'][0]:+.3f}  E {p['position_ned_m'][1]:+.3f}  D {p['position_ned_m'][2]:+.3f} m, "
-        f"heading {p['heading_deg']:.3f}  pitch {p['pitch_deg']:.3f}  roll {p['roll_deg']:.3f} deg")
+        f"N {p.position_ned_m[0]:+.3f}  E {p.position_ned_m[1]:+.3f}  D {p.position_ned_m[2]:+.3f} m, "
+        f"heading {p.heading_deg:.3f}  pitch {p.pitch_deg:.3f}  roll {p.roll_deg:.3f} deg")
     lines = [
-        f"MASTAIM COMMAND SHEET  ({sheet['schema']})",
-        f"station      : {sheet['station'] or '-'}",
-        f"rover        : {sheet['rover']['name']}  sha256 {str(sheet['rover']['sha256'])[:12]}",
-        f"software     : {sheet['software']['name']} {sheet['software']['version']}"
-        f"  {str(sheet['software']['git_commit'] or '')[:12]}",
-        f"created (UTC): {sheet['created_utc']}",
+        f"MASTAIM COMMAND SHEET  ({sheet.schema_id})",
+        f"station      : {sheet.station or '-'}",
+        f"rover        : {sheet.rover.name}  sha256 {str(sheet.rover.sha256)[:12]}",
+        f"software     : {sheet.software.name} {sheet.software.version}"
+        f"  {str(sheet.software.git_commit or '')[:12]}",
+        f"created (UTC): {sheet.created_utc}",
         f"rover pose   : {pose}",
     ]
     if p is not None:
-        lines.append(f"pose source  : {p['source']}")
-    lines += [f"mast before  : yaw {sheet['current_mast_deg']['yaw_deg']:.3f} deg, "
-              f"pitch {sheet['current_mast_deg']['pitch_deg']:.3f} deg", ""]
+        lines.append(f"pose source  : {p.source}")
+    lines += [f"mast before  : yaw {sheet.current_mast_deg.yaw_deg:.3f} deg, "
+              f"pitch {sheet.current_mast_deg.pitch_deg:.3f} deg", ""]
     warning = unchecked_warning(sheet)
     if warning:
         lines += _wrap_field("WARNING      : ", warning) + [""]
     head = (f"{'target':<14}{'flow':<14}{'yaw_deg':>10}{'pitch_deg':>11}{'range_m':>9}  {'windows':<22}"
             f"{'3sig_deg':>9}{'margin_u_px':>13}{'margin_v_px':>13}  {'checked':<28}flag")
-    lines += [f"COMMANDS ({len(sheet['commands'])})", head]
-    for c in sheet["commands"]:
-        m = c["aiming_error"]
-        flags = (["3SIGMA-OUT"] if m["flagged"] else []) + (["UNCHECKED"] if c["unchecked"] else [])
-        checked = f"UNCHECKED: {','.join(c['unchecked'])}" if c["unchecked"] else "all"
+    lines += [f"COMMANDS ({len(sheet.commands)})", head]
+    for c in sheet.commands:
+        m = c.aiming_error
+        flags = (["3SIGMA-OUT"] if m.flagged else []) + (["UNCHECKED"] if c.unchecked else [])
+        checked = f"UNCHECKED: {','.join(c.unchecked)}" if c.unchecked else "all"
         lines.append(
-            f"{c['target_id']:<14}{c['flow']:<14}{c['mast']['yaw_deg']:>10.4f}{c['mast']['pitch_deg']:>11.4f}"
-            f"{c['range_m']:>9.3f}  {','.join(map(str, c['mscam']['roi_windows'])):<22}"
-            f"{m['three_sigma_deg']:>9.3f}{m['margin_px'][0]:>13.1f}{m['margin_px'][1]:>13.1f}  {checked:<28}"
+            f"{c.target_id:<14}{c.flow:<14}{c.mast.yaw_deg:>10.4f}{c.mast.pitch_deg:>11.4f}"
+            f"{c.range_m:>9.3f}  {','.join(map(str, c.mscam.roi_windows)):<22}"
+            f"{m.three_sigma_deg:>9.3f}{m.margin_px[0]:>13.1f}{m.margin_px[1]:>13.1f}  {checked:<28}"
             f"{' '.join(flags) or 'ok'}")
-    if not sheet["commands"]:
-        lines.append("  (none: every target was refused)" if sheet["refused"] else "  (none: there were no targets)")
-    for c in sheet["commands"]:
-        t, ms, e, sv = c["target"], c["mscam"], c["aiming_error"], c["solver"]
-        b = ms["block"]
-        slack = [mg - s3 for mg, s3 in zip(e["margin_px"], e["three_sigma_px"])]
-        checks = ", ".join(f"{k} {v}" for k, v in c["checks"].items() if k != "visibility_note")
-        lines += ["", f"{c['target_id']}  ({c['flow']}, picked by {t['picked_by']})"
-                  + ("  UNCHECKED" if c["unchecked"] else "") + (f"  - {t['note']}" if t.get("note") else "")]
-        if c["unchecked"]:
-            lines += _wrap_field("  UNCHECKED     : ", f"{', '.join(c['unchecked'])}: not run (no station terrain); "
+    if not sheet.commands:
+        lines.append("  (none: every target was refused)" if sheet.refused else "  (none: there were no targets)")
+    for c in sheet.commands:
+        t, ms, e, sv = c.target, c.mscam, c.aiming_error, c.solver
+        b = ms.block
+        slack = [mg - s3 for mg, s3 in zip(e.margin_px, e.three_sigma_px)]
+        checks = ", ".join(f"{k} {v}" for k, v in c.checks.model_dump(exclude_unset=True).items() if k != "visibility_note")
+        lines += ["", f"{c.target_id}  ({c.flow}, picked by {t.picked_by})"
+                  + ("  UNCHECKED" if c.unchecked else "") + (f"  - {t.note}" if t.note else "")]
+        if c.unchecked:
+            lines += _wrap_field("  UNCHECKED     : ", f"{', '.join(c.unchecked)}: not run (no station terrain); "
                                  "no check has passed them")
         lines += [
-            f"  mast (uplink) : yaw {c['mast']['yaw_deg']:.6f} deg   pitch {c['mast']['pitch_deg']:.6f} deg",
-            f"  target site   : {_xyz(t['site_ned_m'], 'NED')} m",
-            f"  target rover  : {_xyz(t['rover_m'])} m   sigma {t['sigma_m']:.3f} m",
-            f"  range         : {c['range_m']:.3f} m (allowed {c['allowed_range_m'][0]:g} - {c['allowed_range_m'][1]:g} m)",
-            f"  aim px        : u {ms['aim_px'][0]:.2f}  v {ms['aim_px'][1]:.2f}   predicted target px: "
-            f"u {ms['predicted_target_px'][0]:.2f}  v {ms['predicted_target_px'][1]:.2f}",
-            f"  ROI windows   : {','.join(map(str, ms['roi_windows']))}  ({b['rows']}x{b['cols']} from window "
-            f"{b['top_left_window']}; u {b['edges_px'][0]:g}..{b['edges_px'][1]:g}, v {b['edges_px'][2]:g}..{b['edges_px'][3]:g} px)",
-            f"  bands         : {', '.join(f'{x:g}' for x in ms['bands_nm']) + ' nm' if ms.get('bands_nm') else 'all (none chosen)'}",
-            f"  aiming 3-sigma: {e['three_sigma_deg']:.3f} deg = u {e['three_sigma_px'][0]:.1f}  v {e['three_sigma_px'][1]:.1f} px"
-            + (f"  (fitted survey covariance u {e['survey_sigma_px'][0]:.1f}  v {e['survey_sigma_px'][1]:.1f} px, control "
-               f"{e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)"
-               if e.get("error_model") == "calibrated_covariance" and e.get("survey_sigma_px") else
-               f"  (joint {e['joint_sigma_deg']:g} deg, target {e['target_sigma_m']:.3f} m 1-sigma)"),
-            f"  margin        : u {e['margin_px'][0]:.1f}  v {e['margin_px'][1]:.1f} px to the block edge ({e['margin_deg']:.3f} deg);"
-            f" left after 3-sigma u {slack[0]:.1f}  v {slack[1]:.1f} px -> {'FLAGGED' if e['flagged'] else 'inside'}",
-            f"  solver        : {sv['method']}, {sv['iterations']} iterations, residual {sv['residual_px']:.2e} px"
-            + (f"; other solutions {', '.join(f'({a:.2f}, {b_:.2f})' for a, b_ in sv['alternatives_deg'])} deg"
-               if sv.get("alternatives_deg") else ""),
-            *_wrap_field("  checks        : ", checks + (f" ({c['checks']['visibility_note']})"
-                                                     if c["checks"].get("visibility_note") else "")),
+            f"  mast (uplink) : yaw {c.mast.yaw_deg:.6f} deg   pitch {c.mast.pitch_deg:.6f} deg",
+            f"  target site   : {_xyz(t.site_ned_m, 'NED')} m",
+            f"  target rover  : {_xyz(t.rover_m)} m   sigma {t.sigma_m:.3f} m",
+            f"  range         : {c.range_m:.3f} m (allowed {c.allowed_range_m[0]:g} - {c.allowed_range_m[1]:g} m)",
+            f"  aim px        : u {ms.aim_px[0]:.2f}  v {ms.aim_px[1]:.2f}   predicted target px: "
+            f"u {ms.predicted_target_px[0]:.2f}  v {ms.predicted_target_px[1]:.2f}",
+            f"  ROI windows   : {','.join(map(str, ms.roi_windows))}  ({b.rows}x{b.cols} from window "
+            f"{b.top_left_window}; u {b.edges_px[0]:g}..{b.edges_px[1]:g}, v {b.edges_px[2]:g}..{b.edges_px[3]:g} px)",
+            f"  bands         : {', '.join(f'{x:g}' for x in ms.bands_nm) + ' nm' if ms.bands_nm else 'all (none chosen)'}",
+            f"  aiming 3-sigma: {e.three_sigma_deg:.3f} deg = u {e.three_sigma_px[0]:.1f}  v {e.three_sigma_px[1]:.1f} px"
+            + (f"  (fitted survey covariance u {e.survey_sigma_px[0]:.1f}  v {e.survey_sigma_px[1]:.1f} px, control "
+               f"{e.joint_sigma_deg:g} deg, target {e.target_sigma_m:.3f} m 1-sigma)"
+               if e.error_model == "calibrated_covariance" and e.survey_sigma_px else
+               f"  (joint {e.joint_sigma_deg:g} deg, target {e.target_sigma_m:.3f} m 1-sigma)"),
+            f"  margin        : u {e.margin_px[0]:.1f}  v {e.margin_px[1]:.1f} px to the block edge ({e.margin_deg:.3f} deg);"
+            f" left after 3-sigma u {slack[0]:.1f}  v {slack[1]:.1f} px -> {'FLAGGED' if e.flagged else 'inside'}",
+            f"  solver        : {sv.method}, {sv.iterations} iterations, residual {sv.residual_px:.2e} px"
+            + (f"; other solutions {', '.join(f'({a:.2f}, {b_:.2f})' for a, b_ in sv.alternatives_deg)} deg"
+               if sv.alternatives_deg else ""),
+            *_wrap_field("  checks        : ", checks + (f" ({c.checks.visibility_note})"
+                                                     if c.checks.visibility_note else "")),
         ]
-        if c.get("advice"):
-            lines += _wrap_field("  advice        : ", c["advice"])
-    if sheet["refused"]:
-        lines += ["", f"REFUSED ({len(sheet['refused'])}, no command)"]
-        w = max(len(r["target_id"]) for r in sheet["refused"])
-        for r in sheet["refused"]:
-            lines += _wrap_field(f"  {r['target_id']:<{w}}  ", f"[{r['check']}] {r['reason']}")
-            if r.get("advice"):
-                lines += _wrap_field(f"  {'':<{w}}  ", f"advice: {r['advice']}")
-    w = max([len("role")] + [len(i["role"]) for i in sheet["inputs"]])
+        if c.advice:
+            lines += _wrap_field("  advice        : ", c.advice)
+    if sheet.refused:
+        lines += ["", f"REFUSED ({len(sheet.refused)}, no command)"]
+        w = max(len(r.target_id) for r in sheet.refused)
+        for r in sheet.refused:
+            lines += _wrap_field(f"  {r.target_id:<{w}}  ", f"[{r.check}] {r.reason}")
+            if r.advice:
+                lines += _wrap_field(f"  {'':<{w}}  ", f"advice: {r.advice}")
+    w = max([len("role")] + [len(i.role) for i in sheet.inputs])
     lines += ["", "INPUTS", f"  {'role':<{w}}  {'sha256':<12}  path"]
-    for i in sheet["inputs"]:
-        lines.append(f"  {i['role']:<{w}}  {i['sha256'][:12]:<12}  {i['path']}")
+    for i in sheet.inputs:
+        lines.append(f"  {i.role:<{w}}  {i.sha256[:12]:<12}  {i.path}")
     return "\n".join(lines) + "\n"

@@ -26,6 +26,7 @@ import numpy as np
 
 from pipeline.files.atomic import atomic_write_bytes, atomic_write_text
 from pipeline.geometry.frames import T_site_rover_from_pose, invert_T
+from pipeline.products.sheet_model import Sheet
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
 from pipeline.run.cpu import workers
@@ -67,36 +68,36 @@ def earlier_stations(previous, displacement, T_site_rover_dem: np.ndarray) -> li
                            float(np.degrees(np.arctan2(f[1], f[0]))), note)]
 
 
-def build_scene(sheet: dict, model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, site_frame: str,
+def build_scene(sheet: Sheet, model: RoverModel, terrain: TerrainProducts, T_site_rover_dem: np.ndarray, site_frame: str,
                 refused_at: dict[str, RefusedAt], handover_from: str | None = None,
                 earlier: list[EarlierStation] | None = None) -> MapScene:
     """What the maps draw, in the DEM's frame: commands from their ``rover_m``, refusals where ``refused_at``
     puts them, drive spots from each refusal's ``suggested_pose`` (its ``rover_m``; the heading turned from
     the sheet's site frame into the DEM's), and the ``earlier`` stations (:func:`earlier_stations`)."""
-    scene = MapScene(station=str(sheet["station"]), site_frame=site_frame, T_site_rover=T_site_rover_dem,
+    scene = MapScene(station=str(sheet.station), site_frame=site_frame, T_site_rover=T_site_rover_dem,
                      earlier=list(earlier or []))
-    for c in sheet["commands"]:
-        p = _site(T_site_rover_dem, c["target"]["rover_m"])
-        hand = c["flow"] == "cross_station"
-        scene.targets.append(MapTarget(id=c["target_id"], kind="handover" if hand else "commanded", ne_m=(p[0], p[1]),
+    for c in sheet.commands:
+        p = _site(T_site_rover_dem, c.target.rover_m)
+        hand = c.flow == "cross_station"
+        scene.targets.append(MapTarget(id=c.target_id, kind="handover" if hand else "commanded", ne_m=(p[0], p[1]),
                                        handover_from=handover_from if hand else None,
                                        footprint_ne_m=footprint(model, terrain, T_site_rover_dem, c)))
-    pose = sheet.get("rover_pose")
-    R_sheet = (T_site_rover_from_pose(pose["position_ned_m"], pose["heading_deg"], pose["pitch_deg"],
-                                      pose["roll_deg"])[:3, :3] if pose else T_site_rover_dem[:3, :3])
-    for r in sheet["refused"]:
-        at = refused_at.get(r["target_id"], RefusedAt(None, "no position known"))
-        scene.targets.append(MapTarget(id=r["target_id"], kind="refused", ne_m=at.ne_m, check=r["check"],
+    pose = sheet.rover_pose
+    R_sheet = (T_site_rover_from_pose(pose.position_ned_m, pose.heading_deg, pose.pitch_deg,
+                                      pose.roll_deg)[:3, :3] if pose else T_site_rover_dem[:3, :3])
+    for r in sheet.refused:
+        at = refused_at.get(r.target_id, RefusedAt(None, "no position known"))
+        scene.targets.append(MapTarget(id=r.target_id, kind="refused", ne_m=at.ne_m, check=r.check,
                                        handover_from=at.handover_from, position_note=at.note))
-        s = r.get("suggested_pose")
-        if r["check"] == "science_range" and not s:
-            scene.no_drive_spot.append(r["target_id"])
+        s = r.suggested_pose
+        if r.check == "science_range" and not s:
+            scene.no_drive_spot.append(r.target_id)
         if s:
-            p = _site(T_site_rover_dem, s["rover_m"])
-            h = np.deg2rad(s["heading_deg"])
+            p = _site(T_site_rover_dem, s.rover_m)
+            h = np.deg2rad(s.heading_deg)
             f = T_site_rover_dem[:3, :3] @ R_sheet.T @ np.array([np.cos(h), np.sin(h), 0.0])
-            scene.drive_spots.append(DriveSpot(r["target_id"], (p[0], p[1]), float(np.degrees(np.arctan2(f[1], f[0]))),
-                                               s["drive_m"], s["range_m"]))
+            scene.drive_spots.append(DriveSpot(r.target_id, (p[0], p[1]), float(np.degrees(np.arctan2(f[1], f[0]))),
+                                               s.drive_m, s.range_m))
     return scene
 
 
@@ -160,7 +161,7 @@ def _draw_all(jobs: list[tuple[str, str]], workers: int, data: dict) -> list[byt
             _JOBS.clear()
 
 
-def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverModel, T_site_rover_dem: np.ndarray,
+def write_report(out: Path, terrain: TerrainProducts, sheet: Sheet, model: RoverModel, T_site_rover_dem: np.ndarray,
                  scene: MapScene, extra: dict | None = None, workers: int | None = None) -> Path:
     """``out/report.md`` with its pictures (see the module doc); returns the Markdown path.
 
@@ -169,7 +170,7 @@ def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverM
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    commands = {c["target_id"]: c for c in sheet["commands"]}
+    commands = {c.target_id: c for c in sheet.commands}
     rays = mscam_rays(model) if commands else None
     renders = {tid: mscam_render(model, terrain, T_site_rover_dem, c, rays=rays) for tid, c in commands.items()}
     maps = (("dom", "dom_targets.png"), ("hillshade", "hillshade.png"))
@@ -191,49 +192,49 @@ def write_report(out: Path, terrain: TerrainProducts, sheet: dict, model: RoverM
     return md
 
 
-def _head(sheet: dict) -> list[str]:
-    p = sheet.get("rover_pose")
-    pose = (f"Rover pose of the sheet: N {p['position_ned_m'][0]:.3f} E {p['position_ned_m'][1]:.3f} "
-            f"D {p['position_ned_m'][2]:.3f} m, heading {p['heading_deg']:.2f}°, pitch {p['pitch_deg']:.2f}°, "
-            f"roll {p['roll_deg']:.2f}° (source: {p['source']})." if p else "The sheet states no rover pose.")
-    return [f"# mastaim run report — station {sheet['station']}", "",
-            f"Software {sheet['software']['version']} ({str(sheet['software']['git_commit'] or '')[:12]}), rover "
-            f"{sheet['rover']['name']}, created {sheet['created_utc']}.", "", pose]
+def _head(sheet: Sheet) -> list[str]:
+    p = sheet.rover_pose
+    pose = (f"Rover pose of the sheet: N {p.position_ned_m[0]:.3f} E {p.position_ned_m[1]:.3f} "
+            f"D {p.position_ned_m[2]:.3f} m, heading {p.heading_deg:.2f}°, pitch {p.pitch_deg:.2f}°, "
+            f"roll {p.roll_deg:.2f}° (source: {p.source})." if p else "The sheet states no rover pose.")
+    return [f"# mastaim run report — station {sheet.station}", "",
+            f"Software {sheet.software.version} ({str(sheet.software.git_commit or '')[:12]}), rover "
+            f"{sheet.rover.name}, created {sheet.created_utc}.", "", pose]
 
 
-def _commands(sheet: dict) -> list[str]:
+def _commands(sheet: Sheet) -> list[str]:
     lines = ["", "## Commands", ""]
-    if not sheet["commands"]:
-        return lines + ["None: every target was refused." if sheet["refused"] else "None: there were no targets."]
+    if not sheet.commands:
+        return lines + ["None: every target was refused." if sheet.refused else "None: there were no targets."]
     lines += ["| target | flow | yaw deg | pitch deg | range m | windows | 3σ deg | margin u, v px |",
               "|---|---|---|---|---|---|---|---|"]
-    for c in sheet["commands"]:
-        e = c["aiming_error"]
-        flow = "cross_station (hand-over)" if c["flow"] == "cross_station" else c["flow"]
-        lines.append(f"| {c['target_id']} | {flow} | {c['mast']['yaw_deg']:.4f} | {c['mast']['pitch_deg']:.4f} | "
-                     f"{c['range_m']:.2f} | {','.join(map(str, c['mscam']['roi_windows']))} | {e['three_sigma_deg']:.2f} | "
-                     f"{e['margin_px'][0]:.0f}, {e['margin_px'][1]:.0f}{' FLAG' if e['flagged'] else ''} |")
+    for c in sheet.commands:
+        e = c.aiming_error
+        flow = "cross_station (hand-over)" if c.flow == "cross_station" else c.flow
+        lines.append(f"| {c.target_id} | {flow} | {c.mast.yaw_deg:.4f} | {c.mast.pitch_deg:.4f} | "
+                     f"{c.range_m:.2f} | {','.join(map(str, c.mscam.roi_windows))} | {e.three_sigma_deg:.2f} | "
+                     f"{e.margin_px[0]:.0f}, {e.margin_px[1]:.0f}{' FLAG' if e.flagged else ''} |")
     return lines
 
 
-def _refusals(sheet: dict, scene: MapScene) -> list[str]:
-    if not sheet["refused"]:
+def _refusals(sheet: Sheet, scene: MapScene) -> list[str]:
+    if not sheet.refused:
         return []
     where = {t.id: t for t in scene.targets if t.kind == "refused"}
     lines = ["", "## Refused (no command)", ""]
-    for r in sheet["refused"]:
-        t = where.get(r["target_id"])
+    for r in sheet.refused:
+        t = where.get(r.target_id)
         pos = ("not on the maps (no position)" if t is None or t.ne_m is None
                else f"drawn on the maps at N {t.ne_m[0]:.2f} E {t.ne_m[1]:.2f} of the DEM's frame ({t.position_note})")
-        lines.append(f"- **{r['target_id']}** [{r['check']}]: {r['reason']}" + (f" — {r['advice']}" if r.get("advice") else "")
+        lines.append(f"- **{r.target_id}** [{r.check}]: {r.reason}" + (f" — {r.advice}" if r.advice else "")
                      + f" — {pos}.")
-        s = r.get("suggested_pose")
+        s = r.suggested_pose
         if s:
-            n, e, d = s["position_ned_m"]
+            n, e, d = s.position_ned_m
             lines.append(f"  - drive spot (sheet's site frame): N {n:.2f} E {e:.2f} D {d:.2f} m, heading "
-                         f"{s['heading_deg']:.1f}°; {s['drive_m']:.1f} m from the rover; from there the MSCam is "
-                         f"{s['range_m']:.2f} m from the target; ground slope {s['slope_deg']:.1f}°, roughness "
-                         f"{s['roughness_m']:.2f} m")
+                         f"{s.heading_deg:.1f}°; {s.drive_m:.1f} m from the rover; from there the MSCam is "
+                         f"{s.range_m:.2f} m from the target; ground slope {s.slope_deg:.1f}°, roughness "
+                         f"{s.roughness_m:.2f} m")
     return lines
 
 
@@ -265,7 +266,7 @@ def _terrain_section(scene: MapScene, files: dict) -> list[str]:
             "targets and the drive spots; the same marks as on the DOM."]
 
 
-def _preview_section(sheet: dict, previews: dict, model: RoverModel) -> list[str]:
+def _preview_section(sheet: Sheet, previews: dict, model: RoverModel) -> list[str]:
     if not previews:
         return []
     g = model.mscam.grid
@@ -278,7 +279,7 @@ def _preview_section(sheet: dict, previews: dict, model: RoverModel) -> list[str
              "aiming error; pale blue stripes: rays that miss the DEM or land on DOM nodata. The title gives the "
              "target, yaw/pitch, range and allowed range, windows, 3σ and margin. The plain 1/4-scale view (as on "
              "the picking page) is linked under each figure.", ""]
-    for c in sheet["commands"]:
-        fig, raw = previews[c["target_id"]]
-        lines += [f"![{c['target_id']}]({fig})", "", f"[{c['target_id']}: plain view]({raw})", ""]
+    for c in sheet.commands:
+        fig, raw = previews[c.target_id]
+        lines += [f"![{c.target_id}]({fig})", "", f"[{c.target_id}: plain view]({raw})", ""]
     return lines

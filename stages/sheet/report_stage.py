@@ -16,6 +16,7 @@ import numpy as np
 
 from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.products.artifacts import displacement_exists, load_displacement, load_picks, load_sheet
+from pipeline.products.sheet_model import Sheet
 from pipeline.rover.parts import chain_part
 from pipeline.run.runner import Stage
 
@@ -38,7 +39,7 @@ def displacement_text(rec) -> str:
     return "\n".join(lines)
 
 
-def refused_positions(ctx, sheet: dict) -> dict:
+def refused_positions(ctx, sheet: Sheet) -> dict:
     """Where each refused target of the sheet is, in the DEM's site frame (see the module doc)."""
     from .report import RefusedAt  # the drawing modules (matplotlib) load when a report is made, not at start-up
 
@@ -48,8 +49,8 @@ def refused_positions(ctx, sheet: dict) -> dict:
     prev = ctx.previous
     rec = load_displacement(ctx.ws) if prev is not None and displacement_exists(ctx.ws) else None
     out: dict[str, RefusedAt] = {}
-    for r in sheet["refused"]:
-        tid = r["target_id"]
+    for r in sheet.refused:
+        tid = r.target_id
         pk, t = picks.get(tid), targets.get(tid)
         if pk is not None:
             out[tid] = RefusedAt((pk.site_ned_m[0], pk.site_ned_m[1]), "this station's pick")
@@ -97,4 +98,4 @@ class ReportStage(Stage):
                             handover_from=ctx.previous.station.id if ctx.previous is not None else None,
                             earlier=earlier_stations(ctx.previous, rec, T_dem))
         md = write_report(out, terrain, sheet, ctx.model, T_dem, scene, extra)
-        return {"markdown": md.name, "pictures": 2 + 2 * len(sheet["commands"])}
+        return {"markdown": md.name, "pictures": 2 + 2 * len(sheet.commands)}

@@ -58,9 +58,9 @@ class SheetStage(Stage):
         aim = load_aim(ctx.ws)
         pose = sheet_pose(ctx)
         T = T_site_rover_from_pose(pose["position_ned_m"], pose["heading_deg"], pose["pitch_deg"], pose["roll_deg"])
-        commands = [c.in_frame(T).model_dump(mode="json") for c in aim.commands]
+        commands = [c.in_frame(T) for c in aim.commands]
         # the aim stage states drive spots through the pose the DEM was built with; the sheet in its own frame
-        refused = [r.in_frame(T, ctx.station.T_site_rover()).model_dump(mode="json") for r in aim.refused]
+        refused = [r.in_frame(T, ctx.station.T_site_rover()) for r in aim.refused]
         sheet = build_sheet(station=ctx.station.id, rover=ctx.model, inputs=self._inputs(ctx), settings=ctx.settings,
                             rover_pose=pose, current_mast_deg=ctx.current_mast_deg, commands=commands, refused=refused,
                             picked_on_terrain=True)  # every command's target went through the pick stage

@@ -30,6 +30,8 @@ from pipeline.inputs.station import Station
 from pipeline.products.artifacts import load_sheet, sheet_exists
 from pipeline.products.context import BuiltStation, DayRequest
 from pipeline.products.returned_frames import load_frames, read_frame
+from pipeline.products.sheet import sheet_rover
+from pipeline.products.sheet_model import Sheet
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.fitting import PixelObservation
 from pipeline.rover.model import RoverModel
@@ -82,7 +84,7 @@ class PlannedWorkspace:
     """What a workspace planned with: its sheet and its built station (the station, the rover the sheet names,
     checked by sha256, the workspace's terrain and the day's settings)."""
 
-    sheet: dict
+    sheet: Sheet
     built: BuiltStation
 
     @classmethod
@@ -103,14 +105,7 @@ class PlannedWorkspace:
         if not sheet_exists(w):
             raise BadInput("has no command sheet (run mastaim run on it first)", file=str(w.root))
         sheet = load_sheet(w)
-        f = sheet["rover"]["file"]
-        if not f or not Path(f).is_file():
-            raise BadInput(f"the rover config the sheet was planned with ({f!r}) is not there", file=str(w.root / "sheet.json"),
-                           field="rover.file")
-        model = RoverModel.load(f)
-        if model.sha256 != sheet["rover"]["sha256"]:
-            raise BadInput(f"{f} changed since the sheet was planned (sha256 {str(model.sha256)[:12]}, the sheet names "
-                           f"{sheet['rover']['sha256'][:12]})", file=str(w.root / "sheet.json"), field="rover.sha256")
+        model = sheet_rover(sheet, w.root / "sheet.json")  # the rover it was planned for, checked by sha256
         built = BuiltStation(Station.open(req.station), model, w, req.settings)
         built.terrain()  # loaded now: a workspace without terrain is refused when it is opened
         return cls(sheet, built)
@@ -199,11 +194,11 @@ def frame_observations(ws: PlannedWorkspace, frames_dir: str | Path, gates: Gate
     T_dem = ws.T_site_rover_dem
     T_rover_site = invert_T(T_dem)
     out = []
-    for c in ws.sheet["commands"]:
-        tid = c["target_id"]
-        yaw, pitch = c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]
-        pred = tuple(c["mscam"]["predicted_target_px"])
-        base = dict(station=ws.station.id, target_id=tid, yaw_deg=yaw, pitch_deg=pitch, range_m=c["range_m"],
+    for c in ws.sheet.commands:
+        tid = c.target_id
+        yaw, pitch = c.mast.yaw_deg, c.mast.pitch_deg
+        pred = tuple(c.mscam.predicted_target_px)
+        base = dict(station=ws.station.id, target_id=tid, yaw_deg=yaw, pitch_deg=pitch, range_m=c.range_m,
                     predicted_px=pred)
         e = idx.get(tid)
         if e is None:

@@ -26,6 +26,7 @@ from pipeline.files.atomic import atomic_write_bytes
 from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.geometry.roi import RoiBlock
 from pipeline.products.returned_frames import FrameEntry, write_frames
+from pipeline.products.sheet_model import Sheet
 
 from .render import render_image
 from .scene import Scene
@@ -99,7 +100,7 @@ def truth_scene(truth: StationTruth) -> Scene:
     return _SCENES[key]
 
 
-def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | None = None, render: bool = True,
+def simulate_sheet(sheet: Sheet, station_dir: str | Path, out_dir: str | Path | None = None, render: bool = True,
                    progress=None, frames_dir: str | Path | None = None, preview_scale: int = 1) -> list[LoopResult]:
     """Run every command of ``sheet`` on the truth of ``station_dir``; PNGs into ``out_dir`` (rendered at
     1/``preview_scale`` of the MSCam's size; the miss and the block are computed exactly either way), returned
@@ -111,24 +112,24 @@ def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | N
     T_site_rover = truth.T_site_rover
     results = []
     frames = []
-    for k, c in enumerate(sheet["commands"]):
-        tid = c["target_id"]
+    for k, c in enumerate(sheet.commands):
+        tid = c.target_id
         if tid in truth.targets:
             p_site = np.array(truth.targets[tid]["site_ned_m"], float)
             src = "truth"
-        elif c["target"]["site_ned_m"] is not None:
-            p_site = np.array(c["target"]["site_ned_m"], float)
+        elif c.target.site_ned_m is not None:
+            p_site = np.array(c.target.site_ned_m, float)
             src = "as commanded (site)"
         else:
-            p_site = transform_points(T_site_rover, np.array(c["target"]["rover_m"], float))
+            p_site = transform_points(T_site_rover, np.array(c.target.rover_m, float))
             src = "as commanded (rover)"
-        yaw, pitch = c["mast"]["yaw_deg"], c["mast"]["pitch_deg"]
+        yaw, pitch = c.mast.yaw_deg, c.mast.pitch_deg
         T_site_cam = T_site_rover @ model.T_rover(cam.frame, yaw, pitch)
         pc = transform_points(invert_T(T_site_cam), p_site)
         uv = cam.project(pc[None])[0] if pc[2] > 0 else np.array([np.nan, np.nan])
-        b = c["mscam"]["block"]
-        block = cam.grid.block(b["rows"], b["cols"], b["top_left_window"])
-        aim = tuple(c["mscam"]["aim_px"])
+        b = c.mscam.block
+        block = cam.grid.block(b.rows, b.cols, b.top_left_window)
+        aim = tuple(c.mscam.aim_px)
         miss = float(np.hypot(uv[0] - aim[0], uv[1] - aim[1]))
         inside = bool(np.all(np.isfinite(uv)) and block.contains(*uv))
         o = T_site_cam[:3, 3]
@@ -144,13 +145,13 @@ def simulate_sheet(sheet: dict, station_dir: str | Path, out_dir: str | Path | N
             png = str(Path(out_dir) / f"{tid}_mscam.png")
             atomic_write_bytes(png, buf.tobytes())
         if frames_dir is not None:
-            seed = int(hashlib.sha256(f"{sheet.get('station')}/{tid}/{yaw!r}/{pitch!r}".encode()).hexdigest()[:8], 16)
+            seed = int(hashlib.sha256(f"{sheet.station}/{tid}/{yaw!r}/{pitch!r}".encode()).hexdigest()[:8], 16)
             img = downlinked_frame(scene, cam, T_site_cam, truth.lighting, block, seed)
             frames.append((FrameEntry(target_id=tid, file=f"{tid}.png", yaw_deg=yaw, pitch_deg=pitch,
                                       windows=block.windows), img))
         results.append(LoopResult(tid, src, (float(uv[0]), float(uv[1])), aim, miss, inside, visible, png))
         if progress:
-            progress(k + 1, len(sheet["commands"]))
+            progress(k + 1, len(sheet.commands))
     if frames_dir is not None:
-        write_frames(frames_dir, str(sheet.get("station") or Path(station_dir).name), cam.name, cam.bit_depth, frames)
+        write_frames(frames_dir, str(sheet.station or Path(station_dir).name), cam.name, cam.bit_depth, frames)
     return results
