@@ -66,7 +66,7 @@ def sheet_kernels(sheet_file: Path, out: Path, rover: str | None = None, prefix:
     """The SPICE kernels of a sheet's commands into ``out`` (``names``: FRAME=SPICE_NAME renames; ``epoch_utc``:
     the first command's UTC, default :func:`pipeline.formats.spice.plan_epoch`'s)."""
     from pipeline.formats.spice import SpiceNaming, write_sheet_kernels
-    from pipeline.products.sheet import load_sheet
+    from pipeline.products.sheet import load_sheet, sheet_rover
 
     from . import render
 
@@ -78,7 +78,7 @@ def sheet_kernels(sheet_file: Path, out: Path, rover: str | None = None, prefix:
         if not sep or not k or not v:
             raise BadInput(f"{n!r} is not FRAME=SPICE_NAME", field="--name")
         renames[k] = v
-    model = RoverModel.load(rover or sheet["rover"]["file"] or sheet["rover"]["name"])
+    model = RoverModel.load(rover) if rover else sheet_rover(sheet, sheet_file)  # the one it names, sha256-checked
     return write_sheet_kernels(sheet, model, out, SpiceNaming(prefix=prefix, naif_id=naif_id, names=renames),
                                sheet_path=sheet_file, epoch_utc=epoch_utc)
 
