@@ -289,11 +289,11 @@ def demo_doc(res: dict) -> dict:
     for sid, (day, sim) in res["stations"].items():
         stations[sid] = {"sheet": str(day.sheet_path), "report": f"{day.workspace}/stages/report/report.md",
                          "mscam_frames": f"{day.workspace}/mscam/",
-                         "commands": [{"target_id": c["target_id"], "flow": c["flow"], "mast": c["mast"],
-                                       "roi_windows": c["mscam"]["roi_windows"],
-                                       "three_sigma_deg": c["aiming_error"]["three_sigma_deg"],
-                                       "closed_loop": sim[c["target_id"]].as_dict()} for c in day.sheet["commands"]],
-                         "refused": [{"target_id": r["target_id"], "check": r["check"]} for r in day.sheet["refused"]]}
+                         "commands": [{"target_id": c.target_id, "flow": c.flow, "mast": c.mast.model_dump(),
+                                       "roi_windows": c.mscam.roi_windows,
+                                       "three_sigma_deg": c.aiming_error.three_sigma_deg,
+                                       "closed_loop": sim[c.target_id].as_dict()} for c in day.sheet.commands],
+                         "refused": [{"target_id": r.target_id, "check": r.check} for r in day.sheet.refused]}
     return {"stations": stations, "seconds": round(res["seconds"], 1)}
 
 
