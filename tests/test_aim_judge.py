@@ -53,10 +53,10 @@ def test_the_stage_and_the_page_decide_a_pick_alike(mini_runs, tmp_path, block):
             if want.check == "visibility":
                 assert outcome.flow == "same_station" and outcome.visibility is not None
                 assert not outcome.visibility.clear
-    # the mini station A has commands, an occluded and an out-of-range target (and 1x1 blocks refused by 3-sigma)
+    # the mini station A has commands, an occluded and an out-of-range target
     assert {"command", "visibility", "science_range"} <= kinds
-    if block is not None:
-        assert "block_3sigma" in kinds or all(c.mscam.block.rows == 1 for c in stage.values() if isinstance(c, Command))
+    blocks = {(c.mscam.block.rows, c.mscam.block.cols) for c in stage.values() if isinstance(c, Command)}
+    assert blocks == {block or (2, 3)}  # the run's block where the day asked for one, else the rover's 2 x 3
 
 
 def test_the_judge_is_the_stages_decision_at_the_context_built_station(mini_runs):
