@@ -28,6 +28,7 @@ from pipeline.inputs.settings import Settings
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import BlockSpec, Target
 from pipeline.products.results import PickResult
+from pipeline.products.sheet_model import Sheet
 from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
 
@@ -80,7 +81,7 @@ class PreviousStation:
 
     ws: Workspace
     station: Station
-    sheet: dict
+    sheet: Sheet
     picks: PickResult
     handoff: list[str]
     stage_keys: dict[str, str]  # keys of its committed stages (pick, stereo, dem, ...)
@@ -89,14 +90,14 @@ class PreviousStation:
     pose_source: str = "telemetry"
 
     @classmethod
-    def posed(cls, ws: Workspace, station: Station, sheet: dict, picks: PickResult, handoff: list[str],
+    def posed(cls, ws: Workspace, station: Station, sheet: Sheet, picks: PickResult, handoff: list[str],
               stage_keys: dict[str, str], T_site_rover: np.ndarray | None = None, cov6: np.ndarray | None = None,
               source: str | None = None) -> PreviousStation:
         """The previous station at ``T_site_rover`` (the traverse graph's pose; None: the pose its sheet states)."""
         if T_site_rover is None:
-            p = sheet["rover_pose"]
-            T_site_rover = T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"])
-            source = source or f"sheet ({p.get('source', 'telemetry')})"
+            p = sheet.rover_pose
+            T_site_rover = T_site_rover_from_pose(p.position_ned_m, p.heading_deg, p.pitch_deg, p.roll_deg)
+            source = source or f"sheet ({p.source})"
         T_corr_tel = T_site_rover @ invert_T(station.T_site_rover())
         if cov6 is None and np.allclose(T_corr_tel, np.eye(4), rtol=0, atol=1e-12):  # a first station: as it is
             return cls(ws, station, sheet, picks, handoff, stage_keys, telemetry=station, pose_source=source)
