@@ -163,6 +163,7 @@ def warn_unchecked(sheet: dict) -> None:
 def sheet_outcome(sheet: dict, json_out: bool, written: Path | None) -> int:
     """Print a sheet (table or JSON), its refusals and the unchecked-commands warning; 3 when any target was
     refused."""
+    sheet = sheet.to_json_dict() if hasattr(sheet, "to_json_dict") else sheet  # a typed sheet: its JSON object
     if json_out:
         sys.stdout.write(json.dumps(sheet, indent=2) + "\n")
     else:
