@@ -58,12 +58,20 @@ class WorkspaceStatus:
         return doc
 
 
-def workspace_status(ws: Path) -> WorkspaceStatus | Traverse:
+@dataclass
+class TraverseStatus:
+    """``mastaim status`` on a traverse folder (``mastaim traverse --out``): the traverse it holds."""
+
+    folder: Path  # as given
+    traverse: Traverse
+
+
+def workspace_status(ws: Path) -> WorkspaceStatus | TraverseStatus:
     """The day's stages of a workspace; a traverse folder (``traverse.json``, no ``request.json``): its traverse."""
     from pipeline.products.artifacts import displacement_exists, load_displacement
 
     if (Path(ws) / TRAVERSE_FILE).is_file() and not (Path(ws) / "request.json").exists():
-        return Traverse.load(ws, "WS")
+        return TraverseStatus(Path(ws), Traverse.load(ws, "WS"))
     ctx, states = day_status(ws)
     disp = load_displacement(ctx.ws) if ctx.previous is not None and displacement_exists(ctx.ws) else None
     return WorkspaceStatus(Path(ws), ctx, states, disp)

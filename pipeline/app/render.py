@@ -215,7 +215,8 @@ def traverse_tables(tr) -> list[Table]:
         gates = x.detail.get("failed_gates") or []
         passed = "-" if x.kind == "odometry" else ("yes" if not gates else "edge (sigmas over the hand-off gates: "
                                                    + ", ".join(gates) + ")")
-        det = ", ".join(f"{k} {x.detail[k]}" for k in ("inliers", "rms_px", "made_by") if k in x.detail)
+        det = ", ".join(f"{k} {x.detail[k]:.3g}" if isinstance(x.detail[k], float) else f"{k} {x.detail[k]}"
+                        for k in ("inliers", "rms_px", "made_by") if k in x.detail)
         t_loop = " loop closure" if x.detail.get("loop_closure") else ""
         e.add_row(x.kind + t_loop, escape(x.from_station), escape(x.to_station), passed, escape(det))
     return [t, e]
@@ -239,13 +240,11 @@ def traverse_outcome(tr, out_dir, json_out: bool) -> int:
 
 def status_outcome(st, json_out: bool) -> int:
     """``mastaim status``: a workspace's stages, or (a traverse folder) its traverse."""
-    from pipeline.traverse.model import Traverse
-
-    if isinstance(st, Traverse):
+    if hasattr(st, "traverse"):  # a traverse folder (day_verbs.TraverseStatus)
         if json_out:
-            print_json("mastaim.status/1", {"traverse": traverse_doc(st, "")})
+            print_json("mastaim.status/1", {"traverse": traverse_doc(st.traverse, st.folder)})
             return 0
-        for t in traverse_tables(st):
+        for t in traverse_tables(st.traverse):
             out.print(t)
         return 0
     if json_out:
