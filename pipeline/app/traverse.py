@@ -38,6 +38,9 @@ from pipeline.traverse.model import (
 )
 from pipeline.traverse.uncertain import compose, pose_cov, relative, transform_point
 
+#: the traverse's products, in the traverse folder
+PRODUCTS_DIR = "products"
+
 #: the sigma a station without a stated one gets (a first station's telemetry defines the site frame: exact)
 FIRST_STATION_COV = np.eye(6) * 1e-12
 
@@ -81,14 +84,18 @@ def usable(rec) -> bool:
 
 def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = (),
                    loop_closures: bool = True, loop_radius_m: float = 8.0, max_loop_tries: int = 2,
-                   register_drives: bool = True,
+                   register_drives: bool = True, products: bool = True,
                    log=lambda m: None) -> Traverse:
     """The traverse of the workspaces' stations (in order), solved, saved to ``out/traverse.json``.
 
     ``register_drives``: a drive whose day made no displacement is registered here (its two stations' stereo).
     ``loop_closures``: every station is also registered against the nearest earlier, non-consecutive station
     within ``loop_radius_m`` (the next nearest if that one fails, up to ``max_loop_tries``) (under the graph of the chain) that it has no registration with; passed ones enter
-    the graph as edges (the rover back near earlier ground)."""
+    the graph as edges (the rover back near earlier ground).
+    ``products``: the traverse's products in ``out/products`` (:mod:`pipeline.traverse.products`: the DEM/DOM
+    mosaic in the first site frame, which station each cell came from and its pose sigma, the path with 3-sigma
+    ellipses as PNG and GeoJSON, the targets by status); the options are recorded in ``solver.options`` (a replay
+    rebuilds the traverse with them)."""
     from pipeline.app.day import open_day, recorded_request
 
     wss = [Path(w).resolve() for w in workspaces]
@@ -238,7 +245,10 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
 
     tr = Traverse(frames=frames, links=links, stations=recs, edges=records,
                   solver={"iterations": sol.iterations, "error_before": sol.error_before,
-                          "error_after": sol.error_after, "edges": len(edges), "marginals": sol.marginals})
+                          "error_after": sol.error_after, "edges": len(edges), "marginals": sol.marginals,
+                          "options": {"new_frames": list(new_frames), "loop_closures": loop_closures,
+                                      "loop_radius_m": loop_radius_m, "max_loop_tries": max_loop_tries,
+                                      "register_drives": register_drives}})
     # targets: each station's own picks (made in its telemetry frame), moved onto its solved pose, in its frame
     for k, (sid, w) in enumerate(zip(ids, wss)):
         if not picks_exist(w):
@@ -255,4 +265,9 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
                                                cov3=(0.5 * (Cp + Cp.T)).tolist()))
     tr.check()
     tr.save(out)
+    if products:
+        from pipeline.traverse.products import write_products
+
+        summary = write_products(tr, Path(out) / PRODUCTS_DIR, log=log)
+        log(f"traverse products of {len(ids)} stations in {summary['seconds']:.1f} s: {Path(out) / PRODUCTS_DIR}")
     return tr
