@@ -60,11 +60,11 @@ def paper_solve(model: RoverModel, p_rover: np.ndarray, aim_uv, eps_px: float = 
     while (abs(r[0]) > eps_px or abs(r[1]) > eps_px) and it < max_iter:
         it += 1
         ydeg, pdeg = np.rad2deg([yaw, pitch])
-        R_cam_pitch = model.T("mscam_optical", "mast_pitch", ydeg, pdeg)[:3, :3]
+        R_cam_pitch = model.T(cam.frame, "mast_pitch", ydeg, pdeg)[:3, :3]
         pitch += _signed_angle(R_cam_pitch @ ax_p, ray, pc)
         pc, r = residual(yaw, pitch)
         ydeg, pdeg = np.rad2deg([yaw, pitch])
-        R_cam_yaw = model.T("mscam_optical", "mast_yaw", ydeg, pdeg)[:3, :3]
+        R_cam_yaw = model.T(cam.frame, "mast_yaw", ydeg, pdeg)[:3, :3]
         yaw += _signed_angle(R_cam_yaw @ ax_y, ray, pc)
         pc, r = residual(yaw, pitch)
     converged = bool(abs(r[0]) <= eps_px and abs(r[1]) <= eps_px and pc[2] > 0)

@@ -65,7 +65,7 @@ def local_jacobians(model: RoverModel, p_rover: np.ndarray, yaw_deg: float, pitc
     q = np.deg2rad([[yaw_deg, pitch_deg]])
     pc, Jp = model.mscam_chain.points(np.asarray(p_rover, float)[None], q, with_jacobian=True)
     uv, Juv = model.mscam.project(pc, jacobian=True)
-    R_cam_rover = model.T("mscam_optical", "rover", yaw_deg, pitch_deg)[:3, :3]
+    R_cam_rover = model.T(model.mscam.frame, "rover", yaw_deg, pitch_deg)[:3, :3]
     return pc[0], uv[0], Juv[0] @ Jp[0], Juv[0] @ R_cam_rover
 
 
@@ -105,7 +105,7 @@ def aim_target(model: RoverModel, p_rover, aim_px, current_deg=(0.0, 0.0),
                                 f"yaw {list(model.limits_deg('yaw'))}, pitch {list(model.limits_deg('pitch'))} deg")
         if np.all(nb.p_cam[:, 2] <= 0):
             raise TargetRefused(target_id, "behind_camera",
-                                f"the target stays behind the MSCam (z = {nb.p_cam[0, 2]:.3f} m in mscam_optical) at every mast state tried")
+                                f"the target stays behind the MSCam (z = {nb.p_cam[0, 2]:.3f} m in {model.mscam.frame}) at every mast state tried")
         raise TargetRefused(target_id, "convergence",
                             f"no convergence to {s.tol_px} px in {s.max_iter} iterations (residual {np.nanmin(nb.residual_px):.3g} px)")
     cands.sort(key=lambda c: c[0])
