@@ -77,7 +77,6 @@ def test_every_part_has_the_schema_properties_required_as_the_schema_requires():
         fields = {f.alias or n: f for n, f in model.model_fields.items()}
         assert set(fields) == set(node["properties"]), (at, set(fields) ^ set(node["properties"]))
         assert {k for k, f in fields.items() if f.is_required()} == set(node.get("required", [])), at
-        assert list(fields)[:len(node["required"])] or True  # (order: checked on written sheets below)
         assert node.get("additionalProperties") is False and model.model_config["extra"] == "forbid", at
         for key, prop in node["properties"].items():
             p = _resolve(prop)
