@@ -364,7 +364,7 @@ class Session:
         """Every target of the catalogue and of the day, with its status here and where to draw it."""
         v = self.view()
         ctx, ws = v.ctx, v.ctx.ws
-        sheet = load_sheet(ws) if sheet_exists(ws) else {"commands": [], "refused": []}
+        sheet = load_sheet(ws) if sheet_exists(ws) else None
         handed = set(load_aim(ws).handed_over) if aim_exists(ws) else set()
         picks = load_picks(ws) if picks_exist(ws) else None
         prev = ctx.previous
@@ -381,24 +381,24 @@ class Session:
                 cat.close()
         out: dict[str, TargetState] = {}
         with self._compute:
-            for c in sheet["commands"]:
-                tid = c["target_id"]
-                p = v.T_dem[:3, :3] @ np.array(c["target"]["rover_m"]) + v.T_dem[:3, 3]
+            for c in sheet.commands if sheet else []:
+                tid = c.target_id
+                p = v.T_dem[:3, :3] @ np.array(c.target.rover_m) + v.T_dem[:3, 3]
                 fp = footprint(v.built.model, v.terrain, v.T_dem, c)
-                e = c["aiming_error"]
+                e = c.aiming_error
                 out[tid] = TargetState(
-                    id=tid, status="handed_over" if tid in handed else "commanded", flow=c["flow"],
+                    id=tid, status="handed_over" if tid in handed else "commanded", flow=c.flow,
                     handed_over_from=prev.station.id if prev and tid in handed else None,
                     site_ned_m=tuple(float(x) for x in p), position_source="command (rover_m through the DEM pose)",
-                    range_m=c["range_m"], allowed_range_m=tuple(c["allowed_range_m"]),
-                    command=CommandSummary(yaw_deg=c["mast"]["yaw_deg"], pitch_deg=c["mast"]["pitch_deg"],
-                                           roi_windows=c["mscam"]["roi_windows"],
-                                           three_sigma_deg=e["three_sigma_deg"], margin_px=tuple(e["margin_px"]),
-                                           flagged=e["flagged"]),
+                    range_m=c.range_m, allowed_range_m=tuple(c.allowed_range_m),
+                    command=CommandSummary(yaw_deg=c.mast.yaw_deg, pitch_deg=c.mast.pitch_deg,
+                                           roi_windows=c.mscam.roi_windows,
+                                           three_sigma_deg=e.three_sigma_deg, margin_px=tuple(e.margin_px),
+                                           flagged=e.flagged),
                     footprint_ne_m=None if fp is None else [(float(a), float(b)) for a, b in fp],
-                    picked_by=c["target"]["picked_by"], note=c["target"].get("note"))
-        for r in sheet["refused"]:
-            tid = r["target_id"]
+                    picked_by=c.target.picked_by, note=c.target.note)
+        for r in sheet.refused if sheet else []:
+            tid = r.target_id
             st = TargetState(id=tid, status="refused", refusal=Refusal.model_validate(r.model_dump()))
             pk = picks.get(tid) if picks else None
             if pk is not None:
@@ -489,7 +489,7 @@ class Session:
         res = run_day(req, self.root, log=log)
         secs = time.perf_counter() - t0
         self.view()
-        return SheetBuilt(station=res.station, seconds=round(secs, 3), commands=[c["target_id"] for c in res.commands],
+        return SheetBuilt(station=res.station, seconds=round(secs, 3), commands=[c.target_id for c in res.commands],
                           refused=[Refusal.model_validate(r.model_dump()) for r in res.refused],
                           stages={s["stage"]: s["status"] for s in res.run_log["stages"]},
                           sheet_json_url="/api/sheet.json", sheet_txt_url="/api/sheet.txt")
