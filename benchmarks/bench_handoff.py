@@ -17,10 +17,13 @@ refused with the reason, and the attempt written.
 Builds are cached under sample_data/build_handoff/ (keyed by the case and the
 simulator's sources); the terrain stages are reused while fresh.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...] [--build-only] [--stale-builds] [--compare]
+    nice -n 10 .venv/bin/python benchmarks/bench_handoff.py [case ...] [--build-only] [--stale-builds] [--compare
+        [--product-only]]
 
 ``--compare``: B's displacement alone, estimated again on the cached cases with the product's settings and
-with the baseline (8 000 keypoints, unweighted observations), in one run.
+with the baseline (8 000 keypoints, unweighted observations), in one run (``--product-only``: the product's
+settings alone); each case's features as the code has them (read from the stations' ``features`` products
+where their parameters match, else extracted), printed.
 
 ``--stale-builds`` reuses cached stations whose build key no longer matches (the
 simulator's sources changed since): to try a pipeline change without re-rendering;
@@ -115,16 +118,15 @@ NO_SHARED = Case("flat_noshare", "rocky_flat", 14, 4104, 13.0, 0.0, 2.5, 0.06, 1
 FORWARD_ONLY = [PairDef(yaw_deg=0.0, pitch_deg=-28.0), PairDef(yaw_deg=35.0, pitch_deg=-28.0),
                 PairDef(yaw_deg=-35.0, pitch_deg=-28.0)]
 
-_SIM = ["terrain.py", "scene.py", "render.py", "placement.py", "scenario.py"]
-
-
 def _digest(*parts) -> str:
+    """A build's key: the case, the simulator's code (the builder's code closure, as the sample's fingerprint)
+    and the rover config."""
+    from pipeline.run.codehash import code_key, module_closure
+
     h = hashlib.sha256()
     for p in parts:
         h.update(p if isinstance(p, bytes) else json.dumps(p, sort_keys=True, default=str).encode())
-    for f in _SIM:
-        h.update((REPO / "stages" / "simulator" / f).read_bytes())
-    h.update((REPO / "pipeline" / "camera.py").read_bytes())
+    h.update(code_key(module_closure("pipeline.tools.simulator.scenario")).encode())
     h.update((REPO / "configs" / "rovers" / "zhurong-nominal.yaml").read_bytes())
     return h.hexdigest()[:16]
 
@@ -336,7 +338,8 @@ def compare(names: list[str] | None = None, settings=({}, BASELINE)) -> list[dic
             pos.append(100 * e.pos_m / e.traverse_m)
             head.append(abs(e.heading_deg))
             print(f"  {c.name:<12} inliers {r.inliers:>4}  position {pos[-1]:6.3f} %  heading {e.heading_deg:+8.4f} deg  "
-                  f"{dt:5.1f} s  {'passed' if r.passed else 'refused: ' + ','.join(r.failed_gates)}", flush=True)
+                  f"{dt:5.1f} s  {'passed' if r.passed else 'refused: ' + ','.join(r.failed_gates)}  features "
+                  f"{getattr(A, 'source', 'extracted')}/{getattr(B, 'source', 'extracted')}", flush=True)
             out.append({"settings": over, "case": c.name, "pos_pct": pos[-1], "heading_deg": e.heading_deg, "s": dt})
         if pos:
             print(f"  max position {max(pos):.3f} % (goal <= 0.2 %), max |heading| {max(head):.4f} deg (goal <= 0.05 deg)")
@@ -347,7 +350,7 @@ if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
     STALE_OK = "--stale-builds" in sys.argv
     if "--compare" in sys.argv:
-        compare(args or None)
+        compare(args or None, ({},) if "--product-only" in sys.argv else ({}, BASELINE))
     elif "--build-only" in sys.argv:
         for c in CASES + [NO_SHARED]:
             if not args or c.name in args:

@@ -138,3 +138,72 @@ def test_a_previous_workspace_without_the_product_has_its_features_extracted(min
                             RoverModel.load(mini_runs["build"] / "A" / "rover.yaml"), s.max_features + 1,
                             s.feature_downscale, s.sigma_disp_px)
     assert other.stored == {} and features_exist(other.ws)
+
+
+def _flann_matcher_reference(f1, f2, ratio):
+    """What ``match(approximate=True)`` computed through ``cv2.FlannBasedMatcher`` (DMatch objects) before."""
+    import cv2
+
+    from pipeline.formats.features import FLANN_SEED
+
+    cv2.setRNGSeed(FLANN_SEED)
+    m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64})
+    rows = [(a.queryIdx, a.trainIdx, a.distance) for a, *rest in (k for k in m.knnMatch(f1.descriptors, f2.descriptors, k=2)
+                                                                 if len(k) == 2) if a.distance < ratio * rest[0].distance]
+    out = np.array([r[:2] for r in rows], dtype=int).reshape(-1, 2)
+    dist = np.array([r[2] for r in rows], dtype=float)
+    if out.size:
+        best_back = np.full(len(f2), -1)
+        for b in m.knnMatch(f2.descriptors, f1.descriptors, k=1):
+            if b:
+                best_back[b[0].queryIdx] = b[0].trainIdx
+        keep = best_back[out[:, 1]] == out[:, 0]
+        out, dist = out[keep], dist[keep]
+    return out, dist
+
+
+def test_the_approximate_matcher_gives_the_flann_matchers_matches_to_the_bit():
+    """``match(approximate=True)`` through ``cv2.flann_Index`` (arrays, the mutual check searching back from the
+    matched keypoints only): the matches and distances of ``cv2.FlannBasedMatcher`` with the same trees."""
+    from pipeline.formats.features import Features, match, unit_descriptors
+
+    rng = np.random.default_rng(5)
+    base = rng.integers(0, 120, (3000, 128)).astype(np.uint8)
+    twin = np.clip(base[:2000].astype(int) + rng.integers(-6, 7, (2000, 128)), 0, 255).astype(np.uint8)
+    f1 = Features(np.zeros((3000, 4)), unit_descriptors(base))
+    f2 = Features(np.zeros((2500, 4)), unit_descriptors(np.vstack([twin, rng.integers(0, 120, (500, 128))]).astype(np.uint8)))
+    for ratio in (0.8, 0.95):
+        got, d = match(f1, f2, ratio=ratio, mutual=True, approximate=True, with_distance=True)
+        ref, dr = _flann_matcher_reference(f1, f2, ratio)
+        assert 1000 < len(got) < 2100 and np.array_equal(got, ref) and np.array_equal(d, dr)
+
+
+def test_sums_by_point_are_add_at_to_the_bit():
+    from stages.displacement.bundle import _summing
+
+    rng = np.random.default_rng(2)
+    idx = rng.integers(0, 40, 400)
+    idx[idx == 7] = 8  # a point no row observes: zeros
+    v = rng.normal(size=(400, 3, 5)) * 10.0 ** rng.uniform(-8, 8, (400, 1, 1))
+    ref = np.zeros((41, 3, 5))
+    np.add.at(ref, idx, v)
+    got = _summing(idx, 41)(v)
+    assert np.array_equal(got, ref) and not got[7].any() and not got[40].any()
+    assert _summing(np.zeros(0, int), 3)(np.zeros((0, 2))).shape == (3, 2)
+
+
+def test_one_blas_thread_sets_and_restores_the_thread_count():
+    from stages.displacement.blas import _openblas, one_blas_thread
+
+    libs = _openblas()
+    assert libs, "numpy's OpenBLAS not found in the process's maps"
+    before = [get() for _, get in libs]
+    try:
+        for set_, _ in libs:
+            set_(2)
+        with one_blas_thread():
+            assert [get() for _, get in libs] == [1] * len(libs)
+        assert [get() for _, get in libs] == [2] * len(libs)
+    finally:
+        for (set_, _), n in zip(libs, before):
+            set_(n)

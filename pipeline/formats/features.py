@@ -125,8 +125,9 @@ def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True, a
     if len(f1) < 2 or len(f2) < 2:
         return empty
     if approximate:
-        cv2.setRNGSeed(FLANN_SEED)  # the kd-trees' random splits: reproducible, not the process's history
-    m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 64}) if approximate else cv2.BFMatcher(cv2.NORM_L2)
+        out, dist = _match_flann(f1, f2, ratio, mutual)
+        return (out, dist) if with_distance else out
+    m = cv2.BFMatcher(cv2.NORM_L2)
     knn = m.knnMatch(f1.descriptors, f2.descriptors, k=2)
     rows = [(a.queryIdx, a.trainIdx, a.distance) for a, *rest in (k for k in knn if len(k) == 2)
             if a.distance < ratio * rest[0].distance]
@@ -141,6 +142,32 @@ def match(f1: Features, f2: Features, ratio: float = 0.8, mutual: bool = True, a
         keep = best_back[out[:, 1]] == out[:, 0]
         out, dist = out[keep], dist[keep]
     return (out, dist) if with_distance else out
+
+
+_FLANN_INDEX = {"algorithm": 1, "trees": 4}  # randomised kd-trees
+_FLANN_SEARCH = {"checks": 64}
+
+
+def _match_flann(f1: Features, f2: Features, ratio: float, mutual: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`match` with FLANN kd-trees through ``cv2.flann_Index`` (arrays in and out, no DMatch objects): the
+    matches of ``cv2.FlannBasedMatcher`` with the same index and search parameters, to the bit (the trees are
+    built in the same order from the same seeded RNG; a distance is the square root of FLANN's squared L2 in
+    float32, as the matcher's).  The mutual check searches back only from the f2 keypoints that matched (a
+    kd-tree search is per query: the same answers as searching back from all of them)."""
+    cv2.setRNGSeed(FLANN_SEED)  # the kd-trees' random splits: reproducible, not the process's history
+    fwd = cv2.flann_Index(np.ascontiguousarray(f2.descriptors, np.float32), _FLANN_INDEX)
+    nn, d2 = fwd.knnSearch(np.ascontiguousarray(f1.descriptors, np.float32), 2, params=_FLANN_SEARCH)
+    dist = np.sqrt(d2.astype(np.float32)).astype(np.float64)
+    ok = (nn[:, 0] >= 0) & (nn[:, 1] >= 0) & (dist[:, 0] < ratio * dist[:, 1])
+    q = np.flatnonzero(ok)
+    out, dist = np.column_stack([q, nn[q, 0]]).astype(int).reshape(-1, 2), dist[q, 0]
+    if mutual and len(out):  # (nothing matched: no backward index, as before: the thread's RNG left as it was)
+        back = cv2.flann_Index(np.ascontiguousarray(f1.descriptors, np.float32), _FLANN_INDEX)
+        ub, inv = np.unique(out[:, 1], return_inverse=True)
+        bn, _ = back.knnSearch(np.ascontiguousarray(f2.descriptors[ub], np.float32), 1, params=_FLANN_SEARCH)
+        keep = bn[np.ravel(inv), 0] == out[:, 0]
+        out, dist = out[keep], dist[keep]
+    return out, dist
 
 
 def match_guided(f1: Features, f2: Features, predicted_xy: np.ndarray, radius_px: np.ndarray, ratio: float = 0.9,

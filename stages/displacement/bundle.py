@@ -108,6 +108,25 @@ def nuisance_sigmas(cal, n_cams: int) -> np.ndarray:
                                    [cal.disparity_scale], per_cam])
 
 
+def _summing(idx: np.ndarray, n: int):
+    """A function of values (M, ...) giving their sums (n, ...) by ``idx`` (M,): ``np.add.at(zeros, idx, v)``, the
+    same additions in the same order (each sum from 0 over its rows in row order; to the bit), one vectorised
+    addition per row rank (a point's rows: a few) instead of add.at's element by element."""
+    order = np.argsort(idx, kind="stable")
+    si = idx[order]
+    start = np.flatnonzero(np.r_[True, si[1:] != si[:-1]]) if len(si) else np.zeros(0, int)
+    rank = np.arange(len(si)) - np.repeat(start, np.diff(np.r_[start, len(si)]))
+    steps = [(si[rank == k], order[rank == k]) for k in range(int(rank.max()) + 1 if len(si) else 0)]
+
+    def add(v: np.ndarray) -> np.ndarray:
+        out = np.zeros((n,) + v.shape[1:])
+        for pts, rows in steps:
+            out[pts] += v[rows]
+        return out
+
+    return add
+
+
 class BundleProblem:
     """The adjustment's model: parameters x = [d (3), t (3), nuisance (see nuisance_sigmas), points (3 n)]."""
 
@@ -199,13 +218,11 @@ class BundleProblem:
     def normal_blocks(self, Jc, Jx, r, rp):
         """J^T J and J^T r in blocks: Hcc (K, K), Hxc (n, 3, K), Hxx (n, 3, 3), gc (K,), gx (n, 3)."""
         n, K = self.n, self.K
-        m = rp >= 0
-        Hxc = np.zeros((n, 3, K))
-        np.add.at(Hxc, rp[m], Jx[m, :, None] * Jc[m, None, :])
-        Hxx = np.zeros((n, 3, 3))
-        np.add.at(Hxx, rp[m], Jx[m, :, None] * Jx[m, None, :])
-        gx = np.zeros((n, 3))
-        np.add.at(gx, rp[m], Jx[m] * r[m, None])
+        m = np.flatnonzero(rp >= 0)
+        add = _summing(rp[m], n)
+        Hxc = add(Jx[m, :, None] * Jc[m, None, :])
+        Hxx = add(Jx[m, :, None] * Jx[m, None, :])
+        gx = add(Jx[m] * r[m, None])
         return Jc.T @ Jc, Hxc, Hxx, Jc.T @ r, gx
 
     def solve(self, X0: np.ndarray, max_iter: int = 20) -> BundleResult:

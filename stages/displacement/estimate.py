@@ -35,6 +35,7 @@ from pipeline.geometry.frames import hpr_deg_from_T_site_rover
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.products.results import DisplacementResult, Gate, PairUse, Pose
 
+from .blas import one_blas_thread
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
 from .features3d import PairFeatures, StationFeatures, warm
 from .footprints import footprints, shared_ground
@@ -155,9 +156,14 @@ def estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings | N
              workers: int = 1) -> DisplacementResult:
     """B's pose in site (A's pose defines site): the full attempt, passed or refused with every failed gate.
 
-    ``workers`` > 1: the features of the selected pairs are computed on that many processes first (the same
-    features; :func:`features3d.warm`)."""
-    s = s or DisplacementSettings()
+    ``workers`` > 1: the features of the selected pairs not in the stations' stored products are computed on
+    that many processes first (the same features; :func:`features3d.warm`).  The small dense products run on
+    one BLAS thread (``blas``: the same bits, without a second thread waiting for a busy core)."""
+    with one_blas_thread():
+        return _estimate(A, B, s or DisplacementSettings(), workers)
+
+
+def _estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings, workers: int) -> DisplacementResult:
     t_all = time.perf_counter()
     secs: dict[str, float] = {}
     T_site_A = A.station.T_site_rover()
