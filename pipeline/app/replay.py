@@ -96,8 +96,10 @@ def _link_or_copy(src, dst):
         shutil.copy2(src, dst)
 
 
-def replay_one(archive: str, out_root: str, rover: str | None = None, previous_map: dict[str, str] | None = None) -> dict:
-    """Replay one archive into ``out_root/<name>``; returns the ReplayResult as a dict (picklable for pools)."""
+def replay_one(archive: str, out_root: str, rover: str | None = None, previous_map: dict[str, str] | None = None,
+               traverse: str | None = None) -> dict:
+    """Replay one archive into ``out_root/<name>``; returns the ReplayResult as a dict (picklable for pools).
+    ``traverse``: the traverse folder a day recorded with one is posed from (None: as recorded)."""
     import time
 
     arch = Path(archive).resolve()
@@ -114,7 +116,8 @@ def replay_one(archive: str, out_root: str, rover: str | None = None, previous_m
     previous = req.previous
     if previous is not None and previous_map and str(previous) in previous_map:
         previous = Path(previous_map[str(previous)])
-    new_req = rebased_request(req, rover=rover or req.rover, previous=previous)
+    changes = {"traverse": Path(traverse)} if traverse is not None and req.traverse is not None else {}
+    new_req = rebased_request(req, rover=rover or req.rover, previous=previous, **changes)
     open_day(new_req, ws)  # every input validated before the copy: a bad archive writes nothing
     copy_archive(arch, ws)
     t0 = time.perf_counter()
@@ -149,7 +152,8 @@ def _chains(archives: list[Path]) -> list[list[Path]]:
     return chains
 
 
-def _replay_chain(chain: list[str], out_root: str, rover: str | None) -> list[dict]:
+def _replay_chain(chain: list[str], out_root: str, rover: str | None,
+                  traverses: dict[str, str] | None = None) -> list[dict]:
     """The archives of one chain in order.  While a station's report waits on its drawing processes (when it
     has two: :func:`stages.sheet.report.report_workers`), the next station's terrain is loaded and its
     ray-casting scene built (:mod:`pipeline.run.idle`, :mod:`pipeline.products.terrain_warm`): from the archive, whose dem
@@ -161,7 +165,7 @@ def _replay_chain(chain: list[str], out_root: str, rover: str | None) -> list[di
             if k + 1 < len(chain):
                 idle.when_idle(partial(warm, chain[k + 1]))
             try:
-                r = replay_one(a, out_root, rover, mapping)
+                r = replay_one(a, out_root, rover, mapping, (traverses or {}).get(a))
             finally:
                 idle.clear()
             mapping[str(Path(a).resolve())] = r["workspace"]
@@ -190,3 +194,71 @@ def replay(archives: list[Path], out_root: Path, rover: str | None = None, jobs:
             results = list(pool.map(_replay_chain, *zip(*args)))
     flat = {r["archive"]: r for chain in results for r in chain}
     return [flat[str(Path(a).resolve())] for a in archives]
+
+
+# ------------------------------------------------------------------------------------------ a whole traverse
+#: where replay_traverse puts the replayed station workspaces, inside its out folder (the traverse beside them)
+STATIONS_DIR = "stations"
+#: the traverses the replayed days are posed from (a day recorded with ``--traverse``), remapped, by station
+POSED_FROM_DIR = "posed_from"
+
+
+def replay_traverse(traverse_dir: str | Path, out_dir: str | Path, rover: str | None = None, jobs: int = 1,
+                    scheduler: str | None = None, log=lambda m: None) -> dict:
+    """Replay every station workspace of the traverse in ``traverse_dir`` in its order (into
+    ``out_dir/stations/<name>``; each day's previous station remapped to the replayed one, as :func:`replay`
+    does; a day recorded with ``--traverse`` posed from that traverse with its workspaces remapped to the
+    replayed ones, ``out_dir/posed_from/<name>``), then rebuild the traverse once in ``out_dir`` with the options
+    it was built with (the graph solved once, the products written).  The stations are one sequence: on
+    ``scheduler`` (a Dask scheduler address) it runs as one task there; locally in this process (``jobs`` is
+    accepted for the command line's sake: one chain has nothing to run side by side).  Returns
+    ``{"stations": [ReplayResult dicts], "traverse": path, "seconds": float}``."""
+    import time
+
+    from pipeline.traverse.model import Traverse
+
+    from .traverse import build_traverse
+
+    t0 = time.perf_counter()
+    src = Path(traverse_dir).resolve()
+    tr = Traverse.load(src, "--traverse")
+    out = Path(out_dir).resolve()
+    if out == src:
+        raise BadInput("the replay would overwrite the traverse it replays; give another folder", file=str(out),
+                       field="--out")
+    names = [Path(s.workspace).name for s in tr.stations]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise BadInput(f"two station workspaces are named {dup[0]!r}; a replay keeps them by name",
+                       file=str(src / "traverse.json"), field="stations")
+    root = out / STATIONS_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    replayed = {str(Path(s.workspace).resolve()): root / n for s, n in zip(tr.stations, names)}
+    # a day posed from a traverse is posed from the same traverse, its workspaces those of the replay
+    traverses: dict[str, str] = {}
+    for s, n in zip(tr.stations, names):
+        rec = recorded_request(Path(s.workspace), "--traverse").traverse
+        if rec is None:
+            continue
+        posed = Traverse.load(rec, "--traverse").model_copy(deep=True)
+        for t in posed.stations:
+            t.workspace = replayed.get(str(Path(t.workspace).resolve()), t.workspace)
+        traverses[str(Path(s.workspace).resolve())] = str(posed.save(out / POSED_FROM_DIR / n).parent)
+    chain = [str(Path(s.workspace).resolve()) for s in tr.stations]
+    if scheduler:
+        from dask.distributed import Client
+
+        with Client(scheduler) as client:
+            results = client.submit(_replay_chain, chain, str(root), rover, traverses, pure=False).result()
+    else:
+        results = _replay_chain(chain, str(root), rover, traverses)
+    for r in results:
+        log(f"{r['station']}: reran {', '.join(r['reran']) or 'nothing'} ({r['seconds']:.1f} s)")
+    opts = dict(tr.solver.get("options") or {})
+    if not opts:  # a traverse built before its options were recorded: what its edges show
+        opts = {"new_frames": [f.origin_station for f in tr.frames[1:]],
+                "loop_closures": any(e.detail.get("loop_closure") for e in tr.edges),
+                "register_drives": any(e.detail.get("made_by") == "traverse" for e in tr.edges)}
+    build_traverse([Path(r["workspace"]) for r in results], out, log=log, **opts)
+    return {"stations": results, "traverse": str(out / "traverse.json"),
+            "seconds": round(time.perf_counter() - t0, 3)}
