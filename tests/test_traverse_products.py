@@ -19,8 +19,10 @@ from pipeline.traverse.products import (
 from tests.test_traverse_chain import _truth, chain_build, chain_runs  # noqa: F401  (the chain's fixtures)
 
 
-def _station(sid, grid, dem, sigma, dom=None, M=np.eye(4), cov6=np.zeros((6, 6))):
+def _station(sid, grid, dem, sigma, dom=None, M=None, cov6=None):
     dom = np.zeros_like(dem) if dom is None else dom
+    M = np.eye(4) if M is None else M
+    cov6 = np.zeros((6, 6)) if cov6 is None else cov6
     return StationRaster(sid, grid, dem.astype(np.float32), np.asarray(sigma, np.float32) * np.ones_like(dem),
                          dom.astype(np.float32), M, M.copy(), cov6)
 
@@ -45,7 +47,7 @@ def test_a_station_moved_by_a_known_transform_lands_where_hand_computed():
     (N, E) = (10 - e, 5 + n), up h + 1 = 0.1 (E - 5) + 1.2.  The station's height is 0.1 n + 0.2 (bilinear exactly), one bright DOM
     node at station (n, e) = (1.0, 0.4) -> (N, E) = (9.6, 6.0)."""
     g = GridSpec(-1.0, -1.0, 0.1, 31, 31)
-    n, e = np.meshgrid(g.north, g.east, indexing="ij")
+    n = np.meshgrid(g.north, g.east, indexing="ij")[0]
     dom = np.zeros((31, 31))
     dom[20, 14] = 1.0  # n = 1.0, e = 0.4
     M = np.eye(4)
@@ -54,7 +56,7 @@ def test_a_station_moved_by_a_known_transform_lands_where_hand_computed():
     s = _station("A", g, 0.1 * n + 0.2, 0.01, dom, M)
     out = GridSpec(8.0, 3.0, 0.1, 31, 31)
     m = build_mosaic([s], out)
-    N, E = np.meshgrid(out.north, out.east, indexing="ij")
+    E = np.meshgrid(out.north, out.east, indexing="ij")[1]
     ok = np.isfinite(m.dem)
     assert ok.sum() > 0.9 * 31 * 21  # the station covers N 8 to 11 and E 4 to 7: 21 of the output's 31 columns
     err = np.abs(m.dem[ok] - (0.1 * (E[ok] - 5.0) + 1.2))  # n = E - 5

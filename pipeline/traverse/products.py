@@ -220,7 +220,7 @@ def sheet_targets(tr: Traverse, frame: str) -> list[TargetMark]:
         sheet = load_ws_sheet(ws)
         T, _ = tr.pose_in(s.id, frame)
 
-        def place(p_rover):
+        def place(p_rover, T=T):
             p = T[:3, :3] @ np.asarray(p_rover, float) + T[:3, 3]
             return (float(p[0]), float(p[1])), float(-p[2])
 
@@ -348,7 +348,7 @@ def path_png(path: Path, tr: Traverse, frame: str, marks: list[TargetMark], mosa
     bar.set_gid("scalebar")
     ax.add_artist(bar)
     ax.annotate("N", xy=(0.05, 0.95), xytext=(0.05, 0.85), xycoords="axes fraction", ha="center", fontsize=12,
-                weight="bold", arrowprops=dict(arrowstyle="-|>", color="black"), gid="north")
+                weight="bold", arrowprops={"arrowstyle": "-|>", "color": "black"}, gid="north")
     handles = [Line2D([], [], color="#00b8d4", lw=1.6, label="path (graph poses)"),
                Line2D([], [], marker="s", ls="", mfc="#00e5ff", mec="black", label="station"),
                Line2D([], [], color="#ffab00", lw=1.2, label=f"{k_sigma:g}-sigma horizontal ellipse")]
@@ -413,7 +413,7 @@ def write_products(tr: Traverse, out: str | Path, frame: str | None = None, log=
     files["path.png"] = str(path_png(out / "path.png", tr, frame, marks, mosaic))
     stations = []
     for s in tr.stations:
-        T, C = tr.pose_in(s.id, frame)
+        C = tr.pose_in(s.id, frame)[1]
         a, b, az = ellipse_axes(C[3:5, 3:5], 3.0)
         stations.append({"id": s.id, "index": station_ids.index(s.id) if s.id in station_ids else None,
                          "sigma_position_m": [float(np.sqrt(C[i, i])) for i in (3, 4, 5)],
@@ -428,3 +428,11 @@ def write_products(tr: Traverse, out: str | Path, frame: str | None = None, log=
                "seconds": round(time.perf_counter() - t0, 2)}
     atomic_write_text(out / "products.json", json.dumps(summary, indent=1) + "\n")
     return summary
+
+
+if __name__ == "__main__":  # time the products of a built traverse: python -m pipeline.traverse.products DIR [OUT]
+    import sys
+
+    _tr = Traverse.load(sys.argv[1])
+    _s = write_products(_tr, sys.argv[2] if len(sys.argv) > 2 else Path(sys.argv[1]) / "products", log=print)
+    print(f"traverse products of {len(_tr.stations)} stations: {_s['seconds']:.1f} s")
