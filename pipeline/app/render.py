@@ -274,10 +274,15 @@ def picks_outcome(picked, refused, cat, json_out: bool) -> int:
     return 3 if refused else 0
 
 
-def replay_outcome(results: list[dict], json_out: bool) -> int:
+def replay_outcome(results: list[dict], json_out: bool, traverse_dir: Path | None = None) -> int:
+    """The replayed stations' tables (and, for a replayed traverse, its rebuilt folder)."""
     if json_out:
-        sys.stdout.write(json.dumps(results, indent=2) + "\n")
+        doc = results if traverse_dir is None else {"schema": "mastaim.replay_traverse/1", "stations": results,
+                                                    "traverse": str(traverse_dir)}
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
         return 0
+    if traverse_dir is not None:
+        out.print(f"traverse rebuilt (graph solved once, products written): {traverse_dir}")
     for t in replay_tables(results):
         out.print(t)
     return 0

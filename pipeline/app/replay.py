@@ -262,3 +262,17 @@ def replay_traverse(traverse_dir: str | Path, out_dir: str | Path, rover: str | 
     build_traverse([Path(r["workspace"]) for r in results], out, log=log, **opts)
     return {"stations": results, "traverse": str(out / "traverse.json"),
             "seconds": round(time.perf_counter() - t0, 3)}
+
+
+def replay_any(archives: list[Path], out_root: Path, rover: str | None = None, jobs: int = 2,
+               scheduler: str | None = None, log=lambda m: None) -> tuple[list[dict], Path | None]:
+    """What ``mastaim replay`` replays: one traverse folder (``traverse.json`` inside: every station in order, then
+    the graph once, :func:`replay_traverse`) or station workspaces (:func:`replay`).  Returns (the stations'
+    results, the replayed traverse folder or None)."""
+    if len(archives) == 1 and (Path(archives[0]) / "traverse.json").is_file():
+        res = replay_traverse(archives[0], out_root, rover, jobs, scheduler, log=log)
+        return res["stations"], Path(res["traverse"])
+    if any((Path(a) / "traverse.json").is_file() for a in archives):
+        raise BadInput("a traverse folder is replayed alone (it names its stations); give it without workspaces",
+                       field="WS...")
+    return replay(archives, out_root, rover, jobs, scheduler), None

@@ -93,7 +93,9 @@ def handoff(from_ws: Annotated[Path, typer.Option("--from", metavar="WS", help="
 
 @verb()
 def replay(archives: Annotated[list[Path], typer.Argument(metavar="WS...", help="workspaces of earlier runs "
-                                                          "(request.json + sheet.json)")],
+                                                          "(request.json + sheet.json), or one traverse folder "
+                                                          "(mastaim traverse: its stations in order, the graph "
+                                                          "re-solved once)")],
            out_dir: Annotated[Path, out_dir_option("the replayed workspaces go into")],
            rover: Annotated[Optional[str], rover_option("the recorded one")] = None,
            jobs: Annotated[int, typer.Option(help="parallel sequences on the local process pool")] = 2,
@@ -102,12 +104,12 @@ def replay(archives: Annotated[list[Path], typer.Argument(metavar="WS...", help=
            json_out: Json = False):
     """Re-run archived stations by keys (only what the change touches) and diff the new sheets against the old."""
     from pipeline.app.out_rules import out_dir as check_out_dir
-    from pipeline.app.replay import replay as do_replay
+    from pipeline.app.replay import replay_any
 
     check_out_dir(out_dir, *[("replay archive", a) for a in archives])
-    with render.err.status(f"replaying {len(archives)} station(s) ..."):
-        results = do_replay(archives, out_dir, rover, jobs, scheduler)
-    return render.replay_outcome(results, json_out)
+    with render.err.status(f"replaying {len(archives)} archive(s) ..."):
+        results, traverse_dir = replay_any(archives, out_dir, rover, jobs, scheduler, log=render.log_line)
+    return render.replay_outcome(results, json_out, traverse_dir)
 
 
 @verb()
