@@ -62,9 +62,10 @@ def copy_ws(src: Path, dst: Path) -> Path:
     return dst
 
 
-def comparable(sheet: dict) -> dict:
-    """A sheet without its timestamp and commit, inputs compared by role and digest (workspace paths differ)."""
-    s = json.loads(json.dumps(sheet))
+def comparable(sheet) -> dict:
+    """A sheet (typed, or its JSON) without its timestamp and commit, inputs compared by role and digest
+    (workspace paths differ)."""
+    s = json.loads(json.dumps(sheet.to_json_dict() if hasattr(sheet, "to_json_dict") else sheet))
     s.pop("created_utc")
     s["software"].pop("git_commit")  # the reference may come from an earlier commit of unrelated code
     s["inputs"] = sorted((i["role"], i["sha256"]) for i in s["inputs"] if i["role"] != "displacement")

@@ -21,6 +21,7 @@ from pipeline.geometry.frames import T_site_rover_from_pose, invert_T, make_T, t
 from pipeline.products.artifacts import load_sheet, report_path
 from pipeline.products.results import Refusal, SuggestedPose
 from pipeline.products.sheet import schema_errors
+from pipeline.products.sheet_model import Sheet
 from pipeline.tools.simulator.truth import StationTruth
 from stages.sheet.grey_raster import NODATA_RGB, NODATA_STRIPE_RGB, grey_rgb
 from stages.sheet.mscam_figure import FONT, draw_mscam_figure
@@ -280,9 +281,10 @@ def test_a_drive_spot_is_drawn_as_the_sheet_states_it_through_the_sheets_own_fra
     shutil.copytree(mini_runs["root"] / "B", ws)
     rec = Refusal(target_id="soil_far", check="science_range", reason="out of range (test)",
                   advice="drive (test)", suggested_pose=pose).in_frame(T_sheet, T_dem).model_dump(mode="json")
-    s2 = json.loads(json.dumps(sheet))
+    s2 = sheet.to_json_dict()
     s2["refused"] = [rec]
     assert schema_errors(s2) == []
+    s2 = Sheet.model_validate(s2)
     # the sheet's numbers are in its own frame: rover_m = T_sheet^-1 · position
     assert np.allclose(transform_points(invert_T(T_sheet), np.array(rec["suggested_pose"]["position_ned_m"])),
                        rec["suggested_pose"]["rover_m"], atol=1e-9)
@@ -459,7 +461,7 @@ def test_a_suggested_pose_is_restated_in_another_site_frame_exactly():
 @pytest.mark.parametrize("field,value", [("range_m", 0.0), ("slope_deg", 95.0), ("drive_m", -1.0),
                                          ("position_ned_m", [1.0, 2.0]), ("heading_deg", 720.0), ("extra", 1)])
 def test_the_schema_bounds_the_suggested_pose(mini_runs, field, value):
-    sheet = json.loads(json.dumps(mini_runs["A"].sheet))
+    sheet = mini_runs["A"].sheet.to_json_dict()
     r = next(r for r in sheet["refused"] if r["check"] == "science_range")
     r["suggested_pose"] = {"position_ned_m": [1.0, 2.0, 0.1], "heading_deg": 10.0, "rover_m": [0.5, 0.2, 3.0],
                            "drive_m": 3.0, "range_m": 2.5, "slope_deg": 4.0, "roughness_m": 0.03}

@@ -226,3 +226,17 @@ def test_the_model_keeps_the_key_order_the_sheet_was_written_in(model):
     assert json.dumps(s["commands"]) == json.dumps([{**c.model_dump(mode="json"), "unchecked": ["pick", "visibility"]} for c in cmds])
     assert json.dumps(s["refused"]) == json.dumps([r.model_dump(mode="json") for r in refused]) and s["refused"]
     assert json.dumps(s["settings"]["values"]) == json.dumps(Settings().model_dump(mode="json"))
+
+
+def test_the_pipeline_reads_the_sheet_by_attribute():
+    """No module of pipeline/ or stages/ indexes a sheet as a dict, but the validators of the raw JSON (sheet.py)
+    and the CLI's rendering of the JSON object it prints (render.py)."""
+    import re
+
+    from tests.conftest import REPO
+
+    raw_json = {"pipeline/products/sheet.py", "pipeline/app/render.py"}
+    hits = [f"{p.relative_to(REPO)}:{i}: {ln.strip()}" for d in ("pipeline", "stages") for p in sorted((REPO / d).rglob("*.py"))
+            if str(p.relative_to(REPO)) not in raw_json
+            for i, ln in enumerate(p.read_text().splitlines(), 1) if re.search(r"\bsheet(\[[\"']|\.get\([\"'])", ln)]
+    assert not hits, hits
