@@ -10,7 +10,13 @@ import pytest
 from pydantic import BaseModel, ValidationError
 
 from pipeline.errors import BadInput
-from pipeline.products.sheet import load_sheet, schema, schema_errors, sheet_rover, write_sheet
+from pipeline.products.sheet import (
+    load_sheet,
+    schema,
+    schema_errors,
+    sheet_rover,
+    write_sheet,
+)
 from pipeline.products.sheet_model import Sheet, SheetPart
 
 
