@@ -90,6 +90,16 @@ def errors(build: Path, res: dict) -> tuple[float, float]:
     return 100 * e / trav, float((res["heading_deg"] - ht[0] + 180) % 360 - 180)
 
 
+def _same(a: dict, b: dict) -> bool:
+    """The same attempt: every field equal, the covariance within 1e-12 relative (BLAS threads may round its
+    last bits apart)."""
+    import numpy as np
+
+    rest = all(a[k] == b.get(k) for k in a if k != "cov6") and set(a) == set(b)
+    ca, cb = a.get("cov6"), b.get("cov6")
+    return rest and (ca == cb or (ca is not None and cb is not None and np.allclose(ca, cb, rtol=1e-12, atol=0)))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=3)
@@ -122,9 +132,11 @@ def main() -> None:
               f"{rs[0]['result']['inliers']:>9}  {rs[0]['result']['passed']}")
     if len(runs) == 2:
         (na, ra), (nb, rb) = runs.items()
-        same = all(r["result"] == ra[0]["result"] for r in ra + rb)
+        same = all(_same(r["result"], ra[0]["result"]) for r in ra + rb)
+        exact = all(r["result"] == ra[0]["result"] for r in ra + rb)
         ratio = statistics.median([r["seconds"] for r in ra]) / statistics.median([r["seconds"] for r in rb])
-        print(f"estimates identical between the codes and the rounds: {same}; median {na} / {nb}: {ratio:.1f}x")
+        print(f"estimates identical between the codes and the rounds: {same} (covariance to the bit: {exact}); "
+              f"median {na} / {nb}: {ratio:.1f}x")
     print("goal: displacement of sample B <= 8 s, its accuracy unchanged")
 
 

@@ -5,12 +5,13 @@ How the displacement is measured
 At the next station the displacement is measured (`stages/displacement/`):
 the pairs of the two stations are chosen by predicted shared ground (each
 pair's stereo footprint under the odometry prior, counted where SIFT can
-match the view change), SIFT through the pycolmap adapter is matched without
-a window on those pairs and a 4-DoF RANSAC on 3-D-3-D correspondences gives
+match the view change), SIFT (each station's `features` stage product: its
+keypoints with their 3-D points, computed once per station, on two processes
+when the CPUs are idle; extracted here only for a previous workspace made
+without it) is matched without a window on those pairs (FLANN kd-trees) and a
+4-DoF RANSAC on 3-D-3-D correspondences gives
 a robust first estimate from the wide prior, then guided matching in windows
-set by that estimate's sigma (a ratio test twice the window wide; the
-features of the selected pairs computed on two processes when the CPUs are
-idle), a rigid gate on the matches whose point covariances include the
+set by that estimate's sigma (a ratio test twice the window wide), a rigid gate on the matches whose point covariances include the
 calibration's (a pair at another mast angle is shifted by it), each of B's
 keypoints moved onto A's spot (A's patch resampled through the local ground
 plane's affine between the two views -- A's DEM normal -- and matched by
@@ -32,6 +33,8 @@ sigma) before it is aimed, and the out-of-range advice prescribes the navcam
 pairs to take at the next station (look-back pairs toward the shared ground).
 The
 catalogue keeps each target's id and history from station to station.
+`benchmarks/bench_displacement.py` prints sample B's displacement time and
+errors against another checkout's code, alternating;
 `benchmarks/bench_flows.py` prints the displacement error and every sample
 target's simulated miss for the production and the naive solver;
 `benchmarks/bench_handoff.py` the hand-off on seeded scenarios of two terrain
