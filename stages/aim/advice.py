@@ -45,7 +45,8 @@ class PairAdvice:
     shared_m2: float
 
 
-def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.ndarray, angles: list[tuple[float, float]],
+def _shared_cells(model: RoverModel, camera: str, terrain: TerrainProducts, T_site_new: np.ndarray,
+                  angles: list[tuple[float, float]],
                   prev_cams: list[np.ndarray], cell_m: float, max_tilt: float, max_scale: float, near_m: float,
                   max_range_m: float, n_rays: int = 24) -> list[dict[tuple[int, int], float]]:
     """Per new-station pair at (yaw, pitch) in ``angles``: the cells of the previous DEM it would share with a
@@ -56,7 +57,7 @@ def _shared_cells(model: RoverModel, terrain: TerrainProducts, T_site_new: np.nd
     ``max_tilt`` / ``max_scale`` (``pipeline.geometry.ground.ground_views``), weighted by
     (near_m / farther range)^2 <= 1.
     """
-    cam = model.camera("navcam_left")
+    cam = model.camera(camera)
     u, v = np.meshgrid(np.linspace(40, cam.width_px - 41, n_rays), np.linspace(40, cam.height_px - 41, n_rays))
     rays_c = cam.unproject(np.column_stack([u.ravel(), v.ravel()]))
     Ts = [T_site_new @ model.T_rover(cam.frame, yaw, pitch) for yaw, pitch in angles]
@@ -99,11 +100,12 @@ def _cells_seen(cam, T: np.ndarray, dirs: np.ndarray, t: np.ndarray, prev_inv: l
 
 def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np.ndarray, prev_pairs, T_site_new: np.ndarray,
                     target_site: np.ndarray | None = None, ds: DisplacementSettings | None = None, panorama=PANORAMA,
-                    max_lookback: int = 3, min_gain_m2: float = 1.0, second_view_deg: float = 15.0) -> list[PairAdvice]:
+                    max_lookback: int = 3, min_gain_m2: float = 1.0, second_view_deg: float = 15.0,
+                    camera: str = "navcam_left") -> list[PairAdvice]:
     """The navcam pairs to take at a new station posed ``T_site_new`` (e.g. the odometry pose on arrival).
 
     ``terrain`` is the previous station's DEM (posed ``T_site_prev``, its pairs' mast
-    angles ``prev_pairs``).  Look-back pairs are chosen greedily from a grid of mast
+    angles ``prev_pairs``); ``camera`` the left navcam the station's ``navcam.yaml`` names.  Look-back pairs are chosen greedily from a grid of mast
     angles, each adding the most precision-weighted shared ground (the same tests as
     the displacement's pair selection), while it adds ``min_gain_m2`` (half that for the
     second look-back pair).  Ground already
@@ -112,14 +114,14 @@ def prescribe_pairs(model: RoverModel, terrain: TerrainProducts, T_site_prev: np
     angles averages their errors, which bound the heading.
     """
     ds = ds or DisplacementSettings()
-    cam = model.camera("navcam_left")
+    cam = model.camera(camera)
     prev_cams = [T_site_prev @ model.T_rover(cam.frame, y, p) for y, p in prev_pairs]
     lo, hi = model.limits_deg("yaw")
     plo, phi = model.limits_deg("pitch")
     area = ds.footprint_cell_m**2
 
     def cells(angles):
-        return _shared_cells(model, terrain, T_site_new, angles, prev_cams, ds.footprint_cell_m, ds.max_tilt,
+        return _shared_cells(model, camera, terrain, T_site_new, angles, prev_cams, ds.footprint_cell_m, ds.max_tilt,
                              ds.max_scale_ratio, ds.near_m, ds.footprint_max_range_m)
 
     def gain(c, have, yaw=None):
@@ -217,7 +219,7 @@ def suggest_station(built: BuiltStation, target_site: np.ndarray, range_m: tuple
                 continue
             if not lo <= sol.range_m <= hi:
                 continue
-            T_cam = T @ model.T_rover("mscam_optical", sol.yaw_deg, sol.pitch_deg)
+            T_cam = T @ model.T_rover(model.mscam.frame, sol.yaw_deg, sol.pitch_deg)
             ok, _ = terrain.visibility(T_cam[:3, 3], target_site)
             if not ok:
                 continue
@@ -231,7 +233,7 @@ def suggest_station(built: BuiltStation, target_site: np.ndarray, range_m: tuple
             break
     if best is not None and current_pairs:
         best["navcam_pairs"] = prescribe_pairs(model, terrain, T_site_current, current_pairs, best_T, target_site,
-                                               built.settings.displacement)
+                                               built.settings.displacement, camera=built.station.navcam.camera_left)
     return best
 
 
