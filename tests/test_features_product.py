@@ -138,6 +138,29 @@ def test_a_previous_workspace_without_the_product_has_its_features_extracted(min
                             RoverModel.load(mini_runs["build"] / "A" / "rover.yaml"), s.max_features + 1,
                             s.feature_downscale, s.sigma_disp_px)
     assert other.stored == {} and features_exist(other.ws)
+    # nor one made for other mast angles (navcam.yaml) or another navcam chain than this day's
+    import dataclasses
+
+    import yaml
+
+    st = Station.open(mini_runs["build"] / "B")
+    model = RoverModel.load(mini_runs["build"] / "A" / "rover.yaml")
+    same = StationFeatures(st, Workspace(mini_runs["root"] / "B"), model, s.max_features, s.feature_downscale,
+                           s.sigma_disp_px)
+    assert same.stored and same.pair("000") is not None and same.source == "product"
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    nav = yaml.safe_load((st.root / "navcam.yaml").read_text())
+    nav["pairs"][0]["pitch_deg"] += 0.5
+    (moved / "navcam.yaml").write_text(yaml.safe_dump(nav))
+    assert StationFeatures(dataclasses.replace(st, root=moved), same.ws, model, s.max_features, s.feature_downscale,
+                           s.sigma_disp_px).stored == {}
+    cfg = yaml.safe_load((mini_runs["build"] / "A" / "rover.yaml").read_text())
+    frame = model.chain(model.camera(st.navcam.camera_left).frame)[-1]
+    cfg["frames"][frame]["rpy_deg"][0] += 0.05
+    (tmp_path / "rover.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert StationFeatures(st, same.ws, RoverModel.load(tmp_path / "rover.yaml"), s.max_features, s.feature_downscale,
+                           s.sigma_disp_px).stored == {}
 
 
 def _flann_matcher_reference(f1, f2, ratio):

@@ -32,13 +32,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pipeline.files.hashing import file_sha256
 from pipeline.formats.features import extract_u8, refine_shift
 from pipeline.geometry.frames import transform_points
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.inputs.station import Station
 from pipeline.products.keypoints import FeatureParams, PairKeypoints
 from pipeline.rover.model import RoverModel
+from pipeline.rover.parts import capture_part
 from pipeline.run.memory import keep_freed_memory
+from pipeline.run.runner import Digest
 from pipeline.run.workspace import Workspace
 from pipeline.stereo.points import T_base_rect, points_at_pixels, rect_points
 from pipeline.stereo.rectify import matching_image, rectification, rectify_pair
@@ -47,6 +50,31 @@ from pipeline.stereo.rectify import matching_image, rectification, rectify_pair
 def params_of(s: DisplacementSettings) -> FeatureParams:
     """The day's extraction parameters (``displacement:`` of the settings)."""
     return FeatureParams(s.max_features, s.feature_downscale, s.sigma_disp_px)
+
+
+def product_inputs(station: Station, model: RoverModel) -> dict:
+    """The features stage's inputs besides its upstream stereo stage (which holds the images): the navcam chain
+    as the captures place it (a joint limit changes no point) and the pairs' recorded mast angles."""
+    return {"rover:navcam_capture": capture_part(model, station.navcam.camera_left),
+            "navcam.yaml": station.root / "navcam.yaml"}
+
+
+def stored_product(ws: Workspace, station: Station, model: RoverModel, params: FeatureParams) -> dict[str, int]:
+    """The pairs ({pair: keypoints}) of ``ws``'s committed feature product if it is what :class:`FeatureMaker`
+    would compute now -- made with ``params``, from the committed stereo stage, this navcam chain and these mast
+    angles (its manifest's inputs) -- else {} (a workspace without the product, or made for other inputs)."""
+    from pipeline.products.artifacts import features_exist, load_features
+
+    if not features_exist(ws):
+        return {}
+    desc = (ws.manifest("features") or {}).get("description") or {}
+    want = {k: str(v) if isinstance(v, Digest) else file_sha256(v) if Path(v).is_file() else "missing"
+            for k, v in product_inputs(station, model).items()}
+    stereo_key = (ws.manifest("stereo") or {}).get("key")
+    if desc.get("inputs") != want or (desc.get("upstream") or {}).get("stereo") != stereo_key or stereo_key is None:
+        return {}
+    idx = load_features(ws)
+    return idx.keypoints if idx.params == params else {}
 
 class FeatureMaker:
     """Computes the features of a station's pairs from its images and its committed stereo stage (``ws``)."""

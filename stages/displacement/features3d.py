@@ -23,9 +23,8 @@ from pipeline.formats.features import Features, unit_descriptors
 from pipeline.geometry.frames import transform_points
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.inputs.station import Station
-from pipeline.products.artifacts import (disparity_px, features_exist, load_disparity16, load_features,
-                                         load_pair_features)
-from pipeline.products.features import FeatureMaker, compute_pairs
+from pipeline.products.artifacts import disparity_px, load_disparity16, load_pair_features
+from pipeline.products.features import FeatureMaker, compute_pairs, stored_product
 from pipeline.products.keypoints import FeatureParams, PairKeypoints
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
@@ -93,14 +92,11 @@ class StationFeatures:
 
     @cached_property
     def stored(self) -> dict[str, int]:
-        """The pairs of the workspace's feature product ({pair: keypoints}) if it was made with these parameters
-        and at this image size, else {} (none: computed here)."""
-        if not self.use_stored or not features_exist(self.ws):
+        """The pairs of the workspace's feature product ({pair: keypoints}) if it is what would be computed here
+        (these parameters, this stereo, navcam chain and mast angles: ``stored_product``), else {}."""
+        if not self.use_stored:
             return {}
-        idx = load_features(self.ws)
-        if idx.params != self.params or tuple(idx.image_size) != tuple(self.rect.size):
-            return {}
-        return idx.keypoints
+        return stored_product(self.ws, self.station, self.model, self.params)
 
     @property
     def source(self) -> str:

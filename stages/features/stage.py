@@ -6,8 +6,7 @@ import time
 from pathlib import Path
 
 from pipeline.products.artifacts import save_features
-from pipeline.products.features import FeatureMaker, compute_pairs, params_of
-from pipeline.rover.parts import chain_part
+from pipeline.products.features import FeatureMaker, compute_pairs, params_of, product_inputs
 from pipeline.run.cpu import workers
 from pipeline.run.runner import Stage
 
@@ -22,9 +21,7 @@ class FeaturesStage(Stage):
         return params_of(ctx.settings.displacement).as_dict()
 
     def inputs(self, ctx):
-        st = ctx.station
-        # the images are the stereo stage's inputs (upstream); the mast angles of the pairs are navcam.yaml's
-        return {"rover:navcam_chain": chain_part(ctx.model, st.navcam.camera_left), "navcam.yaml": st.root / "navcam.yaml"}
+        return product_inputs(ctx.station, ctx.model)  # the images are the stereo stage's (upstream)
 
     def run(self, ctx, out: Path, progress):
         t0 = time.perf_counter()
