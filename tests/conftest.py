@@ -130,15 +130,21 @@ def _mini_fingerprint() -> str:
 
 def build_mini(dest: Path) -> Path:
     """Build the mini scenario (two small stations) into ``dest``; each station carries its rover config."""
-    import shutil
-
     from pipeline.tools.simulator.scenario import Builder, Scenario
 
     raw = yaml.safe_load((DATA / "mini_scenario.yaml").read_text())
     raw["rover_config"] = str(DATA / "mini_rover.yaml")
     Builder(Scenario.model_validate(raw), log=lambda m: None).build(dest)
-    for sid in ("A", "B"):
-        shutil.copy(DATA / "mini_rover.yaml", dest / sid / "rover.yaml")
+    return carry_rover(dest, ("A", "B"))
+
+
+def carry_rover(dest: Path, ids, rover: Path = DATA / "mini_rover.yaml") -> Path:
+    """Each station archive ``dest/ID`` carries its rover config as ``rover.yaml`` (station.yaml names it): the
+    archive rule a user's own rover follows."""
+    import shutil
+
+    for sid in ids:
+        shutil.copy(rover, dest / sid / "rover.yaml")
         st = yaml.safe_load((dest / sid / "station.yaml").read_text())
         st["rover_config"] = "rover.yaml"
         (dest / sid / "station.yaml").write_text(yaml.safe_dump(st, sort_keys=False))
@@ -148,25 +154,29 @@ def build_mini(dest: Path) -> Path:
 @pytest.fixture(scope="session")
 def mini_build() -> Path:
     """The mini stations A and B (built once, cached under sample_data/build_mini)."""
+    return cached_build("build_mini", _mini_fingerprint(), build_mini)
+
+
+def cached_build(name: str, fingerprint: str, build) -> Path:
+    """``sample_data/NAME`` built by ``build(folder)`` once per ``fingerprint`` (a manifest beside it), under a
+    file lock so that test workers build it once; a new build replaces the old folder atomically."""
     import fcntl
     import json
     import os
+    import shutil
     import tempfile
 
-    cache = REPO / "sample_data" / "build_mini"
-    fp = _mini_fingerprint()
+    cache = REPO / "sample_data" / name
     cache.parent.mkdir(parents=True, exist_ok=True)
-    with open(cache.parent / ".build_mini.lock", "w") as lock:
+    with open(cache.parent / f".{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         m = cache / "manifest.json"
-        if m.exists() and json.loads(m.read_text()).get("fingerprint") == fp:
+        if m.exists() and json.loads(m.read_text()).get("fingerprint") == fingerprint:
             return cache
-        tmp = Path(tempfile.mkdtemp(prefix=".build_mini-", dir=cache.parent))
-        build_mini(tmp)
-        (tmp / "manifest.json").write_text(json.dumps({"fingerprint": fp}))
+        tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=cache.parent))
+        build(tmp)
+        (tmp / "manifest.json").write_text(json.dumps({"fingerprint": fingerprint}))
         if cache.exists():
-            import shutil
-
             shutil.rmtree(cache)
         os.replace(tmp, cache)
     return cache

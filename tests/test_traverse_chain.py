@@ -10,10 +10,6 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
-import json
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +22,7 @@ from pipeline.geometry.frames import (
     invert_T,
     transform_points,
 )
-from tests.conftest import DATA, MINI_SETTINGS, REPO, _once_per_session, _repo_tag
+from tests.conftest import DATA, MINI_SETTINGS, _once_per_session, _repo_tag, cached_build, carry_rover
 
 CHAIN = DATA / "mini_traverse.yaml"
 
@@ -46,30 +42,12 @@ def build_chain(dest: Path) -> Path:
     raw = yaml.safe_load(CHAIN.read_text())
     raw["rover_config"] = str(DATA / "mini_rover.yaml")
     build_traverse(TraverseScenario.model_validate(raw), dest)
-    for sid in ("A", "B", "C"):
-        shutil.copy(DATA / "mini_rover.yaml", dest / sid / "rover.yaml")
-        st = yaml.safe_load((dest / sid / "station.yaml").read_text())
-        st["rover_config"] = "rover.yaml"
-        (dest / sid / "station.yaml").write_text(yaml.safe_dump(st, sort_keys=False))
-    return dest
+    return carry_rover(dest, ("A", "B", "C"))
 
 
 @pytest.fixture(scope="module")
 def chain_build() -> Path:
-    cache = REPO / "sample_data" / "build_mini_traverse"
-    fp = _fingerprint()
-    with open(cache.parent / ".build_mini_traverse.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        m = cache / "manifest.json"
-        if m.exists() and json.loads(m.read_text()).get("fingerprint") == fp:
-            return cache
-        tmp = Path(tempfile.mkdtemp(prefix=".build_mini_traverse-", dir=cache.parent))
-        build_chain(tmp)
-        (tmp / "manifest.json").write_text(json.dumps({"fingerprint": fp}))
-        if cache.exists():
-            shutil.rmtree(cache)
-        os.replace(tmp, cache)
-    return cache
+    return cached_build("build_mini_traverse", _fingerprint(), build_chain)
 
 
 @pytest.fixture(scope="module")

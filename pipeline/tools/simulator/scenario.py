@@ -115,6 +115,30 @@ def _yaml(data) -> str:
     return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=120)
 
 
+
+def place_targets(targets, poses: dict, mast: dict, rocks: list, patches: list, clear: list) -> dict:
+    """Each scenario target placed at its range and bearing from its station's mast (``poses``: station id ->
+    (north-east, heading deg); ``mast``: station id -> the mast's north-east): a rock or a bright soil patch,
+    with a clearing around it and, for an ``occluder`` target, a rock 0.75 m in front of it; the lists are
+    extended in place.  Returns {target id: north-east (m)}."""
+    tpos = {}
+    for t in targets:
+        head = poses[t.station][1]
+        ne = _polar(mast[t.station], head, t.range_m, t.bearing_deg)
+        tpos[t.id] = ne
+        clear.append((float(ne[0]), float(ne[1]), max(0.8, 2 * t.size_m)))
+        if t.kind == "rock":
+            rocks.append(RockSpec(north_m=float(ne[0]), east_m=float(ne[1]), diameter_m=t.size_m, height_ratio=0.6,
+                                  albedo=0.14))
+        else:
+            patches.append(PatchSpec(north_m=float(ne[0]), east_m=float(ne[1]), radius_m=t.size_m, albedo_factor=1.6))
+        if t.occluder:
+            occ = _polar(mast[t.station], head, t.range_m - 0.75, t.bearing_deg)
+            rocks.append(RockSpec(north_m=float(occ[0]), east_m=float(occ[1]), diameter_m=0.7, height_ratio=0.9,
+                                  albedo=0.12))
+    return tpos
+
+
 class Builder:
     """Builds a scenario's station archives under ``out_dir`` (``A/``, ``B/``)."""
 
@@ -152,21 +176,7 @@ class Builder:
         mast = {"A": mast_a, "B": _mast_ne(Tb, self.plan_model)}
         rocks, patches, clear = list(base.rocks), list(base.patches), list(base.clearings)
         clear += [(float(a_ne[0]), float(a_ne[1]), 2.0), (float(b_ne[0]), float(b_ne[1]), 2.0)]
-        tpos = {}
-        for t in sc.targets:
-            head = poses[t.station][1]
-            ne = _polar(mast[t.station], head, t.range_m, t.bearing_deg)
-            tpos[t.id] = ne
-            clear.append((float(ne[0]), float(ne[1]), max(0.8, 2 * t.size_m)))
-            if t.kind == "rock":
-                rocks.append(RockSpec(north_m=float(ne[0]), east_m=float(ne[1]), diameter_m=t.size_m, height_ratio=0.6,
-                                      albedo=0.14))
-            else:
-                patches.append(PatchSpec(north_m=float(ne[0]), east_m=float(ne[1]), radius_m=t.size_m, albedo_factor=1.6))
-            if t.occluder:
-                occ = _polar(mast[t.station], head, t.range_m - 0.75, t.bearing_deg)
-                rocks.append(RockSpec(north_m=float(occ[0]), east_m=float(occ[1]), diameter_m=0.7, height_ratio=0.9,
-                                      albedo=0.12))
+        tpos = place_targets(sc.targets, poses, mast, rocks, patches, clear)
         params = base.model_copy(update={"rocks": rocks, "patches": patches, "clearings": clear})
         terrain = SyntheticTerrain(params)
         stations = {}

@@ -27,8 +27,8 @@ from pipeline.geometry.frames import (
 )
 
 from .placement import place_rover
-from .scenario import _S, Builder, StationDef, TargetDef, _mast_ne, _polar, _yaml
-from .terrain import PatchSpec, RockSpec, SyntheticTerrain, TerrainParams
+from .scenario import _S, Builder, StationDef, TargetDef, _mast_ne, _yaml, place_targets
+from .terrain import SyntheticTerrain, TerrainParams
 
 
 class TraverseStationDef(StationDef):
@@ -96,21 +96,7 @@ class TraverseBuilder(Builder):
             mast[s.id] = _mast_ne(T, self.plan_model)
         rocks, patches, clear = list(base.rocks), list(base.patches), list(base.clearings)
         clear += [(float(ne[0]), float(ne[1]), 2.0) for ne, _ in poses.values()]
-        tpos = {}
-        for t in sc.targets:
-            head = poses[t.station][1]
-            ne = _polar(mast[t.station], head, t.range_m, t.bearing_deg)
-            tpos[t.id] = ne
-            clear.append((float(ne[0]), float(ne[1]), max(0.8, 2 * t.size_m)))
-            if t.kind == "rock":
-                rocks.append(RockSpec(north_m=float(ne[0]), east_m=float(ne[1]), diameter_m=t.size_m, height_ratio=0.6,
-                                      albedo=0.14))
-            else:
-                patches.append(PatchSpec(north_m=float(ne[0]), east_m=float(ne[1]), radius_m=t.size_m, albedo_factor=1.6))
-            if t.occluder:
-                occ = _polar(mast[t.station], head, t.range_m - 0.75, t.bearing_deg)
-                rocks.append(RockSpec(north_m=float(occ[0]), east_m=float(occ[1]), diameter_m=0.7, height_ratio=0.9,
-                                      albedo=0.12))
+        tpos = place_targets(sc.targets, poses, mast, rocks, patches, clear)
         terrain = SyntheticTerrain(base.model_copy(update={"rocks": rocks, "patches": patches, "clearings": clear}))
         stations = {}
         for s in sc.stations:
