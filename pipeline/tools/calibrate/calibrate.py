@@ -27,6 +27,7 @@ import yaml
 
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_text
+from pipeline.files.strict_io import read_data
 from pipeline.rover.config import RoverConfig, check_tree
 from pipeline.rover.fitting import FitResult, Param, fit, residuals, survey_params, with_values
 from pipeline.rover.model import RoverModel
@@ -151,7 +152,7 @@ def calibrated_config(base: RoverModel, res: FitResult, obs: list[FrameObservati
                       frames: list[Path], control_sigma_deg: float | None, name: str | None, candidates: list[Param],
                       validation: list) -> dict:
     """The base config (as written in its file) with the fitted values and the ``calibration`` block."""
-    d = yaml.safe_load(Path(base.path).read_text()) if base.path else base.config.model_dump(mode="json", exclude_none=True)
+    d = read_data(base.path)[0] if base.path else base.config.model_dump(mode="json", exclude_none=True)
     d = with_values(d, res.params, res.values)
     d["name"] = name or f"{base.name}-calibrated"
     used = [o for o in obs if o.ok]
