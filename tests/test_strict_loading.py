@@ -24,7 +24,6 @@ ALLOWED = {
 }
 # reads still to move to the strict loader, by the work that owns the file now (empty when done)
 PENDING = {
-    ("pipeline/products/artifacts.py", "json.loads(_path(ws, art)"),
 }
 
 

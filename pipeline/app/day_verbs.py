@@ -18,12 +18,11 @@ from pipeline.traverse.model import TRAVERSE_FILE, Traverse
 
 from .day import day_status, rebased_request, recorded_request, run_day
 
-#: the terrain products ``mastaim terrain`` reports (``WS/stages/dem/<name>.tif``)
-TERRAIN_PRODUCTS = ("dem", "dom", "sigma_z", "count", "filled")
-
-
 def terrain_products(ws: Path) -> dict[str, str]:
-    return {k: str(Path(ws) / "stages" / "dem" / f"{k}.tif") for k in TERRAIN_PRODUCTS}
+    """The terrain products ``mastaim terrain`` reports: name -> path (pipeline.products.artifacts owns them)."""
+    from pipeline.products.artifacts import TERRAIN_TIFS, terrain_tif_path
+
+    return {k: str(terrain_tif_path(ws, k)) for k in TERRAIN_TIFS}
 
 
 def handoff_day(from_ws: Path, to_ws: Path, targets: list[str] | None = None, progress_factory=None,

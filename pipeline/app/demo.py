@@ -12,6 +12,7 @@ from pathlib import Path
 
 from pipeline.files.atomic import atomic_write_text
 from pipeline.files.strict_io import read_data
+from pipeline.products.artifacts import report_path
 from pipeline.products.sheet_model import Sheet
 from pipeline.run.memory import keep_freed_memory
 from pipeline.tools.simulator.closed_loop import LoopResult, simulate_sheet
@@ -75,7 +76,7 @@ def demo(out_dir: Path, progress_factory=None, log=lambda m: None, build: Path |
                           progress_factory=progress_factory, log=log)
             n_cmd, n_ref = len(res.sheet.commands), len(res.sheet.refused)
             log(f"station {sid}: {n_cmd} commands, {n_ref} refused; sheet {res.sheet_path}, report "
-                f"{ws[sid]}/stages/report/report.md ({time.perf_counter() - t0:.0f} s); its true MSCam frames "
+                f"{report_path(ws[sid])} ({time.perf_counter() - t0:.0f} s); its true MSCam frames "
                 "render in the background")
             days[sid], loops[sid] = res, loop_bg.submit(closed_loop_cached, res.sheet, build / sid, ws[sid] / "mscam")
             prev = ws[sid]

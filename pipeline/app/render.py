@@ -36,6 +36,13 @@ def commands_table(sheet: dict) -> Table:
     return t
 
 
+
+def _report(ws):
+    """The report of a workspace (its path owned by pipeline.products.artifacts; imported when a run printed)."""
+    from pipeline.products.artifacts import report_path
+
+    return report_path(ws)
+
 def print_refusals(refused: list[dict], advice: bool = True) -> None:
     for r in refused:
         err.print(f"[yellow]refused[/] {escape(r['target_id'])}: {escape('[' + r['check'] + ']')} {escape(r['reason'])}",
@@ -180,7 +187,7 @@ def sheet_outcome(sheet: dict, json_out: bool, written: Path | None) -> int:
 
 def day_outcome(res, json_out: bool, seconds: float) -> int:
     """``mastaim run``: where the report is (stderr), then the sheet."""
-    err.print(f"report: {res.workspace}/stages/report/report.md  ({seconds:.1f} s)", highlight=False)
+    err.print(f"report: {_report(res.workspace)}  ({seconds:.1f} s)", highlight=False)
     return sheet_outcome(res.sheet, json_out, res.sheet_path)
 
 
@@ -292,7 +299,7 @@ def demo_doc(res: dict) -> dict:
     """The demo's results as JSON: per station its sheet, report and each command's closed loop."""
     stations = {}
     for sid, (day, sim) in res["stations"].items():
-        stations[sid] = {"sheet": str(day.sheet_path), "report": f"{day.workspace}/stages/report/report.md",
+        stations[sid] = {"sheet": str(day.sheet_path), "report": str(_report(day.workspace)),
                          "mscam_frames": f"{day.workspace}/mscam/",
                          "commands": [{"target_id": c.target_id, "flow": c.flow, "mast": c.mast.model_dump(),
                                        "roi_windows": c.mscam.roi_windows,
@@ -319,7 +326,7 @@ def demo_outcome(res: dict, json_out: bool) -> int:
             t.add_row(sid, r["target_id"], f"refused: {r['check']}", "", "", "", "", "", "")
     out.print(t)
     for sid, (day, _) in res["stations"].items():
-        out.print(f"station {sid}: sheet {day.sheet_path}, report {day.workspace}/stages/report/report.md, "
+        out.print(f"station {sid}: sheet {day.sheet_path}, report {_report(day.workspace)}, "
                   f"true MSCam frames {day.workspace}/mscam/")
     out.print(f"demo finished in {res['seconds']:.1f} s")
     return 0

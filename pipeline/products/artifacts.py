@@ -13,12 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import BadInput
+from pipeline.files.strict_io import read_data
 from pipeline.products.keypoints import FRAME, FeatureIndex, FeatureParams, PairKeypoints
 from pipeline.products.results import AimResult, DisplacementResult, PickResult
 from pipeline.products.sheet_model import Sheet
 from pipeline.run.workspace import Workspace
 from pipeline.stereo.points import disparity16, disparity_px  # noqa: F401  (the stored form's codec)
 
+ARTIFACT_MAX_BYTES = 64 * 1024 * 1024  # a stage's JSON product (picks, aim, displacement, features index)
 PICKS = ("pick", "picks.json")
 AIM = ("aim", "aim.json")
 DISPLACEMENT = ("displacement", "displacement.json")
@@ -43,7 +45,7 @@ def _exists(ws, art) -> bool:
 def _load_json(ws, art) -> dict:
     if not _exists(ws, art):
         raise BadInput(f"the workspace has no committed {art[0]} stage ({art[1]})", file=str(_ws(ws).root))
-    return json.loads(_path(ws, art).read_text(encoding="utf-8"))
+    return read_data(_path(ws, art), max_bytes=ARTIFACT_MAX_BYTES)[0]  # the strict loader: an archive is an input
 
 
 def _save_json(out: Path, name: str, data) -> Path:
@@ -203,3 +205,16 @@ def load_sheet(ws) -> Sheet:
 # report
 def report_path(ws) -> Path:
     return _path(ws, REPORT)
+
+
+# terrain: the dem stage's GeoTIFFs, by name (``dem``, ``dom``, ``sigma_z``, ``count``, ``filled``, ...)
+TERRAIN_TIFS = ("dem", "dom", "sigma_z", "count", "filled")
+
+
+def terrain_tif_path(ws, name: str) -> Path:
+    return _ws(ws).path("dem", f"{name}.tif")
+
+
+def stage_manifest_path(ws, stage: str) -> Path:
+    """Where a committed stage's manifest lies (its mtime says when the stage last changed)."""
+    return _ws(ws).stage_dir(stage) / "manifest.json"

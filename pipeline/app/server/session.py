@@ -38,6 +38,7 @@ from pipeline.products.artifacts import (
     load_sheet,
     picks_exist,
     sheet_exists,
+    stage_manifest_path,
 )
 from pipeline.products.context import BuiltStation, RunContext
 from pipeline.products.results import Command, PickedTarget, Refusal
@@ -119,7 +120,7 @@ class Session:
     # ------------------------------------------------------------------ the day's context
     def _version(self) -> tuple:
         req = self.root / "request.json"
-        dem = (self.root / "stages" / "dem" / "manifest.json")
+        dem = stage_manifest_path(self.root, "dem")
         return (req.stat().st_mtime_ns if req.exists() else None, dem.stat().st_mtime_ns if dem.exists() else None)
 
     def view(self) -> _View:
