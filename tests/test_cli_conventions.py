@@ -29,7 +29,7 @@ def test_every_json_output_carries_its_schema_id(mini_runs, tmp_path):
     r = _run("status", ws, "--json")
     doc = json.loads(r.stdout)
     assert r.exit_code == 0 and doc["schema"] == "mastaim.status/1"
-    assert [s["stage"] for s in doc["stages"]] == ["stereo", "features", "cloud", "dem", "pick", "displacement", "aim",
+    assert [s["stage"] for s in doc["stages"]] == ["stereo", "cloud", "dem", "features", "pick", "displacement", "aim",
                                                     "sheet", "report"]
     r = _run("rover", "--rover", mini_runs["build"] / "A" / "rover.yaml", "--json")
     doc = json.loads(r.stdout)

@@ -24,7 +24,7 @@ import yaml
 
 from tests.conftest import MINI_SETTINGS, REPO
 
-DAY = ["stereo", "features", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report"]
+DAY = ["stereo", "cloud", "dem", "features", "pick", "displacement", "aim", "sheet", "report"]
 
 
 def cli(*args, env=None, cwd=REPO, timeout=300):

@@ -44,12 +44,12 @@ from stages.terrain.cloud_stage import CloudStage
 from stages.terrain.dem_stage import DemStage
 from stages.terrain.stereo_stage import StereoStage
 
-DAY_STAGES = ("stereo", "features", "cloud", "dem", "pick", "displacement", "aim", "sheet", "report")
+DAY_STAGES = ("stereo", "cloud", "dem", "features", "pick", "displacement", "aim", "sheet", "report")
 
 
 def _wired(cross: bool) -> list[Stage]:
     """The day's stages in order; ``cross``: the cross-station branch (displacement, the hand-off in aim)."""
-    stages: list[Stage] = [StereoStage(), FeaturesStage(), CloudStage(), DemStage(), PickStage()]
+    stages: list[Stage] = [StereoStage(), CloudStage(), DemStage(), FeaturesStage(), PickStage()]  # terrain = up to dem
     if cross:
         stages.append(DisplacementStage())
     return stages + [AimStage(cross), SheetStage(cross), ReportStage(cross)]
