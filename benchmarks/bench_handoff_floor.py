@@ -35,10 +35,9 @@ from pipeline.inputs.station import Station  # noqa: E402
 from pipeline.products.artifacts import displacement_exists, load_displacement, load_rectification  # noqa: E402
 from pipeline.rover.model import RoverModel  # noqa: E402
 from pipeline.run.workspace import Workspace  # noqa: E402
-from pipeline.stereo.rectify import rectify_points  # noqa: E402
+from pipeline.stereo.rectify import rectification, rectify_points  # noqa: E402
 from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
 from stages.displacement.bundle import Obs, PairCam, Rect, bundle_adjust  # noqa: E402
-from stages.terrain.stereo import rectification  # noqa: E402
 
 CACHE = Path(__file__).resolve().parent.parent / "sample_data" / "build_handoff"
 GRID_M = 0.12  # ground sample spacing

@@ -55,7 +55,8 @@ from pipeline.tools.simulator.sample import ensure_scene  # noqa: E402
 from pipeline.tools.simulator.scene import Scene  # noqa: E402
 from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
 from stages.pick.picking import pick  # noqa: E402
-from stages.terrain.stereo import match, rectification, rectify_pair, sgbm  # noqa: E402
+from stages.terrain.stereo import match, sgbm  # noqa: E402
+from pipeline.stereo.rectify import rectification, rectify_pair  # noqa: E402
 
 N_POINTS = 200
 

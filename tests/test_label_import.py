@@ -90,7 +90,7 @@ def test_stereo_pair_becomes_a_station_archive(tmp_path):
     C = model.T("rover_nav", cl.frame, p.yaw_deg, p.pitch_deg)[:3, 3]
     assert np.abs(C - [0.941373, 0.343536, -1.92462]).max() < 1e-6
     # today's terrain stereo stage rectifies it
-    from stages.terrain.stereo import rectification
+    from pipeline.stereo.rectify import rectification
 
     rect = rectification(model, st.navcam.camera_left, st.navcam.camera_right)
     assert abs(rect.baseline_m - 0.424) < 1e-6
@@ -165,10 +165,10 @@ def test_real_unlabelled_pair_becomes_a_station_with_estimated_mast_angles(tmp_p
 
 
 def test_pairs_that_do_not_match_are_refused(tmp_path):
+    import cv2
+
     from pipeline.errors import BadInput
     from pipeline.tools.labels.real_pair import import_real_pair, read_any_image
-
-    import cv2
 
     small = tmp_path / "small.png"
     cv2.imwrite(str(small), cv2.resize(cv2.imread(str(NRB), cv2.IMREAD_GRAYSCALE), (512, 512)))

@@ -122,7 +122,7 @@ class _Pairs:
 def crest_scene():
     """The rectified pair of the nominal navcams, a pair's rectified frame in site, and a crest point C on the ray
     of rectified pixel (u0, v0) at 6 m depth."""
-    from stages.terrain.stereo import rectification
+    from pipeline.stereo.rectify import rectification
 
     model = RoverModel.load("zhurong-nominal")
     rect = rectification(model, "navcam_left", "navcam_right", 1)
@@ -314,7 +314,7 @@ class _Station:
 
 @pytest.fixture(scope="module")
 def crest_rect():
-    from stages.terrain.stereo import rectification
+    from pipeline.stereo.rectify import rectification
 
     model = RoverModel.load("zhurong-nominal")
     return model, rectification(model, "navcam_left", "navcam_right", 1)

@@ -12,6 +12,7 @@ from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.inputs.settings import CloudSettings, GridSettings, StereoSettings
 from pipeline.rover.model import RoverModel
 from pipeline.stereo.points import pixel_rays, triangulate
+from pipeline.stereo.rectify import rectification, rectify_pair
 from pipeline.tools.simulator.dem_check import envelope_error
 from pipeline.tools.simulator.placement import place_rover
 from pipeline.tools.simulator.render import Lighting, render_image
@@ -19,7 +20,7 @@ from pipeline.tools.simulator.scene import Scene
 from pipeline.tools.simulator.terrain import SyntheticTerrain, TerrainParams
 from stages.terrain.cloud import Cloud, clean_cloud
 from stages.terrain.grid import Viewpoint, grid_spec, make_grids
-from stages.terrain.stereo import clean_disparity, match, rectification, rectify_pair, sgbm
+from stages.terrain.stereo import clean_disparity, match, sgbm
 
 BOX = dict(north_range_m=(-3.0, 15.0), east_range_m=(-9.0, 9.0), far_extent_m=60.0)
 SCENES = {

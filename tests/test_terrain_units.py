@@ -6,9 +6,8 @@ import pytest
 from pipeline.formats.geotiff import GridSpec, read_geotiff, write_geotiff
 from pipeline.inputs.settings import GridSettings
 from pipeline.stereo.points import pixel_rays, triangulate
-from pipeline.stereo.rectify import rectify_points
+from pipeline.stereo.rectify import rectification, rectify_points
 from stages.terrain.grid import make_grids
-from stages.terrain.stereo import rectification
 
 
 def test_rectified_rows_agree_and_disparity_gives_depth(model):

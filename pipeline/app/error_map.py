@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.errors import BadInput
+from pipeline.products.context import roi_block
 
 from .out_rules import out_dir as check_out_dir
 
@@ -41,7 +42,7 @@ def write_error_map(req: ErrorMapRequest, out: Path, progress=lambda frac: None)
     model = RoverModel.load(req.rover)
     g = ErrorMapSettings(plane_x_m=req.plane_x_m, forward_m=req.forward_m, lateral_m=req.lateral_m, step_m=req.step_m,
                          samples=req.samples, seed=req.seed)
-    aim_px = model.mscam.grid.block(*model.mscam.default_block).centre_px
+    aim_px = roi_block(model).centre_px  # the default block's aim pixel, as the day's
     t0 = time.perf_counter()
     maps = error_maps(model, aim_px, req.joint_sigma_deg, req.target_sigma_m, g, progress=progress)
     summary = maps.summary()

@@ -1,5 +1,5 @@
-"""Stereo matching of one navcam pair: SGBM on the rectified images (``pipeline.stereo.rectify``: any camera
-model; its ``rectification`` and ``rectify_pair`` are re-exported here for the stereo stage).
+"""Stereo matching of one navcam pair: SGBM on the images rectified by ``pipeline.stereo.rectify`` (any camera
+model).
 
 Disparity d = u_left - u_right in rectified pixels (the geometry that turns it
 into points is ``pipeline.stereo.points``).
@@ -11,7 +11,6 @@ import cv2
 import numpy as np
 
 from pipeline.inputs.settings import StereoSettings
-from pipeline.stereo.rectify import rectification, rectify_pair  # noqa: F401 (the stereo stage's names for them)
 
 MODES = {"sgbm": cv2.STEREO_SGBM_MODE_SGBM, "3way": cv2.STEREO_SGBM_MODE_SGBM_3WAY, "hh": cv2.STEREO_SGBM_MODE_HH}
 

@@ -17,10 +17,10 @@ from pipeline.files.hashing import text_sha256
 from pipeline.products.artifacts import save_disparity, save_rect_left, save_rectification
 from pipeline.rover.parts import stereo_part
 from pipeline.run.runner import Digest, Stage
-from pipeline.stereo.rectify import Rectification
+from pipeline.stereo.rectify import Rectification, rectification, rectify_pair
 
 from .epipolar import align_pair
-from .stereo import clean_disparity, combine_passes, rectification, rectify_pair, sgbm, sgbm_pass
+from .stereo import clean_disparity, combine_passes, sgbm, sgbm_pass
 from .threads import pair_threads
 
 
