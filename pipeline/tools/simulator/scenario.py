@@ -139,6 +139,21 @@ def place_targets(targets, poses: dict, mast: dict, rocks: list, patches: list, 
     return tpos
 
 
+
+def true_targets(terrain, targets, tpos: dict) -> dict:
+    """The true point (site NED, m) of each placed target: a rock's top (the placed rock is the one whose centre
+    is nearest: random rocks are cleared around it), a soil target's ground."""
+    out = {}
+    for t in targets:
+        ne = tpos[t.id]
+        if t.kind == "rock":
+            dists = [np.hypot(r.vertices[:, 0].mean() - ne[0], r.vertices[:, 1].mean() - ne[1]) for r in terrain.rocks]
+            out[t.id] = terrain.rocks[int(np.argmin(dists))].top_ned.astype(float)
+        else:
+            g = terrain.height_at(ne[:1], ne[1:])[0]
+            out[t.id] = np.array([ne[0], ne[1], -g])
+    return out
+
 class Builder:
     """Builds a scenario's station archives under ``out_dir`` (``A/``, ``B/``)."""
 
@@ -184,19 +199,7 @@ class Builder:
             ne, hd = poses[sd.id]
             T, pos, hpr = place_rover(terrain, *ne, hd)
             stations[sd.id] = {"T": T, "position": pos, "hpr": hpr}
-        targets = {}
-        for t in sc.targets:
-            ne = tpos[t.id]
-            if t.kind == "rock":
-                # the placed rock of this target: the rock whose centre is nearest (random rocks are cleared)
-                dists = [np.hypot(r.vertices[:, 0].mean() - ne[0], r.vertices[:, 1].mean() - ne[1]) for r in terrain.rocks]
-                rock = terrain.rocks[int(np.argmin(dists))]
-                p = rock.top_ned.astype(float)
-            else:
-                g = terrain.height_at(ne[:1], ne[1:])[0]
-                p = np.array([ne[0], ne[1], -g])
-            targets[t.id] = p
-        return terrain, stations, targets
+        return terrain, stations, true_targets(terrain, sc.targets, tpos)
 
     # -------------------------------------------------------------- build
     def build(self, out_dir: Path, only: set[str] | None = None) -> dict:

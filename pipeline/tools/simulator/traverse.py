@@ -27,7 +27,7 @@ from pipeline.geometry.frames import (
 )
 
 from .placement import place_rover
-from .scenario import _S, Builder, StationDef, TargetDef, _mast_ne, _yaml, place_targets
+from .scenario import _S, Builder, StationDef, TargetDef, _mast_ne, _yaml, place_targets, true_targets
 from .terrain import SyntheticTerrain, TerrainParams
 
 
@@ -102,16 +102,7 @@ class TraverseBuilder(Builder):
         for s in sc.stations:
             T, pos, hpr = place_rover(terrain, *poses[s.id][0], poses[s.id][1])
             stations[s.id] = {"T": T, "position": pos, "hpr": hpr}
-        targets = {}
-        for t in sc.targets:
-            ne = tpos[t.id]
-            if t.kind == "rock":
-                dists = [np.hypot(r.vertices[:, 0].mean() - ne[0], r.vertices[:, 1].mean() - ne[1]) for r in terrain.rocks]
-                targets[t.id] = terrain.rocks[int(np.argmin(dists))].top_ned.astype(float)
-            else:
-                g = terrain.height_at(ne[:1], ne[1:])[0]
-                targets[t.id] = np.array([ne[0], ne[1], -g])
-        return terrain, stations, targets
+        return terrain, stations, true_targets(terrain, sc.targets, tpos)
 
 
 def _T(p: dict) -> np.ndarray:
