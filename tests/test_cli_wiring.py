@@ -79,6 +79,7 @@ def test_simulate_and_spice_of_an_unchecked_sheet_warn_on_stderr(mini_runs, unch
     assert r.exit_code in (0, 3), r.output
     assert "UNCHECKED" in r.stderr and "warning" in r.stderr and "UNCHECKED" not in r.stdout
     json.loads(r.stdout)  # the warning is not in the document
+    assert not (tmp_path / "sim").exists() or not list((tmp_path / "sim").rglob("*.png"))  # --no-render renders nothing
     r = _run("spice", unchecked_sheet, "--out", tmp_path / "k")
     assert r.exit_code == 0, r.output
     assert "warning" in r.stderr and "UNCHECKED" in r.stderr

@@ -17,10 +17,10 @@ def simulate(sheet_file: Path, station: Path, out: Path, render: bool = True, fr
     from pipeline.tools.simulator.closed_loop import simulate_sheet
     from pipeline.tools.simulator.truth import StationTruth
 
-    from . import render
+    from . import render as ui
 
     sheet = load_sheet(sheet_file)
-    render.warn_unchecked(sheet)  # commands no terrain check passed: said before the closed loop runs them
+    ui.warn_unchecked(sheet)  # commands no terrain check passed: said before the closed loop runs them
     StationTruth.of(station)  # a foreign or broken truth/ is exit 2 before anything is written
     if render:
         check_out_dir(out, ("station archive", station))

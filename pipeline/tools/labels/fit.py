@@ -445,9 +445,6 @@ def main(argv=None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
-
 
 # ------------------------------------------------------------- evaluation
 @dataclass(frozen=True)
@@ -504,3 +501,7 @@ def agreement(model: RoverModel, recs: Sequence[LabelRecord], angles: str = "MEA
     dr = np.concatenate(dr) if dr else np.zeros(0)
     return PoseAgreement(len(recs), _rms(dc), float(np.max(dc)), _rms(da), float(np.max(da)), _rms(dr),
                          float(dr.max()) if dr.size else float("nan"))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
