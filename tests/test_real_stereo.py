@@ -121,6 +121,23 @@ def test_the_stereo_stage_measures_every_pair_and_corrects_an_offset_pair(mini_b
         both = np.isfinite(d0) & np.isfinite(d1)
         # corrected: 0.1-0.3 % of the matches move by more than 0.25 px; matched on the moved rows: 15-24 %
         assert both.mean() > 0.8 and 0 <= np.mean(np.abs(d0 - d1)[both] > 0.25) < 0.02
+    # the features stage rectifies the pair as the stereo stage matched it: the right image with the correction
+    from pipeline.inputs.station import Station
+    from pipeline.products.features import FeatureMaker
+    from pipeline.products.keypoints import FeatureParams
+    from pipeline.rover.model import RoverModel
+    from pipeline.run.workspace import Workspace
+    from stages.terrain.epipolar import align_pair
+
+    station, ws = Station.open(st), Workspace(tmp_path / "ws_moved")
+    fm = FeatureMaker(station, ws, RoverModel.load(st / "rover.yaml"), FeatureParams())
+    for pid in ("000", "001", "002"):
+        lr, rr = fm.rectify(pid)
+        plain_l, plain_r = rectify_pair(fm.rectifier, station.read_image(pid, "left", raw=True),
+                                        station.read_image(pid, "right", raw=True))
+        fixed, al = align_pair(fm.rectifier, plain_l, plain_r, station.read_image(pid, "right", raw=True))
+        assert al.corrected and np.array_equal(lr, plain_l) and np.array_equal(rr, fixed)
+        assert not np.array_equal(rr, plain_r)
 
 
 def test_a_wide_pair_is_measured_on_a_summed_copy_in_full_pixels():

@@ -96,9 +96,19 @@ class FeatureMaker:
         return rectification(self.model, nav.camera_left, nav.camera_right, self.rect.scale)
 
     def rectify(self, pair_id: str) -> tuple[np.ndarray, np.ndarray]:
-        """A pair's rectified left and right images (uint8, at the stereo stage's scale), as the stereo saw them."""
+        """A pair's rectified left and right images (uint8, at the stereo stage's scale), as the stereo saw them:
+        with the right image's epipolar correction when the stereo stage applied one to the pair."""
         read = self.station.read_image
-        return rectify_pair(self.rectifier, read(pair_id, "left", raw=True), read(pair_id, "right", raw=True))
+        return rectify_pair(self.rectifier, read(pair_id, "left", raw=True), read(pair_id, "right", raw=True),
+                            right_row_model_px=self.right_row_model_px(pair_id))
+
+    def right_row_model_px(self, pair_id: str):
+        """The stereo stage's row correction of a pair's right image (a, b, c px) as its manifest records it, or
+        None where it applied none."""
+        figures = (self.ws.manifest("stereo") or {}).get("figures") or {}
+        ids = [p.id for p in self.station.navcam.pairs]
+        rec = (figures.get("epipolar_alignment") or [None] * len(ids))[ids.index(pair_id)]
+        return tuple(rec["model_px"]) if rec and rec.get("corrected") else None
 
     def T_rover_rect(self, pair_id: str) -> np.ndarray:
         """A pair's rectified left camera in ``rover`` (p_left = R1^T p_rect + origin_left_m)."""

@@ -210,11 +210,27 @@ def matching_image(rect: Rectification, img: np.ndarray) -> np.ndarray:
     return img
 
 
-def rectify_pair(rect: Rectification, left: np.ndarray | None, right: np.ndarray | None):
+def rectify_pair(rect: Rectification, left: np.ndarray | None, right: np.ndarray | None,
+                 right_row_model_px=None):
     """The rectified uint8 images (:func:`matching_image`, then remapped: bilinear, 0 outside) of an original
-    pair; a side given as None stays None."""
+    pair; a side given as None stays None.  ``right_row_model_px`` (a, b, c): the right image's rows moved by
+    dy = a + b x + c y (:func:`shifted_maps`), the stereo stage's epipolar correction of a real pair."""
+    maps_right = rect.maps_right if right_row_model_px is None else shifted_maps(rect.maps_right, right_row_model_px)
     out = []
-    for img, (mx, my) in ((left, rect.maps_left), (right, rect.maps_right)):
+    for img, (mx, my) in ((left, rect.maps_left), (right, maps_right)):
         out.append(None if img is None else cv2.remap(matching_image(rect, img), mx, my, cv2.INTER_LINEAR,
                                                       borderMode=cv2.BORDER_CONSTANT, borderValue=0))
+    return out[0], out[1]
+
+
+def shifted_maps(maps: tuple[np.ndarray, np.ndarray], model_px) -> tuple[np.ndarray, np.ndarray]:
+    """Right remap tables moved so that the rectified right pixel (x, y) shows what (x, y - dy(x, y)) showed."""
+    mx, my = maps
+    h, w = mx.shape
+    a, b, c = model_px
+    X, Y = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    ys = (Y - (a + b * X + c * Y)).astype(np.float32)
+    out = []
+    for m in (mx, my):  # the tables are smooth: sample them at the moved rows; outside stays outside (-1)
+        out.append(cv2.remap(m, X, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0))
     return out[0], out[1]

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.stereo.rectify import Rectification, matching_image
+from pipeline.stereo.rectify import Rectification, rectify_pair
 
 THRESHOLD_PX = 0.2
 MAX_WIDTH_PX = 1024  # wider pairs are measured on a k x k area-averaged copy (k = ceil(width / 1024))
@@ -56,7 +56,7 @@ class EpipolarAlignment:
         r = lambda v: None if not np.isfinite(v) else round(float(v), 4)  # noqa: E731
         return {"n_matches": self.n_matches, "median_dy_px": r(self.median_dy_px),
                 "median_abs_dy_px": r(self.median_abs_dy_px), "p90_abs_dy_px": r(self.p90_abs_dy_px),
-                "model_px": [r(v) for v in self.model_px], "model_rms_px": r(self.model_rms_px),
+                "model_px": [float(v) for v in self.model_px], "model_rms_px": r(self.model_rms_px),
                 "corrected": self.corrected, "median_abs_dy_after_px": r(self.median_abs_dy_after_px),
                 "p90_abs_dy_after_px": r(self.p90_abs_dy_after_px)}
 
@@ -129,19 +129,6 @@ def measure(left_r: np.ndarray, right_r: np.ndarray) -> tuple[EpipolarAlignment,
                              float(np.percentile(ady, 90))), pl[keep], pr[keep]
 
 
-def shifted_maps(maps: tuple[np.ndarray, np.ndarray], model_px) -> tuple[np.ndarray, np.ndarray]:
-    """Right remap tables moved so that the rectified right pixel (x, y) shows what (x, y - dy(x, y)) showed."""
-    mx, my = maps
-    h, w = mx.shape
-    a, b, c = model_px
-    X, Y = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    ys = (Y - (a + b * X + c * Y)).astype(np.float32)
-    out = []
-    for m in (mx, my):  # the tables are smooth: sample them at the moved rows; outside stays outside (-1)
-        out.append(cv2.remap(m, X, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0))
-    return out[0], out[1]
-
-
 def align_pair(rect: Rectification, left_r: np.ndarray, right_r: np.ndarray, right_raw: np.ndarray | None,
                threshold_px: float = THRESHOLD_PX) -> tuple[np.ndarray, EpipolarAlignment]:
     """Measure a rectified pair's vertical disparity and, above ``threshold_px``, correct it: returns the right
@@ -149,9 +136,7 @@ def align_pair(rect: Rectification, left_r: np.ndarray, right_r: np.ndarray, rig
     al, _, _ = measure(left_r, right_r)
     if not (al.n_matches >= MIN_MATCHES and al.model_rms_px > threshold_px and right_raw is not None):
         return right_r, al
-    mx, my = shifted_maps(rect.maps_right, al.model_px)
-    fixed = cv2.remap(matching_image(rect, right_raw), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                      borderValue=0)
+    fixed = rectify_pair(rect, None, right_raw, right_row_model_px=al.model_px)[1]
     # after: measured again, on new matches of the corrected pair (all of them, unclipped)
     ql, qr = _matches(left_r, fixed)
     after = np.abs(ql[:, 1] - qr[:, 1]) if len(ql) else np.array([np.nan])
