@@ -76,15 +76,10 @@ def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | 
               traverse: Path | None = None) -> PreviousStation:
     p = Path(path)
     field = "--previous"
-    if not p.is_dir():
-        raise BadInput("no such workspace folder" if not p.exists() else "is a file; a workspace is a folder",
-                       file=str(p), field=field)
-    if p.resolve() == Path(ws_root).resolve():
+    if p.is_dir() and p.resolve() == Path(ws_root).resolve():
         raise BadInput("is this run's own workspace; give the workspace of the previous station", file=str(p), field=field)
+    req = recorded_request(p, field)  # a folder holding request.json, read strictly
     w = Workspace(p)
-    if not (p / "request.json").exists():
-        raise BadInput("not a mastaim workspace (no request.json)", file=str(p), field=field)
-    req = load_model(p / "request.json", DayRequest, what="a recorded request").model
     prev_station = Station.open(req.station)
     if prev_station.id == station.id:
         raise BadInput(f"is a workspace of the same station {station.id!r}; --previous needs an earlier station's",

@@ -18,7 +18,7 @@ from pipeline.products.keypoints import FRAME, FeatureIndex, FeatureParams, Pair
 from pipeline.products.results import AimResult, DisplacementResult, PickResult
 from pipeline.products.sheet_model import Sheet
 from pipeline.run.workspace import Workspace
-from pipeline.stereo.points import disparity16, disparity_px  # noqa: F401  (the stored form's codec)
+from pipeline.stereo.points import disparity16
 
 ARTIFACT_MAX_BYTES = 64 * 1024 * 1024  # a stage's JSON product (picks, aim, displacement, features index)
 PICKS = ("pick", "picks.json")

@@ -396,13 +396,6 @@ class Support:
     def fraction(self) -> float:
         return self.measured / self.cells if self.cells else 0.0
 
-    def describe(self, radius_m: float) -> str:
-        near = (f"the nearest measured point is {self.nearest_m:.2f} m away, at site N {self.nearest_n:.2f} "
-                f"E {self.nearest_e:.2f}" if self.nearest_m is not None else "no measured point within 1 m")
-        shadow = f"; {self.nodata} more have no data" if self.nodata else ""
-        return (f"{self.measured} of the {self.cells} DEM cells with a height within {radius_m:.2f} m are measured "
-                f"({100 * self.fraction:.0f} %{shadow}); {near}")
-
 
 @dataclass
 class Feature:

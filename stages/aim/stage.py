@@ -28,7 +28,7 @@ from pipeline.run.runner import Digest, Stage
 from .handoff import handoff_command
 from .judge import judge, with_run_block
 
-__all__ = ["AimStage", "with_run_block"]
+__all__ = ["AimStage"]
 
 
 class AimStage(Stage):

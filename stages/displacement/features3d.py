@@ -23,13 +23,13 @@ from pipeline.formats.features import Features, unit_descriptors
 from pipeline.geometry.frames import transform_points
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.inputs.station import Station
-from pipeline.products.artifacts import disparity_px, load_disparity16, load_pair_features
+from pipeline.products.artifacts import load_disparity16, load_pair_features
 from pipeline.products.features import FeatureMaker, compute_pairs, stored_product
 from pipeline.products.keypoints import FeatureParams, PairKeypoints
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
-from pipeline.stereo.points import rect_points
+from pipeline.stereo.points import disparity_px, rect_points
 
 
 @dataclass

@@ -33,10 +33,10 @@ import numpy as np
 
 from pipeline.geometry.frames import transform_points
 from pipeline.inputs.station import Station
-from pipeline.products.artifacts import disparity_px, load_disparity16, load_rectification
+from pipeline.products.artifacts import load_disparity16, load_rectification
 from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
-from pipeline.stereo.points import T_base_rect, rect_points
+from pipeline.stereo.points import T_base_rect, disparity_px, rect_points
 
 #: the height band (m) around the DEM's height within which the spot's image is searched
 SEARCH_BAND_M = 0.05

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.products.artifacts import disparity_px, load_disparity16, load_rect_left, load_rectification
+from pipeline.products.artifacts import load_disparity16, load_rect_left, load_rectification
 from pipeline.rover.parts import capture_part
 from pipeline.run.runner import Stage
-from pipeline.stereo.points import triangulate
+from pipeline.stereo.points import disparity_px, triangulate
 
 from .cloud import Cloud, remove_outliers, voxel_mean, write_ply
 from .threads import pair_threads
