@@ -21,6 +21,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -104,8 +105,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--base", type=Path, default=None, help="another checkout to compare with (its own code)")
-    ap.add_argument("--ws", type=Path, default=Path("/tmp/bench_displacement"))
-    ap.add_argument("--base-ws", type=Path, default=Path("/tmp/bench_displacement_base"))
+    ap.add_argument("--ws", type=Path, default=Path(tempfile.gettempdir()) / "bench_displacement")
+    ap.add_argument("--base-ws", type=Path, default=Path(tempfile.gettempdir()) / "bench_displacement_base")
     a = ap.parse_args()
     from pipeline.tools.simulator.sample import ensure_sample
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import sys
+import tempfile
 import time
 from itertools import pairwise
 from pathlib import Path
@@ -34,7 +35,7 @@ from pipeline.tools.simulator.traverse import TraverseScenario
 from pipeline.tools.simulator.traverse import build_traverse as build_stations
 
 SETTINGS = REPO / "tests" / "data" / "mini_settings.yaml"
-OUT = Path("/tmp/bench_traverse")
+OUT = Path(tempfile.gettempdir()) / "bench_traverse"
 
 
 def _fingerprint(path: Path, rover: Path) -> str:

@@ -45,20 +45,25 @@ def machine() -> str:
     return f"{model}, {os.cpu_count()} cores"
 
 
-def rows_of(name: str, seconds: float, result) -> list[tuple[str, str, str]]:
+def rows_of(name: str, seconds: float, result, when: str | None = None) -> list[tuple[str, str, str, str]]:
+    """Table rows of one benchmark run: (what, figure, when and where it was measured, command)."""
     cmd = f"`.venv/bin/python benchmarks/{name}.py`"
-    rows = [(f"`{name}` whole run", f"{seconds:.1f} s", cmd)]
+    when = when or f"{datetime.now(timezone.utc):%Y-%m-%d}, {machine()}"
+    rows = [(f"`{name}` whole run", f"{seconds:.1f} s", when, cmd)]
     if isinstance(result, dict):
         for key, label, fmt in HEADLINES.get(name, []):
             if isinstance(result.get(key), (int, float)):
-                rows.append((label, fmt.format(result[key]), cmd))
+                rows.append((label, fmt.format(result[key]), when, cmd))
     return rows
 
 
-def table(rows: list[tuple[str, str, str]]) -> str:
-    head = (f"Measured by `make bench` on {machine()}, {datetime.now(timezone.utc):%Y-%m-%d}; each benchmark prints "
-            "its own figures and ratios.\n\n| what | figure | command |\n|---|---|---|\n")
-    return head + "".join(f"| {a} | {b} | {c} |\n" for a, b, c in rows)
+HEADER = ("Written by `make bench` (`--only NAME ...` reruns some benchmarks and keeps the other rows); each row says\n"
+          "when and on what it was measured; each benchmark prints its own figures and ratios.\n\n"
+          "| what | figure | measured | command |\n|---|---|---|---|\n")
+
+
+def table(rows: list[tuple[str, str, str, str]]) -> str:
+    return HEADER + "".join(f"| {a} | {b} | {c} | {d} |\n" for a, b, c, d in rows)
 
 
 def old_rows(readme: str) -> dict[str, list[str]]:

@@ -66,6 +66,8 @@ def test_a_row_offset_is_measured_and_corrected():
 def real_pair():
     from pipeline.rover.model import RoverModel
 
+    if not PAIR.is_dir():
+        pytest.skip(f"the real Navcam pair is not there: {PAIR} (../shared/real beside the repository)")
     m = RoverModel.load("msl-curiosity")
     cl, cr = m.camera("navcam_left_b").upscaled(4), m.camera("navcam_right_b").upscaled(4)
     rect = stereo_rectify(cl, cr, m.T(cr.frame, cl.frame), 1, check=False)
