@@ -216,7 +216,7 @@ def test_sums_by_point_are_add_at_to_the_bit():
 
 
 def test_one_blas_thread_sets_and_restores_the_thread_count():
-    from stages.displacement.blas import _openblas, one_blas_thread
+    from pipeline.run.blas import _openblas, one_blas_thread
 
     libs = _openblas()
     assert libs, "numpy's OpenBLAS not found in the process's maps"

@@ -1,5 +1,5 @@
 """The run machinery: the keyed staged runner, code keys computed from the source, the workspace (staging,
-atomic commits, manifests), the one-writer lock, fault injection, idle work, CPU and memory settings.
+atomic commits, manifests), the one-writer lock, fault injection, idle work, CPU, memory and BLAS-thread settings.
 
 Workspaces, keys and stages (from the user guide)
 

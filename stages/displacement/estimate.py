@@ -34,8 +34,8 @@ from pipeline.formats.features import match, match_guided
 from pipeline.geometry.frames import hpr_deg_from_T_site_rover
 from pipeline.inputs.settings import DisplacementSettings
 from pipeline.products.results import DisplacementResult, Gate, PairUse, Pose
+from pipeline.run.blas import one_blas_thread
 
-from .blas import one_blas_thread
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
 from .features3d import PairFeatures, StationFeatures, warm
 from .footprints import footprints, shared_ground

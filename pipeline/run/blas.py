@@ -1,4 +1,4 @@
-"""One BLAS thread while the displacement's small dense products run (the bundle's normal equations).
+"""One BLAS thread for a block of small dense products (the displacement's bundle: its normal equations).
 
 The bundle's products (a few thousand rows by some 70 columns) are small for OpenBLAS's threads: on a
 machine whose cores are busy, its second thread spin-waits for a core, and ``J^T J`` takes 20-40 times
@@ -14,17 +14,20 @@ from __future__ import annotations
 import ctypes
 import re
 from contextlib import contextmanager
+from functools import lru_cache
 
 _NAMES = ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_", "openblas_set_num_threads64_")
 
 
-def _openblas() -> list[tuple]:
-    """(set, get) entry points of every OpenBLAS loaded in this process."""
+@lru_cache(maxsize=1)
+def _openblas() -> tuple:
+    """(set, get) entry points of every OpenBLAS loaded in this process (looked up once: the libraries are
+    loaded at numpy's and scipy's import, before any caller)."""
     try:
         with open("/proc/self/maps") as f:
             paths = sorted(set(re.findall(r"(/\S*openblas\S*\.so[.\d]*)", f.read())))
     except OSError:
-        return []
+        return ()
     out = []
     for p in paths:
         try:
@@ -36,7 +39,7 @@ def _openblas() -> list[tuple]:
             if hasattr(lib, name) and hasattr(lib, get):
                 out.append((getattr(lib, name), getattr(lib, get)))
                 break
-    return out
+    return tuple(out)
 
 
 @contextmanager
