@@ -117,3 +117,30 @@ def _dense_covariance(graph, result, keys: list[int]) -> np.ndarray:
     H = 0.5 * (H + H.T)
     w, V = np.linalg.eigh(H)
     return (V / w) @ V.T
+
+
+def joint_marginal(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edges: list[Between],
+                   poses: dict[str, np.ndarray], pair: tuple[str, str]) -> np.ndarray:
+    """The 12x12 joint covariance of the two stations ``pair`` (project order, site axes; ``pair[0]``'s block
+    first), GTSAM's ``Marginals.jointMarginalCovariance`` of the graph :func:`solve` builds, linearised at the
+    solved ``poses`` (T_site_rover per station) -- not re-optimised.  The correlation of the two poses (the
+    chain they share) is in it: the covariance of their relative pose follows from it exactly (to first order)."""
+    key = {sid: k for k, sid in enumerate(order)}
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.PriorFactorPose3(key[order[0]], _pose3(T_site_first), _noise(T_site_first, cov_first)))
+    for e in edges:
+        graph.add(gtsam.BetweenFactorPose3(key[e.i], key[e.j], _pose3(e.T_i_j), _noise(e.T_i_j, e.cov6)))
+    values = gtsam.Values()
+    for sid in order:
+        values.insert(key[sid], _pose3(poses[sid]))
+    ks = [key[pair[0]], key[pair[1]]]
+    try:
+        full = gtsam.Marginals(graph, values).jointMarginalCovariance(gtsam.KeyVector(ks)).fullMatrix()
+    except RuntimeError:  # as in solve: too poorly conditioned for GTSAM's Cholesky
+        full = _dense_covariance(graph, values, list(range(len(order))))
+        idx = np.r_[6 * ks[0]:6 * ks[0] + 6, 6 * ks[1]:6 * ks[1] + 6]
+        full = full[np.ix_(idx, idx)]
+    A = np.zeros((12, 12))
+    A[:6, :6] = _A(poses[pair[0]][:3, :3])
+    A[6:, 6:] = _A(poses[pair[1]][:3, :3])
+    return A @ full @ A.T
