@@ -17,8 +17,8 @@ RUN := env -u PYTHONDONTWRITEBYTECODE
 
 .PHONY: setup system-deps demo test test-fast test-scenarios bench lock clean
 
-# system-deps runs every time (cheap when everything is there): Debian's libusb for open3d and
-# chromium for the browser test of `mastaim serve` (.ci/ensure-system-deps)
+# system-deps runs every time (cheap when everything is there): Debian's libusb for open3d,
+# chromium for the browser test of `mastaim serve` and gdal-bin for the GeoTIFF tests' gdalinfo (.ci/ensure-system-deps)
 setup: system-deps $(STAMP)
 
 system-deps:

@@ -113,10 +113,11 @@ def bench_geotiff(tmp: Path) -> dict:
     assert np.array_equal(back, dem, equal_nan=True)
     with rasterio.open(cog) as ds:
         ovr = ds.overviews(1)
-        crs_ok = ds.crs.to_wkt().startswith('LOCAL_CS["site"') and ds.crs.units_factor == ("metre", 1.0)
+        # a local site frame: no CRS, the frame and its metres in the tags (pipeline/formats/geotiff.py)
+        crs_ok = ds.crs is None and ds.tags().get("site_frame") == "site" and ds.tags().get("xy_units") == "metre"
     s_cog, s_plain = cog.stat().st_size, plain.stat().st_size
     print(f"GeoTIFF 600x600 float32 DEM: COG {t_cog * 1e3:.0f} ms, {s_cog / 1e6:.2f} MB, overviews {ovr}, "
-          f"COG errors {len(cog_layout_errors(cog))}, CRS {'ok' if crs_ok else 'MISSING'}")
+          f"COG errors {len(cog_layout_errors(cog))}, site frame {'ok' if crs_ok else 'MISSING'}")
     print(f"  baseline plain tiled GTiff: {t_plain * 1e3:.0f} ms, {s_plain / 1e6:.2f} MB, COG errors "
           f"{len(cog_layout_errors(plain))}  (COG / plain: time {t_cog / t_plain:.2f}, size {s_cog / s_plain:.2f}); "
           f"COG read back {t_read * 1e3:.0f} ms")

@@ -1,5 +1,6 @@
-"""GeoTIFF products: a local engineering CRS in metres (a Mars projection when the station gives its
-areographic location), band descriptions/units/nodata, COG layout; opened with rasterio and its CLI."""
+"""GeoTIFF products: site-frame metres with the frame in the tags and no CRS (a Mars projection when the
+station gives its areographic location), band descriptions/units/nodata, COG layout; opened with rasterio,
+its CLI (`rio info`, `rio bounds`) and GDAL's `gdalinfo`."""
 
 from __future__ import annotations
 
@@ -16,7 +17,6 @@ import numpy as np
 import pytest
 import rasterio
 import yaml
-from rasterio.crs import CRS
 from rasterio.warp import transform, transform_bounds
 
 from pipeline.errors import BadInput
@@ -39,13 +39,13 @@ def _layers(rng):
     }
 
 
-def _crs_ok(crs: CRS, site: str):
-    assert crs is not None
-    again = CRS.from_wkt(crs.to_wkt())  # GDAL's srs parser accepts it back
-    assert again == crs
-    assert crs.units_factor == ("metre", 1.0)
-    wkt = crs.to_wkt()
-    assert wkt.startswith(f'LOCAL_CS["{site}"') and 'AXIS["Easting",EAST]' in wkt and 'AXIS["Northing",NORTH]' in wkt
+def _frame_ok(ds, site: str):
+    """A local-frame file: no CRS (nothing ties the site frame to Mars; see pipeline/formats/geotiff.py), the
+    frame, its axes and their unit in the tags."""
+    assert ds.crs is None, ds.crs
+    tags = ds.tags()
+    assert tags["site_frame"] == site and "X north, Y east, Z down" in tags["site_frame_definition"]
+    assert (tags["x_axis"], tags["y_axis"], tags["xy_units"]) == ("east_m", "north_m", "metre")
 
 
 def test_every_layer_has_crs_units_nodata_and_is_a_cog(tmp_path):
@@ -53,12 +53,10 @@ def test_every_layer_has_crs_units_nodata_and_is_a_cog(tmp_path):
     for name, (data, kw) in _layers(rng).items():
         p = write_geotiff(tmp_path / f"{name}.tif", data, GRID, tags={"site_frame": "site_sample", **kw.pop("tags", {})}, **kw)
         with rasterio.open(p) as ds:
-            _crs_ok(ds.crs, "site_sample")
+            _frame_ok(ds, "site_sample")
             assert all(v is not None for v in ds.nodatavals), name
             assert all(ds.descriptions) and all(ds.units), (name, ds.descriptions, ds.units)
             assert ds.overviews(1) and ds.block_shapes[0] == (256, 256)
-            tags = ds.tags()
-            assert tags["site_frame"] == "site_sample" and "X north, Y east, Z down" in tags["site_frame_definition"]
         assert cog_layout_errors(p) == [], name
         back, g, tags = read_geotiff(p)
         assert g == GRID and np.array_equal(back, data, equal_nan=True)
@@ -68,8 +66,10 @@ def test_every_layer_has_crs_units_nodata_and_is_a_cog(tmp_path):
         assert ds.nodata == 255  # default nodata of an unsigned layer
 
 
-def test_crs_is_named_after_the_site_frame():
-    _crs_ok(site_crs("site_B_corrected"), "site_B_corrected")
+def test_a_local_frame_has_no_crs_and_a_located_one_is_named_after_the_site_frame():
+    assert site_crs("site_B_corrected") is None
+    crs = site_crs("site_B_corrected", (18.0, 77.0))
+    assert crs.is_projected and crs.to_wkt().startswith('PROJCS["site_B_corrected (mastaim site frame;')
 
 
 def test_cog_check_rejects_plain_geotiffs(tmp_path):
@@ -77,7 +77,7 @@ def test_cog_check_rejects_plain_geotiffs(tmp_path):
     d = np.zeros((1, 600, 700), np.float32)
     p = tmp_path / "plain.tif"
     with rasterio.open(p, "w", driver="GTiff", width=700, height=600, count=1, dtype="float32", tiled=True,
-                       blockxsize=256, blockysize=256, crs=site_crs(), transform=GRID.transform()) as ds:
+                       blockxsize=256, blockysize=256, transform=GRID.transform()) as ds:
         ds.write(d)
     errs = cog_layout_errors(p)
     assert any("no internal overviews" in e for e in errs) and any("LAYOUT=IFDS_BEFORE_DATA" in e for e in errs)
@@ -103,7 +103,7 @@ def test_terrain_products_of_the_day(mini_runs):
     for p in tifs:
         with rasterio.open(p) as ds:
             site = site or ds.tags()["site_frame"]
-            _crs_ok(ds.crs, site)
+            _frame_ok(ds, site)
             assert all(v is not None for v in ds.nodatavals), p.name
             assert all(ds.descriptions) and all(ds.units), p.name
         assert cog_layout_errors(p) == [], p.name
@@ -155,8 +155,9 @@ def _located_day(mini_runs, tmp_path) -> Path:
 
 
 def test_the_days_geotiffs_declare_units_per_band_and_nodata(mini_runs):
-    """kernel_m.tif is in metres (it declared "1"); every layer states nodata; `rio bounds --projected`
-    reads the site metres of each file."""
+    """kernel_m.tif is in metres (it declared "1"); every layer states nodata; `rio info` (a traceback while the
+    files carried a local engineering CRS: it converts any CRS's centre to EPSG:4326) and `rio bounds
+    --projected` read the site metres of each file, `rio info --tags` its frame."""
     d = mini_runs["root"] / "A" / "stages" / "dem"
     for name, unit in UNITS.items():
         with rasterio.open(d / name) as ds:
@@ -164,9 +165,13 @@ def test_the_days_geotiffs_declare_units_per_band_and_nodata(mini_runs):
             dt = np.dtype(ds.dtypes[0])
             assert ds.nodata is not None and (np.isnan(ds.nodata) if dt.kind == "f" else
                                               ds.nodata == np.iinfo(dt).max), (name, ds.nodata)
-            b = tuple(ds.bounds)
+            b, site = tuple(ds.bounds), ds.tags()["site_frame"]
         got = _rio("bounds", "--projected", "--bbox", str(d / name))
         assert np.allclose(got, b, atol=1e-6), (name, got, b)
+        info = _rio("info", str(d / name))
+        assert info["crs"] is None and np.allclose(info["bounds"], b) and info["units"] == [unit], (name, info)
+        tags = _rio("info", "--tags", str(d / name))
+        assert tags["site_frame"] == site and tags["xy_units"] == "metre", (name, tags)
 
 
 def test_quicklooks_mark_nodata_with_an_alpha_channel(mini_runs):
@@ -209,12 +214,40 @@ def test_a_located_station_places_every_geotiff_on_mars(mini_runs, tmp_path):
         assert np.allclose(_rio("bounds", "--bbox", str(d / name), env=env), geo, atol=1e-9), name
 
 
-@pytest.mark.skipif(shutil.which("gdalinfo") is None, reason="GDAL's command-line tools are not installed")
+def _gdalinfo(path: Path) -> dict:
+    r = subprocess.run(["gdalinfo", "-json", str(path)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "ERROR" not in r.stderr, (path.name, r.stderr[-800:])
+    return json.loads(r.stdout)
+
+
+NO_GDAL = pytest.mark.skipif(shutil.which("gdalinfo") is None,
+                             reason="GDAL's gdalinfo is not installed (.ci/ensure-system-deps installs gdal-bin)")
+
+
+@NO_GDAL
 def test_gdalinfo_reads_every_geotiff(mini_runs):
+    """GDAL's own reader: no CRS, the corners in site metres, the frame in the metadata, units and nodata."""
     d = mini_runs["root"] / "A" / "stages" / "dem"
-    for name in UNITS:
-        r = subprocess.run(["gdalinfo", "-json", str(d / name)], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0, r.stderr
+    for name, unit in UNITS.items():
+        info = _gdalinfo(d / name)
+        with rasterio.open(d / name) as ds:
+            left, bottom, right, top = ds.bounds
+            site = ds.tags()["site_frame"]
+        assert not (info.get("coordinateSystem") or {}).get("wkt"), (name, info.get("coordinateSystem"))
+        assert np.allclose(info["cornerCoordinates"]["upperLeft"], [left, top]), name
+        assert np.allclose(info["cornerCoordinates"]["lowerRight"], [right, bottom]), name
+        assert info["metadata"][""]["site_frame"] == site and info["metadata"][""]["xy_units"] == "metre", name
+        band = info["bands"][0]
+        assert band.get("unit", "1") == unit and "noDataValue" in band, (name, band)
+
+
+@NO_GDAL
+def test_gdalinfo_places_a_located_geotiff_on_mars(mini_runs, tmp_path):
+    d = _located_day(mini_runs, tmp_path)
+    info = _gdalinfo(d / "dem.tif")
+    wkt = info["coordinateSystem"]["wkt"]
+    assert "Mars (2015) - Sphere" in wkt and "Transverse Mercator" in wkt, wkt[:300]
+    assert info["metadata"][""]["site_origin_areographic_deg"].startswith(f"{LAT0!r} N {LON0!r} E")
 
 
 @pytest.mark.parametrize("loc, field", [({"latitude_deg": 95.0, "longitude_deg": 10.0}, "location.latitude_deg"),

@@ -146,8 +146,9 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
                  rover: str | None = None, targets: Path | None = None, previous: Path | None = None,
                  handoff: list[str] | None = None, force: bool = False, until: str = "report",
                  block: tuple[int, int] | None = None, traverse: Path | None = None) -> DayRequest:
-    """A request with absolute paths; the settings file and the traverse (``traverse``: a folder of
-    ``mastaim traverse``, posing the ``previous`` station) are read and validated here."""
+    """A request with absolute paths; the settings file (else the station archive's ``settings.yaml``, when it
+    has one) and the traverse (``traverse``: a folder of ``mastaim traverse``, posing the ``previous`` station)
+    are read and validated here."""
     if traverse is not None:  # checked here as the settings are: a folder holding a valid traverse.json
         from pipeline.traverse.model import Traverse
 
@@ -155,6 +156,8 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
             raise BadInput("a traverse poses the previous station: give --previous too", file=str(traverse),
                            field="--traverse")
         Traverse.load(traverse, "--traverse")
+    if settings is None and settings_file is None and (Path(station) / "settings.yaml").is_file():
+        settings_file = Path(station) / "settings.yaml"  # a station's own settings travel with it; --settings wins
     s = settings if settings is not None else Settings.load(settings_file)
     r = str(Path(rover).resolve()) if rover and (Path(rover).suffix in (".yaml", ".yml") or Path(rover).exists()) else rover
     try:

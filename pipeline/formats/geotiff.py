@@ -4,14 +4,24 @@ Grids in memory are indexed ``[i, j]`` with i along site north (ascending) and
 j along site east (ascending); node (i, j) is at north = north0 + i*cell,
 east = east0 + j*cell.  On disk the raster is north-up (row 0 = northmost) with
 x = east and y = north in metres of the local ``site`` frame; node centres are
-pixel centres.  The CRS is a local engineering CRS named after the site frame
-(metre units, east/north axes) unless the site's areographic location is known:
-then it is a transverse Mercator projection on the IAU 2015 Mars sphere
-(IAU_2015:49900, planetocentric, east longitude) with its natural origin at the
-site-frame origin and no false easting/northing, so raster x/y stay site east/north
-metres and GDAL, rasterio and QGIS place the raster on Mars.  Every file is a
-COG (tiled, internal overviews, IFDs before the data) with band descriptions,
-units and nodata, and the site-frame definition in its tags.
+pixel centres.  Every file is a COG (tiled, internal overviews, IFDs before the
+data) with band descriptions, units and nodata, and the site frame in its tags
+(``site_frame``, ``site_frame_definition``, ``x_axis`` = east_m, ``y_axis`` =
+north_m, ``xy_units`` = metre).
+
+The CRS: when the site's areographic location is known, a transverse Mercator
+projection on the IAU 2015 Mars sphere (IAU_2015:49900, planetocentric, east
+longitude) with its natural origin at the site-frame origin and no false
+easting/northing, so raster x/y stay site east/north metres and GDAL, rasterio and
+QGIS place the raster on Mars.  Without a location the file has no CRS: the site
+frame is tied to nothing a CRS can name (an engineering CRS, WKT ``LOCAL_CS``,
+only restates "metres east/north of some point"), and such a CRS breaks the
+field's commonest command: rasterio's ``rio info`` converts the centre of every
+CRS'd raster to Earth longitude/latitude (``DatasetBase.lnglat``, rasterio 1.4.4
+and 1.5.2), which PROJ cannot do from a local frame, and stops in a traceback.
+Without a CRS ``rio info``, ``rio bounds --projected``, ``gdalinfo`` and GDAL's
+tools read the metres, and QGIS opens the layer as one of unknown CRS; the tags
+say which frame the metres are in.
 """
 
 from __future__ import annotations
@@ -28,8 +38,8 @@ from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_path
 
 BLOCK_PX = 256
-SITE_FRAME_DEFINITION = ("local site frame (SPEC §2): X north, Y east, Z down (NED), metres, origin a chosen surface "
-                         "point; raster x = east_m, y = north_m, north-up; heights are up = -Z")
+SITE_FRAME_DEFINITION = ("local site frame (mastaim README, Conventions): X north, Y east, Z down (NED), metres, "
+                         "origin a chosen surface point; raster x = east_m, y = north_m, north-up; heights are up = -Z")
 _UNIT_SUFFIX = {"_m": "m", "_deg": "deg", "_px": "px", "_m2": "m2", "_s": "s"}
 
 
@@ -37,31 +47,27 @@ _UNIT_SUFFIX = {"_m": "m", "_deg": "deg", "_px": "px", "_m2": "m2", "_s": "s"}
 MARS_2015_SPHERE = "IAU_2015:49900"
 
 
-def site_crs(frame: str = "site", location_deg: tuple[float, float] | None = None) -> CRS:
-    """CRS of the site frame's east/north metres.
-
-    Without ``location_deg`` a local engineering CRS (WKT LOCAL_CS: 2-D Cartesian,
-    east then north, metres); with ``location_deg`` = (planetocentric latitude,
-    east longitude) of the site-frame origin in degrees (IAU Mars 2015), a
-    transverse Mercator on the IAU 2015 Mars sphere centred there (scale 1, no
-    false origin), whose base geographic CRS is IAU_2015:49900.
+def site_crs(frame: str = "site", location_deg: tuple[float, float] | None = None) -> CRS | None:
+    """CRS of the site frame's east/north metres: ``None`` without ``location_deg`` (see the module's
+    docstring: the frame is in the file's tags); with ``location_deg`` = (planetocentric latitude, east
+    longitude) of the site-frame origin in degrees (IAU Mars 2015), a transverse Mercator on the IAU 2015
+    Mars sphere centred there (scale 1, no false origin), whose base geographic CRS is IAU_2015:49900.
     """
+    if location_deg is None:
+        return None
     name = str(frame).replace('"', "'")
-    if location_deg is not None:
-        lat, lon = (float(v) for v in location_deg)
-        base = CRS.from_string(MARS_2015_SPHERE).to_wkt(version="WKT2_2019")
-        return CRS.from_wkt(
-            f'PROJCRS["{name} (mastaim site frame; transverse Mercator at {lat:.6f} N {lon:.6f} E, Mars 2015 sphere)",'
-            f'{base.replace("GEOGCRS[", "BASEGEOGCRS[", 1)},'
-            'CONVERSION["site-frame origin",METHOD["Transverse Mercator",ID["EPSG",9807]],'
-            f'PARAMETER["Latitude of natural origin",{lat!r},ANGLEUNIT["degree",0.0174532925199433]],'
-            f'PARAMETER["Longitude of natural origin",{lon!r},ANGLEUNIT["degree",0.0174532925199433]],'
-            'PARAMETER["Scale factor at natural origin",1,SCALEUNIT["unity",1]],'
-            'PARAMETER["False easting",0,LENGTHUNIT["metre",1]],PARAMETER["False northing",0,LENGTHUNIT["metre",1]]],'
-            'CS[Cartesian,2],AXIS["easting (E)",east,ORDER[1],LENGTHUNIT["metre",1]],'
-            'AXIS["northing (N)",north,ORDER[2],LENGTHUNIT["metre",1]]]')
-    return CRS.from_wkt(f'LOCAL_CS["{name}",LOCAL_DATUM["{name} origin (mastaim site frame)",32767],'
-                        'UNIT["metre",1,AUTHORITY["EPSG","9001"]],AXIS["Easting",EAST],AXIS["Northing",NORTH]]')
+    lat, lon = (float(v) for v in location_deg)
+    base = CRS.from_string(MARS_2015_SPHERE).to_wkt(version="WKT2_2019")
+    return CRS.from_wkt(
+        f'PROJCRS["{name} (mastaim site frame; transverse Mercator at {lat:.6f} N {lon:.6f} E, Mars 2015 sphere)",'
+        f'{base.replace("GEOGCRS[", "BASEGEOGCRS[", 1)},'
+        'CONVERSION["site-frame origin",METHOD["Transverse Mercator",ID["EPSG",9807]],'
+        f'PARAMETER["Latitude of natural origin",{lat!r},ANGLEUNIT["degree",0.0174532925199433]],'
+        f'PARAMETER["Longitude of natural origin",{lon!r},ANGLEUNIT["degree",0.0174532925199433]],'
+        'PARAMETER["Scale factor at natural origin",1,SCALEUNIT["unity",1]],'
+        'PARAMETER["False easting",0,LENGTHUNIT["metre",1]],PARAMETER["False northing",0,LENGTHUNIT["metre",1]]],'
+        'CS[Cartesian,2],AXIS["easting (E)",east,ORDER[1],LENGTHUNIT["metre",1]],'
+        'AXIS["northing (N)",north,ORDER[2],LENGTHUNIT["metre",1]]]')
 
 
 def _per_band(value, n: int, what: str) -> list:
@@ -127,8 +133,8 @@ def write_geotiff(path: str | Path, data: np.ndarray, grid: GridSpec, *, nodata:
     default ``site``); ``nodata`` defaults to :func:`default_nodata` of the dtype;
     ``description`` and ``units`` (one, or one per band) default to ``tags['value']``
     and the unit its suffix names (``_m`` -> m, ...); ``location_deg`` (planetocentric
-    latitude, east longitude of the site-frame origin, IAU Mars 2015) makes the CRS
-    a Mars projection (:func:`site_crs`).
+    latitude, east longitude of the site-frame origin, IAU Mars 2015) gives the file a
+    CRS, a Mars projection (:func:`site_crs`); without it the file has none.
     """
     arr = np.asarray(data)
     if arr.ndim == 2:
@@ -155,7 +161,7 @@ def write_geotiff(path: str | Path, data: np.ndarray, grid: GridSpec, *, nodata:
                     ds.set_band_description(b + 1, desc[b])
                 ds.set_band_unit(b + 1, unit[b])
             ds.update_tags(**{"frame": frame, "site_frame": site, "site_frame_definition": SITE_FRAME_DEFINITION,
-                              "x_axis": "east_m", "y_axis": "north_m", **tags})
+                              "x_axis": "east_m", "y_axis": "north_m", "xy_units": "metre", **tags})
             if location_deg is not None:
                 ds.update_tags(site_origin_areographic_deg=f"{float(location_deg[0])!r} N {float(location_deg[1])!r} E "
                                                            "(planetocentric, IAU Mars 2015)")

@@ -14,7 +14,8 @@ from .options import Json, out_dir_option
 @verb()
 def sample(force: Annotated[bool, typer.Option(help="rebuild even if the cache is fresh")] = False,
            json_out: Json = False):
-    """Build (or check) the embedded sample stations A and B from sample_data/scenario.yaml."""
+    """Build (or check) the embedded sample stations A and B from sample_data/scenario.yaml (with
+    MASTAIM_SAMPLE=mini: the tests' two small stations, seconds per day, in the same folder)."""
     from pipeline.app.sample_data import sample as build_sample
 
     return render.sample_outcome(build_sample(force, log=render.log_line), json_out)

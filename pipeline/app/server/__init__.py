@@ -53,5 +53,7 @@ def serve(ws: str | Path, host: str = "127.0.0.1", port: int = 8765, announce=pr
     server = uvicorn.Server(config)
     try:
         server.run(sockets=[sock])
+    except KeyboardInterrupt:  # Ctrl-C is how the page stops (uvicorn re-raises it after its shutdown): exit 0
+        pass
     finally:
         sock.close()
