@@ -8,7 +8,7 @@ Printed per station: the distance travelled, the position error as % of it and t
 odometry (telemetry) alone, the chain and the chain with the loop closures, and the NEES of the solved pose
 (6 dof); then the NEES over all stations against its chi-square 95 % bounds.
 
-    nice -n 10 .venv/bin/python benchmarks/bench_traverse.py [plains] [dunes]
+    nice -n 10 .venv/bin/python benchmarks/bench_traverse.py [plains] [dunes] [--build-root DIR]
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ def _fingerprint(path: Path, rover: Path) -> str:
     return h.hexdigest()
 
 
-def stations(name: str) -> tuple[TraverseScenario, Path]:
-    """The traverse's station archives, built if missing or stale."""
+def stations(name: str, build_root: Path | None = None) -> tuple[TraverseScenario, Path]:
+    """The traverse's station archives, built if missing or stale (in ``build_root``, default sample_data/)."""
     import shutil
 
     path = REPO / "sample_data" / f"traverse_{name}.yaml"
@@ -57,7 +57,7 @@ def stations(name: str) -> tuple[TraverseScenario, Path]:
     rover = (REPO / raw["rover_config"]).resolve()
     raw["rover_config"] = str(rover)
     sc = TraverseScenario.model_validate(raw)
-    build = REPO / "sample_data" / f"build_traverse_{name}"
+    build = (build_root or REPO / "sample_data") / f"build_traverse_{name}"
     fp = _fingerprint(path, rover)
     m = build / "manifest.json"
     if not (m.exists() and json.loads(m.read_text()).get("fingerprint") == fp):
@@ -89,9 +89,9 @@ def _head(T_est, T_true) -> float:
     return float((hpr_deg_from_T_site_rover(T_est)[1][0] - hpr_deg_from_T_site_rover(T_true)[1][0] + 180) % 360 - 180)
 
 
-def bench(name: str) -> dict:
+def bench(name: str, build_root: Path | None = None) -> dict:
     print(f"\n== traverse {name}", flush=True)
-    sc, build = stations(name)
+    sc, build = stations(name, build_root)
     ids = [s.id for s in sc.stations]
     t0 = time.perf_counter()
     ws = []
@@ -113,9 +113,12 @@ def bench(name: str) -> dict:
     for a, b in pairwise(ids):
         travelled += float(np.linalg.norm(truth[b][:2, 3] - truth[a][:2, 3]))
         dist[b] = travelled
-    print(f"  days {t_days:.0f} s, traverse (chain) {t_chain:.0f} s, with loop closures {t_loop:.0f} s; "
-          f"edges: {sum(e.kind == 'registration' for e in chain.edges)} registrations, "
-          f"{sum(bool(e.detail.get('loop_closure')) for e in loop.edges)} loop closures")
+    n = len(ids)
+    print(f"  days {t_days:.0f} s ({t_days / n:.1f} s per station), traverse (chain) {t_chain:.0f} s "
+          f"({t_chain / n:.1f} s per station), with loop closures {t_loop:.0f} s ({t_loop / n:.1f} s per station; "
+          f"products included); edges: {sum(e.kind == 'registration' for e in chain.edges)} of {n - 1} drives "
+          f"registered, {sum(bool(e.detail.get('loop_closure')) for e in loop.edges)} loop closures "
+          f"({', '.join(e.from_station + '-' + e.to_station for e in loop.edges if e.detail.get('loop_closure'))})")
     print(f"  {'station':>7} {'dist_m':>7} | {'odometry %':>10} {'head deg':>9} | {'chain %':>8} {'head deg':>9} "
           f"{'NEES':>6} | {'loop %':>7} {'head deg':>9} {'NEES':>6}")
     nees = {"chain": [], "loop": []}
@@ -150,10 +153,26 @@ def bench(name: str) -> dict:
     print(f"  end of traverse ({end[1]:.1f} m): odometry {100 * end[2] / end[1]:.2f} % {end[3]:+.3f} deg; chain "
           f"{100 * end[4] / end[1]:.3f} % {end[5]:+.3f} deg; with loop closures {100 * end[7] / end[1]:.3f} % "
           f"{end[8]:+.3f} deg")
+    goal = 100 * end[7] / end[1] <= 0.3 and abs(end[8]) <= 0.05
+    print(f"  goal (end <= 0.3 % and <= 0.05 deg with the loop closures): {'met' if goal else 'NOT met'}; loop "
+          f"closure {'smaller' if end[7] < end[4] else 'NOT smaller'} than the chain in position, "
+          f"{'smaller' if abs(end[8]) < abs(end[5]) else 'NOT smaller'} in heading; odometry at the end "
+          f"{100 * end[2] / end[1]:.2f} % {end[3]:+.2f} deg, at most {max(100 * r[2] / r[1] for r in rows[1:]):.2f} % "
+          f"{max(abs(r[3]) for r in rows[1:]):.2f} deg along the traverse")
     return {"rows": rows, "nees": nees}
 
 
 if __name__ == "__main__":
-    names = sys.argv[1:] or sorted(p.stem.removeprefix("traverse_") for p in (REPO / "sample_data").glob("traverse_*.yaml"))
-    for n in names:
-        bench(n)
+    args = sys.argv[1:]
+    root = None
+    if "--build-root" in args:  # the stations built elsewhere than sample_data/ (e.g. beside a run using those)
+        i = args.index("--build-root")
+        root, args = Path(args[i + 1]).resolve(), args[:i] + args[i + 2:]
+    names = args or sorted(p.stem.removeprefix("traverse_") for p in (REPO / "sample_data").glob("traverse_*.yaml"))
+    res = [bench(n, root) for n in names]
+    if len(res) > 1:  # the NEES over the scenarios
+        for key in ("chain", "loop"):
+            v = [x for r in res for x in r["nees"][key]]
+            lo, hi = chi2.ppf(0.025, 6 * len(v)), chi2.ppf(0.975, 6 * len(v))
+            print(f"NEES {key} over {', '.join(names)}: total {sum(v):.1f} over {len(v)} stations x 6 dof; "
+                  f"chi2 95% [{lo:.1f}, {hi:.1f}] {'inside' if lo <= sum(v) <= hi else 'OUTSIDE'}")

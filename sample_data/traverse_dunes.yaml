@@ -29,8 +29,12 @@ drift:
   slip_frac_per_deg: 0.012
   heading_drift_deg_per_m: 0.05
   heading_noise_deg: 0.25
-  position_sigma_frac: 0.2
-  heading_sigma_deg: 3.0
+  # the 1-sigma each station states for its drive, from this drift model: the largest drive's modelled
+  # error (slip 3 % + 1.2 %/deg of the slope driven: 4.4-12.5 % of the drive here; the heading:
+  # the drift per metre times the drive, 0.3-0.4 deg, with the noise), rounded up (the NEES of the
+  # stations that rest on odometry alone depends on it)
+  position_sigma_frac: 0.13
+  heading_sigma_deg: 0.5
 stations:
   - {id: A, sol: 200, ned_m: [-14.0, 8.0], heading_deg: 336.8, sun_azimuth_deg: 250.0, sun_elevation_deg: 35.0,
      pan_yaw_deg: [40.0, 0.0, -40.0]}

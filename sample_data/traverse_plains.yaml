@@ -23,8 +23,12 @@ drift:
   slip_frac_per_deg: 0.01
   heading_drift_deg_per_m: 0.04
   heading_noise_deg: 0.2
-  position_sigma_frac: 0.15
-  heading_sigma_deg: 3.0
+  # the 1-sigma each station states for its drive, from this drift model: the largest drive's modelled
+  # error (slip 4 % + 1 %/deg of the slope driven: 4.2-8.1 % of the drive here; the heading:
+  # the drift per metre times the drive, 0.3-0.4 deg, with the noise), rounded up (the NEES of the
+  # stations that rest on odometry alone depends on it)
+  position_sigma_frac: 0.08
+  heading_sigma_deg: 0.5
 stations:
   - {id: A, sol: 100, ned_m: [-16.0, -12.0], heading_deg: 0.0, sun_azimuth_deg: 120.0, sun_elevation_deg: 40.0,
      pan_yaw_deg: [40.0, 0.0, -40.0]}

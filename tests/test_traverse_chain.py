@@ -22,7 +22,14 @@ from pipeline.geometry.frames import (
     invert_T,
     transform_points,
 )
-from tests.conftest import DATA, MINI_SETTINGS, _once_per_session, _repo_tag, cached_build, carry_rover
+from tests.conftest import (
+    DATA,
+    MINI_SETTINGS,
+    _once_per_session,
+    _repo_tag,
+    cached_build,
+    carry_rover,
+)
 
 CHAIN = DATA / "mini_traverse.yaml"
 
@@ -90,6 +97,29 @@ def test_the_third_station_is_placed_in_the_site_frame_not_in_the_previous_telem
     head_err = float(abs(p["heading_deg"] - hpr_deg_from_T_site_rover(tc)[1][0]))
     assert 0 < pos_err < 0.03, pos_err  # before the fix: 0.25 m
     assert 0 < head_err < 0.1, head_err  # before the fix: 1.43 deg
+
+
+@pytest.mark.slow
+def test_the_displacement_prior_is_the_previous_corrected_pose_and_the_drive(chain_build, chain_runs):
+    """C's displacement starts from B's corrected pose (B's sheet: its own displacement) composed with the B -> C
+    odometry, with C's stated drive sigma -- not from C's absolute telemetry, which carries B's drift (before
+    the fix the prior was C's telemetry, 0.25 m and 1.4 deg off the chained one)."""
+    from pipeline.products.artifacts import load_displacement
+    from pipeline.run.workspace import Workspace
+
+    def tel(sid):
+        p = yaml.safe_load((chain_build / sid / "station.yaml").read_text())["rover_pose"]
+        return T_site_rover_from_pose(p["position_ned_m"], p["heading_deg"], p["pitch_deg"], p["roll_deg"]), p
+
+    pb = chain_runs["B"].sheet["rover_pose"]
+    T_b = T_site_rover_from_pose(pb["position_ned_m"], pb["heading_deg"], pb["pitch_deg"], pb["roll_deg"])
+    (T_tel_b, _), (T_tel_c, sc) = tel("B"), tel("C")
+    want = T_b @ invert_T(T_tel_b) @ T_tel_c
+    rec = load_displacement(Workspace(chain_runs["C"].workspace))
+    assert np.linalg.norm(np.array(rec.prior.position_ned_m) - want[:3, 3]) < 1e-3
+    assert abs(rec.prior.heading_deg - hpr_deg_from_T_site_rover(want)[1][0]) < 1e-3
+    assert np.linalg.norm(np.array(rec.prior.position_ned_m) - T_tel_c[:3, 3]) > 0.1  # not the telemetry
+    assert abs(rec.prior_sigma[0] - sc["position_sigma_m"]) < 1e-6 and abs(rec.prior_sigma[1] - sc["heading_sigma_deg"]) < 1e-3
 
 
 @pytest.mark.slow
@@ -220,16 +250,27 @@ def test_a_traverse_refuses_bad_workspace_lists(chain_runs, tmp_path):
     assert not (tmp_path / "traverse.json").exists()
 
 
-def test_a_displacement_refused_only_for_its_sigmas_is_still_an_edge():
+def test_a_displacement_refused_only_for_its_precision_is_still_an_edge():
+    """The hand-off gates on precision (sigmas, inliers, their spread) do not keep a registration out of the
+    graph, which weighs it by its covariance; the gates on being right (consensus, residuals, prior) do, and so
+    do fewer inliers than the coarse consensus asks."""
     from pipeline.app.traverse import usable
-    from pipeline.products.results import DisplacementResult, Pose
+    from pipeline.products.results import DisplacementResult, Gate, Pose
 
     p = Pose.of([0, 0, 0], [0, 0, 0])
     base = {"from_station": "A", "to_station": "B", "reason": None, "prior": p, "prior_sigma": (1, 1, 1),
             "traverse_m": 8.0}
     cov = (np.eye(6) * 1e-4).tolist()
-    assert usable(DisplacementResult(passed=True, failed_gates=[], estimate=p, cov6=cov, **base))
-    assert usable(DisplacementResult(passed=False, failed_gates=["sigma_position_m"], estimate=p, cov6=cov, **base))
-    assert not usable(DisplacementResult(passed=False, failed_gates=["inliers", "sigma_position_m"], estimate=p,
-                                         cov6=cov, **base))
+
+    def rec(failed, inliers=25, coarse=13):
+        gates = [Gate.check("coarse_inliers", coarse, 12, "min"), Gate.check("inliers", inliers, 40, "min")]
+        return DisplacementResult(passed=not failed, failed_gates=failed, estimate=p, cov6=cov, inliers=inliers,
+                                  gates=gates, **base)
+
+    assert usable(rec([], inliers=110))
+    assert usable(rec(["sigma_position_m"], inliers=110))
+    assert usable(rec(["inliers", "range_spread_m", "sigma_heading_deg", "sigma_position_m"], inliers=25))
+    assert not usable(rec(["inliers", "sigma_position_m"], inliers=11))  # under the coarse consensus
+    assert not usable(rec(["prior_heading_deg"], inliers=110))
+    assert not usable(rec(["rms_px", "inliers"], inliers=30))
     assert not usable(DisplacementResult(passed=False, failed_gates=["shared_ground_m2"], **base))

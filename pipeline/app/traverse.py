@@ -36,7 +36,12 @@ from pipeline.traverse.model import (
     Traverse,
     UncertainPose,
 )
-from pipeline.traverse.uncertain import compose, pose_cov, relative, transform_point
+from pipeline.traverse.uncertain import (
+    odometry_prior,
+    pose_cov,
+    relative,
+    transform_point,
+)
 
 #: the traverse's products, in the traverse folder
 PRODUCTS_DIR = "products"
@@ -51,47 +56,124 @@ def _telemetry(st: Station) -> tuple[np.ndarray, np.ndarray]:
     return p.T_site_rover(), (pose_cov(*[s or 0.0 for s in sig]) if any(sig) else FIRST_STATION_COV)
 
 
-def register(ws_from: Path, T_from: np.ndarray, ws_to: Path, T_to: np.ndarray, cov_to: np.ndarray):
+class StationCache:
+    """What registering a workspace's station needs, made once per workspace within one traverse build (a station
+    is registered against its neighbours and its loop closures): its day opened, its station as its telemetry
+    states it, and its features (:class:`~stages.displacement.features3d.StationFeatures`: the stored product's
+    keypoints, the rectified images and the DEM loaded once, posed per registration)."""
+
+    def __init__(self):
+        self._days: dict[Path, object] = {}
+        self._features: dict[tuple, object] = {}
+
+    def day(self, ws: Path):
+        from pipeline.app.day import open_day, recorded_request
+
+        ws = Path(ws).resolve()
+        if ws not in self._days:
+            self._days[ws] = open_day(recorded_request(ws, "WS"), ws, out_option=None)
+        return self._days[ws]
+
+    def features(self, ws: Path, s):
+        """The workspace's features with the displacement settings ``s``'s extraction parameters, at its telemetry
+        (the pose its DEM was built with)."""
+        from stages.displacement.features3d import StationFeatures
+
+        ctx = self.day(ws)
+        key = (Path(ws).resolve(), s.max_features, s.feature_downscale, s.sigma_disp_px)
+        if key not in self._features:
+            self._features[key] = StationFeatures(ctx.station, ctx.ws, ctx.model, s.max_features,
+                                                  s.feature_downscale, s.sigma_disp_px)
+        return self._features[key]
+
+
+def register(ws_from: Path, T_from: np.ndarray, ws_to: Path, T_to: np.ndarray, cov_to: np.ndarray,
+             cache: StationCache | None = None):
     """The displacement of station ``ws_to`` against station ``ws_from`` (any two stations, e.g. a loop back to
     earlier ground): ``ws_from``'s station posed at ``T_from`` defines the frame, ``T_to`` +- ``cov_to`` is the
-    prior (the graph's).  Returns the :class:`~pipeline.products.results.DisplacementResult`."""
-    from pipeline.app.day import open_day, recorded_request
+    prior (the graph's).  The settings are ``ws_to``'s day's; each station's features and DEM are read with its
+    own day's rover, once per workspace in ``cache``.  Returns the
+    :class:`~pipeline.products.results.DisplacementResult`."""
     from pipeline.products.context import posed_station
     from pipeline.run.cpu import workers
-    from pipeline.run.workspace import Workspace
     from stages.displacement.estimate import estimate
-    from stages.displacement.features3d import StationFeatures
 
-    ctx = open_day(recorded_request(ws_to, "WS"), ws_to, out_option=None)
-    s = ctx.settings.displacement
-    st_from = posed_station(Station.open(recorded_request(ws_from, "WS").station), T_from)
-    st_to = posed_station(ctx.station, T_to, cov_to)
-    A = StationFeatures(st_from, Workspace(ws_from), ctx.model, s.max_features, s.feature_downscale, s.sigma_disp_px)
-    B = StationFeatures(st_to, ctx.ws, ctx.model, s.max_features, s.feature_downscale, s.sigma_disp_px)
+    cache = cache or StationCache()
+    s = cache.day(ws_to).settings.displacement
+    A, B = cache.features(ws_from, s), cache.features(ws_to, s)
+    A = A.at(posed_station(A.station, T_from))
+    B = B.at(posed_station(B.station, T_to, cov_to))
     return estimate(A, B, s, workers=workers("MASTAIM_DISPLACEMENT_WORKERS"))
 
 
-#: the displacement's gates on its predicted sigmas: a hand-off needs them, a graph edge does not (it carries its
-#: covariance); an attempt refused by these alone is still a registration of the pose graph
-SIGMA_GATES = ("sigma_heading_deg", "sigma_position_m")
+#: the displacement's gates on how precise its estimate is -- its predicted sigmas, and the number and spread of
+#: its inliers that the hand-off's accuracy needs: a hand-off needs them, a graph edge does not (it carries its
+#: covariance, which says how precise it is); an attempt refused by these alone is still a registration of the
+#: pose graph, as long as its inliers are at least the consensus the displacement asks of any motion (its
+#: ``coarse_inliers`` minimum).  The gates on whether it is right -- the coarse consensus, the reprojection
+#: residuals, the agreement with the odometry prior -- must pass.
+PRECISION_GATES = ("sigma_heading_deg", "sigma_position_m", "inliers", "bearing_spread_deg", "range_spread_m")
 
 
 def usable(rec) -> bool:
-    """Whether a displacement attempt is a registration edge: an estimate whose only failed gates, if any, are its
-    predicted sigmas (the matches, inliers, residuals and the prior all passed)."""
-    return rec.estimate is not None and rec.cov6 is not None and all(g in SIGMA_GATES for g in rec.failed_gates)
+    """Whether a displacement attempt is a registration edge: an estimate with its covariance whose only failed
+    gates, if any, are :data:`PRECISION_GATES`, with at least as many inliers as its coarse consensus needed."""
+    if rec.estimate is None or rec.cov6 is None or not all(g in PRECISION_GATES for g in rec.failed_gates):
+        return False
+    need = next((g.threshold for g in rec.gates if g.name == "coarse_inliers"), None)
+    return "inliers" not in rec.failed_gates or (need is not None and (rec.inliers or 0) >= need)
+
+
+def loop_candidates(cache: StationCache, wss: list[Path], poses: dict[str, np.ndarray], ids: list[str], k: int,
+                    earlier: list[int], max_dist_m: float | None = None) -> list[tuple[float, float, int]]:
+    """The earlier stations ``earlier`` (indices) station ``k`` may register against: those whose navcam pairs
+    share ground with station k's under ``poses`` as the displacement predicts it (its pair selection,
+    :func:`stages.displacement.footprints.shared_ground`: the pairs' stereo footprints, counted where SIFT can
+    match the view change), at least the displacement's ``min_shared_m2`` matchable without a window -- the
+    ground its first gate asks.  A station whose footprints' bounding circle does not reach station k's is
+    skipped without comparing cells.  Returns (shared m2, distance m, index), the most shared ground first."""
+    from stages.displacement.footprints import footprints, shared_ground
+
+    s = cache.day(wss[k]).settings.displacement
+
+    def prints(i):
+        sf = cache.features(wss[i], s)
+        fp = footprints(sf, poses[ids[i]], s)
+        cen = np.concatenate([f.centres[:, :2] for f in fp]) if fp else np.zeros((0, 2))
+        if len(cen) == 0:
+            return fp, None, 0.0
+        c = cen.mean(axis=0)
+        return fp, c, float(np.max(np.linalg.norm(cen - c, axis=1))) + s.footprint_cell_m
+
+    fk, ck, rk = prints(k)
+    out = []
+    if ck is None:
+        return out
+    for i in earlier:
+        dist = float(np.linalg.norm(poses[ids[i]][:2, 3] - poses[ids[k]][:2, 3]))
+        if max_dist_m is not None and dist > max_dist_m:
+            continue
+        fi, ci, ri = prints(i)
+        if ci is None or np.linalg.norm(ci - ck) > ri + rk:
+            continue
+        best = max((g.shared_m2 for g in shared_ground(fi, fk, s)), default=0.0)
+        if best >= s.min_shared_m2:
+            out.append((best, dist, i))
+    return sorted(out, key=lambda c: (-c[0], c[1]))
 
 
 def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = (),
-                   loop_closures: bool = True, loop_radius_m: float = 8.0, max_loop_tries: int = 2,
+                   loop_closures: bool = True, loop_radius_m: float | None = None, max_loop_tries: int | None = None,
                    register_drives: bool = True, products: bool = True,
                    log=lambda m: None) -> Traverse:
     """The traverse of the workspaces' stations (in order), solved, saved to ``out/traverse.json``.
 
     ``register_drives``: a drive whose day made no displacement is registered here (its two stations' stereo).
-    ``loop_closures``: every station is also registered against the nearest earlier, non-consecutive station
-    within ``loop_radius_m`` (the next nearest if that one fails, up to ``max_loop_tries``) (under the graph of the chain) that it has no registration with; passed ones enter
-    the graph as edges (the rover back near earlier ground).
+    ``loop_closures``: every station is also registered against an earlier, non-consecutive station it has no
+    registration with and shares ground with under the graph of the chain (:func:`loop_candidates`: the
+    displacement's own shared-ground model, the pairs' stereo footprints; the most shared ground first, the next
+    if that one fails, up to ``max_loop_tries``, None: all; ``loop_radius_m``: an extra cap on the distance, None:
+    the footprints alone decide); passed ones enter the graph as edges (the rover back near earlier ground).
     ``products``: the traverse's products in ``out/products`` (:mod:`pipeline.traverse.products`: the DEM/DOM
     mosaic in the first site frame, which station each cell came from and its pose sigma, the path with 3-sigma
     ellipses as PNG and GeoJSON, the targets by status); the options are recorded in ``solver.options`` (a replay
@@ -99,6 +181,7 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
     from pipeline.app.day import open_day, recorded_request
 
     wss = [Path(w).resolve() for w in workspaces]
+    cache = StationCache()
     if len(wss) < 1:
         raise BadInput("a traverse needs at least one station workspace", field="WS")
     reqs = [recorded_request(w, "WS") for w in wss]
@@ -147,17 +230,16 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
     # the previous station's chained pose and the drive's odometry, not the drifting absolute telemetry)
     T_chain = [tel[0][0]]
     for k in range(1, len(ids)):
-        Zo, Co = edges[k - 1].T_i_j, edges[k - 1].cov6
-        T_prior, C_prior = compose(T_chain[-1], np.zeros((6, 6)), Zo, Co)
+        T_prior, C_prior = odometry_prior(T_chain[-1], tel[k][1], tel[k - 1][0], tel[k][0])
         if k in day_reg:
             Z, C, det = day_reg[k]
         elif not register_drives:
             T_chain.append(T_prior)
             continue
         else:
-            rec = register(wss[k - 1], T_chain[-1], wss[k], T_prior, C_prior)
+            rec = register(wss[k - 1], T_chain[-1], wss[k], T_prior, C_prior, cache)
             log(f"drive {ids[k - 1]} -> {ids[k]}: {'passed' if rec.passed else 'refused: ' + (rec.reason or '')}"
-                f"{' (an edge all the same: only its sigmas over the hand-off gates)' if usable(rec) and not rec.passed else ''}")
+                f"{' (an edge all the same: only its precision under the hand-off gates)' if usable(rec) and not rec.passed else ''}")
             if not usable(rec):
                 T_chain.append(T_prior)
                 continue
@@ -174,14 +256,12 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
         linked = {(e.i, e.j) for e in edges if e.i != e.j} | {(e.j, e.i) for e in edges}
         found = []
         for k in range(2, len(ids)):
-            near = [(float(np.linalg.norm(sol.poses[ids[i]][:2, 3] - sol.poses[ids[k]][:2, 3])), i)
-                    for i in range(k - 1) if (ids[i], ids[k]) not in linked]
-            near = sorted(d for d in near if d[0] <= loop_radius_m)
-            if not near:
-                continue
-            for dist_m, i in near[:max_loop_tries]:  # the nearest first, until one registers
-                rec = register(wss[i], sol.poses[ids[i]], wss[k], sol.poses[ids[k]], sol.covs[ids[k]])
-                log(f"loop closure {ids[i]} -> {ids[k]} ({dist_m:.1f} m): "
+            cands = loop_candidates(cache, wss, sol.poses, ids, k, [i for i in range(k - 1)
+                                                                    if (ids[i], ids[k]) not in linked],
+                                    loop_radius_m)
+            for shared_m2, dist_m, i in cands[:max_loop_tries]:  # the most shared ground first, until one registers
+                rec = register(wss[i], sol.poses[ids[i]], wss[k], sol.poses[ids[k]], sol.covs[ids[k]], cache)
+                log(f"loop closure {ids[i]} -> {ids[k]} ({dist_m:.1f} m, {shared_m2:.1f} m2 predicted shared ground): "
                     f"{'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
                 if usable(rec):
                     Z, C = relative(sol.poses[ids[i]], rec.T_site_rover, rec.cov)
@@ -189,7 +269,8 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
                     records.append(Edge(kind="registration", from_station=ids[i], to_station=ids[k],
                                         pose=UncertainPose.of(f"rover:{ids[i]}", Z, C),
                                         detail={"loop_closure": True, "inliers": rec.inliers, "rms_px": rec.rms_px,
-                                                "failed_gates": rec.failed_gates}))
+                                                "failed_gates": rec.failed_gates,
+                                                "predicted_shared_m2": round(shared_m2, 2)}))
                     break
         if found:
             edges += found

@@ -57,3 +57,14 @@ def pose_cov(position_sigma_m: float, heading_sigma_deg: float, attitude_sigma_d
     the position sigma on each axis."""
     a, h = np.deg2rad(attitude_sigma_deg), np.deg2rad(heading_sigma_deg)
     return np.diag([a * a, a * a, h * h, *(3 * [position_sigma_m**2])])
+
+
+def odometry_prior(T_site_prev: np.ndarray, C_drive_site: np.ndarray, T_tel_prev: np.ndarray,
+                   T_tel_new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where a new station is before it is registered: the previous station's corrected pose ``T_site_prev``
+    composed with the drive's odometry (the relative telemetry ``inv(T_tel_prev) T_tel_new``), never the new
+    station's absolute telemetry (it carries every earlier drive's drift).  ``C_drive_site``: the drive's
+    covariance as the new station's telemetry states it (site axes of the telemetry); returned in the corrected
+    site axes, the previous pose taken as exact (it defines the frame the new one is measured in)."""
+    Z, C = relative(T_tel_prev, T_tel_new, C_drive_site)
+    return compose(T_site_prev, np.zeros((6, 6)), Z, C)

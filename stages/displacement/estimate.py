@@ -39,8 +39,14 @@ from pipeline.run.blas import one_blas_thread
 from .bundle import Obs, PairCam, Rect, bundle_adjust, robust_sigmas
 from .features3d import PairFeatures, StationFeatures, warm
 from .footprints import footprints, shared_ground
-from .refine import ground_normals, refine_links
-from .robust import MotionPrior, ransac_4dof, refine_rigid, refine_rigid_cov, rigid_covariance
+from .refine import refine_links, station_normals
+from .robust import (
+    MotionPrior,
+    ransac_4dof,
+    refine_rigid,
+    refine_rigid_cov,
+    rigid_covariance,
+)
 
 
 def _site(T: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -277,7 +283,7 @@ def _estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings, w
         t0 = time.perf_counter()
         X = qA[idx]
         lk = [(pairs[links[i][0]].pair_from, links[i][1], pairs[links[i][0]].pair_to, links[i][2]) for i in idx]
-        ref = refine_links(A, B, lk, X, T_site_A, T_g, ground_normals(A.terrain, X), min_ncc=s.refine_min_ncc)
+        ref = refine_links(A, B, lk, X, T_site_A, T_g, station_normals(A, X, T_site_A), min_ncc=s.refine_min_ncc)
         ok = np.all(np.isfinite(ref.uvd), axis=1)
         moved = {int(i): ref.uvd[j] for j, i in enumerate(idx) if ok[j]}
         refine_kw = {"refined": int(ok.sum()), "refine_dropped": int((~ok).sum()),

@@ -14,6 +14,7 @@ with the same extraction parameters, else computed here as that stage does.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -70,8 +71,11 @@ class StationFeatures:
     def __init__(self, station: Station, ws: Workspace, model: RoverModel,
                  max_features: int = DisplacementSettings.model_fields["max_features"].default,
                  feature_downscale: int = 1, sigma_disp_px: float = 0.3, refine_disparity: bool = True,
-                 min_ncc: float = 0.8, use_stored: bool = True):
+                 min_ncc: float = 0.8, use_stored: bool = True, dem_pose: np.ndarray | None = None):
         self.station, self.ws, self.model = station, ws, model
+        # the pose the workspace's DEM was built with (its telemetry's); ``station`` may be posed elsewhere (a
+        # corrected pose: a traverse's graph, the previous day's displacement)
+        self.T_site_rover_dem = station.T_site_rover() if dem_pose is None else np.asarray(dem_pose, float)
         self.params = FeatureParams(int(max_features), int(feature_downscale), float(sigma_disp_px),
                                     bool(refine_disparity), float(min_ncc))
         self.maker = FeatureMaker(station, ws, model, self.params)
@@ -81,6 +85,7 @@ class StationFeatures:
         self.refine_disparity, self.min_ncc = refine_disparity, min_ncc
         self.use_stored = use_stored
         self._cache: dict[str, PairFeatures] = {}
+        self._shared: dict[str, object] = {}  # the stored product's pairs, the DEM (shared with :meth:`at`'s views)
         self._rectified: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.loaded: list[str] = []  # pairs read from the stored product
         self.extracted: list[str] = []  # pairs computed here
@@ -90,13 +95,23 @@ class StationFeatures:
         """The extraction parameters: what a worker needs to compute the same features."""
         return self.params
 
-    @cached_property
+    def at(self, station: Station) -> StationFeatures:
+        """These features with the station posed elsewhere (``station``: the same archive at another pose, e.g. a
+        traverse graph's): the features, rectified images and DEM loaded so far, and from now on, are shared (a
+        traverse registers one station against several)."""
+        other = copy.copy(self)
+        other.station = station
+        return other
+
+    @property
     def stored(self) -> dict[str, int]:
         """The pairs of the workspace's feature product ({pair: keypoints}) if it is what would be computed here
         (these parameters, this stereo, navcam chain and mast angles: ``stored_product``), else {}."""
         if not self.use_stored:
             return {}
-        return stored_product(self.ws, self.station, self.model, self.params)
+        if "stored" not in self._shared:
+            self._shared["stored"] = stored_product(self.ws, self.station, self.model, self.params)
+        return self._shared["stored"]
 
     @property
     def source(self) -> str:
@@ -114,6 +129,12 @@ class StationFeatures:
 
     def pair_points(self, pair_id: str, step: int = 12, max_range_m: float = 14.0) -> tuple[np.ndarray, np.ndarray]:
         """Stereo points of a pair on a ``step``-px lattice: (rover-frame points (N, 3) m, range from the camera (N,) m)."""
+        key = ("pair_points", pair_id, int(step), float(max_range_m))
+        if key not in self._shared:  # kept: a traverse asks again for every station it compares with
+            self._shared[key] = self._pair_points(pair_id, step, max_range_m)
+        return self._shared[key]
+
+    def _pair_points(self, pair_id: str, step: int, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
         r = self.rect
         d16 = load_disparity16(self.ws, pair_id)
         if d16 is None:
@@ -134,10 +155,12 @@ class StationFeatures:
             self._rectified[pair_id] = self.maker.rectify(pair_id)
         return self._rectified[pair_id]
 
-    @cached_property
+    @property
     def terrain(self) -> TerrainProducts:
-        """The station's DEM products (site frame as this station's telemetry placed them)."""
-        return TerrainProducts.load(self.ws.root)
+        """The station's DEM products (site frame as this station's telemetry placed them: ``T_site_rover_dem``)."""
+        if "terrain" not in self._shared:
+            self._shared["terrain"] = TerrainProducts.load(self.ws.root)
+        return self._shared["terrain"]
 
     def T_rover_rect(self, pair_id: str) -> np.ndarray:
         """A pair's rectified left camera in ``rover`` (p_left = R1^T p_rect + origin_left_m)."""

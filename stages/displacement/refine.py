@@ -61,6 +61,15 @@ def ground_normals(terrain, X: np.ndarray, step_m: float = 0.05) -> np.ndarray:
     return nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
 
 
+def station_normals(st: StationFeatures, X_site: np.ndarray, T_site_rover: np.ndarray) -> np.ndarray:
+    """(n, 3) unit normals of station ``st``'s DEM at site points ``X_site`` (n, 3), the station posed at
+    ``T_site_rover``: looked up in the DEM's own frame (the pose it was built with, ``st.T_site_rover_dem``: its
+    telemetry, while a corrected pose -- a traverse graph's, the previous day's displacement -- may be metres
+    and degrees away) and turned back into ``T_site_rover``'s site axes."""
+    M = st.T_site_rover_dem @ invert_T(T_site_rover)  # site under T_site_rover -> the DEM's site
+    return ground_normals(st.terrain, X_site @ M[:3, :3].T + M[:3, 3]) @ M[:3, :3]  # R^T n, row by row
+
+
 def refine_links(A: StationFeatures, B: StationFeatures, links: list[tuple[str, int, str, int]], X_site: np.ndarray,
                  T_site_A: np.ndarray, T_site_B: np.ndarray, normals_site: np.ndarray, half: int = 7,
                  min_ncc: float = 0.8, max_step_px: float = 4.0) -> Refined:
