@@ -10,6 +10,7 @@ Chromium (.ci/ensure-system-deps); in CI a missing browser is a failure, not a s
 
 from __future__ import annotations
 
+import base64
 import importlib.util
 import json
 import os
@@ -22,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO
+from tests.conftest import REPO, SHARED
 from tests.test_day_pipeline import copy_ws
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -47,7 +48,10 @@ def _browser_or_skip():
 @pytest.fixture
 def server(mini_runs, tmp_path):
     """``mastaim serve`` on a copy of the mini station A, port 0 (a free one, printed), loopback."""
-    ws = copy_ws(mini_runs["root"] / "A", tmp_path / "A")
+    yield from _serve(copy_ws(mini_runs["root"] / "A", tmp_path / "A"))
+
+
+def _serve(ws: Path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-m", "pipeline.app.cli", "serve", str(ws), "--port", "0"], cwd=REPO,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -125,3 +129,68 @@ def test_click_a_ground_point_on_the_dom_and_aim_it(server):
     shutil.copy(shot, ws.parent / shot.name)  # beside the test's workspace too
     foreign = [u for u in requests if not (u.startswith(url) or u.startswith("data:"))]
     assert requests and not foreign, foreign  # nothing fetched from the network
+
+
+REAL_PAIR = SHARED / "real" / "msl_navcam_pair_sol1431"
+REAL_LEFT = REAL_PAIR / "NLB_524534514EDR_F0562034NCAM00280M_.jpeg"
+
+
+@pytest.fixture
+def real_server(tmp_path):
+    """The real sol-1431 Navcam pair imported (mastaim import-pair's code: no label, angles estimated), its terrain
+    (stereo, cloud, dem: all the page needs), and ``mastaim serve`` on it."""
+    if not REAL_LEFT.is_file():
+        pytest.skip(f"the real Navcam pair is not there: {REAL_PAIR} (../shared/real beside the repository)")
+    _browser_or_skip()
+    from pipeline.app.day import make_request, run_stages
+    from pipeline.tools.labels.real_pair import import_real_pair
+
+    import_real_pair(REAL_LEFT, REAL_PAIR / REAL_LEFT.name.replace("NLB_", "NRB_"), tmp_path / "st", sol=1431,
+                     station_id="sol1431")
+    run_stages(make_request(tmp_path / "st", until="dem"), tmp_path / "ws")
+    yield from _serve(tmp_path / "ws")
+
+
+def test_the_page_opens_on_the_real_station_with_its_navcam_images_as_tabs(real_server):
+    """A real station (no MSCam, no targets): the page opens, the navcam tab shows the real left image pixel for
+    pixel (the sol-1431 JPEG as decoded), its mast angles are marked estimated."""
+    import cv2
+    import numpy as np
+    from playwright.sync_api import sync_playwright
+
+    url, _ = real_server
+    real = cv2.imread(str(REAL_LEFT), cv2.IMREAD_GRAYSCALE)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            errors: list[str] = []
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.goto(url)
+            page.wait_for_function("window.mastaim && window.mastaim.ready", timeout=20000)
+            assert page.locator("#tabs button").all_text_contents() == ["DOM", "Hillshade", "navcam 000"]
+            assert page.locator("#strip figure").count() == 1
+            assert "(est.)" in page.text_content("#strip figure figcaption")
+            assert page.text_content("[data-testid=estimated]") == "angles estimated"
+            assert "navcam pair 000 yaw_deg/pitch_deg" in page.get_attribute("[data-testid=estimated]", "title")
+            page.click("#tabs button[data-key='navcam:000']")
+            page.wait_for_function("window.mastaim.viewer.scene && window.mastaim.viewer.scene.kind === 'navcam'")
+            # the image the tab shows, read back from the browser's decoded copy (grey: R = G = B)
+            shown = page.evaluate("""() => {
+                const img = window.mastaim.viewer.scene.img, c = document.createElement('canvas');
+                c.width = img.naturalWidth; c.height = img.naturalHeight;
+                const g = c.getContext('2d'); g.drawImage(img, 0, 0);
+                const d = g.getImageData(0, 0, c.width, c.height).data, out = new Uint8Array(c.width * c.height);
+                for (let i = 0; i < out.length; i++) out[i] = d[4 * i];
+                let s = "";
+                for (let i = 0; i < out.length; i += 0x8000) s += String.fromCharCode.apply(null, out.subarray(i, i + 0x8000));
+                return {w: c.width, h: c.height, b64: btoa(s)};
+            }""")
+            assert (shown["w"], shown["h"]) == (1024, 1024)
+            px = np.frombuffer(base64.b64decode(shown["b64"]), np.uint8).reshape(1024, 1024)
+            assert np.array_equal(px, real), np.abs(px.astype(int) - real).max()
+            ARTIFACTS.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(ARTIFACTS / "serve_real_navcam.png"))
+            assert not errors, errors
+        finally:
+            browser.close()

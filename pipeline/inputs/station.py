@@ -3,7 +3,8 @@
 ```
 <station>/
   station.yaml   id, sol, site frame, rover pose with 1-sigma, rover config name, timestamps,
-                 optional location: the site-frame origin's planetocentric latitude/east longitude (IAU Mars 2015)
+                 optional location: the site-frame origin's planetocentric latitude/east longitude (IAU Mars 2015),
+                 optional estimated: which mast angles / rover pose values are estimated (not measured), and how
   navcam/        NNN_left.png, NNN_right.png (8 or 16 bit grey)
   navcam.yaml    per pair: id, mast yaw_deg/pitch_deg at capture, exposure
   targets.yaml   optional: targets picked at this station
@@ -18,11 +19,11 @@ import re
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
 
 from pipeline.errors import BadInput
 from pipeline.files.hashing import file_sha256
@@ -47,6 +48,65 @@ class AreographicLocation(_Strict):
     longitude_deg: Annotated[float, Field(ge=-180.0, le=360.0, allow_inf_nan=False, description="-180..360 deg east")]
 
 
+MastAngle = Literal["yaw_deg", "pitch_deg"]
+PoseValue = Literal["position_ned_m", "heading_deg", "pitch_deg", "roll_deg"]
+
+
+def _unique(v: list, what: str) -> list:
+    dup = sorted({str(x) for x in v if v.count(x) > 1})
+    if dup:
+        raise ValueError(f"{what} {dup} listed twice")
+    return v
+
+
+class EstimatedPairAngles(_Strict):
+    """The mast angles of one navcam pair (navcam.yaml's ``yaw_deg``/``pitch_deg``) that are estimated."""
+
+    pair: Id
+    angles: Annotated[list[MastAngle], Field(min_length=1)]
+
+    @field_validator("angles")
+    @classmethod
+    def _once(cls, v):
+        return _unique(v, "angles")
+
+
+class Estimated(_Strict):
+    """What of the station is estimated rather than measured (no label, no telemetry), and by what method.
+
+    ``mast_angles``: per navcam pair, which of its capture angles; ``rover_pose``: which values of
+    ``rover_pose`` (an assumed value, e.g. pitch 0 when it cannot be told, is listed too; ``method`` says so).
+    A station.yaml without ``estimated`` has nothing estimated.
+    """
+
+    method: Annotated[str, StringConstraints(min_length=1, max_length=2000)]
+    mast_angles: list[EstimatedPairAngles] = []
+    rover_pose: list[PoseValue] = []
+
+    @field_validator("rover_pose")
+    @classmethod
+    def _once(cls, v):
+        return _unique(v, "rover_pose values")
+
+    @model_validator(mode="after")
+    def _something(self):
+        if not self.mast_angles and not self.rover_pose:
+            raise ValueError("estimated names nothing: list mast_angles and/or rover_pose values (or leave it out)")
+        _unique([a.pair for a in self.mast_angles], "pairs")
+        return self
+
+    def pair_angles(self, pair_id: str) -> list[str]:
+        """The estimated mast angles of navcam pair ``pair_id`` ([] when they were measured)."""
+        return next((list(a.angles) for a in self.mast_angles if a.pair == pair_id), [])
+
+    def describe(self) -> str:
+        """One line: what is estimated and how (for products that carry the station's angles)."""
+        what = [f"navcam pair {a.pair} {'/'.join(a.angles)}" for a in self.mast_angles]
+        if self.rover_pose:
+            what.append("rover pose " + "/".join(self.rover_pose))
+        return f"estimated: {', '.join(what)} ({self.method})"
+
+
 class StationInfo(_Strict):
     id: Id
     sol: Sol
@@ -57,6 +117,7 @@ class StationInfo(_Strict):
     end_utc: Stamp | None = None
     location: AreographicLocation | None = None
     note: Text | None = None
+    estimated: Estimated | None = None  # None: every angle and pose value is measured
 
 
 class NavcamPair(_Strict):
@@ -119,6 +180,10 @@ class Station:
             raise BadInput(f"duplicate pair ids {dup}", file=str(root / "navcam.yaml"), field="pairs")
         if not nav.pairs:
             raise BadInput("no navcam pairs", file=str(root / "navcam.yaml"), field="pairs")
+        for i, a in enumerate(info.estimated.mast_angles if info.estimated else []):
+            if a.pair not in ids:
+                raise BadInput(f"pair {a.pair!r} is not a pair of navcam.yaml (it has {', '.join(ids)})",
+                               file=str(root / "station.yaml"), field=f"estimated.mast_angles[{i}].pair")
         st = cls(root, info, nav)
         for p in nav.pairs:
             for side in ("left", "right"):

@@ -177,15 +177,27 @@ class Runner:
                 figures = s.run(self.ctx, tmp, prog) or {}
                 prog(1.0, "outputs written")
                 dt = time.perf_counter() - t0
-                self.ws.commit(s.name, tmp, {"stage": s.name, "key": st.key, "description": st.description,
-                                             "figures": figures, "seconds": round(dt, 3), "finished_utc": _now()},
-                               before_rename=lambda: faults.point(s.name, "commit"))
+                manifest = {"stage": s.name, "key": st.key, "description": st.description, "figures": figures,
+                            "seconds": round(dt, 3), "finished_utc": _now()}
+                est = _station_estimated(self.ctx, st.description)
+                if est is not None:  # the station's angles this stage read are estimated: say so (no key change)
+                    manifest["station_estimated"] = est
+                self.ws.commit(s.name, tmp, manifest, before_rename=lambda: faults.point(s.name, "commit"))
             self.log(f"{s.name}: done in {dt:.1f} s")
             log["stages"].append({"stage": s.name, "status": "ran", "reason": st.reason, "seconds": round(dt, 3),
                                   "figures": figures})
         log["finished_utc"] = _now()
         self.ws.write_json("run_log.json", log)
         return log
+
+
+def _station_estimated(ctx, description: dict) -> dict | None:
+    """station.yaml's ``estimated`` (what of the station is estimated, and how) when the stage read the station's
+    angles or pose (an input named after station.yaml or navcam.yaml); None otherwise or when nothing is."""
+    est = getattr(getattr(getattr(ctx, "station", None), "info", None), "estimated", None)
+    if est is None or not any("station.yaml" in k or "navcam.yaml" in k for k in description.get("inputs", {})):
+        return None
+    return {**est.model_dump(mode="json"), "statement": est.describe()}
 
 
 def _now() -> str:

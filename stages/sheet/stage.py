@@ -24,6 +24,8 @@ def sheet_pose(ctx) -> dict:
     pose = ctx.station.info.rover_pose
     out = {"position_ned_m": list(pose.position_ned_m), "heading_deg": pose.heading_deg, "pitch_deg": pose.pitch_deg,
            "roll_deg": pose.roll_deg, "source": "telemetry"}
+    if ctx.station.info.estimated is not None:  # station.yaml says what of its pose and mast angles is estimated
+        out["source"] = f"telemetry; {ctx.station.info.estimated.describe()}"[:4200]  # the schema's cap
     if ctx.previous is not None and displacement_exists(ctx.ws):
         rec = load_displacement(ctx.ws)
         if rec.passed:

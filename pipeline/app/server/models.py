@@ -40,6 +40,8 @@ class NavcamImage(_M):
     height_px: int
     url: str = Field(description="the left image (PNG)")
     thumb_url: str
+    estimated: list[str] = Field(default_factory=list,
+                                 description="which of yaw_deg/pitch_deg are estimated, not measured (station.yaml)")
 
 
 class RoverInfo(_M):
@@ -62,6 +64,8 @@ class WorkspaceInfo(_M):
     dom_url: str
     hillshade_url: str
     navcam: list[NavcamImage]
+    estimated: str | None = Field(None, description="what of the station's pose and mast angles is estimated, and how "
+                                                     "(station.yaml's estimated); None: all measured")
     previous_station: str | None
     day_targets_file: str
     day_targets: list[str]

@@ -164,7 +164,7 @@ class Session:
         ctx, st, model = v.ctx, v.built.station, v.built.model
         g = v.terrain.grid
         cam = model.camera(st.navcam.camera_left)
-        pose = st.info.rover_pose
+        pose, est = st.info.rover_pose, st.info.estimated
         yaw, pitch = v.built.current_mast_deg
         mast = (v.T_dem @ model.T_rover(model.mscam.frame, yaw, pitch))[:2, 3]
         grid = model.mscam.grid
@@ -182,8 +182,10 @@ class Session:
             dom_url="/api/images/dom.png", hillshade_url="/api/images/hillshade.png",
             navcam=[NavcamImage(pair=p.id, yaw_deg=p.yaw_deg, pitch_deg=p.pitch_deg, width_px=cam.width_px,
                                 height_px=cam.height_px, url=f"/api/navcam/{p.id}/left.png",
-                                thumb_url=f"/api/navcam/{p.id}/left.png?max_px={THUMB_PX}")
+                                thumb_url=f"/api/navcam/{p.id}/left.png?max_px={THUMB_PX}",
+                                estimated=est.pair_angles(p.id) if est else [])
                     for p in st.navcam.pairs],
+            estimated=est.describe() if est else None,
             previous_station=ctx.previous.station.id if ctx.previous else None,
             day_targets_file=str(dt_file),
             day_targets=[t.id for t in (saved if saved is not None else ctx.targets)],

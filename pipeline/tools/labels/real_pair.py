@@ -22,9 +22,15 @@ dominant plane, RANSAC, taken as level); the rover's pitch is 0 (it cannot be
 told from the mast elevation with one pair).  On the simulator's forward-looking
 pairs (rough ground, rover pitched and rolled by up to 3.6 deg) the camera axis's
 elevation comes out within 3-4.5 deg of the truth, the image's horizon tilt within
-3 deg: an estimate, marked as such, for a pair that has no label.  The estimate is stated in
-``station.yaml``'s ``note`` ("mast angles estimated: ...") and in
-:class:`RealPairResult`; the archive schema has no field for it yet.
+3 deg: an estimate, marked as such, for a pair that has no label.  What is estimated is written as
+``station.yaml``'s typed ``estimated`` (:class:`~pipeline.inputs.station.Estimated`: the pair's
+``yaw_deg``/``pitch_deg`` and the rover pose's ``roll_deg``/``pitch_deg``, with the method), which every product
+carrying the station's angles repeats; with a label only the rover's attitude is (assumed level: the label's
+rover quaternion is not read).  The ``note`` says it in words, :class:`RealPairResult` carries the numbers.
+
+Aim camera: the rover config has no MSCam, so the station's ``rover.yaml`` names the left Navcam as
+``mast.aim_camera`` (its whole frame one ROI window) and says so in ``mast.note``: the day (pick, aim, sheet,
+report) and the picking page run on a real station, pointing the Navcam.
 """
 
 from __future__ import annotations
@@ -241,20 +247,34 @@ def import_real_pair(left: str | Path, right: str | Path, out: str | Path, rover
         az, el = rec.angle_deg("AZIMUTH-MEASURED"), rec.angle_deg("ELEVATION-MEASURED")
         roll, note = 0.0, f"mast angles from the label {rec.product_id}"
         sol = rec.sol
+        estimated = {"method": "rover attitude assumed level (pitch 0, roll 0): the label's rover quaternion is not "
+                               "read; mast angles AZIMUTH/ELEVATION-MEASURED of the label",
+                     "rover_pose": ["pitch_deg", "roll_deg"]}
     else:
         est = estimate_mast(model, STRING_CAMERAS[string][0], cam_l, cam_r, T_r_l, L, R)
         az, el, roll = est.azimuth_deg, est.elevation_deg, est.rover_roll_deg
         note = (f"mast angles estimated (no label): azimuth {az:.2f} deg, elevation {el:.2f} deg, rover roll "
                 f"{roll:.2f} deg; {est.method}; plane inliers {est.plane_inlier_fraction:.0%}, rms {est.plane_rms_m:.3f} m")
+        estimated = {"method": f"{est.method} (assumed); pipeline.tools.labels.real_pair.estimate_mast, no label; "
+                               f"plane inliers {est.plane_inlier_fraction:.0%} of {est.n_points} points, "
+                               f"rms {est.plane_rms_m:.3f} m",
+                     "mast_angles": [{"pair": "000", "angles": ["yaw_deg", "pitch_deg"]}],
+                     "rover_pose": ["pitch_deg", "roll_deg"]}
     cfg = read_data(model.path)[0]
     cfg["name"] = f"{model.name}-{station_id}"
     cfg.pop("provenance", None)
     cfg["cameras"]["navcam_left"], cfg["cameras"]["navcam_right"] = spec_l, spec_r
+    if cfg.get("mast", {}).get("aim_camera") is None and "mscam" not in cfg["cameras"]:
+        # no MSCam: the day and the page aim the left Navcam (its whole frame one ROI window)
+        spec_l["roi"] = {"window_px": int(spec_l["width_px"]), "block_windows": [1, 1]}
+        cfg["mast"] = {**cfg.get("mast", {}), "aim_camera": "navcam_left",
+                       "note": f"{model.name} has no MSCam: the left Navcam is the aim camera of this real station "
+                               "(written by import-pair)"}
     atomic_write_text(out / "rover.yaml", yaml.safe_dump(cfg, sort_keys=False, width=120))
     info = {"id": station_id, "sol": int(sol), "site_frame": "site_real", "rover_config": "rover.yaml",
             "rover_pose": {"position_ned_m": [0.0, 0.0, 0.0], "heading_deg": 0.0, "pitch_deg": 0.0,
                            "roll_deg": round(float(roll), 4)},
-            "note": f"real pair {Path(left).name} / {Path(right).name}: {note}"[:2000]}
+            "note": f"real pair {Path(left).name} / {Path(right).name}: {note}"[:2000], "estimated": estimated}
     atomic_write_text(out / "station.yaml", yaml.safe_dump(info, sort_keys=False, width=120))
     nav = {"camera_left": "navcam_left", "camera_right": "navcam_right",
            "pairs": [{"id": "000", "yaw_deg": round(float(az), 6), "pitch_deg": round(float(el), 6)}]}

@@ -225,7 +225,7 @@ function navcamOverlay(pair) {
     if (uv) { const [x, y] = v.toScreen(uv[0], uv[1]); cross(g, x, y, PICK, p.outcome.target_id); }
     const nv = S.ws.navcam.find((n) => n.pair === pair);
     g.font = "12px 'DejaVu Sans', sans-serif"; g.fillStyle = "rgba(0,0,0,.6)"; g.fillRect(50, 8, 290, 20);
-    g.fillStyle = "#fff"; g.fillText(`navcam left ${pair}  mast yaw ${fmt(nv.yaw_deg, 1)}°  pitch ${fmt(nv.pitch_deg, 1)}°`, 56, 22);
+    g.fillStyle = "#fff"; g.fillText(`navcam left ${pair}  mast yaw ${fmt(nv.yaw_deg, 1)}°  pitch ${fmt(nv.pitch_deg, 1)}°${nv.estimated.length ? " (estimated)" : ""}`, 56, 22);
   };
 }
 
@@ -456,6 +456,8 @@ async function refresh() {
   S.targets = targets;
   $("#ws-title").textContent = `station ${ws.station} (sol ${ws.sol}) · ${ws.rover.name} · ${ws.workspace}`
     + (ws.previous_station ? ` · after station ${ws.previous_station}` : "");
+  $("#estimated").textContent = ws.estimated ? "angles estimated" : "";
+  $("#estimated").title = ws.estimated || "";
   $("#sheet-state").textContent = !ws.sheet ? "no sheet yet" : ws.sheet_stale ? "sheet older than the saved picks" : "sheet up to date";
   $("#dl-json").style.visibility = $("#dl-txt").style.visibility = ws.sheet ? "visible" : "hidden";
   if (ws.locked_by) say(`the workspace is locked by pid ${ws.locked_by.pid}: saving and building wait for it`, true);
@@ -479,7 +481,8 @@ function buildTabs() {
   for (const n of S.ws.navcam) {
     const f = document.createElement("figure");
     f.dataset.pair = n.pair;
-    f.innerHTML = `<img loading="lazy" src="${n.thumb_url}" alt="navcam ${n.pair}"><figcaption>${n.pair} · yaw ${fmt(n.yaw_deg, 0)}°</figcaption>`;
+    f.innerHTML = `<img loading="lazy" src="${n.thumb_url}" alt="navcam ${n.pair}"><figcaption>${n.pair} · yaw ${fmt(n.yaw_deg, 0)}°${n.estimated.length ? " (est.)" : ""}</figcaption>`;
+    if (n.estimated.length) f.dataset.estimated = n.estimated.join(" ");
     f.onclick = () => showScene(`navcam:${n.pair}`);
     strip.appendChild(f);
   }
