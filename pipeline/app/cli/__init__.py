@@ -2,7 +2,8 @@
 one call into :mod:`pipeline.app` (or the core) and renders the result (:mod:`pipeline.app.render`).
 
     aim.py     aim, error-map                 aiming without a day
-    day.py     run, terrain, status, handoff, replay, traverse
+    day.py     run, terrain, status, handoff, replay, traverse,
+               traverse-handoff
     pick.py    pick, serve                    on a workspace's terrain
     rover.py   rover, spice, import-labels,   configs, exports and real data
                cameras, import-pair

@@ -129,3 +129,22 @@ def traverse(workspaces: Annotated[list[Path], typer.Argument(metavar="WS...", h
     with render.err.status(f"solving the traverse of {len(workspaces)} station(s) ..."):
         tr = traverse_of(workspaces, out_dir, new_frame or [], loop_closures, log=render.log_line)
     return render.traverse_outcome(tr, out_dir, json_out)
+
+
+@verb("traverse-handoff")
+def traverse_handoff(traverse_dir: Annotated[Path, typer.Argument(metavar="DIR", help="traverse folder (mastaim "
+                                                                  "traverse) holding the station")],
+                     to_station: Annotated[str, typer.Option("--to-station", metavar="ID", help="the station of the "
+                                                             "traverse the earlier targets are handed to")],
+                     target: Annotated[Optional[list[str]], typer.Option(help="target id to hand over (repeatable; "
+                                                                         "default: every earlier out-of-range "
+                                                                         "target in reach)")] = None,
+                     reidentify: Annotated[bool, typer.Option("--reidentify/--no-reidentify", help="find each target "
+                                                              "on the station's DOM (else its catalogue position)")] = True,
+                     json_out: Json = False):
+    """Targets catalogued at any earlier station of a traverse handed to one station (written to DIR/handoffs/)."""
+    from pipeline.app.traverse_handoff import handoffs_to, outcome
+    from stages.aim.reidentify import DEFAULT_REID
+
+    res = handoffs_to(traverse_dir, to_station, target, reid=DEFAULT_REID if reidentify else None)
+    return outcome(res, traverse_dir, json_out)

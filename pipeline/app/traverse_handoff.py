@@ -1,0 +1,210 @@
+"""Hand-off across a traverse (issue 30 items 4 and 5): a target catalogued at any earlier station handed to
+station k, wired here.
+
+    handoffs_to(TRAVERSE_DIR, "H")            -> TraverseHandoffs (DIR/handoffs/H.json)
+    handoff_target(tr, picked, "A", "H")      -> HandoffDecision  (one target, e.g. a pick made elsewhere)
+
+For each target: the best connection of its station i to k (:func:`pipeline.traverse.handoff.best_connection`:
+the pose graph's joint marginal, a registration of the traverse, or one made here when the two stations are
+within ``register_radius_m`` and have none), the target and station k's pose moved into k's site frame through
+it, and the decision of :func:`stages.aim.handoff.traverse_handoff_command` (the target re-identified on k's
+DOM; refused, naming the chain, when its 3-sigma does not fit its block).  Which targets: every earlier
+station's out-of-range refusals (science_range) not commanded at a station after it, whose horizontal distance
+from k is within their allowed range (the others are listed as out of reach).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from pipeline.errors import BadInput, TargetRefused
+from pipeline.files.atomic import atomic_write_text
+from pipeline.geometry.frames import invert_T, transform_points
+from pipeline.products.artifacts import (
+    load_picks,
+    load_sheet,
+    picks_exist,
+    sheet_exists,
+)
+from pipeline.products.context import BuiltStation
+from pipeline.products.results import Command, PickedTarget, Refusal
+from pipeline.products.terrain import TerrainProducts
+from pipeline.traverse.handoff import Connection, best_connection
+from pipeline.traverse.model import Traverse
+from pipeline.traverse.uncertain import relative
+from stages.aim.handoff import traverse_handoff_command
+from stages.aim.reidentify import DEFAULT_REID, ReidSettings
+
+HANDOFFS_DIR = "handoffs"
+
+
+class TraverseHandoffs(BaseModel):
+    """The hand-offs to one station of a traverse (``DIR/handoffs/<station>.json``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    schema_id: str = "mastaim.traverse_handoffs/1"
+    to_station: str
+    frame: str  # the site frame the commands' site coordinates are in (the station's)
+    commands: list[Command] = []
+    refused: list[Refusal] = []
+    detail: dict[str, dict] = {}  # per target: from_station, connection (chain, kind, sigma), candidates, position
+    out_of_reach: dict[str, str] = {}  # target id -> why it is not handed to this station
+
+
+@dataclass
+class HandoffDecision:
+    target_id: str
+    from_station: str
+    to_station: str
+    decision: Command | Refusal
+    connection: Connection
+    candidates: list[Connection] = field(default_factory=list)
+    position: dict = field(default_factory=dict)  # how the position was found (re-identified or catalogue)
+
+    def summary(self) -> dict:
+        c = self.connection
+        sig = np.sqrt(np.clip(np.diag(c.cov6), 0, None))
+        return {"from_station": self.from_station, "chain": c.text, "kind": c.kind, "stations": list(c.chain),
+                "sigma_position_m": float(np.linalg.norm(sig[3:])), "sigma_heading_deg": float(np.rad2deg(sig[2])),
+                "candidates": [{"kind": x.kind, "chain": x.text} for x in self.candidates],
+                "position": self.position}
+
+
+def built_station(ws: Path) -> BuiltStation:
+    """A station's workspace as its day built it (its terrain loaded on demand)."""
+    from pipeline.app.day import open_day, recorded_request
+
+    return open_day(recorded_request(ws, "WS"), ws, out_option=None).built
+
+
+def _made_registration(tr: Traverse, i: str, k: str, radius_m: float) -> list[Connection]:
+    """A registration of i and k made for the hand-off when the traverse has none and they are near."""
+    root = tr.frames[0].name
+    if any(e.kind == "registration" and {e.from_station, e.to_station} == {i, k} for e in tr.edges):
+        return []
+    (Ti, _), (Tk, Ck) = tr.pose_in(i, root), tr.pose_in(k, root)
+    if np.linalg.norm(Ti[:2, 3] - Tk[:2, 3]) > radius_m:
+        return []
+    from pipeline.app.traverse import register, usable
+
+    rec = register(Path(tr.station(i).workspace), Ti, Path(tr.station(k).workspace), Tk, Ck)
+    if not usable(rec):
+        return []
+    Z, C = relative(Ti, rec.T_site_rover, rec.cov)
+    return [Connection(i, k, "registration", Z, C, (i, k), ("registration made for the hand-off",),
+                       {"inliers": rec.inliers, "rms_px": rec.rms_px})]
+
+
+def handoff_target(tr: Traverse, picked: PickedTarget, from_id: str, to_id: str, *,
+                   built: BuiltStation | None = None, reid: ReidSettings | None = DEFAULT_REID,
+                   register_radius_m: float = 8.0, block: tuple[int, int] | None = None) -> HandoffDecision:
+    """``picked`` (made at station ``from_id``, in its telemetry frame: its DEM's) handed to station ``to_id``."""
+    from stages.aim.judge import with_run_block
+
+    si, sk = tr.station(from_id), tr.station(to_id)
+    if [s.id for s in tr.stations].index(from_id) >= [s.id for s in tr.stations].index(to_id):
+        raise BadInput(f"station {from_id!r} is not earlier than {to_id!r} in the traverse", field="--target")
+    built = built or built_station(Path(sk.workspace))
+    picked = with_run_block(picked, block)
+    f = sk.frame
+    T_f_i, _ = tr.pose_in(from_id, f)
+    T_tel_i = si.telemetry.matrix  # the pick and the DEM of station i are in its telemetry frame
+    p_i = transform_points(invert_T(T_tel_i), picked.p_site)
+    extra = _made_registration(tr, from_id, to_id, register_radius_m) if register_radius_m > 0 else []
+    conn, cands = best_connection(tr, from_id, to_id, p_i, picked.sigma_m**2 * np.eye(3), extra)
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = T_f_i[:3, :3]
+    T_corr = T_f_i @ conn.T_i_k
+    cov6 = A @ conn.cov6 @ A.T
+    source = TerrainProducts.load(Path(si.workspace)) if reid is not None else None
+    try:
+        cmd, loc = traverse_handoff_command(built, picked, p_site=transform_points(T_f_i, p_i), T_site_rover_corr=T_corr,
+                                            cov6=cov6, chain=conn.text, from_station=from_id, source_terrain=source,
+                                            T_site_source_dem=T_f_i @ invert_T(T_tel_i),
+                                            source_range_m=float(np.linalg.norm(p_i)), reid=reid)
+        return HandoffDecision(picked.id, from_id, to_id, cmd, conn, cands, loc.detail)
+    except TargetRefused as exc:
+        return HandoffDecision(picked.id, from_id, to_id, Refusal.of(exc), conn, cands)
+
+
+def _candidates(tr: Traverse, to_id: str) -> tuple[list[tuple[str, PickedTarget]], dict[str, str]]:
+    """(station, pick) of every earlier out-of-range target not commanded since, in reach of ``to_id``; and the
+    targets left out with why."""
+    ids = [s.id for s in tr.stations]
+    k = ids.index(to_id)
+    Tk = tr.pose_in(to_id, tr.frames[0].name)[0]
+    out, left = [], {}
+    for a in range(k):
+        ws = Path(tr.stations[a].workspace)
+        if not (sheet_exists(ws) and picks_exist(ws)):
+            continue
+        picks = load_picks(ws)
+        for r in load_sheet(ws).refused:
+            pt = picks.get(r.target_id)
+            if r.check != "science_range" or pt is None:
+                continue
+            done = [ids[b] for b in range(a + 1, k) if sheet_exists(Path(tr.stations[b].workspace))
+                    and load_sheet(Path(tr.stations[b].workspace)).command(pt.id) is not None]
+            if done:
+                left[pt.id] = f"commanded at station {done[0]} already"
+                continue
+            p_root = transform_points(tr.pose_in(ids[a], tr.frames[0].name)[0] @ invert_T(tr.stations[a].telemetry.matrix),
+                                      pt.p_site)
+            d = float(np.linalg.norm(p_root[:2] - Tk[:2, 3]))
+            if d > pt.range_m[1]:
+                left[pt.id] = f"{d:.1f} m from station {to_id}, beyond its allowed range {pt.range_m[1]:g} m"
+                continue
+            out.append((ids[a], pt))
+    return out, left
+
+
+def handoffs_to(traverse_dir: str | Path, to_id: str, targets: list[str] | None = None, *,
+                reid: ReidSettings | None = DEFAULT_REID, register_radius_m: float = 8.0,
+                save: bool = True) -> TraverseHandoffs:
+    """Every earlier target in reach handed to station ``to_id`` (or only ``targets``); written to
+    ``DIR/handoffs/<to_id>.json`` (``save``)."""
+    tr = Traverse.load(traverse_dir, "--traverse")
+    sk = tr.station(to_id)
+    built = built_station(Path(sk.workspace))
+    todo, left = _candidates(tr, to_id)
+    if targets is not None:
+        known = {pt.id for _, pt in todo}
+        missing = [t for t in targets if t not in known]
+        if missing:
+            raise BadInput(f"no earlier out-of-range target {missing[0]!r} in reach of station {to_id} "
+                           f"({left.get(missing[0], 'not catalogued at an earlier station')})", field="--target")
+        todo = [(s, pt) for s, pt in todo if pt.id in targets]
+    res = TraverseHandoffs(to_station=to_id, frame=sk.frame, out_of_reach=left)
+    for sid, pt in todo:
+        d = handoff_target(tr, pt, sid, to_id, built=built, reid=reid, register_radius_m=register_radius_m)
+        (res.commands if isinstance(d.decision, Command) else res.refused).append(d.decision)
+        res.detail[pt.id] = d.summary()
+    if save:
+        atomic_write_text(Path(traverse_dir) / HANDOFFS_DIR / f"{to_id}.json", res.model_dump_json(indent=1) + "\n")
+    return res
+
+
+def outcome(res: TraverseHandoffs, traverse_dir: str | Path, json_out: bool) -> int:
+    """``mastaim traverse-handoff``: every hand-off's command or refusal (with its chain), where it was written;
+    exit 3 when a target was refused."""
+    from pipeline.app import render
+
+    if json_out:
+        render.print_json(res.schema_id, res.model_dump(mode="json", exclude={"schema_id"}))
+    else:
+        for c in res.commands:
+            d = res.detail[c.target_id]
+            render.out.print(f"{c.target_id}: yaw {c.mast.yaw_deg:.3f} deg, pitch {c.mast.pitch_deg:.3f} deg, "
+                             f"3-sigma {max(c.aiming_error.three_sigma_px):.0f} px, from {d['from_station']} through "
+                             f"{d['chain']}; {d['position'].get('reidentification', '')}", markup=False, highlight=False)
+        for r in res.refused:
+            render.out.print(f"{r.target_id}: REFUSED ({r.check}): {r.reason}", markup=False, highlight=False)
+        for tid, why in res.out_of_reach.items():
+            render.out.print(f"{tid}: not handed over ({why})", markup=False, highlight=False)
+        render.out.print(f"hand-offs to {res.to_station}: {Path(traverse_dir) / HANDOFFS_DIR / (res.to_station + '.json')}",
+                         markup=False, highlight=False)
+    return 3 if res.refused else 0
