@@ -16,7 +16,9 @@ soil targets (a rock's truth is its top).  Speed: SGBM matching alone (the
 station's pairs one after the other, same images, this run), the whole terrain
 run, their ratio (goal <= 1.2), and the stage times; and SGBM alone as the stereo
 stage schedules it (its threads, one OpenCV thread per pass, no I/O), the whole
-run against that (the cost beyond the matcher, whatever OpenCV's own threading gives).
+run against that (the cost beyond the matcher, whatever OpenCV's own threading gives).  Pixel-locking: the density
+of the stored disparities' fractional parts within 1/8 px of an integer over that within 1/8 px of a half (1: none;
+SGBM's own sub-pixel step, before the stereo stage's refinement: 3-4 on sample and dunes A), over all pairs.
 
 ``--true-rover``: each scene a second time with the planning rover config replaced by the rendering
 rover's (``truth/rover_true.yaml``), so that the median dz of the two runs separates the scene's
@@ -40,9 +42,10 @@ from pipeline.app.day import make_request, open_day, run_stages  # noqa: E402
 from pipeline.errors import TargetRefused  # noqa: E402
 from pipeline.formats.geotiff import read_geotiff  # noqa: E402
 from pipeline.inputs.targets import Target  # noqa: E402
-from pipeline.products.artifacts import load_rectification  # noqa: E402
+from pipeline.products.artifacts import load_disparity16, load_rectification  # noqa: E402
 from pipeline.products.terrain import TerrainProducts  # noqa: E402
 from pipeline.run.workspace import Workspace  # noqa: E402
+from pipeline.stereo.points import disparity_px  # noqa: E402
 from pipeline.tools.simulator.dem_check import (  # noqa: E402
     BINS_M,
     envelope_error,
@@ -56,6 +59,7 @@ from pipeline.tools.simulator.scene import Scene  # noqa: E402
 from pipeline.tools.simulator.truth import StationTruth  # noqa: E402
 from stages.pick.picking import pick  # noqa: E402
 from stages.terrain.stereo import match, sgbm  # noqa: E402
+from stages.terrain.subpixel import locking_ratio  # noqa: E402
 from pipeline.stereo.rectify import rectification, rectify_pair  # noqa: E402
 
 N_POINTS = 200
@@ -109,6 +113,19 @@ def sgbm_scheduled_s(ctx) -> float:
         return time.perf_counter() - t0
     finally:
         cv2.setNumThreads(threads)
+
+
+def locking_table(ws: Path, ctx, figures: dict) -> dict:
+    """Pixel-locking of the stereo stage's stored disparities (all pairs), and of SGBM's own before the refinement
+    (the stage's figures: per pair, before its cleaning)."""
+    d = np.concatenate([disparity_px(load_disparity16(ws, p.id)).ravel() for p in ctx.station.navcam.pairs])
+    stored = locking_ratio(d)
+    before = [f["locking_before"] for f in figures.get("subpixel", []) if f.get("locking_before") is not None]
+    sgbm_own = float(np.mean(before)) if before else float("nan")
+    print(f"pixel-locking (disparity fractions within 1/8 px of an integer / of a half; 1 = none): stored "
+          f"{stored:.2f}, SGBM's own sub-pixel step {sgbm_own:.2f} (mean over pairs); refinement "
+          f"{figures.get('subpixel_s', float('nan')):.1f} s summed over the pairs")
+    return {"locking_stored": stored, "locking_sgbm": sgbm_own}
 
 
 def dem_table(sdir: Path, ws: Path, ctx, scene: Scene) -> dict:
@@ -267,6 +284,7 @@ def main(scene_name: str = "sample", station_id: str = "A", true_rover: bool = F
               f"{'; planning config = the TRUE rover, no survey errors' if true_rover else ''})")
         scene = Scene(StationTruth.of(sdir).terrain)
         res = dem_table(sdir, ws, ctx, scene)
+        res["locking"] = locking_table(ws, ctx, next(s for s in log["stages"] if s["stage"] == "stereo")["figures"])
         res["picks"] = pick_table(sdir, ws, ctx, scene)
     ratio = total / base
     print(f"speed: SGBM alone {base:.1f} s (both passes, pairs one after the other, OpenCV's threads); whole terrain "

@@ -8,6 +8,9 @@ left-right check) run twice, on the pair and on the pair turned upside down,
 the two passes averaged where they agree within 1 px (SGBM's paths all run
 downward, which biases the ground's disparity low by 0.1–0.25 px, i.e. a DEM
 low by millimetres near and centimetres far; the upside-down pass cancels it);
+the sub-pixel part refined by one windowed Lucas-Kanade step on the rectified
+pair (`subpixel.py`: SGBM's own sub-pixel step locks to whole pixels, which
+terraced the far field's DEM);
 the search starts at disparity 0, so the far field out to the horizon is
 matched where it is (then cut at 20 m) instead of being forced into a nearer
 disparity; matches in featureless windows (the sky), touching the images'

@@ -1,6 +1,6 @@
 """The stereo stage: rectify each navcam pair from the rover model and match it with SGBM (two passes,
-left-right checked), drop matches without information (sky, image borders, occlusion edges); pairs side
-by side on the cores."""
+left-right checked), refine the sub-pixel part (``subpixel``: SGBM's own locks to whole pixels), drop
+matches without information (sky, image borders, occlusion edges); pairs side by side on the cores."""
 
 from __future__ import annotations
 
@@ -20,7 +20,8 @@ from pipeline.run.runner import Digest, Stage
 from pipeline.stereo.rectify import Rectification, rectification, rectify_pair
 
 from .epipolar import align_pair
-from .stereo import clean_disparity, combine_passes, sgbm, sgbm_pass
+from .stereo import SUBPIXEL_ROUNDING_PX, clean_disparity, combine_passes, sgbm, sgbm_pass
+from .subpixel import refine
 from .threads import pair_threads
 
 
@@ -43,6 +44,7 @@ class _Pair:
         self.done: dict[bool, np.ndarray] = {}
         self.sgbm_s = 0.0
         self.epipolar: dict | None = None
+        self.row_model_px = (0.0, 0.0, 0.0)  # the residual row offset left after the epipolar step
 
     def rectified(self, ctx, rect: Rectification) -> tuple[np.ndarray, np.ndarray]:
         with self.lock:
@@ -52,6 +54,8 @@ class _Pair:
                 lr, rr = rectify_pair(rect, st.read_image(self.id, "left", raw=True), raw_right)
                 rr, al = align_pair(rect, lr, rr, raw_right)  # residual row offset measured, corrected > 0.2 px
                 self.images, self.epipolar = (lr, rr), al.as_dict()
+                # measured but not corrected (below the threshold): the sub-pixel refinement follows it
+                self.row_model_px = (0.0, 0.0, 0.0) if al.corrected else al.model_px
             return self.images
 
 
@@ -69,11 +73,16 @@ def _run_pass(ctx, rect: Rectification, matcher: _Matcher, pair: _Pair, flipped:
         if len(pair.done) < pair.passes:
             return None
     d = combine_passes(pair.done[False], pair.done[True], s) if pair.passes == 2 else pair.done[False]
+    t0 = time.perf_counter()
+    d, sub = refine(d, lr, rr, s.subpixel_window_px, pair.row_model_px,
+                    matcher.m.getMinDisparity() - SUBPIXEL_ROUNDING_PX)
+    sub_s = time.perf_counter() - t0
     removed = clean_disparity(d, lr, rr, s)
     save_disparity(out, pair.id, d)
     save_rect_left(out, pair.id, lr)
     pair.images, pair.done = None, {}
-    return {"sgbm_s": pair.sgbm_s, "valid": float(np.isfinite(d).mean()), "epipolar": pair.epipolar, **removed}
+    return {"sgbm_s": pair.sgbm_s, "subpixel_s": sub_s, "subpixel": sub.as_dict(),
+            "valid": float(np.isfinite(d).mean()), "epipolar": pair.epipolar, **removed}
 
 
 class StereoStage(Stage):
@@ -124,6 +133,7 @@ class StereoStage(Stage):
         res = [res[pid] for pid in ids]
         save_rectification(out, rect)
         return {"sgbm_s": round(sum(r["sgbm_s"] for r in res), 3), "workers": n,
+                "subpixel_s": round(sum(r["subpixel_s"] for r in res), 3), "subpixel": [r["subpixel"] for r in res],
                 "valid_fraction": [round(r["valid"], 4) for r in res],
                 "removed_featureless": [r["featureless"] for r in res], "removed_border": [r["border"] for r in res],
                 "removed_edge": [r["edge"] for r in res],
