@@ -6,7 +6,10 @@ the stage keys decide reuse), and the traverse is built from the workspaces twic
 alone (``loop_closures=False``) and with the loop closures -- (pipeline/app/traverse.py, GTSAM pose graph).
 Printed per station: the distance travelled, the position error as % of it and the heading error for the
 odometry (telemetry) alone, the chain and the chain with the loop closures, and the NEES of the solved pose
-(6 dof); then the NEES over all stations against its chi-square 95 % bounds.
+(6 dof); then the NEES over all stations against its chi-square 95 % bounds: summed over the stations (their
+errors are correlated along the chain, so this sum spreads wider than its chi-square), with the joint covariance
+of all stations (the graph re-solved from the recorded edges: the chi-square test), and of the odometry and the
+registration edges, each against its own covariance.
 
     nice -n 10 .venv/bin/python benchmarks/bench_traverse.py [plains] [dunes] [--build-root DIR]
 """
@@ -89,6 +92,44 @@ def _head(T_est, T_true) -> float:
     return float((hpr_deg_from_T_site_rover(T_est)[1][0] - hpr_deg_from_T_site_rover(T_true)[1][0] + 180) % 360 - 180)
 
 
+def joint_nees(tr, truth: dict) -> tuple[float, int]:
+    """The NEES of all station poses but the first (which defines the site frame) with their joint covariance:
+    the graph re-solved from the traverse's recorded edges (GTSAM, pipeline.traverse.graph), chi-square with
+    6 (n - 1) dof when the covariances are right (the sum of the stations' own NEES is not: their errors are
+    correlated along the chain)."""
+    from pipeline.traverse.graph import Between, solve
+
+    ids = [s.id for s in tr.stations]
+    first = tr.station(ids[0]).telemetry
+    edges = [Between(e.from_station, e.to_station, e.pose.matrix, e.pose.cov) for e in tr.edges]
+    sol = solve(ids, first.matrix, first.cov, edges, {s.id: s.pose.matrix for s in tr.stations})
+    e = np.concatenate([_err(sol.poses[sid], truth[sid]) for sid in ids[1:]])
+    J = sol.joint[6:, 6:]
+    return float(e @ np.linalg.solve(J, e)), len(e)
+
+
+def edge_nees(tr, truth: dict, kind: str) -> tuple[float, int]:
+    """The summed NEES of the traverse's edges of ``kind`` (each measured T_from_to against the true relative
+    pose, with its own covariance in the from-rover's axes): independent measurements, chi-square with 6 dof
+    per edge when their covariances are right."""
+    from pipeline.geometry.frames import invert_T
+
+    tot, n = 0.0, 0
+    for ed in tr.edges:
+        if ed.kind != kind:
+            continue
+        Zt = invert_T(truth[ed.from_station]) @ truth[ed.to_station]
+        d = _err(ed.pose.matrix, Zt)
+        tot += float(d @ np.linalg.solve(ed.pose.cov, d))
+        n += 6
+    return tot, n
+
+
+def _bounds(total: float, dof: int) -> str:
+    lo, hi = chi2.ppf(0.025, dof), chi2.ppf(0.975, dof)
+    return f"{total:.1f} over {dof} dof; chi2 95% [{lo:.1f}, {hi:.1f}] {'inside' if lo <= total <= hi else 'OUTSIDE'}"
+
+
 def bench(name: str, build_root: Path | None = None) -> dict:
     print(f"\n== traverse {name}", flush=True)
     sc, build = stations(name, build_root)
@@ -149,6 +190,13 @@ def bench(name: str, build_root: Path | None = None) -> dict:
         tot = sum(nees[key])
         print(f"  NEES {key}: total {tot:.1f} over {k} stations x 6 dof; chi2 95% [{lo:.1f}, {hi:.1f}] "
               f"{'inside' if lo <= tot <= hi else 'OUTSIDE'}")
+    joint = {}
+    for key, tr in (("chain", chain), ("loop", loop)):
+        joint[key] = joint_nees(tr, truth)
+        print(f"  NEES {key}, all stations jointly: {_bounds(*joint[key])}")
+    edges = {k: edge_nees(loop, truth, k) for k in ("odometry", "registration")}
+    for k, v in edges.items():
+        print(f"  NEES of the {k} edges (each with its own covariance): {_bounds(*v)}")
     end = rows[-1]
     print(f"  end of traverse ({end[1]:.1f} m): odometry {100 * end[2] / end[1]:.2f} % {end[3]:+.3f} deg; chain "
           f"{100 * end[4] / end[1]:.3f} % {end[5]:+.3f} deg; with loop closures {100 * end[7] / end[1]:.3f} % "
@@ -159,7 +207,7 @@ def bench(name: str, build_root: Path | None = None) -> dict:
           f"{'smaller' if abs(end[8]) < abs(end[5]) else 'NOT smaller'} in heading; odometry at the end "
           f"{100 * end[2] / end[1]:.2f} % {end[3]:+.2f} deg, at most {max(100 * r[2] / r[1] for r in rows[1:]):.2f} % "
           f"{max(abs(r[3]) for r in rows[1:]):.2f} deg along the traverse")
-    return {"rows": rows, "nees": nees}
+    return {"rows": rows, "nees": nees, "joint": joint, "edges": edges}
 
 
 if __name__ == "__main__":
@@ -171,6 +219,12 @@ if __name__ == "__main__":
     names = args or sorted(p.stem.removeprefix("traverse_") for p in (REPO / "sample_data").glob("traverse_*.yaml"))
     res = [bench(n, root) for n in names]
     if len(res) > 1:  # the NEES over the scenarios
+        for key in ("chain", "loop"):
+            print(f"NEES {key} over {', '.join(names)}, all stations jointly: "
+                  f"{_bounds(sum(r['joint'][key][0] for r in res), sum(r['joint'][key][1] for r in res))}")
+        for k in ("odometry", "registration"):
+            print(f"NEES of the {k} edges over {', '.join(names)}: "
+                  f"{_bounds(sum(r['edges'][k][0] for r in res), sum(r['edges'][k][1] for r in res))}")
         for key in ("chain", "loop"):
             v = [x for r in res for x in r["nees"][key]]
             lo, hi = chi2.ppf(0.025, 6 * len(v)), chi2.ppf(0.975, 6 * len(v))

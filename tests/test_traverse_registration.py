@@ -11,10 +11,12 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from pipeline.geometry.frames import T_site_rover_from_pose, invert_T
 from pipeline.traverse.uncertain import compose, odometry_prior, pose_cov, relative
 from stages.displacement.refine import station_normals
+from tests.test_traverse_chain import chain_build, chain_runs  # noqa: F401  (the chain's fixtures)
 
 
 class Dunes:
@@ -60,3 +62,29 @@ def test_the_odometry_prior_is_the_corrected_previous_pose_and_the_drive():
     Z, Cz = relative(T_tel_a, T_tel_b, C_b)
     assert np.allclose(C, compose(T_corr_a, np.zeros((6, 6)), Z, Cz)[1], atol=1e-15)
     assert np.isclose(np.trace(C[3:, 3:]), np.trace(C_b[3:, 3:])) and np.isclose(C[2, 2], C_b[2, 2], rtol=1e-3)
+
+
+@pytest.mark.slow
+def test_too_few_blind_matches_are_made_up_by_matching_in_the_odometry_prior_windows(chain_build, chain_runs):
+    """The mini chain's B -> C with a ratio test so strict that the blind (windowless) matches cannot reach the
+    coarse consensus: the pairs matched inside the windows of the odometry prior (B's corrected pose and the
+    drive) give it, and the estimate is where the truth is (before: refused on coarse_inliers)."""
+    from pipeline.app.traverse import StationCache, register
+    from tests.test_traverse_chain import _truth
+
+    cache = StationCache()
+    ws = {s: chain_runs[s].workspace for s in "BC"}
+    ctx = cache.day(ws["C"])  # the day the registration takes its settings from, with the strict ratio test
+    strict = ctx.settings.displacement.model_copy(update={"coarse_ratio": 0.25})
+    ctx.request = ctx.request.model_copy(update={"settings": ctx.settings.model_copy(update={"displacement": strict})})
+    T_b = _truth(chain_build, "B")
+    tel = {k: cache.day(ws[k]).station for k in "BC"}
+    p = tel["C"].info.rover_pose
+    T, C = odometry_prior(T_b, pose_cov(p.position_sigma_m, p.heading_sigma_deg, p.attitude_sigma_deg),
+                          tel["B"].T_site_rover(), tel["C"].T_site_rover())
+    rec = register(ws["B"], T_b, ws["C"], T, C, cache)
+    blind = sum(u.coarse_matches or 0 for u in rec.pairs if u.status == "matched")
+    windowed = sum(u.coarse_matches or 0 for u in rec.pairs if u.status == "guided")
+    assert windowed > 0 and "coarse_inliers" not in rec.failed_gates, (blind, windowed, rec.failed_gates)
+    tc = _truth(chain_build, "C")
+    assert np.linalg.norm(rec.T_site_rover[:3, 3] - tc[:3, 3]) < 0.03

@@ -6,7 +6,9 @@
 2. Coarse: SIFT matched without any window on those pairs, each keypoint with
    its 3-D point from its own station's stereo; a 4-DoF RANSAC (heading and
    translation; pitch and roll from the IMU) over all of them, bounded only
-   by the wide prior, refined to 6 DoF on its inliers.
+   by the wide prior, refined to 6 DoF on its inliers.  When too few agree, every
+   selected pair of pairs is matched inside windows of the odometry prior itself
+   (its stated sigmas) and the same RANSAC runs on those candidates.
 3. Guided: every previous keypoint predicted in the new images by the coarse
    estimate; matched inside a window of ``guided_k`` sigmas of that
    prediction (the coarse covariance, the point's own stereo sigma and the
@@ -247,6 +249,26 @@ def _estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings, w
     T_c, inl = ransac_4dof(P, Q, SIG, prior, s.ransac_iters, s.inlier_k, np.random.default_rng(s.seed))
     if T_c is not None:
         T_c, inl = refine_rigid(T_c, P, Q, SIG, s.inlier_k)
+    cal = s.calibration
+    kp_px = s.sigma_px * s.feature_downscale
+    floor_px = float(np.hypot(2 * kp_px, B.cam.fx_px * np.deg2rad(np.hypot(cal.joint_deg, cal.camera_mount_deg)) * 2))
+    if int(inl.sum()) < s.min_coarse_inliers and used:
+        # too few blind matches agree: match every selected pair of pairs inside windows of the odometry prior
+        # itself (its stated sigmas; along a traverse the previous corrected pose and the drive's odometry), the
+        # same RANSAC under the same wide prior on those candidates; kept when more of them agree
+        C_prior = np.diag([np.deg2rad(att_sig) ** 2] * 2 + [np.deg2rad(hd_sig) ** 2] + [pos_sig**2] * 3)
+        lk, pB, qA, _, _ = _guided_links(A, B, pairs, used, T_site_A, T_prior, C_prior, floor_px, kp_px, s)
+        if len(lk) >= s.min_coarse_inliers:
+            SIG2 = np.array([np.hypot(A.pair(pairs[k].pair_from).sigma_m[ia], B.pair(pairs[k].pair_to).sigma_m[ib])
+                             for k, ia, ib in lk])
+            T2, inl2 = ransac_4dof(pB, qA, SIG2, prior, s.ransac_iters, s.inlier_k, np.random.default_rng(s.seed))
+            if T2 is not None:
+                T2, inl2 = refine_rigid(T2, pB, qA, SIG2, s.inlier_k)
+                if int(inl2.sum()) > int(inl.sum()):
+                    T_c, inl, P, Q, SIG = T2, inl2, pB, qA, SIG2
+                    LINK = np.array([k for k, _, _ in lk], int)
+                    for k in used:  # the candidates per pair of pairs, now from the prior's windows
+                        pairs[k].coarse_matches = int((LINK == k).sum())
     secs["coarse"] = time.perf_counter() - t0
     for k in used:
         pairs[k].coarse_inliers = int(inl[LINK == k].sum())
@@ -259,9 +281,6 @@ def _estimate(A: StationFeatures, B: StationFeatures, s: DisplacementSettings, w
 
     # 3. guided matching in windows from the coarse estimate ---------------------------------
     t0 = time.perf_counter()
-    cal = s.calibration
-    kp_px = s.sigma_px * s.feature_downscale
-    floor_px = float(np.hypot(2 * kp_px, B.cam.fx_px * np.deg2rad(np.hypot(cal.joint_deg, cal.camera_mount_deg)) * 2))
     links, pB, qA, covB, covA = _guided_links(A, B, pairs, used, T_site_A, T_c, cov_c, floor_px, kp_px, s)
     n_match = len(links)
     if n_match >= 3:
