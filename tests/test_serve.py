@@ -339,3 +339,95 @@ def test_loopback_is_the_default_and_other_addresses_are_flagged():
     import inspect
 
     assert inspect.signature(serve_cmd.callback).parameters["host"].default == "127.0.0.1"
+
+
+# ------------------------------------------------------------------------------------------ the traverse
+def mini_traverse_folder(mini_runs, dest: Path) -> Path:
+    """The mini workspaces A, B (the reference runs, read only: nothing here saves or builds) as a traverse in
+    ``dest`` (B's displacement its registration), with its products (path.geojson, the mosaic)."""
+    from pipeline.app.traverse import build_traverse
+
+    build_traverse([mini_runs["root"] / s for s in "AB"], dest, loop_closures=False, register_drives=False,
+                   products=True)
+    return dest
+
+
+@pytest.fixture(scope="module")
+def traverse_ab(mini_runs, tmp_path_factory) -> Path:
+    return mini_traverse_folder(mini_runs, tmp_path_factory.mktemp("serve_traverse"))
+
+
+def test_the_page_shows_the_traverse_and_hands_an_earlier_target_over(traverse_ab, mini_runs):
+    """On A: the stations in order, the path from the products' GeoJSON, A drawn where its DEM puts it, no earlier
+    targets.  Switched to B: B's workspace, A's targets by status drawn in B's DEM frame; handing soil_far over
+    gives mastaim traverse-handoff's own command (same yaw, pitch, chain), written nowhere."""
+    from pipeline.app.server.traverse_view import TraverseView
+    from pipeline.app.traverse_handoff import handoffs_to
+    from pipeline.traverse.model import Traverse
+
+    folder = traverse_ab
+    ws_a, ws_b = (mini_runs["root"] / s for s in "AB")
+    s = Session(ws_a)
+    api = TestClient(create_app(s, TraverseView.of(s.root, folder)))
+    assert api.get("/api/workspace").json()["traverse"] == str(folder.resolve())
+    t = api.get("/api/traverse").json()
+    assert [x["id"] for x in t["stations"]] == ["A", "B"] and t["current"] == "A" and t["targets"] == []
+    assert t["path_source"].endswith("products/path.geojson") and len(t["path_ne_m"]) == 2
+    tr = Traverse.load(folder)
+    for sid, st in zip("AB", t["stations"]):
+        (el,) = [e for e in t["ellipses"] if e["station"] == sid]
+        ring = np.array(el["ring_ne_m"])
+        assert el["k_sigma"] == 3 and np.allclose(ring[:-1].mean(axis=0), st["position_ne_m"], atol=1e-6)
+        assert np.isclose(np.linalg.norm(ring - st["position_ne_m"], axis=1).max(), st["ellipse_3sigma_m"][0], rtol=1e-3)
+    # A on its own page: where its telemetry (its DEM's pose) puts it
+    assert np.allclose(t["stations"][0]["position_ne_m"], tr.station("A").telemetry.matrix[:2, 3], atol=1e-9)
+    r = api.post("/api/traverse/station", json={"station": "B"})
+    assert r.status_code == 200 and r.json()["station"] == "B" and r.json()["workspace"] == str(ws_b.resolve())
+    assert api.get("/api/workspace").json()["station"] == "B"
+    t = api.get("/api/traverse").json()
+    assert t["current"] == "B" and np.allclose(t["stations"][1]["position_ne_m"], tr.station("B").telemetry.matrix[:2, 3])
+    marks = {x["id"]: x for x in t["targets"]}
+    a_sheet = sheet_of(ws_a)
+    assert set(marks) == {c["target_id"] for c in a_sheet["commands"]} | {r["target_id"] for r in a_sheet["refused"]}
+    assert marks["soil_far"]["status"] == "refused" and marks["soil_far"]["check"] == "science_range"
+    assert marks["soil_far"]["can_hand_over"] and not marks["rock_near"]["can_hand_over"]
+    h = api.post("/api/traverse/handover", json={"target_id": "soil_far"}).json()
+    ref = handoffs_to(folder, "B", ["soil_far"], save=False)
+    (c,) = ref.commands
+    assert h["command"]["mast"] == c.model_dump(mode="json")["mast"] and h["refusal"] is None
+    assert h["from_station"] == "A" and h["to_station"] == "B" and h["chain"] == ref.detail["soil_far"]["chain"]
+    assert h["chain"].startswith("A -[registration]-> B") and h["position"]["position_from"].startswith("this station's DOM")
+    assert h["cli"] == f"mastaim traverse-handoff {folder.resolve()} --to-station B --target soil_far"
+    assert not (folder / "handoffs").exists()
+    r = api.post("/api/traverse/handover", json={"target_id": "rock_near"})
+    assert r.status_code == 400 and r.json()["detail"].startswith("target_id: no earlier out-of-range target 'rock_near'")
+    r = api.post("/api/traverse/station", json={"station": "Z"})
+    assert r.status_code == 400 and r.json()["detail"] == "station: no station 'Z' in the traverse (stations: A, B)"
+    r = api.post("/api/traverse/handover", json={"target": "soil_far"})
+    assert r.status_code == 422 and "target_id" in r.json()["detail"]
+    spec = api.get("/openapi.json").json()
+    for path in ("/api/traverse", "/api/traverse/station", "/api/traverse/handover"):
+        assert path in spec["paths"]
+    assert {"TraverseInfo", "HandOver", "HandOverRequest"} <= set(spec["components"]["schemas"])
+
+
+def test_serve_takes_the_traverse_or_the_one_the_day_was_run_with(traverse_ab, ws_a, mini_runs, tmp_path):
+    """--traverse DIR must hold the workspace (bad input naming --traverse, exit 2); without it the page shows the
+    traverse the day recorded (mastaim run --traverse), and none when there is none."""
+    from pipeline.app.server.traverse_view import TraverseView
+
+    r = CliRunner().invoke(cli_app, ["serve", str(ws_a), "--traverse", str(traverse_ab)], catch_exceptions=False)
+    assert r.exit_code == 2 and "--traverse" in r.stderr and "holds no station of workspace" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    r = CliRunner().invoke(cli_app, ["serve", str(ws_a), "--traverse", str(tmp_path)], catch_exceptions=False)
+    assert r.exit_code == 2 and "no traverse here" in r.stderr
+    assert TraverseView.of(ws_a, None) is None
+    assert client_for(ws_a).get("/api/traverse").status_code == 404
+    ws_b = mini_runs["root"] / "B"
+    req = json.loads((ws_b / "request.json").read_text())
+    recorded = tmp_path / "B"
+    shutil.copytree(ws_b, recorded, ignore=shutil.ignore_patterns(".lock"))
+    (recorded / "request.json").write_text(json.dumps({**req, "traverse": str(traverse_ab)}))
+    with pytest.raises(Exception, match="holds no station of workspace"):  # the copy is not the traverse's B
+        TraverseView.of(recorded, None)
+    assert TraverseView.of(ws_b, traverse_ab).station_of(ws_b) == "B"

@@ -51,9 +51,9 @@ def server(mini_runs, tmp_path):
     yield from _serve(copy_ws(mini_runs["root"] / "A", tmp_path / "A"))
 
 
-def _serve(ws: Path):
+def _serve(ws: Path, *more: str):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.Popen([sys.executable, "-m", "pipeline.app.cli", "serve", str(ws), "--port", "0"], cwd=REPO,
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline.app.cli", "serve", str(ws), "--port", "0", *more], cwd=REPO,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     url, lines, t0 = None, [], time.monotonic()
     try:
@@ -194,3 +194,81 @@ def test_the_page_opens_on_the_real_station_with_its_navcam_images_as_tabs(real_
             assert not errors, errors
         finally:
             browser.close()
+
+
+@pytest.fixture
+def traverse_server(mini_runs, tmp_path):
+    """The mini stations A, B as a traverse with its products, ``mastaim serve A --traverse DIR`` (the reference
+    workspaces, read only: the test neither saves nor builds)."""
+    from tests.test_serve import mini_traverse_folder
+
+    _browser_or_skip()
+    folder = mini_traverse_folder(mini_runs, tmp_path / "traverse")
+    for served in _serve(mini_runs["root"] / "A", "--traverse", str(folder)):
+        yield (*served, folder)
+
+
+def test_the_traverse_switcher_path_and_a_hand_over_from_the_earlier_station(traverse_server, mini_runs):
+    """The page on A shows the traverse's station switcher and the path (drawn on the DOM: the path's colour
+    under it); switching to B opens B's workspace; A's targets are listed with their status; "Hand over" on
+    A's soil_far shows mastaim traverse-handoff's command (its yaw, pitch and chain), on rock_near the refusal's
+    reason."""
+    from playwright.sync_api import sync_playwright
+
+    from pipeline.app.traverse_handoff import handoffs_to
+
+    url, _, folder = traverse_server
+    ref = handoffs_to(folder, "B", ["soil_far"], save=False)
+    (cmd,) = ref.commands
+    a_sheet = json.loads((mini_runs["root"] / "A" / "sheet.json").read_text())
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            errors: list[str] = []
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.goto(url)
+            page.wait_for_function("window.mastaim && window.mastaim.ready", timeout=20000)
+            assert page.locator("#traverse-panel").is_visible()
+            assert page.locator("#stations button").all_text_contents() == ["A", "B"]
+            assert page.get_attribute("#stations button.on", "data-station") == "A"
+            page.click("#stations button[data-station=B]")  # switch: the page reloads on B's workspace
+            page.wait_for_function("window.mastaim && window.mastaim.ready && window.mastaim.traverse "
+                                   "&& window.mastaim.traverse.current === 'B'", timeout=20000)
+            assert page.text_content("#ws-title").startswith("station B")
+            assert page.get_attribute("#stations button.on", "data-station") == "B"
+            # the path is drawn: the path's orange on the canvas somewhere between the two stations
+            drawn = page.evaluate("""() => {
+                const T = window.mastaim.traverse, v = window.mastaim.viewer, g = v.c.getContext('2d');
+                const dpr = window.devicePixelRatio || 1, [a, b] = T.path_ne_m;
+                let hits = 0;
+                for (let t = 0.05; t < 0.96; t += 0.05) {
+                    const n = a[0] + t * (b[0] - a[0]), e = a[1] + t * (b[1] - a[1]);
+                    const [x, y] = v.toScreen(e, -n);
+                    if (x < 2 || y < 2 || x > v.c.clientWidth - 3 || y > v.c.clientHeight - 3) continue;
+                    const d = g.getImageData(Math.round(x * dpr) - 1, Math.round(y * dpr) - 1, 3, 3).data;
+                    for (let i = 0; i < d.length; i += 4)
+                        if (d[i] > 200 && d[i + 1] > 130 && d[i + 1] < 200 && d[i + 2] < 90) { hits++; break; }
+                }
+                return hits;
+            }""")
+            assert drawn >= 3, drawn
+            earlier = {li.get_attribute("data-id"): li.get_attribute("data-status")
+                       for li in page.locator("#earlier li").all()}
+            assert earlier == {**{c["target_id"]: "commanded" for c in a_sheet["commands"]},
+                               **{r["target_id"]: "refused" for r in a_sheet["refused"]}}
+            page.click("#earlier li[data-id=soil_far] [data-testid=handover]")
+            page.wait_for_selector("[data-testid=handover-command]", timeout=30000)
+            yaw, pitch = map(float, re.findall(r"-?\d+\.\d+", page.text_content("[data-testid=handover-command]")))
+            assert abs(yaw - cmd.mast.yaw_deg) < 1e-4 and abs(pitch - cmd.mast.pitch_deg) < 1e-4, (yaw, pitch, cmd.mast)
+            assert page.text_content("[data-testid=handover-chain]") == ref.detail["soil_far"]["chain"]
+            assert "--to-station B --target soil_far" in page.text_content("[data-testid=handover-cli]")
+            ARTIFACTS.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(ARTIFACTS / "serve_traverse.png"))
+            page.click("#earlier li[data-id=rock_near] [data-testid=handover]")
+            page.wait_for_selector("[data-testid=handover-refusal]")
+            assert "no earlier out-of-range target 'rock_near'" in page.text_content("[data-testid=handover-refusal]")
+            assert not errors, errors
+        finally:
+            browser.close()
+    assert not (folder / "handoffs").exists()  # the page shows the hand-off; the verb writes it

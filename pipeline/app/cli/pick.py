@@ -1,6 +1,7 @@
 """On a workspace's terrain: ``pick`` (targets by site N E, DOM or navcam pixel, or a file, into the
 catalogue) and ``serve`` (the picking and review page)."""
 
+from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
@@ -38,8 +39,11 @@ def pick(ws: WsArg, targets: Targets = None, site: Site = None, dom_px: DomPx = 
 def serve(ws: WsArg,
           host: Annotated[str, typer.Option(help="address to listen on (loopback by default)")] = "127.0.0.1",
           port: Annotated[int, typer.Option(min=0, max=65535, help="port to listen on (0: any free port, "
-                                            "printed)")] = 8765):
+                                            "printed)")] = 8765,
+          traverse: Annotated[Optional[Path], typer.Option("--traverse", metavar="DIR", help="traverse folder (mastaim "
+                                                           "traverse): its station switcher, path and earlier targets "
+                                                           "on the page (default: the one the day was run with)")] = None):
     """The local picking and review page on a workspace: DOM, hillshade, navcams, picks, aim, sheet (HTTP API)."""
     from pipeline.app.server import serve as run_server
 
-    run_server(ws, host, port, announce=lambda m: print(m, flush=True))
+    run_server(ws, host, port, announce=lambda m: print(m, flush=True), traverse=traverse)

@@ -4,10 +4,11 @@
 sheet) on the workspace; ``api`` is its HTTP API (FastAPI, OpenAPI at
 ``/openapi.json``); ``static/`` is the page (plain JavaScript, no third-party
 code, nothing fetched from the network); ``day_targets`` is the targets file
-the page writes inside the workspace.
+the page writes inside the workspace; ``traverse_view`` the traverse the station
+belongs to (station switcher, path, earlier targets, the hand-over).
 
 May import: anything below ``pipeline.app`` (stages, tools, the core); the rest of the app only through
-:mod:`pipeline.app.day`.
+:mod:`pipeline.app.day` and, for the traverse, :mod:`pipeline.app.traverse_handoff` (the verb's hand-off).
 """
 
 from __future__ import annotations
@@ -26,14 +27,18 @@ def is_loopback(host: str) -> bool:
         return host == "localhost"
 
 
-def serve(ws: str | Path, host: str = "127.0.0.1", port: int = 8765, announce=print, log_level: str = "warning") -> None:
-    """Validate the workspace, bind ``host:port`` (0: a free port), announce the URL, serve until interrupted."""
+def serve(ws: str | Path, host: str = "127.0.0.1", port: int = 8765, announce=print, log_level: str = "warning",
+          traverse: str | Path | None = None) -> None:
+    """Validate the workspace (and the traverse: ``traverse``, else the one its day was run with), bind
+    ``host:port`` (0: a free port), announce the URL, serve until interrupted."""
     import uvicorn
 
     from .api import create_app
     from .session import Session
+    from .traverse_view import TraverseView
 
     session = Session(ws)
+    tv = TraverseView.of(session.root, traverse)
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -48,8 +53,10 @@ def serve(ws: str | Path, host: str = "127.0.0.1", port: int = 8765, announce=pr
     if not is_loopback(host):
         announce(f"warning: listening on {host}, not loopback: whoever reaches it can write this workspace")
     announce(f"mastaim serve: station {session.station_id}, workspace {session.root}")
+    if tv is not None:
+        announce(f"traverse {tv.folder}: stations {', '.join(s.id for s in tv.traverse().stations)}")
     announce(f"serving on http://{shown}:{bound}/  (API: http://{shown}:{bound}/openapi.json; Ctrl-C stops)")
-    config = uvicorn.Config(create_app(session), log_level=log_level, access_log=False)
+    config = uvicorn.Config(create_app(session, tv), log_level=log_level, access_log=False)
     server = uvicorn.Server(config)
     try:
         server.run(sockets=[sock])

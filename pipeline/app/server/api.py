@@ -10,6 +10,7 @@ locked by another process or the id is taken, 422 well-formed but unusable
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -23,8 +24,21 @@ from pipeline.errors import BadInput, MastaimError
 from pipeline.inputs.targets import Target
 from pipeline.run.lock import WorkspaceLocked
 
-from .models import AimOutcome, ApiError, PickOutcome, Saved, SheetBuilt, TargetState, WorkspaceInfo
+from .models import (
+    AimOutcome,
+    ApiError,
+    HandOver,
+    HandOverRequest,
+    OpenStation,
+    PickOutcome,
+    Saved,
+    SheetBuilt,
+    TargetState,
+    TraverseInfo,
+    WorkspaceInfo,
+)
 from .session import Conflict, NotFound, Session, Unprocessable
+from .traverse_view import TraverseView
 
 STATIC = Path(__file__).resolve().parent / "static"
 ERRORS = {400: {"model": ApiError}, 404: {"model": ApiError}, 409: {"model": ApiError}, 422: {"model": ApiError}}
@@ -47,7 +61,35 @@ def _status(exc: BadInput) -> int:
     return 400
 
 
-def create_app(session: Session) -> FastAPI:
+class Pages:
+    """The station the page shows (its :class:`Session`) and, on a traverse, the others it can switch to (one
+    session per workspace, opened when first shown)."""
+
+    def __init__(self, session: Session, traverse: TraverseView | None):
+        self.session, self.traverse = session, traverse
+        self._open = {session.root: session}
+        self._lock = threading.Lock()
+
+    def station(self) -> str:
+        return self.traverse.station_of(self.session.root)
+
+    def switch(self, sid: str) -> Session:
+        ws = self.traverse.workspace(sid).resolve()
+        with self._lock:
+            if ws not in self._open:
+                self._open[ws] = Session(ws)
+            self.session = self._open[ws]
+        return self.session
+
+    def need_traverse(self) -> TraverseView:
+        if self.traverse is None:
+            raise NotFound("the page shows no traverse (start it with mastaim serve WS --traverse DIR, or run the "
+                           "day with --traverse)", field="traverse")
+        return self.traverse
+
+
+def create_app(session: Session, traverse: TraverseView | None = None) -> FastAPI:
+    pages = Pages(session, traverse)
     app = FastAPI(title="mastaim picking page", version=__version__, docs_url=None, redoc_url=None,
                   description="Pick and review MSCam targets on a station workspace: DOM, hillshade and navcam views, "
                               "picks through the pick and aim stages' code, the catalogue, the command sheet "
@@ -76,28 +118,30 @@ def create_app(session: Session) -> FastAPI:
 
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
-    @app.get("/api/health", summary="Liveness: the workspace the server was started on")
+    @app.get("/api/health", summary="Liveness: the workspace the page shows")
     def health() -> dict:
-        return {"ok": True, "workspace": str(session.root), "version": __version__}
+        return {"ok": True, "workspace": str(pages.session.root), "version": __version__}
 
     # ---------------------------------------------------------------- what the page shows
     @app.get("/api/workspace", response_model=WorkspaceInfo, responses=ERRORS,
              summary="Station, rover, DEM grid, navcam images, the day's targets and the sheet's state")
     def workspace():
-        return session.info()
+        info = pages.session.info()
+        info.traverse = str(traverse.folder) if traverse is not None else None
+        return info
 
     @app.get("/api/images/{which}.png", responses={**ERRORS, 200: {"content": {"image/png": {}}}},
              summary="The DOM or the hillshade of the dem stage (north up, one pixel per DEM cell)")
     def terrain_image(which: str):
         if which not in ("dom", "hillshade"):
             raise NotFound(f"no terrain image {which!r} (there are dom and hillshade)", field="which")
-        return FileResponse(session.dom_png(which), media_type="image/png", headers=NO_STORE)
+        return FileResponse(pages.session.dom_png(which), media_type="image/png", headers=NO_STORE)
 
     @app.get("/api/navcam/{pair}/left.png", responses={**ERRORS, 200: {"content": {"image/png": {}}}},
              summary="A navcam left image of the station (8-bit PNG), optionally downscaled")
     def navcam_image(pair: str, max_px: Annotated[int | None, Query(ge=16, le=8192,
                                                                   description="longest side (px)")] = None):
-        path, data = session.navcam_png(pair, max_px)
+        path, data = pages.session.navcam_png(pair, max_px)
         if path is not None:
             return FileResponse(path, media_type="image/png")
         return Response(data, media_type="image/png")
@@ -106,54 +150,74 @@ def create_app(session: Session) -> FastAPI:
              summary="The catalogue's and the day's targets with their status (commanded, handed over, refused "
                      "with the reason, saved, catalogued) and, for commands, the ROI footprint on the DEM")
     def targets():
-        return session.targets()
+        return pages.session.targets()
 
     # ---------------------------------------------------------------- picking
     @app.post("/api/pick", response_model=PickOutcome, responses=ERRORS,
               summary="Pick a target (mastaim pick's code) and judge it: site point, height, sigma, range, flow "
                       "(same-station, or cross-station with the drive advice), visibility")
     def pick(target: TargetBody, force: Force = False):
-        return session.evaluate(target, force)
+        return pages.session.evaluate(target, force)
 
     @app.post("/api/aim", response_model=AimOutcome, responses=ERRORS,
               summary="The pick with its mast command (yaw/pitch, windows, 3 sigma, margin), the ROI footprint and "
                       "the predicted MSCam view (PNG, base64)")
     def aim(target: TargetBody, force: Force = False,
             preview: Annotated[bool, Query(description="render the predicted MSCam view")] = True):
-        return session.aim(target, force, preview)
+        return pages.session.aim(target, force, preview)
 
     @app.post("/api/preview", responses={**ERRORS, 200: {"content": {"image/png": {}}}},
               summary="The predicted MSCam view of the target's command, rendered from the DEM + DOM (PNG)")
     def preview(target: TargetBody, force: Force = False):
-        return Response(session.preview_png(target, force), media_type="image/png")
+        return Response(pages.session.preview_png(target, force), media_type="image/png")
 
     # ---------------------------------------------------------------- writing
     @app.post("/api/targets", response_model=Saved, status_code=201, responses=ERRORS,
               summary="Save a pick: into the catalogue and the day's targets file (WS/day_targets.yaml)")
     def save(target: TargetBody, force: Force = False,
              replace: Annotated[bool, Query(description="replace the day's target of the same id")] = False):
-        return session.save(target, force, replace)
+        return pages.session.save(target, force, replace)
 
     @app.delete("/api/targets/{target_id}", responses=ERRORS,
                 summary="Drop a target from the day's targets file (its catalogue history stays)")
     def remove(target_id: str) -> dict:
-        return {"day_targets": session.remove(target_id)}
+        return {"day_targets": pages.session.remove(target_id)}
 
     @app.post("/api/sheet", response_model=SheetBuilt, responses=ERRORS,
               summary="Build the command sheet: run the day with the day's targets (fresh stages are reused)")
     def build_sheet():
-        return session.build_sheet()
+        return pages.session.build_sheet()
 
     @app.get("/api/sheet.json", responses={**ERRORS, 200: {"content": {"application/json": {}}}},
              summary="Download the command sheet (JSON, schema mastaim.command_sheet/1)")
     def sheet_json():
-        return FileResponse(session.sheet_file(".json"), media_type="application/json", headers=NO_STORE,
-                            filename=f"sheet_{session.station_id}.json")
+        return FileResponse(pages.session.sheet_file(".json"), media_type="application/json", headers=NO_STORE,
+                            filename=f"sheet_{pages.session.station_id}.json")
 
     @app.get("/api/sheet.txt", responses={**ERRORS, 200: {"content": {"text/plain": {}}}},
              summary="Download the command sheet's text rendering")
     def sheet_txt():
-        return FileResponse(session.sheet_file(".txt"), media_type="text/plain; charset=utf-8", headers=NO_STORE,
-                            filename=f"sheet_{session.station_id}.txt")
+        return FileResponse(pages.session.sheet_file(".txt"), media_type="text/plain; charset=utf-8", headers=NO_STORE,
+                            filename=f"sheet_{pages.session.station_id}.txt")
+
+    # ---------------------------------------------------------------- the traverse
+    @app.get("/api/traverse", response_model=TraverseInfo, responses=ERRORS,
+             summary="The traverse the station belongs to: its stations in order, the path with each station's "
+                     "3-sigma ellipse and the earlier stations' targets by status, in the shown station's DEM frame")
+    def traverse_info():
+        return pages.need_traverse().info(pages.station())
+
+    @app.post("/api/traverse/station", response_model=WorkspaceInfo, responses=ERRORS,
+              summary="Show another station of the traverse: the page then picks, aims and builds on its workspace")
+    def open_station(body: OpenStation):
+        pages.need_traverse()
+        pages.switch(body.station)
+        return workspace()
+
+    @app.post("/api/traverse/handover", response_model=HandOver, responses=ERRORS,
+              summary="Hand an earlier station's target over to the shown station (mastaim traverse-handoff's "
+                      "code, not saved): its command, or the refusal with its reason and the chain")
+    def hand_over(body: HandOverRequest):
+        return pages.need_traverse().hand_over(pages.station(), body.target_id)
 
     return app

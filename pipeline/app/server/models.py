@@ -73,6 +73,7 @@ class WorkspaceInfo(_M):
     sheet: bool
     sheet_stale: bool = Field(description="picks were saved after the sheet was built")
     locked_by: dict | None = Field(description="the holder of the workspace lock, when another process holds it")
+    traverse: str | None = Field(None, description="the traverse folder the page shows (GET /api/traverse), if any")
 
 
 class Visibility(_M):
@@ -157,3 +158,76 @@ class SheetBuilt(_M):
     stages: dict[str, str] = Field(description="stage -> ran | fresh")
     sheet_json_url: str
     sheet_txt_url: str
+
+
+# ---------------------------------------------------------------------------------------- the traverse
+class TraverseStation(_M):
+    id: str
+    order: int = Field(description="0 for the traverse's first station")
+    workspace: str
+    frame: str = Field(description="the site frame the traverse states its pose in")
+    source: str = Field(description="what its pose rests on (the graph, or telemetry)")
+    current: bool = Field(description="the station the page shows")
+    earlier: bool = Field(description="before the current station in the traverse")
+    position_ne_m: Vec2 = Field(description="N, E of its corrected pose, in the current station's DEM frame")
+    heading_deg: float
+    sigma_heading_deg: float
+    ellipse_3sigma_m: tuple[float, float, float] = Field(description="3-sigma horizontal ellipse: semi-major, "
+                                                                     "semi-minor (m), azimuth of the major axis (deg)")
+
+
+class Ellipse(_M):
+    station: str
+    k_sigma: float
+    ring_ne_m: list[Vec2] = Field(description="closed ring, N, E in the current station's DEM frame")
+
+
+class EarlierTarget(_M):
+    """A target of an earlier station's sheet (commanded, handed over or refused there), drawn here."""
+
+    id: str
+    station: str = Field(description="the earlier station whose sheet holds it")
+    status: Literal["commanded", "handed over", "refused"]
+    check: str | None = Field(None, description="the refusing check")
+    reason: str | None = None
+    note: str | None = None
+    site_ne_m: Vec2 | None = Field(None, description="N, E in the current station's DEM frame (None: unplaced)")
+    can_hand_over: bool = Field(description="refused there for its range: a hand-off to a later station takes it")
+
+
+class TraverseInfo(_M):
+    folder: str
+    frame: str = Field(description="the site frame of the traverse products the path comes from")
+    path_source: str = Field(description="the path.geojson read, or that it was made now")
+    current: str
+    stations: list[TraverseStation]
+    path_ne_m: list[Vec2] = Field(description="the stations' corrected positions in order (current DEM frame)")
+    ellipses: list[Ellipse]
+    targets: list[EarlierTarget]
+
+
+class OpenStation(_M):
+    station: str = Field(description="id of a station of the traverse")
+
+
+class HandOverRequest(_M):
+    target_id: str = Field(description="a target catalogued at an earlier station of the traverse")
+
+
+class HandOver(_M):
+    """One earlier target handed to the current station (mastaim traverse-handoff's decision)."""
+
+    target_id: str
+    from_station: str
+    to_station: str
+    frame: str = Field(description="the site frame of the command's site coordinates")
+    command: Command | None = Field(None, description="the mast command, when it fits its block")
+    refusal: Refusal | None = Field(None, description="why not, naming the chain")
+    chain: str = Field(description="the connection the target came through, e.g. A -[registration]-> B")
+    connection: str = Field(description="graph or registration")
+    stations: list[str]
+    sigma_position_m: float
+    sigma_heading_deg: float
+    position: dict = Field(description="how the position was found (re-identified on this station's DOM, or the "
+                                       "catalogue position)")
+    cli: str = Field(description="the same hand-off on the command line (it writes DIR/handoffs/ID.json)")

@@ -188,8 +188,50 @@ function polygon(g, v, ne, colour, dashed) {
   g.closePath(); g.stroke(); g.setLineDash([]);
 }
 
+// the traverse: the path, each station's 3-sigma ellipse (true scale; dashed, magnified, where it would be under
+// 6 px), the stations, the earlier stations' targets (diamonds), all in this station's DEM frame
+function traverseOverlay(g, v) {
+  const T = S.traverse;
+  if (!T) return;
+  g.setLineDash([]);
+  if (T.path_ne_m.length > 1) {
+    g.lineWidth = 2; g.strokeStyle = "rgba(255,171,0,.9)";
+    g.beginPath();
+    T.path_ne_m.forEach(([n, e], i) => { const [x, y] = v.toScreen(e, -n); if (i) g.lineTo(x, y); else g.moveTo(x, y); });
+    g.stroke();
+  }
+  for (const el of T.ellipses) {
+    const st = T.stations.find((s) => s.id === el.station);
+    const [cx, cy] = v.toScreen(st.position_ne_m[1], -st.position_ne_m[0]);
+    const a = st.ellipse_3sigma_m[0] * v.k, mag = a < 6 ? 6 / Math.max(a, 1e-9) : 1;
+    g.lineWidth = 1.5; g.strokeStyle = "#ffab00"; g.setLineDash(mag > 1 ? [3, 3] : []);
+    g.beginPath();
+    el.ring_ne_m.forEach(([n, e], i) => {
+      const [x, y] = v.toScreen(e, -n), px = cx + (x - cx) * mag, py = cy + (y - cy) * mag;
+      if (i) g.lineTo(px, py); else g.moveTo(px, py);
+    });
+    g.closePath(); g.stroke(); g.setLineDash([]);
+  }
+  g.font = "11px 'DejaVu Sans', sans-serif";
+  for (const st of T.stations) {
+    const [x, y] = v.toScreen(st.position_ne_m[1], -st.position_ne_m[0]);
+    g.fillStyle = st.current ? "#5fb3ff" : "#ffab00"; g.fillRect(x - 3, y - 3, 6, 6);
+    const a = st.ellipse_3sigma_m[0];
+    g.fillText(`${st.id} (3σ ${a >= 1 ? `${fmt(a, 2)} m` : a >= 0.01 ? `${fmt(a * 100, 0)} cm` : `${fmt(a * 1000, a < 0.001 ? 2 : 0)} mm`})`, x + 8, y - 8);
+  }
+  for (const t of T.targets) {
+    if (!t.site_ne_m) continue;
+    const [x, y] = v.toScreen(t.site_ne_m[1], -t.site_ne_m[0]);
+    const c = COLOURS[t.status.replace(" ", "_")];
+    g.lineWidth = 2; g.strokeStyle = t.id === S.handover ? PICK : c;
+    g.beginPath(); g.moveTo(x, y - 7); g.lineTo(x + 7, y); g.lineTo(x, y + 7); g.lineTo(x - 7, y); g.closePath(); g.stroke();
+    g.fillStyle = c; g.fillText(`${t.id} @${t.station}`, x + 9, y + 4);
+  }
+}
+
 function mapOverlay(g, v) {
   const ws = S.ws;
+  traverseOverlay(g, v);
   const [rx, ry] = v.toScreen(ws.rover.position_ned_m[1], -ws.rover.position_ned_m[0]);
   const h = (ws.rover.heading_deg * Math.PI) / 180, fx = Math.sin(h), fy = -Math.cos(h);
   g.fillStyle = "rgba(95,179,255,.85)"; g.strokeStyle = "#000"; g.lineWidth = 1;
@@ -450,10 +492,85 @@ function renderTargets() {
   };
 }
 
+// ------------------------------------------------------------------------------------------ the traverse
+function renderTraverse() {
+  const T = S.traverse;
+  $("#traverse-panel").hidden = !T;
+  if (!T) return;
+  $("#traverse-meta").textContent = `${T.stations.length} stations · ${T.folder}`;
+  $("#traverse-meta").title = `path and ellipses: ${T.path_source} (frame ${T.frame})`;
+  const box = $("#stations");
+  box.innerHTML = "";
+  for (const st of T.stations) {
+    const b = document.createElement("button");
+    b.textContent = st.id; b.dataset.station = st.id; b.className = st.current ? "on" : "";
+    b.title = `${st.workspace}\npose: ${st.source}; 3σ ${fmt(st.ellipse_3sigma_m[0], 4)} m, heading σ ${fmt(st.sigma_heading_deg, 4)}°`;
+    b.onclick = () => switchStation(st.id);
+    box.appendChild(b);
+  }
+  const ul = $("#earlier");
+  ul.innerHTML = "";
+  if (!T.targets.length) ul.innerHTML = `<li class="st">no earlier station's targets (${esc(T.current)} is the first, or their sheets are not built)</li>`;
+  for (const t of T.targets) {
+    const li = document.createElement("li");
+    li.dataset.id = t.id; li.dataset.station = t.station; li.dataset.status = t.status;
+    li.innerHTML = `<span><i class="s-${t.status.replace(" ", "_")}"></i>${esc(t.id)} <small>at ${esc(t.station)}</small></span>`
+      + `<span class="st" title="${esc(t.reason || "")}">${esc(t.status)}${t.check ? `: ${esc(t.check)}` : ""}</span>`;
+    const b = document.createElement("button");
+    b.textContent = "Hand over"; b.dataset.testid = "handover";
+    b.title = `hand ${t.id} over from ${t.station} to ${T.current}` + (t.can_hand_over ? "" : ` (not refused there for its range: the hand-off will say why not)`);
+    if (!t.can_hand_over) b.className = "dim";
+    b.onclick = () => handOver(t.id, b);
+    li.appendChild(b);
+    ul.appendChild(li);
+  }
+}
+
+async function switchStation(id) {
+  if (S.traverse && id === S.traverse.current) return;
+  say(`opening station ${id} …`);
+  try {
+    await api("POST", "/api/traverse/station", { station: id });
+    location.reload();
+  } catch (err) { say(err.message, true); }
+}
+
+async function handOver(id, button) {
+  const out = $("#handover-out");
+  button.disabled = true;
+  S.handover = id;
+  out.innerHTML = `<dl>${row("hand-off", `${esc(id)} to ${esc(S.traverse.current)} …`)}</dl>`;
+  viewer.draw();
+  try {
+    const h = await api("POST", "/api/traverse/handover", { target_id: id });
+    let r = row("target", `${esc(h.target_id)}: ${esc(h.from_station)} → ${esc(h.to_station)}`);
+    r += row("chain", esc(h.chain), "", "handover-chain");
+    r += row("pose σ", `${fmt(h.sigma_position_m * 1000, 1)} mm, ${fmt(h.sigma_heading_deg, 4)}°`);
+    if (h.command) {
+      const c = h.command, e = c.aiming_error;
+      r += row("mast", `yaw ${fmt(c.mast.yaw_deg, 4)}°  pitch ${fmt(c.mast.pitch_deg, 4)}°`, "", "handover-command");
+      r += row("windows", `${c.mscam.roi_windows.join(", ")} (${c.mscam.block.rows}×${c.mscam.block.cols})`);
+      r += row("3σ", `${fmt(e.three_sigma_deg, 3)}° (${fmt(e.three_sigma_px[0], 0)}, ${fmt(e.three_sigma_px[1], 0)} px), margin ${fmt(e.margin_px[0], 0)}, ${fmt(e.margin_px[1], 0)} px`);
+      r += row("position", esc(h.position.reidentification || h.position.position_from || "catalogue"));
+    } else {
+      r += row("refused", esc(`[${h.refusal.check}] ${h.refusal.reason}`), "bad", "handover-refusal");
+    }
+    r += row("command line", `<code>${esc(h.cli)}</code>`, "", "handover-cli");
+    out.innerHTML = `<dl>${r}</dl>`;
+    say("");
+  } catch (err) {
+    out.innerHTML = `<dl>${row("not handed over", esc(err.message), "bad", "handover-refusal")}</dl>`;
+  }
+  button.disabled = false;
+}
+
 async function refresh() {
   const [ws, targets] = await Promise.all([api("GET", "/api/workspace"), api("GET", "/api/targets")]);
   S.ws = ws;
   S.targets = targets;
+  S.traverse = ws.traverse ? await api("GET", "/api/traverse") : null;
+  window.mastaim.traverse = S.traverse;
+  renderTraverse();
   $("#ws-title").textContent = `station ${ws.station} (sol ${ws.sol}) · ${ws.rover.name} · ${ws.workspace}`
     + (ws.previous_station ? ` · after station ${ws.previous_station}` : "");
   $("#estimated").textContent = ws.estimated ? "angles estimated" : "";
