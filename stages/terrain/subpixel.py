@@ -19,7 +19,7 @@ R(x_q - D) ~ R(x_q - d(q)) - (D - d(q)) g(q), so that
 the gradient-weighted mean over the window of what each pixel's residual says its disparity is (a slanted
 surface's disparity varies across the window; each pixel's own warp carries that).  One Gauss-Newton step: one
 bilinear remap of the right image and one of its slope, three box filters (vectorised, O(1) per pixel whatever
-the window; ~0.1 CPU s for a 2048 x 2048 pair, 3 % of its two SGBM passes).  g is the slope of the very
+the window; ~0.06 CPU s for a 2048 x 2048 pair, 2-3 % of its two SGBM passes).  g is the slope of the very
 bilinear interpolant R was sampled from (R(x0 + 1) - R(x0), x0 = floor(x - d)), which makes the step exact
 within a pixel: with a central difference instead (or its mean with the left image's) one step over- or
 undershoots by the texture's fine-scale share and leaves a fraction of SGBM's locking, inverted (measured on
@@ -91,9 +91,9 @@ def refine(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, window_px: in
     L = left_r.astype(np.float32)
     R = right_r.astype(np.float32)
     # the right image's forward difference: the x slope of its bilinear interpolant between columns x and x + 1
-    fx = np.zeros_like(R)
+    fx = np.empty_like(R)
+    fx[:, -1] = 0
     np.subtract(R[:, 1:], R[:, :-1], out=fx[:, :-1])
-    vf = valid.astype(np.float32)
     d0 = np.where(valid, d, np.float32(0)).astype(np.float32, copy=False)
     xs = np.arange(w, dtype=np.float32)[None, :]
     a, b, c = (float(v) for v in row_model_px)
@@ -101,26 +101,32 @@ def refine(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, window_px: in
           - np.float32(b) * xs)  # y - dy(x, y)
     win = (int(window_px), int(window_px))
     least = np.float32(MIN_GRAD2_DN2 * win[0] * win[1])
-    cur = d0
+    # work images, written in place (each fresh one costs its page faults, on a worker thread every call)
+    mx, Rw, g, gg, sgg, tmp = (np.empty_like(R) for _ in range(6))
+    cur, num = d0, np.empty_like(R)
     for _ in range(iterations):
-        mx = xs - cur
-        Rw = cv2.remap(R, mx, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        np.subtract(xs, cur, out=mx)
+        cv2.remap(R, mx, ys, cv2.INTER_LINEAR, dst=Rw, borderMode=cv2.BORDER_REPLICATE)
         # the slope of the very interpolant Rw was sampled from (bilinear: linear in x between x0 and x0 + 1)
-        g = cv2.remap(fx, np.floor(mx, out=mx), ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        g *= vf  # invalid pixels take no part (g = 0: none of the sums below sees them)
-        gg = g * g
-        sgg = cv2.boxFilter(gg, -1, win, normalize=False)
-        gg *= cur
-        num = cv2.boxFilter(gg, -1, win, normalize=False)  # sum g^2 d
+        cv2.remap(fx, np.floor(mx, out=mx), ys, cv2.INTER_LINEAR, dst=g, borderMode=cv2.BORDER_REPLICATE)
+        np.multiply(g, valid, out=g)  # invalid pixels take no part (g = 0: none of the sums below sees them)
+        np.multiply(g, g, out=gg)
+        cv2.boxFilter(gg, -1, win, dst=sgg, normalize=False)
+        np.multiply(gg, cur, out=gg)
+        cv2.boxFilter(gg, -1, win, dst=num, normalize=False)  # sum g^2 d
         np.subtract(L, Rw, out=Rw)  # the residual r
-        g *= Rw
-        np.subtract(num, cv2.boxFilter(g, -1, win, normalize=False), out=num)  # sum g^2 d - sum g r
+        np.multiply(g, Rw, out=g)
+        cv2.boxFilter(g, -1, win, dst=tmp, normalize=False)
+        np.subtract(num, tmp, out=num)  # sum g^2 d - sum g r
         enough = sgg > least
         np.divide(num, sgg, out=num, where=enough)
         np.copyto(num, cur, where=~enough)
-        cur = num
-    step = np.abs(cur - d0) > MAX_STEP_PX
-    keep = ~enough | step | ~valid
+        cur, num = num, (np.empty_like(R) if cur is d0 else cur)
+    np.subtract(cur, d0, out=tmp)
+    step = np.abs(tmp, out=tmp) > MAX_STEP_PX
+    keep = ~enough
+    keep |= step
+    keep |= ~valid
     out = np.maximum(cur, np.float32(min_disparity_px), out=cur)
     np.copyto(out, d0, where=keep)
     out[~valid] = np.nan
