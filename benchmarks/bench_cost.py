@@ -18,14 +18,15 @@ seconds / targets) and marginal (the extra seconds per extra target between the 
 case); goal <= 5 ms.  The sample's own day (A, then B with the hand-off) is run the same way for its peak RSS
 (goal <= 3 GiB).
 
-    .venv/bin/python benchmarks/bench_cost.py [--quick] [--no-sample] [--live-memory] [--keep DIR]
+    .venv/bin/python benchmarks/bench_cost.py [--quick] [--no-sample] [--live-memory] [--rebuild] [--axes AXIS ...] [--keep DIR]
 
 ``--live-memory``: the days with ``MASTAIM_KEEP_FREED_MEMORY=0`` (pipeline/run/memory.py): glibc gives freed
 blocks back, so the peak RSS is that of the live arrays (by default the CLI keeps up to 2 GiB of freed memory for
 reuse, and the peak RSS shows that ceiling more than the day's needs).
 
 ``--quick``: the mini scenario's terrain at 256/512 px, 2/4 pairs, 3/30 targets (a smoke test, about a minute).
-Builds are cached under ``sample_data/build_cost_*`` (keyed by the scenario, the rover and the simulator code).
+Builds are cached under ``sample_data/build_cost_*`` (keyed by the scenario and the rover; ``--rebuild`` simulates
+them anew): the first run also renders them (a few minutes), a rerun times the days only.
 """
 
 from __future__ import annotations
@@ -77,10 +78,12 @@ class Plan:
     def base(self) -> dict:
         return {"pairs": self.pairs[0], "size": self.sizes[0], "targets": self.targets[0]}
 
-    def cases(self) -> list[dict]:
-        """The base case, then each axis varied alone (every case once)."""
+    def cases(self, axes=("pairs", "size", "targets")) -> list[dict]:
+        """The base case, then each of ``axes`` varied alone (every case once)."""
         out = [self.base]
         for axis, values in (("pairs", self.pairs), ("size", self.sizes), ("targets", self.targets)):
+            if axis not in axes:
+                continue
             for v in values[1:]:
                 out.append({**self.base, axis: v})
         return out
@@ -133,20 +136,20 @@ def scenario(plan: Plan, rover_path: Path, n_pairs: int) -> dict:
                          "size_m": 0.3, "allowed_range_m": [1.5, 6.0]}]}
 
 
-def build_scene(plan: Plan, size: int, n_pairs: int, log=print) -> Path:
+def build_scene(plan: Plan, size: int, n_pairs: int, log=print, rebuild: bool = False) -> Path:
     """``sample_data/build_cost_<plan>_<size>/A``: the station with ``n_pairs`` pairs at ``size`` px and its
-    rover config (``rover.yaml`` in the archive), cached by the scenario, the rover and the simulator's code."""
-    from pipeline.run.codehash import code_key, module_closure
+    rover config (``rover.yaml`` in the archive), cached by the scenario and the rover (not by the simulator's
+    code: the scenes are this benchmark's inputs, and a rerun should time days, not renders; ``rebuild``:
+    build anew)."""
     from pipeline.tools.simulator.scenario import Builder, Scenario
 
     dest = REPO / "sample_data" / f"build_cost_{plan.name}_{size}"
     rover = scaled_rover(yaml.safe_load(plan.base_rover.read_text()), size)
     rover_text = yaml.safe_dump(rover, sort_keys=False)
     probe = scenario(plan, Path("rover.yaml"), n_pairs)
-    key = hashlib.sha256(json.dumps(probe, sort_keys=True).encode() + rover_text.encode()
-                         + code_key(module_closure("pipeline.tools.simulator.scenario")).encode()).hexdigest()
+    key = hashlib.sha256(json.dumps(probe, sort_keys=True).encode() + rover_text.encode()).hexdigest()
     m = dest / "manifest.json"
-    if m.exists() and json.loads(m.read_text()).get("key") == key:
+    if not rebuild and m.exists() and json.loads(m.read_text()).get("key") == key:
         return dest / "A"
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix=f".build_cost_{plan.name}_{size}-", dir=dest.parent))
@@ -381,7 +384,7 @@ def format_table(records: list[DayRecord], base: dict) -> str:
 
 # ---------------------------------------------------------------------------------------------------- main
 def main(quick: bool = False, sample: bool = True, keep: Path | None = None, live_memory: bool = False,
-         log=print) -> dict:
+         rebuild: bool = False, axes=("pairs", "size", "targets"), log=print) -> dict:
     plan = QUICK if quick else FULL
     # the days as the CLI runs them (glibc keeps freed memory for reuse: pipeline/run/memory.py, so the RSS is what
     # the machine gives the day, up to ~2 GiB of it freed and kept), or with freed memory returned (the live peak)
@@ -390,8 +393,8 @@ def main(quick: bool = False, sample: bool = True, keep: Path | None = None, liv
     tmp = Path(tmp_ctx.name) if tmp_ctx else keep
     tmp.mkdir(parents=True, exist_ok=True)
     try:
-        scenes = {size: build_scene(plan, size, max(plan.pairs) if size == plan.sizes[0] else plan.pairs[0], log)
-                  for size in plan.sizes}
+        scenes = {size: build_scene(plan, size, max(plan.pairs) if size == plan.sizes[0] else plan.pairs[0], log,
+                                    rebuild) for size in plan.sizes}
         settings = {}
         for size in plan.sizes:
             settings[size] = tmp / f"settings_{size}.yaml"
@@ -404,7 +407,7 @@ def main(quick: bool = False, sample: bool = True, keep: Path | None = None, liv
                        stderr=subprocess.DEVNULL)
         all_targets = pick_targets(pre_arch, tmp / "pre" / "ws", max(plan.targets), plan.target_range_m)
         records = []
-        for k, case in enumerate(plan.cases()):
+        for case in plan.cases(axes):
             name = f"p{case['pairs']}_s{case['size']}_t{case['targets']}"
             arch = case_archive(scenes[case["size"]], case["pairs"], all_targets[:case["targets"]], tmp / name / "A")
             rec = run_day(case, arch, tmp / name / "ws", settings[case["size"]], env=env)
@@ -446,5 +449,9 @@ if __name__ == "__main__":
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (default: a temporary one)")
     ap.add_argument("--live-memory", action="store_true", help="run the days with MASTAIM_KEEP_FREED_MEMORY=0: "
                     "the RSS follows the live arrays (the default keeps freed memory, as the CLI does)")
+    ap.add_argument("--rebuild", action="store_true", help="simulate the scenes anew (they are cached by scenario "
+                    "and rover, not by the simulator's code)")
+    ap.add_argument("--axes", nargs="+", choices=["pairs", "size", "targets"], default=["pairs", "size", "targets"],
+                    help="vary only these (the base case always runs)")
     a = ap.parse_args()
-    main(a.quick, not a.no_sample, a.keep, a.live_memory)
+    main(a.quick, not a.no_sample, a.keep, a.live_memory, a.rebuild, tuple(a.axes))
