@@ -230,7 +230,7 @@ def bench(name: str, max_per_back: int) -> list[dict]:
     built = {}
     rows = []
     print(f"  {'target':<10}{'back':>5} {'from':>4}{'to':>3} {'d_i m':>6}{'d_k m':>6} | {'connection':<40}| "
-          f"{'reid':>5}{'moved cm':>9}{'miss px':>8}{'in':>4} | {'catalogue':>9}{'miss px':>8}{'in':>4} | "
+          f"{'reid':>5}{'moved cm':>9}{'err cm':>7}{'sig cm':>7}{'miss px':>8}{'in':>4} | {'catalogue':>9}{'miss px':>8}{'in':>4} | "
           f"{'floor px':>8}")
     for back, i, k, tid, pt, p_true in cases:
         t0 = time.perf_counter()
@@ -257,10 +257,17 @@ def bench(name: str, max_per_back: int) -> list[dict]:
         used = isinstance(d.decision, Command) and "re-identified" in d.position.get("position_from", "")
         moved = 100 * np.hypot(*found["offset_m"]) if used and "offset_m" in found else float("nan")
         conn = f"{d.connection.kind}: {'-'.join(d.connection.chain)}"
+        T_tel_k = Station.open(build / k).T_site_rover()
+        if isinstance(d.decision, Command):  # the commanded point against the truth, in k's DEM frame (cm)
+            e_cmd = 100 * float(np.linalg.norm(transform_points(T_tel_k, np.array(d.decision.target.rover_m))
+                                               - transform_points(T_tel_k @ invert_T(Tk), p_true)))
+            s_cmd = 100 * d.decision.target.sigma_m
+        else:
+            e_cmd = s_cmd = float("nan")
         e_pick = 100 * float(np.linalg.norm(pt.p_site[:2] - transform_points(T_dem_true, p_true)[:2]))
         ok_c = "cmd" if isinstance(res["catalogue"][0].decision, Command) else res["catalogue"][0].decision.check
         print(f"  {tid:<10}{back:>5} {i:>4}{k:>3} {np.linalg.norm(p_true[:2] - Ti[:2, 3]):6.1f}"
-              f"{np.linalg.norm(p_true[:2] - Tk[:2, 3]):6.1f} | {e_pick:8.1f} {conn:<32}| {'yes' if used else 'no':>5}{moved:9.1f}"
+              f"{np.linalg.norm(p_true[:2] - Tk[:2, 3]):6.1f} | {e_pick:8.1f} {conn:<32}| {'yes' if used else 'no':>5}{moved:9.1f}{e_cmd:7.1f}{s_cmd:7.1f}"
               f"{miss:8.1f}{'yes' if inside else 'NO':>4} | {ok_c:>9}{miss_c:8.1f}{'yes' if inside_c else 'NO':>4}"
               f" | {miss_x:8.1f}  ({time.perf_counter() - t0:.1f} s)", flush=True)
         if not isinstance(d.decision, Command):
@@ -287,11 +294,15 @@ def summary(rows: list[dict]) -> None:
     if far:
         m = np.array([x["miss"] for x in far])
         mc = np.array([x["miss_catalogue"] for x in far])
-        print(f"  far-field picks ({len(far)}): miss after re-identification max {np.nanmax(m):.1f} px, median "
-              f"{np.nanmedian(m):.1f} px (goal <= {MISS_GOAL_PX:g}); catalogue position: max {np.nanmax(mc):.1f} px, "
-              f"median {np.nanmedian(mc):.1f} px; {sum(x['reid_used'] for x in far)} of {len(far)} re-identified; "
-              f"the floor (the true point in k's rover frame, k's planning rover): max "
-              f"{np.nanmax([x['miss_exact'] for x in far]):.1f} px, median {np.nanmedian([x['miss_exact'] for x in far]):.1f} px")
+        def st(v):  # max, median over the commanded ones (NaN: refused)
+            v = v[np.isfinite(v)]
+            return (f"max {v.max():.1f} px, median {np.median(v):.1f} px over {v.size} commanded" if v.size
+                    else "none commanded")
+
+        print(f"  far-field picks ({len(far)}): miss after re-identification {st(m)} (goal <= {MISS_GOAL_PX:g}, "
+              f"{int(np.sum(m <= MISS_GOAL_PX))} of {len(far)} within it); catalogue position: {st(mc)}; "
+              f"{sum(x['reid_used'] for x in far)} of {len(far)} re-identified; "
+              f"the floor (the true point in k's rover frame, k's planning rover): {st(np.array([x['miss_exact'] for x in far]))}")
     other = [x for x in rows if not x["far_pick"]]
     for x in other:
         print(f"  {x['scenario']} {x['target']} ({x['back']} back, {x['from']} -> {x['to']}): "

@@ -11,13 +11,20 @@ station's DOM, resampled into the earlier station's axes through the predicted r
 normalised cross-correlation's peak (sub-cell by a parabola on each axis) moves the target by the offset found.
 The target's position is then the new station's: its DOM position, its DEM height.
 
+Before the match each DOM is smeared as the other's navcams smear theirs: a navcam pixel covers a long stretch of
+ground along the line of sight in the far field (20 cm at 11 m with 512-px navcams), so the earlier DOM is a
+blurred, anisotropic view of what the new one shows sharp; matching the two as they are biases the peak.
+
 The match is refused -- the caller falls back to the catalogue position and says so -- when it is ambiguous:
 the peak below ``min_score``, a second peak (outside ``exclusion_m`` of the first) within ``min_gap`` of it,
 too little of the patch with DOM on either station, or the offset outside the prediction's 3-sigma.
 
-Sigma of the position found: the peak's localisation, from the correlation surface's curvature at the peak
-and its height (``sigma^2 = (1 - rho) / (rho * kappa)`` cells^2 per axis, kappa the curvature in 1/cell^2),
-with a floor of ``floor_cells`` of the resampling cell; the new DEM's resolution there is added.
+Sigma of the position found, per axis: the peak's localisation, from the correlation surface's curvature kappa
+(1/cell^2) at the peak of height rho over the patch's independent samples (its cells over the correlation
+area 2 pi / kappa): ``sigma^2 = 2 pi (1 - rho) / (rho kappa^2 n)`` cells^2, at least ``floor_cells``; then
+where each DOM puts the ground: one far-field navcam pixel of the earlier DOM (its ground length along the
+line of sight L, uniform: L^2 / 12), half a pixel of the new one (L^2 / 4) and half the new DEM's resolution.
+(On the simulated traverses, bench_traverse_handoff: position errors 1.0-3.5 cm against sigmas of 2.7-4.4 cm.)
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ class ReidSettings:
     max_search_m: float = 1.0  # the search half-width at most (m)
     min_search_m: float = 0.1  # and at least
     floor_cells: float = 0.3
+    match_smear: bool = True  # smear each DOM by the other's navcam pixel along the line of sight before matching
 
 
 #: the settings a hand-off re-identifies with
@@ -63,6 +71,32 @@ class Reidentified:
 
 def _sample(terrain: TerrainProducts, n: np.ndarray, e: np.ndarray) -> np.ndarray:
     return terrain.dom_at(n.ravel(), e.ravel()).reshape(n.shape)
+
+
+def _view(terrain: TerrainProducts, p: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """(the horizontal unit direction from the navcams to ``p`` (N, E), the ground length of one navcam pixel along
+    it, m) on a station's DEM; None without a recorded viewpoint."""
+    if terrain.view_head_neu_m is None:
+        return None
+    L = terrain.pixel_footprint_at(float(p[0]), float(p[1]))
+    d = np.array([p[0] - terrain.view_head_neu_m[0], p[1] - terrain.view_head_neu_m[1]], float)
+    if L is None or np.linalg.norm(d) < 1e-6:
+        return None
+    return d / np.linalg.norm(d), float(L)
+
+
+def _smear(img: np.ndarray, direction: np.ndarray, length_m: float, cell: float) -> np.ndarray:
+    """``img`` (rows north, cols east, ``cell`` m) smeared along ``direction`` (N, E) as a navcam pixel of ground
+    length ``length_m`` smears a DOM: a Gaussian of sigma length/sqrt(12) along it, a fraction of a cell across."""
+    sa, sc = length_m / np.sqrt(12.0), 0.3 * cell
+    if sa <= 0.5 * cell:
+        return img
+    r = int(np.ceil(3 * sa / cell))
+    gi, gj = np.meshgrid(np.arange(-r, r + 1) * cell, np.arange(-r, r + 1) * cell, indexing="ij")
+    along = gi * direction[0] + gj * direction[1]
+    across = -gi * direction[1] + gj * direction[0]
+    k = np.exp(-0.5 * ((along / sa) ** 2 + (across / sc) ** 2)).astype(np.float32)
+    return cv2.filter2D(img, -1, k / k.sum(), borderType=cv2.BORDER_REFLECT)
 
 
 def _parabola(c: np.ndarray, i: int, j: int) -> tuple[float, float, float, float]:
@@ -119,6 +153,16 @@ def reidentify(terrain_from: TerrainProducts, p_from: np.ndarray, terrain_to: Te
     if float(t32.std()) < 1e-4:
         return Reidentified(False, "the patch around the target has no texture on the earlier station's DOM",
                             detail=det)
+    # each DOM is smeared along its own navcams' line of sight by a pixel's ground length (long in the far
+    # field): each is smeared by the other's too, so that both show the ground alike
+    view_f = view_t = None
+    if s.match_smear:
+        view_f = _view(terrain_from, p_from)
+        view_t = _view(terrain_to, transform_points(T_to_from, p_from))
+        if view_f is not None and view_t is not None:
+            i32 = _smear(i32, view_f[0], view_f[1], cell)
+            t32 = _smear(t32, R2.T @ view_t[0], view_t[1], cell)
+            det["smear_m"] = [round(view_f[1], 3), round(view_t[1], 3)]
     cc = cv2.matchTemplate(i32, t32, cv2.TM_CCOEFF_NORMED)
     cov_valid = cv2.matchTemplate(vi.astype(np.float32), vt.astype(np.float32), cv2.TM_CCORR) / vt.sum()
     cc = np.where(cov_valid >= s.min_valid, cc, -1.0)
@@ -140,11 +184,15 @@ def reidentify(terrain_from: TerrainProducts, p_from: np.ndarray, terrain_to: Te
                             f"more than {s.exclusion_m:g} m away", detail=det)
     di, dj, ki, kj = _parabola(cc, i, j)
     off = np.array([oi[i, j] + di * cell, oj[i, j] + dj * cell])
-    var = [max(s.floor_cells**2, (1 - best) / (best * k)) * cell**2 for k in (ki, kj)]
+    n_cells = float(vt.sum())
+    var = [max(s.floor_cells**2, 2 * np.pi * (1 - best) / (best * k * k * n_cells)) * cell**2 for k in (ki, kj)]
     ne_from = p_from[:2] + off
     q = transform_points(T_to_from, np.array([ne_from[0], ne_from[1], p_from[2]]))
     res = terrain_to.resolution_at(q[0], q[1])
-    cov2 = R2 @ np.diag(var) @ R2.T + (0.5 * res) ** 2 * np.eye(2)
+    place = (0.5 * res) ** 2
+    if s.match_smear and view_f is not None and view_t is not None:
+        place += view_f[1] ** 2 / 12 + view_t[1] ** 2 / 4
+    cov2 = R2 @ np.diag(var) @ R2.T + place * np.eye(2)
     det.update(offset_m=[round(float(x), 4) for x in off], sigma_m=round(float(np.sqrt(np.trace(cov2) / 2)), 4),
                offset_sigma_pred=round(float(np.sqrt(off @ P @ off)), 2))
     return Reidentified(True, f"re-identified on this station's DOM (score {best:.2f}, next {second:.2f}), moved "
