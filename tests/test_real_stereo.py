@@ -121,9 +121,9 @@ def test_the_stereo_stage_measures_every_pair_and_corrects_an_offset_pair(mini_b
         d0, d1 = (disparity_px(np.load(tmp_path / f"ws_{c}" / "stages" / "stereo" / f"disp_{pid}.npy"))
                   for c in ("as_built", "moved"))
         both = np.isfinite(d0) & np.isfinite(d1)
-        # corrected: 1.2-2.9 % of the matches move by more than 0.25 px (SGBM's own, pixel-locked: 0.1-0.3 %; the
-        # sub-pixel refinement follows the right image's extra interpolation); matched on the moved rows: 7-14 %
-        assert both.mean() > 0.8 and 0 <= np.mean(np.abs(d0 - d1)[both] > 0.25) < 0.04
+        # corrected: 0.7-1.9 % of the matches move by more than 0.25 px (SGBM's own, pixel-locked: 0.1-0.3 %; the
+        # sub-pixel refinement follows the right image's extra interpolation); matched on the moved rows: 6-13 %
+        assert both.mean() > 0.8 and 0 <= np.mean(np.abs(d0 - d1)[both] > 0.25) < 0.03
     # the features stage rectifies the pair as the stereo stage matched it: the right image with the correction
     from pipeline.inputs.station import Station
     from pipeline.products.features import FeatureMaker

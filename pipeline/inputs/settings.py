@@ -79,7 +79,7 @@ class StereoSettings(_S):
     mode: str = Field("3way", pattern="^(sgbm|3way|hh)$")  # OpenCV SGBM path mode: 5 paths, 3-way, full 8
     flip_pass: bool = True  # match the upside-down pair too and average: removes SGBM's top-down path bias
     pass_agreement_px: float = Field(1.0, gt=0)  # the two passes must agree this well
-    subpixel_window_px: int = Field(7, ge=0, le=31)  # Lucas-Kanade sub-pixel refinement window (0: SGBM's own, pixel-locked)
+    subpixel_window_px: int = Field(9, ge=0, le=31)  # Lucas-Kanade sub-pixel refinement window (0: SGBM's own, pixel-locked)
     min_texture_dn: float = Field(2.5, ge=0)  # left-window grey std (8-bit DN) below which a match is dropped (sky)
     texture_window_px: int = Field(9, ge=3)
     border_px: int = Field(2, ge=0)  # matches whose window comes this close to an image edge are dropped
