@@ -18,19 +18,21 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from pipeline.app.opening import DAY_STAGES, open_day, recorded_request
+from pipeline.app.traverse_handoff import TraverseHandoffStep
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_bytes
-from pipeline.files.outputs import check_out_dir
-from pipeline.files.strict_io import load_model, short
+from pipeline.files.strict_io import short
 from pipeline.inputs.catalogue import Catalogue
 from pipeline.inputs.settings import Settings
-from pipeline.inputs.station import Station, check_navcam, check_targets
-from pipeline.inputs.targets import load_targets
-from pipeline.products.artifacts import load_aim, load_picks, load_sheet, picks_exist, sheet_exists, sheet_path
-from pipeline.products.context import DayRequest, PreviousStation, RunContext
+from pipeline.products.artifacts import (
+    load_aim,
+    load_picks,
+    load_sheet,
+    sheet_path,
+)
+from pipeline.products.context import DayRequest, RunContext
 from pipeline.products.results import DailyResult
-from pipeline.products.sheet import load_sheet as read_sheet
-from pipeline.rover.model import RoverModel
 from pipeline.run.lock import WorkspaceLock
 from pipeline.run.runner import Runner, Stage, StageState
 from pipeline.run.workspace import Workspace
@@ -44,20 +46,24 @@ from stages.terrain.cloud_stage import CloudStage
 from stages.terrain.dem_stage import DemStage
 from stages.terrain.stereo_stage import StereoStage
 
-DAY_STAGES = ("stereo", "cloud", "dem", "features", "pick", "displacement", "aim", "sheet", "report")
 
-
-def _wired(cross: bool) -> list[Stage]:
-    """The day's stages in order; ``cross``: the cross-station branch (displacement, the hand-off in aim)."""
+def _wired(cross: bool, traverse: Path | None = None) -> list[Stage]:
+    """The day's stages in order; ``cross``: the cross-station branch (displacement, the hand-off in aim);
+    ``traverse``: the day's traverse (``--traverse DIR``), whose hand-offs of every earlier station's target in
+    reach the aim stage makes (:class:`pipeline.app.traverse_handoff.TraverseHandoffStep`, the verb's code)."""
     stages: list[Stage] = [StereoStage(), CloudStage(), DemStage(), FeaturesStage(), PickStage()]  # terrain = up to dem
     if cross:
         stages.append(DisplacementStage())
-    return stages + [AimStage(cross), SheetStage(cross), ReportStage(cross)]
+    step = TraverseHandoffStep(traverse) if cross and traverse is not None else None
+    return stages + [AimStage(cross, step), SheetStage(cross), ReportStage(cross)]
 
 
 def stages_for(ctx: RunContext, until: str | None = None) -> list[Stage]:
-    """The day's stages for this context, in order; the cross-station branch is chosen here."""
-    stages = _wired(ctx.previous is not None and bool(ctx.previous.handoff))
+    """The day's stages for this context, in order; the cross-station branch is chosen here: a previous station
+    with targets to hand over, or a traverse (the station is posed against its graph, and any earlier station's
+    target in reach is handed over)."""
+    traverse = ctx.request.traverse if ctx.previous is not None else None
+    stages = _wired(ctx.previous is not None and (bool(ctx.previous.handoff) or traverse is not None), traverse)
     until = until or ctx.request.until
     names = [s.name for s in stages]
     if until not in names:
@@ -69,72 +75,6 @@ def wired_stage_names(until: str = "report") -> list[str]:
     """The names of the day's stages up to ``until``, as wired (the cross-station branch included): for --help."""
     names = [s.name for s in _wired(cross=True)]
     return names[: names.index(until) + 1]
-
-
-# ------------------------------------------------------------------------------------------ validation
-def _previous(path: Path, ws_root: Path, station: Station, handoff: list[str] | None,
-              traverse: Path | None = None) -> PreviousStation:
-    p = Path(path)
-    field = "--previous"
-    if p.is_dir() and p.resolve() == Path(ws_root).resolve():
-        raise BadInput("is this run's own workspace; give the workspace of the previous station", file=str(p), field=field)
-    req = recorded_request(p, field)  # a folder holding request.json, read strictly
-    w = Workspace(p)
-    prev_station = Station.open(req.station)
-    if prev_station.id == station.id:
-        raise BadInput(f"is a workspace of the same station {station.id!r}; --previous needs an earlier station's",
-                       file=str(p), field=field)
-    if not sheet_exists(w) or not picks_exist(w):
-        raise BadInput("has no command sheet (run mastaim run on it first)", file=str(p), field=field)
-    sheet = read_sheet(sheet_path(w))
-    picks = load_picks(w)
-    todo = list(handoff) if handoff is not None else \
-        [r.target_id for r in sheet.refused if r.check == "science_range"]
-    picked = [p.id for p in picks.picked]
-    unknown = [t for t in todo if t not in picked]
-    if handoff is not None and unknown:
-        raise BadInput(f"station {prev_station.id!r} has no pick of {unknown[0]!r} to hand over (picked: "
-                       f"{', '.join(picked) or 'none'})", field="--target")
-    keys = {n: (w.manifest(n) or {}).get("key", "missing") for n in DAY_STAGES}
-    if traverse is not None:  # its pose from the traverse's graph, in the frame its telemetry names
-        from pipeline.traverse.model import TRAVERSE_FILE, Traverse
-
-        _, T, C = Traverse.load(traverse, "--traverse").pose_of_workspace(
-            p, prev_station.info.site_frame, file=str(Path(traverse) / TRAVERSE_FILE), option="--traverse")
-        return PreviousStation.posed(w, prev_station, sheet, picks, todo, keys, T, C, source=f"traverse {traverse}")
-    return PreviousStation.posed(w, prev_station, sheet, picks, todo, keys)  # its corrected pose, not its telemetry
-
-
-def _present(p: Path) -> bool:
-    """Whether anything is at ``p`` (a file, a folder, a device, a dangling symlink): the loader judges it."""
-    return p.exists() or p.is_symlink()
-
-
-def open_day(request: DayRequest, ws_root: str | Path, out_option: str | None = "--out") -> RunContext:
-    """Validate every input of the request and build the run context; writes nothing.
-
-    ``out_option``: the option that named the workspace, checked as a place to write (None: only read, status).
-    """
-    station = Station.open(request.station)
-    if request.previous is not None and Path(request.previous).resolve() == Path(ws_root).resolve():
-        raise BadInput("is this run's own workspace; give the workspace of the previous station",
-                       file=str(request.previous), field="--previous")
-    if out_option is not None:
-        check_out_dir(ws_root, out_option, archives=[("station archive", station.root),
-                                                     ("previous workspace", request.previous)])
-    model = RoverModel.load(request.rover or station.rover_ref())
-    check_navcam(station, model)
-    targets_path = request.targets
-    if targets_path is None and _present(station.root / "targets.yaml"):
-        targets_path = station.root / "targets.yaml"
-    targets = list(load_targets(targets_path)[0].targets) if targets_path is not None else []
-    check_targets(targets, targets_path, model, station)
-    if request.block is not None:
-        model.mscam.grid.block(*request.block)  # BadInput (field block) when it does not fit the window grid
-    ws = Workspace(ws_root)
-    previous = _previous(request.previous, ws.root, station, request.handoff, request.traverse) \
-        if request.previous else None
-    return RunContext(request, ws, station, model, targets, Path(targets_path) if targets_path else None, previous)
 
 
 _OPTION_OF = {"station": "STATION", "rover": "--rover", "targets": "--targets", "previous": "--previous",
@@ -170,18 +110,6 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
         e = exc.errors(include_url=False)[0]
         opt = _OPTION_OF.get(str(e["loc"][0]), str(e["loc"][0]))
         raise BadInput(f"{e['msg']} (got {short(e.get('input'))})", field=opt) from None
-
-
-def recorded_request(ws_root: str | Path, option: str | None = None) -> DayRequest:
-    """The request recorded in a workspace (``WS/request.json``), read strictly."""
-    w = Workspace(ws_root)
-    if not w.root.exists():
-        raise BadInput("no such workspace folder", file=str(w.root), field=option)
-    if not w.root.is_dir():
-        raise BadInput("is a file; a workspace is a folder", file=str(w.root), field=option)
-    if not (w.root / "request.json").exists():
-        raise BadInput("not a mastaim workspace (no request.json)", file=str(w.root), field=option)
-    return load_model(w.root / "request.json", DayRequest, what="a recorded request").model
 
 
 def rebased_request(recorded: DayRequest, **changes) -> DayRequest:
@@ -247,7 +175,8 @@ def _record_catalogue(ctx: RunContext) -> None:
         for c in aim.commands:
             if c.target_id in aim.handed_over:
                 cat.add(c.target_id, ctx.station.id, c.target.site_ned_m, c.target.sigma_m, "handoff", c.allowed_range_m,
-                        detail={"from_station": ctx.previous.station.id, "rover_m": list(c.target.rover_m),
+                        detail={"from_station": c.handoff.from_station if c.handoff else ctx.previous.station.id,
+                                "rover_m": list(c.target.rover_m),
                                 "relocalised": aim.relocalised.get(c.target_id)})
     finally:
         cat.close()

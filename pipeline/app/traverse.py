@@ -67,7 +67,7 @@ class StationCache:
         self._features: dict[tuple, object] = {}
 
     def day(self, ws: Path):
-        from pipeline.app.day import open_day, recorded_request
+        from pipeline.app.opening import open_day, recorded_request
 
         ws = Path(ws).resolve()
         if ws not in self._days:
@@ -178,7 +178,7 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
     mosaic in the first site frame, which station each cell came from and its pose sigma, the path with 3-sigma
     ellipses as PNG and GeoJSON, the targets by status); the options are recorded in ``solver.options`` (a replay
     rebuilds the traverse with them)."""
-    from pipeline.app.day import open_day, recorded_request
+    from pipeline.app.opening import open_day, recorded_request
 
     wss = [Path(w).resolve() for w in workspaces]
     cache = StationCache()

@@ -3,6 +3,8 @@ station k, wired here.
 
     handoffs_to(TRAVERSE_DIR, "H")            -> TraverseHandoffs (DIR/handoffs/H.json)
     handoff_target(tr, picked, "A", "H")      -> HandoffDecision  (one target, e.g. a pick made elsewhere)
+    TraverseHandoffStep(DIR)                  -> the same hand-offs inside a day's aim stage (the day wires it:
+                                                 ``mastaim run ST --previous WS --traverse DIR``), onto its sheet
 
 For each target: the best connection of its station i to k (:func:`pipeline.traverse.handoff.best_connection`:
 the pose graph's joint marginal, a registration of the traverse, or one made here when the two stations are
@@ -15,6 +17,7 @@ from k is within their allowed range (the others are listed as out of reach).
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +34,7 @@ from pipeline.products.artifacts import (
     sheet_exists,
 )
 from pipeline.products.context import BuiltStation
-from pipeline.products.results import Command, PickedTarget, Refusal
+from pipeline.products.results import Command, HandoffInfo, PickedTarget, Refusal
 from pipeline.products.terrain import TerrainProducts
 from pipeline.traverse.handoff import Connection, best_connection
 from pipeline.traverse.model import Traverse
@@ -76,7 +79,7 @@ class HandoffDecision:
 
 def built_station(ws: Path) -> BuiltStation:
     """A station's workspace as its day built it (its terrain loaded on demand)."""
-    from pipeline.app.day import open_day, recorded_request
+    from pipeline.app.opening import open_day, recorded_request
 
     return open_day(recorded_request(ws, "WS"), ws, out_option=None).built
 
@@ -126,6 +129,8 @@ def handoff_target(tr: Traverse, picked: PickedTarget, from_id: str, to_id: str,
                                             cov6=cov6, chain=conn.text, from_station=from_id, source_terrain=source,
                                             T_site_source_dem=T_f_i @ invert_T(T_tel_i),
                                             source_range_m=float(np.linalg.norm(p_i)), reid=reid)
+        cmd = cmd.model_copy(update={"frame": f, "handoff": HandoffInfo(
+            via="traverse", from_station=from_id, chain=conn.text, reidentification=loc.detail.get("reidentification"))})
         return HandoffDecision(picked.id, from_id, to_id, cmd, conn, cands, loc.detail)
     except TargetRefused as exc:
         return HandoffDecision(picked.id, from_id, to_id, Refusal.of(exc), conn, cands)
@@ -208,3 +213,112 @@ def outcome(res: TraverseHandoffs, traverse_dir: str | Path, json_out: bool) -> 
         render.out.print(f"hand-offs to {res.to_station}: {Path(traverse_dir) / HANDOFFS_DIR / (res.to_station + '.json')}",
                          markup=False, highlight=False)
     return 3 if res.refused else 0
+
+
+# ------------------------------------------------------------------------------------------ in a day
+def _day_station(ctx, tr: Traverse) -> tuple[Traverse, str, int]:
+    """(the traverse as station k's day sees it, k's id, how many stations precede k in it).
+
+    Station k as the traverse records it when it lists the station (by id; its workspace is this day's); else
+    k added after its previous station (the one the traverse poses for the day), in that station's site frame,
+    with the drive's odometry and -- when the day's displacement is a registration (:func:`usable`) -- that
+    registration as edges; k's pose is the previous station's composed with the registration (else the
+    odometry), its covariance with it.  The graph is not re-solved (the joint marginal is linearised there)."""
+    from pipeline.app.traverse import _telemetry, usable
+    from pipeline.products.artifacts import displacement_exists, load_displacement
+    from pipeline.traverse.model import Edge, StationRecord, UncertainPose
+    from pipeline.traverse.uncertain import compose
+
+    sid = ctx.station.id
+    ids = [s.id for s in tr.stations]
+    if sid in ids:
+        k = ids.index(sid)
+        recs = list(tr.stations)
+        recs[k] = recs[k].model_copy(update={"workspace": ctx.ws.root.resolve()})
+        return tr.model_copy(update={"stations": recs}), sid, k
+    prev_id = tr.pose_of_workspace(ctx.previous.ws.root, tr.frames[0].name)[0]
+    j = ids.index(prev_id)
+    sp = tr.station(prev_id)
+    T_tel, C_tel = _telemetry(ctx.station)
+    Zo, Co = relative(sp.telemetry.matrix, T_tel, C_tel)
+    edges = [Edge(kind="odometry", from_station=prev_id, to_station=sid, pose=UncertainPose.of(f"rover:{prev_id}", Zo, Co))]
+    Z, C, source = Zo, Co, f"odometry from station {prev_id} (the day's displacement is no registration)"
+    if displacement_exists(ctx.ws):
+        rec = load_displacement(ctx.ws)
+        if usable(rec):
+            Z, C = relative(ctx.previous.T_site_rover, rec.T_site_rover, rec.cov)
+            edges.append(Edge(kind="registration", from_station=prev_id, to_station=sid,
+                              pose=UncertainPose.of(f"rover:{prev_id}", Z, C),
+                              detail={"workspace": str(ctx.ws.root), "made_by": "day", "inliers": rec.inliers,
+                                      "rms_px": rec.rms_px}))
+            source = f"the day's displacement from station {prev_id}"
+    T, Cp = compose(*tr.pose_in(prev_id, sp.frame), Z, C)
+    me = StationRecord(id=sid, workspace=ctx.ws.root.resolve(), station=ctx.station.root.resolve(), frame=sp.frame,
+                       telemetry=UncertainPose.of(tr.frames[0].name, T_tel, C_tel), pose=UncertainPose.of(sp.frame, T, Cp),
+                       source=source)
+    return (tr.model_copy(update={"stations": [*tr.stations[:j + 1], me], "edges": [*tr.edges, *edges]}), sid, j + 1)
+
+
+class TraverseHandoffStep:
+    """The traverse's hand-offs to one station's day, run by its aim stage (wired by :mod:`pipeline.app.day` when
+    the day is given ``--traverse DIR``): every earlier station's out-of-range target not commanded since and in
+    reach of this station, handed over by :func:`handoff_target` -- the code ``mastaim traverse-handoff`` runs --
+    commanded or refused (the reason naming the chain).  Keys: the traverse's records the hand-off reads (site
+    frames, links, stations, edges) and the earlier stations' products (sheet, picks, DEM, features)."""
+
+    def __init__(self, traverse_dir: str | Path, reid: ReidSettings | None = DEFAULT_REID,
+                 register_radius_m: float = 8.0):
+        self.dir = Path(traverse_dir)
+        self.reid = reid
+        self.register_radius_m = register_radius_m
+
+    def code(self) -> dict[str, str]:
+        from pipeline.run.codehash import module_closure
+
+        return module_closure(__name__)
+
+    def params(self, ctx) -> dict:
+        from dataclasses import asdict
+
+        return {"reid": asdict(self.reid) if self.reid is not None else None,
+                "register_radius_m": self.register_radius_m}
+
+    def inputs(self, ctx) -> dict:
+        import hashlib
+
+        from pipeline.run.runner import Digest
+        from pipeline.run.workspace import Workspace
+
+        tr = Traverse.load(self.dir, "--traverse")
+        # the records, not where they are kept: a replayed traverse (its workspaces elsewhere) keys the same
+        recs = tr.model_dump(mode="json", include={"frames", "links", "stations", "edges"},
+                             exclude={"stations": {"__all__": {"workspace", "station"}}})
+        for e in recs["edges"]:
+            e["detail"] = {k: v for k, v in e["detail"].items() if k != "workspace"}
+        out = {"traverse:records": Digest(hashlib.sha256(json.dumps(recs, sort_keys=True).encode()).hexdigest())}
+        ids = [s.id for s in tr.stations]
+        if ctx.station.id in ids:
+            earlier = tr.stations[:ids.index(ctx.station.id)]
+        else:
+            prev = tr.pose_of_workspace(ctx.previous.ws.root, tr.frames[0].name)[0]
+            earlier = tr.stations[:ids.index(prev) + 1]
+        for s in earlier:  # their products by their stages' keys (the sheet's refusals, the picks, DEM/DOM, features)
+            w = Workspace(s.workspace)
+            for st in ("sheet", "pick", "dem", "features"):
+                out[f"traverse:{s.id}:{st}"] = Digest((w.manifest(st) or {}).get("key", "missing"))
+        return out
+
+    def run(self, ctx, skip: set[str]) -> list[tuple[Command | Refusal, dict]]:
+        """(command or refusal, detail) of every hand-off to the day's station; targets in ``skip`` (the day's
+        own, those its displacement hands over) are left out."""
+        tr, k, _ = _day_station(ctx, Traverse.load(self.dir, "--traverse"))
+        todo, _ = _candidates(tr, k)
+        out, seen = [], set(skip)
+        for sid, pt in reversed(todo):  # a target picked again later: its latest pick
+            if pt.id in seen:
+                continue
+            seen.add(pt.id)
+            d = handoff_target(tr, pt, sid, k, built=ctx.built, reid=self.reid,
+                               register_radius_m=self.register_radius_m, block=ctx.request.block)
+            out.append((d.decision, d.summary()))
+        return out[::-1]

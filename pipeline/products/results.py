@@ -182,6 +182,15 @@ class Checks(_M):
     block_3sigma: Literal["passed", "flagged"] = "passed"
 
 
+class HandoffInfo(_M):
+    """How a handed-over target came (the sheet's ``handoff``): via the day's displacement or a traverse."""
+
+    via: Literal["displacement", "traverse"]
+    from_station: str
+    chain: str | None = None
+    reidentification: str | None = None
+
+
 class Command(_M):
     """One mast command (SPEC §9)."""
 
@@ -196,6 +205,8 @@ class Command(_M):
     aiming_error: AimingErrorInfo
     checks: Checks
     advice: str | None = None
+    frame: str | None = None  # the site frame ``target.site_ned_m`` is stated in (the sheet's)
+    handoff: HandoffInfo | None = None  # handed over from an earlier station: how
 
     def in_frame(self, T_site_rover: np.ndarray) -> "Command":
         """The same command with ``target.site_ned_m`` re-expressed through ``T_site_rover`` (from ``rover_m``)."""

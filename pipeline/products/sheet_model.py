@@ -117,6 +117,17 @@ class SheetChecks(SheetPart):
     block_3sigma: Literal["passed", "flagged"] = None  # optional, never null
 
 
+class SheetHandoff(SheetPart):
+    """How a handed-over target came to this station: ``via`` the day's displacement from the previous station,
+    or through a traverse's best connection (``chain``: the stations and the kind of each hop); from which
+    station; how its position was found (``reidentification``)."""
+
+    via: Literal["displacement", "traverse"]
+    from_station: str
+    chain: str | None = None
+    reidentification: str | None = None
+
+
 class SheetCommand(SheetPart):
     """One mast command: the target, the joint angles to uplink, the MSCam block, the solver, the predicted
     aiming error, the checks passed and (``unchecked``) the terrain checks that did not run."""
@@ -132,6 +143,8 @@ class SheetCommand(SheetPart):
     aiming_error: SheetAimingError
     checks: SheetChecks
     advice: str | None = None
+    frame: str | None = None  # the site frame ``target.site_ned_m`` is in (absent on older sheets)
+    handoff: SheetHandoff | None = None  # a target handed over from an earlier station
     unchecked: list[Literal["pick", "visibility"]]
 
     @model_validator(mode="before")

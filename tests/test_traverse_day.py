@@ -1,0 +1,90 @@
+"""A station's day in a traverse hands over every earlier station's target in reach (issue 30: "the first
+station's far target, in range at the third station, is absent from the third station's sheet, neither
+commanded nor refused").
+
+The mini chain A -> B -> C (tests/test_traverse_chain.py): A's soil_far (6.8 m from A, allowed 1.5-4.5 m) is left
+out of B's day here (B hands nothing over), so at C it is a target of the first station, not commanded since, in
+reach.  C's day with ``--traverse`` (the traverse of A and B) puts it on C's sheet, through the traverse's code
+(pipeline.app.traverse_handoff.handoff_target, the verb's), naming how it came.  The workspaces are copies of the
+chain's (their terrain stages stay fresh: only the displacement, aim, sheet and report run).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import MINI_SETTINGS
+from tests.test_traverse_chain import chain_build, chain_runs  # noqa: F401 (fixtures)
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns(".lock", ".session", ".results.pkl"))
+    return dst
+
+
+@pytest.fixture(scope="module")
+def day_in_traverse(chain_build, chain_runs, tmp_path_factory):  # noqa: F811
+    from pipeline.app.day import make_request, run_day
+    from pipeline.app.traverse import build_traverse
+
+    root = tmp_path_factory.mktemp("traverse_day")
+    ws_a = Path(chain_runs["A"].workspace)
+    ws_b = _copy(Path(chain_runs["B"].workspace), root / "B")
+    run_day(make_request(chain_build / "B", settings_file=MINI_SETTINGS, previous=ws_a, handoff=[]), ws_b)
+    build_traverse([ws_a, ws_b], root / "tr", loop_closures=False, products=False)
+    ws_c = _copy(Path(chain_runs["C"].workspace), root / "C")
+    res = run_day(make_request(chain_build / "C", settings_file=MINI_SETTINGS, previous=ws_b, traverse=root / "tr"),
+                  ws_c)
+    return res, root
+
+
+@pytest.mark.slow
+def test_the_first_stations_far_target_is_on_the_third_stations_sheet(day_in_traverse):
+    from pipeline.app.day import day_status
+    from pipeline.products.sheet import load_sheet
+
+    res, root = day_in_traverse
+    b = load_sheet(root / "B" / "sheet.json")
+    assert b.command("soil_far") is None  # B left it (the premise): no station after A commanded it
+    sheet = res.sheet
+    cmd, ref = sheet.command("soil_far"), sheet.refusal("soil_far")
+    assert cmd is not None or ref is not None, "A's soil_far is neither commanded nor refused at C"
+    # 0.8 m from C's rover its predicted 3-sigma does not fit the block: refused, with the reason and the chain
+    assert cmd is None and ref.check == "block_3sigma", (cmd, ref)
+    assert "does not fit the requested 2x3 block" in ref.reason
+    assert "handed over from station A through A -[registration]-> B -[registration]-> C (graph" in ref.reason
+    assert "re-identification:" in ref.reason
+    # the previous station's target in reach goes the same way (its chain: the day's displacement), and is
+    # re-identified on C's DOM; every command names its frame
+    bc = sheet.command("rock_bc")
+    assert bc.handoff.via == "traverse" and bc.handoff.from_station == "B" and bc.frame == "site_mini"
+    assert bc.handoff.chain.startswith("B -[registration]-> C"), bc.handoff.chain
+    assert bc.handoff.reidentification.startswith("re-identified on this station's DOM"), bc.handoff.reidentification
+    assert all(c.frame == "site_mini" for c in sheet.commands)
+    # the day is keyed on what it read: nothing changed, the aim stage is fresh
+    _, states = day_status(root / "C")
+    assert {s.name: s.status for s in states}["aim"] == "fresh", [(s.name, s.status, s.reason) for s in states]
+
+
+@pytest.mark.slow
+def test_the_day_hands_over_as_the_verb_does(chain_runs, day_in_traverse, tmp_path):  # noqa: F811
+    """The traverse of A, B, C (C's day now in it): ``mastaim traverse-handoff`` to C decides soil_far as C's day
+    did (the same code): the same check, the same chain."""
+    from pipeline.app.traverse import build_traverse
+    from pipeline.app.traverse_handoff import handoffs_to
+
+    res, root = day_in_traverse
+    build_traverse([Path(chain_runs["A"].workspace), root / "B", root / "C"], tmp_path, loop_closures=False,
+                   products=False)
+    verb = handoffs_to(tmp_path, "C", save=False)
+    assert [r.target_id for r in verb.refused] == ["soil_far"] and [c.target_id for c in verb.commands] == ["rock_bc"]
+    day = res.sheet.refusal("soil_far")
+    assert verb.refused[0].check == day.check
+    chain = "handed over from station A through A -[registration]-> B -[registration]-> C"
+    assert chain in verb.refused[0].reason and chain in day.reason
+    v, d = verb.commands[0], res.sheet.command("rock_bc")
+    assert v.handoff.chain.split(" (")[0] == d.handoff.chain.split(" (")[0] == "B -[registration]-> C"
+    assert abs(v.mast.yaw_deg - d.mast.yaw_deg) < 0.05 and abs(v.mast.pitch_deg - d.mast.pitch_deg) < 0.05
