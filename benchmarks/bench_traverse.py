@@ -12,6 +12,11 @@ of all stations (the graph re-solved from the recorded edges: the chi-square tes
 registration edges, each against its own covariance.
 
     nice -n 10 .venv/bin/python benchmarks/bench_traverse.py [plains] [dunes] [--build-root DIR]
+    nice -n 10 .venv/bin/python benchmarks/bench_traverse.py plains --cost    # the planning cost per station k
+
+``--cost`` (:func:`cost`): the table of issue 30's cost acceptance -- per station k, its cold day in the traverse
+(``--previous``, ``--traverse``), the traverse's update with it (graph, loop closures, products), their ratio;
+the products of the whole traverse from nothing.
 """
 
 from __future__ import annotations
@@ -210,13 +215,73 @@ def bench(name: str, build_root: Path | None = None) -> dict:
     return {"rows": rows, "nees": nees, "joint": joint, "edges": edges}
 
 
+def cost(name: str, build_root: Path | None = None, k_max: int = 10) -> list[dict]:
+    """The cost of planning station k of a traverse (issue 30's acceptance), as a traverse is planned: station k's
+    cold day (a fresh workspace; ``--previous`` the station before, ``--traverse`` the traverse so far: posed by
+    its graph, every earlier target in reach handed over), then the traverse updated with it (``mastaim
+    traverse``: graph with loop closures, products).  Per station: both times and the update's share of the day
+    (the acceptance: at most 10 %, i.e. planning k costs at most one cold day + 10 %); the products' seconds."""
+    import shutil
+
+    from pipeline.traverse.model import Traverse
+
+    print(f"\n== planning cost per station, traverse {name}", flush=True)
+    sc, build = stations(name, build_root)
+    ids = [s.id for s in sc.stations][:k_max]
+    root = OUT / name / "cost"
+    if root.exists():
+        shutil.rmtree(root)  # cold: every day and every update from nothing
+    folder = root / "traverse"
+    ws, rows, prev = [], [], None
+    for k, sid in enumerate(ids, start=1):
+        w = root / sid
+        t0 = time.perf_counter()
+        run_day(make_request(build / sid, settings_file=SETTINGS, previous=prev,
+                             traverse=folder if prev is not None else None), w)
+        t_day = time.perf_counter() - t0
+        ws.append(w)
+        t0 = time.perf_counter()
+        build_traverse(ws, folder, loop_closures=True)
+        t_tr = time.perf_counter() - t0
+        t_prod = json.loads((folder / "products" / "products.json").read_text())["seconds"]
+        tr = Traverse.load(folder)
+        rows.append({"k": k, "station": sid, "day_s": t_day, "traverse_s": t_tr, "products_s": t_prod,
+                     "ratio": t_tr / t_day, "edges": len(tr.edges)})
+        r = rows[-1]
+        print(f"  k={k:2d} {sid:>3}: day {t_day:6.1f} s, traverse update {t_tr:5.1f} s (products {t_prod:4.1f} s, "
+              f"{r['edges']} edges): {100 * r['ratio']:5.1f} % of the day", flush=True)
+        prev = w
+    t0 = time.perf_counter()
+    from pipeline.traverse.products import write_products
+
+    write_products(Traverse.load(folder), root / "products_whole")
+    t_whole = time.perf_counter() - t0
+    print(f"  {'k':>3} {'station':>7} {'day s':>7} {'update s':>9} {'products s':>11} {'update/day':>11} "
+          f"{'planning/day':>13}")
+    for r in rows:
+        print(f"  {r['k']:3d} {r['station']:>7} {r['day_s']:7.1f} {r['traverse_s']:9.1f} {r['products_s']:11.1f} "
+              f"{100 * r['ratio']:10.1f}% {1 + r['ratio']:12.3f}x")
+    worst = max(rows, key=lambda r: r["ratio"])
+    print(f"  acceptance (planning station k <= one cold day + 10 %, k up to {len(rows)}): "
+          f"{'met' if worst['ratio'] <= 0.10 else 'NOT met'} (worst: k={worst['k']}, {100 * worst['ratio']:.1f} %)")
+    print(f"  the traverse products of {len(rows)} stations, from nothing: {t_whole:.1f} s "
+          f"({'<=' if t_whole <= 60 else 'MORE than'} 60 s)")
+    return rows
+
+
 if __name__ == "__main__":
     args = sys.argv[1:]
     root = None
     if "--build-root" in args:  # the stations built elsewhere than sample_data/ (e.g. beside a run using those)
         i = args.index("--build-root")
         root, args = Path(args[i + 1]).resolve(), args[:i] + args[i + 2:]
+    only_cost = "--cost" in args  # only the planning-cost table (per station k: the day, the traverse update)
+    args = [a for a in args if a != "--cost"]
     names = args or sorted(p.stem.removeprefix("traverse_") for p in (REPO / "sample_data").glob("traverse_*.yaml"))
+    if only_cost:
+        for n in names:
+            cost(n, root)
+        sys.exit(0)
     res = [bench(n, root) for n in names]
     if len(res) > 1:  # the NEES over the scenarios
         for key in ("chain", "loop"):
