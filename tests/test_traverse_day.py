@@ -14,6 +14,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.conftest import MINI_SETTINGS
@@ -88,3 +89,27 @@ def test_the_day_hands_over_as_the_verb_does(chain_runs, day_in_traverse, tmp_pa
     v, d = verb.commands[0], res.sheet.command("rock_bc")
     assert v.handoff.chain.split(" (")[0] == d.handoff.chain.split(" (")[0] == "B -[registration]-> C"
     assert abs(v.mast.yaw_deg - d.mast.yaw_deg) < 0.05 and abs(v.mast.pitch_deg - d.mast.pitch_deg) < 0.05
+
+
+@pytest.mark.slow
+def test_a_rebuilt_traverse_keeps_each_days_registration_as_measured(chain_runs, day_in_traverse):  # noqa: F811
+    """C's day was posed from the traverse of A, B; that folder is then rebuilt with C (the loop closure A -> C
+    moves B) and rebuilt again: the same edges both times -- C's day's registration is relative to the pose of B
+    it was measured against (its prior less the drive), not to B as the traverse being rebuilt now poses it (run
+    last: it rewrites the traverse C's day was posed from)."""
+    from pipeline.app.traverse import build_traverse
+    from pipeline.traverse.model import Traverse
+
+    _, root = day_in_traverse
+    before = Traverse.load(root / "tr").pose_in("B", "site_mini")[0]
+    ws = [Path(chain_runs["A"].workspace), root / "B", root / "C"]
+    one = build_traverse(ws, root / "tr", loop_closures=True, products=False)
+    assert any(e.detail.get("loop_closure") for e in one.edges)
+    assert np.linalg.norm(one.pose_in("B", "site_mini")[0][:3, 3] - before[:3, 3]) > 1e-5  # B moved
+    two = build_traverse(ws, root / "tr", loop_closures=True, products=False)
+    assert [(e.kind, e.from_station, e.to_station) for e in one.edges] == \
+        [(e.kind, e.from_station, e.to_station) for e in two.edges]
+    for a, b in zip(one.edges, two.edges):
+        assert np.allclose(a.pose.matrix, b.pose.matrix, atol=1e-9), (a.kind, a.from_station, a.to_station)
+    for s in "ABC":
+        assert np.allclose(one.pose_in(s, "site_mini")[0], two.pose_in(s, "site_mini")[0], atol=1e-9)

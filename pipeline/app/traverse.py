@@ -178,7 +178,7 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
     mosaic in the first site frame, which station each cell came from and its pose sigma, the path with 3-sigma
     ellipses as PNG and GeoJSON, the targets by status); the options are recorded in ``solver.options`` (a replay
     rebuilds the traverse with them)."""
-    from pipeline.app.opening import open_day, recorded_request
+    from pipeline.app.opening import recorded_request
 
     wss = [Path(w).resolve() for w in workspaces]
     cache = StationCache()
@@ -217,8 +217,10 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
         rec = load_displacement(w)
         if j is None or not usable(rec):
             continue
-        prev = open_day(req, w, out_option=None).previous  # the pose it was measured against
-        Z, C = relative(prev.T_site_rover, rec.T_site_rover, rec.cov)
+        # the pose it was measured against: its prior is that pose composed with the drive's odometry (as the day
+        # posed it then -- not the previous station as the traverse being rebuilt now poses it, which has moved)
+        T_prev = rec.prior.T() @ invert_T(invert_T(tel[j][0]) @ tel[k][0])
+        Z, C = relative(T_prev, rec.T_site_rover, rec.cov)
         if j == k - 1:
             day_reg[k] = (Z, C, {"workspace": str(w), "inliers": rec.inliers, "rms_px": rec.rms_px})
         else:
