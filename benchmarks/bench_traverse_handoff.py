@@ -1,6 +1,6 @@
 """Hand-off across a traverse (issue 30 items 4, 5): targets catalogued 2, 3 and 5 stations back, handed to station
 k through the best connection (pipeline/traverse/handoff.py), re-identified on k's DOM (stages/aim/reidentify.py),
-judged on the simulator's truth.
+judged on the simulator's truth, the miss split where it comes from.
 
 For each ``sample_data/traverse_*.yaml`` (or the names given): the stations' days and the traverse (with loop
 closures) as bench_traverse builds them (the days in ``OUT/NAME/``, kept: the stage keys decide reuse).  Then,
@@ -11,7 +11,10 @@ products: where i's stereo puts the navcam pixel the truth projects it to, that 
 (``pick`` with ``site_ned_m``).  Handed to k with re-identification and without it (the catalogue position
 moved through the chain), each command is run on k's truth: the miss (px) of the true point from the aim point
 and whether it lands inside its 2x3 block; beside them the floor: the true point in k's rover frame commanded with
-k's planning rover (the miss its rover model leaves).  The scenario's own early targets (catalogued at A) are handed to
+k's planning rover (the miss its rover model leaves).  The split: the commanded point's horizontal and height
+errors (k's DEM frame) and the miss with only one of them; k's DEM and k's own stereo points' heights at the true
+spot against the truth; and where k's own DOM shows the target (found as the scientist's pick finds it on i's),
+commanded with its DEM height: the best a re-identification on k's products can do.  The scenario's own early targets (catalogued at A) are handed to
 every later station in reach too.
 
     nice -n 10 .venv/bin/python benchmarks/bench_traverse_handoff.py [plains] [dunes] [--max-per-back N]
@@ -40,10 +43,11 @@ from pipeline.errors import TargetRefused
 from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target
-from pipeline.products.artifacts import load_picks
+from pipeline.products.artifacts import load_disparity16, load_picks, load_rectification
 from pipeline.products.results import Command
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
+from pipeline.stereo.points import T_base_rect, disparity_px, rect_points
 from pipeline.run.workspace import Workspace
 from pipeline.tools.simulator.closed_loop import truth_scene
 from pipeline.tools.simulator.truth import StationTruth
@@ -105,6 +109,49 @@ def on_truth(cmd: Command, truth: StationTruth, p_true: np.ndarray) -> tuple[flo
 def _measured(terrain: TerrainProducts, p: np.ndarray) -> bool:
     at = terrain.surface_at(p[0], p[1])
     return bool(at.measured_weight > 0.5 and np.isfinite(terrain.dom_at(p[0], p[1])[0]))
+
+
+# k's stereo points at a spot: the height its own points give there, beside its DEM's (does the DEM's fit bias it?)
+def spot_points(ws, station: Station, model: RoverModel, n: float, e: float, height_m: float,
+                radius_m: float, band_m: float = 0.05, margin_px: int = 2) -> np.ndarray:
+    """Stereo points (DEM frame NED, (M, 3) m) within ``radius_m`` horizontally of (n, e), from every pair whose
+    rectified left image holds the spot (at ``height_m`` up, +- ``band_m``)."""
+    rect = load_rectification(ws)
+    w, h = rect.size
+    cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
+    X = np.array([n, e, -height_m])
+    out = []
+    for p in station.navcam.pairs:
+        T = T_base_rect(model, rect, cam.frame, p.yaw_deg, p.pitch_deg, station.T_site_rover())
+        x = T[:3, :3].T @ (X - T[:3, 3])
+        if x[2] <= 0.1:
+            continue
+        u, v = rect.f_px * x[0] / x[2] + rect.cx_px, rect.f_px * x[1] / x[2] + rect.cy_px
+        half = int(np.ceil(rect.f_px * (radius_m + band_m) / x[2])) + margin_px
+        u0, u1 = max(int(np.floor(u)) - half, 0), min(int(np.ceil(u)) + half + 1, w)
+        v0, v1 = max(int(np.floor(v)) - half, 0), min(int(np.ceil(v)) + half + 1, h)
+        if u0 >= u1 or v0 >= v1:
+            continue
+        d16 = load_disparity16(ws, p.id)
+        if d16 is None:
+            continue
+        d = disparity_px(d16[v0:v1, u0:u1]).astype(float)
+        vv, uu = np.nonzero(np.isfinite(d) & (d > 0))
+        if vv.size == 0:
+            continue
+        P = transform_points(T, rect_points(rect, uu + u0, vv + v0, d[vv, uu]))
+        near = (np.hypot(P[:, 0] - n, P[:, 1] - e) <= radius_m) & (np.abs(-P[:, 2] - height_m) <= band_m)
+        if near.any():
+            out.append(P[near])
+    return np.vstack(out) if out else np.zeros((0, 3))
+
+
+def spot_height(ws, station: Station, model: RoverModel, n: float, e: float, height_m: float,
+                radius_m: float = 0.04, min_points: int = 12) -> float:
+    """The median height up (m) of the station's stereo points within ``radius_m`` of (n, e) (searched around
+    ``height_m``, the DEM's); NaN with fewer than ``min_points``."""
+    P = spot_points(ws, station, model, n, e, height_m, radius_m)
+    return float(np.median(-P[:, 2])) if len(P) >= min_points else float("nan")
 
 
 def place(build: Path, tr: Traverse, i: str, k: str, terrains: dict, scenes: dict):
@@ -229,9 +276,15 @@ def bench(name: str, max_per_back: int) -> list[dict]:
                 cases.append((ids.index(k), ids[0], k, pt.id, pt, p))
     built = {}
     rows = []
-    print(f"  {'target':<10}{'back':>5} {'from':>4}{'to':>3} {'d_i m':>6}{'d_k m':>6} | {'connection':<40}| "
+    print("  columns: pick cm = the scientist's pick on i's products from the truth (horizontal); err/sig cm = the "
+          "commanded point's error and sigma (k's DEM frame); floor px = the true point commanded; h cm, up cm = the "
+          "commanded point's horizontal and height error, h px / up px = the miss with only that error (the other "
+          "true); dzDEM / dzSt = k's DEM / k's own stereo points' height at the true spot less the truth (cm); kv cm = "
+          "the re-identified point from where k's DOM shows the target (found as the scientist finds it on i's), kv px "
+          "= the miss commanding that k-view point (the best a re-identification on k's products can do)")
+    print(f"  {'target':<10}{'back':>5} {'from':>4}{'to':>3} {'d_i m':>6}{'d_k m':>6} | {'pick cm':>8} {'connection':<31}| "
           f"{'reid':>5}{'moved cm':>9}{'err cm':>7}{'sig cm':>7}{'miss px':>8}{'in':>4} | {'catalogue':>9}{'miss px':>8}{'in':>4} | "
-          f"{'floor px':>8}")
+          f"{'floor px':>8} | {'h cm':>5}{'up cm':>6}{'h px':>7}{'up px':>7} | {'dzDEM':>6}{'dzSt':>6} | {'kv cm':>6}{'kv px':>7}")
     for back, i, k, tid, pt, p_true in cases:
         t0 = time.perf_counter()
         truth = StationTruth.of(build / k)
@@ -258,10 +311,38 @@ def bench(name: str, max_per_back: int) -> list[dict]:
         moved = 100 * np.hypot(*found["offset_m"]) if used and "offset_m" in found else float("nan")
         conn = f"{d.connection.kind}: {'-'.join(d.connection.chain)}"
         T_tel_k = Station.open(build / k).T_site_rover()
+        e_h = e_z = miss_h = miss_z = float("nan")
+        # k's heights at the true spot (its DEM frame): its DEM's and its stereo points' (spot_height), less the truth
+        q_true = transform_points(T_tel_k @ invert_T(Tk), p_true)
+        h_dem = float(b.terrain().height_at(q_true[0], q_true[1])[0])
+        sh = spot_height(b.ws, b.station, b.model, q_true[0], q_true[1], h_dem) if np.isfinite(h_dem) else np.nan
+        dz_dem, dz_st = 100 * (h_dem + q_true[2]), 100 * (sh + q_true[2])
+        # where k's own products show the target (the true ground's look found on k's DOM, as the scientist's pick
+        # finds it on i's), k's DEM height there: the best a re-identification on k's products can do; its miss
+        pk_view, _ = scientist_pick(build, Path(tr.station(k).workspace), k, tid, p_true, b.terrain(),
+                                    truths.setdefault(k, truth_terrain(build, k)))
+        miss_v = e_v = float("nan")
+        if pk_view is not None:
+            r_view = transform_points(invert_T(T_tel_k), pk_view.p_site)
+            cv = plan_command(b.model, Target(id=tid, rover_m=tuple(float(x) for x in r_view),
+                                              range_m=(1.0, 15.0)), b.T_site_rover, b.settings, b.current_mast_deg)
+            miss_v = on_truth(cv, truth, p_true)[0]
+            if isinstance(d.decision, Command):  # the re-identified point from k's own view of the target (cm)
+                e_v = 100 * float(np.hypot(*(transform_points(T_tel_k, np.array(d.decision.target.rover_m))[:2]
+                                             - pk_view.p_site[:2])))
         if isinstance(d.decision, Command):  # the commanded point against the truth, in k's DEM frame (cm)
-            e_cmd = 100 * float(np.linalg.norm(transform_points(T_tel_k, np.array(d.decision.target.rover_m))
-                                               - transform_points(T_tel_k @ invert_T(Tk), p_true)))
+            q_cmd = transform_points(T_tel_k, np.array(d.decision.target.rover_m))
+            e_cmd = 100 * float(np.linalg.norm(q_cmd - q_true))
+            e_h, e_z = 100 * float(np.hypot(*(q_cmd[:2] - q_true[:2]))), 100 * float(q_true[2] - q_cmd[2])
             s_cmd = 100 * d.decision.target.sigma_m
+            # the split: the commanded point with only its horizontal error, then with only its height error
+            def miss_of(q):
+                r = transform_points(invert_T(T_tel_k), q)
+                c = plan_command(b.model, Target(id=tid, rover_m=tuple(float(x) for x in r), range_m=(1.0, 15.0)),
+                                 b.T_site_rover, b.settings, b.current_mast_deg)
+                return on_truth(c, truth, p_true)[0]
+            miss_h = miss_of(np.array([q_cmd[0], q_cmd[1], q_true[2]]))
+            miss_z = miss_of(np.array([q_true[0], q_true[1], q_cmd[2]]))
         else:
             e_cmd = s_cmd = float("nan")
         e_pick = 100 * float(np.linalg.norm(pt.p_site[:2] - transform_points(T_dem_true, p_true)[:2]))
@@ -269,14 +350,15 @@ def bench(name: str, max_per_back: int) -> list[dict]:
         print(f"  {tid:<10}{back:>5} {i:>4}{k:>3} {np.linalg.norm(p_true[:2] - Ti[:2, 3]):6.1f}"
               f"{np.linalg.norm(p_true[:2] - Tk[:2, 3]):6.1f} | {e_pick:8.1f} {conn:<32}| {'yes' if used else 'no':>5}{moved:9.1f}{e_cmd:7.1f}{s_cmd:7.1f}"
               f"{miss:8.1f}{'yes' if inside else 'NO':>4} | {ok_c:>9}{miss_c:8.1f}{'yes' if inside_c else 'NO':>4}"
-              f" | {miss_x:8.1f}  ({time.perf_counter() - t0:.1f} s)", flush=True)
+              f" | {miss_x:8.1f} | {e_h:5.1f}{e_z:6.1f}{miss_h:7.1f}{miss_z:7.1f} | {dz_dem:6.1f}{dz_st:6.1f} | {e_v:6.1f}{miss_v:7.1f}  ({time.perf_counter() - t0:.1f} s)",
+              flush=True)
         if not isinstance(d.decision, Command):
             print(f"      refused: {d.decision.check}: {d.decision.reason[:200]} ... {d.decision.reason[-200:]}")
         elif not used:
             print(f"      {d.position.get('reidentification', '')}")
         rows.append({"scenario": name, "target": tid, "back": back, "from": i, "to": k, "reid_used": used,
                      "commanded": isinstance(d.decision, Command), "miss": miss, "inside": inside,
-                     "miss_catalogue": miss_c, "inside_catalogue": inside_c, "miss_exact": miss_x,
+                     "miss_catalogue": miss_c, "inside_catalogue": inside_c, "miss_exact": miss_x, "miss_kview": miss_v,
                      "far_pick": tid.startswith("far_")})
     return rows
 
@@ -302,7 +384,8 @@ def summary(rows: list[dict]) -> None:
         print(f"  far-field picks ({len(far)}): miss after re-identification {st(m)} (goal <= {MISS_GOAL_PX:g}, "
               f"{int(np.sum(m <= MISS_GOAL_PX))} of {len(far)} within it); catalogue position: {st(mc)}; "
               f"{sum(x['reid_used'] for x in far)} of {len(far)} re-identified; "
-              f"the floor (the true point in k's rover frame, k's planning rover): {st(np.array([x['miss_exact'] for x in far]))}")
+              f"the floor (the true point in k's rover frame, k's planning rover): {st(np.array([x['miss_exact'] for x in far]))}; "
+              f"k's own view of the target commanded: {st(np.array([x['miss_kview'] for x in far]))}")
     other = [x for x in rows if not x["far_pick"]]
     for x in other:
         print(f"  {x['scenario']} {x['target']} ({x['back']} back, {x['from']} -> {x['to']}): "
