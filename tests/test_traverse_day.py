@@ -95,8 +95,9 @@ def test_the_day_hands_over_as_the_verb_does(chain_runs, day_in_traverse, tmp_pa
 def test_a_rebuilt_traverse_keeps_each_days_registration_as_measured(chain_runs, day_in_traverse):  # noqa: F811
     """C's day was posed from the traverse of A, B; that folder is then rebuilt with C (the loop closure A -> C
     moves B) and rebuilt again: the same edges both times -- C's day's registration is relative to the pose of B
-    it was measured against (its prior less the drive), not to B as the traverse being rebuilt now poses it (run
-    last: it rewrites the traverse C's day was posed from)."""
+    it was measured against (its prior less the drive), not to B as the traverse being rebuilt now poses it; the
+    second build reuses the first's loop-closure attempt instead of registering A and C again (run last: it
+    rewrites the traverse C's day was posed from)."""
     from pipeline.app.traverse import build_traverse
     from pipeline.traverse.model import Traverse
 
@@ -106,7 +107,11 @@ def test_a_rebuilt_traverse_keeps_each_days_registration_as_measured(chain_runs,
     one = build_traverse(ws, root / "tr", loop_closures=True, products=False)
     assert any(e.detail.get("loop_closure") for e in one.edges)
     assert np.linalg.norm(one.pose_in("B", "site_mini")[0][:3, 3] - before[:3, 3]) > 1e-5  # B moved
-    two = build_traverse(ws, root / "tr", loop_closures=True, products=False)
+    msgs: list[str] = []
+    two = build_traverse(ws, root / "tr", loop_closures=True, products=False, log=msgs.append)
+    # the update reuses the loop-closure attempts the last build made (the products unchanged): none registered
+    assert any(m.startswith("loop closure A -> C: passed (as the last build found it") for m in msgs), msgs
+    assert not any("predicted shared ground" in m for m in msgs), msgs
     assert [(e.kind, e.from_station, e.to_station) for e in one.edges] == \
         [(e.kind, e.from_station, e.to_station) for e in two.edges]
     for a, b in zip(one.edges, two.edges):

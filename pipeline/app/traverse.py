@@ -162,6 +162,50 @@ def loop_candidates(cache: StationCache, wss: list[Path], poses: dict[str, np.nd
     return sorted(out, key=lambda c: (-c[0], c[1]))
 
 
+#: a loop-closure attempt of an earlier build is reused while its prior (the two stations' relative pose under
+#: the graph) is within these of the one now: the registration is measured from the two stations' features, the
+#: prior only seeds its windows (the graph moves it by the corrections of the edges added since)
+REUSE_PRIOR_M, REUSE_PRIOR_DEG = 0.02, 0.05
+
+
+def _try_key(cache: StationCache, ws_from: Path, ws_to: Path) -> str:
+    """What a registration of two workspaces' stations reads: their stereo, features and DEM stage keys, the
+    registering station's displacement settings, the registration's code."""
+    import hashlib
+    import json
+
+    from pipeline.run.codehash import code_key, module_closure
+    from pipeline.run.workspace import Workspace
+
+    keys = [(Workspace(w).manifest(n) or {}).get("key", "missing") for w in (ws_from, ws_to)
+            for n in ("stereo", "features", "dem")]
+    s = cache.day(ws_to).settings.displacement.model_dump(mode="json")
+    return hashlib.sha256(json.dumps([keys, s, code_key(module_closure("stages.displacement.estimate"))],
+                                     sort_keys=True).encode()).hexdigest()
+
+
+def _earlier_tries(out: str | Path) -> list[dict]:
+    """The loop-closure attempts the traverse last built in ``out`` recorded (none when there is none)."""
+    try:
+        return list(Traverse.load(out).solver.get("loop_tries", []))
+    except BadInput:
+        return []
+
+
+def _reusable(tries: list[dict], i: str, k: str, key: str, Z_prior: np.ndarray) -> dict | None:
+    """The earlier attempt of ``i`` -> ``k`` with the same key and a prior near ``Z_prior`` (None: register)."""
+    from scipy.spatial.transform import Rotation
+
+    for t in tries:
+        if (t.get("from"), t.get("to"), t.get("key")) != (i, k, key):
+            continue
+        P = np.asarray(t["prior"], float)
+        d_rot = np.degrees(np.linalg.norm(Rotation.from_matrix(P[:3, :3].T @ Z_prior[:3, :3]).as_rotvec()))
+        if np.linalg.norm(P[:3, 3] - Z_prior[:3, 3]) <= REUSE_PRIOR_M and d_rot <= REUSE_PRIOR_DEG:
+            return t
+    return None
+
+
 def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: list[str] = (),
                    loop_closures: bool = True, loop_radius_m: float | None = None, max_loop_tries: int | None = None,
                    register_drives: bool = True, products: bool = True,
@@ -174,6 +218,9 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
     displacement's own shared-ground model, the pairs' stereo footprints; the most shared ground first, the next
     if that one fails, up to ``max_loop_tries``, None: all; ``loop_radius_m``: an extra cap on the distance, None:
     the footprints alone decide); passed ones enter the graph as edges (the rover back near earlier ground).
+    An attempt the traverse last built in ``out`` made (``solver.loop_tries``) is reused, not registered again,
+    while the two workspaces' products are unchanged and its prior is near (:data:`REUSE_PRIOR_M`): updating a
+    traverse with its next station registers that station's loop closures only.
     ``products``: the traverse's products in ``out/products`` (:mod:`pipeline.traverse.products`: the DEM/DOM
     mosaic in the first site frame, which station each cell came from and its pose sigma, the path with 3-sigma
     ellipses as PNG and GeoJSON, the targets by status); the options are recorded in ``solver.options`` (a replay
@@ -254,17 +301,35 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
         T_chain.append(T_chain[-1] @ Z)
 
     sol = solve(ids, tel[0][0], tel[0][1], edges, dict(zip(ids, T_chain)))
+    tries: list[dict] = []  # every loop-closure attempt (kept in solver.loop_tries: the next build reuses them)
     if loop_closures:
         linked = {(e.i, e.j) for e in edges if e.i != e.j} | {(e.j, e.i) for e in edges}
         found = []
+        earlier = _earlier_tries(out)
         for k in range(2, len(ids)):
             cands = loop_candidates(cache, wss, sol.poses, ids, k, [i for i in range(k - 1)
                                                                     if (ids[i], ids[k]) not in linked],
                                     loop_radius_m)
             for shared_m2, dist_m, i in cands[:max_loop_tries]:  # the most shared ground first, until one registers
+                key = _try_key(cache, wss[i], wss[k])
+                Z_prior = invert_T(sol.poses[ids[i]]) @ sol.poses[ids[k]]
+                old = _reusable(earlier, ids[i], ids[k], key, Z_prior)
+                if old is not None:  # this attempt made by an earlier build: its outcome, not a second registration
+                    tries.append(old)
+                    log(f"loop closure {ids[i]} -> {ids[k]}: {'passed' if old['edge'] else 'refused'} (as the last "
+                        f"build found it: the two stations' products unchanged, the prior within "
+                        f"{REUSE_PRIOR_M * 100:g} cm and {REUSE_PRIOR_DEG:g} deg)")
+                    if old["edge"] is None:
+                        continue
+                    e = Edge.model_validate(old["edge"])
+                    found.append(Between(ids[i], ids[k], e.pose.matrix, e.pose.cov))
+                    records.append(e)
+                    break
                 rec = register(wss[i], sol.poses[ids[i]], wss[k], sol.poses[ids[k]], sol.covs[ids[k]], cache)
                 log(f"loop closure {ids[i]} -> {ids[k]} ({dist_m:.1f} m, {shared_m2:.1f} m2 predicted shared ground): "
                     f"{'passed' if rec.passed else 'refused: ' + (rec.reason or '')}")
+                t = {"from": ids[i], "to": ids[k], "key": key, "prior": Z_prior.tolist(), "edge": None}
+                tries.append(t)
                 if usable(rec):
                     Z, C = relative(sol.poses[ids[i]], rec.T_site_rover, rec.cov)
                     found.append(Between(ids[i], ids[k], Z, C))
@@ -273,6 +338,7 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
                                         detail={"loop_closure": True, "inliers": rec.inliers, "rms_px": rec.rms_px,
                                                 "failed_gates": rec.failed_gates,
                                                 "predicted_shared_m2": round(shared_m2, 2)}))
+                    t["edge"] = records[-1].model_dump(mode="json")
                     break
         if found:
             edges += found
@@ -331,7 +397,8 @@ def build_traverse(workspaces: list[str | Path], out: str | Path, new_frames: li
                           "error_after": sol.error_after, "edges": len(edges), "marginals": sol.marginals,
                           "options": {"new_frames": list(new_frames), "loop_closures": loop_closures,
                                       "loop_radius_m": loop_radius_m, "max_loop_tries": max_loop_tries,
-                                      "register_drives": register_drives}})
+                                      "register_drives": register_drives},
+                          "loop_tries": tries})
     # targets: each station's own picks (made in its telemetry frame), moved onto its solved pose, in its frame
     for k, (sid, w) in enumerate(zip(ids, wss)):
         if not picks_exist(w):
