@@ -15,8 +15,9 @@ descendants (the report's drawing processes, the render pool).  Stage seconds co
 ``run_log.json``.  Every ratio is against the smallest case of its axis, measured in the same run (the machine
 may be shared: compare ratios, not seconds across runs).  The aim stage per target is printed amortised (aim
 seconds / targets) and marginal (the extra seconds per extra target between the smallest and largest target
-case); goal <= 5 ms.  The sample's own day (A, then B with the hand-off) is run the same way for its peak RSS
-(goal <= 3 GiB).
+case); goal <= 5 ms.  The report stage is printed against the targets too (its maps label what fits; it
+draws the MSCam previews of the first 20 commands).  The sample's own day (A, then B with the hand-off) is run
+the same way for its peak RSS (goal <= 3 GiB).
 
     .venv/bin/python benchmarks/bench_cost.py [--quick] [--no-sample] [--live-memory] [--rebuild] [--axes AXIS ...] [--keep DIR]
 
@@ -374,6 +375,13 @@ def format_table(records: list[DayRecord], base: dict) -> str:
         for r in staged:
             lines.append(f"  {case_name(r.case):>16}: " + " ".join(f"{k} {v / GIB:.2f}" for k, v in
                                                                    r.stage_rss_bytes.items()))
+    rows = axis_rows(records, base, "targets")
+    if rows:  # the report stage against the targets (its maps label what fits; MSCam previews of the first 20)
+        r0 = rows[0]["record"].stages.get("report", float("nan"))
+        lines.append("report stage against the targets (goal: growing no faster than them): " + ", ".join(
+            f"{x['value']} targets {x['record'].stages.get('report', float('nan')):.1f} s "
+            f"(x{x['record'].stages.get('report', float('nan')) / r0:.2f}; {x['record'].commands} commands)"
+            for x in rows))
     aim = aim_per_target(records, base)
     if aim["amortised_ms"]:
         am = ", ".join(f"{n} targets {v:.2f}" for n, v in aim["amortised_ms"].items())

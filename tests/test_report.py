@@ -501,3 +501,80 @@ def test_the_pictures_drawn_on_two_processes_are_the_bytes_drawn_in_one(mini_run
         out[w] = {p.name: p.read_bytes() for p in sorted(md.parent.iterdir())}
     assert out[1].keys() == out[2].keys() and len(out[1]) == 3 + 2 * len(sheet["commands"])
     assert out[1] == out[2]
+
+
+def test_the_box_grid_finds_every_overlap_a_test_of_every_box_finds():
+    """The grid of placed label boxes (the map's near-linear label placement) answers as a test against every box
+    would: boxes of many sizes, some spanning many cells, some only touching (no overlap)."""
+    from stages.sheet.site_map import _BoxGrid
+
+    rng = np.random.default_rng(7)
+    lo = rng.uniform(-200, 800, (600, 2))
+    boxes = np.column_stack([lo, lo + rng.uniform(1, 150, (600, 2))])
+    g = _BoxGrid(cell_px=48.0)
+    for b in boxes[:100]:
+        g.add(b)
+    b0 = boxes[0]
+    queries = boxes[100:].tolist() + [b0.tolist(), [b0[2], b0[1], b0[2] + 5, b0[3]], [b0[0], b0[3], b0[2], b0[3] + 9]]
+    answers = []
+    for q in queries:
+        want = any(min(q[2], b[2]) > max(q[0], b[0]) and min(q[3], b[3]) > max(q[1], b[1]) for b in boxes[:100])
+        assert g.hits(np.array(q)) == want, q
+        answers.append(want)
+    assert 50 < sum(answers) < len(answers) - 50  # both answers tested, many times
+
+
+def test_a_map_of_hundreds_of_targets_labels_those_it_has_room_for_and_no_label_overlaps(day_a):
+    """200 targets in a 5 m fan: every marker drawn, labels never overlapping one another or a marker; the ones
+    with no room left off, counted in the legend (before: every label placed, over others when it had to)."""
+    import copy
+
+    from stages.sheet.site_map import MapTarget
+
+    ctx, _, scene = day_a
+    scene = copy.deepcopy(scene)
+    rng = np.random.default_rng(31)
+    rn, re_ = scene.rover_ne
+    h = np.deg2rad(scene.rover_heading_deg)
+    r, th = rng.uniform(1.5, 6.0, 200), rng.uniform(-1.0, 1.0, 200)
+    for k in range(200):
+        scene.targets.append(MapTarget(id=f"crowd_{k:03d}", kind="commanded",
+                                       ne_m=(rn + r[k] * np.cos(h + th[k]), re_ + r[k] * np.sin(h + th[k]))))
+    fig = draw_site_map(scene, ctx.terrain(), "dom")
+    art = _artists(fig)
+    assert all(f"commanded:crowd_{k:03d}" in art for k in range(200))
+    labels, boxes = _label_boxes(fig)
+    assert _overlaps(boxes) == []
+    ax = fig.axes[0]
+    k = fig.dpi / 72.0
+    from matplotlib.transforms import Bbox
+
+    markers = [Bbox.from_extents(*(ax.transData.transform(t.ne_m[::-1]) - 6 * k),
+                                 *(ax.transData.transform(t.ne_m[::-1]) + 6 * k)) for t in scene.targets if t.ne_m]
+    assert all(i >= len(markers) or j < len(markers) for i, j, _ in _overlaps(markers + boxes)), "a label on a marker"
+    n_all = len([t for t in scene.targets if t.ne_m is not None]) + 1 + len(scene.drive_spots) + len(scene.earlier)
+    assert 30 <= len(labels) < n_all and len(labels) + len(fig.unlabelled) == n_all
+    legend = " ".join(t.get_text() for t in fig.legends[0].get_texts())
+    assert f"{len(fig.unlabelled)} of {n_all} labels left off for want of room" in legend
+    # with no room for all, the rover, the drive spots and the refusals are labelled first (the commands after)
+    texts = {t.get_text() for t in labels}
+    assert f"rover at {scene.station}" in texts and scene.drive_spots
+    assert all(any(t.startswith(f"drive spot for {d.target_id}") for t in texts) for d in scene.drive_spots)
+    assert all(any(x.startswith(f"{t.id}\nrefused") for x in texts) for t in scene.targets if t.kind == "refused")
+
+
+def test_a_report_of_more_commands_than_it_previews_names_the_others(mini_runs, day_a, tmp_path):
+    ctx, sheet, scene = day_a
+    ids = [c["target_id"] for c in sheet["commands"]]
+    assert len(ids) >= 2
+    md = write_report(tmp_path, ctx.terrain(), sheet, ctx.model, ctx.station.T_site_rover(), scene, workers=1,
+                      max_previews=1)
+    text = md.read_text()
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == sorted(
+        ["dom_targets.png", "hillshade.png", f"mscam_{ids[0]}_figure.png", f"mscam_{ids[0]}.png"])
+    assert set(re.findall(r"\]\(([^)]+\.png)\)", text)) == {"dom_targets.png", "hillshade.png",
+                                                         f"mscam_{ids[0]}_figure.png", f"mscam_{ids[0]}.png"}
+    assert f"### The other {len(ids) - 1} commands (no preview drawn here)" in text
+    assert text.rstrip().endswith(", ".join(ids[1:]) + ".") and "POST /api/preview" in text
+    for tid in ids:  # every command still in the table
+        assert f"| {tid} |" in text

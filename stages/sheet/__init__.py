@@ -10,7 +10,8 @@ ROI block footprint on the DEM, hand-overs from the previous station (magenta),
 each refused target with its check (red X), and the advised drive spot of an
 out-of-range target (orange star, heading arrow, dashed drive line). Nodata is
 striped pale blue, never a grey that could pass for dark ground.
-`mscam_ID_figure.png` is the predicted MSCam view of each command (rebuilt
+`mscam_ID_figure.png` is the predicted MSCam view of each command (of the first 20;
+a day of more lists the others, which the picking page renders on demand) (rebuilt
 DEM + DOM, never truth) on MSCam pixel axes with the 64 ROI windows numbered,
 the block outlined, the aim point, the predicted target with its 3σ, and a title
 with target, yaw/pitch and range; `mscam_ID.png` is the plain 1/4-scale view

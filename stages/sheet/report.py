@@ -4,7 +4,10 @@
   of the frame the DEM was built in, with scale bar, north arrow, legend, the rover, every target
   (commanded with its ROI footprint, handed over, refused with its check) and the advised drive spots.
 - ``mscam_ID_figure.png``: the annotated MSCam preview of each command (:mod:`.mscam_figure`);
-  ``mscam_ID.png`` is the same view at 1/4 scale, pixel-aligned, as the picking page shows it.
+  ``mscam_ID.png`` is the same view at 1/4 scale, pixel-aligned, as the picking page shows it.  Drawn for
+  the first :data:`MAX_PREVIEWS` commands of the sheet (every command of an ordinary day); a day of more
+  commands lists the others, whose views the picking page renders on demand (0.3 s a command: a day of
+  1000 would spend minutes drawing pictures nobody opens).
 
 Previews are rendered from the rebuilt terrain (DEM surface textured with the
 DOM), never from truth: they show what the plan expects to see.  Targets are
@@ -36,6 +39,9 @@ from pipeline.run.memory import keep_freed_memory
 from .mscam_figure import draw_mscam_figure
 from .mscam_view import footprint, mscam_preview, mscam_rays, mscam_render
 from .site_map import DriveSpot, EarlierStation, MapScene, MapTarget, draw_site_map
+
+#: the commands whose MSCam previews the report draws (the first of the sheet); the others are listed
+MAX_PREVIEWS = 20
 
 
 @dataclass
@@ -162,15 +168,16 @@ def _draw_all(jobs: list[tuple[str, str]], workers: int, data: dict) -> list[byt
 
 
 def write_report(out: Path, terrain: TerrainProducts, sheet: Sheet, model: RoverModel, T_site_rover_dem: np.ndarray,
-                 scene: MapScene, extra: dict | None = None, workers: int | None = None) -> Path:
+                 scene: MapScene, extra: dict | None = None, workers: int | None = None,
+                 max_previews: int = MAX_PREVIEWS) -> Path:
     """``out/report.md`` with its pictures (see the module doc); returns the Markdown path.
 
-    The MSCam views are ray-cast here; the pictures are drawn on ``workers`` forked processes
-    (:func:`report_workers` by default), the same bytes as in-process.
+    The MSCam views (of the first ``max_previews`` commands) are ray-cast here; the pictures are drawn on
+    ``workers`` forked processes (:func:`report_workers` by default), the same bytes as in-process.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    commands = {c.target_id: c for c in sheet.commands}
+    commands = {c.target_id: c for c in sheet.commands[:max_previews]}
     rays = mscam_rays(model) if commands else None
     renders = {tid: mscam_render(model, terrain, T_site_rover_dem, c, rays=rays) for tid, c in commands.items()}
     maps = (("dom", "dom_targets.png"), ("hillshade", "hillshade.png"))
@@ -187,6 +194,7 @@ def write_report(out: Path, terrain: TerrainProducts, sheet: Sheet, model: Rover
     for k, v in (extra or {}).items():
         lines += ["", f"## {k}", "", v]
     lines += _terrain_section(scene, files) + _preview_section(sheet, previews, model)
+    lines += _undrawn_previews(sheet, previews)
     md = out / "report.md"
     atomic_write_text(md, "\n".join(lines) + "\n")
     return md
@@ -280,6 +288,21 @@ def _preview_section(sheet: Sheet, previews: dict, model: RoverModel) -> list[st
              "target, yaw/pitch, range and allowed range, windows, 3σ and margin. The plain 1/4-scale view (as on "
              "the picking page) is linked under each figure.", ""]
     for c in sheet.commands:
+        if c.target_id not in previews:  # beyond the first MAX_PREVIEWS: listed after (_undrawn_previews)
+            continue
         fig, raw = previews[c.target_id]
         lines += [f"![{c.target_id}]({fig})", "", f"[{c.target_id}: plain view]({raw})", ""]
     return lines
+
+
+def _undrawn_previews(sheet: Sheet, previews: dict) -> list[str]:
+    """The commands beyond the first :data:`MAX_PREVIEWS`, named, with where their views are drawn."""
+    rest = [c.target_id for c in sheet.commands if c.target_id not in previews]
+    if not rest:
+        return []
+    return ["", f"### The other {len(rest)} commands (no preview drawn here)", "",
+            f"This report draws the MSCam previews of the sheet's first {len(previews)} commands only (drawing "
+            "each takes a third of a second). The picking page draws any target's plain view on demand "
+            "(`mastaim serve WS`: pick the target and Aim, or `POST /api/preview`), aimed by the same code on the "
+            "same terrain; their commands are in the table above: "
+            + ", ".join(rest) + "."]

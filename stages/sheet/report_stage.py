@@ -87,7 +87,7 @@ class ReportStage(Stage):
         return {"rover:mscam": chain_part(ctx.model, ctx.model.mscam.name), "station.yaml": ctx.station.root / "station.yaml"}
 
     def run(self, ctx, out: Path, progress):
-        from .report import build_scene, earlier_stations, write_report
+        from .report import MAX_PREVIEWS, build_scene, earlier_stations, write_report
 
         extra = {}
         rec = load_displacement(ctx.ws) if self.cross_station and displacement_exists(ctx.ws) else None
@@ -98,4 +98,4 @@ class ReportStage(Stage):
                             handover_from=ctx.previous.station.id if ctx.previous is not None else None,
                             earlier=earlier_stations(ctx.previous, rec, T_dem))
         md = write_report(out, terrain, sheet, ctx.model, T_dem, scene, extra)
-        return {"markdown": md.name, "pictures": 2 + 2 * len(sheet.commands)}
+        return {"markdown": md.name, "pictures": 2 + 2 * min(len(sheet.commands), MAX_PREVIEWS)}

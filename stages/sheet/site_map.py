@@ -10,12 +10,14 @@ from them to this station (dash-dotted).  Nodata is striped pale blue
 (:mod:`.grey_raster`), never a grey.  Artists carry ``gid``s (``rover``,
 ``commanded:ID``, ``handover:ID``, ``refused:ID``, ``footprint:ID``, ``drive:ID``, ``station:ID``,
 ``traverse``)
-so that tests and tools can find them.
+so that tests and tools can find them.  Labels never overlap: on a crowded map (hundreds of targets)
+those with no room are left off and counted in the legend (:class:`_Labels`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Literal
 
 import cv2
@@ -209,6 +211,10 @@ def draw_site_map(scene: MapScene, terrain: TerrainProducts, layer: Literal["dom
     handles += _draw_targets(ax, scene, labels)
     handles += _draw_drive_spots(ax, scene, arrow_m, labels)
     labels.place(ax)
+    fig.unlabelled = labels.unplaced  # the labels left off for want of room (see _Labels)
+    if labels.unplaced:
+        handles.append(Line2D([], [], linestyle="none", label=f"{len(labels.unplaced)} of {len(labels.todo)} labels "
+                              "left off for want of room\n(their markers drawn; every target is in the report)"))
     # scale bar and north arrow (north is up: the axes are site N/E)
     scale = _nice((extent[1] - extent[0]) / 6)
     bar = AnchoredSizeBar(ax.transData, scale, f"{scale:g} m", "lower right", pad=0.5, borderpad=0.6, sep=4,
@@ -231,27 +237,76 @@ def draw_site_map(scene: MapScene, terrain: TerrainProducts, layer: Literal["dom
     return fig
 
 
+class _BoxGrid:
+    """Axis-aligned boxes (x0, y0, x1, y1, display px) in a uniform grid of cells: a box is tested against the
+    boxes sharing a cell with it only, so placing n labels costs O(n) box tests, not O(n^2)."""
+
+    def __init__(self, cell_px: float = 48.0):
+        self.cell = cell_px
+        self.boxes: list[np.ndarray] = []
+        self.cells: dict[tuple[int, int], list[int]] = {}
+
+    def _span(self, box) -> tuple[range, range]:
+        c = self.cell
+        return (range(int(np.floor(box[0] / c)), int(np.floor(box[2] / c)) + 1),
+                range(int(np.floor(box[1] / c)), int(np.floor(box[3] / c)) + 1))
+
+    def add(self, box: np.ndarray) -> None:
+        k = len(self.boxes)
+        self.boxes.append(box)
+        xs, ys = self._span(box)
+        for i in xs:
+            for j in ys:
+                self.cells.setdefault((i, j), []).append(k)
+
+    def hits(self, box) -> bool:
+        """Whether ``box`` overlaps a box added (a positive area: boxes that only touch do not)."""
+        c = self.cell
+        for i in range(int(np.floor(box[0] / c)), int(np.floor(box[2] / c)) + 1):
+            for j in range(int(np.floor(box[1] / c)), int(np.floor(box[3] / c)) + 1):
+                for k in self.cells.get((i, j), ()):
+                    b = self.boxes[k]
+                    if min(box[2], b[2]) > max(box[0], b[0]) and min(box[3], b[3]) > max(box[1], b[1]):
+                        return True
+        return False
+
+
 class _Labels:
     """Marker labels, placed last and greedily in the order added: each at the first candidate position around
-    its marker (the four corners next to it, then rings of eight directions ever farther out) where its text box,
-    measured by the renderer, overlaps no marker and no label placed before, inside the map if it can be.  A
-    label set off its marker's corner is tied to it by a leader line.  Text artists carry ``gid`` ``label:<k>``
-    (k: the order added), their marker's box ``label_anchor_box_px``."""
+    its marker (the four corners next to it, then rings of eight directions ever farther out) where its text box
+    overlaps no marker and no label placed before, inside the map if it can be.  When some label finds no such
+    position, the labels are placed again by priority (the rover, stations and drive spots, then refusals and
+    hand-overs, then the commands) and those still without one are left off (their markers drawn; the legend
+    counts them): labels never overlap, and a map of hundreds of targets labels those it has room for, as map
+    labelling engines do.  A label set off its marker's corner is
+    tied to it by a leader line.  Text artists carry ``gid`` ``label:<k>`` (k: the order added), their marker's
+    box ``label_anchor_box_px``; ``unplaced`` lists the texts left off.
+
+    The text box is measured by the renderer once per label; every other candidate's box is the same box moved
+    (its offset and alignment), and the overlap tests go through a grid of the boxes placed (:class:`_BoxGrid`):
+    near-linear in the number of labels."""
 
     CORNERS = ((8, 6, "left", "bottom"), (8, -6, "left", "top"), (-8, 6, "right", "bottom"), (-8, -6, "right", "top"))
     RINGS_PT = (16, 26, 38, 52, 68, 86, 108)
     FONT_PT = 8.0
     MARKER_HALF_PT = 7.0
     PAD_PX = 1.5  # the text's stroke (path effect) beyond its glyph box
+    HA = {"left": 0.0, "center": 0.5, "right": 1.0}  # the anchor's place across the box
+    VA = {"bottom": 0.0, "center": 0.5, "top": 1.0}
 
     def __init__(self):
         self.todo: list[tuple[float, float, str, str, int]] = []
+        self.priority: list[int] = []
+        self.unplaced: list[str] = []
 
-    def add(self, e: float, n: float, text: str, color: str, first: int = 0) -> None:
+    def add(self, e: float, n: float, text: str, color: str, first: int = 0, priority: int = 0) -> None:
+        """``priority``: the order (lowest first) labels are placed in when there is no room for all."""
         self.todo.append((e, n, text, color, first))
+        self.priority.append(priority)
 
     @classmethod
-    def candidates(cls, first: int) -> list[tuple[float, float, str, str, bool]]:
+    @lru_cache(maxsize=8)
+    def candidates(cls, first: int) -> tuple[tuple[float, float, str, str, bool], ...]:
         """(dx_pt, dy_pt, ha, va, leader) in the order tried."""
         out = [(*cls.CORNERS[(first + i) % 4], False) for i in range(4)]
         for i, r in enumerate(cls.RINGS_PT):
@@ -261,7 +316,7 @@ class _Labels:
                 ha = "left" if c > 0.3 else "right" if c < -0.3 else "center"
                 va = "bottom" if s_ > 0.3 else "top" if s_ < -0.3 else "center"
                 out.append((round(r * c, 2), round(r * s_, 2), ha, va, True))
-        return out
+        return tuple(out)
 
     def place(self, ax) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -272,38 +327,63 @@ class _Labels:
         renderer = fig.canvas.get_renderer()
         k = fig.dpi / 72.0
         frame = ax.get_window_extent(renderer)
-        anchors = np.array([ax.transData.transform((e, n)) for e, n, *_ in self.todo]).reshape(-1, 2)
+        anchors = ax.transData.transform(np.array([(e, n) for e, n, *_ in self.todo], float).reshape(-1, 2))
         m = self.MARKER_HALF_PT * k
-        boxes = [np.r_[a - m, a + m] for a in anchors]  # the markers themselves
-
-        def overlap(box) -> float:
-            return sum(max(0.0, min(box[2], b[2]) - max(box[0], b[0])) * max(0.0, min(box[3], b[3]) - max(box[1], b[1]))
-                       for b in boxes)
-
-        for idx, ((e, n, text, color, first), a) in enumerate(zip(self.todo, anchors)):
-            style = dict(textcoords="offset points", fontsize=self.FONT_PT, color=color, path_effects=STROKE,
-                         fontweight="bold", gid=f"label:{idx}")
-            best = None  # (rank, overlap, candidate, box)
-            for cand in self.candidates(first):
-                dx, dy, ha, va, _ = cand
-                ann = ax.annotate(text, (e, n), xytext=(dx, dy), ha=ha, va=va, **style)
-                bb = ann.get_window_extent(renderer)
-                ann.remove()
-                box = np.array([bb.x0 - self.PAD_PX, bb.y0 - self.PAD_PX, bb.x1 + self.PAD_PX, bb.y1 + self.PAD_PX])
-                inside = frame.x0 <= box[0] and box[2] <= frame.x1 and frame.y0 <= box[1] and box[3] <= frame.y1
-                ov = overlap(box)
-                rank = (ov > 0, not inside)
-                if best is None or (rank, ov) < (best[0], best[1]):
-                    best = (rank, ov, cand, box)
-                if rank == (False, False):
-                    break
-            _, _, (dx, dy, ha, va, leader), box = best
+        marker_boxes = [np.r_[a - m, a + m] for a in anchors]  # the markers themselves
+        sizes = []  # (w, h, rx, ry): each text's box size and the point it is aligned on (display px, candidate 0)
+        for idx, (e, n, text, color, first) in enumerate(self.todo):
+            dx0, dy0, ha0, va0, _ = self.candidates(first)[0]
+            ann = ax.annotate(text, (e, n), xytext=(dx0, dy0), ha=ha0, va=va0, **self._style(color, idx))
+            bb = ann.get_window_extent(renderer)
+            ann.remove()
+            w, h = bb.x1 - bb.x0, bb.y1 - bb.y0
+            sizes.append((w, h, bb.x0 + self.HA[ha0] * w - dx0 * k, bb.y0 + self.VA[va0] * h - dy0 * k))
+        order = list(range(len(self.todo)))
+        spots = self._solve(order, sizes, marker_boxes, frame, k)
+        if any(s_ is None for s_ in spots.values()):
+            # no room for every label: the rover, stations, drive spots, then refusals first, the commands after
+            order = sorted(order, key=lambda i: self.priority[i])
+            spots = self._solve(order, sizes, marker_boxes, frame, k)
+        for idx, (e, n, text, color, first) in enumerate(self.todo):
+            if spots[idx] is None:  # no room anywhere around its marker: left off, never drawn over another
+                self.unplaced.append(text)
+                continue
+            dx, dy, ha, va, leader = spots[idx]
+            style = self._style(color, idx)
             if leader:
                 style["arrowprops"] = dict(arrowstyle="-", color=color, lw=1.0, shrinkA=1.0, shrinkB=m / k + 1.0,
                                            path_effects=[patheffects.withStroke(linewidth=2.2, foreground="black")])
             ann = ax.annotate(text, (e, n), xytext=(dx, dy), ha=ha, va=va, **style)
-            ann.label_anchor_box_px = boxes[idx]
-            boxes.append(box)
+            ann.label_anchor_box_px = marker_boxes[idx]
+
+    def _style(self, color: str, idx: int) -> dict:
+        return dict(textcoords="offset points", fontsize=self.FONT_PT, color=color, path_effects=STROKE,
+                    fontweight="bold", gid=f"label:{idx}")
+
+    def _solve(self, order, sizes, marker_boxes, frame, k) -> dict:
+        """label index -> its candidate (dx, dy, ha, va, leader), or None when no candidate is free."""
+        placed = _BoxGrid()
+        for b in marker_boxes:
+            placed.add(b)
+        out = {}
+        for idx in order:
+            w, h, rx, ry = sizes[idx]
+            best = None
+            for cand in self.candidates(self.todo[idx][4]):
+                dx, dy, ha, va, _ = cand
+                x0, y0 = rx + dx * k - self.HA[ha] * w, ry + dy * k - self.VA[va] * h
+                box = np.array([x0 - self.PAD_PX, y0 - self.PAD_PX, x0 + w + self.PAD_PX, y0 + h + self.PAD_PX])
+                if placed.hits(box):
+                    continue
+                inside = frame.x0 <= box[0] and box[2] <= frame.x1 and frame.y0 <= box[1] and box[3] <= frame.y1
+                if best is None or inside:
+                    best = (cand, box)
+                if inside:
+                    break
+            out[idx] = None if best is None else best[0]
+            if best is not None:
+                placed.add(best[1])
+        return out
 
 
 def _draw_earlier(ax, scene: MapScene, arrow_m: float, labels: _Labels) -> list:
@@ -354,7 +434,7 @@ def _draw_targets(ax, scene: MapScene, labels: _Labels) -> list:
                     markeredgecolor=COLORS["handover"] if t.handover_from else "black", markeredgewidth=1.4,
                     linestyle="none", gid=f"refused:{t.id}", zorder=6)
             labels.add(e, n, f"{t.id}\nrefused: {t.check}" + (f"\n(hand-over from {t.handover_from})" if t.handover_from
-                                                                 else ""), COLORS["refused"])
+                                                                 else ""), COLORS["refused"], priority=1)
             continue
         kinds.add(t.kind)
         c = COLORS[t.kind]
@@ -367,7 +447,8 @@ def _draw_targets(ax, scene: MapScene, labels: _Labels) -> list:
                                   linestyle="-" if t.kind == "commanded" else "--", gid=f"footprint:{t.id}"))
         ax.plot([e], [n], marker="o" if t.kind == "commanded" else "D", markersize=7, color=c, markeredgecolor="black",
                 linestyle="none", gid=f"{t.kind}:{t.id}", zorder=6)
-        labels.add(e, n, t.id + (f"\n(hand-over from {t.handover_from})" if t.kind == "handover" else ""), c)
+        labels.add(e, n, t.id + (f"\n(hand-over from {t.handover_from})" if t.kind == "handover" else ""), c,
+                   priority=2 if t.kind == "commanded" else 1)
     out = []
     if "commanded" in kinds:
         out.append(Line2D([], [], marker="o", color=COLORS["commanded"], markeredgecolor="black", linestyle="none",
