@@ -25,12 +25,15 @@ scale); the start with the most mutual overlap (DEM points near the mesh times m
 rms radii; a fit that shrinks the DEM into the mesh scores low) is refined by point-to-point ICP with scale
 alternating with point-to-plane ICP with a Tukey kernel (5, 3, 2 % of the rms radius). Printed: the scale (mesh
 units per DEM metre), the rotation (angle, axis), the inlier fraction, and every DEM cell's distance to the mesh
-surface in DEM metres per range bin (median, p90, fraction within 0.1 m).  Run on the DEM of the second settings
-variant below (fewer low-texture mismatches); one starting scale (the rms ratio) alone lands in a wrong basin
-on the default-settings DEM (scale 1/11.1 instead of 1/9.4, medians 7-13 cm).
+surface in DEM metres per range bin (median, p90, fraction within 0.1 m).  Run on the DEM of the project's
+settings; one starting scale (the rms ratio) alone lands in a wrong basin on a DEM with the low-texture
+mismatches (scale 1/11.1 instead of 1/9.4, medians 7-13 cm).
 
-The terrain runs twice: with the project's settings (texture threshold 2.5 DN) and with ``min_texture_dn: 5``
-(above this JPEG pair's noise: its smooth sand's and sky's matches are the spikes at 2.5 DN).
+The terrain runs three times: with the project's settings (texture threshold 2.5 DN; matches whose left and right
+windows correlate below ``min_match_ncc`` 0.5 dropped: noise matched to noise), without that correlation check
+(``min_match_ncc: -1``: this JPEG pair's smooth sand and sky pass 2.5 DN on their noise, and those matches are
+the spikes), and without it but with ``min_texture_dn: 5`` (above this pair's noise; a fixed DN cannot fit both
+the simulated PNGs and real JPEGs).
 
     nice .venv/bin/python benchmarks/bench_real_stereo.py
 """
@@ -103,10 +106,13 @@ SETTINGS = """terrain:
   grid: {half_extent_m: 40.0, max_range_m: 40.0, cell_m: 0.05}
 """
 BINS_M = ((5, 10), (10, 12), (12, 15), (15, 20), (20, 25), (25, 30), (30, 40))
-#: the project's stereo settings, and the same with the texture threshold above this JPEG pair's noise (2.5 DN passes
-#: the sky's and the smooth sand's JPEG blocking: their matches are the spikes; 5 DN removes them)
-VARIANTS = (("the default settings (texture threshold 2.5 DN)", SETTINGS),
-            ("min_texture_dn 5", SETTINGS.replace("stereo: {", "stereo: {min_texture_dn: 5.0, ")))
+#: the project's stereo settings (texture threshold 2.5 DN, matches whose windows correlate below 0.5 dropped), and
+#: the same without the correlation check (2.5 DN passes the sky's and the smooth sand's JPEG noise: SGBM matched it
+#: noise to noise, 308 spike cells at 20-30 m) and with a texture threshold above this pair's noise instead
+VARIANTS = (("the default settings (texture threshold 2.5 DN, min_match_ncc 0.5)", SETTINGS),
+            ("min_match_ncc -1 (no correlation check)", SETTINGS.replace("stereo: {", "stereo: {min_match_ncc: -1.0, ")),
+            ("min_match_ncc -1, min_texture_dn 5", SETTINGS.replace("stereo: {", "stereo: {min_match_ncc: -1.0, "
+                                                                     "min_texture_dn: 5.0, ")))
 
 
 def dem_coverage() -> None:
@@ -120,11 +126,12 @@ def dem_coverage() -> None:
         print(f"\nstation archive (no label): azimuth {e.azimuth_deg:.2f}, elevation {e.elevation_deg:.2f}, rover roll "
               f"{e.rover_roll_deg:.2f} deg estimated (ground plane: {e.plane_inlier_fraction:.0%} of {e.n_points} "
               f"points, rms {e.plane_rms_m:.3f} m), {time.perf_counter() - t0:.1f} s")
-        for name, text in VARIANTS:
+        dems = []
+        for k, (name, text) in enumerate(VARIANTS):
             print(f"\nterrain with {name}:")
-            P, rng = terrain(tmp, name, text)
-        # the reference fit on the DEM of the last variant (the stricter texture threshold)
-        reference_fit(P, rng)
+            dems.append(terrain(tmp, f"v{k}", text))
+        # the reference fit on the DEM of the project's settings
+        reference_fit(*dems[0])
 
 
 def terrain(tmp: Path, name: str, text: str) -> tuple[np.ndarray, np.ndarray]:

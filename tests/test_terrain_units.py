@@ -301,7 +301,7 @@ def test_clean_disparity_drops_sky_borders_and_occlusion_edges():
     d = np.full((h, w), 20.0, np.float32)
     d[60:90, 80:83] = np.nan  # the half-occluded strip left of a near object
     d[60:90, 83:120] = 40.0  # the near object
-    s = StereoSettings()
+    s = StereoSettings(min_match_ncc=-1.0)  # the disparity is made up: the images do not match at it (test_stereo_noise)
     out = clean_disparity(d, left, right, s)
     assert out["featureless"] > 0 and np.isnan(d[:25]).all()
     assert np.isnan(d[:, :5]).all() and np.isnan(d[:, -5:]).all()  # image edges

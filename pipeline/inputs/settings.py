@@ -82,6 +82,8 @@ class StereoSettings(_S):
     subpixel_window_px: int = Field(9, ge=0, le=31)  # Lucas-Kanade sub-pixel refinement window (0: SGBM's own, pixel-locked)
     min_texture_dn: float = Field(2.5, ge=0)  # left-window grey std (8-bit DN) below which a match is dropped (sky)
     texture_window_px: int = Field(9, ge=3)
+    min_match_ncc: float = Field(0.5, ge=-1, le=1)  # left vs matched right window NCC below this: noise on noise (-1: off)
+    ncc_max_texture_dn: float = Field(10.0, ge=0)  # ... checked where the left window's grey std is below this
     border_px: int = Field(2, ge=0)  # matches whose window comes this close to an image edge are dropped
     edge_jump_px: float = Field(3.0, ge=0)  # disparity jump that marks an occlusion edge (0: keep edges)
     edge_window_px: int = Field(3, ge=1)  # matches this close to an occlusion edge are dropped

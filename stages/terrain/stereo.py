@@ -85,13 +85,21 @@ def clean_disparity(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, s: S
       left image or, through the match, in the right one (partial windows match anything);
     - edge: within ``edge_window_px`` of a disparity jump of more than ``edge_jump_px`` (an
       occlusion edge, where SGBM's windows carry the near surface's disparity onto the far
-      one: points floating behind rocks).
+      one: points floating behind rocks);
+    - uncorrelated: the left window and the right window the match points at (each pixel at its own disparity)
+      correlate below ``min_match_ncc``: texture is common to both images, noise is not, so a window whose grey
+      levels vary (passing ``min_texture_dn``) but do not recur in the other image matched noise to noise (a
+      JPEG's blocking and a sensor's noise on smooth sand: whatever DN threshold passes real texture on one
+      camera passes another camera's noise).  Checked only where the window's grey std is below
+      ``ncc_max_texture_dn``: well above any noise, SGBM's match holds, and a low correlation there is a
+      window straddling a rock's occluding edge (its near and far sides warp apart), not noise.
     """
     win = s.texture_window_px
     f = left_r.astype(np.float32)
     m = cv2.boxFilter(f, -1, (win, win), borderType=cv2.BORDER_REFLECT)
     m2 = cv2.boxFilter(f * f, -1, (win, win), borderType=cv2.BORDER_REFLECT)
-    flat = np.sqrt(np.maximum(m2 - m * m, 0)) < s.min_texture_dn
+    var_l = np.maximum(m2 - m * m, 0)
+    flat = np.sqrt(var_l) < s.min_texture_dn
     r = s.block_size_px // 2 + s.border_px
     k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
 
@@ -112,9 +120,20 @@ def clean_disparity(d: np.ndarray, left_r: np.ndarray, right_r: np.ndarray, s: S
     edge = np.zeros(d.shape, bool)
     if s.edge_jump_px > 0:
         edge = occlusion_edges(d, s.edge_jump_px, s.edge_window_px)
-    bad = flat | border | edge
+    uncorrelated = np.zeros(d.shape, bool)
+    if s.min_match_ncc > -1:
+        # the window's unmatched pixels sampled at their valid neighbours' mean disparity
+        box = lambda a: cv2.boxFilter(a, -1, (win, win), borderType=cv2.BORDER_CONSTANT)  # noqa: E731
+        n_valid = box(valid.astype(np.float32))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            d_fill = np.where(valid, d, box(np.where(valid, d, 0).astype(np.float32)) / n_valid)
+        mx = np.where(np.isfinite(d_fill), np.arange(w, dtype=np.float32)[None, :] - d_fill, -10.0).astype(np.float32)
+        weak = var_l < s.ncc_max_texture_dn ** 2
+        uncorrelated = valid & weak & (match_ncc(f, m, var_l, right_r, mx, mapy, win) < s.min_match_ncc)
+    bad = flat | border | edge | uncorrelated
     out = {"featureless": int((valid & flat).sum()), "border": int((border & ~flat).sum()),
-           "edge": int((edge & ~flat & ~border).sum())}
+           "edge": int((edge & ~flat & ~border).sum()),
+           "uncorrelated": int((uncorrelated & ~flat & ~border & ~edge).sum())}
     d[bad] = np.nan
     return out
 
@@ -147,3 +166,16 @@ def occlusion_edges(d: np.ndarray, jump_px: float, k: int, reach_px: int = 64) -
                       borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool) & valid
     return edge | band
 
+
+def match_ncc(f: np.ndarray, m: np.ndarray, var_l: np.ndarray, right_r: np.ndarray, mapx: np.ndarray,
+              mapy: np.ndarray, win: int) -> np.ndarray:
+    """The zero-mean normalised correlation of each left window (``f``, its box mean ``m`` and variance ``var_l``)
+    with the right image sampled where each of its pixels matched (``mapx``, ``mapy``: bilinear)."""
+    r = cv2.remap(right_r.astype(np.float32), mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                  borderValue=0)
+    box = lambda a: cv2.boxFilter(a, -1, (win, win), borderType=cv2.BORDER_REFLECT)  # noqa: E731
+    mr = box(r)
+    var_r = np.maximum(box(r * r) - mr * mr, 0)
+    cov = box(f * r) - m * mr
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return cov / np.sqrt(var_l * var_r)

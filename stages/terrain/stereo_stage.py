@@ -1,6 +1,7 @@
 """The stereo stage: rectify each navcam pair from the rover model and match it with SGBM (two passes,
 left-right checked), refine the sub-pixel part (``subpixel``: SGBM's own locks to whole pixels), drop
-matches without information (sky, image borders, occlusion edges); pairs side by side on the cores."""
+matches without information (featureless, noise matched to noise, image borders, occlusion
+edges); pairs side by side on the cores."""
 
 from __future__ import annotations
 
@@ -137,5 +138,6 @@ class StereoStage(Stage):
                 "valid_fraction": [round(r["valid"], 4) for r in res],
                 "removed_featureless": [r["featureless"] for r in res], "removed_border": [r["border"] for r in res],
                 "removed_edge": [r["edge"] for r in res],
+                "removed_uncorrelated": [r["uncorrelated"] for r in res],
                 "epipolar_rms_px": None if rect.residual is None else rect.residual.rms_px,
                 "epipolar_alignment": [r["epipolar"] for r in res]}
