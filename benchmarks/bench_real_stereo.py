@@ -148,7 +148,8 @@ def terrain(tmp: Path, name: str, text: str) -> tuple[np.ndarray, np.ndarray]:
     al = figs["stereo"]["epipolar_alignment"][0]
     print(f"stereo, cloud, dem in {time.perf_counter() - t0:.1f} s; stereo valid {figs['stereo']['valid_fraction'][0]:.1%}"
           f" (epipolar |dy| {al['median_abs_dy_px']:.2f} -> {al['median_abs_dy_after_px']:.2f} px, corrected "
-          f"{al['corrected']}); DEM {figs['dem']['valid_cells']} valid cells")
+          f"{al['corrected']}); DEM {figs['dem']['valid_cells']} valid cells, "
+          f"{figs['dem']['lone_spikes_removed']} lone spike cells made nodata by the dem stage")
     dem, g, _ = read_geotiff(ws / "stages" / "dem" / "dem.tif")
     sig, _, _ = read_geotiff(ws / "stages" / "dem" / "sigma_z.tif")
     d = dem[0] if dem.ndim == 3 else dem
@@ -172,28 +173,12 @@ SPIKE_BINS_M = ((5, 10), (10, 15), (15, 20), (20, 25), (25, 30))
 
 def local_plane_residual(h: np.ndarray, sigma: np.ndarray, cell_m: float, N: np.ndarray, E: np.ndarray,
                          window_m: float = WINDOW_M) -> tuple[np.ndarray, np.ndarray]:
-    """Each cell's height minus a robust plane through the other valid cells of its ``window_m`` square (box sums
-    of the plane's normal equations, the cell itself left out), and the number of cells the plane used.  Robust:
-    the plane is fitted again without the cells the first fit put beyond max(SPIKE_M, SPIKE_K sigma)."""
-    from scipy.ndimage import uniform_filter
+    """Each cell's height minus a robust plane through the other valid cells of its ``window_m`` square
+    (``stages.terrain.grid.local_plane_residual``, the DEM stage's despiking test), and whether it was judged."""
+    from stages.terrain.grid import local_plane_residual as residual
 
-    w = round(window_m / cell_m) | 1
-    ok = np.isfinite(h)
-    x, y = N - N.mean(), E - E.mean()
-    z = np.where(ok, h, 0.0)
-    use = ok.astype(float)
-    for _ in range(2):
-        terms = [use, use * x, use * y, use * x * x, use * x * y, use * y * y, use * z, use * x * z, use * y * z]
-        S = [uniform_filter(t, w, mode="constant") * w * w - t for t in terms]  # window sums without the cell
-        n, sx, sy, sxx, sxy, syy, sz_, sxz, syz = S
-        A = np.stack([np.stack([n, sx, sy], -1), np.stack([sx, sxx, sxy], -1), np.stack([sy, sxy, syy], -1)], -2)
-        rhs = np.stack([sz_, sxz, syz], -1)
-        good = ok & (n >= 10) & (np.abs(np.linalg.det(A)) > 1e-12)
-        coef = np.full(rhs.shape, np.nan)
-        coef[good] = np.linalg.solve(A[good], rhs[good][..., None])[..., 0]
-        res = h - (coef[..., 0] + coef[..., 1] * x + coef[..., 2] * y)
-        use = (ok & ~(np.abs(res) > np.maximum(SPIKE_M, SPIKE_K * sigma))).astype(float)
-    return res, np.where(good, n, 0)
+    res = residual(h.astype(np.float64), sigma.astype(np.float64), cell_m, window_m, SPIKE_M, SPIKE_K)
+    return res, np.isfinite(res)
 
 
 def spikes(h, sigma, cell_m, N, E, rng) -> None:
@@ -295,7 +280,9 @@ def reference_fit(P_ned: np.ndarray, rng: np.ndarray) -> None:
           f"rotation {np.degrees(np.linalg.norm(rv)):.2f} deg about "
           f"[{', '.join(f'{v:+.3f}' for v in rv / max(np.linalg.norm(rv), 1e-12))}]")
     print(f"  point-to-plane ICP (Tukey): inlier fraction {r.fitness:.3f} of {len(S)} thinned DEM points within "
-          f"{0.02 * s_p:.2f} m, inlier rms {r.inlier_rmse * s_p:.3f} m")
+          f"{0.02 * s_p / k:.2f} m, inlier rms {r.inlier_rmse * s_p / k:.3f} m")  # a target unit is s_p / k DEM m
+    print("  distance of every DEM cell to the mesh after the fit (in sample: the fit chose scale, rotation and shift to\n"
+          "  bring these points close; a shape agreement, not an independent accuracy)")
     print("  range bin     points  |d| median  p90 (m)  within 0.1 m")
     for a, b in REF_BINS_M:
         m = (rng >= a) & (rng < b)

@@ -44,18 +44,30 @@ def test_the_aim_stage_per_target_is_amortised_and_marginal():
 
 
 def test_a_day_peak_rss_is_its_own_child_not_the_largest_so_far():
-    big = [sys.executable, "-c", "import os; b = bytearray(os.urandom(1)) * (300 << 20)"]
-    small = [sys.executable, "-c", "pass"]
-    code, _, rss_big, _ = bc.measured_child(big, sample_s=0.02)
+    """Measured from a fresh, small process, as bench_cost measures its days: Linux carries the parent's peak
+    RSS into a child at exec (its maxrss starts at the forking process's high-water mark), so measured from a
+    pytest worker that has grown to a GiB every child would read a GiB."""
+    import json
+    import subprocess
+    from pathlib import Path
+
+    probe = ("import json, sys; from benchmarks import bench_cost as bc\n"
+             "big = [sys.executable, '-c', 'import os; b = bytearray(os.urandom(1)) * (300 << 20)']\n"
+             "small = [sys.executable, '-c', 'pass']\n"
+             "cb, _, rss_big, _ = bc.measured_child(big, sample_s=0.02)\n"
+             "cs, _, rss_small, _ = bc.measured_child(small)\n"
+             "print(json.dumps([cb, rss_big, cs, rss_small]))\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parent.parent).stdout
+    code, rss_big, code_small, rss_small = json.loads(out.splitlines()[-1])
     assert code == 0 and rss_big >= 300 << 20
-    code, _, rss_small, _ = bc.measured_child(small)
-    assert code == 0 and rss_small < 150 << 20  # after a 300 MiB child: not a running maximum over children
+    assert code_small == 0 and rss_small < 150 << 20  # after a 300 MiB child: not a running maximum over children
 
 
 def test_the_peak_is_attributed_to_the_stage_the_runner_says_is_running():
     script = ("import os, sys, time\n"
               "print('stereo: running (never run)', file=sys.stderr, flush=True)\n"
-              "b = bytearray(os.urandom(1)) * (300 << 20); time.sleep(0.5); del b\n"
-              "print('aim: running (never run)', file=sys.stderr, flush=True); time.sleep(0.5)\n")
+              "b = bytearray(os.urandom(1)) * (300 << 20); time.sleep(2.0); del b\n"
+              "print('aim: running (never run)', file=sys.stderr, flush=True); time.sleep(1.5)\n")
     code, _, _, _, by_stage = bc.measured_day([sys.executable, "-c", script], sample_s=0.02)
     assert code == 0 and by_stage["stereo"] >= 300 << 20 and by_stage["aim"] < 150 << 20

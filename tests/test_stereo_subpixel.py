@@ -168,3 +168,18 @@ def test_the_stereo_stage_stores_unlocked_disparities_on_a_mini_station(mini_bui
     by_frac = np.array([e[(f >= k / 8) & (f < (k + 1) / 8)].mean() for k in range(8)])
     assert np.all(np.abs(by_frac - e.mean()) < 0.03), by_frac  # SGBM's own: +-0.1 px
     assert abs(e.mean()) < 0.05 and 0.02 < np.sqrt(np.mean(e**2)) < 0.3
+
+
+def test_an_even_refinement_window_is_refused(tmp_path):
+    """An even box has no centre pixel (cv2's anchor at k/2): the window would sit half a pixel aside and bias
+    sloped ground by half a pixel times the slope; settings refuse it naming the field (exit 2)."""
+    from pipeline.errors import BadInput
+    from pipeline.inputs.settings import Settings
+
+    p = tmp_path / "settings.yaml"
+    for ok in (0, 7, 9):
+        p.write_text(f"terrain:\n  stereo:\n    subpixel_window_px: {ok}\n")
+        assert Settings.load(p).terrain.stereo.subpixel_window_px == ok
+    p.write_text("terrain:\n  stereo:\n    subpixel_window_px: 8\n")
+    with pytest.raises(BadInput, match=r"terrain\.stereo\.subpixel_window_px: an odd window .*not 8"):
+        Settings.load(p)

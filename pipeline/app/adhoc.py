@@ -84,7 +84,11 @@ def _finite_option(values, option: str, lo: float, hi: float) -> None:
 def aim_sheet(req: AimRequest) -> dict:
     """The sheet for the targets of ``req`` (validated inputs; refusals listed, no commands for them)."""
     day = _workspace_day(req) if req.workspace is not None else None
-    settings = Settings.load(req.settings_file) if (req.settings_file is not None or day is None) else \
+    settings_file = req.settings_file
+    if settings_file is None and day is None and req.station is not None \
+            and (Path(req.station) / "settings.yaml").is_file():
+        settings_file = Path(req.station) / "settings.yaml"  # as the day: a station's own settings travel with it
+    settings = Settings.load(settings_file) if (settings_file is not None or day is None) else \
         day.settings.model_copy(deep=True)
     for opt, key, value, kind in (("--joint-sigma-deg", "joint_sigma_deg", req.joint_sigma_deg, JointSigmaDeg),
                                   ("--target-sigma-m", "target_sigma_m", req.target_sigma_m, SigmaM)):

@@ -10,7 +10,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from pipeline.files.strict_io import load_model
 from pipeline.inputs.physical import Iterations, JointSigmaDeg, SigmaM, SolverTolPx, bounds_of
@@ -89,6 +89,14 @@ class StereoSettings(_S):
     edge_window_px: int = Field(3, ge=1)  # matches this close to an occlusion edge are dropped
     workers: int = Field(0, ge=0)  # threads matching pairs side by side (0: the CPUs available, at most 2)
 
+    @field_validator("subpixel_window_px")
+    @classmethod
+    def _centred_window(cls, v: int) -> int:
+        # an even box has no centre pixel: the window would sit half a pixel aside and bias sloped ground
+        if v != 0 and v % 2 == 0:
+            raise ValueError(f"an odd window (or 0: off), not {v}")
+        return v
+
 
 class CloudSettings(_S):
     """Merging and cleaning of the stereo points (open3d)."""
@@ -119,6 +127,12 @@ class GridSettings(_S):
     max_misfit: float = Field(2.0, gt=0)
     fill_holes_cells: int = Field(5, ge=0)  # nodes this close to measured ones are filled (and flagged)
     fill_sigma_per_m: float = Field(0.5, ge=0)  # a filled node's sigma grows by this x its distance to data
+    # a lone cell (no neighbour of its 3 x 3 departing so) more than despike_m and despike_sigma x its sigma_z from a
+    # robust plane through its despike_window_m neighbourhood is a stray point, not ground (a rock covers many
+    # cells): nodata.  despike_m 0: off
+    despike_m: float = Field(0.3, ge=0)
+    despike_sigma: float = Field(3.0, gt=0)
+    despike_window_m: float = Field(1.0, gt=0)
 
 
 class PickSettings(_S):

@@ -16,7 +16,7 @@ from pipeline.products.artifacts import load_rectification
 from pipeline.run.runner import Stage
 
 from .cloud import read_ply
-from .grid import Viewpoint, dom_png, hillshade, make_grids
+from .grid import Viewpoint, dom_png, hillshade, lone_spikes, make_grids
 from .threads import pair_threads
 
 
@@ -55,6 +55,10 @@ class DemStage(Stage):
         view = Viewpoint((float(head[0]), float(head[1]), float(-head[2])), load_rectification(ctx.ws).f_px)
         g = make_grids(cl.xyz[:, 1], cl.xyz[:, 0], cl.xyz[:, 2], cl.grey, cl.sigma_z, gs, rover_ne, view,
                        workers=pair_threads(ctx.settings.terrain.stereo.workers))
+        stray = lone_spikes(g.dem, g.sigma_z, g.grid.cell_m, gs)
+        if stray.any():
+            g.dem[stray] = g.dom[stray] = g.sigma_z[stray] = g.kernel_m[stray] = np.nan
+            g.filled[stray] = 0
         progress(0.5, "gridded")
         # the viewpoint rides along in the tags: the pick judges a far-field gap against the pixel footprint
         tags = {"station": ctx.station.id, "site_frame": ctx.station.info.site_frame,
@@ -79,4 +83,5 @@ class DemStage(Stage):
                 j.result()
         progress(1.0, "written")
         valid = np.isfinite(g.dem)
-        return {"cells": int(g.dem.size), "valid_cells": int(valid.sum()), "filled_cells": int(g.filled.sum())}
+        return {"cells": int(g.dem.size), "valid_cells": int(valid.sum()), "filled_cells": int(g.filled.sum()),
+                "lone_spikes_removed": int(stray.sum())}

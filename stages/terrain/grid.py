@@ -272,3 +272,54 @@ def dom_png(dom: np.ndarray) -> np.ndarray:
     img = np.clip((dom - lo) / max(hi - lo, 1e-6), 0, 1) * 254 + 1
     img[~np.isfinite(dom)] = 0
     return img.astype(np.uint8)[::-1]
+
+
+def local_plane_residual(h: np.ndarray, sigma: np.ndarray, cell_m: float, window_m: float, out_m: float,
+                         out_sigma: float, min_cells: int = 10) -> np.ndarray:
+    """Each cell's height (m, NaN = nodata) minus a robust plane through the other valid cells of its
+    ``window_m`` square (window sums of the plane's normal equations, the cell itself left out, solved at the cell
+    by Cramer's rule in coordinates about it; robust: fitted again without the cells the first fit puts more than
+    max(``out_m``, ``out_sigma`` x sigma) away).  NaN where fewer than ``min_cells`` other cells support it."""
+    w = int(round(window_m / cell_m)) | 1
+    ok = np.isfinite(h)
+    ii, jj = np.indices(h.shape, dtype=np.float64)
+    x, y = ii * cell_m, jj * cell_m
+    z = np.where(ok, h, 0.0).astype(np.float64)
+    use = ok.astype(np.float64)
+    res = np.full(h.shape, np.nan)
+
+    def box(t):  # window sums without the cell itself
+        return cv2.boxFilter(t, cv2.CV_64F, (w, w), normalize=False, borderType=cv2.BORDER_CONSTANT) - t
+
+    for _ in range(2):
+        # moments of the window about its own cell: u = x - x_cell, v = y - y_cell
+        n, sx, sy, sz = box(use), box(use * x), box(use * y), box(use * z)
+        su, sv = sx - n * x, sy - n * y
+        suu = box(use * x * x) - 2 * x * sx + n * x * x
+        svv = box(use * y * y) - 2 * y * sy + n * y * y
+        suv = box(use * x * y) - x * sy - y * sx + n * x * y
+        suz, svz = box(use * x * z) - x * sz, box(use * y * z) - y * sz
+        # the plane's height at the cell: the intercept of [[n su sv] [su suu suv] [sv suv svv]] p = [sz suz svz]
+        c11, c12, c13 = suu * svv - suv * suv, suv * sv - su * svv, su * suv - suu * sv
+        det = n * c11 + su * c12 + sv * c13
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fit = (sz * c11 + suz * c12 + svz * c13) / det
+            good = ok & (n >= min_cells) & (np.abs(det) > 1e-12 * np.maximum(n, 1.0) ** 3 * cell_m ** 4)
+        res = np.where(good, h - fit, np.nan)
+        with np.errstate(invalid="ignore"):
+            use = (ok & ~(np.abs(res) > np.maximum(out_m, out_sigma * sigma))).astype(np.float64)
+    return res
+
+
+def lone_spikes(h: np.ndarray, sigma: np.ndarray, cell_m: float, gs: GridSettings) -> np.ndarray:
+    """Cells (bool) more than ``gs.despike_m`` and ``gs.despike_sigma`` x sigma_z from the robust plane of their
+    neighbourhood (:func:`local_plane_residual`) with no such cell among their 8 neighbours: stray points, since
+    ground and rocks span many cells.  None when ``gs.despike_m`` is 0."""
+    if gs.despike_m <= 0:
+        return np.zeros(h.shape, bool)
+    res = local_plane_residual(h, sigma, cell_m, gs.despike_window_m, gs.despike_m, gs.despike_sigma)
+    with np.errstate(invalid="ignore"):
+        spike = (np.abs(res) > gs.despike_m) & (np.abs(res) > gs.despike_sigma * sigma)
+    s8 = spike.astype(np.uint8)
+    around = cv2.boxFilter(s8, cv2.CV_16U, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT) - s8
+    return spike & (around == 0)
