@@ -14,6 +14,7 @@ from pipeline.formats.geotiff import GridSpec
 from pipeline.geometry.frames import make_T
 from pipeline.products.terrain import TerrainProducts
 from pipeline.traverse.handoff import (
+    Connection,
     best_connection,
     graph_connection,
     relative_cov,
@@ -325,3 +326,22 @@ def test_the_verb_hands_the_earlier_out_of_range_targets_to_a_station(mini_runs,
     assert (folder / "handoffs" / "B.json").is_file()
     r = CliRunner().invoke(app, ["traverse-handoff", str(folder), "--to-station", "B", "--target", "rock_near"])
     assert r.exit_code == 2 and "--target" in r.output and "rock_near" in r.output, r.output
+
+
+def test_the_connections_heading_sigma_is_about_rover_up_not_roll():
+    """Hand case: i at heading 30 deg, k 5 m ahead at 35 deg, k's relative pose with telemetry sigmas 2 deg
+    heading, 0.1 deg tilt: in i's rover axes (X up, R_FRD_ROVER) the rotation sigmas are [2.0, 0.1, 0.106] deg;
+    the heading sigma is the 2 deg about rover up (index 0), not the roll (index 2) -- in the chain's text, the
+    hand-off's detail and so the page's."""
+    from pipeline.app.traverse_handoff import HandoffDecision
+    from pipeline.geometry.frames import T_site_rover_from_pose
+    from pipeline.products.results import Refusal
+    from pipeline.traverse.uncertain import pose_cov, relative
+
+    Z, C = relative(T_site_rover_from_pose([0, 0, 0], 30, 1, 0), T_site_rover_from_pose([5, 1, 0], 35, 1, 0),
+                    pose_cov(0.1, 2.0, 0.1))
+    c = Connection("A", "B", "registration", Z, C, ("A", "B"), ("registration",))
+    assert c.sigma_heading_deg == pytest.approx(2.0, abs=0.01)
+    assert "2.000 deg about rover up" in c.text, c.text
+    d = HandoffDecision("t", "A", "B", Refusal(target_id="t", check="x", reason="y"), c)
+    assert d.summary()["sigma_heading_deg"] == pytest.approx(2.0, abs=0.01)

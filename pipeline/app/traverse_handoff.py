@@ -72,7 +72,7 @@ class HandoffDecision:
         c = self.connection
         sig = np.sqrt(np.clip(np.diag(c.cov6), 0, None))
         return {"from_station": self.from_station, "chain": c.text, "kind": c.kind, "stations": list(c.chain),
-                "sigma_position_m": float(np.linalg.norm(sig[3:])), "sigma_heading_deg": float(np.rad2deg(sig[2])),
+                "sigma_position_m": float(np.linalg.norm(sig[3:])), "sigma_heading_deg": c.sigma_heading_deg,
                 "candidates": [{"kind": x.kind, "chain": x.text} for x in self.candidates],
                 "position": self.position}
 

@@ -43,6 +43,12 @@ class Connection:
     detail: dict = field(default_factory=dict)
 
     @property
+    def sigma_heading_deg(self) -> float:
+        """The heading sigma: the rotation about rover up (rover X, R_FRD_ROVER), index 0 of the covariance in
+        i's rover axes (index 2 is about rover Z, forward: roll)."""
+        return float(np.rad2deg(np.sqrt(max(float(self.cov6[0, 0]), 0.0))))
+
+    @property
     def text(self) -> str:
         """The chain named, e.g. ``A -[registration]-> B -[odometry]-> C (graph: joint marginal of A, C)``."""
         s = self.chain[0]
@@ -52,7 +58,7 @@ class Connection:
                else "direct registration of their shared ground")
         sig = np.sqrt(np.clip(np.diag(self.cov6), 0, None))
         return (f"{s} ({how}; sigma {1000 * float(np.linalg.norm(sig[3:])):.0f} mm, "
-                f"{float(np.rad2deg(sig[2])):.3f} deg about down)")
+                f"{self.sigma_heading_deg:.3f} deg about rover up)")
 
 
 def relative_cov(joint12: np.ndarray, T_i: np.ndarray, T_k: np.ndarray) -> np.ndarray:
