@@ -363,6 +363,7 @@ def test_the_page_shows_the_traverse_and_hands_an_earlier_target_over(traverse_a
     gives mastaim traverse-handoff's own command (same yaw, pitch, chain), written nowhere."""
     from pipeline.app.server.traverse_view import TraverseView
     from pipeline.app.traverse_handoff import handoffs_to
+    from pipeline.errors import BadInput
     from pipeline.traverse.model import Traverse
 
     folder = traverse_ab
@@ -403,6 +404,8 @@ def test_the_page_shows_the_traverse_and_hands_an_earlier_target_over(traverse_a
     assert r.status_code == 400 and r.json()["detail"].startswith("target_id: no earlier out-of-range target 'rock_near'")
     r = api.post("/api/traverse/station", json={"station": "Z"})
     assert r.status_code == 400 and r.json()["detail"] == "station: no station 'Z' in the traverse (stations: A, B)"
+    with pytest.raises(BadInput, match=r"^station: no station 'Z' in the traverse \(stations: A, B\)$"):
+        TraverseView(folder).info("Z")  # the page's 400 naming station (was an internal ValueError)
     r = api.post("/api/traverse/handover", json={"target": "soil_far"})
     assert r.status_code == 422 and "target_id" in r.json()["detail"]
     spec = api.get("/openapi.json").json()

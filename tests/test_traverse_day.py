@@ -118,3 +118,31 @@ def test_a_rebuilt_traverse_keeps_each_days_registration_as_measured(chain_runs,
         assert np.allclose(a.pose.matrix, b.pose.matrix, atol=1e-9), (a.kind, a.from_station, a.to_station)
     for s in "ABC":
         assert np.allclose(one.pose_in(s, "site_mini")[0], two.pose_in(s, "site_mini")[0], atol=1e-9)
+
+
+@pytest.mark.slow
+def test_a_hand_off_planned_in_a_new_site_frame_lands_in_the_stations_own_frame(chain_build, chain_runs,  # noqa: F811
+                                                                                  tmp_path):
+    """The traverse A, B, C with a new site frame opened at B (site_mini.2: C's traverse frame is not its
+    telemetry's): C's day with ``--traverse`` states rock_bc (handed over from B) in C's own site frame
+    (site_mini), as the sheet restates it from rover_m -- aim.json and the sheet agree on the frame and the point
+    (they were 1.2 m apart: site_mini.2 coordinates labelled site_mini); the verb states the same frame."""
+    from pipeline.app.day import make_request, run_day
+    from pipeline.app.traverse import build_traverse
+    from pipeline.app.traverse_handoff import handoffs_to
+    from pipeline.products.artifacts import load_aim
+
+    ws = {s: Path(chain_runs[s].workspace) for s in "ABC"}
+    tr = build_traverse([ws[s] for s in "ABC"], tmp_path / "tr", new_frames=["B"], loop_closures=False,
+                        products=False)
+    assert tr.station("C").frame == "site_mini.2"  # the premise: C is planned in another frame than its own
+    ws_c = _copy(ws["C"], tmp_path / "C")
+    res = run_day(make_request(chain_build / "C", settings_file=MINI_SETTINGS, previous=ws["B"],
+                               traverse=tmp_path / "tr"), ws_c)
+    aim = next(c for c in load_aim(ws_c).commands if c.target_id == "rock_bc")
+    sheet = res.sheet.command("rock_bc")
+    assert aim.handoff.via == "traverse" and aim.frame == sheet.frame == "site_mini"
+    assert np.linalg.norm(np.subtract(aim.target.site_ned_m, sheet.target.site_ned_m)) < 0.05, \
+        (aim.target.site_ned_m, sheet.target.site_ned_m)
+    verb = handoffs_to(tmp_path / "tr", "C", save=False)
+    assert verb.frame == "site_mini" and all(c.frame == "site_mini" for c in verb.commands)

@@ -345,3 +345,24 @@ def test_the_connections_heading_sigma_is_about_rover_up_not_roll():
     assert "2.000 deg about rover up" in c.text, c.text
     d = HandoffDecision("t", "A", "B", Refusal(target_id="t", check="x", reason="y"), c)
     assert d.summary()["sigma_heading_deg"] == pytest.approx(2.0, abs=0.01)
+
+
+def test_an_unknown_station_is_bad_input_naming_it_and_the_stations(mini_runs, mini_traverse):
+    """mastaim traverse-handoff DIR --to-station NOPE: exit 2, one line naming --to-station, the value and the
+    traverse's stations (was exit 1, an internal KeyError); handoff_target names the station it does not know."""
+    from typer.testing import CliRunner
+
+    from pipeline.app.cli import app
+    from pipeline.app.traverse_handoff import handoff_target
+    from pipeline.errors import BadInput
+    from pipeline.products.artifacts import load_picks
+
+    tr, _, folder = mini_traverse
+    r = CliRunner().invoke(app, ["traverse-handoff", str(folder), "--to-station", "NOPE"])
+    assert r.exit_code == 2, r.output
+    line = r.output.strip()
+    assert "\n" not in line and "--to-station" in line and "'NOPE'" in line and "stations: A, B" in line, line
+    pt = load_picks(mini_runs["root"] / "A").get("soil_far")
+    for a, b, name in (("A", "NOPE", "--to-station"), ("NOPE", "B", "from_station")):
+        with pytest.raises(BadInput, match=f"{name}: no station 'NOPE' in the traverse \\(stations: A, B\\)"):
+            handoff_target(tr, pt, a, b)

@@ -108,12 +108,14 @@ def handoff_target(tr: Traverse, picked: PickedTarget, from_id: str, to_id: str,
     """``picked`` (made at station ``from_id``, in its telemetry frame: its DEM's) handed to station ``to_id``."""
     from stages.aim.judge import with_run_block
 
-    si, sk = tr.station(from_id), tr.station(to_id)
+    si, sk = tr.require_station(from_id, "from_station"), tr.require_station(to_id, "--to-station")
     if [s.id for s in tr.stations].index(from_id) >= [s.id for s in tr.stations].index(to_id):
         raise BadInput(f"station {from_id!r} is not earlier than {to_id!r} in the traverse", field="--target")
     built = built or built_station(Path(sk.workspace))
     picked = with_run_block(picked, block)
-    f = sk.frame
+    # planned in station k's own site frame (its telemetry's, which its DEM, sheet and catalogue state points in),
+    # not the traverse's frame for k (another with --new-frame): station i's pose moved there through the links
+    f = sk.telemetry.frame
     T_f_i, _ = tr.pose_in(from_id, f)
     T_tel_i = si.telemetry.matrix  # the pick and the DEM of station i are in its telemetry frame
     p_i = transform_points(invert_T(T_tel_i), picked.p_site)
@@ -173,7 +175,7 @@ def handoffs_to(traverse_dir: str | Path, to_id: str, targets: list[str] | None 
     """Every earlier target in reach handed to station ``to_id`` (or only ``targets``); written to
     ``DIR/handoffs/<to_id>.json`` (``save``)."""
     tr = Traverse.load(traverse_dir, "--traverse")
-    sk = tr.station(to_id)
+    sk = tr.require_station(to_id, "--to-station")
     built = built_station(Path(sk.workspace))
     todo, left = _candidates(tr, to_id)
     if targets is not None:
@@ -183,7 +185,7 @@ def handoffs_to(traverse_dir: str | Path, to_id: str, targets: list[str] | None 
             raise BadInput(f"no earlier out-of-range target {missing[0]!r} in reach of station {to_id} "
                            f"({left.get(missing[0], 'not catalogued at an earlier station')})", field="--target")
         todo = [(s, pt) for s, pt in todo if pt.id in targets]
-    res = TraverseHandoffs(to_station=to_id, frame=sk.frame, out_of_reach=left)
+    res = TraverseHandoffs(to_station=to_id, frame=sk.telemetry.frame, out_of_reach=left)
     for sid, pt in todo:
         d = handoff_target(tr, pt, sid, to_id, built=built, reid=reid, register_radius_m=register_radius_m)
         (res.commands if isinstance(d.decision, Command) else res.refused).append(d.decision)
@@ -230,6 +232,9 @@ def _day_station(ctx, tr: Traverse) -> tuple[Traverse, str, int]:
     from pipeline.traverse.uncertain import compose
 
     sid = ctx.station.id
+    if ctx.station.info.site_frame != tr.frames[0].name:  # k's commands are stated in its own telemetry frame
+        raise BadInput(f"names site frame {ctx.station.info.site_frame!r}; the traverse's telemetry is in "
+                       f"{tr.frames[0].name!r}", file=str(ctx.station.root / "station.yaml"), field="site_frame")
     ids = [s.id for s in tr.stations]
     if sid in ids:
         k = ids.index(sid)

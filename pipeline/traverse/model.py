@@ -148,6 +148,13 @@ class Traverse(_T):
                 return s
         raise KeyError(f"no station {sid!r} in the traverse (stations: {', '.join(s.id for s in self.stations)})")
 
+    def require_station(self, sid: str, field: str) -> StationRecord:
+        """The station ``sid``; BadInput naming ``field``, the value and the traverse's stations when it has none."""
+        if sid not in [s.id for s in self.stations]:
+            raise BadInput(f"no station {sid!r} in the traverse (stations: {', '.join(s.id for s in self.stations)})",
+                           field=field)
+        return self.station(sid)
+
     def frame(self, name: str) -> SiteFrame:
         for f in self.frames:
             if f.name == name:

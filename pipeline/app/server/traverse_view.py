@@ -73,11 +73,7 @@ class TraverseView:
                                     option="--traverse")[0]
 
     def workspace(self, sid: str) -> Path:
-        tr = self.traverse()
-        if sid not in [s.id for s in tr.stations]:
-            raise BadInput(f"no station {sid!r} in the traverse (stations: {', '.join(s.id for s in tr.stations)})",
-                           field="station")
-        return Path(tr.station(sid).workspace)
+        return Path(self.traverse().require_station(sid, "station").workspace)
 
     # ------------------------------------------------------------------ what the page draws
     def _to_page(self, tr: Traverse, sid: str, frame: str) -> np.ndarray:
@@ -99,6 +95,7 @@ class TraverseView:
 
     def info(self, sid: str) -> TraverseInfo:
         tr = self.traverse()
+        tr.require_station(sid, "station")  # 400 naming station, the value and the stations
         ids = [s.id for s in tr.stations]
         k = ids.index(sid)
         doc, frame, source = self._path_doc(tr)
