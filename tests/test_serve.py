@@ -142,8 +142,16 @@ def test_a_dom_click_is_the_days_pick_of_that_point(api_a, ws_a):
 
 @pytest.mark.parametrize("station", ["A", "B"])
 def test_dom_click_heights_lie_within_a_band_of_the_truth(mini_runs, station):
-    """Ground points clicked on the DOM: the shown height against the synthetic terrain (never read by the page)."""
+    """Ground points clicked on the DOM: the shown point against the synthetic terrain (never read by the page),
+    moved from the station's DEM frame (its telemetry pose) into the truth's through the station's true pose: at
+    B the odometry's error is the displacement's business, not the click's."""
+    from pipeline.geometry.frames import T_site_rover_from_pose, transform_points
+    from pipeline.inputs.station import Station
+
     ws = mini_runs["root"] / station
+    pose = yaml.safe_load((mini_runs["build"] / station / "truth" / "pose.yaml").read_text())
+    T_truth_dem = T_site_rover_from_pose(pose["position_ned_m"], pose["heading_deg"], pose["pitch_deg"],
+                                         pose["roll_deg"]) @ np.linalg.inv(Station.open(mini_runs["build"] / station).T_site_rover())
     api = client_for(ws)
     true_dem, tg, _ = read_geotiff(mini_runs["build"] / station / "truth" / "dem.tif")
     ter = TerrainProducts.load(ws)
@@ -156,14 +164,14 @@ def test_dom_click_heights_lie_within_a_band_of_the_truth(mini_runs, station):
         n, e = ter.grid.north[ii[k]], ter.grid.east[jj[k]]
         o = api.post("/api/pick", json={"id": "g", "dom_px": dom_px(ws, n, e)}).json()
         if o["picked"] is not None:
-            shown.append(o["height_m"])
-            ne.append(o["picked"]["site_ned_m"][:2])
-    ne = np.array(ne)
-    true_h = RegularGridInterpolator((tg.north, tg.east), true_dem)(ne)  # the true surface, rocks included
-    errs = np.array(shown) - true_h
+            assert o["height_m"] == pytest.approx(-o["picked"]["site_ned_m"][2])
+            shown.append(o["picked"]["site_ned_m"])
+    p_truth = transform_points(T_truth_dem, np.array(shown))
+    true_h = RegularGridInterpolator((tg.north, tg.east), true_dem)(p_truth[:, :2])  # the true surface, rocks included
+    errs = -p_truth[:, 2] - true_h
     errs = np.abs(errs)
     assert len(errs) >= 20
-    assert 0 < np.median(errs) < 0.03 and np.percentile(errs, 90) < 0.12, np.round(errs, 3)
+    assert 0 < np.median(errs) < 0.02 and np.percentile(errs, 90) < 0.06, np.round(errs, 3)
 
 
 def test_a_navcam_click_goes_through_the_disparity(api_a, ws_a, mini_runs):

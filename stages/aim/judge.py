@@ -59,8 +59,10 @@ def _decide(built: BuiltStation, pt: PickedTarget) -> tuple[Command | Refusal, d
     T = built.T_site_rover
     vis = dem_visibility(built.model, built.terrain(), T, pt.sigma_m)  # the line of sight knows the target's sigma
     try:
-        return plan_command(built.model, pt.as_target(), T, built.settings, built.current_mast_deg, visibility=vis,
-                            picked_by=pt.picked_by), None
+        cmd = plan_command(built.model, pt.as_target(), T, built.settings, built.current_mast_deg, visibility=vis,
+                           picked_by=pt.picked_by)
+        # the site point is in the station's site frame (the sheet restates every site point in it)
+        return cmd.model_copy(update={"frame": built.station.info.site_frame}), None
     except TargetRefused as exc:
         if exc.check != "science_range":
             return Refusal.of(exc), None
