@@ -366,3 +366,24 @@ def test_an_unknown_station_is_bad_input_naming_it_and_the_stations(mini_runs, m
     for a, b, name in (("A", "NOPE", "--to-station"), ("NOPE", "B", "from_station")):
         with pytest.raises(BadInput, match=f"{name}: no station 'NOPE' in the traverse \\(stations: A, B\\)"):
             handoff_target(tr, pt, a, b)
+
+
+def test_a_day_with_a_traverse_needs_the_previous_station(mini_runs, mini_traverse, tmp_path):
+    """mastaim run ST --traverse DIR without --previous: exit 2 naming --traverse ("needs --previous"); a
+    request that carries a traverse and no previous station (a request.json written by hand) is refused the same
+    when the day is opened (was: the traverse silently ignored, a same-station day)."""
+    from typer.testing import CliRunner
+
+    from pipeline.app.cli import app
+    from pipeline.app.day import make_request, open_day
+    from pipeline.errors import BadInput
+    from tests.conftest import MINI_SETTINGS
+
+    _, _, folder = mini_traverse
+    st = mini_runs["build"] / "B"
+    r = CliRunner().invoke(app, ["run", str(st), "--settings", str(MINI_SETTINGS), "--traverse", str(folder),
+                                 "--out", str(tmp_path / "ws")])
+    assert r.exit_code == 2 and "--traverse" in r.output and "needs --previous" in r.output, r.output
+    req = make_request(st, settings_file=MINI_SETTINGS).model_copy(update={"traverse": Path(folder).resolve()})
+    with pytest.raises(BadInput, match="--traverse: needs --previous"):
+        open_day(req, tmp_path / "ws2")

@@ -18,7 +18,12 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from pipeline.app.opening import DAY_STAGES, open_day, recorded_request
+from pipeline.app.opening import (
+    DAY_STAGES,
+    TRAVERSE_NEEDS_PREVIOUS,
+    open_day,
+    recorded_request,
+)
 from pipeline.app.traverse_handoff import TraverseHandoffStep
 from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_bytes
@@ -93,8 +98,7 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
         from pipeline.traverse.model import Traverse
 
         if previous is None:
-            raise BadInput("a traverse poses the previous station: give --previous too", file=str(traverse),
-                           field="--traverse")
+            raise BadInput(TRAVERSE_NEEDS_PREVIOUS, file=str(traverse), field="--traverse")
         Traverse.load(traverse, "--traverse")
     if settings is None and settings_file is None and (Path(station) / "settings.yaml").is_file():
         settings_file = Path(station) / "settings.yaml"  # a station's own settings travel with it; --settings wins

@@ -25,6 +25,8 @@ from pipeline.products.sheet import load_sheet as read_sheet
 from pipeline.rover.model import RoverModel
 from pipeline.run.workspace import Workspace
 
+TRAVERSE_NEEDS_PREVIOUS = ("needs --previous: the traverse poses the previous station, whose workspace --previous "
+                           "names (without it the traverse would be ignored)")
 DAY_STAGES = ("stereo", "cloud", "dem", "features", "pick", "displacement", "aim", "sheet", "report")
 
 
@@ -72,6 +74,8 @@ def open_day(request: DayRequest, ws_root: str | Path, out_option: str | None = 
     ``out_option``: the option that named the workspace, checked as a place to write (None: only read, status).
     """
     station = Station.open(request.station)
+    if request.traverse is not None and request.previous is None:  # e.g. a request.json written by hand
+        raise BadInput(TRAVERSE_NEEDS_PREVIOUS, file=str(request.traverse), field="--traverse")
     if request.previous is not None and Path(request.previous).resolve() == Path(ws_root).resolve():
         raise BadInput("is this run's own workspace; give the workspace of the previous station",
                        file=str(request.previous), field="--previous")
