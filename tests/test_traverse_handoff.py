@@ -387,3 +387,28 @@ def test_a_day_with_a_traverse_needs_the_previous_station(mini_runs, mini_traver
     req = make_request(st, settings_file=MINI_SETTINGS).model_copy(update={"traverse": Path(folder).resolve()})
     with pytest.raises(BadInput, match="--traverse: needs --previous"):
         open_day(req, tmp_path / "ws2")
+
+
+def test_an_id_out_of_range_at_two_earlier_stations_is_handed_over_once_from_the_latest(mini_runs, mini_traverse,
+                                                                                         tmp_path):
+    """soil_far out of range at A and at A2 (a second look from A's spot, A's workspace copied, after A by an
+    exact odometry edge): handed to B once (one decision per target id, as the day does), from the latest
+    observation, A2's (was two decisions with the same target id: the page took the first, the day the latest)."""
+    import shutil
+
+    from pipeline.app.traverse_handoff import handoffs_to
+
+    tr, _, _ = mini_traverse
+    a = tr.station("A")
+    ws2 = tmp_path / "A2"
+    shutil.copytree(a.workspace, ws2, ignore=shutil.ignore_patterns(".lock", ".session", ".results.pkl"))
+    a2 = a.model_copy(update={"id": "A2", "workspace": ws2.resolve()})
+    odo = next(e for e in tr.edges if e.kind == "odometry")
+    edge = odo.model_copy(update={"from_station": "A", "to_station": "A2",
+                                  "pose": UncertainPose.of("rover:A", np.eye(4), np.diag([1e-8] * 3 + [1e-6] * 3))})
+    two = tr.model_copy(update={"stations": [tr.stations[0], a2, *tr.stations[1:]], "edges": [*tr.edges, edge]})
+    two.save(tmp_path / "tr")
+    res = handoffs_to(tmp_path / "tr", "B", save=False, reid=None)
+    ids = [d.target_id for d in [*res.commands, *res.refused]]
+    assert ids == ["soil_far"], ids
+    assert res.detail["soil_far"]["from_station"] == "A2"

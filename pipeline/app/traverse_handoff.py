@@ -140,20 +140,23 @@ def handoff_target(tr: Traverse, picked: PickedTarget, from_id: str, to_id: str,
 
 def _candidates(tr: Traverse, to_id: str) -> tuple[list[tuple[str, PickedTarget]], dict[str, str]]:
     """(station, pick) of every earlier out-of-range target not commanded since, in reach of ``to_id``; and the
-    targets left out with why."""
+    targets left out with why.  One per target id: its latest observation (an id out of range at several earlier
+    stations: the latest station's pick), in the order of the stations."""
     ids = [s.id for s in tr.stations]
     k = ids.index(to_id)
     Tk = tr.pose_in(to_id, tr.frames[0].name)[0]
-    out, left = [], {}
-    for a in range(k):
+    out, left, seen = [], {}, set()
+    for a in reversed(range(k)):  # the latest station first: its observation of an id wins
         ws = Path(tr.stations[a].workspace)
         if not (sheet_exists(ws) and picks_exist(ws)):
             continue
         picks = load_picks(ws)
+        found = []
         for r in load_sheet(ws).refused:
             pt = picks.get(r.target_id)
-            if r.check != "science_range" or pt is None:
+            if r.check != "science_range" or pt is None or pt.id in seen:
                 continue
+            seen.add(pt.id)
             done = [ids[b] for b in range(a + 1, k) if sheet_exists(Path(tr.stations[b].workspace))
                     and load_sheet(Path(tr.stations[b].workspace)).command(pt.id) is not None]
             if done:
@@ -165,7 +168,8 @@ def _candidates(tr: Traverse, to_id: str) -> tuple[list[tuple[str, PickedTarget]
             if d > pt.range_m[1]:
                 left[pt.id] = f"{d:.1f} m from station {to_id}, beyond its allowed range {pt.range_m[1]:g} m"
                 continue
-            out.append((ids[a], pt))
+            found.append((ids[a], pt))
+        out[:0] = found
     return out, left
 
 
