@@ -4,7 +4,7 @@ day (A, then B with the displacement) enters each stage once and never climbs ba
 Every call is recorded as (caller module, callee module, callee function) with ``sys.setprofile`` and
 ``threading.setprofile`` (the stages' worker threads too; the report's drawing processes are not traced).
 The only calls from the core into ``stages`` are the runner's calls of the stage protocol (``params``,
-``inputs``, ``run`` and the ``depends``/``name`` attributes' properties); a stage never calls another stage.
+``inputs``, ``run``, ``code`` and the ``depends``/``name`` attributes' properties); a stage never calls another stage.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import pytest
 
 from tests.conftest import MINI_SETTINGS
 
-PROTOCOL = {"params", "inputs", "run", "depends", "__init__"}
+PROTOCOL = {"params", "inputs", "run", "depends", "code", "__init__"}  # code: the Stage base class's key of its code
 
 
 def _unit(module: str | None) -> str:

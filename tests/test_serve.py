@@ -159,7 +159,7 @@ def test_dom_click_heights_lie_within_a_band_of_the_truth(mini_runs, station):
     # measured ground the pick can place (its sigma_z under the pick's limit: the mini's far field is not)
     ok = np.isfinite(ter.dem) & (ter.filled == 0) & (ter.sigma_z <= PickSettings().max_sigma_z_m)
     ii, jj = np.nonzero(ok)
-    shown, ne = [], []
+    shown = []
     for k in rng.choice(len(ii), 24, replace=False):
         n, e = ter.grid.north[ii[k]], ter.grid.east[jj[k]]
         o = api.post("/api/pick", json={"id": "g", "dom_px": dom_px(ws, n, e)}).json()

@@ -87,27 +87,29 @@ def build_mini(dest: Path) -> Path:
 
     import yaml
 
+    from pipeline.files.strict_io import read_data
     from pipeline.tools.simulator.scenario import Builder, Scenario
 
     scenario, rover, settings = _mini_files()
-    raw = yaml.safe_load(scenario.read_text())
+    raw = read_data(scenario)[0]
     raw["rover_config"] = str(rover)
     Builder(Scenario.model_validate(raw), log=lambda m: None).build(dest)
     for sid in ("A", "B"):
         shutil.copy(rover, dest / sid / "rover.yaml")
         shutil.copy(settings, dest / sid / "settings.yaml")
-        st = yaml.safe_load((dest / sid / "station.yaml").read_text())
+        st = read_data(dest / sid / "station.yaml")[0]
         st["rover_config"] = "rover.yaml"
         (dest / sid / "station.yaml").write_text(yaml.safe_dump(st, sort_keys=False))
     return dest
 
 
 def _held_kind(build: Path) -> str | None:
-    import json
+    from pipeline.errors import MastaimError
+    from pipeline.files.strict_io import read_data
 
     try:
-        return json.loads((build / "manifest.json").read_text()).get("sample", "full")
-    except (OSError, ValueError, AttributeError):
+        return read_data(build / "manifest.json")[0].get("sample", "full")
+    except (OSError, ValueError, AttributeError, MastaimError):
         return None
 
 
@@ -120,12 +122,14 @@ def _mini(build: Path, force: bool, log) -> SampleState:
     import tempfile
     import time
 
+    from pipeline.errors import MastaimError
     from pipeline.files.atomic import atomic_write_text
+    from pipeline.files.strict_io import read_data
 
     def fresh() -> tuple[bool, str]:
         try:
-            m = json.loads((build / "manifest.json").read_text())
-        except (OSError, ValueError):
+            m = read_data(build / "manifest.json")[0]
+        except (OSError, ValueError, MastaimError):
             return False, "not built"
         if not isinstance(m, dict) or m.get("sample") != "mini":
             return False, "the full sample was built there"

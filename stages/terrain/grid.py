@@ -280,7 +280,7 @@ def local_plane_residual(h: np.ndarray, sigma: np.ndarray, cell_m: float, window
     ``window_m`` square (window sums of the plane's normal equations, the cell itself left out, solved at the cell
     by Cramer's rule in coordinates about it; robust: fitted again without the cells the first fit puts more than
     max(``out_m``, ``out_sigma`` x sigma) away).  NaN where fewer than ``min_cells`` other cells support it."""
-    w = int(round(window_m / cell_m)) | 1
+    w = round(window_m / cell_m) | 1
     ok = np.isfinite(h)
     ii, jj = np.indices(h.shape, dtype=np.float64)
     x, y = ii * cell_m, jj * cell_m

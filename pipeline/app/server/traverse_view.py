@@ -18,13 +18,13 @@ The hand-over is :func:`pipeline.app.traverse_handoff.handoffs_to`, what ``masta
 
 from __future__ import annotations
 
-import json
 import threading
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.errors import BadInput
+from pipeline.files.strict_io import parse_json, read_bytes, read_data
 from pipeline.geometry.frames import invert_T
 from pipeline.products.results import Command
 from pipeline.traverse.model import TRAVERSE_FILE, Traverse
@@ -86,8 +86,8 @@ class TraverseView:
         prod = self.folder / PRODUCTS_DIR
         gj, pj = prod / "path.geojson", prod / "products.json"
         if gj.is_file() and pj.is_file() and gj.stat().st_mtime_ns >= (self.folder / TRAVERSE_FILE).stat().st_mtime_ns:
-            frame = json.loads(pj.read_text())["frame"]
-            return json.loads(gj.read_text()), frame, str(gj)
+            frame = read_data(pj)[0]["frame"]
+            return parse_json(read_bytes(gj).decode(), gj), frame, str(gj)
         from pipeline.traverse.products import path_geojson
 
         frame = tr.frames[0].name
