@@ -43,11 +43,10 @@ from pipeline.errors import TargetRefused
 from pipeline.geometry.frames import invert_T, transform_points
 from pipeline.inputs.station import Station
 from pipeline.inputs.targets import Target
-from pipeline.products.artifacts import load_disparity16, load_picks, load_rectification
+from pipeline.products.artifacts import load_picks
 from pipeline.products.results import Command
 from pipeline.products.terrain import TerrainProducts
 from pipeline.rover.model import RoverModel
-from pipeline.stereo.points import T_base_rect, disparity_px, rect_points
 from pipeline.run.workspace import Workspace
 from pipeline.tools.simulator.closed_loop import truth_scene
 from pipeline.tools.simulator.truth import StationTruth
@@ -55,6 +54,7 @@ from pipeline.traverse.model import Traverse
 from stages.aim.plan import plan_command
 from stages.aim.reidentify import ReidSettings, reidentify
 from stages.pick.picking import pick
+from stages.pick.stereo_height import SEARCH_BAND_M, stereo_points_near
 
 OUT = Path(os.environ.get("BENCH_TRAVERSE_HANDOFF_OUT") or Path(tempfile.gettempdir()) / "bench_traverse_handoff")
 BACKS = (2, 3, 5)
@@ -113,37 +113,11 @@ def _measured(terrain: TerrainProducts, p: np.ndarray) -> bool:
 
 # k's stereo points at a spot: the height its own points give there, beside its DEM's (does the DEM's fit bias it?)
 def spot_points(ws, station: Station, model: RoverModel, n: float, e: float, height_m: float,
-                radius_m: float, band_m: float = 0.05, margin_px: int = 2) -> np.ndarray:
-    """Stereo points (DEM frame NED, (M, 3) m) within ``radius_m`` horizontally of (n, e), from every pair whose
-    rectified left image holds the spot (at ``height_m`` up, +- ``band_m``)."""
-    rect = load_rectification(ws)
-    w, h = rect.size
-    cam = model.camera(station.navcam.camera_left).scaled(rect.scale)
-    X = np.array([n, e, -height_m])
-    out = []
-    for p in station.navcam.pairs:
-        T = T_base_rect(model, rect, cam.frame, p.yaw_deg, p.pitch_deg, station.T_site_rover())
-        x = T[:3, :3].T @ (X - T[:3, 3])
-        if x[2] <= 0.1:
-            continue
-        u, v = rect.f_px * x[0] / x[2] + rect.cx_px, rect.f_px * x[1] / x[2] + rect.cy_px
-        half = int(np.ceil(rect.f_px * (radius_m + band_m) / x[2])) + margin_px
-        u0, u1 = max(int(np.floor(u)) - half, 0), min(int(np.ceil(u)) + half + 1, w)
-        v0, v1 = max(int(np.floor(v)) - half, 0), min(int(np.ceil(v)) + half + 1, h)
-        if u0 >= u1 or v0 >= v1:
-            continue
-        d16 = load_disparity16(ws, p.id)
-        if d16 is None:
-            continue
-        d = disparity_px(d16[v0:v1, u0:u1]).astype(float)
-        vv, uu = np.nonzero(np.isfinite(d) & (d > 0))
-        if vv.size == 0:
-            continue
-        P = transform_points(T, rect_points(rect, uu + u0, vv + v0, d[vv, uu]))
-        near = (np.hypot(P[:, 0] - n, P[:, 1] - e) <= radius_m) & (np.abs(-P[:, 2] - height_m) <= band_m)
-        if near.any():
-            out.append(P[near])
-    return np.vstack(out) if out else np.zeros((0, 3))
+                radius_m: float, band_m: float = SEARCH_BAND_M) -> np.ndarray:
+    """Stereo points (DEM frame NED, (M, 3) m) within ``radius_m`` horizontally of (n, e) and ``band_m`` of
+    ``height_m`` up: the pick's own search (``stages.pick.stereo_height.stereo_points_near``)."""
+    P, _ = stereo_points_near(ws, station, model, n, e, height_m, radius_m)
+    return P[np.abs(-P[:, 2] - height_m) <= band_m]
 
 
 def spot_height(ws, station: Station, model: RoverModel, n: float, e: float, height_m: float,

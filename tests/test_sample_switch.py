@@ -33,3 +33,17 @@ def test_a_stations_own_settings_are_the_days_unless_settings_is_given(tmp_path)
     with pytest.raises(BadInput) as e:
         make_request(st)
     assert e.value.file and e.value.file.endswith("settings.yaml") and "cell_mm" in str(e.value)
+
+
+def test_the_archives_settings_rule_is_one_for_the_day_and_aim(tmp_path):
+    """``settings_file_for`` (the day's request and ``aim --station`` both call it): --settings wins, else the
+    archive's settings.yaml, else the defaults."""
+    from pipeline.inputs.settings import settings_file_for
+
+    st = tmp_path / "st"
+    st.mkdir()
+    given = tmp_path / "mine.yaml"
+    assert settings_file_for(st, None) is None and settings_file_for(None, None) is None
+    (st / "settings.yaml").write_text("errors: {joint_sigma_deg: 0.5}\n")
+    assert settings_file_for(st, None) == st / "settings.yaml"
+    assert settings_file_for(st, given) == given

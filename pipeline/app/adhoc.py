@@ -23,7 +23,7 @@ from pipeline.errors import BadInput, TargetRefused
 from pipeline.files.strict_io import short
 from pipeline.inputs.catalogue import Catalogue
 from pipeline.inputs.physical import AngleDeg, JointSigmaDeg, SigmaM, bounds_of
-from pipeline.inputs.settings import Settings
+from pipeline.inputs.settings import Settings, settings_file_for
 from pipeline.inputs.station import Station, check_targets
 from pipeline.inputs.targets import RoverPose, Target, load_targets
 from pipeline.products.provenance import sheet_inputs
@@ -84,10 +84,7 @@ def _finite_option(values, option: str, lo: float, hi: float) -> None:
 def aim_sheet(req: AimRequest) -> dict:
     """The sheet for the targets of ``req`` (validated inputs; refusals listed, no commands for them)."""
     day = _workspace_day(req) if req.workspace is not None else None
-    settings_file = req.settings_file
-    if settings_file is None and day is None and req.station is not None \
-            and (Path(req.station) / "settings.yaml").is_file():
-        settings_file = Path(req.station) / "settings.yaml"  # as the day: a station's own settings travel with it
+    settings_file = settings_file_for(req.station if day is None else None, req.settings_file)
     settings = Settings.load(settings_file) if (settings_file is not None or day is None) else \
         day.settings.model_copy(deep=True)
     for opt, key, value, kind in (("--joint-sigma-deg", "joint_sigma_deg", req.joint_sigma_deg, JointSigmaDeg),

@@ -29,7 +29,7 @@ from pipeline.errors import BadInput
 from pipeline.files.atomic import atomic_write_bytes
 from pipeline.files.strict_io import short
 from pipeline.inputs.catalogue import Catalogue
-from pipeline.inputs.settings import Settings
+from pipeline.inputs.settings import Settings, settings_file_for
 from pipeline.products.artifacts import (
     load_aim,
     load_picks,
@@ -100,8 +100,8 @@ def make_request(station: Path, *, settings_file: Path | None = None, settings: 
         if previous is None:
             raise BadInput(TRAVERSE_NEEDS_PREVIOUS, file=str(traverse), field="--traverse")
         Traverse.load(traverse, "--traverse")
-    if settings is None and settings_file is None and (Path(station) / "settings.yaml").is_file():
-        settings_file = Path(station) / "settings.yaml"  # a station's own settings travel with it; --settings wins
+    if settings is None:
+        settings_file = settings_file_for(station, settings_file)
     s = settings if settings is not None else Settings.load(settings_file)
     r = str(Path(rover).resolve()) if rover and (Path(rover).suffix in (".yaml", ".yml") or Path(rover).exists()) else rover
     try:

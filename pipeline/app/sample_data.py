@@ -117,14 +117,11 @@ def _mini(build: Path, force: bool, log) -> SampleState:
     """The mini stations in ``build``, rebuilt when its manifest holds another key (or when forced); one
     builder at a time (the full sample's lock), written beside and renamed into place."""
     import fcntl
-    import json
-    import shutil
-    import tempfile
     import time
 
     from pipeline.errors import MastaimError
-    from pipeline.files.atomic import atomic_write_text
     from pipeline.files.strict_io import read_data
+    from pipeline.tools.simulator.sample import build_beside
 
     def fresh() -> tuple[bool, str]:
         try:
@@ -146,20 +143,11 @@ def _mini(build: Path, force: bool, log) -> SampleState:
             return SampleState(build, False, "fresh", "mini")
         log(f"building the mini sample, {KINDS['mini']} ({'forced' if ok else why}) ...")
         t0 = time.perf_counter()
-        tmp = Path(tempfile.mkdtemp(prefix=f".{build.name}-", dir=build.parent))
-        try:
+
+        def make(tmp: Path) -> dict:
             build_mini(tmp)
-            atomic_write_text(tmp / "manifest.json", json.dumps(
-                {"sample": "mini", "fingerprint": key, "seconds": round(time.perf_counter() - t0, 1)}, indent=2))
-            old = None
-            if build.exists():
-                old = build.with_name(f".old-{build.name}-{os.getpid()}")
-                os.replace(build, old)
-            os.replace(tmp, build)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+            return {"sample": "mini", "fingerprint": key, "seconds": round(time.perf_counter() - t0, 1)}
+
+        build_beside(build, make)
     log(f"mini sample built in {time.perf_counter() - t0:.0f} s: {build}")
     return SampleState(build, True, "forced" if ok else why, "mini")

@@ -274,3 +274,13 @@ class Settings(_S):
 
     def sha256(self) -> str:
         return hashlib.sha256(json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()).hexdigest()
+
+
+def settings_file_for(station: str | Path | None, given: str | Path | None) -> Path | None:
+    """The settings file of a run on ``station`` (an archive folder): ``given`` (``--settings``) when set, else the
+    archive's own ``settings.yaml`` when it has one (a station's settings travel with it), else None (defaults)."""
+    if given is not None:
+        return Path(given)
+    if station is not None and (Path(station) / "settings.yaml").is_file():
+        return Path(station) / "settings.yaml"
+    return None

@@ -71,12 +71,9 @@ def _noise(T: np.ndarray, cov6: np.ndarray, floor: float = 1e-10):
     return gtsam.noiseModel.Gaussian.Covariance(c)
 
 
-def solve(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edges: list[Between],
-          initial: dict[str, np.ndarray], max_iterations: int = 100) -> Solved:
-    """Every station's pose in site and its marginal covariance (project order).
-
-    ``order``: the stations (the first carries the prior ``T_site_first`` +- ``cov_first``); ``initial``: a
-    starting pose per station (e.g. the odometry chain)."""
+def _graph(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edges: list[Between],
+           poses: dict[str, np.ndarray]):
+    """(key per station, the factor graph: the first station's prior and every edge, the values ``poses``)."""
     key = {sid: k for k, sid in enumerate(order)}
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.PriorFactorPose3(key[order[0]], _pose3(T_site_first), _noise(T_site_first, cov_first)))
@@ -84,7 +81,17 @@ def solve(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edg
         graph.add(gtsam.BetweenFactorPose3(key[e.i], key[e.j], _pose3(e.T_i_j), _noise(e.T_i_j, e.cov6)))
     values = gtsam.Values()
     for sid in order:
-        values.insert(key[sid], _pose3(initial[sid]))
+        values.insert(key[sid], _pose3(poses[sid]))
+    return key, graph, values
+
+
+def solve(order: list[str], T_site_first: np.ndarray, cov_first: np.ndarray, edges: list[Between],
+          initial: dict[str, np.ndarray], max_iterations: int = 100) -> Solved:
+    """Every station's pose in site and its marginal covariance (project order).
+
+    ``order``: the stations (the first carries the prior ``T_site_first`` +- ``cov_first``); ``initial``: a
+    starting pose per station (e.g. the odometry chain)."""
+    key, graph, values = _graph(order, T_site_first, cov_first, edges, initial)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     params.setRelativeErrorTol(1e-12)
@@ -125,14 +132,7 @@ def joint_marginal(order: list[str], T_site_first: np.ndarray, cov_first: np.nda
     first), GTSAM's ``Marginals.jointMarginalCovariance`` of the graph :func:`solve` builds, linearised at the
     solved ``poses`` (T_site_rover per station) -- not re-optimised.  The correlation of the two poses (the
     chain they share) is in it: the covariance of their relative pose follows from it exactly (to first order)."""
-    key = {sid: k for k, sid in enumerate(order)}
-    graph = gtsam.NonlinearFactorGraph()
-    graph.add(gtsam.PriorFactorPose3(key[order[0]], _pose3(T_site_first), _noise(T_site_first, cov_first)))
-    for e in edges:
-        graph.add(gtsam.BetweenFactorPose3(key[e.i], key[e.j], _pose3(e.T_i_j), _noise(e.T_i_j, e.cov6)))
-    values = gtsam.Values()
-    for sid in order:
-        values.insert(key[sid], _pose3(poses[sid]))
+    key, graph, values = _graph(order, T_site_first, cov_first, edges, poses)
     ks = [key[pair[0]], key[pair[1]]]
     try:
         full = gtsam.Marginals(graph, values).jointMarginalCovariance(gtsam.KeyVector(ks)).fullMatrix()

@@ -106,14 +106,14 @@ def ensure_sample(build: Path = BUILD, scenario: Path = SCENARIO, force: bool = 
         return _build(build, scenario, why, log, Builder, Scenario)
 
 
-def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Path:
-    log(f"building {scenario.name} ({why}) ...")
+def build_beside(build: Path, make) -> dict:
+    """``make(folder)`` builds into a new folder beside ``build`` and returns its manifest (a dict, written as
+    ``manifest.json``); the folder then replaces ``build`` by renames (a reader sees the old build or the new,
+    never half of one; a failed build leaves the old).  Returns the manifest."""
     tmp = Path(tempfile.mkdtemp(prefix=f".{build.name}-", dir=build.parent))
     try:
-        stats = _build_stations(tmp, scenario, log, Builder, Scenario)
-        atomic_write_text(tmp / "manifest.json", json.dumps({
-            "fingerprint": fingerprint(scenario), "seconds": round(stats["seconds"], 1),
-            "render_s_median": sorted(stats["render_s"])[len(stats["render_s"]) // 2]}, indent=2))
+        manifest = make(tmp)
+        atomic_write_text(tmp / "manifest.json", json.dumps(manifest, indent=2))
         old = None
         if build.exists():
             old = build.with_name(f".old-{build.name}-{os.getpid()}")
@@ -124,7 +124,19 @@ def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Pat
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    log(f"{scenario.name} built in {stats['seconds']:.0f} s: {build}")
+    return manifest
+
+
+def _build(build: Path, scenario: Path, why: str, log, Builder, Scenario) -> Path:
+    log(f"building {scenario.name} ({why}) ...")
+
+    def make(tmp: Path) -> dict:
+        stats = _build_stations(tmp, scenario, log, Builder, Scenario)
+        return {"fingerprint": fingerprint(scenario), "seconds": round(stats["seconds"], 1),
+                "render_s_median": sorted(stats["render_s"])[len(stats["render_s"]) // 2]}
+
+    manifest = build_beside(build, make)
+    log(f"{scenario.name} built in {manifest['seconds']:.0f} s: {build}")
     return build
 
 
